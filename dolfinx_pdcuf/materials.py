@@ -1,0 +1,136 @@
+"""Linear elastic materials as 6x6 stiffness matrices in Voigt notation.
+
+Voigt order used throughout the package (beam axis y, section plane (x, z)):
+``[xx, yy, zz, yz, xz, xy]`` with engineering shear strains (gamma = 2 eps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from dolfinx_pdcuf.errors import InputError
+
+VOIGT = ("xx", "yy", "zz", "yz", "xz", "xy")
+
+
+@runtime_checkable
+class Material(Protocol):
+    """Anything with a 6x6 Voigt stiffness matrix ``C`` (MPa when lengths are mm)."""
+
+    @property
+    def C(self) -> npt.NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True)
+class IsotropicMaterial:
+    """Isotropic linear elastic material.
+
+    Args:
+        E: Young's modulus (> 0).
+        nu: Poisson ratio, in (-1, 0.5).
+        name: Optional label used in messages and output.
+    """
+
+    E: float
+    nu: float
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.E) or self.E <= 0.0:
+            raise InputError(f"IsotropicMaterial: E = {self.E!r} must be a finite positive number.")
+        if not np.isfinite(self.nu) or not (-1.0 < self.nu < 0.5):
+            raise InputError(
+                f"IsotropicMaterial: nu = {self.nu!r} must lie in the open interval (-1, 0.5); "
+                "nu = 0.5 (incompressible) has no displacement-based stiffness, use e.g. 0.499."
+            )
+
+    @property
+    def G(self) -> float:
+        """Shear modulus E / (2 (1 + nu))."""
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    @property
+    def lmbda(self) -> float:
+        """First Lame parameter."""
+        return self.E * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
+
+    @property
+    def C(self) -> npt.NDArray[np.float64]:
+        lam, mu = self.lmbda, self.G
+        C = np.zeros((6, 6))
+        C[:3, :3] = lam
+        C[np.arange(3), np.arange(3)] = lam + 2.0 * mu
+        C[np.arange(3, 6), np.arange(3, 6)] = mu
+        return C
+
+
+@dataclass(frozen=True)
+class AnisotropicMaterial:
+    """General anisotropic material given by its symmetric positive definite 6x6 matrix.
+
+    Args:
+        C: 6x6 stiffness in the package's Voigt order ``[xx, yy, zz, yz, xz, xy]``
+            (engineering shear strains).
+        name: Optional label.
+    """
+
+    C: npt.NDArray[np.float64] = field(repr=False)
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        C = np.array(self.C, dtype=np.float64)
+        if C.shape != (6, 6):
+            raise InputError(f"AnisotropicMaterial: C has shape {C.shape}, expected (6, 6).")
+        if not np.all(np.isfinite(C)):
+            raise InputError("AnisotropicMaterial: C contains NaN or infinite entries.")
+        scale = max(np.abs(C).max(), 1e-300)
+        if np.abs(C - C.T).max() > 1e-10 * scale:
+            raise InputError("AnisotropicMaterial: C must be symmetric (C_ij = C_ji).")
+        eig = np.linalg.eigvalsh(C)
+        if eig.min() <= 1e-12 * eig.max():
+            raise InputError(
+                f"AnisotropicMaterial: C must be positive definite (smallest eigenvalue {eig.min():.3g}); "
+                "check the engineering constants."
+            )
+        C.setflags(write=False)
+        object.__setattr__(self, "C", C)
+
+
+def orthotropic(
+    E1: float, E2: float, E3: float,
+    nu12: float, nu13: float, nu23: float,
+    G12: float, G13: float, G23: float,
+    name: str = "",
+) -> AnisotropicMaterial:
+    """Orthotropic material with material axes 1, 2, 3 along the global x, y, z.
+
+    Args:
+        E1, E2, E3: Young's moduli along x, y, z.
+        nu12, nu13, nu23: Poisson ratios nu_ij = -eps_j / eps_i under stress along i.
+        G12, G13, G23: shear moduli in the xy, xz, yz planes.
+        name: Optional label.
+
+    Returns:
+        The material, whose compliance is the standard orthotropic one.
+    """
+    for key, val in dict(E1=E1, E2=E2, E3=E3, G12=G12, G13=G13, G23=G23).items():
+        if not np.isfinite(val) or val <= 0.0:
+            raise InputError(f"orthotropic: {key} = {val!r} must be a finite positive number.")
+    S = np.zeros((6, 6))
+    S[0, 0], S[1, 1], S[2, 2] = 1 / E1, 1 / E2, 1 / E3
+    S[0, 1] = S[1, 0] = -nu12 / E1
+    S[0, 2] = S[2, 0] = -nu13 / E1
+    S[1, 2] = S[2, 1] = -nu23 / E2
+    # Voigt order [xx, yy, zz, yz, xz, xy]: yz is the 2-3 plane, xz the 1-3, xy the 1-2.
+    S[3, 3], S[4, 4], S[5, 5] = 1 / G23, 1 / G13, 1 / G12
+    eig = np.linalg.eigvalsh(S)
+    if eig.min() <= 0.0:
+        raise InputError(
+            "orthotropic: these constants give a compliance that is not positive definite "
+            f"(nu12={nu12}, nu13={nu13}, nu23={nu23}); check the Poisson ratios."
+        )
+    return AnisotropicMaterial(np.linalg.inv(S), name=name)
