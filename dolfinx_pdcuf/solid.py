@@ -1,0 +1,752 @@
+"""3D linear-elastic solid reference on the extruded cross-section.
+
+The beam geometry of the package (a :class:`~dolfinx_pdcuf.section.CrossSection` in the
+(x, z) plane, extruded along the beam axis y) solved as 3D linear elasticity with
+quadratic dolfinx elements and the same supports and loads as the beam models. It is the
+package's judge of accuracy: every CUF / PD model is compared with it on identical geometry.
+
+Mesh. Each section cell is extruded through the axial layers: quadrilaterals give
+hexahedra (Q2 by default), triangles give prisms that are cut into three tetrahedra (P2 by
+default) by the rule of the smallest global vertex index (Dompierre et al., "How to
+subdivide pyramids, prisms and hexahedra into tetrahedra", 1999): each rectangular prism
+face is split along the diagonal through its smallest-index vertex, which depends only on
+that face's vertices, so neighbouring prisms agree and the tetrahedral mesh is conforming.
+The mesh is built on rank 0 and distributed by dolfinx over ``comm``.
+
+Physics. Small-strain elasticity with a 6x6 law per section component, in the package's
+Voigt order ``[xx, yy, zz, yz, xz, xy]`` with engineering shear strains:
+
+$$ \\int_\\Omega \\boldsymbol\\varepsilon(\\mathbf v)^T \\mathbf C\\, \\boldsymbol\\varepsilon(\\mathbf u)\\, dV
+   = \\int_\\Omega \\mathbf v\\cdot\\mathbf b\\, dV + \\int_{\\Gamma_t} \\mathbf v\\cdot\\mathbf t\\, dA , $$
+
+$$ \\boldsymbol\\varepsilon = [u_{x,x},\\ u_{y,y},\\ u_{z,z},\\ u_{y,z}+u_{z,y},\\ u_{x,z}+u_{z,x},\\ u_{x,y}+u_{y,x}]^T . $$
+
+Supports are Dirichlet conditions (:class:`Clamp`, :class:`Symmetry`); loads are uniform
+tractions over rectangular patches of an end face (:class:`EndTraction`) and body forces
+(:class:`BodyForce`). A point force is deliberately not offered: in 3D elasticity its
+displacement is infinite at the point of application (Kelvin/Boussinesq solutions), so a
+mesh-converged value does not exist; spread it over a small patch with
+:class:`EndTraction` instead.
+
+Typical use (BENCHMARKS.md S2)::
+
+    sec = CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=5,
+                                 footprints={"load": Rect(30, 40, 40, 50)})
+    model = SolidModel(sec, y=(0.0, 1000.0), axial_size=10.0)
+    sol = model.solve([Clamp(0.0)], [EndTraction(Rect(30, 40, 40, 50), force=(0, 0, -100))])
+    uA, uB = sol.displacement([[0, 1000, 0], [40, 1000, 45]])
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from mpi4py import MPI
+
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
+from dolfinx_pdcuf.section import CrossSection, Rect
+
+__all__ = [
+    "DIRECT_SOLVER_MAX_DOFS",
+    "BodyForce",
+    "Clamp",
+    "EndTraction",
+    "Hole",
+    "SolidModel",
+    "SolidSolution",
+    "Symmetry",
+    "default_petsc_options",
+]
+
+#: Above this many dofs :meth:`SolidModel.solve` (``solver="auto"``) switches from MUMPS
+#: LU to CG + smoothed-aggregation AMG (GAMG) with the rigid-body near null space.
+#: MUMPS on the Q2 extrusions of this package takes about 10 s and 3 GB at 3e5 dofs on
+#: two cores; beyond ~1e6 dofs its fill-in makes memory the limit.
+DIRECT_SOLVER_MAX_DOFS: int = 600_000
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+# --------------------------------------------------------------------- descriptions
+@dataclass(frozen=True)
+class Clamp:
+    """All three displacement components zero on the whole cross-section at ``y``.
+
+    Args:
+        y: axial position; must be one of the model's axial layer positions (an end face
+            or any interior layer).
+    """
+
+    y: float
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.y):
+            raise InputError(f"Clamp: y = {self.y!r} must be a finite number.")
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Symmetry plane (frictionless roller): the normal displacement is zero on the plane.
+
+    Args:
+        axis: normal of the plane, "x", "y" or "z".
+        value: the plane is ``axis = value``; it must pass through mesh nodes (a face of the
+            body, a section mesh line for x/z, an axial layer for y).
+    """
+
+    axis: str
+    value: float
+
+    def __post_init__(self) -> None:
+        if self.axis not in _AXES:
+            raise InputError(f"Symmetry: axis = {self.axis!r}, expected 'x', 'y' or 'z'.")
+        if not np.isfinite(self.value):
+            raise InputError(f"Symmetry: value = {self.value!r} must be a finite number.")
+
+
+@dataclass(frozen=True)
+class EndTraction:
+    """Uniform traction over a rectangular patch of an end face (y = y0 or y = y1).
+
+    Give either the total ``force`` (divided by the loaded area of the mesh) or the
+    ``traction`` vector (force per unit area). The loaded area is made of the end-face
+    facets whose vertices all lie in the patch: make the section mesh conform to the patch
+    (e.g. ``footprints={"load": patch}`` in the section builders) for it to equal the patch.
+
+    Args:
+        patch: (x, z) rectangle of the end face; None loads the whole end face.
+        force: total force vector (Fx, Fy, Fz).
+        traction: traction vector (tx, ty, tz).
+        y: which end face; default the free end y1 of the model.
+    """
+
+    patch: Rect | None = None
+    force: tuple[float, float, float] | None = None
+    traction: tuple[float, float, float] | None = None
+    y: float | None = None
+
+    def __post_init__(self) -> None:
+        if (self.force is None) == (self.traction is None):
+            raise InputError("EndTraction: give exactly one of force=(Fx, Fy, Fz) or traction=(tx, ty, tz).")
+        vec = self.force if self.force is not None else self.traction
+        v = np.asarray(vec, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InputError(f"EndTraction: force/traction = {vec!r} must be 3 finite numbers (x, y, z).")
+        if self.patch is not None and not isinstance(self.patch, Rect):
+            raise InputError(f"EndTraction: patch must be a Rect (x0, x1, z0, z1) or None, got {self.patch!r}.")
+
+
+@dataclass(frozen=True)
+class BodyForce:
+    """Uniform body force per unit volume, on all or on some section components.
+
+    Args:
+        f: force per unit volume (fx, fy, fz).
+        components: section component names; None for the whole body.
+    """
+
+    f: tuple[float, float, float]
+    components: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.f, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InputError(f"BodyForce: f = {self.f!r} must be 3 finite numbers (x, y, z).")
+
+
+@dataclass(frozen=True)
+class Hole:
+    """Section cells left out of the solid over an axial range (e.g. where a PD zone sits).
+
+    Args:
+        cells: section cell indices to remove (e.g. ``section.cells(...)`` of a footprint).
+        y0, y1: the axial range; both become axial break points of the mesh.
+    """
+
+    cells: tuple[int, ...] = field(repr=False)
+    y0: float = 0.0
+    y1: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.cells, dtype=np.int64).ravel()
+        if c.size == 0:
+            raise InputError("Hole: cells is empty; pass the section cells to remove.")
+        if not (np.isfinite(self.y0) and np.isfinite(self.y1) and self.y1 > self.y0):
+            raise InputError(f"Hole: y0 = {self.y0}, y1 = {self.y1}: expected finite y1 > y0.")
+        object.__setattr__(self, "cells", tuple(int(i) for i in c))
+
+
+Support = Clamp | Symmetry
+Load = EndTraction | BodyForce
+
+
+def default_petsc_options(num_dofs: int, max_direct_dofs: int = DIRECT_SOLVER_MAX_DOFS) -> dict:
+    """Solver options :meth:`SolidModel.solve` uses when the user passes none.
+
+    Args:
+        num_dofs: global number of dofs.
+        max_direct_dofs: largest problem solved by the direct solver.
+
+    Returns:
+        MUMPS LU for ``num_dofs <= max_direct_dofs``, else CG preconditioned by GAMG
+        (smoothed aggregation with the six rigid-body modes as near null space), relative
+        tolerance 1e-10.
+    """
+    if num_dofs <= max_direct_dofs:
+        return {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+    return {
+        "ksp_type": "cg",
+        "ksp_rtol": 1.0e-10,
+        "ksp_atol": 0.0,
+        "ksp_max_it": 5000,
+        "pc_type": "gamg",
+        "pc_gamg_type": "agg",
+        "pc_gamg_threshold": 0.01,
+        "pc_gamg_coarse_eq_limit": 2000,
+        "mg_levels_ksp_type": "chebyshev",
+        "mg_levels_pc_type": "jacobi",
+        "mg_levels_ksp_max_it": 3,
+    }
+
+
+# --------------------------------------------------------------------- the model
+class SolidModel:
+    """3D dolfinx solid of a cross-section extruded along y.
+
+    Args:
+        section: the cross-section (serial, identical on every rank).
+        y: axial break points, increasing (at least two: ``(y0, y1)``). Every break point is
+            an axial mesh layer, so supports, loads and holes can be placed there.
+        n_layers: number of element layers in each interval between break points (an int
+            for all, or one per interval). Alternative to ``axial_size``.
+        axial_size: target layer thickness; each interval gets ``ceil(length/axial_size)``
+            layers. Default: the mean section cell size (cells of aspect ratio about one).
+        degree: Lagrange degree of the displacement (2: P2 tetrahedra / Q2 hexahedra).
+        holes: section cells to leave out over axial ranges.
+        comm: MPI communicator the 3D mesh is distributed over.
+
+    Attributes:
+        mesh: the dolfinx 3D mesh.
+        V: the vector displacement space.
+        y_layers: (n,) axial positions of the mesh layers.
+        cell_tags: 3D cell tags, value = section component id.
+    """
+
+    def __init__(
+        self,
+        section: CrossSection,
+        y: Sequence[float] = (0.0, 1.0),
+        n_layers: int | Sequence[int] | None = None,
+        axial_size: float | None = None,
+        degree: int = 2,
+        holes: Sequence[Hole] = (),
+        comm: MPI.Comm = MPI.COMM_WORLD,
+    ) -> None:
+        import basix.ufl
+        from dolfinx import fem, mesh as dmesh
+
+        if not isinstance(section, CrossSection):
+            raise InputError(f"SolidModel: section must be a CrossSection, got {type(section).__name__}.")
+        if int(degree) != degree or degree < 1:
+            raise InputError(f"SolidModel: degree = {degree!r}, expected an integer >= 1 (2 for P2/Q2).")
+        t0 = time.perf_counter()
+        self.section = section
+        self.comm = comm
+        self.degree = int(degree)
+        self.holes = tuple(holes)
+        for h in self.holes:
+            if not isinstance(h, Hole):
+                raise InputError(f"SolidModel: holes must be Hole objects, got {h!r}.")
+            if max(h.cells) >= section.num_cells or min(h.cells) < 0:
+                raise InputError(
+                    f"Hole: cell indices must lie in [0, {section.num_cells}), got {min(h.cells)}..{max(h.cells)}.")
+        self.y_layers = _axial_layers(section, y, n_layers, axial_size, self.holes)
+        self.y0, self.y1 = float(self.y_layers[0]), float(self.y_layers[-1])
+        self.length = self.y1 - self.y0
+        self._tol = 1e-8 * max(self.length, 2.0 * section.size)
+
+        cells, x, sec_cell, layer = _extrude(section, self.y_layers, self.holes)
+        self._cell_component_input = section.cell_component[sec_cell]
+        cell3 = "hexahedron" if section.cell_type == "quadrilateral" else "tetrahedron"
+        self.cell_type = cell3
+        coord_el = basix.ufl.element("Lagrange", cell3, 1, shape=(3,))
+        if comm.rank == 0:
+            msh = dmesh.create_mesh(comm, cells, coord_el, x)
+        else:
+            msh = dmesh.create_mesh(comm, np.empty((0, cells.shape[1]), dtype=np.int64), coord_el,
+                                    np.empty((0, 3)))
+        self.mesh = msh
+        tdim = 3
+        nloc = msh.topology.index_map(tdim).size_local
+        orig = np.asarray(msh.topology.original_cell_index[:nloc], dtype=np.int64)
+        local_cells = np.arange(nloc, dtype=np.int32)
+        self.cell_tags = dmesh.meshtags(msh, tdim, local_cells, self._cell_component_input[orig].astype(np.int32))
+        msh.topology.create_connectivity(tdim - 1, tdim)
+        self.V = fem.functionspace(msh, ("Lagrange", self.degree, (3,)))
+        self.timings: dict[str, float] = {"mesh": time.perf_counter() - t0}
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def num_dofs(self) -> int:
+        """Global number of displacement dofs."""
+        im = self.V.dofmap.index_map
+        return int(im.size_global * self.V.dofmap.index_map_bs)
+
+    @property
+    def num_cells(self) -> int:
+        """Global number of 3D cells."""
+        return int(self.mesh.topology.index_map(3).size_global)
+
+    def volume(self) -> float:
+        """Volume of the 3D mesh (assembled)."""
+        from dolfinx import fem
+        import ufl
+
+        one = fem.Constant(self.mesh, 1.0)
+        val = fem.assemble_scalar(fem.form(one * ufl.dx(domain=self.mesh)))
+        return float(self.comm.allreduce(val, op=MPI.SUM))
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        supports: Sequence[Support],
+        loads: Sequence[Load],
+        petsc_options: Mapping[str, object] | None = None,
+        petsc_options_prefix: str = "pdcuf_solid_",
+        max_direct_dofs: int = DIRECT_SOLVER_MAX_DOFS,
+        residual_rtol: float = 1.0e-8,
+    ) -> SolidSolution:
+        """Assemble and solve the 3D elasticity problem.
+
+        Args:
+            supports: :class:`Clamp` and :class:`Symmetry` conditions (at least one).
+            loads: :class:`EndTraction` and :class:`BodyForce` loads.
+            petsc_options: KSP/PC options; replace the defaults of
+                :func:`default_petsc_options` (MUMPS LU up to ``max_direct_dofs`` dofs,
+                CG + GAMG beyond) when given.
+            petsc_options_prefix: options prefix of the PETSc objects.
+            max_direct_dofs: dof threshold of the default solver choice.
+            residual_rtol: the solve is accepted when ``||b - A u|| <= residual_rtol ||b||``.
+
+        Returns:
+            The solution.
+
+        Raises:
+            InputError: bad supports or loads (plane not at nodes, patch covering no face...).
+            SingularSystemError: the solver failed or the residual check did not pass
+                (typically an insufficiently supported body).
+        """
+        import ufl
+        from dolfinx import fem
+        from dolfinx.fem.petsc import LinearProblem
+        from petsc4py import PETSc
+
+        supports, loads = list(supports), list(loads)
+        if not supports:
+            raise InputError(
+                "SolidModel.solve: no supports given; the body has six rigid-body modes. "
+                "Add e.g. Clamp(y0) or enough Symmetry planes.")
+        for s in supports:
+            if not isinstance(s, (Clamp, Symmetry)):
+                raise InputError(f"SolidModel.solve: unknown support {s!r}; expected Clamp or Symmetry.")
+        for f in loads:
+            if not isinstance(f, (EndTraction, BodyForce)):
+                raise InputError(
+                    f"SolidModel.solve: unknown load {f!r}; expected EndTraction or BodyForce "
+                    "(a point force has no finite 3D solution: use a small EndTraction patch).")
+        t0 = time.perf_counter()
+        msh, V = self.mesh, self.V
+        bcs = [self._dirichlet(s) for s in supports]
+
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        md = {"quadrature_degree": 2 * self.degree}
+        dx = ufl.Measure("dx", domain=msh, subdomain_data=self.cell_tags, metadata=md)
+        a = None
+        for C, comps in self._material_groups():
+            Cc = fem.Constant(msh, np.asarray(C, dtype=PETSc.ScalarType))
+            term = ufl.dot(Cc * _eps_voigt(u), _eps_voigt(v)) * dx(comps)
+            a = term if a is None else a + term
+
+        zero = fem.Constant(msh, np.zeros(3, dtype=PETSc.ScalarType))
+        L = ufl.dot(zero, v) * dx
+        tractions = [f for f in loads if isinstance(f, EndTraction)]
+        ds, areas = self._traction_measure(tractions)
+        for i, f in enumerate(tractions):
+            vec = np.asarray(f.force if f.force is not None else f.traction, dtype=float)
+            t = vec / areas[i] if f.force is not None else vec
+            L = L + ufl.dot(fem.Constant(msh, t.astype(PETSc.ScalarType)), v) * ds(i + 1)
+        for f in loads:
+            if isinstance(f, BodyForce):
+                comps = (tuple(range(len(self.section.components))) if f.components is None
+                         else tuple(self.section.component_id(c) for c in f.components))
+                b = fem.Constant(msh, np.asarray(f.f, dtype=PETSc.ScalarType))
+                L = L + ufl.dot(b, v) * dx(comps)
+
+        opts = dict(petsc_options) if petsc_options is not None else default_petsc_options(
+            self.num_dofs, max_direct_dofs)
+        problem = LinearProblem(a, L, bcs=bcs, petsc_options_prefix=petsc_options_prefix,
+                                petsc_options=opts)
+        nns = self._rigid_body_modes(problem.A)
+        problem.A.setNearNullSpace(nns)
+        t1 = time.perf_counter()
+        uh = problem.solve()
+        t2 = time.perf_counter()
+        ksp = problem.solver
+        reason, its = ksp.getConvergedReason(), ksp.getIterationNumber()
+        r = problem.b.duplicate()
+        problem.A.mult(problem.x, r)
+        r.axpy(-1.0, problem.b)
+        bnorm, rnorm = problem.b.norm(), r.norm()
+        r.destroy()
+        nns.destroy()
+        ok = reason > 0 and np.isfinite(rnorm) and rnorm <= residual_rtol * max(bnorm, 1e-300)
+        info = {"ksp_type": ksp.getType(), "pc_type": ksp.getPC().getType(), "reason": int(reason),
+                "iterations": int(its), "residual": float(rnorm), "rhs_norm": float(bnorm)}
+        if not ok:
+            raise SingularSystemError(
+                f"SolidModel.solve: the linear solve failed (KSP {info['ksp_type']}/{info['pc_type']}, "
+                f"converged reason {reason}, {its} iterations, ||b - A u|| = {rnorm:.3e} vs ||b|| = "
+                f"{bnorm:.3e}). Check that the supports remove all six rigid-body modes; for an "
+                "iterative solve raise ksp_max_it or use the direct solver (petsc_options=None "
+                "with a larger max_direct_dofs).")
+        u_out = fem.Function(V, name="u")
+        u_out.x.array[:] = uh.x.array
+        del problem
+        timings = dict(self.timings, setup=t1 - t0, solve=t2 - t1)
+        return SolidSolution(self, u_out, timings, info, areas)
+
+    # ------------------------------------------------------------------ helpers
+    def _material_groups(self) -> list[tuple[npt.NDArray[np.float64], tuple[int, ...]]]:
+        """Components grouped by identical 6x6 law: one integral per distinct material."""
+        groups: list[tuple[npt.NDArray[np.float64], list[int]]] = []
+        for cid, name in enumerate(self.section.components):
+            C = np.asarray(self.section.materials[name].C, dtype=float)
+            if C.shape != (6, 6):
+                raise InputError(f"material of component {name!r} has C of shape {C.shape}, expected (6, 6).")
+            for Cg, ids in groups:
+                if np.array_equal(Cg, C):
+                    ids.append(cid)
+                    break
+            else:
+                groups.append((C, [cid]))
+        return [(C, tuple(ids)) for C, ids in groups]
+
+    def _on_layer(self, y: float, what: str) -> None:
+        if np.min(np.abs(self.y_layers - y)) > self._tol:
+            raise InputError(
+                f"{what}: y = {y} is not an axial mesh layer of this model (layers from {self.y0} to "
+                f"{self.y1}); add {y} to the axial break points y=... of SolidModel.")
+
+    def _dirichlet(self, s: Support):
+        from dolfinx import fem
+        from petsc4py import PETSc
+
+        V, tol = self.V, self._tol
+        if isinstance(s, Clamp):
+            self._on_layer(s.y, "Clamp")
+            dofs = fem.locate_dofs_geometrical(V, lambda x: np.abs(x[1] - s.y) <= tol)
+            self._check_found(dofs.size, f"Clamp(y={s.y})")
+            return fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), dofs, V)
+        i = _AXES[s.axis]
+        if i == 1:
+            self._on_layer(s.value, "Symmetry")
+        Vi, _ = V.sub(i).collapse()
+        dofs = fem.locate_dofs_geometrical((V.sub(i), Vi), lambda x: np.abs(x[i] - s.value) <= tol)
+        self._check_found(dofs[0].size, f"Symmetry({s.axis!r}, {s.value})")
+        return fem.dirichletbc(PETSc.ScalarType(0.0), dofs[0], V.sub(i))
+
+    def _check_found(self, n_local: int, what: str) -> None:
+        if self.comm.allreduce(int(n_local), op=MPI.SUM) == 0:
+            raise InputError(
+                f"{what}: no mesh node lies on this plane; place it on a face of the body, a section "
+                "mesh line or an axial layer.")
+
+    def _traction_measure(self, tractions: Sequence[EndTraction]):
+        """Facet measure with tag i+1 on the facets of traction i, and the loaded areas."""
+        import ufl
+        from dolfinx import fem, mesh as dmesh
+
+        msh, tol = self.mesh, self._tol
+        fdim = 2
+        all_f, all_v = [], []
+        for i, f in enumerate(tractions):
+            y = self.y1 if f.y is None else float(f.y)
+            if min(abs(y - self.y0), abs(y - self.y1)) > tol:
+                raise InputError(
+                    f"EndTraction: y = {f.y} is not an end face of the model (y0 = {self.y0}, y1 = {self.y1}).")
+            patch = f.patch
+
+            def marker(x, y=y, patch=patch):
+                on = np.abs(x[1] - y) <= tol
+                if patch is not None:
+                    on &= patch.contains(np.column_stack([x[0], x[2]]), tol=tol)
+                return on
+
+            facets = dmesh.locate_entities_boundary(msh, fdim, marker)
+            all_f.append(facets)
+            all_v.append(np.full(facets.size, i + 1, dtype=np.int32))
+        if all_f:
+            facets = np.concatenate(all_f)
+            values = np.concatenate(all_v)
+            if np.unique(facets).size != facets.size:
+                raise InputError("EndTraction: two traction patches overlap; merge them into one load.")
+            order = np.argsort(facets)
+            ft = dmesh.meshtags(msh, fdim, facets[order].astype(np.int32), values[order])
+        else:
+            ft = dmesh.meshtags(msh, fdim, np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32))
+        ds = ufl.Measure("ds", domain=msh, subdomain_data=ft)
+        areas = []
+        one = fem.Constant(msh, 1.0)
+        for i, f in enumerate(tractions):
+            area = self.comm.allreduce(fem.assemble_scalar(fem.form(one * ds(i + 1))), op=MPI.SUM)
+            if area <= 0.0:
+                raise InputError(
+                    f"EndTraction: the patch {f.patch} covers no whole facet of the end face; make the "
+                    "section mesh conform to it (footprints={'load': patch} in the section builder) "
+                    "or enlarge it.")
+            areas.append(float(area))
+        return ds, areas
+
+    def _rigid_body_modes(self, A):
+        """The six rigid-body modes (orthonormalised) as a PETSc near null space of A."""
+        from petsc4py import PETSc
+
+        V = self.V
+        n = V.dofmap.index_map.size_local
+        X = V.tabulate_dof_coordinates()[:n]
+        c = self.comm.allreduce(X.sum(axis=0), op=MPI.SUM) / max(
+            self.comm.allreduce(n, op=MPI.SUM), 1)
+        X = X - c
+        vecs = [A.createVecLeft() for _ in range(6)]
+        for k, vec in enumerate(vecs):
+            a = np.zeros((n, 3))
+            if k < 3:
+                a[:, k] = 1.0
+            elif k == 3:  # rotation about z
+                a[:, 0], a[:, 1] = -X[:, 1], X[:, 0]
+            elif k == 4:  # rotation about x
+                a[:, 1], a[:, 2] = -X[:, 2], X[:, 1]
+            else:  # rotation about y
+                a[:, 0], a[:, 2] = X[:, 2], -X[:, 0]
+            vec.setArray(a.ravel())
+        for i, vi in enumerate(vecs):  # modified Gram-Schmidt (global dots)
+            for vj in vecs[:i]:
+                vi.axpy(-vi.dot(vj), vj)
+            vi.normalize()
+        ns = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        for vec in vecs:
+            vec.destroy()
+        return ns
+
+
+# --------------------------------------------------------------------- solution
+class SolidSolution:
+    """Displacement field of a solved :class:`SolidModel`, evaluated at arbitrary points.
+
+    Attributes:
+        model: the model.
+        u: the dolfinx displacement Function (for output).
+        timings: wall times in s: "mesh" (build/distribute), "setup" (forms, JIT, sparsity),
+            "solve" (assembly, factorisation/iterations).
+        solver_info: KSP/PC types, converged reason, iterations, residual norm.
+        loaded_areas: the mesh area of each EndTraction patch, in load order.
+    """
+
+    def __init__(self, model: SolidModel, u, timings: dict[str, float], solver_info: dict,
+                 loaded_areas: Sequence[float]) -> None:
+        self.model = model
+        self.u = u
+        self.timings = timings
+        self.solver_info = solver_info
+        self.loaded_areas = tuple(loaded_areas)
+        self._stress_fn = None
+        self._tree = None
+
+    @property
+    def num_dofs(self) -> int:
+        return self.model.num_dofs
+
+    def displacement(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Displacement (u_x, u_y, u_z) at points (n, 3) of the body; collective over the comm.
+
+        Raises:
+            OutsideDomainError: a point lies outside the body.
+        """
+        return self._evaluate(self.u, points, "displacement")
+
+    def stress(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Stress (n, 6) in Voigt order [xx, yy, zz, yz, xz, xy] at points (n, 3).
+
+        The stress is C eps(u) of the cell containing the point (exact for P2 tetrahedra
+        and affine Q2 hexahedra, via a cell-wise discontinuous interpolation); at a point on
+        cell boundaries it is the average over the cells that share the point.
+        """
+        if self._stress_fn is None:
+            self._stress_fn = self._make_stress()
+        return self._evaluate(self._stress_fn, points, "stress")
+
+    def write_xdmf(self, path: str) -> None:
+        """Write the mesh and the displacement (interpolated at the vertices) to XDMF."""
+        from dolfinx import fem, io
+
+        msh = self.model.mesh
+        V1 = fem.functionspace(msh, ("Lagrange", 1, (3,)))
+        u1 = fem.Function(V1, name="u")
+        u1.interpolate(self.u)
+        with io.XDMFFile(self.model.comm, path, "w") as f:
+            f.write_mesh(msh)
+            f.write_function(u1)
+
+    # ------------------------------------------------------------------ internals
+    def _make_stress(self):
+        import ufl
+        from dolfinx import fem
+        from petsc4py import PETSc
+
+        m = self.model
+        deg = m.degree if m.cell_type == "hexahedron" else m.degree - 1
+        W = fem.functionspace(m.mesh, ("DG", deg, (6,)))
+        s = fem.Function(W, name="stress")
+        X = W.element.interpolation_points
+        X = X() if callable(X) else X
+        for C, comps in m._material_groups():
+            cells = m.cell_tags.indices[np.isin(m.cell_tags.values, comps)].astype(np.int32)
+            Cc = fem.Constant(m.mesh, np.asarray(C, dtype=PETSc.ScalarType))
+            s.interpolate(fem.Expression(Cc * _eps_voigt(self.u), X), cells0=cells)
+        s.x.scatter_forward()
+        return s
+
+    def _evaluate(self, fn, points: npt.ArrayLike, what: str) -> npt.NDArray[np.float64]:
+        from dolfinx import geometry
+
+        m = self.model
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim == 1:
+            p = p.reshape(1, -1)
+        if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+            raise InputError(f"{what}: points must be finite with shape (n, 3) (x, y, z), got shape {p.shape}.")
+        msh = m.mesh
+        if self._tree is None:
+            nloc = msh.topology.index_map(3).size_local
+            self._tree = geometry.bb_tree(msh, 3, padding=m._tol,
+                                          entities=np.arange(nloc, dtype=np.int32))
+        cand = geometry.compute_collisions_points(self._tree, p)
+        hits = geometry.compute_colliding_cells(msh, cand, p)
+        offs, links = hits.offsets, hits.array
+        owner = np.repeat(np.arange(p.shape[0]), np.diff(offs))
+        bs = int(np.prod(fn.ufl_shape))
+        total = np.zeros((p.shape[0], bs))
+        count = np.zeros(p.shape[0])
+        if links.size:
+            vals = fn.eval(p[owner], links.astype(np.int32)).reshape(-1, bs)
+            np.add.at(total, owner, vals)
+            np.add.at(count, owner, 1.0)
+        total = m.comm.allreduce(total, op=MPI.SUM)
+        count = m.comm.allreduce(count, op=MPI.SUM)
+        if np.any(count == 0):
+            bad = p[count == 0]
+            raise OutsideDomainError(
+                f"{what}: {bad.shape[0]} point(s) lie outside the body, e.g. {bad[:3].tolist()}; the body is "
+                f"the section extruded over y in [{m.y0}, {m.y1}] (minus holes).")
+        return total / count[:, None]
+
+
+# --------------------------------------------------------------------- functions
+def _eps_voigt(u):
+    """Voigt strain [xx, yy, zz, yz, xz, xy] with engineering shears (gamma = 2 eps)."""
+    import ufl
+
+    e = ufl.sym(ufl.grad(u))
+    return ufl.as_vector([e[0, 0], e[1, 1], e[2, 2], 2 * e[1, 2], 2 * e[0, 2], 2 * e[0, 1]])
+
+
+def _axial_layers(section: CrossSection, y, n_layers, axial_size, holes: Sequence[Hole]) -> npt.NDArray[np.float64]:
+    """Axial positions of the mesh layers from break points and a count or a size."""
+    try:
+        br = np.asarray(y, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"SolidModel: y = {y!r} must be a sequence of axial break points.") from None
+    if br.size < 2 or not np.all(np.isfinite(br)):
+        raise InputError(f"SolidModel: y = {y!r} must hold at least two finite break points (y0, y1).")
+    if np.any(np.diff(br) <= 0.0):
+        raise InputError(
+            f"SolidModel: axial break points y = {br.tolist()} must be strictly increasing: every "
+            "interval needs a positive length (zero or negative beam length given).")
+    if n_layers is not None and axial_size is not None:
+        raise InputError("SolidModel: give n_layers or axial_size, not both.")
+    scale = br[-1] - br[0]
+    for h in holes:
+        if h.y0 < br[0] - 1e-12 * scale or h.y1 > br[-1] + 1e-12 * scale:
+            raise InputError(f"Hole: y range [{h.y0}, {h.y1}] lies outside the model [{br[0]}, {br[-1]}].")
+    if holes:
+        if n_layers is not None and np.ndim(n_layers) > 0:
+            raise InputError("SolidModel: with holes give n_layers as one int or use axial_size, "
+                             "since hole ends add break points.")
+        br = np.unique(np.concatenate([br, [h.y0 for h in holes], [h.y1 for h in holes]]))
+        br = br[np.concatenate([[True], np.diff(br) > 1e-12 * scale])]
+    lengths = np.diff(br)
+    if n_layers is None:
+        if axial_size is None:
+            axial_size = float(np.sqrt(section.cell_areas().mean()))
+        if not (np.isfinite(axial_size) and axial_size > 0):
+            raise InputError(f"SolidModel: axial_size = {axial_size!r} must be a positive number.")
+        counts = np.maximum(1, np.ceil(lengths / axial_size - 1e-9)).astype(int)
+    else:
+        counts = np.broadcast_to(np.asarray(n_layers), lengths.shape) if np.ndim(n_layers) == 0 \
+            else np.asarray(n_layers)
+        if counts.shape != lengths.shape or np.any(counts < 1) or np.any(counts != np.round(counts)):
+            raise InputError(
+                f"SolidModel: n_layers = {n_layers!r} must be a positive int or one positive int per "
+                f"axial interval ({lengths.size} intervals).")
+        counts = counts.astype(int)
+    parts = [np.linspace(a, b, k + 1)[:-1] for a, b, k in zip(br[:-1], br[1:], counts)]
+    return np.concatenate(parts + [br[-1:]])
+
+
+def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence[Hole]):
+    """Extruded cells (dolfinx vertex order), nodes, and each cell's section cell and layer.
+
+    Node (layer k, section node i) has index k * nn + i and coordinates (x_i, y_k, z_i), so
+    every bottom vertex of a layer has a smaller index than every top vertex.
+    """
+    g = section.mesh.geometry
+    xz = g.x[:, :2]
+    nn = xz.shape[0]
+    nv = 4 if section.cell_type == "quadrilateral" else 3
+    dm = np.asarray(g.dofmaps[0], dtype=np.int64)[:, :nv]
+    nc, nl = dm.shape[0], ys.size - 1
+    keep = np.ones((nl, nc), dtype=bool)
+    ymid = 0.5 * (ys[:-1] + ys[1:])
+    for h in holes:
+        rows = (ymid > h.y0) & (ymid < h.y1)
+        keep[np.ix_(rows, np.asarray(h.cells))] = False
+    off = (np.arange(nl, dtype=np.int64) * nn)[:, None, None]
+    if nv == 4:
+        # dolfinx hexahedron = quadrilateral (tensor order) at the bottom, then at the top.
+        cells = np.concatenate([dm[None] + off, dm[None] + off + nn], axis=2)  # (nl, nc, 8)
+    else:
+        a, b, c = np.sort(dm, axis=1).T
+        a, b, c = (t[None, :] + off[:, :, 0] for t in (a, b, c))
+        A, B, Cc = a + nn, b + nn, c + nn
+        # Sorted a < b < c and bottom < top: the three prism faces are cut along a-B, a-C, b-C.
+        cells = np.stack([np.stack([a, b, c, Cc], -1), np.stack([a, b, B, Cc], -1),
+                          np.stack([a, A, B, Cc], -1)], axis=2)  # (nl, nc, 3, 4)
+    sec_cell = np.broadcast_to(np.arange(nc), (nl, nc))[keep]
+    layer = np.broadcast_to(np.arange(nl)[:, None], (nl, nc))[keep]
+    cells = cells[keep]
+    if nv == 3:
+        cells = cells.reshape(-1, 4)
+        sec_cell, layer = np.repeat(sec_cell, 3), np.repeat(layer, 3)
+    X = np.empty((nl + 1, nn, 3))
+    X[..., 0] = xz[:, 0]
+    X[..., 1] = ys[:, None]
+    X[..., 2] = xz[:, 1]
+    X = X.reshape(-1, 3)
+    shape = cells.shape
+    used, inv = np.unique(cells.ravel(), return_inverse=True)
+    cells = inv.reshape(shape).astype(np.int64)
+    return cells, X[used], sec_cell, layer
