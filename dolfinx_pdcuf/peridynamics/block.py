@@ -1,0 +1,352 @@
+"""The built peridynamic block of a zone: particles, bonds, stiffness, operators, loads.
+
+Serial: everything lives on one process; the PETSc objects take a communicator argument
+(``MPI.COMM_SELF`` by default) and refuse one of size > 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cached_property
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours, partial_volume_factor, stencil_offsets
+from dolfinx_pdcuf.peridynamics.corrections import offset_weights, surface_factors
+from dolfinx_pdcuf.peridynamics.lattice import LatticeConstants, constants_from_weights
+from dolfinx_pdcuf.peridynamics.loads import (
+    PrescribedDisplacement,
+    body_force_vector,
+    dofs_of,
+    face_layer,
+    parse_face,
+)
+from dolfinx_pdcuf.peridynamics.operator import StencilOperator, shell_mat
+from dolfinx_pdcuf.peridynamics.stiffness import (
+    assemble_bsr,
+    bsr_to_petsc,
+    diagonal_blocks,
+    stencil_blocks,
+)
+from dolfinx_pdcuf.peridynamics.zone import PDZone, ParticleGrid, generate_particles
+
+
+class PDBlock:
+    """Particles, bonds and linearised bond-based stiffness of one PD zone.
+
+    Dofs are interleaved, ``3 i + c`` for particle i and component c in (x, y, z).
+
+    Args:
+        zone: The zone description.
+
+    Raises:
+        InputError: If the zone is empty, only one particle thick in some direction, or has
+            particles without any neighbour within the horizon (K^PD would be singular
+            beyond its rigid-body modes).
+    """
+
+    def __init__(self, zone: PDZone) -> None:
+        if not isinstance(zone, PDZone):
+            raise InputError(f"PDBlock: got {type(zone).__name__}, expected a PDZone.")
+        self.zone = zone
+        self.grid: ParticleGrid = generate_particles(zone)
+        z = f"PDZone {zone.name!r}"
+        thin = [("x", "y", "z")[d] for d in range(3) if self.grid.shape[d] < 2]
+        if thin:
+            raise InputError(
+                f"{z}: the {self.grid.x.shape[0]} particles form a single layer along {', '.join(thin)} "
+                f"(grid shape {self.grid.shape}); bond-based PD then has no stiffness out of that layer. "
+                "Use at least two particle layers in every direction (decrease dx)."
+            )
+        offsets = stencil_offsets(zone.m, zone.bond_rtol)
+        self.neighbours: Neighbours = find_neighbours(self.grid.ijk, offsets)
+        nb = self.neighbours.n_bonds_per_particle()
+        lonely = np.flatnonzero(nb == 0)
+        if lonely.size:
+            raise InputError(
+                f"{z}: {lonely.size} of {nb.size} particles have no neighbour within delta = {zone.delta} "
+                f"(first at {tuple(self.grid.x[lonely[0]])}); K^PD would be singular. Increase m, decrease dx "
+                "or remove the isolated parts of the region."
+            )
+        norm = np.linalg.norm(offsets.astype(np.float64), axis=1)
+        self.beta = np.zeros(offsets.shape[0])
+        nz = norm > 0
+        self.beta[nz] = partial_volume_factor(norm[nz], zone.m, zone.partial_volume, zone.bond_rtol)
+        #: Lattice-level bond factor per offset (beta x shell weight x bulk factor).
+        self.offset_weights = offset_weights(
+            offsets, zone.m, zone.partial_volume, bulk_correction=zone.bulk_correction,
+            isotropic_calibration=zone.isotropic_calibration, rtol=zone.bond_rtol,
+        )
+        #: Bond stiffness block of every offset (n_off, 3, 3).
+        self.blocks = stencil_blocks(offsets, self.offset_weights, zone.E, zone.m, zone.dx)
+        #: Surface-correction particle factors (None, (N,) or (N, 3)).
+        self.surface = surface_factors(zone.surface_correction, self.neighbours, self.beta, self.offset_weights)
+
+    # -- particles ------------------------------------------------------------------------
+    @property
+    def x(self) -> npt.NDArray[np.float64]:
+        """Particle coordinates (N, 3)."""
+        return self.grid.x
+
+    @property
+    def ijk(self) -> npt.NDArray[np.int64]:
+        """Integer grid indices (N, 3)."""
+        return self.grid.ijk
+
+    @property
+    def volume(self) -> npt.NDArray[np.float64]:
+        """Particle volumes (N,)."""
+        return self.grid.volume
+
+    @property
+    def n_particles(self) -> int:
+        """Number of particles N."""
+        return int(self.grid.x.shape[0])
+
+    @property
+    def n_dofs(self) -> int:
+        """Number of dofs 3N."""
+        return 3 * self.n_particles
+
+    @property
+    def n_bonds(self) -> int:
+        """Number of (unordered) bonds."""
+        return self.neighbours.n_bonds
+
+    @property
+    def dx(self) -> float:
+        """Grid spacing."""
+        return float(self.zone.dx)
+
+    @property
+    def delta(self) -> float:
+        """Horizon."""
+        return self.zone.delta
+
+    def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Bounding box of the zone's region (faces of the load helpers lie on it)."""
+        return self.zone.region.bounds()
+
+    # -- bulk lattice ---------------------------------------------------------------------
+    @cached_property
+    def lattice(self) -> LatticeConstants:
+        """Effective cubic constants of the zone's bulk lattice (see :mod:`.lattice`)."""
+        return constants_from_weights(self.neighbours.offsets, self.offset_weights, self.zone.m, self.zone.E)
+
+    @property
+    def nu_bulk(self) -> float:
+        """Uniaxial Poisson ratio of the bulk lattice along a grid axis."""
+        return self.lattice.nu
+
+    @property
+    def E_bulk(self) -> float:
+        """Young's modulus of the bulk lattice along a grid axis."""
+        return self.lattice.E
+
+    # -- operators ------------------------------------------------------------------------
+    def stiffness_scipy(self) -> sp.bsr_matrix:
+        """K^PD as a scipy BSR matrix (3x3 blocks), symmetric; cached.
+
+        Returns:
+            The matrix (do not modify it in place).
+        """
+        if "_K" not in self.__dict__:
+            self._K = assemble_bsr(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
+        return self._K
+
+    def stiffness_petsc(
+        self,
+        comm: MPI.Comm = MPI.COMM_SELF,
+        kind: str = "aij",
+        petsc_options_prefix: str = "pd_K_",
+    ) -> PETSc.Mat:
+        """K^PD as a PETSc matrix with block size 3 (serial).
+
+        Args:
+            comm: Communicator of size 1.
+            kind: ``"aij"`` (AIJ, block size 3; for GAMG) or ``"baij"``.
+            petsc_options_prefix: Options prefix.
+
+        Returns:
+            A new Mat; the caller owns it (``destroy()``).
+        """
+        return bsr_to_petsc(self.stiffness_scipy(), comm, kind, petsc_options_prefix)
+
+    @cached_property
+    def diagonal_blocks(self) -> npt.NDArray[np.float64]:
+        """Diagonal 3x3 blocks of K^PD (N, 3, 3), computed without the matrix."""
+        return diagonal_blocks(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
+
+    def operator(self, path: str = "auto") -> StencilOperator:
+        """Matrix-free K^PD (numpy), see :mod:`.operator`.
+
+        Args:
+            path: ``"auto"``, ``"fft"`` or ``"gather"``.
+        """
+        return StencilOperator(
+            self.ijk, self.neighbours, self.blocks, self.diagonal_blocks,
+            self.zone.surface_correction, self.surface, path,
+        )
+
+    def shell_operator(
+        self,
+        comm: MPI.Comm = MPI.COMM_SELF,
+        petsc_options_prefix: str = "pd_shell_",
+        path: str = "auto",
+    ) -> PETSc.Mat:
+        """Matrix-free K^PD as a PETSc shell (python) Mat, for iterative solvers (serial).
+
+        Args:
+            comm: Communicator of size 1.
+            petsc_options_prefix: Options prefix.
+            path: ``"auto"``, ``"fft"`` or ``"gather"``.
+
+        Returns:
+            The shell Mat; the caller owns it.
+        """
+        return shell_mat(self.operator(path), comm, petsc_options_prefix)
+
+    def rigid_body_modes(self) -> npt.NDArray[np.float64]:
+        """The 6 rigid-body modes (3 translations, 3 rotations about the centroid), (6, 3N).
+
+        They span the null space of K^PD of a connected zone (GAMG near null space).
+        """
+        xc = self.x - self.x.mean(axis=0)
+        R = np.zeros((6, self.n_particles, 3))
+        R[0, :, 0] = R[1, :, 1] = R[2, :, 2] = 1.0
+        for a in range(3):  # rotation about axis a: e_a x (x - xc)
+            R[3 + a] = np.cross(np.eye(3)[a], xc)
+        return R.reshape(6, -1)
+
+    def near_nullspace(self, comm: MPI.Comm = MPI.COMM_SELF) -> PETSc.NullSpace:
+        """Orthonormalised rigid-body modes as a PETSc NullSpace (serial)."""
+        if comm.size != 1:
+            raise InputError(f"near_nullspace: communicator of size {comm.size}; the PD block is serial.")
+        Q, _ = np.linalg.qr(self.rigid_body_modes().T)
+        vecs = [PETSc.Vec().createWithArray(Q[:, k].copy(), comm=comm) for k in range(6)]
+        return PETSc.NullSpace().create(vectors=vecs, comm=comm)
+
+    # -- energy ---------------------------------------------------------------------------
+    def energy_density(self, u: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Strain energy density of every particle, ``W_i = 1/(4 V_i) sum_j du^T B_ij du``.
+
+        ``sum_i W_i V_i = u^T K u / 2``. In the bulk under a homogeneous strain it equals the
+        lattice's ``eps : C : eps / 2``.
+
+        Args:
+            u: Interleaved displacement (3N,).
+
+        Returns:
+            W (N,).
+        """
+        K = self.stiffness_scipy()
+        u3 = np.asarray(u, dtype=np.float64).reshape(self.n_particles, 3)
+        rows = np.repeat(np.arange(self.n_particles), np.diff(K.indptr))
+        du = u3[K.indices] - u3[rows]
+        q = -np.einsum("kab,ka,kb->k", K.data, du, du)
+        return np.bincount(rows, q, minlength=self.n_particles) / (4.0 * self.volume)
+
+    # -- layers and loads -----------------------------------------------------------------
+    def surface_layer(self, face: str, thickness: float | None = None) -> npt.NDArray[np.int64]:
+        """Particles within ``thickness`` (default dx: one particle layer) of a bounding-box face.
+
+        Args:
+            face: ``"x-"``, ``"x+"``, ``"y-"``, ``"y+"``, ``"z-"`` or ``"z+"``.
+            thickness: Layer thickness; use ``block.delta`` for a boundary-condition layer.
+
+        Returns:
+            Sorted particle indices.
+        """
+        lo, hi = self.bounds()
+        idx = face_layer(self.x, lo, hi, face, self.dx if thickness is None else thickness)
+        if idx.size == 0:
+            raise InputError(f"PDZone {self.zone.name!r}: no particle within {thickness} of face {face!r}.")
+        return idx
+
+    def layer(self, axis: int | str, lo: float, hi: float) -> npt.NDArray[np.int64]:
+        """Particles with ``lo <= x[axis] <= hi``.
+
+        Args:
+            axis: 0, 1, 2 or ``"x"``, ``"y"``, ``"z"``.
+            lo: Lower bound.
+            hi: Upper bound.
+        """
+        a = "xyz".index(axis) if isinstance(axis, str) else int(axis)
+        tol = 1e-9 * self.dx
+        return np.flatnonzero((self.x[:, a] >= lo - tol) & (self.x[:, a] <= hi + tol))
+
+    def dofs(self, particles: npt.ArrayLike, components: str | tuple[int, ...] = "xyz") -> npt.NDArray[np.int64]:
+        """Interleaved dofs ``3 i + c`` of particles."""
+        return dofs_of(particles, components)
+
+    def body_force(self, b: npt.ArrayLike, particles: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+        """Force vector of a body force density b (force / volume): ``F_i = b V_i``."""
+        return body_force_vector(self.n_particles, self.volume, b, particles)
+
+    def traction(
+        self,
+        face: str,
+        t: npt.ArrayLike,
+        thickness: float | None = None,
+        area: float | None = None,
+    ) -> npt.NDArray[np.float64]:
+        """Force vector of a uniform traction t on a face, as a body force on the surface layer.
+
+        The resultant is ``t A``. A is ``area`` if given, else the face area of the region's
+        bounding box for box regions, else ``n_layer dx^3 / thickness`` (each layer particle
+        stands for dx^2 of the face). For the cell layout of a box all three agree and the
+        body force density is exactly ``t / thickness``.
+
+        Args:
+            face: Face name (see :meth:`surface_layer`).
+            t: Traction vector (force / area).
+            thickness: Layer thickness (default dx).
+            area: Loaded area (default: see above).
+
+        Returns:
+            Interleaved force vector (3N,).
+        """
+        from dolfinx_pdcuf.peridynamics.zone import Box
+
+        h = self.dx if thickness is None else float(thickness)
+        idx = self.surface_layer(face, h)
+        tt = np.asarray(t, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(tt)):
+            raise InputError(f"traction: t = {t!r} contains NaN or infinite values.")
+        if area is None:
+            axis, _ = parse_face(face)
+            if isinstance(self.zone.region, Box):
+                ext = np.subtract(self.zone.region.hi, self.zone.region.lo)
+                area = float(np.prod(np.delete(ext, axis)))
+            else:
+                area = float(self.volume[idx].sum() / h)
+        F = np.zeros((self.n_particles, 3))
+        F[idx] = tt * area * self.volume[idx, None] / self.volume[idx].sum()
+        return F.reshape(-1)
+
+    def prescribe(
+        self,
+        particles: npt.ArrayLike,
+        value: npt.ArrayLike | Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]],
+        components: str = "xyz",
+    ) -> PrescribedDisplacement:
+        """Displacement prescribed on a volume layer of particles.
+
+        Args:
+            particles: Particle indices (e.g. ``surface_layer("y-", block.delta)``).
+            value: A 3-vector, or a function of the coordinates (n, 3) -> (n, 3).
+            components: Components prescribed, e.g. ``"xyz"`` or ``"y"``.
+
+        Returns:
+            The prescription (dofs and values).
+        """
+        p = np.asarray(particles, dtype=np.int64).reshape(-1)
+        vals = value(self.x[p]) if callable(value) else np.broadcast_to(np.asarray(value, float), (p.size, 3))
+        vals = np.asarray(vals, dtype=np.float64).reshape(p.size, 3)
+        comps = [("xyz").index(c) for c in components]
+        return PrescribedDisplacement(dofs_of(p, components), vals[:, comps].reshape(-1))

@@ -1,0 +1,146 @@
+"""Bonds on the regular grid: stencil offsets, partial volumes and the neighbour table.
+
+Every particle of a uniform grid sees the same set of neighbour offsets ``o`` (integer
+vectors with ``|o| <= m``, bond ``xi = o dx``), so the neighbour search is a stencil lookup in
+an index map of the (padded) grid: O(N n_offsets) work, no geometric search, no O(N**2).
+Missing particles (outside the zone) are masked with ``-1``.
+
+Bonds of length exactly ``delta`` are frequent for integer m. Whether they bond is decided in
+grid units, ``|o|**2 <= m**2 (1 + rtol)``, which involves no length unit and no round-off of
+coordinates: the same zone in mm and in m has the same bonds.
+
+Serial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from dolfinx_pdcuf.errors import InputError
+
+
+def stencil_offsets(m: float, rtol: float = 1e-9) -> npt.NDArray[np.int64]:
+    """Integer neighbour offsets within the horizon, the zero offset included.
+
+    Args:
+        m: Horizon in grid spacings (delta = m dx), m >= 1.
+        rtol: Relative tolerance on |xi| = delta: offsets with ``|o|**2 <= m**2 (1 + rtol)``.
+
+    Returns:
+        Offsets (n, 3), sorted lexicographically (hence by linear shift in any C-ordered
+        grid wider than the stencil), containing (0, 0, 0).
+    """
+    if not np.isfinite(m) or m < 1.0:
+        raise InputError(f"stencil_offsets: m = {m!r} must be >= 1 (horizon at least one grid spacing).")
+    r = int(np.floor(m * (1.0 + rtol)))
+    g = np.arange(-r, r + 1)
+    o = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    n2 = np.einsum("ij,ij->i", o, o)
+    return o[n2 <= m * m * (1.0 + rtol)].astype(np.int64)
+
+
+def partial_volume_factor(
+    norm: npt.NDArray[np.float64], m: float, rule: str, rtol: float = 1e-9
+) -> npt.NDArray[np.float64]:
+    """Fraction beta of a neighbour's volume inside the horizon sphere.
+
+    ``"none"``: beta = 1 for every bonded neighbour. ``"linear"``: the LAMMPS/Peridigm rule
+    (Parks et al., LAMMPS PD user guide, SAND2011-8523; Peridigm "partial volume"),
+    beta = 1 for |xi| <= delta - dx/2, beta = (delta + dx/2 - |xi|) / dx up to delta
+    (METHOD.md section 1), in grid units.
+
+    Args:
+        norm: |o| = |xi| / dx of the bonds (already within the horizon).
+        m: Horizon in grid spacings.
+        rule: ``"none"`` or ``"linear"``.
+        rtol: Bond tolerance used for the horizon test (beta = 1/2 at |xi| = delta exactly).
+
+    Returns:
+        beta for each bond, in (0, 1].
+    """
+    norm = np.asarray(norm, dtype=np.float64)
+    if rule == "none":
+        return np.ones_like(norm)
+    if rule == "linear":
+        # |o| within rtol of delta counts as delta exactly, so beta does not depend on round-off.
+        at_edge = np.abs(norm - m) <= 0.5 * rtol * m
+        beta = np.clip(m + 0.5 - norm, 0.0, 1.0)
+        beta[at_edge] = 0.5
+        return beta
+    raise InputError(f"partial_volume_factor: rule = {rule!r}; expected 'none' or 'linear'.")
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """Neighbour table of a grid zone (the stencil with a mask).
+
+    Attributes:
+        offsets: Integer offsets (n_off, 3), lexicographically sorted, zero included.
+        zero: Index of the zero offset in ``offsets``.
+        table: (N, n_off) int32: particle index of the neighbour of particle i at offset k,
+            -1 if there is none (outside the zone); ``table[:, zero]`` is i itself. For each
+            row the valid entries are increasing (particles are sorted like the offsets).
+    """
+
+    offsets: npt.NDArray[np.int64] = field(repr=False)
+    zero: int
+    table: npt.NDArray[np.int32] = field(repr=False)
+
+    @property
+    def n_offsets(self) -> int:
+        """Number of offsets, the zero offset included."""
+        return int(self.offsets.shape[0])
+
+    @property
+    def bond_mask(self) -> npt.NDArray[np.bool_]:
+        """(N, n_off) True where a bond exists (the zero offset excluded)."""
+        mask = self.table >= 0
+        mask[:, self.zero] = False
+        return mask
+
+    def n_bonds_per_particle(self) -> npt.NDArray[np.int64]:
+        """Number of bonds of each particle."""
+        return (self.table >= 0).sum(axis=1) - 1
+
+    @property
+    def n_bonds(self) -> int:
+        """Number of (unordered) bonds."""
+        return int(self.n_bonds_per_particle().sum() // 2)
+
+
+def find_neighbours(ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64]) -> Neighbours:
+    """Neighbour table from the grid stencil (no geometric search).
+
+    An index map of the grid, padded by the stencil radius so that no bounds test is needed,
+    maps a linear grid index to a particle index or -1; the neighbour at offset o of particle
+    i is ``map[lin_i + shift_o]``.
+
+    Args:
+        ijk: Grid indices (N, 3), non-negative, sorted lexicographically, unique.
+        offsets: Stencil offsets from :func:`stencil_offsets`.
+
+    Returns:
+        The neighbour table.
+    """
+    ijk = np.asarray(ijk, dtype=np.int64)
+    n = ijk.shape[0]
+    r = int(np.abs(offsets).max())
+    shape = ijk.max(axis=0) + 1 + 2 * r
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    lin = (ijk + r) @ strides
+    if n > 1 and np.any(np.diff(lin) <= 0):
+        raise InputError("find_neighbours: grid indices must be unique and sorted lexicographically.")
+    if n >= np.iinfo(np.int32).max:
+        raise InputError(f"find_neighbours: {n} particles exceed the int32 index range.")
+    index_map = np.full(int(np.prod(shape)), -1, dtype=np.int32)
+    index_map[lin] = np.arange(n, dtype=np.int32)
+    shifts = offsets @ strides
+    table = np.empty((n, offsets.shape[0]), dtype=np.int32)
+    chunk = 1 << 16  # bounds the int64 temporary of the index arithmetic
+    for s in range(0, n, chunk):  # chunks of 65536 particles, vectorised inside
+        table[s: s + chunk] = index_map[lin[s: s + chunk, None] + shifts[None, :]]
+    zero = int(np.flatnonzero(~offsets.any(axis=1))[0])
+    return Neighbours(offsets=offsets, zero=zero, table=table)

@@ -1,0 +1,103 @@
+"""Stand-alone static solve of a PD block (verification and PD-only problems).
+
+``K U = F`` with optional prescribed displacements on layers of particles. Without any
+prescription the system is singular with the 6 rigid-body modes as null space: the load must
+be self-equilibrated, the solution is the one orthogonal to the rigid-body modes.
+
+Serial (PETSc objects on a communicator of size 1).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.peridynamics.block import PDBlock
+from dolfinx_pdcuf.peridynamics.loads import PrescribedDisplacement
+
+DEFAULT_PETSC_OPTIONS: dict[str, Any] = {
+    "ksp_type": "cg",
+    "pc_type": "gamg",
+    "ksp_rtol": 1e-10,
+    "ksp_max_it": 2000,
+}
+
+
+def solve_static(
+    block: PDBlock,
+    F: npt.ArrayLike,
+    prescribed: PrescribedDisplacement | None = None,
+    comm: MPI.Comm = MPI.COMM_SELF,
+    petsc_options: dict[str, Any] | None = None,
+    petsc_options_prefix: str = "pd_solve_",
+) -> npt.NDArray[np.float64]:
+    """Solve K^PD U = F (CG + GAMG with the rigid-body near null space by default).
+
+    Args:
+        block: The PD block.
+        F: Interleaved force vector (3N,).
+        prescribed: Prescribed displacements (eliminated symmetrically), or None for a
+            free body (then F must be self-equilibrated; the rigid-body part of U is removed).
+        comm: Communicator of size 1.
+        petsc_options: Overrides of :data:`DEFAULT_PETSC_OPTIONS`.
+        petsc_options_prefix: Options prefix of the KSP and the matrix.
+
+    Returns:
+        U (3N,).
+
+    Raises:
+        SingularSystemError: If the solver does not converge.
+    """
+    F = np.asarray(F, dtype=np.float64).reshape(-1)
+    if F.shape != (block.n_dofs,):
+        raise InputError(f"solve_static: F has shape {F.shape}, expected ({block.n_dofs},).")
+    A = block.stiffness_petsc(comm, "aij", petsc_options_prefix)
+    A.setNearNullSpace(block.near_nullspace(comm))
+    b = A.createVecLeft()
+    x = A.createVecRight()
+    b.array[:] = F
+    if prescribed is not None:
+        rows = prescribed.dofs.astype(PETSc.IntType)
+        x.array[:] = 0.0
+        x.array[prescribed.dofs] = prescribed.values
+        A.zeroRowsColumns(rows, diag=1.0, x=x, b=b)
+    else:
+        ns = block.near_nullspace(comm)
+        scale = np.abs(F).sum()
+        R = block.rigid_body_modes()
+        if np.abs(R @ F).max() > 1e-8 * max(scale, 1e-300) * max(np.abs(block.x).max(), 1.0):
+            raise InputError(
+                "solve_static: the load has a non-zero resultant force or moment and nothing is prescribed; "
+                "add a PrescribedDisplacement or balance the load."
+            )
+        A.setNullSpace(ns)
+        ns.remove(b)
+    opts = PETSc.Options()
+    options = {**DEFAULT_PETSC_OPTIONS, **(petsc_options or {})}
+    for k, v in options.items():
+        opts[f"{petsc_options_prefix}{k}"] = v
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOptionsPrefix(petsc_options_prefix)
+    ksp.setOperators(A)
+    ksp.setFromOptions()
+    x.array[:] = 0.0 if prescribed is None else x.array
+    ksp.solve(b, x)
+    reason = ksp.getConvergedReason()
+    u = x.array.copy()
+    for k in options:
+        del opts[f"{petsc_options_prefix}{k}"]
+    ksp.destroy()
+    A.destroy()
+    b.destroy()
+    x.destroy()
+    if reason <= 0:
+        raise SingularSystemError(f"solve_static: KSP did not converge (reason {reason}).")
+    if prescribed is None:
+        Q, _ = np.linalg.qr(block.rigid_body_modes().T)
+        u -= Q @ (Q.T @ u)
+    return u
