@@ -5,6 +5,9 @@ elements of the Carrera Unified Formulation (Taylor and Lagrange cross-section e
 model most of a beam, 3D bond-based peridynamics the zones of interest, Lagrange
 multipliers glue them. Cross-sections are gmsh models turned into dolfinx meshes; the
 section integrals come from dolfinx forms.
+
+Data flows one way: section / PD zones (geometry) -> expansions, axial elements,
+particles (discretisation) -> K^FE, K^PD, B (operators) -> system -> solve -> solution.
 """
 
 from __future__ import annotations
@@ -12,20 +15,50 @@ from __future__ import annotations
 # mpi4py must initialise MPI before dolfinx/petsc4py load libmpi (the wheel's requirement).
 from mpi4py import MPI  # noqa: F401  (import order matters)
 
-from dolfinx_pdcuf.errors import PDCUFError, SingularSystemError
-from dolfinx_pdcuf.materials import (
-    AnisotropicMaterial,
-    IsotropicMaterial,
-    Material,
-    orthotropic,
+from dolfinx_pdcuf.axial import AxialMesh
+from dolfinx_pdcuf.beam import Beam, BeamSegment
+from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError, PDCUFError, SingularSystemError
+from dolfinx_pdcuf.expansions import Expansion, LagrangeExpansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.loads import (
+    BodyForce,
+    Clamp,
+    FixDofs,
+    LateralTraction,
+    PointForce,
+    SurfaceTraction,
+    Symmetry,
 )
+from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, Material, orthotropic
+from dolfinx_pdcuf.section import CrossSection, Polygon, Rect
 
 __all__ = [
     "AnisotropicMaterial",
+    "AxialMesh",
+    "Beam",
+    "BeamModel",
+    "BeamSegment",
+    "BeamSolution",
+    "BodyForce",
+    "Clamp",
+    "CrossSection",
+    "Expansion",
+    "FixDofs",
+    "InputError",
     "IsotropicMaterial",
+    "LagrangeExpansion",
+    "LateralTraction",
     "Material",
+    "OutsideDomainError",
     "PDCUFError",
+    "PointForce",
+    "Polygon",
+    "Rect",
     "SingularSystemError",
+    "SurfaceTraction",
+    "Symmetry",
+    "TaylorExpansion",
+    "make_expansion",
     "orthotropic",
 ]
 

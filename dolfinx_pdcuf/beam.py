@@ -1,0 +1,336 @@
+"""Refined 1D CUF beams: stiffness by Kronecker products, point operators, dof layout.
+
+The stiffness of a CUF beam follows from the principle of virtual work with the full 3D
+constitutive law (METHOD.md section 2). Writing the engineering strains as
+eps = D_x u,x + D_y u,y + D_z u,z with constant 6x3 operators D_d, and
+u = F_tau(x, z) N_i(y) u_{tau i}, the 3x3 fundamental nucleus of the pair (tau, s, i, j) is
+
+    K^{tau s i j} = sum_{d, e} A^{a(d) a(e)}_{j i} S^{s(d) s(e)}_{s tau} D_d^T C D_e,
+
+with a(x) = a(z) = 0, a(y) = 1 (the axial factor is N or N,y) and s(x) = 1, s(y) = 0,
+s(z) = 2 (the section factor is F,x, F or F,z). Summed over nodes and terms this is
+*exactly*
+
+    K = sum_{p, q in {0, 1}} A^{pq} (x) G^{pq},   G^{pq} = sum_{a(d)=p, a(e)=q} S^{s(d)s(e)} (x) D_d^T C D_e,
+
+summed per beam segment (axial elements with their own set of section cells) and per
+material. No loop over elements or nuclei is needed.
+
+Dof layout of one beam: ``(i * M + tau) * 3 + c`` for axial node i, term tau,
+component c (x, y, z), then restricted to the dofs that some element uses (the
+``used`` mask), so the numbering is interleaved with block size 3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from dolfinx_pdcuf.axial import AxialMesh
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.expansions import Expansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.section import CrossSection
+
+__all__ = ["Beam", "BeamSegment", "strain_operators", "poisson_locking_corrected"]
+
+
+def strain_operators() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """D_x, D_y, D_z (6x3) with eps = D_x u,x + D_y u,y + D_z u,z, Voigt [xx, yy, zz, yz, xz, xy]."""
+    Dx, Dy, Dz = np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 3))
+    Dx[0, 0] = 1.0  # eps_xx = u_x,x
+    Dy[1, 1] = 1.0  # eps_yy = u_y,y
+    Dz[2, 2] = 1.0  # eps_zz = u_z,z
+    Dz[3, 1] = Dy[3, 2] = 1.0  # gamma_yz = u_y,z + u_z,y
+    Dz[4, 0] = Dx[4, 2] = 1.0  # gamma_xz = u_x,z + u_z,x
+    Dy[5, 0] = Dx[5, 1] = 1.0  # gamma_xy = u_x,y + u_y,x
+    return Dx, Dy, Dz
+
+
+_AXIAL_FACTOR = (0, 1, 0)  # x, y, z -> N, N,y, N
+_SECTION_FACTOR = (1, 0, 2)  # x, y, z -> F,x, F, F,z
+
+
+def poisson_locking_corrected(C: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Reduced constitutive matrix with sigma_xx = sigma_zz = 0 imposed.
+
+    The standard Poisson-locking correction of low-order CUF beams (TE1, TE2; Carrera,
+    Giunta & Petrolo, *Beam Structures*, Wiley 2011, sec. 3.3): a linear in-plane field
+    cannot represent the lateral contraction that bending needs, so with the full 3D law
+    the beam is too stiff by 1/(1 - 2 nu^2/(1 - nu)) for nu > 0. Condensing out the
+    in-plane normal stresses gives E for the axial stiffness exactly. The rows and columns
+    of eps_xx and eps_zz are zero in the returned matrix.
+    """
+    S = np.linalg.inv(C)
+    keep = [1, 3, 4, 5]
+    Cr = np.zeros((6, 6))
+    Cr[np.ix_(keep, keep)] = np.linalg.inv(S[np.ix_(keep, keep)])
+    return Cr
+
+
+@dataclass(frozen=True)
+class BeamSegment:
+    """An axial range of a beam with the section cells it uses.
+
+    Args:
+        y0, y1: axial range; must fall on element ends.
+        exclude_footprints: section footprints left out here (True: all of them), e.g.
+            where a PD zone sits: the section is holed or disconnected over this range.
+        components: section components used (default all).
+    """
+
+    y0: float
+    y1: float
+    exclude_footprints: tuple[str, ...] | bool = ()
+    components: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.y0) and np.isfinite(self.y1) and self.y1 > self.y0):
+            raise InputError(f"BeamSegment: need y1 > y0, got [{self.y0}, {self.y1}] (zero or negative length).")
+        if not isinstance(self.exclude_footprints, bool):
+            object.__setattr__(self, "exclude_footprints", tuple(self.exclude_footprints))
+        if self.components is not None:
+            object.__setattr__(self, "components", tuple(self.components))
+
+
+class Beam:
+    """A CUF beam: cross-section x expansion x axial mesh, in segments.
+
+    Args:
+        section: the meshed cross-section.
+        kinematics: an :class:`~dolfinx_pdcuf.expansions.Expansion` or a name ("TE2",
+            "TE14", "L9" for the section's own Lagrange mesh, ...).
+        axial: the axial mesh (element ends and type B2/B3/B4).
+        segments: axial ranges with their section cells; default one segment, whole
+            section, whole length. Every element must belong to exactly one segment.
+        poisson_correction: use the reduced law of :func:`poisson_locking_corrected`
+            (intended for TE1/TE2; the default keeps the full 3D law, as the paper does).
+        name: label used in messages.
+    """
+
+    def __init__(
+        self,
+        section: CrossSection,
+        kinematics: Expansion | str,
+        axial: AxialMesh,
+        segments: Sequence[BeamSegment] | None = None,
+        poisson_correction: bool = False,
+        name: str = "beam",
+    ) -> None:
+        if not isinstance(section, CrossSection):
+            raise InputError(f"Beam {name!r}: section must be a CrossSection, got {type(section).__name__}.")
+        if not isinstance(axial, AxialMesh):
+            raise InputError(f"Beam {name!r}: axial must be an AxialMesh, got {type(axial).__name__}.")
+        self.name = name
+        self.section = section
+        self.expansion: Expansion = (
+            make_expansion(section, kinematics) if isinstance(kinematics, str) else kinematics)
+        if self.expansion.section is not section:
+            raise InputError(f"Beam {name!r}: the expansion was built on a different CrossSection.")
+        self.axial = axial
+        self.poisson_correction = bool(poisson_correction)
+        if self.poisson_correction and not (isinstance(self.expansion, TaylorExpansion) and self.expansion.N <= 2):
+            raise InputError(
+                f"Beam {name!r}: poisson_correction is the remedy for TE1/TE2 only; with {self.expansion.name} "
+                "the reduced law leaves zero-energy modes (higher terms lose their in-plane normal stiffness). "
+                "Higher orders do not lock: use the full law (poisson_correction=False).")
+        segs = list(segments) if segments else [BeamSegment(axial.y0, axial.y1)]
+        owner = np.full(axial.num_elements, -1)
+        self._seg_elements: list[npt.NDArray[np.int64]] = []
+        self._seg_cells: list[npt.NDArray[np.int32]] = []
+        for k, s in enumerate(segs):
+            el = axial.elements_in(s.y0, s.y1)
+            if el.size == 0:
+                raise InputError(f"Beam {name!r}: segment [{s.y0}, {s.y1}] contains no axial element.")
+            if np.any(owner[el] >= 0):
+                raise InputError(f"Beam {name!r}: segment [{s.y0}, {s.y1}] overlaps another segment.")
+            owner[el] = k
+            cells = section.cells(components=s.components, exclude_footprints=s.exclude_footprints)
+            if cells.size == 0:
+                raise InputError(f"Beam {name!r}: segment [{s.y0}, {s.y1}] leaves no section cell.")
+            self._seg_elements.append(el)
+            self._seg_cells.append(cells)
+        if np.any(owner < 0):
+            k = int(np.flatnonzero(owner < 0)[0])
+            raise InputError(
+                f"Beam {name!r}: axial element {k} [{axial.ends[k]}, {axial.ends[k + 1]}] belongs to no "
+                "segment; segments must cover the beam.")
+        self.segments = tuple(segs)
+        self._element_segment = owner
+        M = self.expansion.M
+        used_nt = np.zeros((axial.num_nodes, M), dtype=bool)
+        for el, cells in zip(self._seg_elements, self._seg_cells):
+            used_nt |= np.outer(axial.node_mask(el), self.expansion.support(cells))
+        #: (nn*M*3,) which full-layout dofs some element uses
+        self.used = np.repeat(used_nt.ravel(), 3)
+        self._full_to_reduced = np.full(self.used.size, -1, dtype=np.int64)
+        self._full_to_reduced[self.used] = np.arange(int(self.used.sum()))
+        self._K: sp.csr_array | None = None
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def M(self) -> int:
+        return self.expansion.M
+
+    @property
+    def num_dofs(self) -> int:
+        """Number of (used) generalised dofs."""
+        return int(self.used.sum())
+
+    @property
+    def kinematics(self) -> str:
+        return self.expansion.name
+
+    def dof(self, node: npt.ArrayLike, term: npt.ArrayLike, comp: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        """Reduced dof index of (axial node, term, component); -1 where unused."""
+        full = (np.asarray(node) * self.M + np.asarray(term)) * 3 + np.asarray(comp)
+        return self._full_to_reduced[full]
+
+    def node_dofs(self, node: int) -> npt.NDArray[np.int64]:
+        """All used dofs of an axial node (a whole section)."""
+        d = self.dof(node, np.arange(self.M)[:, None], np.arange(3)[None, :]).ravel()
+        return d[d >= 0]
+
+    def segment_at(self, y: float) -> int:
+        """Segment index of the element containing y (the first one at an element end)."""
+        e = np.asarray(self.axial.ends)
+        tol = 1e-10 * (e[-1] - e[0])
+        if y < e[0] - tol or y > e[-1] + tol:
+            raise OutsideDomainError(f"Beam {self.name!r}: y = {y:g} lies outside [{e[0]:g}, {e[-1]:g}].")
+        k = int(np.clip(np.searchsorted(e, y, side="right") - 1, 0, self.axial.num_elements - 1))
+        return int(self._element_segment[k])
+
+    def segment_cells(self, k: int) -> npt.NDArray[np.int32]:
+        return self._seg_cells[k]
+
+    def segment_elements(self, k: int) -> npt.NDArray[np.int64]:
+        return self._seg_elements[k]
+
+    # ------------------------------------------------------------------ stiffness
+    def stiffness(self) -> sp.csr_array:
+        """K^FE of the beam (reduced layout), assembled as a sum of Kronecker products."""
+        if self._K is None:
+            self._K = self._assemble()
+        return self._K
+
+    def material_law(self, name: str) -> npt.NDArray[np.float64]:
+        C = np.asarray(self.section.materials[name].C, dtype=float)
+        return poisson_locking_corrected(C) if self.poisson_correction else C
+
+    def _assemble(self) -> sp.csr_array:
+        D = strain_operators()
+        nfull = self.used.size
+        K = sp.csr_array((nfull, nfull))
+        for el, cells in zip(self._seg_elements, self._seg_cells):
+            A = self.axial.matrices(el)
+            G = [[None, None], [None, None]]
+            for ci, cname in enumerate(self.section.components):
+                cc = cells[self.section.cell_component[cells] == ci]
+                if cc.size == 0:
+                    continue
+                S = self.expansion.integrals(cc).S
+                C = self.material_law(cname)
+                for d in range(3):
+                    for e in range(3):
+                        Q = D[d].T @ C @ D[e]
+                        if not np.any(Q):
+                            continue
+                        p, q = _AXIAL_FACTOR[d], _AXIAL_FACTOR[e]
+                        term = sp.kron(sp.csr_array(S[_SECTION_FACTOR[d]][_SECTION_FACTOR[e]]), Q, format="csr")
+                        G[p][q] = term if G[p][q] is None else G[p][q] + term
+            for p in range(2):
+                for q in range(2):
+                    if G[p][q] is not None:
+                        K = K + sp.kron(A[p][q], G[p][q], format="csr")
+        K = sp.csr_array(K[self.used][:, self.used])
+        K.sum_duplicates()
+        return K
+
+    # ------------------------------------------------------------------ point operators
+    def _segments_vectorised(self, y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+        e = np.asarray(self.axial.ends)
+        tol = 1e-10 * (e[-1] - e[0])
+        bad = (y < e[0] - tol) | (y > e[-1] + tol)
+        if bad.any():
+            raise OutsideDomainError(
+                f"Beam {self.name!r}: y = {y[bad][0]:g} lies outside [{e[0]:g}, {e[-1]:g}].")
+        k = np.clip(np.searchsorted(e, y, side="right") - 1, 0, self.axial.num_elements - 1)
+        return self._element_segment[k]
+
+    def point_operator(self, points: npt.ArrayLike, derivative: str | None = None) -> sp.csr_array:
+        """Sparse (3n, ndofs) map from beam dofs to u (or a derivative of u) at 3D points.
+
+        Row 3 p + c is component c of u at point p: u_c(x_p) = F_tau(x_p, z_p) N_i(y_p)
+        u_{tau i c}. With ``derivative`` in {"x", "y", "z"} the rows give u_{c,d}.
+        Points are located in the section cells of the segment that holds their y (a
+        point in a hole raises :class:`OutsideDomainError`).
+        """
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise InputError(f"Beam {self.name!r}: points must be an (n, 3) array of (x, y, z), got {P.shape}.")
+        if not np.all(np.isfinite(P)):
+            raise InputError(f"Beam {self.name!r}: points contain NaN or infinite coordinates.")
+        n = P.shape[0]
+        seg = self._segments_vectorised(P[:, 1])
+        blocks = []
+        order = []
+        for k in np.unique(seg):
+            idx = np.flatnonzero(seg == k)
+            Fs = self.expansion.evaluate(P[idx][:, [0, 2]], derivatives=derivative in ("x", "z"),
+                                         cells=self._seg_cells[k])
+            Ns = self.axial.evaluate(P[idx, 1], derivatives=derivative == "y", elements=self._seg_elements[k])
+            F = {None: Fs[0], "y": Fs[0], "x": Fs[1] if len(Fs) > 1 else None,
+                 "z": Fs[2] if len(Fs) > 1 else None}[derivative]
+            N = Ns[1] if derivative == "y" else Ns[0]
+            blocks.append(_face_split(N, F, self.M))
+            order.append(idx)
+        R = sp.vstack(blocks, format="csr")
+        perm = np.empty(n, dtype=np.int64)
+        perm[np.concatenate(order)] = np.arange(n)
+        R = R[perm]  # back to the caller's point order
+        # interleave components: row 3p+c, column 3 col + c
+        R = sp.kron(R, sp.eye_array(3), format="coo")
+        cols = self._full_to_reduced[R.col]
+        keep = cols >= 0
+        if np.any(np.abs(R.data[~keep]) > 1e-12 * max(1.0, np.abs(R.data).max())):
+            raise RuntimeError("point operator touches unused dofs (internal inconsistency)")
+        return sp.csr_array((R.data[keep], (R.row[keep], cols[keep])), shape=(3 * n, self.num_dofs))
+
+    def strain_operator(self, points: npt.ArrayLike) -> sp.csr_array:
+        """Sparse (6n, ndofs) map from beam dofs to the engineering strains at points (Voigt)."""
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        Dx, Dy, Dz = strain_operators()
+        n = P.shape[0]
+        E = None
+        for D, d in ((Dx, "x"), (Dy, "y"), (Dz, "z")):
+            G = self.point_operator(P, derivative=d)  # (3n, ndof), rows 3p + c = u_{c,d}
+            term = sp.kron(sp.eye_array(n), D, format="csr") @ G
+            E = term if E is None else E + term
+        return sp.csr_array(E)
+
+    def __repr__(self) -> str:
+        return (f"Beam({self.name!r}, {self.kinematics}, {self.axial.num_elements} x {self.axial.element}, "
+                f"dofs={self.num_dofs}, segments={len(self.segments)})")
+
+
+def _face_split(N: sp.csr_array, F: sp.csr_array, M: int) -> sp.csr_array:
+    """Row-wise Kronecker product: row p = kron(N[p], F[p]), columns i * M + tau."""
+    N = sp.coo_array(N)
+    F = sp.csr_array(F)
+    F.sum_duplicates()
+    n = N.shape[0]
+    # Pair every nonzero of N with the nonzeros of F in the same row.
+    Fptr = F.indptr
+    counts = Fptr[N.row + 1] - Fptr[N.row]
+    rep_row = np.repeat(N.row, counts)
+    rep_col = np.repeat(N.col, counts)
+    rep_val = np.repeat(N.data, counts)
+    starts = np.repeat(Fptr[N.row], counts)
+    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    fidx = starts + within
+    cols = rep_col * M + F.indices[fidx]
+    vals = rep_val * F.data[fidx]
+    return sp.csr_array((vals, (rep_row, cols)), shape=(n, N.shape[1] * M))

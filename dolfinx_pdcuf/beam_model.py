@@ -1,0 +1,368 @@
+"""Pure-FE CUF models: one or more beams, supports, loads, the solve, and the solution.
+
+The global FE layout concatenates the beams' reduced dof layouts (beam b occupies
+``offsets[b]:offsets[b+1]``), interleaved with block size 3 inside each beam. The
+stiffness is block diagonal over beams; beams are tied to each other only through other
+blocks (PD zones, interface multipliers) assembled on top of this one.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from mpi4py import MPI
+
+from dolfinx_pdcuf.beam import Beam
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.loads import (
+    BodyForce,
+    Clamp,
+    FixDofs,
+    LateralTraction,
+    PointForce,
+    SurfaceTraction,
+    Symmetry,
+)
+from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
+from dolfinx_pdcuf.section import line_quadrature, patch_quadrature
+from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
+
+__all__ = ["BeamModel", "BeamSolution"]
+
+Support = Clamp | FixDofs | Symmetry
+Load = PointForce | SurfaceTraction | LateralTraction | BodyForce
+
+
+class BeamModel:
+    """Several CUF beams with their supports and loads.
+
+    Args:
+        beams: the beams (distinct names).
+        supports: :class:`Clamp`, :class:`FixDofs`, :class:`Symmetry`.
+        loads: :class:`PointForce`, :class:`SurfaceTraction`, :class:`LateralTraction`,
+            :class:`BodyForce`.
+        comm: communicator of the solve (serial for now: ``MPI.COMM_SELF``).
+    """
+
+    def __init__(
+        self,
+        beams: Sequence[Beam],
+        supports: Sequence[Support] = (),
+        loads: Sequence[Load] = (),
+        comm: MPI.Comm = MPI.COMM_SELF,
+    ) -> None:
+        self.beams = list(beams)
+        if not self.beams:
+            raise InputError("BeamModel: no beams given.")
+        names = [b.name for b in self.beams]
+        if len(set(names)) != len(names):
+            raise InputError(f"BeamModel: beam names must be distinct, got {names}.")
+        self.supports = list(supports)
+        self.loads = list(loads)
+        self.comm = comm
+        self.offsets = np.concatenate([[0], np.cumsum([b.num_dofs for b in self.beams])]).astype(np.int64)
+        self.times: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def num_dofs(self) -> int:
+        return int(self.offsets[-1])
+
+    def beam(self, name: str) -> Beam:
+        for b in self.beams:
+            if b.name == name:
+                return b
+        raise InputError(f"no beam named {name!r}; the model has {[b.name for b in self.beams]}.")
+
+    def beam_index(self, beam: Beam) -> int:
+        return next(i for i, b in enumerate(self.beams) if b is beam)
+
+    def beams_at(self, y: float, name: str | None = None) -> list[Beam]:
+        """Beams whose axial range holds y (the named one only, if given)."""
+        if name is not None:
+            b = self.beam(name)
+            if not (b.axial.y0 - 1e-9 * abs(b.axial.y1) <= y <= b.axial.y1 + 1e-9 * abs(b.axial.y1)):
+                raise InputError(f"y = {y} is outside beam {name!r} [{b.axial.y0}, {b.axial.y1}].")
+            return [b]
+        tol = 1e-10 * max(abs(b.axial.y1 - b.axial.y0) for b in self.beams)
+        found = [b for b in self.beams if b.axial.y0 - tol <= y <= b.axial.y1 + tol]
+        if not found:
+            ranges = [(b.name, b.axial.y0, b.axial.y1) for b in self.beams]
+            raise OutsideDomainError(f"y = {y} lies in no beam; the beams span {ranges}.")
+        return found
+
+    # ------------------------------------------------------------------ operators
+    def stiffness(self) -> sp.csr_array:
+        """K^FE (all beams, block diagonal)."""
+        t = time.perf_counter()
+        K = sp.block_diag([b.stiffness() for b in self.beams], format="csr")
+        self.times["assemble_fe"] = time.perf_counter() - t
+        return sp.csr_array(K)
+
+    def constrained_dofs(self) -> npt.NDArray[np.int64]:
+        """Global FE dofs fixed by the supports (sorted, unique)."""
+        out = []
+        for s in self.supports:
+            beams = self.beams_at(s.y, s.beam) if not isinstance(s, Symmetry) else \
+                ([self.beam(s.beam)] if s.beam else self.beams)
+            for b in beams:
+                off = self.offsets[self.beam_index(b)]
+                out.append(off + _support_dofs(b, s))
+        if not out:
+            return np.zeros(0, dtype=np.int64)
+        return np.unique(np.concatenate(out)).astype(np.int64)
+
+    def load_vector(self) -> npt.NDArray[np.float64]:
+        """Consistent nodal load vector of all loads (global FE layout)."""
+        F = np.zeros(self.num_dofs)
+        for load in self.loads:
+            for bi, f in self._load_parts(load):
+                F[self.offsets[bi]:self.offsets[bi + 1]] += f
+        return F
+
+    def _load_parts(self, load: Load) -> list[tuple[int, npt.NDArray[np.float64]]]:
+        if isinstance(load, PointForce):
+            x, y, z = load.point
+            for b in self.beams_at(y):
+                try:
+                    E = b.point_operator([load.point])
+                except OutsideDomainError:
+                    continue
+                return [(self.beam_index(b), E.T @ np.asarray(load.force))]
+            raise OutsideDomainError(f"PointForce at {load.point} lies in no beam (outside every section).")
+        if isinstance(load, SurfaceTraction):
+            b = self.beams_at(load.y)[0]
+            k = b.segment_at(load.y)
+            deg = 2 * _degree(b) + 2
+            pts, w = patch_quadrature(b.section, load.patch, b.segment_cells(k), degree=deg)
+            area = float(w.sum())
+            if area <= 0:
+                raise InputError(f"SurfaceTraction at y = {load.y}: the patch {load.patch} does not overlap the section.")
+            t = np.asarray(load.traction if load.traction is not None else np.asarray(load.total_force) / area)
+            P = np.column_stack([pts[:, 0], np.full(len(w), load.y), pts[:, 1]])
+            E = b.point_operator(P)
+            return [(self.beam_index(b), E.T @ np.kron(w, t))]
+        if isinstance(load, LateralTraction):
+            parts = []
+            for b in self.beams:
+                lo, hi = max(load.y0, b.axial.y0), min(load.y1, b.axial.y1)
+                if hi <= lo:
+                    continue
+                sp_, sw = line_quadrature(b.section, load.p0, load.p1, degree=2 * _degree(b) + 2)
+                ends = np.asarray(b.axial.ends)
+                cuts = np.unique(np.concatenate([[lo, hi], ends[(ends > lo) & (ends < hi)]]))
+                xg, wg = np.polynomial.legendre.leggauss(b.axial.degree + 2)
+                yq = (0.5 * (cuts[:-1, None] + cuts[1:, None]) + 0.5 * np.diff(cuts)[:, None] * xg).ravel()
+                wy = (0.5 * np.diff(cuts)[:, None] * wg).ravel()
+                P = np.column_stack([np.repeat(sp_[:, 0], yq.size), np.tile(yq, len(sw)),
+                                     np.repeat(sp_[:, 1], yq.size)])
+                w = np.repeat(sw, yq.size) * np.tile(wy, len(sw))
+                E = b.point_operator(P)
+                parts.append((self.beam_index(b), E.T @ np.kron(w, np.asarray(load.traction))))
+            if not parts:
+                raise InputError(f"LateralTraction over y in [{load.y0}, {load.y1}] meets no beam.")
+            return parts
+        if isinstance(load, BodyForce):
+            parts = []
+            for b in ([self.beam(load.beam)] if load.beam else self.beams):
+                full = np.zeros(b.used.size)
+                for k in range(len(b.segments)):
+                    el = b.segment_elements(k)
+                    a = b.axial.matrices(el)[0][0] @ np.ones(b.axial.num_nodes)  # int N_i dy
+                    s = b.expansion.term_integrals(b.segment_cells(k))  # int F_tau dOmega
+                    full += np.kron(np.kron(a, s), np.asarray(load.b))
+                parts.append((self.beam_index(b), full[b.used]))
+            return parts
+        raise InputError(f"unknown load {load!r}; expected PointForce, SurfaceTraction, LateralTraction or BodyForce.")
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        petsc_options: Mapping[str, Any] | None = None,
+        petsc_options_prefix: str = "pdcuf_beam_",
+    ) -> BeamSolution:
+        """Assemble, eliminate the supported dofs and solve with PETSc (MUMPS LU by default).
+
+        Raises:
+            InputError: no supports at all (the beam would be free to move rigidly).
+            SingularSystemError: the supports leave a rigid-body motion free, or PETSc fails.
+        """
+        if not self.supports:
+            raise InputError(
+                "BeamModel.solve: the model has no supports, so rigid-body motions are free and K is "
+                "singular; add e.g. Clamp(y=0.0).")
+        K = self.stiffness()
+        t0 = time.perf_counter()
+        F = self.load_vector()
+        fixed = self.constrained_dofs()
+        self.times["loads_supports"] = time.perf_counter() - t0
+        free = np.setdiff1d(np.arange(self.num_dofs), fixed)
+        Kff = sp.csr_array(K[free][:, free])
+        uf, info = solve_linear(Kff, F[free], petsc_options, petsc_options_prefix, self.comm,
+                                what="beam system")
+        U = np.zeros(self.num_dofs)
+        U[free] = uf
+        info.times.update(self.times)
+        return BeamSolution(self, U, K @ U - F, fixed, info)
+
+
+def _degree(b: Beam) -> int:
+    e = b.expansion
+    return e.N if isinstance(e, TaylorExpansion) else b.section.degree
+
+
+def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:
+    if isinstance(s, Clamp):
+        return b.node_dofs(b.axial.node_at(s.y))
+    if isinstance(s, FixDofs):
+        node = b.axial.node_at(s.y)
+        terms = np.arange(b.M) if s.terms is None else np.asarray(s.terms)
+        if terms.size and (terms.min() < 0 or terms.max() >= b.M):
+            raise InputError(f"FixDofs: term indices {s.terms} out of range for {b.kinematics} (M = {b.M}).")
+        comps = np.arange(3) if s.components is None else np.asarray(s.components)
+        d = b.dof(node, terms[:, None], comps[None, :]).ravel()
+        return d[d >= 0]
+    if isinstance(s, Symmetry):
+        axis = 0 if s.plane == "x" else 1
+        normal = 0 if s.plane == "x" else 2
+        e = b.expansion
+        nodes = np.arange(b.axial.num_nodes)
+        if isinstance(e, LagrangeExpansion):
+            xz = e.node_coordinates()
+            on = np.flatnonzero(np.abs(xz[:, axis] - s.value) <= 1e-9 * b.section.size)
+            if on.size == 0:
+                raise InputError(f"Symmetry plane {s.plane} = {s.value}: no section node lies on it.")
+            d = b.dof(nodes[:, None], on[None, :], normal).ravel()
+            return d[d >= 0]
+        if isinstance(e, TaylorExpansion):
+            if abs(e.center[axis] - s.value) > 1e-9 * b.section.size:
+                raise InputError(
+                    f"Symmetry plane {s.plane} = {s.value} does not pass through the centre of the Taylor "
+                    f"terms ({s.plane} = {e.center[axis]:g}, the section's bounding-box centre).")
+            power = e.exponents[:, axis]
+            fix = []
+            for c in range(3):
+                odd_component = c == normal
+                # u_normal must be odd: drop even terms; the other components even: drop odd ones.
+                terms = np.flatnonzero((power % 2 == 0) if odd_component else (power % 2 == 1))
+                fix.append(b.dof(nodes[:, None], terms[None, :], c).ravel())
+            d = np.concatenate(fix)
+            return d[d >= 0]
+        raise InputError(f"Symmetry is implemented for Lagrange and Taylor expansions, not {type(e).__name__}.")
+    raise InputError(f"unknown support {s!r}; expected Clamp, FixDofs or Symmetry.")
+
+
+class BeamSolution:
+    """Solved beam model: generalised displacements and what can be recovered from them.
+
+    Attributes:
+        model: the :class:`BeamModel`.
+        U: generalised displacements (global FE layout).
+        residual_forces: K U - F (the reactions on the supported dofs, ~0 elsewhere).
+        fixed: supported dofs.
+        info: the solve's :class:`~dolfinx_pdcuf.solvers.SolveInfo`.
+    """
+
+    def __init__(self, model: BeamModel, U: npt.NDArray[np.float64], residual_forces: npt.NDArray[np.float64],
+                 fixed: npt.NDArray[np.int64], info: SolveInfo) -> None:
+        self.model = model
+        self.U = U
+        self.residual_forces = residual_forces
+        self.fixed = fixed
+        self.info = info
+
+    def beam_dofs(self, beam: Beam) -> npt.NDArray[np.float64]:
+        i = self.model.beam_index(beam)
+        return self.U[self.model.offsets[i]:self.model.offsets[i + 1]]
+
+    def _dispatch(self, points: npt.NDArray[np.float64]) -> list[tuple[Beam, npt.NDArray[np.int64]]]:
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise InputError(f"points must be an (n, 3) array of (x, y, z), got shape {P.shape}.")
+        left = np.arange(P.shape[0])
+        out = []
+        for b in self.model.beams:
+            tol = 1e-10 * (b.axial.y1 - b.axial.y0)
+            inside = (P[left, 1] >= b.axial.y0 - tol) & (P[left, 1] <= b.axial.y1 + tol)
+            idx = left[inside]
+            if idx.size:
+                out.append((b, idx))
+                left = left[~inside]
+        if left.size:
+            raise OutsideDomainError(f"point {tuple(P[left[0]])} lies in no beam's axial range.")
+        return out
+
+    def displacement(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(n, 3) displacement u(x, y, z) at 3D points."""
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        u = np.zeros((P.shape[0], 3))
+        for b, idx in self._dispatch(P):
+            u[idx] = (b.point_operator(P[idx]) @ self.beam_dofs(b)).reshape(-1, 3)
+        return u
+
+    def strain(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(n, 6) engineering strains [xx, yy, zz, yz, xz, xy] at 3D points."""
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        e = np.zeros((P.shape[0], 6))
+        for b, idx in self._dispatch(P):
+            e[idx] = (b.strain_operator(P[idx]) @ self.beam_dofs(b)).reshape(-1, 6)
+        return e
+
+    def stress(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(n, 6) stresses [xx, yy, zz, yz, xz, xy] from the beam's constitutive law at 3D points.
+
+        At a point on a material interface the material of the first cell found is used.
+        """
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        eps = self.strain(P)
+        sig = np.zeros_like(eps)
+        for b, idx in self._dispatch(P):
+            cells = b.section.locate(P[idx][:, [0, 2]])
+            comp = b.section.cell_component[cells]
+            for ci, name in enumerate(b.section.components):
+                sel = comp == ci
+                if sel.any():
+                    sig[idx[sel]] = eps[idx[sel]] @ b.material_law(name).T
+        return sig
+
+    def along_line(self, p0: npt.ArrayLike, p1: npt.ArrayLike, n: int = 101
+                   ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Points on the segment p0-p1 and the displacement there: ((n, 3), (n, 3))."""
+        a, b = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
+        t = np.linspace(0.0, 1.0, int(n))[:, None]
+        P = a + t * (b - a)
+        return P, self.displacement(P)
+
+    def reaction(self, y: float, beam: str | None = None) -> npt.NDArray[np.float64]:
+        """Resultant force (3,) of the reactions on the supported dofs of the section at y.
+
+        The generalised reactions R_{tau c} are weighted by the coefficients of a rigid
+        translation (sum_tau a_tau F_tau = 1), which is exactly the resultant.
+        """
+        b = self.model.beams_at(y, beam)[0]
+        off = self.model.offsets[self.model.beam_index(b)]
+        node = b.axial.node_at(y)
+        a = b.expansion.constant_coefficients()
+        R = np.zeros(3)
+        for c in range(3):
+            d = b.dof(node, np.arange(b.M), c)
+            ok = d >= 0
+            dofs = off + d[ok]
+            fixed = np.isin(dofs, self.fixed)
+            R[c] = np.sum(a[ok][fixed] * self.residual_forces[dofs[fixed]])
+        return R
+
+    def summary(self) -> dict[str, Any]:
+        """Sizes, residual and times of the solve, as a dict."""
+        return {
+            "fe_dofs": self.model.num_dofs,
+            "free_dofs": self.info.num_dofs,
+            "residual": self.info.residual,
+            "iterations": self.info.iterations,
+            **{f"time_{k}": v for k, v in self.info.times.items()},
+        }

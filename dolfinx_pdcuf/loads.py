@@ -1,0 +1,145 @@
+"""Plain descriptions of supports and loads of a scene (frozen dataclasses).
+
+They say *what* is applied; the model turns them into constrained dofs and consistent
+nodal load vectors (METHOD.md section 2: F_{tau i} = F_tau(x, z) N_i(y) P for a point load,
+int F_tau t dOmega for a traction, int int F_tau N_i b for a body force).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.section import Rect
+
+__all__ = [
+    "BodyForce",
+    "Clamp",
+    "FixDofs",
+    "LateralTraction",
+    "PointForce",
+    "SurfaceTraction",
+    "Symmetry",
+]
+
+
+def _vec3(v, what: str) -> tuple[float, float, float]:
+    a = np.asarray(v, dtype=float).ravel()
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise InputError(f"{what}: expected three finite components (x, y, z), got {v!r}.")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True)
+class Clamp:
+    """All displacements of the section at axial position ``y`` are zero (a fully clamped section)."""
+
+    y: float
+    beam: str | None = None
+
+
+@dataclass(frozen=True)
+class FixDofs:
+    """Chosen generalised dofs u_{tau i c} = 0 at the axial node at ``y``.
+
+    Args:
+        y: axial node position.
+        terms: expansion term indices (None: all).
+        components: displacement components 0, 1, 2 = x, y, z (None: all).
+        beam: beam name (None: the beam whose range holds y).
+    """
+
+    y: float
+    terms: tuple[int, ...] | None = None
+    components: tuple[int, ...] | None = None
+    beam: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.components is not None and not set(self.components) <= {0, 1, 2}:
+            raise InputError(f"FixDofs: components {self.components} must be among 0, 1, 2 (x, y, z).")
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Symmetry plane ``x = value`` (plane="x") or ``z = value`` (plane="z") of every section.
+
+    The normal displacement is odd about the plane, the in-plane ones even. Lagrange
+    expansions: the normal component of the section nodes on the plane is fixed. Taylor
+    expansions: the terms of the wrong parity are fixed, which needs the plane through the
+    centre of the Taylor terms (the section's bounding-box centre).
+    """
+
+    plane: str
+    value: float = 0.0
+    beam: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.plane not in ("x", "z"):
+            raise InputError(f"Symmetry: plane={self.plane!r}; expected 'x' or 'z' (the section plane's axes).")
+
+
+@dataclass(frozen=True)
+class PointForce:
+    """Force ``force`` at the point ``point`` = (x, y, z)."""
+
+    point: tuple[float, float, float]
+    force: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point", _vec3(self.point, "PointForce.point"))
+        object.__setattr__(self, "force", _vec3(self.force, "PointForce.force"))
+
+
+@dataclass(frozen=True)
+class SurfaceTraction:
+    """Uniform traction on a patch of the section plane at ``y`` (an end face of a beam).
+
+    Give either ``traction`` (force per area) or ``total_force`` (spread uniformly over the
+    patch area that lies in the section).
+
+    Args:
+        y: the axial position of the face.
+        patch: the patch (None: the whole section).
+    """
+
+    y: float
+    patch: Rect | None = None
+    traction: tuple[float, float, float] | None = None
+    total_force: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.traction is None) == (self.total_force is None):
+            raise InputError("SurfaceTraction: give exactly one of traction=(tx, ty, tz) or total_force=(Fx, Fy, Fz).")
+        if self.traction is not None:
+            object.__setattr__(self, "traction", _vec3(self.traction, "SurfaceTraction.traction"))
+        if self.total_force is not None:
+            object.__setattr__(self, "total_force", _vec3(self.total_force, "SurfaceTraction.total_force"))
+
+
+@dataclass(frozen=True)
+class LateralTraction:
+    """Uniform traction on a lateral face: the section boundary segment p0-p1 times [y0, y1]."""
+
+    p0: tuple[float, float]
+    p1: tuple[float, float]
+    y0: float
+    y1: float
+    traction: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "traction", _vec3(self.traction, "LateralTraction.traction"))
+        if not self.y1 > self.y0:
+            raise InputError(f"LateralTraction: need y1 > y0, got [{self.y0}, {self.y1}].")
+
+
+@dataclass(frozen=True)
+class BodyForce:
+    """Uniform body force ``b`` (force per volume) over the beams (or over one named beam)."""
+
+    b: tuple[float, float, float]
+    beam: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "b", _vec3(self.b, "BodyForce.b"))

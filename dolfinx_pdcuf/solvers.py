@@ -1,0 +1,193 @@
+"""Linear solves through PETSc, the dolfinx way: options prefix + overridable options dict.
+
+Serial for now (the operators are assembled on one rank and handed to PETSc on
+``MPI.COMM_SELF``); the functions take the communicator so the distributed path can be
+added without changing callers.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from mpi4py import MPI
+
+from dolfinx_pdcuf.errors import InputError, SingularSystemError
+
+__all__ = ["DEFAULT_DIRECT", "SolveInfo", "petsc_matrix", "solve_linear"]
+
+#: Sparse direct solve (MUMPS LU; the default for beam systems).
+DEFAULT_DIRECT: dict[str, Any] = {
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+}
+
+
+@dataclass
+class SolveInfo:
+    """What a solve reports: sizes, residual, iterations, times per phase (s)."""
+
+    num_dofs: int
+    residual: float  # normwise backward error |b - A x| / (|A| |x| + |b|)
+    iterations: int
+    converged_reason: int
+    times: dict[str, float] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+    refinements: int = 0
+
+
+def petsc_matrix(A: sp.csr_array, comm: MPI.Comm = MPI.COMM_SELF, block_size: int = 1):
+    """PETSc AIJ matrix from a scipy CSR matrix (serial: ``comm`` must have one rank)."""
+    from petsc4py import PETSc
+
+    if comm.size != 1:
+        raise NotImplementedError("petsc_matrix: the distributed assembly path is not implemented yet; "
+                                  "use MPI.COMM_SELF.")
+    A = sp.csr_array(A)
+    A.sort_indices()
+    M = PETSc.Mat().createAIJ(size=A.shape, csr=(A.indptr.astype(PETSc.IntType),
+                                                 A.indices.astype(PETSc.IntType), A.data), comm=comm)
+    if block_size > 1:
+        M.setBlockSize(block_size)
+    M.assemble()
+    return M
+
+
+def _set_options(prefix: str, options: Mapping[str, Any]) -> None:
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    for k, v in options.items():
+        opts[f"{prefix}{k}"] = v
+
+
+def _clear_options(prefix: str, options: Mapping[str, Any]) -> None:
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    for k in options:
+        opts.delValue(f"{prefix}{k}")
+
+
+def solve_linear(
+    A: sp.csr_array,
+    b: npt.NDArray[np.float64],
+    petsc_options: Mapping[str, Any] | None = None,
+    petsc_options_prefix: str = "pdcuf_",
+    comm: MPI.Comm = MPI.COMM_SELF,
+    rtol_check: float = 1e-10,
+    max_refinements: int = 3,
+    near_nullspace: npt.NDArray[np.float64] | None = None,
+    block_size: int = 1,
+    what: str = "system",
+) -> tuple[npt.NDArray[np.float64], SolveInfo]:
+    """Solve A x = b with a PETSc KSP and check the residual.
+
+    Args:
+        A: square sparse matrix.
+        b: right-hand side.
+        petsc_options: overrides of :data:`DEFAULT_DIRECT` (PETSc option names without
+            the prefix), e.g. ``{"ksp_type": "cg", "pc_type": "gamg"}``.
+        petsc_options_prefix: options prefix of the KSP.
+        comm: communicator (serial only for now).
+        rtol_check: the normwise backward error |b - A x| / (|A| |x| + |b|) (infinity
+            norms) must be below this after at most ``max_refinements`` steps of iterative
+            refinement, else :class:`SingularSystemError` (a singular or ill-posed system,
+            e.g. an unsupported structure, must not return garbage).
+        max_refinements: refinement steps reusing the factorisation.
+        near_nullspace: optional (nvec, n) rigid-body vectors for algebraic multigrid.
+        block_size: PETSc block size of the matrix (3 for displacement dofs).
+        what: name used in error messages.
+
+    Returns:
+        The solution and a :class:`SolveInfo`.
+    """
+    from petsc4py import PETSc
+
+    if A.shape[0] != A.shape[1] or A.shape[0] != b.shape[0]:
+        raise InputError(f"solve_linear: matrix {A.shape} and vector {b.shape} do not match.")
+    options = dict(DEFAULT_DIRECT)
+    options.update(petsc_options or {})
+    t0 = time.perf_counter()
+    Ap = petsc_matrix(A, comm, block_size=block_size)
+    if near_nullspace is not None:
+        vecs = []
+        for v in near_nullspace:
+            pv = Ap.createVecLeft()
+            pv.array[:] = v
+            vecs.append(pv)
+        # GAMG wants an orthonormal basis
+        nsp = PETSc.NullSpace().create(vectors=_orthonormal(vecs), comm=comm)
+        Ap.setNearNullSpace(nsp)
+    t1 = time.perf_counter()
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOperators(Ap)
+    ksp.setOptionsPrefix(petsc_options_prefix)
+    _set_options(petsc_options_prefix, options)
+    try:
+        ksp.setFromOptions()
+        bp, xp = Ap.createVecRight(), Ap.createVecLeft()
+        bp.array[:] = b
+        ksp.setUp()
+        t2 = time.perf_counter()
+        ksp.solve(bp, xp)
+        reason = ksp.getConvergedReason()
+        its = ksp.getIterationNumber()
+        x = xp.array.copy()
+        res = _backward_error(A, x, b)
+        # Iterative refinement with the same factorisation: slender beams and stiff/soft
+        # contrasts give condition numbers where one LU solve leaves ~1e-9.
+        refinements = 0
+        while reason >= 0 and res > rtol_check and refinements < max_refinements and np.all(np.isfinite(x)):
+            bp.array[:] = b - A @ x
+            ksp.solve(bp, xp)
+            x += xp.array
+            res = _backward_error(A, x, b)
+            refinements += 1
+        t3 = time.perf_counter()
+    except PETSc.Error as exc:
+        raise SingularSystemError(
+            f"PETSc failed to solve the {what} ({A.shape[0]} dofs): {exc}. A failing factorisation "
+            "usually means a singular system: check the supports (rigid-body motion left free?).") from exc
+    finally:
+        _clear_options(petsc_options_prefix, options)
+        ksp.destroy()
+        Ap.destroy()
+    info = SolveInfo(A.shape[0], res, its, reason,
+                     {"petsc_setup": t1 - t0, "factor_setup": t2 - t1, "solve": t3 - t2}, options,
+                     refinements)
+    if reason < 0 or not np.all(np.isfinite(x)) or res > rtol_check:
+        raise SingularSystemError(
+            f"the {what} ({A.shape[0]} dofs) could not be solved: PETSc reason {reason}, relative residual "
+            f"{res:.3g} (limit {rtol_check:g}). The system is singular or nearly so: check that the "
+            "structure is supported against every rigid-body motion.")
+    return x, info
+
+
+def _backward_error(A: sp.csr_array, x: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
+    """Normwise backward error |b - A x|_inf / (|A|_inf |x|_inf + |b|_inf)."""
+    if not np.all(np.isfinite(x)):
+        return float("inf")
+    r = b - A @ x
+    normA = float(abs(A).sum(axis=1).max()) if A.nnz else 0.0
+    den = normA * float(np.abs(x).max(initial=0.0)) + float(np.abs(b).max(initial=0.0))
+    return float(np.abs(r).max(initial=0.0)) / (den if den > 0 else 1.0)
+
+
+def _orthonormal(vecs):
+    """Modified Gram-Schmidt on PETSc vectors (in place), dropping dependent ones."""
+    out = []
+    for v in vecs:
+        for u in out:
+            v.axpy(-v.dot(u), u)
+        n = v.norm()
+        if n > 1e-12:
+            v.scale(1.0 / n)
+            out.append(v)
+    return out
