@@ -157,7 +157,7 @@ def _pull_back(section: CrossSection, cells: npt.NDArray[np.int32],
     cmap = g.cmaps[0]
     ctype = basix.CellType.triangle if section.cell_type == "triangle" else basix.CellType.quadrilateral
     celt = basix.create_element(basix.ElementFamily.P, ctype, cmap.degree, basix.LagrangeVariant(cmap.variant))
-    xg = g.x[:, :2][g.dofmap[cells]]  # (n, ndofs_geom, 2)
+    xg = g.x[:, :2][g.dofmaps[0][cells]]  # (n, ndofs_geom, 2)
     X = np.full((p.shape[0], 2), 1.0 / 3.0 if section.cell_type == "triangle" else 0.5)
     for _ in range(20):
         tab = celt.tabulate(1, X)[:, :, :, 0]  # (3, n, ndofs)

@@ -452,7 +452,7 @@ class CrossSection:
     def cell_vertices(self) -> npt.NDArray[np.float64]:
         """(ncells, nv, 2) vertex coordinates in counter-clockwise boundary order."""
         g = self.mesh.geometry
-        dm = g.dofmap
+        dm = g.dofmaps[0]
         x = g.x[:, :2]
         if self.cell_type == "quadrilateral":
             # dolfinx quadrilateral vertex order is tensor-product (0,1,3,2 around the boundary).

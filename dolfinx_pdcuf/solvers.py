@@ -26,6 +26,8 @@ DEFAULT_DIRECT: dict[str, Any] = {
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
+    # null-pivot detection: a singular system (free rigid-body motion) is reported, not solved
+    "mat_mumps_icntl_24": 1,
 }
 
 
@@ -135,6 +137,7 @@ def solve_linear(
         bp, xp = Ap.createVecRight(), Ap.createVecLeft()
         bp.array[:] = b
         ksp.setUp()
+        null_pivots = _mumps_null_pivots(ksp)
         t2 = time.perf_counter()
         ksp.solve(bp, xp)
         reason = ksp.getConvergedReason()
@@ -162,12 +165,30 @@ def solve_linear(
     info = SolveInfo(A.shape[0], res, its, reason,
                      {"petsc_setup": t1 - t0, "factor_setup": t2 - t1, "solve": t3 - t2}, options,
                      refinements)
-    if reason < 0 or not np.all(np.isfinite(x)) or res > rtol_check:
+    nb = float(np.linalg.norm(b))
+    rel = float(np.linalg.norm(b - A @ x)) / (nb if nb > 0 else 1.0) if np.all(np.isfinite(x)) else np.inf
+    if null_pivots > 0:
         raise SingularSystemError(
-            f"the {what} ({A.shape[0]} dofs) could not be solved: PETSc reason {reason}, relative residual "
-            f"{res:.3g} (limit {rtol_check:g}). The system is singular or nearly so: check that the "
-            "structure is supported against every rigid-body motion.")
+            f"the {what} ({A.shape[0]} dofs) is singular: the factorisation found {null_pivots} null pivot(s), "
+            "i.e. that many independent motions without stiffness. Check that the structure is supported "
+            "against every rigid-body motion and that no part is left floating.")
+    if reason < 0 or res > rtol_check or rel > 1e-6:
+        raise SingularSystemError(
+            f"the {what} ({A.shape[0]} dofs) could not be solved: PETSc reason {reason}, backward error "
+            f"{res:.3g} (limit {rtol_check:g}), relative residual {rel:.3g}. The system is singular or nearly "
+            "so: check that the structure is supported against every rigid-body motion.")
     return x, info
+
+
+def _mumps_null_pivots(ksp) -> int:
+    """Number of null pivots MUMPS found (INFOG(28)); 0 when MUMPS is not the factoriser."""
+    try:
+        pc = ksp.getPC()
+        if pc.getType() not in ("lu", "cholesky") or pc.getFactorSolverType() != "mumps":
+            return 0
+        return int(pc.getFactorMatrix().getMumpsInfog(28))
+    except Exception:  # noqa: BLE001 - informational only
+        return 0
 
 
 def _backward_error(A: sp.csr_array, x: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
