@@ -56,6 +56,7 @@ __all__ = [
     "Clamp",
     "EndTraction",
     "Hole",
+    "NodeSupport",
     "SolidModel",
     "SolidSolution",
     "Symmetry",
@@ -63,7 +64,7 @@ __all__ = [
 ]
 
 #: Above this many dofs :meth:`SolidModel.solve` (``solver="auto"``) switches from MUMPS
-#: LU to CG + smoothed-aggregation AMG (GAMG) with the rigid-body near null space.
+#: Cholesky to CG + smoothed-aggregation AMG (GAMG) with the rigid-body near null space.
 #: MUMPS on the Q2 extrusions of this package takes about 10 s and 3 GB at 3e5 dofs on
 #: two cores; beyond ~1e6 dofs its fill-in makes memory the limit.
 DIRECT_SOLVER_MAX_DOFS: int = 600_000
@@ -106,6 +107,31 @@ class Symmetry:
             raise InputError(f"Symmetry: axis = {self.axis!r}, expected 'x', 'y' or 'z'.")
         if not np.isfinite(self.value):
             raise InputError(f"Symmetry: value = {self.value!r} must be a finite number.")
+
+
+@dataclass(frozen=True)
+class NodeSupport:
+    """Displacement components zero at one mesh node (e.g. a 3-2-1 statically determinate support).
+
+    Meant for removing rigid-body modes of a body whose loads are self-equilibrated; a
+    node carrying a finite reaction gives a singular 3D stress field (see the module notes
+    on point forces).
+
+    Args:
+        point: (x, y, z) of a mesh vertex of the body.
+        axes: the restrained components, any of "x", "y", "z" (default all three).
+    """
+
+    point: tuple[float, float, float]
+    axes: str = "xyz"
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.point, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise InputError(f"NodeSupport: point = {self.point!r} must be 3 finite numbers (x, y, z).")
+        if not self.axes or any(a not in _AXES for a in self.axes) or len(set(self.axes)) != len(self.axes):
+            raise InputError(f"NodeSupport: axes = {self.axes!r}, expected a non-empty combination of 'x', 'y', 'z'.")
+        object.__setattr__(self, "point", tuple(float(c) for c in p))
 
 
 @dataclass(frozen=True)
@@ -180,7 +206,7 @@ class Hole:
         object.__setattr__(self, "cells", tuple(int(i) for i in c))
 
 
-Support = Clamp | Symmetry
+Support = Clamp | Symmetry | NodeSupport
 Load = EndTraction | BodyForce
 
 
@@ -192,14 +218,18 @@ def default_petsc_options(num_dofs: int, max_direct_dofs: int = DIRECT_SOLVER_MA
         max_direct_dofs: largest problem solved by the direct solver.
 
     Returns:
-        MUMPS LU for ``num_dofs <= max_direct_dofs``, else CG preconditioned by GAMG
+        MUMPS Cholesky for ``num_dofs <= max_direct_dofs``, else CG preconditioned by GAMG
         (smoothed aggregation with the six rigid-body modes as near null space), relative
         tolerance 1e-10.
     """
     if num_dofs <= max_direct_dofs:
-        return {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+        # The stiffness matrix is symmetric positive definite (dolfinx applies Dirichlet
+        # conditions symmetrically): Cholesky halves MUMPS' flops and memory against LU.
+        return {"ksp_type": "preonly", "pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps"}
     return {
         "ksp_type": "cg",
+        # Converge the true residual, the quantity SolidModel.solve checks afterwards.
+        "ksp_norm_type": "unpreconditioned",
         "ksp_rtol": 1.0e-10,
         "ksp_atol": 0.0,
         "ksp_max_it": 5000,
@@ -351,8 +381,9 @@ class SolidModel:
                 "SolidModel.solve: no supports given; the body has six rigid-body modes. "
                 "Add e.g. Clamp(y0) or enough Symmetry planes.")
         for s in supports:
-            if not isinstance(s, (Clamp, Symmetry)):
-                raise InputError(f"SolidModel.solve: unknown support {s!r}; expected Clamp or Symmetry.")
+            if not isinstance(s, (Clamp, Symmetry, NodeSupport)):
+                raise InputError(
+                    f"SolidModel.solve: unknown support {s!r}; expected Clamp, Symmetry or NodeSupport.")
         for f in loads:
             if not isinstance(f, (EndTraction, BodyForce)):
                 raise InputError(
@@ -360,7 +391,7 @@ class SolidModel:
                     "(a point force has no finite 3D solution: use a small EndTraction patch).")
         t0 = time.perf_counter()
         msh, V = self.mesh, self.V
-        bcs = [self._dirichlet(s) for s in supports]
+        bcs = [bc for s in supports for bc in self._dirichlet(s)]
 
         u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
         md = {"quadrature_degree": 2 * self.degree}
@@ -441,7 +472,8 @@ class SolidModel:
                 f"{what}: y = {y} is not an axial mesh layer of this model (layers from {self.y0} to "
                 f"{self.y1}); add {y} to the axial break points y=... of SolidModel.")
 
-    def _dirichlet(self, s: Support):
+    def _dirichlet(self, s: Support) -> list:
+        """The dolfinx DirichletBCs of one support."""
         from dolfinx import fem
         from petsc4py import PETSc
 
@@ -449,21 +481,28 @@ class SolidModel:
         if isinstance(s, Clamp):
             self._on_layer(s.y, "Clamp")
             dofs = fem.locate_dofs_geometrical(V, lambda x: np.abs(x[1] - s.y) <= tol)
-            self._check_found(dofs.size, f"Clamp(y={s.y})")
-            return fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), dofs, V)
-        i = _AXES[s.axis]
-        if i == 1:
-            self._on_layer(s.value, "Symmetry")
-        Vi, _ = V.sub(i).collapse()
-        dofs = fem.locate_dofs_geometrical((V.sub(i), Vi), lambda x: np.abs(x[i] - s.value) <= tol)
-        self._check_found(dofs[0].size, f"Symmetry({s.axis!r}, {s.value})")
-        return fem.dirichletbc(PETSc.ScalarType(0.0), dofs[0], V.sub(i))
+            self._check_found(dofs, f"Clamp(y={s.y})", "a face of the body or an axial layer")
+            return [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), dofs, V)]
+        if isinstance(s, Symmetry):
+            if s.axis == "y":
+                self._on_layer(s.value, "Symmetry")
+            pairs = [(_AXES[s.axis], lambda x, i=_AXES[s.axis]: np.abs(x[i] - s.value) <= tol)]
+            where = "a face of the body, a section mesh line or an axial layer"
+        else:
+            p = np.asarray(s.point)
+            pairs = [(_AXES[a], lambda x: np.linalg.norm(x.T - p, axis=1) <= tol) for a in s.axes]
+            where = "a vertex of the mesh"
+        bcs = []
+        for i, marker in pairs:
+            Vi, _ = V.sub(i).collapse()
+            dofs = fem.locate_dofs_geometrical((V.sub(i), Vi), marker)
+            self._check_found(dofs[0], repr(s), where)
+            bcs.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs[0], V.sub(i)))
+        return bcs
 
-    def _check_found(self, n_local: int, what: str) -> None:
-        if self.comm.allreduce(int(n_local), op=MPI.SUM) == 0:
-            raise InputError(
-                f"{what}: no mesh node lies on this plane; place it on a face of the body, a section "
-                "mesh line or an axial layer.")
+    def _check_found(self, dofs, what: str, where: str) -> None:
+        if self.comm.allreduce(int(np.asarray(dofs).size), op=MPI.SUM) == 0:
+            raise InputError(f"{what}: no mesh node lies there; place it on {where}.")
 
     def _traction_measure(self, tractions: Sequence[EndTraction]):
         """Facet measure with tag i+1 on the facets of traction i, and the loaded areas."""
