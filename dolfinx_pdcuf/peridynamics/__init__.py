@@ -13,7 +13,9 @@ from dolfinx_pdcuf.peridynamics.block import PDBlock
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours, partial_volume_factor, stencil_offsets
 from dolfinx_pdcuf.peridynamics.corrections import (
     bond_factors,
+    BULK_CORRECTIONS,
     bulk_modulus_factor,
+    uniaxial_strain_factor,
     offset_weights,
     surface_factors,
 )
@@ -39,6 +41,7 @@ from dolfinx_pdcuf.peridynamics.zone import (
 )
 
 __all__ = [
+    "BULK_CORRECTIONS",
     "DEFAULT_PETSC_OPTIONS",
     "FACES",
     "Box",
@@ -71,4 +74,5 @@ __all__ = [
     "stencil_blocks",
     "stencil_offsets",
     "surface_factors",
+    "uniaxial_strain_factor",
 ]

@@ -4,8 +4,10 @@ Two levels:
 
 - Lattice level, the same for every bond of a given offset o (they act on the stencil):
   the partial-volume factor beta (:mod:`.bonds`), the isotropic shell weights
-  (:func:`.lattice.isotropic_shell_weights`) and the bulk-modulus correction
-  (:func:`bulk_modulus_factor`). Their product is :func:`offset_weights`.
+  (:func:`.lattice.isotropic_shell_weights`) and a scalar modulus correction, either of the
+  bulk modulus (:func:`bulk_modulus_factor`) or of the uniaxial-strain modulus C11
+  (:func:`uniaxial_strain_factor`). On the cubic lattice of small m the two cannot both be
+  exact unless the shell weights make it isotropic. Their product is :func:`offset_weights`.
 - Particle level, near free surfaces (the "skin" effect: a particle there misses part of
   its horizon and is too soft). Le & Bobaru, "Surface corrections for peridynamic models in
   elasticity and fracture", Comput. Mech. 61 (2018) 499-518, review them; two are provided:
@@ -37,6 +39,42 @@ from dolfinx_pdcuf.peridynamics.lattice import isotropic_shell_weights
 _CHUNK = 1 << 15  # rows per chunk: bounds (chunk, n_off, 3) temporaries to a few tens of MB
 
 
+BULK_CORRECTIONS: tuple[str, ...] = ("none", "bulk_modulus", "uniaxial_strain")
+
+
+def normalise_bulk_correction(value: bool | str) -> str:
+    """Map ``False``/``True`` to ``"none"``/``"bulk_modulus"`` and check the name."""
+    if value is False or value is None:
+        return "none"
+    if value is True:
+        return "bulk_modulus"
+    if value not in BULK_CORRECTIONS:
+        raise InputError(f"bulk_correction = {value!r}; expected a bool or one of {BULK_CORRECTIONS}.")
+    return str(value)
+
+
+def uniaxial_strain_factor(offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64], m: float) -> float:
+    """Factor on c that makes the discrete C11 equal the continuum lambda + 2 mu = 1.2 E.
+
+    C11 = 6 E / (pi m^4) sum_o w_o o_x^4 / |o|^3 (:mod:`.lattice`); the uniaxial-strain energy
+    density becomes exactly 0.6 E eps^2 and the quadratic patch test u_x = a x^2 gives exactly
+    f_x = 2 a (lambda + 2 mu) in the bulk. This is the bulk part of the energy method of Madenci
+    & Oterkus (2014), whose reference energy is the continuum one.
+
+    Args:
+        offsets: Stencil offsets (n, 3).
+        weights: Lattice-level bond factors without the bulk factor.
+        m: Horizon in grid spacings.
+
+    Returns:
+        kappa = 0.2 pi m^4 / sum_o w_o o_x^4 / |o|^3.
+    """
+    o = offsets.astype(np.float64)
+    n = np.linalg.norm(o, axis=1)
+    nz = n > 0
+    return 0.2 * np.pi * m**4 / float(np.sum(np.asarray(weights)[nz] * o[nz, 0] ** 4 / n[nz] ** 3))
+
+
 def bulk_modulus_factor(offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64], m: float) -> float:
     """Factor on c that makes the discrete bulk modulus equal the continuum 2E/3.
 
@@ -61,7 +99,7 @@ def offset_weights(
     m: float,
     partial_volume: str = "none",
     *,
-    bulk_correction: bool = False,
+    bulk_correction: bool | str = "none",
     isotropic_calibration: bool = False,
     rtol: float = 1e-9,
 ) -> npt.NDArray[np.float64]:
@@ -71,7 +109,8 @@ def offset_weights(
         offsets: Stencil offsets (n, 3), zero included.
         m: Horizon in grid spacings.
         partial_volume: ``"none"`` or ``"linear"``.
-        bulk_correction: Multiply by :func:`bulk_modulus_factor`.
+        bulk_correction: ``"none"``, ``"bulk_modulus"`` (:func:`bulk_modulus_factor`) or
+            ``"uniaxial_strain"`` (:func:`uniaxial_strain_factor`); True means "bulk_modulus".
         isotropic_calibration: Multiply by :func:`.lattice.isotropic_shell_weights`.
         rtol: Bond tolerance at |xi| = delta.
 
@@ -84,8 +123,11 @@ def offset_weights(
     w[nz] = partial_volume_factor(norm[nz], m, partial_volume, rtol)
     if isotropic_calibration:
         w = w * isotropic_shell_weights(offsets, w, m)
-    if bulk_correction:
+    mode = normalise_bulk_correction(bulk_correction)
+    if mode == "bulk_modulus":
         w = w * bulk_modulus_factor(offsets, w, m)
+    elif mode == "uniaxial_strain":
+        w = w * uniaxial_strain_factor(offsets, w, m)
     return w
 
 

@@ -179,7 +179,7 @@ def lattice_constants(
     m: float,
     partial_volume: str = "none",
     *,
-    bulk_correction: bool = False,
+    bulk_correction: bool | str = "none",
     isotropic_calibration: bool = False,
     E: float = 1.0,
     rtol: float = 1e-9,
@@ -189,8 +189,8 @@ def lattice_constants(
     Args:
         m: Horizon in grid spacings.
         partial_volume: ``"none"`` or ``"linear"``.
-        bulk_correction: Apply the bulk-modulus correction of
-            :func:`dolfinx_pdcuf.peridynamics.corrections.offset_weights`.
+        bulk_correction: ``"none"``, ``"bulk_modulus"`` or ``"uniaxial_strain"`` (see
+            :func:`dolfinx_pdcuf.peridynamics.corrections.offset_weights`).
         isotropic_calibration: Apply :func:`isotropic_shell_weights`.
         E: Continuum Young's modulus.
         rtol: Bond tolerance at |xi| = delta.

@@ -243,8 +243,10 @@ class PDZone:
             :func:`dolfinx_pdcuf.peridynamics.bonds.partial_volume_factor`).
         surface_correction: ``"none"``, ``"volume"`` or ``"energy"`` (Le & Bobaru 2018;
             see :mod:`dolfinx_pdcuf.peridynamics.corrections`).
-        bulk_correction: Scale c so that the discrete bulk modulus equals the continuum one,
-            ``K = 2 E / 3`` (the isotropic-stretch energy density ``3 E s**2`` becomes exact).
+        bulk_correction: Scalar correction of c for the discrete bulk: ``"none"``,
+            ``"bulk_modulus"`` (K = 2E/3 exact: isotropic-stretch energy ``3 E s**2``) or
+            ``"uniaxial_strain"`` (C11 = lambda + 2 mu = 1.2 E exact: uniaxial-strain energy
+            ``0.6 E eps**2``, quadratic patch test). ``True`` means ``"bulk_modulus"``.
         isotropic_calibration: Per-shell micro-modulus weights such that the bulk lattice is
             isotropic (C11 = 3 C12) with the continuum E (hence nu = 1/4 exactly); implies
             an exact bulk modulus, so ``bulk_correction`` is then a no-op.
@@ -262,7 +264,7 @@ class PDZone:
     layout: Layout = "cell"
     partial_volume: PartialVolumeRule = "none"
     surface_correction: SurfaceCorrection = "none"
-    bulk_correction: bool = False
+    bulk_correction: bool | str = "none"
     isotropic_calibration: bool = False
     origin: tuple[float, float, float] | None = None
     name: str = "pd"
@@ -297,6 +299,16 @@ class PDZone:
         if self.surface_correction not in SURFACE_CORRECTIONS:
             raise InputError(
                 f"{z}: surface_correction = {self.surface_correction!r}; expected one of {SURFACE_CORRECTIONS}."
+            )
+        from dolfinx_pdcuf.peridynamics.corrections import BULK_CORRECTIONS
+
+        if self.bulk_correction is True:
+            object.__setattr__(self, "bulk_correction", "bulk_modulus")
+        elif self.bulk_correction is False:
+            object.__setattr__(self, "bulk_correction", "none")
+        elif self.bulk_correction not in BULK_CORRECTIONS:
+            raise InputError(
+                f"{z}: bulk_correction = {self.bulk_correction!r}; expected a bool or one of {BULK_CORRECTIONS}."
             )
         lo, hi = self.region.bounds()
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
