@@ -1,0 +1,197 @@
+"""K^PD: structure, null space, patch tests, energy densities, PETSc and matrix-free views.
+
+Sources: METHOD.md section 1 (linearised PMB, K_ii = -sum_j K_ij); continuum linear
+elasticity with nu = 1/4 (lambda = mu = 0.4 E): isotropic stretch energy 9/2 K s^2 = 3 E s^2,
+uniaxial strain energy (lambda + 2 mu) eps^2 / 2 = 0.6 E eps^2, div sigma of u_x = a x^2 is
+(lambda + 2 mu) 2 a and of u_x = a y^2 is mu 2 a.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from dolfinx_pdcuf.peridynamics import Box, BoxUnion, PDBlock, PDZone, partial_volume_factor
+
+E = 5.0
+
+
+def small_block(m: float, rule: str = "none", surface: str = "none", bulk: str = "none",
+                iso: bool = False, n: tuple[int, int, int] = (9, 8, 7), dx: float = 0.5) -> PDBlock:
+    lo = np.array([0.3, -1.0, 2.0])
+    return PDBlock(PDZone(Box(tuple(lo), tuple(lo + np.array(n) * dx)), dx=dx, E=E, m=m, partial_volume=rule,
+                          surface_correction=surface, bulk_correction=bulk, isotropic_calibration=iso))
+
+
+def interior(block: PDBlock, depth: float) -> np.ndarray:
+    lo, hi = block.bounds()
+    d = np.minimum(block.x - lo, hi - block.x).min(axis=1)
+    idx = np.flatnonzero(d > depth)
+    assert idx.size > 0
+    return idx
+
+
+CASES = list(itertools.product([2, 3, 3.015], ["none", "linear"], ["none", "volume", "energy"]))
+
+
+@pytest.mark.parametrize("m,rule,surface", CASES)
+def test_symmetry_and_rigid_body_modes(m: float, rule: str, surface: str) -> None:
+    block = small_block(m, rule, surface, n=(7, 6, 5))
+    K = block.stiffness_scipy()
+    scale = np.abs(K.data).max()
+    assert abs(K - K.T).max() <= 1e-14 * scale  # symmetric to round-off
+    R = block.rigid_body_modes()
+    # K R = 0: translations exactly (diagonal = -sum of rows), rotations to round-off.
+    assert np.abs(K @ R[:3].T).max() <= 1e-13 * scale
+    assert np.abs(K @ R.T).max() <= 1e-13 * scale * np.abs(block.x).max()
+    # exactly 6 zero eigenvalues: the 7th is well away from zero
+    ev = np.linalg.eigvalsh(K.toarray())
+    assert np.all(np.abs(ev[:6]) < 1e-10 * ev[-1]) and ev[6] > 1e-6 * ev[-1]
+
+
+@pytest.mark.parametrize("m,rule,surface", CASES[:6])
+def test_stencil_assembly_equals_kdtree_reference(m: float, rule: str, surface: str) -> None:
+    """Block-CSR from the grid stencil equals a brute-force k-d tree + COO assembly.
+
+    L-shaped union of boxes (the mask path). The reference implements the bond sum of
+    METHOD.md section 1 directly from coordinates; agreement to 1e-13 relative.
+    """
+    dx = 0.25
+    region = BoxUnion((Box((0, 0, 0), (2.5, 1.0, 1.5)), Box((0, 0, 0), (1.0, 2.5, 1.5))))
+    block = PDBlock(PDZone(region, dx=dx, E=E, m=m, partial_volume=rule))
+    x = block.x
+    pairs = cKDTree(x).query_pairs(m * dx * (1 + 1e-9), output_type="ndarray")
+    xi = x[pairs[:, 1]] - x[pairs[:, 0]]
+    r = np.linalg.norm(xi, axis=1)
+    beta = partial_volume_factor(r / dx, m, rule)
+    c = 12 * E / (np.pi * (m * dx) ** 4)
+    k = c * beta * dx**6 / r**3
+    blocks = k[:, None, None] * xi[:, :, None] * xi[:, None, :]
+    n = block.n_particles
+    ii, jj = pairs[:, 0], pairs[:, 1]
+    rows, cols, vals = [], [], []
+    for a in range(3):  # loop over the 3x3 block entries, not over bonds
+        for b in range(3):
+            v = blocks[:, a, b]
+            rows += [3 * ii + a, 3 * jj + a, 3 * ii + a, 3 * jj + a]
+            cols += [3 * jj + b, 3 * ii + b, 3 * ii + b, 3 * jj + b]
+            vals += [-v, -v, v, v]
+    ref = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                        shape=(3 * n, 3 * n)).tocsr()
+    K = block.stiffness_scipy().tocsr()
+    assert block.n_bonds == pairs.shape[0]
+    assert abs(K - ref).max() <= 1e-13 * np.abs(ref.data).max()
+
+
+@pytest.mark.parametrize("m", [2, 3, 3.015])
+@pytest.mark.parametrize("rule", ["none", "linear"])
+@pytest.mark.parametrize("surface", ["none", "volume", "energy"])
+def test_linear_patch(m: float, rule: str, surface: str) -> None:
+    """A linear displacement field gives zero force on bulk particles (to round-off).
+
+    Bulk: all neighbours present and, with a surface correction, all their bond factors 1,
+    i.e. farther than delta (2 delta with a correction) from the surface.
+    """
+    block = small_block(m, rule, surface, n=(16, 15, 14))
+    A = np.random.default_rng(2).standard_normal((3, 3))
+    u = (block.x @ A.T + [1.0, -2.0, 0.5]).reshape(-1)
+    f = (block.stiffness_scipy() @ u).reshape(-1, 3)
+    depth = (2.0 if surface != "none" else 1.0) * block.delta
+    scale = np.abs(block.stiffness_scipy().data).max() * np.abs(u).max()
+    assert np.abs(f[interior(block, depth)]).max() < 1e-12 * scale
+
+
+@pytest.mark.parametrize("m", [2, 3, 4])
+@pytest.mark.parametrize("rule", ["none", "linear"])
+@pytest.mark.parametrize("corr", ["uniaxial_strain", "isotropic"])
+def test_quadratic_patch(m: int, rule: str, corr: str) -> None:
+    """u_x = a x^2 gives the body force (lambda + 2 mu) 2 a in the bulk; u_x = a y^2 gives mu 2 a.
+
+    With the uniaxial-strain modulus correction C11 = lambda + 2 mu exactly, so the first
+    holds to round-off; the second needs C44 = mu, which only the isotropic calibration gives
+    (with the cubic lattice C44 = C12 != mu, checked against the lattice value instead).
+    (K u)_i = -V_i L_i, L the PD internal force density.
+    """
+    block = small_block(m, rule, bulk=corr if corr != "isotropic" else "none", iso=corr == "isotropic",
+                        n=(2 * m + 3,) * 3, dx=1.0)
+    lam = mu = 0.4 * E
+    idx = interior(block, block.delta)
+    K = block.stiffness_scipy()
+    a = 0.37
+    for axis, modulus in ((0, lam + 2 * mu), (1, mu if corr == "isotropic" else block.lattice.C44)):
+        u = np.zeros((block.n_particles, 3))
+        u[:, 0] = a * block.x[:, axis] ** 2
+        L = -(K @ u.reshape(-1)).reshape(-1, 3) / block.volume[:, None]
+        assert np.allclose(L[idx, 0], 2 * a * modulus, rtol=1e-10, atol=0)
+        assert np.abs(L[idx, 1:]).max() < 1e-10 * 2 * a * modulus
+
+
+@pytest.mark.parametrize("m", [2, 3, 4])
+@pytest.mark.parametrize("rule", ["none", "linear"])
+def test_energy_densities(m: int, rule: str) -> None:
+    """Isotropic stretch 3 E s^2 and uniaxial strain 0.6 E eps^2 at a bulk particle.
+
+    With the isotropic calibration both are exact (1e-12). With the scalar corrections only
+    the one each is built for is exact; the other is off by the lattice anisotropy, which is
+    stated here as measured: the bare lattice error, and its size for m = 2, 3, 4.
+    """
+    s = 1e-3
+    for corr, iso in (("none", True), ("bulk_modulus", False), ("uniaxial_strain", False)):
+        block = small_block(m, rule, bulk=corr, iso=iso, n=(2 * m + 3,) * 3, dx=1.0)
+        i = interior(block, block.delta)
+        W_iso = block.energy_density((s * block.x).reshape(-1))[i]
+        u = np.zeros((block.n_particles, 3))
+        u[:, 0] = s * block.x[:, 0]
+        W_uni = block.energy_density(u.reshape(-1))[i]
+        if iso or corr == "bulk_modulus":
+            assert np.allclose(W_iso, 3 * E * s**2, rtol=1e-12)
+        if iso or corr == "uniaxial_strain":
+            assert np.allclose(W_uni, 0.6 * E * s**2, rtol=1e-12)
+        # always: the energy equals the lattice prediction
+        assert np.allclose(W_iso, 4.5 * block.lattice.K * s**2, rtol=1e-12)
+        assert np.allclose(W_uni, 0.5 * block.lattice.C11 * s**2, rtol=1e-12)
+
+
+@pytest.mark.parametrize("surface", ["none", "volume", "energy"])
+@pytest.mark.parametrize("kind", ["aij", "baij"])
+def test_petsc_matrix_equals_scipy(surface: str, kind: str) -> None:
+    block = small_block(3, "linear", surface)
+    K = block.stiffness_scipy()
+    A = block.stiffness_petsc(MPI.COMM_SELF, kind=kind, petsc_options_prefix="t_K_")
+    assert A.getBlockSize() == 3 and A.getOptionsPrefix() == "t_K_"
+    u = np.random.default_rng(3).standard_normal(block.n_dofs)
+    x, y = A.createVecs()
+    x.array[:] = u
+    A.mult(x, y)
+    ref = K @ u
+    assert np.abs(y.array - ref).max() <= 1e-13 * np.abs(ref).max()
+    A.destroy()
+
+
+@pytest.mark.parametrize("surface,path", [("none", "fft"), ("none", "gather"), ("volume", "fft"),
+                                          ("volume", "gather"), ("energy", "gather")])
+@pytest.mark.parametrize("rule", ["none", "linear"])
+def test_matrix_free_operator_equals_spmv(surface: str, path: str, rule: str) -> None:
+    """The shell Mat (no stored matrix) applies the same K^PD as the assembled one (1e-13)."""
+    region = BoxUnion((Box((0, 0, 0), (3.0, 1.5, 2.0)), Box((0, 0, 0), (1.0, 3.0, 2.0))))
+    block = PDBlock(PDZone(region, dx=0.25, E=E, m=3.015, partial_volume=rule, surface_correction=surface,
+                           isotropic_calibration=True))
+    M = block.shell_operator(petsc_options_prefix="t_S_", path=path)
+    u = np.random.default_rng(4).standard_normal(block.n_dofs)
+    x, y = M.createVecs()
+    x.array[:] = u
+    M.mult(x, y)
+    ref = block.stiffness_scipy() @ u
+    assert np.abs(y.array - ref).max() <= 1e-13 * np.abs(ref).max()
+    d = M.createVecLeft()
+    M.getDiagonal(d)
+    assert np.allclose(d.array, block.stiffness_scipy().diagonal(), rtol=1e-14)
+    M.destroy()
