@@ -1,0 +1,437 @@
+"""The coupled PD / CUF model: K = diag(K^PD, K^FE), the coupling B, the KKT and condensed solves.
+
+METHOD.md section 3 (Pagani & Carrera, IJNME 2020, section 4). Global dof layout
+``[PD block 0 | PD block 1 | ... | FE (BeamModel layout)]``, interleaved with block size 3
+everywhere. The coupled equations are
+
+    [ K  B^T ] [ U      ]   [ F ]
+    [ B  0   ] [ lambda ] = [ 0 ],      K U + B^T lambda = F,   B U = 0,
+
+with the beam supports eliminated (the supported FE dofs are removed from the system).
+Sign convention: with ``+I`` on the PD dofs in B, the PD equation of a tied particle reads
+``(K^PD u)_k = f_k - lambda_k`` and the beam's ``K^FE U = F^FE + sum_k E(x_k)^T lambda_k``:
+``lambda_k`` is the force that particle k exerts on the beam (minus the force of the beam on
+the particle). In the bar of BENCHMARKS.md S1 the multipliers of the interface at y = 40 sum
+to +P e_y, those at y = 60 to -P e_y.
+
+Two routes to the same U and lambda:
+
+- :meth:`HybridModel.solve_kkt`: the saddle-point matrix as one PETSc AIJ matrix, sparse
+  direct LU (MUMPS; symmetric indefinite). B is scaled by a typical diagonal entry s of K
+  (``[[K, s B^T], [s B, 0]]``, lambda = s mu) so that both blocks have similar magnitude.
+- :meth:`HybridModel.solve_condensed`: the tied PD dofs are eliminated, ``u_k = E(x_k) U^FE``
+  (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default, or CG +
+  GAMG through ``petsc_options``); lambda is recovered as the reaction at the tied particles,
+  ``lambda_k = f_k - (K U)_k``.
+
+Serial (scipy assembly, PETSc on ``MPI.COMM_SELF``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from mpi4py import MPI
+
+from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics import PDBlock
+from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
+
+__all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
+
+#: KKT default: MUMPS LU of the symmetric indefinite saddle-point matrix, null-pivot detection.
+KKT_OPTIONS: dict[str, Any] = {
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+    "mat_mumps_icntl_24": 1,
+}
+
+#: Condensed default: MUMPS Cholesky of the SPD condensed matrix, null-pivot detection.
+#: For large PD zones use ``{"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-12}``.
+CONDENSED_OPTIONS: dict[str, Any] = {
+    "ksp_type": "preonly",
+    "pc_type": "cholesky",
+    "pc_factor_mat_solver_type": "mumps",
+    "mat_mumps_icntl_24": 1,
+}
+
+
+@dataclass
+class HybridSolveInfo:
+    """What a coupled solve reports.
+
+    Attributes:
+        method: ``"kkt"`` or ``"condensed"``.
+        dofs: Sizes: ``"pd:<zone>"`` per PD block, ``"fe"`` (all FE dofs), ``"fe_free"``
+            (without the supported ones), ``"multipliers"`` (3 per tied particle) and
+            ``"system"`` (size of the matrix handed to PETSc).
+        residual_equilibrium: ``|K U + B^T lambda - F| / |F|`` (2-norms, over the unsupported dofs).
+        residual_constraint: ``|B U|`` (2-norm, length unit).
+        constraint_relative: ``|B U| / |U|_max`` (dimensionless).
+        times: Wall time per phase (s): ``assemble`` (K^PD, K^FE, F), ``system`` (KKT matrix or
+            condensation), the PETSc phases of :class:`~dolfinx_pdcuf.solvers.SolveInfo`,
+            ``recover`` (U, lambda, residuals).
+        solve: The inner solve's :class:`~dolfinx_pdcuf.solvers.SolveInfo`.
+        scale: The scale s of B in the KKT matrix (1 for the condensed route).
+    """
+
+    method: str
+    dofs: dict[str, int]
+    residual_equilibrium: float
+    residual_constraint: float
+    constraint_relative: float
+    times: dict[str, float] = field(default_factory=dict)
+    solve: SolveInfo | None = None
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class _ResolvedTie:
+    tie: Tie
+    block: int
+    beam: int
+    particles: npt.NDArray[np.int64]
+    interface: Interface
+
+
+class HybridModel:
+    """PD blocks glued to CUF beams by Lagrange multipliers (METHOD.md section 3).
+
+    Args:
+        beam_model: The beams with their supports and FE loads.
+        pd_blocks: The PD blocks (one per zone).
+        ties: One :class:`~dolfinx_pdcuf.coupling.Tie` per (zone, beam) interface.
+        pd_loads: Optional force vector (3 N_b,) per PD block (None: unloaded).
+        comm: Communicator of the solve (serial: size 1).
+
+    Raises:
+        InputError: Before any assembly or factorisation, if a PD zone is tied to no beam (it
+            would float), a tie names an unknown block or beam, a particle is tied twice, the
+            beam model has no supports, or a tied particle lies outside the beam (see
+            :mod:`dolfinx_pdcuf.coupling`).
+    """
+
+    def __init__(
+        self,
+        beam_model: BeamModel,
+        pd_blocks: Sequence[PDBlock],
+        ties: Sequence[Tie],
+        pd_loads: Sequence[npt.ArrayLike | None] | None = None,
+        comm: MPI.Comm = MPI.COMM_SELF,
+    ) -> None:
+        if not isinstance(beam_model, BeamModel):
+            raise InputError(f"HybridModel: beam_model is a {type(beam_model).__name__}, expected a BeamModel.")
+        self.beam_model = beam_model
+        self.blocks = list(pd_blocks)
+        if not self.blocks:
+            raise InputError("HybridModel: no PD blocks given; for a pure-FE model use BeamModel.solve().")
+        for b in self.blocks:
+            if not isinstance(b, PDBlock):
+                raise InputError(f"HybridModel: pd_blocks holds a {type(b).__name__}, expected PDBlock instances.")
+        if comm.size != 1:
+            raise InputError(f"HybridModel: communicator of size {comm.size}; the coupled model is serial so far.")
+        self.comm = comm
+        if not beam_model.supports:
+            raise InputError(
+                "HybridModel: the beam model has no supports, so the coupled structure is free to move rigidly "
+                "and K is singular; add e.g. Clamp(y=0.0) to the BeamModel.")
+        self.ties = [self._resolve(t) for t in ties]
+        tied_blocks = {r.block for r in self.ties}
+        for bi, b in enumerate(self.blocks):
+            if bi not in tied_blocks:
+                raise InputError(
+                    f"HybridModel: PD zone {b.zone.name!r} (block {bi}) is tied to no beam, so it floats (K^PD has "
+                    "6 rigid-body modes and the coupled system is singular). Add a Tie(block=..., beam=...) "
+                    "for each beam end on its faces, or remove the zone.")
+        for bi in tied_blocks:
+            ps = np.concatenate([r.particles for r in self.ties if r.block == bi])
+            uniq, counts = np.unique(ps, return_counts=True)
+            if np.any(counts > 1):
+                k = int(uniq[counts > 1][0])
+                raise InputError(
+                    f"HybridModel: particle {k} at {tuple(self.blocks[bi].x[k])} of PD zone "
+                    f"{self.blocks[bi].zone.name!r} is tied by more than one Tie (B would lose full row rank); "
+                    "make the tied layers disjoint (reduce the thickness).")
+        if pd_loads is None:
+            pd_loads = [None] * len(self.blocks)
+        if len(pd_loads) != len(self.blocks):
+            raise InputError(f"HybridModel: {len(pd_loads)} PD load vectors for {len(self.blocks)} blocks.")
+        self.pd_loads: list[npt.NDArray[np.float64]] = []
+        for b, f in zip(self.blocks, pd_loads):
+            v = np.zeros(b.n_dofs) if f is None else np.asarray(f, dtype=np.float64).reshape(-1)
+            if v.shape != (b.n_dofs,) or not np.all(np.isfinite(v)):
+                raise InputError(
+                    f"HybridModel: the load of PD zone {b.zone.name!r} has shape {v.shape} (or non-finite values); "
+                    f"expected ({b.n_dofs},) finite values, interleaved 3 i + c.")
+            self.pd_loads.append(v)
+        self.pd_offsets = np.concatenate([[0], np.cumsum([b.n_dofs for b in self.blocks])]).astype(np.int64)
+        self.fe_offset = int(self.pd_offsets[-1])
+        self.num_dofs = self.fe_offset + beam_model.num_dofs
+        self.times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        self.B, self.tie_rows = coupling_matrix(
+            self.blocks, beam_model.beams, self.pd_offsets, self.fe_offset + beam_model.offsets,
+            [(r.block, r.beam, r.particles) for r in self.ties])
+        self.times["coupling"] = time.perf_counter() - t0
+        self._K: sp.csr_array | None = None
+        self._F: npt.NDArray[np.float64] | None = None
+
+    def _resolve(self, tie: Tie) -> _ResolvedTie:
+        if not isinstance(tie, Tie):
+            raise InputError(f"HybridModel: ties holds a {type(tie).__name__}, expected Tie instances.")
+        if isinstance(tie.block, str):
+            hits = [i for i, b in enumerate(self.blocks) if b.zone.name == tie.block]
+            if len(hits) != 1:
+                raise InputError(
+                    f"{tie}: {len(hits)} PD blocks are named {tie.block!r} (zones: "
+                    f"{[b.zone.name for b in self.blocks]}); name zones uniquely or tie by index.")
+            bi = hits[0]
+        else:
+            bi = int(tie.block)
+            if not 0 <= bi < len(self.blocks):
+                raise InputError(f"{tie}: block index {bi} out of range; the model has {len(self.blocks)} PD blocks.")
+        beam = self.beam_model.beam(tie.beam)
+        mi = self.beam_model.beam_index(beam)
+        block = self.blocks[bi]
+        return _ResolvedTie(tie, bi, mi, tied_particles(block, beam, float(tie.thickness)),
+                            find_interface(block, beam))
+
+    # ------------------------------------------------------------------ layout
+    def block_dofs(self, b: int) -> slice:
+        """Global dofs of PD block b."""
+        return slice(int(self.pd_offsets[b]), int(self.pd_offsets[b + 1]))
+
+    @property
+    def fe_dofs(self) -> slice:
+        """Global dofs of the FE part."""
+        return slice(self.fe_offset, self.num_dofs)
+
+    @property
+    def num_multipliers(self) -> int:
+        """3 per tied particle."""
+        return int(self.B.shape[0])
+
+    def dof_counts(self) -> dict[str, int]:
+        """Dofs per block (PD zones by name, FE, multipliers)."""
+        out = {f"pd:{b.zone.name}": b.n_dofs for b in self.blocks}
+        out["fe"] = self.beam_model.num_dofs
+        out["fe_free"] = self.beam_model.num_dofs - int(self.beam_model.constrained_dofs().size)
+        out["multipliers"] = self.num_multipliers
+        return out
+
+    def constrained_dofs(self) -> npt.NDArray[np.int64]:
+        """Global dofs fixed by the beam supports."""
+        return self.fe_offset + self.beam_model.constrained_dofs()
+
+    def tied_dofs(self) -> npt.NDArray[np.int64]:
+        """Global PD dof of every row of B (its ``+1`` entry), in the row order of B."""
+        pd_part = self.B[:, : self.fe_offset].tocoo()
+        d = np.empty(self.B.shape[0], dtype=np.int64)
+        d[pd_part.row] = pd_part.col
+        return d
+
+    # ------------------------------------------------------------------ operators
+    def pd_stiffness(self, b: int) -> sp.csr_array:
+        """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
+        K = sp.csr_array(self.blocks[b].stiffness_scipy())
+        drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds]
+        for p in drop:
+            K = remove_bonds_among(K, p)
+        return K
+
+    def stiffness(self) -> sp.csr_array:
+        """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout (cached)."""
+        if self._K is None:
+            t0 = time.perf_counter()
+            parts = [self.pd_stiffness(b) for b in range(len(self.blocks))]
+            t1 = time.perf_counter()
+            parts.append(sp.csr_array(self.beam_model.stiffness()))
+            self._K = sp.csr_array(sp.block_diag(parts, format="csr"))
+            self.times["assemble_pd"] = t1 - t0
+            self.times["assemble_fe"] = time.perf_counter() - t1
+        return self._K
+
+    def load_vector(self) -> npt.NDArray[np.float64]:
+        """F = [F^PD_0, ..., F^FE] (cached)."""
+        if self._F is None:
+            self._F = np.concatenate([*self.pd_loads, self.beam_model.load_vector()])
+        return self._F
+
+    def _free(self) -> npt.NDArray[np.int64]:
+        return np.setdiff1d(np.arange(self.num_dofs), self.constrained_dofs())
+
+    # ------------------------------------------------------------------ solves
+    def solve_kkt(
+        self,
+        petsc_options: Mapping[str, Any] | None = None,
+        petsc_options_prefix: str = "pdcuf_kkt_",
+        scale: float | None = None,
+    ) -> HybridSolution:
+        """Solve the saddle-point system ``[[K, s B^T], [s B, 0]] [U, mu] = [F, 0]``, lambda = s mu.
+
+        The multiplier block carries explicit zero diagonal entries (PETSc's own LU needs
+        them; MUMPS does not).
+
+        Args:
+            petsc_options: Overrides of :data:`KKT_OPTIONS`.
+            petsc_options_prefix: Options prefix of the KSP.
+            scale: The scale s of B; default the median of the diagonal of K (free dofs).
+
+        Returns:
+            The solution.
+        """
+        t0 = time.perf_counter()
+        K, F = self.stiffness(), self.load_vector()
+        t1 = time.perf_counter()
+        free = self._free()
+        Kff = sp.csr_array(K[free][:, free])
+        Bf = sp.csr_array(self.B[:, free])
+        s = float(np.median(np.abs(Kff.diagonal()))) if scale is None else float(scale)
+        if not (np.isfinite(s) and s > 0):
+            raise InputError(f"solve_kkt: scale = {scale!r} must be a finite positive number.")
+        nm = Bf.shape[0]
+        zero = sp.csr_array(sp.coo_array((np.zeros(nm), (np.arange(nm), np.arange(nm))), shape=(nm, nm)))
+        A = sp.csr_array(sp.bmat([[Kff, s * Bf.T], [s * Bf, zero]], format="csr"))
+        rhs = np.concatenate([F[free], np.zeros(nm)])
+        t2 = time.perf_counter()
+        options = {**KKT_OPTIONS, **(petsc_options or {})}
+        x, info = solve_linear(A, rhs, options, petsc_options_prefix, self.comm, block_size=3,
+                               what="coupled KKT system")
+        t3 = time.perf_counter()
+        U = np.zeros(self.num_dofs)
+        U[free] = x[: free.size]
+        lam = s * x[free.size:]
+        times = {"assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        return self._solution("kkt", U, lam, info, times, A.shape[0], s, t3)
+
+    def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
+        """The map u = Z v from the independent dofs v to all dofs (supported ones included, as 0).
+
+        Independent dofs: the unsupported dofs minus the tied PD dofs. A tied dof d (row r of
+        B, ``B_rd = 1``) is ``u_d = -sum_{c != d} B_rc u_c = E(x_k) U^FE``.
+
+        Returns:
+            Z (num_dofs, n_indep) as CSR and the global indices of the independent dofs.
+        """
+        tied = self.tied_dofs()
+        indep = np.setdiff1d(self._free(), tied)
+        n = self.num_dofs
+        S = sp.csr_array(sp.coo_array((np.ones(indep.size), (indep, np.arange(indep.size))),
+                                      shape=(n, indep.size)))
+        P = sp.csr_array(sp.coo_array((np.ones(tied.size), (tied, np.arange(tied.size))),
+                                      shape=(n, tied.size)))
+        Z = sp.csr_array(S - P @ (self.B @ S))
+        return Z, indep
+
+    def solve_condensed(
+        self,
+        petsc_options: Mapping[str, Any] | None = None,
+        petsc_options_prefix: str = "pdcuf_cond_",
+    ) -> HybridSolution:
+        """Eliminate the tied PD dofs and solve the SPD system ``Z^T K Z v = Z^T F``.
+
+        The multipliers are the reactions at the tied particles, ``lambda = F_T - (K U)_T``,
+        which is the PD row of ``K U + B^T lambda = F`` (same sign as :meth:`solve_kkt`).
+
+        Args:
+            petsc_options: Overrides of :data:`CONDENSED_OPTIONS`, e.g.
+                ``{"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-12}``.
+            petsc_options_prefix: Options prefix of the KSP.
+
+        Returns:
+            The solution.
+        """
+        t0 = time.perf_counter()
+        K, F = self.stiffness(), self.load_vector()
+        t1 = time.perf_counter()
+        Z, indep = self.condensation()
+        Kc = sp.csr_array(Z.T @ K @ Z)
+        Fc = Z.T @ F
+        t2 = time.perf_counter()
+        options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
+        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=3,
+                               what="condensed coupled system")
+        t3 = time.perf_counter()
+        U = Z @ v
+        lam = F[self.tied_dofs()] - (K @ U)[self.tied_dofs()]
+        times = {"assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        return self._solution("condensed", U, lam, info, times, Kc.shape[0], 1.0, t3)
+
+    def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
+                  info: SolveInfo, times: dict[str, float], n_system: int, scale: float,
+                  t_recover: float) -> HybridSolution:
+        K, F = self.stiffness(), self.load_vector()
+        free = self._free()
+        r = (K @ U + self.B.T @ lam - F)[free]
+        nF = float(np.linalg.norm(F[free]))
+        BU = float(np.linalg.norm(self.B @ U))
+        umax = float(np.abs(U).max(initial=0.0))
+        dofs = self.dof_counts()
+        dofs["system"] = int(n_system)
+        times["recover"] = time.perf_counter() - t_recover
+        hinfo = HybridSolveInfo(
+            method=method, dofs=dofs,
+            residual_equilibrium=float(np.linalg.norm(r)) / (nF if nF > 0 else 1.0),
+            residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
+            times=times, solve=info, scale=scale)
+        return HybridSolution(self, U, lam, hinfo)
+
+
+class HybridSolution:
+    """Solved coupled model: displacements of PD and FE, interface multipliers.
+
+    Attributes:
+        model: The :class:`HybridModel`.
+        U: All dofs in the global layout (supported dofs are 0).
+        lam: Multipliers, 3 per tied particle in the row order of B (force on the beam).
+        info: The :class:`HybridSolveInfo`.
+    """
+
+    def __init__(self, model: HybridModel, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
+                 info: HybridSolveInfo) -> None:
+        self.model = model
+        self.U = U
+        self.lam = lam
+        self.info = info
+
+    def pd_displacement(self, block: int = 0) -> npt.NDArray[np.float64]:
+        """Particle displacements (N, 3) of a PD block."""
+        return self.U[self.model.block_dofs(block)].reshape(-1, 3)
+
+    @property
+    def fe_dofs(self) -> npt.NDArray[np.float64]:
+        """Generalised FE displacements (BeamModel layout)."""
+        return self.U[self.model.fe_dofs]
+
+    def beam_solution(self) -> BeamSolution:
+        """The FE part as a :class:`~dolfinx_pdcuf.beam_model.BeamSolution` (evaluation, strains, reactions).
+
+        Its residual forces ``K^FE U - F^FE - (B^T lambda)_FE`` are the support reactions.
+        """
+        m = self.model
+        bm = m.beam_model
+        Ufe = self.fe_dofs
+        res = bm.stiffness() @ Ufe - bm.load_vector() + (m.B.T @ self.lam)[m.fe_dofs]
+        info = self.info.solve if self.info.solve is not None else SolveInfo(bm.num_dofs, 0.0, 0, 0)
+        return BeamSolution(bm, Ufe, res, bm.constrained_dofs(), info)
+
+    def multipliers(self, tie: int) -> npt.NDArray[np.float64]:
+        """Multipliers (n_tied, 3) of tie ``tie``: the force each tied particle exerts on the beam."""
+        return self.lam[self.model.tie_rows[tie]].reshape(-1, 3)
+
+    def interface_force(self, tie: int) -> npt.NDArray[np.float64]:
+        """Resultant (3,) of the multipliers of a tie: the force the PD zone exerts on the beam there."""
+        return self.multipliers(tie).sum(axis=0)
+
+    def tied_particles(self, tie: int) -> npt.NDArray[np.int64]:
+        """Particle indices of a tie, in the order of :meth:`multipliers`."""
+        return self.model.ties[tie].particles
