@@ -48,7 +48,7 @@ def _as_point(value: Sequence[float], what: str) -> tuple[float, float, float]:
     if arr.shape != (3,):
         raise InputError(f"{what} = {value!r} must have 3 coordinates (x, y, z).")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{what} = {tuple(arr)} contains NaN or infinite coordinates; give finite numbers.")
+        raise InputError(f"{what} = {tuple(arr.tolist())} contains NaN or infinite coordinates; give finite numbers.")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
