@@ -72,7 +72,9 @@ class StencilOperator:
             self._setup_fft(ijk, nbrs.offsets, blocks)
 
     # -- FFT path -------------------------------------------------------------------------
-    def _setup_fft(self, ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64], blocks) -> None:
+    def _setup_fft(
+        self, ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64], blocks: npt.NDArray[np.float64]
+    ) -> None:
         r = int(np.abs(offsets).max())
         n_grid = ijk.max(axis=0) + 1
         self._shape = tuple(int(sfft.next_fast_len(int(s + r), real=True)) for s in n_grid)

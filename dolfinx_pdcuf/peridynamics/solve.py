@@ -61,9 +61,9 @@ def solve_static(
     b = A.createVecLeft()
     x = A.createVecRight()
     b.array[:] = F
+    x.array[:] = 0.0
     if prescribed is not None:
         rows = prescribed.dofs.astype(PETSc.IntType)
-        x.array[:] = 0.0
         x.array[prescribed.dofs] = prescribed.values
         A.zeroRowsColumns(rows, diag=1.0, x=x, b=b)
     else:
@@ -85,8 +85,7 @@ def solve_static(
     ksp.setOptionsPrefix(petsc_options_prefix)
     ksp.setOperators(A)
     ksp.setFromOptions()
-    x.array[:] = 0.0 if prescribed is None else x.array
-    ksp.solve(b, x)
+    ksp.solve(b, x)  # initial guess: 0, or the prescribed values on their dofs
     reason = ksp.getConvergedReason()
     u = x.array.copy()
     for k in options:
