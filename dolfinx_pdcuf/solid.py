@@ -30,11 +30,25 @@ mesh-converged value does not exist; spread it over a small patch with
 
 Typical use (BENCHMARKS.md S2)::
 
+    patch = Rect(30, 40, 40, 50)
     sec = CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=5,
-                                 footprints={"load": Rect(30, 40, 40, 50)})
+                                 footprints={"load": patch})
     model = SolidModel(sec, y=(0.0, 1000.0), axial_size=10.0)
-    sol = model.solve([Clamp(0.0)], [EndTraction(Rect(30, 40, 40, 50), force=(0, 0, -100))])
+    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0, 0, -100))])
     uA, uB = sol.displacement([[0, 1000, 0], [40, 1000, 45]])
+
+Recommended reference meshes (Q2 hexahedra from L4/L9 section meshes; convergence study
+on 2 cores, serial, MUMPS; "error" is against the finest meshes of the study):
+
+* S2 I-beam: section ``mesh_size=5`` (2 elements through each 10 mm wall, load patch as a
+  footprint), ``axial_size=10``: 292,455 dofs, 36 s, 2.8 GB; -u_z(A) = 0.93179,
+  -u_z(B) = 1.35206, within 0.01 % / 0.1 % of the converged values (about 0.9319 / 1.3529).
+  ``axial_size=20`` (146,955 dofs, 16 s) is within 0.05 % / 0.2 %.
+* S3 panel: section ``mesh_size=2`` (2 elements through the 4 mm walls), break point at
+  y = 100 (point C), ``axial_size=10``: 658,845 dofs, 110 s, 6.3 GB; -u_z(A) = 31.393,
+  -u_z(B) = -5.315, sigma_yy(C) = 37.20 (estimated errors 0.15 % / 0.3 % / 0.05 %).
+  ``mesh_size=4`` (one element through the walls, 203,643 dofs, 11 s) is 0.2 % / 0.5 % /
+  0.1 % below.
 """
 
 from __future__ import annotations
@@ -63,11 +77,12 @@ __all__ = [
     "default_petsc_options",
 ]
 
-#: Above this many dofs :meth:`SolidModel.solve` (``solver="auto"``) switches from MUMPS
-#: Cholesky to CG + smoothed-aggregation AMG (GAMG) with the rigid-body near null space.
-#: MUMPS on the Q2 extrusions of this package takes about 10 s and 3 GB at 3e5 dofs on
-#: two cores; beyond ~1e6 dofs its fill-in makes memory the limit.
-DIRECT_SOLVER_MAX_DOFS: int = 600_000
+#: Above this many dofs :meth:`SolidModel.solve` switches by default from MUMPS Cholesky
+#: to CG + smoothed-aggregation AMG (GAMG) with the rigid-body near null space. Measured on
+#: this package's thin-walled Q2 extrusions (2 cores, serial run): MUMPS takes 36 s / 2.8 GB
+#: at 2.9e5 dofs (S2) and 110 s / 6.3 GB at 6.6e5 dofs (S3); GAMG needs 81 CG iterations,
+#: 82 s but only 1.1 GB at 2.9e5 dofs (S2), so it pays only where memory runs out.
+DIRECT_SOLVER_MAX_DOFS: int = 800_000
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -269,7 +284,7 @@ class SolidModel:
     def __init__(
         self,
         section: CrossSection,
-        y: Sequence[float] = (0.0, 1.0),
+        y: Sequence[float],
         n_layers: int | Sequence[int] | None = None,
         axial_size: float | None = None,
         degree: int = 2,
@@ -299,7 +314,7 @@ class SolidModel:
         self.length = self.y1 - self.y0
         self._tol = 1e-8 * max(self.length, 2.0 * section.size)
 
-        cells, x, sec_cell, layer = _extrude(section, self.y_layers, self.holes)
+        cells, x, sec_cell = _extrude(section, self.y_layers, self.holes)
         self._cell_component_input = section.cell_component[sec_cell]
         cell3 = "hexahedron" if section.cell_type == "quadrilateral" else "tetrahedron"
         self.cell_type = cell3
@@ -348,7 +363,7 @@ class SolidModel:
         petsc_options: Mapping[str, object] | None = None,
         petsc_options_prefix: str = "pdcuf_solid_",
         max_direct_dofs: int = DIRECT_SOLVER_MAX_DOFS,
-        residual_rtol: float = 1.0e-8,
+        residual_rtol: float = 1.0e-6,
     ) -> SolidSolution:
         """Assemble and solve the 3D elasticity problem.
 
@@ -747,7 +762,7 @@ def _axial_layers(section: CrossSection, y, n_layers, axial_size, holes: Sequenc
 
 
 def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence[Hole]):
-    """Extruded cells (dolfinx vertex order), nodes, and each cell's section cell and layer.
+    """Extruded cells (dolfinx vertex order), node coordinates, and each cell's section cell.
 
     Node (layer k, section node i) has index k * nn + i and coordinates (x_i, y_k, z_i), so
     every bottom vertex of a layer has a smaller index than every top vertex.
@@ -775,11 +790,10 @@ def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence
         cells = np.stack([np.stack([a, b, c, Cc], -1), np.stack([a, b, B, Cc], -1),
                           np.stack([a, A, B, Cc], -1)], axis=2)  # (nl, nc, 3, 4)
     sec_cell = np.broadcast_to(np.arange(nc), (nl, nc))[keep]
-    layer = np.broadcast_to(np.arange(nl)[:, None], (nl, nc))[keep]
     cells = cells[keep]
     if nv == 3:
         cells = cells.reshape(-1, 4)
-        sec_cell, layer = np.repeat(sec_cell, 3), np.repeat(layer, 3)
+        sec_cell = np.repeat(sec_cell, 3)
     X = np.empty((nl + 1, nn, 3))
     X[..., 0] = xz[:, 0]
     X[..., 1] = ys[:, None]
@@ -788,4 +802,4 @@ def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence
     shape = cells.shape
     used, inv = np.unique(cells.ravel(), return_inverse=True)
     cells = inv.reshape(shape).astype(np.int64)
-    return cells, X[used], sec_cell, layer
+    return cells, X[used], sec_cell

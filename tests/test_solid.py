@@ -271,3 +271,43 @@ def test_point_outside_body():
         sol.stress([[6.0, 50.0, 0.0]])
     with pytest.raises(InputError, match=r"shape \(n, 3\)"):
         sol.displacement([[0.0, 50.0]])
+
+
+# ------------------------------------------------------------------ benchmark references
+@pytest.mark.slow
+def test_s2_reference_mesh():
+    """BENCHMARKS.md S2 on the 146,955-dof mesh (section size 5, layers 20; ~20 s).
+
+    Reference: the finest meshes of the convergence study in the solid module docstring
+    (583,455 and 526,311 dofs, extrapolated): -u_z(A) = 0.9319, -u_z(B) = 1.3529 mm.
+    This mesh is within 0.05 % / 0.2 % of them; 0.5 % is the accuracy asked of the reference.
+    """
+    patch = Rect(30.0, 40.0, 40.0, 50.0)
+    sec = CrossSection.i_section(100.0, 80.0, 10.0, 10.0, MAT, element="L4", mesh_size=5.0,
+                                 footprints={"load": patch})
+    model = SolidModel(sec, y=(0.0, 1000.0), axial_size=20.0)
+    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0.0, 0.0, -100.0))])
+    u = sol.displacement([[0.0, 1000.0, 0.0], [40.0, 1000.0, 45.0]])
+    assert -u[0, 2] == pytest.approx(0.9319, rel=0.005)
+    assert -u[1, 2] == pytest.approx(1.3529, rel=0.005)
+
+
+@pytest.mark.slow
+def test_s3_reference_mesh():
+    """BENCHMARKS.md S3 on the 203,643-dof mesh (section size 4, layers 10; ~15 s).
+
+    Reference: the 658,845-dof mesh of the convergence study (section size 2): -u_z(A) =
+    31.393, -u_z(B) = -5.315 mm, sigma_yy(C) = 37.20 MPa. This mesh is 0.2 % / 0.5 % /
+    0.1 % below; asserted within 1 %.
+    """
+    patch = Rect(140.0, 150.0, 0.0, 4.0)
+    comps = {"skin": Rect(-150.0, 150.0, 0.0, 4.0), "stringer_left": Rect(-77.0, -73.0, 4.0, 34.0),
+             "stringer_right": Rect(73.0, 77.0, 4.0, 34.0)}
+    sec = CrossSection.from_shapes(comps, {k: MAT for k in comps}, element="L4", mesh_size=4.0,
+                                   footprints={"load": patch})
+    model = SolidModel(sec, y=(0.0, 100.0, 600.0), axial_size=10.0)
+    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0.0, 0.0, -100.0))])
+    u = sol.displacement([[150.0, 600.0, 2.0], [-150.0, 600.0, 2.0]])
+    assert -u[0, 2] == pytest.approx(31.393, rel=0.01)
+    assert -u[1, 2] == pytest.approx(-5.315, rel=0.01)
+    assert sol.stress([[75.0, 100.0, 34.0]])[0, 1] == pytest.approx(37.20, rel=0.01)
