@@ -371,7 +371,7 @@ class SolidModel:
             supports: :class:`Clamp` and :class:`Symmetry` conditions (at least one).
             loads: :class:`EndTraction` and :class:`BodyForce` loads.
             petsc_options: KSP/PC options; replace the defaults of
-                :func:`default_petsc_options` (MUMPS LU up to ``max_direct_dofs`` dofs,
+                :func:`default_petsc_options` (MUMPS Cholesky up to ``max_direct_dofs`` dofs,
                 CG + GAMG beyond) when given.
             petsc_options_prefix: options prefix of the PETSc objects.
             max_direct_dofs: dof threshold of the default solver choice.
