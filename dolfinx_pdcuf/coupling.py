@@ -78,15 +78,18 @@ class Tie:
         thickness: Depth of the tied layer, measured from the interface plane into the beam
             side (length unit of the scene). 0: the face layer only (variant (a)); about one
             horizon: a volume layer (variant (b)), which needs the zone to overlap the beam
-            by at least this length.
+            by at least this length. None (default): the whole overlap of zone and beam, i.e.
+            every particle that lies where the beam is; the zone's geometry then chooses the
+            variant (the paper's zone [40, 60]: face layer; a zone [40 - delta, 60 + delta]:
+            volume layer one horizon thick).
         tied_bonds: ``"keep"``, ``"drop"`` (remove the bonds between two tied particles, so
             that the overlap is not counted twice) or ``"auto"`` (drop for a volume layer,
-            keep for the face layer).
+            keep for the face layer, see :attr:`drops_tied_bonds`).
     """
 
     block: int | str
     beam: str
-    thickness: float = 0.0
+    thickness: float | None = None
     tied_bonds: TiedBonds = "auto"
 
     def __post_init__(self) -> None:
@@ -95,18 +98,29 @@ class Tie:
         if not isinstance(self.beam, str):
             raise InputError(f"Tie: beam = {self.beam!r} must be a beam name (str).")
         t = self.thickness
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating, np.integer)) \
-                or not np.isfinite(t) or t < 0:
-            raise InputError(f"Tie: thickness = {t!r} must be a finite length >= 0 (0: face layer only).")
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float, np.floating, np.integer))
+                              or not np.isfinite(t) or t < 0):
+            raise InputError(
+                f"Tie: thickness = {t!r} must be None (the whole overlap) or a finite length >= 0 (0: face layer).")
         if self.tied_bonds not in TIED_BONDS:
             raise InputError(f"Tie: tied_bonds = {self.tied_bonds!r}; expected one of {TIED_BONDS}.")
 
-    @property
-    def drops_tied_bonds(self) -> bool:
-        """Whether the bonds among the tied particles are removed from K^PD."""
+    def drops_tied_bonds(self, interface: Interface) -> bool:
+        """Whether the bonds among the tied particles are removed from K^PD.
+
+        ``"auto"``: dropped when the tied layer has a thickness (the zone overlaps the beam),
+        kept for the face layer (whose in-plane bonds carry no axial load; the paper's model).
+
+        Args:
+            interface: The tie's interface (gives the thickness when ``thickness`` is None).
+        """
         if self.tied_bonds == "auto":
-            return self.thickness > 0.0
+            return self.layer_thickness(interface) > 0.0
         return self.tied_bonds == "drop"
+
+    def layer_thickness(self, interface: Interface) -> float:
+        """The tied layer's depth: ``thickness``, or the overlap when it is None."""
+        return float(interface.overlap if self.thickness is None else self.thickness)
 
 
 @dataclass(frozen=True)
@@ -163,7 +177,7 @@ def find_interface(block: PDBlock, beam: Beam) -> Interface:
     return Interface(y=a, side=+1, overlap=max(0.0, yhi - a))
 
 
-def tied_particles(block: PDBlock, beam: Beam, thickness: float = 0.0) -> npt.NDArray[np.int64]:
+def tied_particles(block: PDBlock, beam: Beam, thickness: float | None = None) -> npt.NDArray[np.int64]:
     """Particles of a PD zone tied to a beam: those on the beam side of the interface plane.
 
     A particle k is tied if ``0 <= side * (y_k - y_I) <= thickness`` (METHOD.md section 3,
@@ -173,7 +187,8 @@ def tied_particles(block: PDBlock, beam: Beam, thickness: float = 0.0) -> npt.ND
     Args:
         block: The PD block.
         beam: The beam.
-        thickness: Depth of the tied layer into the beam side (0: the face layer).
+        thickness: Depth of the tied layer into the beam side (0: the face layer; None: the
+            whole overlap of zone and beam).
 
     Returns:
         Sorted particle indices.
@@ -185,6 +200,7 @@ def tied_particles(block: PDBlock, beam: Beam, thickness: float = 0.0) -> npt.ND
     """
     itf = find_interface(block, beam)
     tol = PLANE_RTOL * block.dx
+    thickness = itf.overlap if thickness is None else float(thickness)
     z = f"PD zone {block.zone.name!r} tied to beam {beam.name!r} at y = {itf.y:g}"
     if thickness > itf.overlap + tol:
         lo, hi = block.bounds()

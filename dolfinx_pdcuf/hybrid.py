@@ -48,11 +48,18 @@ from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
 
 #: KKT default: MUMPS LU of the symmetric indefinite saddle-point matrix, null-pivot detection.
+#: The zero multiplier block needs off-diagonal pivots. With MUMPS's default pivot threshold
+#: CNTL(1) = 0.01 the S1 bar (delta = 2, L4) came out with a backward error of 3e-12 and
+#: |U_kkt - U_condensed| / |U| = 2e-9; CNTL(1) = 0.1 gives 1e-13 at the same cost. The delayed
+#: pivots overflow MUMPS's workspace estimate (INFOG(1) = -9, PETSc reason -11) for thick tied
+#: layers: ICNTL(14) = 100 (100 % extra workspace) was enough in all S1 variants measured.
 KKT_OPTIONS: dict[str, Any] = {
     "ksp_type": "preonly",
     "pc_type": "lu",
     "pc_factor_mat_solver_type": "mumps",
     "mat_mumps_icntl_24": 1,
+    "mat_mumps_icntl_14": 100,
+    "mat_mumps_cntl_1": 0.1,
 }
 
 #: Condensed default: MUMPS Cholesky of the SPD condensed matrix, null-pivot detection.
@@ -202,7 +209,7 @@ class HybridModel:
         beam = self.beam_model.beam(tie.beam)
         mi = self.beam_model.beam_index(beam)
         block = self.blocks[bi]
-        return _ResolvedTie(tie, bi, mi, tied_particles(block, beam, float(tie.thickness)),
+        return _ResolvedTie(tie, bi, mi, tied_particles(block, beam, tie.thickness),
                             find_interface(block, beam))
 
     # ------------------------------------------------------------------ layout
@@ -243,7 +250,7 @@ class HybridModel:
     def pd_stiffness(self, b: int) -> sp.csr_array:
         """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
         K = sp.csr_array(self.blocks[b].stiffness_scipy())
-        drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds]
+        drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
         for p in drop:
             K = remove_bonds_among(K, p)
         return K
