@@ -21,15 +21,23 @@ that lie on the beam side of y_I within ``thickness`` of it:
   layer must lie where the beam is (the beam field is never extrapolated beyond the beam's
   end). So the PD zone must *overlap* the beam by at least ``thickness``: for S1 with
   delta = 3 the zone is y in [37, 63] while the beams stay [0, 40] and [60, 100].
+- ``thickness = None`` (default): the whole overlap, i.e. every particle where the beam is;
+  the zone's geometry then selects (a) or (b).
 
 Double counting in the overlap. The tied particles follow the beam exactly, so the bonds
 *between two tied particles* only add stiffness to the beam over the overlap, where the beam
 already carries the material. ``tied_bonds="drop"`` removes these bonds from K^PD (the tied
 layer becomes a pure PD volume boundary condition: a fictitious layer whose mutual bonds are
 irrelevant to the free particles); the bonds from tied to free particles are the load path
-and are always kept. ``tied_bonds="keep"`` keeps K^PD as it is (the paper's choice for the
-face layer). The default is ``"drop"`` for a volume layer and ``"keep"`` for the face layer
-(``tied_bonds="auto"``); tests/test_coupling.py measures both.
+and are always kept. ``tied_bonds="keep"`` keeps K^PD as it is (the paper's model for the
+face layer). Default ``"auto"``: drop for a volume layer, keep for the face layer.
+
+Measured on S1 (TE1, delta = 3, node layout; tests/test_coupling.py), axial displacement of
+the end y = 40 of the clamped beam [0, 40] against the same beam alone under the same load:
+face layer -0.1 % (keep) / +0.3 % (drop); volume layer one horizon thick -1.2 % (drop) and
+-6.4 % (keep: the double counting). The volume layer removes the interface kink (strain next
+to the interface over mid-zone strain): 2.37 with the face layer, 1.06 with the volume layer
+(1.40 / 1.06 at delta = 2); nu in the zone changes by < 0.001.
 
 Lateral interfaces (a PD zone embedded in a beam whose section has a hole, S2/S3) are not
 handled yet: :func:`tied_particles` raises a clear error for them.

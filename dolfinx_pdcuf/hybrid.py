@@ -277,28 +277,25 @@ class HybridModel:
         return np.setdiff1d(np.arange(self.num_dofs), self.constrained_dofs())
 
     # ------------------------------------------------------------------ solves
-    def solve_kkt(
-        self,
-        petsc_options: Mapping[str, Any] | None = None,
-        petsc_options_prefix: str = "pdcuf_kkt_",
-        scale: float | None = None,
-    ) -> HybridSolution:
-        """Solve the saddle-point system ``[[K, s B^T], [s B, 0]] [U, mu] = [F, 0]``, lambda = s mu.
+    def kkt_system(self, scale: float | None = None
+                   ) -> tuple[sp.csr_array, npt.NDArray[np.float64], npt.NDArray[np.int64], float]:
+        """The scaled saddle-point matrix ``[[K_ff, s B_f^T], [s B_f, 0]]`` and its right-hand side.
 
-        The multiplier block carries explicit zero diagonal entries (PETSc's own LU needs
-        them; MUMPS does not).
+        ``_f``: the unsupported dofs. The multiplier block is stored as an explicit zero
+        diagonal, so the sparsity pattern has a full diagonal (PETSc's own factorisations and
+        ILU need it; MUMPS does not).
 
         Args:
-            petsc_options: Overrides of :data:`KKT_OPTIONS`.
-            petsc_options_prefix: Options prefix of the KSP.
-            scale: The scale s of B; default the median of the diagonal of K (free dofs).
+            scale: The scale s of B; default the median of the diagonal of K_ff, so that the
+                two blocks have similar magnitude.
 
         Returns:
-            The solution.
+            The matrix (CSR), the right-hand side ``[F_f, 0]``, the unsupported dofs, s.
+
+        Raises:
+            InputError: If ``scale`` is not a finite positive number.
         """
-        t0 = time.perf_counter()
         K, F = self.stiffness(), self.load_vector()
-        t1 = time.perf_counter()
         free = self._free()
         Kff = sp.csr_array(K[free][:, free])
         Bf = sp.csr_array(self.B[:, free])
@@ -308,7 +305,35 @@ class HybridModel:
         nm = Bf.shape[0]
         zero = sp.csr_array(sp.coo_array((np.zeros(nm), (np.arange(nm), np.arange(nm))), shape=(nm, nm)))
         A = sp.csr_array(sp.bmat([[Kff, s * Bf.T], [s * Bf, zero]], format="csr"))
-        rhs = np.concatenate([F[free], np.zeros(nm)])
+        return A, np.concatenate([F[free], np.zeros(nm)]), free, s
+
+    def solve_kkt(
+        self,
+        petsc_options: Mapping[str, Any] | None = None,
+        petsc_options_prefix: str = "pdcuf_kkt_",
+        scale: float | None = None,
+    ) -> HybridSolution:
+        """Solve the saddle-point system ``[[K, s B^T], [s B, 0]] [U, mu] = [F, 0]``, lambda = s mu.
+
+        METHOD.md section 3. One PETSc AIJ matrix (see :meth:`kkt_system`), factorised by
+        MUMPS LU (:data:`KKT_OPTIONS`); residual check and refinement as in
+        :func:`~dolfinx_pdcuf.solvers.solve_linear`.
+
+        Args:
+            petsc_options: Overrides of :data:`KKT_OPTIONS` (option names without the prefix).
+            petsc_options_prefix: Options prefix of the KSP.
+            scale: The scale s of B; default the median of the diagonal of K (free dofs).
+
+        Returns:
+            The solution.
+
+        Raises:
+            SingularSystemError: If the factorisation finds null pivots or fails.
+        """
+        t0 = time.perf_counter()
+        self.stiffness()
+        t1 = time.perf_counter()
+        A, rhs, free, s = self.kkt_system(scale)
         t2 = time.perf_counter()
         options = {**KKT_OPTIONS, **(petsc_options or {})}
         x, info = solve_linear(A, rhs, options, petsc_options_prefix, self.comm, block_size=3,

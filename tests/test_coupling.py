@@ -266,3 +266,19 @@ def test_bad_ties() -> None:
         HybridModel(free, [block], [Tie(0, "left"), Tie(0, "right")])
     with pytest.raises(InputError, match="thickness"):
         Tie(0, "left", thickness=-1.0)
+
+
+def test_kkt_matrix_structure() -> None:
+    """The KKT matrix is symmetric (exactly: K^PD, K^FE and the scaled B blocks are), its
+    multiplier block is an explicit zero diagonal (a full diagonal pattern), and B is scaled
+    by the median diagonal entry of K."""
+    hm = _model("L4", 2)
+    A, rhs, free, s = hm.kkt_system()
+    n = free.size
+    assert abs(A - A.T).max() <= 1e-14 * abs(A).max()
+    C = A.tocoo()
+    assert np.count_nonzero(C.row == C.col) == A.shape[0]  # every diagonal entry is stored
+    lower = A[n:][:, n:]
+    assert lower.nnz == hm.num_multipliers and abs(lower).max() == 0.0
+    assert s == pytest.approx(float(np.median(hm.stiffness()[free][:, free].diagonal())), rel=1e-15)
+    np.testing.assert_array_equal(rhs[n:], 0.0)
