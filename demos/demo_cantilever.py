@@ -67,7 +67,7 @@ def cuf_rows(scene, sections, kinematics, supports, loads, points, n_elements):
 def reference(section, L, patch, force, points, axial_size):
     t0 = time.perf_counter()
     model = solid.SolidModel(section, y=(0.0, L), axial_size=axial_size)
-    sol = model.solve([solid.Clamp(0.0)], [solid.EndTraction(patch, force=force, y=L)])
+    sol = model.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=force)])
     u = sol.displacement(points)
     return {"model": "3D solid (Q2)", "fe_dofs": model.num_dofs, "uz": (-u[:, 2]).tolist(),
             "time_s": time.perf_counter() - t0, "solution": sol}

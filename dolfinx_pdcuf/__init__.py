@@ -30,7 +30,9 @@ from dolfinx_pdcuf.loads import (
     Symmetry,
 )
 from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, Material, orthotropic
+from dolfinx_pdcuf.peridynamics import Box, BoxUnion, GmshVolume, PDBlock, PDZone, PredicateRegion
 from dolfinx_pdcuf.section import CrossSection, Polygon, Rect
+from dolfinx_pdcuf.solid import SolidModel, SolidSolution
 
 __all__ = [
     "AnisotropicMaterial",
@@ -40,21 +42,29 @@ __all__ = [
     "BeamSegment",
     "BeamSolution",
     "BodyForce",
+    "Box",
+    "BoxUnion",
     "Clamp",
     "CrossSection",
     "Expansion",
     "FixDofs",
+    "GmshVolume",
     "InputError",
     "IsotropicMaterial",
     "LagrangeExpansion",
     "LateralTraction",
     "Material",
     "OutsideDomainError",
+    "PDBlock",
     "PDCUFError",
+    "PDZone",
     "PointForce",
     "Polygon",
+    "PredicateRegion",
     "Rect",
     "SingularSystemError",
+    "SolidModel",
+    "SolidSolution",
     "SurfaceTraction",
     "Symmetry",
     "TaylorExpansion",

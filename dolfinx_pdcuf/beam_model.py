@@ -108,8 +108,11 @@ class BeamModel:
         """Global FE dofs fixed by the supports (sorted, unique)."""
         out = []
         for s in self.supports:
-            beams = self.beams_at(s.y, s.beam) if not isinstance(s, Symmetry) else \
-                ([self.beam(s.beam)] if s.beam else self.beams)
+            if isinstance(s, Symmetry):
+                beams = [self.beam(s.beam)] if s.beam else (
+                    self.beams_at(s.value) if s.plane == "y" else self.beams)
+            else:
+                beams = self.beams_at(s.y, s.beam)
             for b in beams:
                 off = self.offsets[self.beam_index(b)]
                 out.append(off + _support_dofs(b, s))
@@ -136,15 +139,16 @@ class BeamModel:
                 return [(self.beam_index(b), E.T @ np.asarray(load.force))]
             raise OutsideDomainError(f"PointForce at {load.point} lies in no beam (outside every section).")
         if isinstance(load, SurfaceTraction):
-            b = self.beams_at(load.y)[0]
-            k = b.segment_at(load.y)
+            y = max(b.axial.y1 for b in self.beams) if load.y is None else load.y
+            b = self.beams_at(y)[0]
+            k = b.segment_at(y)
             deg = 2 * _degree(b) + 2
             pts, w = patch_quadrature(b.section, load.patch, b.segment_cells(k), degree=deg)
             area = float(w.sum())
             if area <= 0:
-                raise InputError(f"SurfaceTraction at y = {load.y}: the patch {load.patch} does not overlap the section.")
+                raise InputError(f"SurfaceTraction at y = {y}: the patch {load.patch} does not overlap the section.")
             t = np.asarray(load.traction if load.traction is not None else np.asarray(load.total_force) / area)
-            P = np.column_stack([pts[:, 0], np.full(len(w), load.y), pts[:, 1]])
+            P = np.column_stack([pts[:, 0], np.full(len(w), y), pts[:, 1]])
             E = b.point_operator(P)
             return [(self.beam_index(b), E.T @ np.kron(w, t))]
         if isinstance(load, LateralTraction):
@@ -173,8 +177,13 @@ class BeamModel:
                 full = np.zeros(b.used.size)
                 for k in range(len(b.segments)):
                     el = b.segment_elements(k)
+                    cells = b.segment_cells(k)
+                    if load.components is not None:
+                        cells = np.intersect1d(cells, b.section.cells(components=load.components))
+                        if cells.size == 0:
+                            continue
                     a = b.axial.matrices(el)[0][0] @ np.ones(b.axial.num_nodes)  # int N_i dy
-                    s = b.expansion.term_integrals(b.segment_cells(k))  # int F_tau dOmega
+                    s = b.expansion.term_integrals(cells)  # int F_tau dOmega
                     full += np.kron(np.kron(a, s), np.asarray(load.b))
                 parts.append((self.beam_index(b), full[b.used]))
             return parts
@@ -226,6 +235,10 @@ def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:
             raise InputError(f"FixDofs: term indices {s.terms} out of range for {b.kinematics} (M = {b.M}).")
         comps = np.arange(3) if s.components is None else np.asarray(s.components)
         d = b.dof(node, terms[:, None], comps[None, :]).ravel()
+        return d[d >= 0]
+    if isinstance(s, Symmetry) and s.plane == "y":
+        node = b.axial.node_at(s.value)
+        d = b.dof(node, np.arange(b.M), 1)
         return d[d >= 0]
     if isinstance(s, Symmetry):
         axis = 0 if s.plane == "x" else 1

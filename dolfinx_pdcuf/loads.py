@@ -39,6 +39,10 @@ class Clamp:
     y: float
     beam: str | None = None
 
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.y):
+            raise InputError(f"Clamp: y = {self.y!r} must be a finite number.")
+
 
 @dataclass(frozen=True)
 class FixDofs:
@@ -63,12 +67,15 @@ class FixDofs:
 
 @dataclass(frozen=True)
 class Symmetry:
-    """Symmetry plane ``x = value`` (plane="x") or ``z = value`` (plane="z") of every section.
+    """Symmetry plane ``plane = value`` for plane in "x", "z" (planes of every section) or "y"
+    (a cross-section plane).
 
-    The normal displacement is odd about the plane, the in-plane ones even. Lagrange
-    expansions: the normal component of the section nodes on the plane is fixed. Taylor
-    expansions: the terms of the wrong parity are fixed, which needs the plane through the
-    centre of the Taylor terms (the section's bounding-box centre).
+    The normal displacement is odd about the plane, the in-plane ones even (a frictionless
+    roller). Beams: for "y" the axial component of the whole section at the node at
+    ``value`` is fixed; for "x"/"z" with Lagrange expansions the normal component of the
+    section nodes on the plane, with Taylor expansions the terms of the wrong parity, which
+    needs the plane through the centre of the Taylor terms (the section's bounding-box
+    centre). 3D solids: the normal component of the mesh nodes on the plane.
     """
 
     plane: str
@@ -76,8 +83,10 @@ class Symmetry:
     beam: str | None = None
 
     def __post_init__(self) -> None:
-        if self.plane not in ("x", "z"):
-            raise InputError(f"Symmetry: plane={self.plane!r}; expected 'x' or 'z' (the section plane's axes).")
+        if self.plane not in ("x", "y", "z"):
+            raise InputError(f"Symmetry: plane={self.plane!r}; expected 'x', 'y' or 'z' (the plane's normal).")
+        if not np.isfinite(self.value):
+            raise InputError(f"Symmetry: value = {self.value!r} must be a finite number.")
 
 
 @dataclass(frozen=True)
@@ -97,14 +106,15 @@ class SurfaceTraction:
     """Uniform traction on a patch of the section plane at ``y`` (an end face of a beam).
 
     Give either ``traction`` (force per area) or ``total_force`` (spread uniformly over the
-    patch area that lies in the section).
+    patch area that lies in the section). For the 3D solid the patch should conform to the
+    section mesh (make it a footprint): the solid loads the end-face facets inside it.
 
     Args:
-        y: the axial position of the face.
+        y: the axial position of the face (None: the free end, the largest y of the body).
         patch: the patch (None: the whole section).
     """
 
-    y: float
+    y: float | None = None
     patch: Rect | None = None
     traction: tuple[float, float, float] | None = None
     total_force: tuple[float, float, float] | None = None
@@ -112,6 +122,8 @@ class SurfaceTraction:
     def __post_init__(self) -> None:
         if (self.traction is None) == (self.total_force is None):
             raise InputError("SurfaceTraction: give exactly one of traction=(tx, ty, tz) or total_force=(Fx, Fy, Fz).")
+        if self.patch is not None and not isinstance(self.patch, Rect):
+            raise InputError(f"SurfaceTraction: patch must be a Rect (x0, x1, z0, z1) or None, got {self.patch!r}.")
         if self.traction is not None:
             object.__setattr__(self, "traction", _vec3(self.traction, "SurfaceTraction.traction"))
         if self.total_force is not None:
@@ -136,10 +148,14 @@ class LateralTraction:
 
 @dataclass(frozen=True)
 class BodyForce:
-    """Uniform body force ``b`` (force per volume) over the beams (or over one named beam)."""
+    """Uniform body force ``b`` (force per volume) over the beams (or over one named beam),
+    on all section components or on the named ones."""
 
     b: tuple[float, float, float]
     beam: str | None = None
+    components: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "b", _vec3(self.b, "BodyForce.b"))
+        if self.components is not None:
+            object.__setattr__(self, "components", tuple(self.components))

@@ -22,11 +22,11 @@ $$ \\int_\\Omega \\boldsymbol\\varepsilon(\\mathbf v)^T \\mathbf C\\, \\boldsymb
 $$ \\boldsymbol\\varepsilon = [u_{x,x},\\ u_{y,y},\\ u_{z,z},\\ u_{y,z}+u_{z,y},\\ u_{x,z}+u_{z,x},\\ u_{x,y}+u_{y,x}]^T . $$
 
 Supports are Dirichlet conditions (:class:`Clamp`, :class:`Symmetry`); loads are uniform
-tractions over rectangular patches of an end face (:class:`EndTraction`) and body forces
+tractions over rectangular patches of an end face (:class:`SurfaceTraction`) and body forces
 (:class:`BodyForce`). A point force is deliberately not offered: in 3D elasticity its
 displacement is infinite at the point of application (Kelvin/Boussinesq solutions), so a
 mesh-converged value does not exist; spread it over a small patch with
-:class:`EndTraction` instead.
+:class:`SurfaceTraction` instead.
 
 Typical use (BENCHMARKS.md S2)::
 
@@ -34,7 +34,7 @@ Typical use (BENCHMARKS.md S2)::
     sec = CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=5,
                                  footprints={"load": patch})
     model = SolidModel(sec, y=(0.0, 1000.0), axial_size=10.0)
-    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0, 0, -100))])
+    sol = model.solve([Clamp(0.0)], [SurfaceTraction(1000.0, patch, total_force=(0, 0, -100))])
     uA, uB = sol.displacement([[0, 1000, 0], [40, 1000, 45]])
 
 Recommended reference meshes (Q2 hexahedra from L4/L9 section meshes; convergence study
@@ -62,18 +62,15 @@ import numpy.typing as npt
 from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
+from dolfinx_pdcuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
 from dolfinx_pdcuf.section import CrossSection, Rect
 
 __all__ = [
     "DIRECT_SOLVER_MAX_DOFS",
-    "BodyForce",
-    "Clamp",
-    "EndTraction",
     "Hole",
     "NodeSupport",
     "SolidModel",
     "SolidSolution",
-    "Symmetry",
     "default_petsc_options",
 ]
 
@@ -88,42 +85,6 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 
 
 # --------------------------------------------------------------------- descriptions
-@dataclass(frozen=True)
-class Clamp:
-    """All three displacement components zero on the whole cross-section at ``y``.
-
-    Args:
-        y: axial position; must be one of the model's axial layer positions (an end face
-            or any interior layer).
-    """
-
-    y: float
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.y):
-            raise InputError(f"Clamp: y = {self.y!r} must be a finite number.")
-
-
-@dataclass(frozen=True)
-class Symmetry:
-    """Symmetry plane (frictionless roller): the normal displacement is zero on the plane.
-
-    Args:
-        axis: normal of the plane, "x", "y" or "z".
-        value: the plane is ``axis = value``; it must pass through mesh nodes (a face of the
-            body, a section mesh line for x/z, an axial layer for y).
-    """
-
-    axis: str
-    value: float
-
-    def __post_init__(self) -> None:
-        if self.axis not in _AXES:
-            raise InputError(f"Symmetry: axis = {self.axis!r}, expected 'x', 'y' or 'z'.")
-        if not np.isfinite(self.value):
-            raise InputError(f"Symmetry: value = {self.value!r} must be a finite number.")
-
-
 @dataclass(frozen=True)
 class NodeSupport:
     """Displacement components zero at one mesh node (e.g. a 3-2-1 statically determinate support).
@@ -150,56 +111,6 @@ class NodeSupport:
 
 
 @dataclass(frozen=True)
-class EndTraction:
-    """Uniform traction over a rectangular patch of an end face (y = y0 or y = y1).
-
-    Give either the total ``force`` (divided by the loaded area of the mesh) or the
-    ``traction`` vector (force per unit area). The loaded area is made of the end-face
-    facets whose vertices all lie in the patch: make the section mesh conform to the patch
-    (e.g. ``footprints={"load": patch}`` in the section builders) for it to equal the patch.
-
-    Args:
-        patch: (x, z) rectangle of the end face; None loads the whole end face.
-        force: total force vector (Fx, Fy, Fz).
-        traction: traction vector (tx, ty, tz).
-        y: which end face; default the free end y1 of the model.
-    """
-
-    patch: Rect | None = None
-    force: tuple[float, float, float] | None = None
-    traction: tuple[float, float, float] | None = None
-    y: float | None = None
-
-    def __post_init__(self) -> None:
-        if (self.force is None) == (self.traction is None):
-            raise InputError("EndTraction: give exactly one of force=(Fx, Fy, Fz) or traction=(tx, ty, tz).")
-        vec = self.force if self.force is not None else self.traction
-        v = np.asarray(vec, dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise InputError(f"EndTraction: force/traction = {vec!r} must be 3 finite numbers (x, y, z).")
-        if self.patch is not None and not isinstance(self.patch, Rect):
-            raise InputError(f"EndTraction: patch must be a Rect (x0, x1, z0, z1) or None, got {self.patch!r}.")
-
-
-@dataclass(frozen=True)
-class BodyForce:
-    """Uniform body force per unit volume, on all or on some section components.
-
-    Args:
-        f: force per unit volume (fx, fy, fz).
-        components: section component names; None for the whole body.
-    """
-
-    f: tuple[float, float, float]
-    components: tuple[str, ...] | None = None
-
-    def __post_init__(self) -> None:
-        v = np.asarray(self.f, dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise InputError(f"BodyForce: f = {self.f!r} must be 3 finite numbers (x, y, z).")
-
-
-@dataclass(frozen=True)
 class Hole:
     """Section cells left out of the solid over an axial range (e.g. where a PD zone sits).
 
@@ -222,7 +133,7 @@ class Hole:
 
 
 Support = Clamp | Symmetry | NodeSupport
-Load = EndTraction | BodyForce
+Load = SurfaceTraction | BodyForce
 
 
 def default_petsc_options(num_dofs: int, max_direct_dofs: int = DIRECT_SOLVER_MAX_DOFS) -> dict:
@@ -369,7 +280,7 @@ class SolidModel:
 
         Args:
             supports: :class:`Clamp` and :class:`Symmetry` conditions (at least one).
-            loads: :class:`EndTraction` and :class:`BodyForce` loads.
+            loads: :class:`SurfaceTraction` and :class:`BodyForce` loads.
             petsc_options: KSP/PC options; replace the defaults of
                 :func:`default_petsc_options` (MUMPS Cholesky up to ``max_direct_dofs`` dofs,
                 CG + GAMG beyond) when given.
@@ -400,10 +311,10 @@ class SolidModel:
                 raise InputError(
                     f"SolidModel.solve: unknown support {s!r}; expected Clamp, Symmetry or NodeSupport.")
         for f in loads:
-            if not isinstance(f, (EndTraction, BodyForce)):
+            if not isinstance(f, (SurfaceTraction, BodyForce)):
                 raise InputError(
-                    f"SolidModel.solve: unknown load {f!r}; expected EndTraction or BodyForce "
-                    "(a point force has no finite 3D solution: use a small EndTraction patch).")
+                    f"SolidModel.solve: unknown load {f!r}; expected SurfaceTraction or BodyForce "
+                    "(a point force has no finite 3D solution: use a small SurfaceTraction patch).")
         t0 = time.perf_counter()
         msh, V = self.mesh, self.V
         bcs = [bc for s in supports for bc in self._dirichlet(s)]
@@ -419,17 +330,17 @@ class SolidModel:
 
         zero = fem.Constant(msh, np.zeros(3, dtype=PETSc.ScalarType))
         L = ufl.dot(zero, v) * dx
-        tractions = [f for f in loads if isinstance(f, EndTraction)]
+        tractions = [f for f in loads if isinstance(f, SurfaceTraction)]
         ds, areas = self._traction_measure(tractions)
         for i, f in enumerate(tractions):
-            vec = np.asarray(f.force if f.force is not None else f.traction, dtype=float)
-            t = vec / areas[i] if f.force is not None else vec
+            vec = np.asarray(f.total_force if f.total_force is not None else f.traction, dtype=float)
+            t = vec / areas[i] if f.total_force is not None else vec
             L = L + ufl.dot(fem.Constant(msh, t.astype(PETSc.ScalarType)), v) * ds(i + 1)
         for f in loads:
             if isinstance(f, BodyForce):
                 comps = (tuple(range(len(self.section.components))) if f.components is None
                          else tuple(self.section.component_id(c) for c in f.components))
-                b = fem.Constant(msh, np.asarray(f.f, dtype=PETSc.ScalarType))
+                b = fem.Constant(msh, np.asarray(f.b, dtype=PETSc.ScalarType))
                 L = L + ufl.dot(b, v) * dx(comps)
 
         opts = dict(petsc_options) if petsc_options is not None else default_petsc_options(
@@ -499,9 +410,9 @@ class SolidModel:
             self._check_found(dofs, f"Clamp(y={s.y})", "a face of the body or an axial layer")
             return [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), dofs, V)]
         if isinstance(s, Symmetry):
-            if s.axis == "y":
+            if s.plane == "y":
                 self._on_layer(s.value, "Symmetry")
-            pairs = [(_AXES[s.axis], lambda x, i=_AXES[s.axis]: np.abs(x[i] - s.value) <= tol)]
+            pairs = [(_AXES[s.plane], lambda x, i=_AXES[s.plane]: np.abs(x[i] - s.value) <= tol)]
             where = "a face of the body, a section mesh line or an axial layer"
         else:
             p = np.asarray(s.point)
@@ -519,7 +430,7 @@ class SolidModel:
         if self.comm.allreduce(int(np.asarray(dofs).size), op=MPI.SUM) == 0:
             raise InputError(f"{what}: no mesh node lies there; place it on {where}.")
 
-    def _traction_measure(self, tractions: Sequence[EndTraction]):
+    def _traction_measure(self, tractions: Sequence[SurfaceTraction]):
         """Facet measure with tag i+1 on the facets of traction i, and the loaded areas."""
         import ufl
         from dolfinx import fem, mesh as dmesh
@@ -531,7 +442,7 @@ class SolidModel:
             y = self.y1 if f.y is None else float(f.y)
             if min(abs(y - self.y0), abs(y - self.y1)) > tol:
                 raise InputError(
-                    f"EndTraction: y = {f.y} is not an end face of the model (y0 = {self.y0}, y1 = {self.y1}).")
+                    f"SurfaceTraction: y = {f.y} is not an end face of the model (y0 = {self.y0}, y1 = {self.y1}).")
             patch = f.patch
 
             def marker(x, y=y, patch=patch):
@@ -547,7 +458,7 @@ class SolidModel:
             facets = np.concatenate(all_f)
             values = np.concatenate(all_v)
             if np.unique(facets).size != facets.size:
-                raise InputError("EndTraction: two traction patches overlap; merge them into one load.")
+                raise InputError("SurfaceTraction: two traction patches overlap; merge them into one load.")
             order = np.argsort(facets)
             ft = dmesh.meshtags(msh, fdim, facets[order].astype(np.int32), values[order])
         else:
@@ -559,7 +470,7 @@ class SolidModel:
             area = self.comm.allreduce(fem.assemble_scalar(fem.form(one * ds(i + 1))), op=MPI.SUM)
             if area <= 0.0:
                 raise InputError(
-                    f"EndTraction: the patch {f.patch} covers no whole facet of the end face; make the "
+                    f"SurfaceTraction: the patch {f.patch} covers no whole facet of the end face; make the "
                     "section mesh conform to it (footprints={'load': patch} in the section builder) "
                     "or enlarge it.")
             areas.append(float(area))
@@ -607,7 +518,7 @@ class SolidSolution:
         timings: wall times in s: "mesh" (build/distribute), "setup" (forms, JIT, sparsity),
             "solve" (assembly, factorisation/iterations).
         solver_info: KSP/PC types, converged reason, iterations, residual norm.
-        loaded_areas: the mesh area of each EndTraction patch, in load order.
+        loaded_areas: the mesh area of each SurfaceTraction patch, in load order.
     """
 
     def __init__(self, model: SolidModel, u, timings: dict[str, float], solver_info: dict,

@@ -19,16 +19,8 @@ import dolfinx_pdcuf  # noqa: F401  (initialises MPI before dolfinx)
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, orthotropic
 from dolfinx_pdcuf.section import CrossSection, Rect
-from dolfinx_pdcuf.solid import (
-    BodyForce,
-    Clamp,
-    EndTraction,
-    Hole,
-    NodeSupport,
-    SolidModel,
-    Symmetry,
-    default_petsc_options,
-)
+from dolfinx_pdcuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
+from dolfinx_pdcuf.solid import Hole, NodeSupport, SolidModel, default_petsc_options
 
 E, NU = 1.0e4, 0.25
 MAT = IsotropicMaterial(E, NU)
@@ -62,7 +54,7 @@ def test_uniaxial_tension_exact(element):
     sigma = 1.0
     sol = model.solve(
         [Symmetry("x", -5.0), Symmetry("z", -5.0), Symmetry("y", 0.0)],
-        [EndTraction(force=(0.0, sigma * 100.0, 0.0))],
+        [SurfaceTraction(total_force=(0.0, sigma * 100.0, 0.0))],
     )
     p = _sample_points()
     eps = sigma / E
@@ -89,7 +81,7 @@ def test_body_force_bar_exact(element):
         NodeSupport((5.0, 0.0, -5.0), "yz"),
         NodeSupport((-5.0, 0.0, 5.0), "y"),
     ]
-    sol = model.solve(supports, [BodyForce((0.0, b, 0.0)), EndTraction(y=0.0, traction=(0.0, -b * length, 0.0))])
+    sol = model.solve(supports, [BodyForce(b=(0.0, b, 0.0)), SurfaceTraction(y=0.0, traction=(0.0, -b * length, 0.0))])
     p = _sample_points(length)
     expected = np.zeros((p.shape[0], 6))
     expected[:, 1] = b * (length - p[:, 1])
@@ -103,7 +95,7 @@ def test_orthotropic_tension_strains():
     model = _prism("L4", material=mat)
     sigma = 2.0
     sol = model.solve([Symmetry("x", -5.0), Symmetry("z", -5.0), Symmetry("y", 0.0)],
-                      [EndTraction(traction=(0.0, sigma, 0.0))])
+                      [SurfaceTraction(traction=(0.0, sigma, 0.0))])
     S = np.linalg.inv(mat.C)
     eps = S[:, 1] * sigma
     # Compliance from the engineering constants: eps_xx = -nu12 sigma/E1 (nu21/E2 = nu12/E1).
@@ -126,8 +118,8 @@ def test_anisotropic_engineering_shear():
     sigma = 1.0
     supports = [NodeSupport((-5.0, 0.0, -5.0), "xyz"), NodeSupport((5.0, 0.0, -5.0), "yz"),
                 NodeSupport((-5.0, 0.0, 5.0), "y")]
-    sol = model.solve(supports, [EndTraction(traction=(0.0, sigma, 0.0)),
-                                 EndTraction(y=0.0, traction=(0.0, -sigma, 0.0))])
+    sol = model.solve(supports, [SurfaceTraction(traction=(0.0, sigma, 0.0)),
+                                 SurfaceTraction(y=0.0, traction=(0.0, -sigma, 0.0))])
     x0 = np.array([0.0, 50.0, 0.0])
     h = 2.0
     pts = np.vstack([x0 + h * d for d in np.eye(3)] + [x0])
@@ -158,7 +150,7 @@ def cantilever_tips() -> dict[str, float]:
     for element, n_layers in (("L4", 20), ("L3", 40)):
         model = SolidModel(CrossSection.rectangle(H_SQ, H_SQ, MAT, element=element, n=(4, 4)),
                            y=(0.0, L_SQ), n_layers=n_layers)
-        sol = model.solve([Clamp(0.0)], [EndTraction(force=(0.0, 0.0, -P_TIP))])
+        sol = model.solve([Clamp(0.0)], [SurfaceTraction(total_force=(0.0, 0.0, -P_TIP))])
         tips[element] = -float(sol.displacement([[0.0, L_SQ, 0.0]])[0, 2])
     return tips
 
@@ -208,7 +200,7 @@ def test_default_solver_choice():
 def test_iterative_solver_matches_direct():
     """CG + GAMG (rigid-body near null space) reproduces the direct solution to 1e-7."""
     model = _prism("L4", n=(2, 2), n_layers=10)
-    sup, load = [Clamp(0.0)], [EndTraction(force=(0.0, 0.0, -1.0))]
+    sup, load = [Clamp(0.0)], [SurfaceTraction(total_force=(0.0, 0.0, -1.0))]
     d = model.solve(sup, load)
     i = model.solve(sup, load, max_direct_dofs=0)
     assert i.solver_info["pc_type"] == "gamg" and i.solver_info["iterations"] > 0
@@ -238,7 +230,7 @@ def test_bad_model_parameters():
 
 def test_bad_supports_and_loads():
     model = _prism("L4", n=(1, 1), n_layers=2)
-    tip = [EndTraction(force=(0.0, 0.0, -1.0))]
+    tip = [SurfaceTraction(total_force=(0.0, 0.0, -1.0))]
     with pytest.raises(InputError, match="no supports"):
         model.solve([], tip)
     with pytest.raises(InputError, match="axial mesh layer"):
@@ -246,12 +238,12 @@ def test_bad_supports_and_loads():
     with pytest.raises(InputError, match="no mesh node"):
         model.solve([Clamp(0.0), Symmetry("x", 1.0)], tip)
     with pytest.raises(InputError, match="not an end face"):
-        model.solve([Clamp(0.0)], [EndTraction(force=(0.0, 0.0, 1.0), y=50.0)])
+        model.solve([Clamp(0.0)], [SurfaceTraction(total_force=(0.0, 0.0, 1.0), y=50.0)])
     with pytest.raises(InputError, match="covers no whole facet"):
-        model.solve([Clamp(0.0)], [EndTraction(Rect(1.0, 2.0, 1.0, 2.0), force=(0.0, 0.0, 1.0))])
+        model.solve([Clamp(0.0)], [SurfaceTraction(patch=Rect(1.0, 2.0, 1.0, 2.0), total_force=(0.0, 0.0, 1.0))])
     with pytest.raises(InputError, match="exactly one"):
-        EndTraction(force=(0.0, 0.0, 1.0), traction=(0.0, 0.0, 1.0))
-    with pytest.raises(InputError, match="axis"):
+        SurfaceTraction(total_force=(0.0, 0.0, 1.0), traction=(0.0, 0.0, 1.0))
+    with pytest.raises(InputError, match="plane="):
         Symmetry("w", 0.0)
 
 
@@ -259,12 +251,12 @@ def test_unsupported_body_is_reported():
     """Only u_y = 0 on the clamp plane: three rigid-body modes remain -> SingularSystemError."""
     model = _prism("L4", n=(1, 1), n_layers=2)
     with pytest.raises(SingularSystemError):
-        model.solve([Symmetry("y", 0.0)], [EndTraction(force=(0.0, 0.0, -1.0))])
+        model.solve([Symmetry("y", 0.0)], [SurfaceTraction(total_force=(0.0, 0.0, -1.0))])
 
 
 def test_point_outside_body():
     model = _prism("L4", n=(1, 1), n_layers=2)
-    sol = model.solve([Clamp(0.0)], [EndTraction(force=(0.0, 0.0, -1.0))])
+    sol = model.solve([Clamp(0.0)], [SurfaceTraction(total_force=(0.0, 0.0, -1.0))])
     with pytest.raises(OutsideDomainError, match="outside the body"):
         sol.displacement([[0.0, 50.0, 0.0], [0.0, 101.0, 0.0]])
     with pytest.raises(OutsideDomainError):
@@ -286,7 +278,7 @@ def test_s2_reference_mesh():
     sec = CrossSection.i_section(100.0, 80.0, 10.0, 10.0, MAT, element="L4", mesh_size=5.0,
                                  footprints={"load": patch})
     model = SolidModel(sec, y=(0.0, 1000.0), axial_size=20.0)
-    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0.0, 0.0, -100.0))])
+    sol = model.solve([Clamp(0.0)], [SurfaceTraction(patch=patch, total_force=(0.0, 0.0, -100.0))])
     u = sol.displacement([[0.0, 1000.0, 0.0], [40.0, 1000.0, 45.0]])
     assert -u[0, 2] == pytest.approx(0.9319, rel=0.005)
     assert -u[1, 2] == pytest.approx(1.3529, rel=0.005)
@@ -306,7 +298,7 @@ def test_s3_reference_mesh():
     sec = CrossSection.from_shapes(comps, {k: MAT for k in comps}, element="L4", mesh_size=4.0,
                                    footprints={"load": patch})
     model = SolidModel(sec, y=(0.0, 100.0, 600.0), axial_size=10.0)
-    sol = model.solve([Clamp(0.0)], [EndTraction(patch, force=(0.0, 0.0, -100.0))])
+    sol = model.solve([Clamp(0.0)], [SurfaceTraction(patch=patch, total_force=(0.0, 0.0, -100.0))])
     u = sol.displacement([[150.0, 600.0, 2.0], [-150.0, 600.0, 2.0]])
     assert -u[0, 2] == pytest.approx(31.393, rel=0.01)
     assert -u[1, 2] == pytest.approx(-5.315, rel=0.01)
