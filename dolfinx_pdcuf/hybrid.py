@@ -84,9 +84,11 @@ class HybridSolveInfo:
         residual_equilibrium: ``|K U + B^T lambda - F| / |F|`` (2-norms, over the unsupported dofs).
         residual_constraint: ``|B U|`` (2-norm, length unit).
         constraint_relative: ``|B U| / |U|_max`` (dimensionless).
-        times: Wall time per phase (s): ``assemble`` (K^PD, K^FE, F), ``system`` (KKT matrix or
-            condensation), the PETSc phases of :class:`~dolfinx_pdcuf.solvers.SolveInfo`,
-            ``recover`` (U, lambda, residuals).
+        times: Wall time per phase (s): ``coupling`` (tied layers and B, at model set-up),
+            ``assemble_pd`` / ``assemble_fe`` (K^PD, K^FE, once per model), ``assemble`` (this
+            solve's share: 0 once K is cached), ``system`` (KKT matrix or condensation), the
+            PETSc phases of :class:`~dolfinx_pdcuf.solvers.SolveInfo` (``petsc_setup``,
+            ``factor_setup``, ``solve``) and ``recover`` (U, lambda, residuals).
         solve: The inner solve's :class:`~dolfinx_pdcuf.solvers.SolveInfo`.
         scale: The scale s of B in the KKT matrix (1 for the condensed route).
     """
@@ -122,8 +124,9 @@ class HybridModel:
 
     Raises:
         InputError: Before any assembly or factorisation, if a PD zone is tied to no beam (it
-            would float), a tie names an unknown block or beam, a particle is tied twice, the
-            beam model has no supports, or a tied particle lies outside the beam (see
+            would float), a part of the structure (beams and zones joined by ties) has no
+            support, a tie names an unknown block or beam, a particle is tied twice, the beam
+            model has no supports, or a tied particle lies outside the beam (see
             :mod:`dolfinx_pdcuf.coupling`).
     """
 
@@ -168,6 +171,7 @@ class HybridModel:
                     f"HybridModel: particle {k} at {tuple(self.blocks[bi].x[k])} of PD zone "
                     f"{self.blocks[bi].zone.name!r} is tied by more than one Tie (B would lose full row rank); "
                     "make the tied layers disjoint (reduce the thickness).")
+        self._check_supported()
         if pd_loads is None:
             pd_loads = [None] * len(self.blocks)
         if len(pd_loads) != len(self.blocks):
@@ -191,6 +195,39 @@ class HybridModel:
         self.times["coupling"] = time.perf_counter() - t0
         self._K: sp.csr_array | None = None
         self._F: npt.NDArray[np.float64] | None = None
+
+    def _check_supported(self) -> None:
+        """Every connected part (beams and PD zones joined by ties) must hold a supported beam.
+
+        Raises:
+            InputError: Naming the beams and zones of an unsupported part (it would move rigidly
+                and the factorisation would meet null pivots).
+        """
+        nb = len(self.beam_model.beams)
+        parent = list(range(nb + len(self.blocks)))  # beams first, then PD blocks
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for r in self.ties:
+            parent[root(nb + r.block)] = root(r.beam)
+        fixed = self.beam_model.constrained_dofs()
+        off = self.beam_model.offsets
+        supported = {root(i) for i in range(nb) if np.any((fixed >= off[i]) & (fixed < off[i + 1]))}
+        free_parts: dict[int, list[str]] = {}
+        for i in range(nb + len(self.blocks)):
+            if root(i) not in supported:
+                name = (f"beam {self.beam_model.beams[i].name!r}" if i < nb
+                        else f"PD zone {self.blocks[i - nb].zone.name!r}")
+                free_parts.setdefault(root(i), []).append(name)
+        if free_parts:
+            part = next(iter(free_parts.values()))
+            raise InputError(
+                f"HybridModel: {', '.join(part)} form a part with no support and no tie to a supported beam, "
+                "so it can move rigidly and the coupled system is singular. Add a support or a Tie.")
 
     def _resolve(self, tie: Tie) -> _ResolvedTie:
         if not isinstance(tie, Tie):
@@ -342,7 +379,7 @@ class HybridModel:
         U = np.zeros(self.num_dofs)
         U[free] = x[: free.size]
         lam = s * x[free.size:]
-        times = {"assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
         return self._solution("kkt", U, lam, info, times, A.shape[0], s, t3)
 
     def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
@@ -395,7 +432,7 @@ class HybridModel:
         t3 = time.perf_counter()
         U = Z @ v
         lam = F[self.tied_dofs()] - (K @ U)[self.tied_dofs()]
-        times = {"assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
         return self._solution("condensed", U, lam, info, times, Kc.shape[0], 1.0, t3)
 
     def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],

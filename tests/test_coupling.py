@@ -246,7 +246,8 @@ def test_floating_zone_is_refused_before_factorisation(monkeypatch: pytest.Monke
 
 def test_bad_ties() -> None:
     """Clear errors where the tie is wrong: a beam the zone does not reach, a tied layer thicker
-    than the overlap, a face wider than the section, a particle tied twice, no supports."""
+    than the overlap, a face wider than the section, a particle tied twice, a beam left hanging,
+    no supports."""
     beams = _beams("L4")
     far = PDBlock(PDZone(Box((-5, 45, -5), (5, 55, 5)), dx=1.0, E=E, m=2, layout="node"))
     with pytest.raises(InputError, match="do not touch"):
@@ -261,6 +262,8 @@ def test_bad_ties() -> None:
         HybridModel(beams, [block], [Tie(0, "left"), Tie("bar", "left")])
     with pytest.raises(InputError, match="no beam named"):
         HybridModel(beams, [block], [Tie(0, "middle")])
+    with pytest.raises(InputError, match="beam 'right'.* no support"):
+        HybridModel(beams, [block], [Tie(0, "left")])  # the right beam hangs free
     free = pc.BeamModel(beams.beams, [], beams.loads)
     with pytest.raises(InputError, match="no supports"):
         HybridModel(free, [block], [Tie(0, "left"), Tie(0, "right")])
