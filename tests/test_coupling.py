@@ -223,8 +223,29 @@ def test_overlap_without_double_counting() -> None:
         return float(s.beam_solution().displacement([[0.0, 40.0, 0.0]])[0, 1])
 
     assert abs(u40(_solve("TE1", 3)) / u_ref - 1.0) < 0.005
+    # the free beam [60, 100] stretches as a bar in uniaxial stress, P L / (E A) (0.13 % measured)
+    b = _solve("TE1", 3).beam_solution()
+    du = b.displacement([[0.0, 100.0, 0.0]])[0, 1] - b.displacement([[0.0, 60.0, 0.0]])[0, 1]
+    assert du == pytest.approx(P * 40.0 / (E * 100.0), rel=0.005)
     assert abs(u40(_solve("TE1", 3, 3.0, tied_bonds="drop")) / u_ref - 1.0) < 0.015
     assert u40(_solve("TE1", 3, 3.0, tied_bonds="keep")) / u_ref < 0.95
+
+
+def test_cell_layout_needs_an_overlap() -> None:
+    """Cell-centred particles have none on the interface plane: a face tie is refused with a
+    hint; with the zone overlapping the beams by one horizon the tied layer is the cell layers
+    inside the beam (two at delta = 2), the multipliers carry P (rel 1e-8) and nu is within 0.03 of nu_bulk
+    (0.2287 vs 0.2217 measured at delta = 2)."""
+    beams = _beams("TE1")
+    flush = PDBlock(PDZone(Box((-5, 40, -5), (5, 60, 5)), dx=1.0, E=E, m=2, layout="cell"))
+    with pytest.raises(InputError, match="'node' layout"):
+        HybridModel(beams, [flush], [Tie(0, "left"), Tie(0, "right")])
+    block = PDBlock(PDZone(Box((-5, 38, -5), (5, 62, 5)), dx=1.0, E=E, m=2, layout="cell"))
+    s = HybridModel(beams, [block], [Tie(0, "left"), Tie(0, "right")]).solve_kkt()
+    np.testing.assert_allclose(np.unique(block.x[s.tied_particles(0), 1]), [38.5, 39.5])
+    np.testing.assert_allclose(s.interface_force(0), [0.0, P, 0.0], rtol=0, atol=1e-8 * P)
+    np.testing.assert_allclose(s.interface_force(1), [0.0, -P, 0.0], rtol=0, atol=1e-8 * P)
+    assert abs(measured_nu(block.x, s.pd_displacement()) - block.nu_bulk) < 0.03
 
 
 # ---------------------------------------------------------------------------- bad input
