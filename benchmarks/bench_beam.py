@@ -45,7 +45,7 @@ def main() -> None:
     for h in (5.0, 2.5):
         rows.append(run("L9", pc.CrossSection.i_section(100, 80, 10, 10, mat, element="L9", mesh_size=h)))
     rows[-1]["model"] += " fine"
-    print(f"{'model':>8} {'cells':>6} {'dofs':>7} {'nnz':>10} {'F_tau s':>8} {'S s':>7} {'kron s':>7} "
+    print(f"{'model':>8} {'cells':>6} {'dofs':>7} {'nnz':>10} {'F,forms s':>8} {'S s':>7} {'kron s':>7} "
           f"{'solve s':>8} {'total s':>8} {'kron/solve':>10} {'dofs/s':>9} {'-uz(B)':>8}")
     for r in rows:
         print(f"{r['model']:>8} {r['section cells']:6d} {r['dofs']:7d} {r['nnz']:10d} {r['expansion']:8.3f} "

@@ -220,33 +220,71 @@ class Beam:
         C = np.asarray(self.section.materials[name].C, dtype=float)
         return poisson_locking_corrected(C) if self.poisson_correction else C
 
-    def _assemble(self) -> sp.csr_array:
+    def _section_kernels(self, cells: npt.NDArray[np.int32]) -> list[list[object]]:
+        """G^{pq} (3M x 3M) of one segment: sum over materials of S^{s(d)s(e)} (x) D_d^T C D_e."""
         D = strain_operators()
+        G: list[list[object]] = [[None, None], [None, None]]
+        for ci, cname in enumerate(self.section.components):
+            cc = cells[self.section.cell_component[cells] == ci]
+            if cc.size == 0:
+                continue
+            S = self.expansion.integrals(cc).S
+            C = self.material_law(cname)
+            for d in range(3):
+                for e in range(3):
+                    Q = D[d].T @ C @ D[e]
+                    if not np.any(Q):
+                        continue
+                    p, q = _AXIAL_FACTOR[d], _AXIAL_FACTOR[e]
+                    Sde = S[_SECTION_FACTOR[d]][_SECTION_FACTOR[e]]
+                    term = np.kron(Sde, Q) if isinstance(Sde, np.ndarray) else sp.kron(sp.csr_array(Sde), Q, format="csr")
+                    G[p][q] = term if G[p][q] is None else G[p][q] + term
+        return G
+
+    def _assemble(self) -> sp.csr_array:
+        kernels = [self._section_kernels(cells) for cells in self._seg_cells]
+        dense = all(isinstance(g, np.ndarray) for G in kernels for row in G for g in row if g is not None)
+        if dense:
+            return self._assemble_dense(kernels)
         nfull = self.used.size
         K = sp.csr_array((nfull, nfull))
-        for el, cells in zip(self._seg_elements, self._seg_cells):
+        for el, G in zip(self._seg_elements, kernels):
             A = self.axial.matrices(el)
-            G = [[None, None], [None, None]]
-            for ci, cname in enumerate(self.section.components):
-                cc = cells[self.section.cell_component[cells] == ci]
-                if cc.size == 0:
-                    continue
-                S = self.expansion.integrals(cc).S
-                C = self.material_law(cname)
-                for d in range(3):
-                    for e in range(3):
-                        Q = D[d].T @ C @ D[e]
-                        if not np.any(Q):
-                            continue
-                        p, q = _AXIAL_FACTOR[d], _AXIAL_FACTOR[e]
-                        term = sp.kron(sp.csr_array(S[_SECTION_FACTOR[d]][_SECTION_FACTOR[e]]), Q, format="csr")
-                        G[p][q] = term if G[p][q] is None else G[p][q] + term
             for p in range(2):
                 for q in range(2):
                     if G[p][q] is not None:
                         K = K + sp.kron(A[p][q], G[p][q], format="csr")
         K = sp.csr_array(K[self.used][:, self.used])
         K.sum_duplicates()
+        return K
+
+    def _assemble_dense(self, kernels: list[list[list[object]]]) -> sp.csr_array:
+        """Dense section kernels (Taylor): K directly in block-CSR with one 3M x 3M block per
+        pair of axial nodes that share an element, K_ij = sum_seg sum_pq A^{pq}_seg,ij G^{pq}_seg.
+        """
+        conn = self.axial.connectivity
+        npe = conn.shape[1]
+        pairs = np.unique(np.column_stack([np.repeat(conn, npe, axis=1).ravel(),
+                                           np.tile(conn, (1, npe)).ravel()]), axis=0)  # sorted by row
+        I, J = pairs[:, 0], pairs[:, 1]
+        m = 3 * self.M
+        blocks = np.zeros((pairs.shape[0], m, m))
+        for el, G in zip(self._seg_elements, kernels):
+            A = self.axial.matrices(el)
+            for p in range(2):
+                for q in range(2):
+                    if G[p][q] is None:
+                        continue
+                    coef = np.asarray(A[p][q][I, J]).ravel()
+                    nz = np.flatnonzero(coef)
+                    blocks[nz] += coef[nz, None, None] * np.asarray(G[p][q])[None, :, :]
+        nn = self.axial.num_nodes
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(I, minlength=nn))])
+        K = sp.bsr_array((blocks, J, indptr), shape=(nn * m, nn * m)).tocsr()
+        if not self.used.all():
+            K = K[self.used][:, self.used]
+        K = sp.csr_array(K)
+        K.eliminate_zeros()
         return K
 
     # ------------------------------------------------------------------ point operators

@@ -10,7 +10,8 @@ the :class:`Expansion` protocol, so beam assembly never asks which one it has:
   M = (N+1)(N+2)/2. It is represented exactly in a Lagrange space of degree N on the same
   section mesh (straight-sided triangles or parallelograms: the Lagrange space contains
   the polynomials of degree N), so that the same dolfinx forms give its integrals:
-  S_TE = P^T S_V P, with P the nodal interpolation of the terms. Raw monomials in
+  S_TE = sum_c P_c^T A_c P_c over the cells c, with P_c the nodal interpolation of the
+  terms and A_c the element matrices (from the broken space, assembled once). Raw monomials in
   physical units are hopeless at high N (x^14 in mm); by default the terms are products of
   Legendre polynomials P_a(xi) P_b(zeta) in coordinates scaled to the section's bounding
   box, which span exactly the same space and stay well conditioned up to N = 20 and beyond.
@@ -141,6 +142,55 @@ class _SectionForms:
         self.set_cells(cells)
         b = fem.assemble_vector(self._linear)
         return np.array(b.array[: self.V.dofmap.index_map.size_local])
+
+
+class _CellwiseForms:
+    """Per-cell section matrices of global functions given by their nodal values.
+
+    The same dolfinx forms as :class:`_SectionForms`, assembled once on the broken
+    (discontinuous) Lagrange space of the given degree: its matrices are block diagonal,
+    one block per cell, i.e. the element matrices A_c. For terms with nodal values P_c on
+    cell c (exact interpolation: the terms lie in the space), the cell contributions
+    R_c = P_c^T A_c P_c are formed once; the matrices of any cell subset are then sums of
+    R_c, so beam segments and materials cost nothing more.
+    """
+
+    def __init__(self, section: CrossSection, degree: int, terms) -> None:
+        import ufl
+        from dolfinx import fem
+
+        msh = section.mesh
+        V = fem.functionspace(msh, ("DG", degree))
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        d = [lambda w: w, lambda w: w.dx(0), lambda w: w.dx(1)]
+        pairs = [(p, q) for p in range(3) for q in range(p, 3)]
+        forms = fem.form([d[q](u) * d[p](v) * ufl.dx for p, q in pairs])
+        dofs = np.asarray(V.dofmap.list)  # (ncells, nd)
+        X = V.tabulate_dof_coordinates()[:, :2]
+        P = terms(X[dofs.ravel()]).reshape(dofs.shape[0], dofs.shape[1], -1)  # (nc, nd, M)
+        P = np.ascontiguousarray(P)
+        Pt = np.ascontiguousarray(P.transpose(0, 2, 1))
+        nc, nd = dofs.shape
+        rows, cols = np.repeat(dofs, nd, axis=1).ravel(), np.tile(dofs, (1, nd)).ravel()
+        self.R: dict[tuple[int, int], npt.NDArray[np.float64]] = {}
+        for (p, q), f in zip(pairs, forms):
+            A = sp.csr_array(fem.assemble_matrix(f).to_scipy())
+            Ac = np.asarray(A[rows, cols]).reshape(nc, nd, nd)  # element matrices
+            self.R[p, q] = np.matmul(np.matmul(Pt, Ac), P)  # (nc, M, M)
+        b = fem.assemble_vector(fem.form(v * ufl.dx))
+        bc = np.asarray(b.array)[dofs]  # (nc, nd)
+        self.r = np.einsum("cim,ci->cm", P, bc)  # (nc, M)
+
+    def matrices(self, cells: npt.NDArray[np.int32]) -> list[list[npt.NDArray[np.float64]]]:
+        S: list[list[npt.NDArray[np.float64] | None]] = [[None] * 3 for _ in range(3)]
+        for (p, q), R in self.R.items():
+            S[p][q] = R[cells].sum(axis=0)
+            if p != q:
+                S[q][p] = S[p][q].T.copy()
+        return S  # type: ignore[return-value]
+
+    def vector(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
+        return self.r[cells].sum(axis=0)
 
 
 # --------------------------------------------------------------------------- point evaluation
@@ -298,10 +348,8 @@ class TaylorExpansion:
         lo, hi = section.bounding_box()
         self.center = 0.5 * (lo + hi)
         self.half = np.maximum(0.5 * (hi - lo), 1e-300)
-        self._forms = _SectionForms(section, self.N)
-        X = self._forms.V.tabulate_dof_coordinates()[:, :2]
         # Nodal interpolation is exact: the terms lie in the degree-N Lagrange space.
-        self._P = self._terms(X, derivatives=False)[0]  # (nV, M)
+        self._forms = _CellwiseForms(section, self.N, lambda X: self._terms(X, derivatives=False)[0])
         self._cache: dict[bytes, SectionIntegrals] = {}
 
     @property
@@ -340,14 +388,12 @@ class TaylorExpansion:
     def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
         key = np.asarray(cells, dtype=np.int32).tobytes()
         if key not in self._cache:
-            SV = self._forms.matrices(cells)
-            P = self._P
-            S = tuple(tuple(np.asarray(P.T @ (SV[p][q] @ P)) for q in range(3)) for p in range(3))
-            self._cache[key] = SectionIntegrals(S)
+            S = self._forms.matrices(np.asarray(cells))
+            self._cache[key] = SectionIntegrals(tuple(tuple(r) for r in S))
         return self._cache[key]
 
     def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
-        return self._P.T @ self._forms.vector(cells)
+        return self._forms.vector(np.asarray(cells))
 
     def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
         return np.full(self.M, len(cells) > 0)
