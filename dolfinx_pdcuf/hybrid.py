@@ -39,10 +39,12 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
+from dolfinx_pdcuf.beam import Beam
 from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
 from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import PDBlock
+from dolfinx_pdcuf.section import CrossSection
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
@@ -283,6 +285,31 @@ class HybridModel:
         d[pd_part.row] = pd_part.col
         return d
 
+    def rigid_body_modes(self) -> npt.NDArray[np.float64] | None:
+        """The 6 rigid-body motions of the whole coupled structure, (6, num_dofs), or None.
+
+        PD particles: ``t`` and ``e_a x (x - c)``; beams: the matching generalised coefficients
+        (:func:`beam_rigid_modes`); c is the mean particle position. They satisfy ``B R^T = 0``
+        and serve as the GAMG near null space of the condensed system. None if some beam's
+        expansion cannot represent a rigid rotation.
+        """
+        c = np.mean(np.concatenate([b.x for b in self.blocks]), axis=0)
+        R = np.zeros((6, self.num_dofs))
+        for bi, b in enumerate(self.blocks):
+            X = b.x - c
+            Rb = np.zeros((6, b.n_particles, 3))
+            for a in range(3):
+                Rb[a, :, a] = 1.0
+                Rb[3 + a] = np.cross(np.eye(3)[a], X)
+            R[:, self.block_dofs(bi)] = Rb.reshape(6, -1)
+        off = self.fe_offset + self.beam_model.offsets
+        for i, beam in enumerate(self.beam_model.beams):
+            Rf = beam_rigid_modes(beam, c)
+            if Rf is None:
+                return None
+            R[:, off[i]:off[i + 1]] = Rf
+        return R
+
     # ------------------------------------------------------------------ operators
     def pd_stiffness(self, b: int) -> sp.csr_array:
         """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
@@ -411,9 +438,12 @@ class HybridModel:
         The multipliers are the reactions at the tied particles, ``lambda = F_T - (K U)_T``,
         which is the PD row of ``K U + B^T lambda = F`` (same sign as :meth:`solve_kkt`).
 
+        With ``pc_type = "gamg"`` the rigid-body motions of the structure restricted to the
+        independent dofs (:meth:`rigid_body_modes`) are the near null space.
+
         Args:
             petsc_options: Overrides of :data:`CONDENSED_OPTIONS`, e.g.
-                ``{"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-12}``.
+                ``{"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}``.
             petsc_options_prefix: Options prefix of the KSP.
 
         Returns:
@@ -427,12 +457,18 @@ class HybridModel:
         Fc = Z.T @ F
         t2 = time.perf_counter()
         options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
+        nns = None
+        if options.get("pc_type") == "gamg":
+            R = self.rigid_body_modes()
+            nns = None if R is None else R[:, indep]
+        t2b = time.perf_counter()
         v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=3,
-                               what="condensed coupled system")
+                               near_nullspace=nns, what="condensed coupled system")
         t3 = time.perf_counter()
         U = Z @ v
         lam = F[self.tied_dofs()] - (K @ U)[self.tied_dofs()]
-        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, "near_nullspace": t2b - t2,
+                 **info.times, "recover": 0.0}
         return self._solution("condensed", U, lam, info, times, Kc.shape[0], 1.0, t3)
 
     def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
@@ -453,6 +489,65 @@ class HybridModel:
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
         return HybridSolution(self, U, lam, hinfo)
+
+
+def _cell_sample_points(section: CrossSection, cells: npt.NDArray[np.int32], per_side: int) -> npt.NDArray[np.float64]:
+    """Interior sample points (n, 2) of section cells: a per_side x per_side bilinear grid in each
+    quadrilateral, the interior points of the degree ``per_side + 2`` barycentric lattice in each triangle."""
+    v = section.cell_vertices()[cells]  # (nc, nv, 2), counter-clockwise
+    if v.shape[1] == 4:
+        s = (np.arange(per_side) + 0.5) / per_side
+        a, b = (g.ravel() for g in np.meshgrid(s, s, indexing="ij"))
+        w = np.stack([(1 - a) * (1 - b), a * (1 - b), a * b, (1 - a) * b], axis=1)  # (np, 4)
+    else:
+        d = per_side + 2
+        ij = np.array([(i, j) for i in range(1, d) for j in range(1, d - i)])
+        w = np.column_stack([ij[:, 0], ij[:, 1], d - ij.sum(axis=1)]) / d
+    return np.einsum("pv,cvk->cpk", w, v).reshape(-1, 2)
+
+
+def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> npt.NDArray[np.float64] | None:
+    """Generalised coefficients (6, beam.num_dofs) of the 6 rigid-body motions of a beam.
+
+    ``u = t`` (3 translations) and ``u = e_a x (x - centre)`` (3 rotations) are linear in
+    (x, y, z), hence exact in any TE (N >= 1) or LE expansion and any Lagrange axial element.
+    At an axial node only that node's N_i is non-zero, so the coefficients follow node by node
+    from a least-squares fit of F_tau at interior points of the section cells of the adjacent
+    elements. Used as the GAMG near null space of the condensed system.
+
+    Args:
+        beam: The beam.
+        centre: Centre of the rotations (3,).
+        rtol: Largest relative fit residual accepted.
+
+    Returns:
+        The modes, or None if the expansion cannot represent them (fit residual above rtol).
+    """
+    c = np.asarray(centre, dtype=np.float64)
+    M = beam.M
+    R = np.zeros((6, beam.num_dofs))
+    ax = beam.axial
+    for i in range(ax.num_nodes):
+        elems = np.flatnonzero(np.any(ax.connectivity == i, axis=1))
+        segs = np.unique([beam._element_segment[e] for e in elems])  # noqa: SLF001 - layout only
+        cells = np.unique(np.concatenate([beam.segment_cells(int(k)) for k in segs])).astype(np.int32)
+        per_side = max(4, int(np.ceil(np.sqrt(2.0 * M / cells.size))) + 1)
+        xz = _cell_sample_points(beam.section, cells, per_side)
+        F = beam.expansion.evaluate(xz, cells=cells)[0].toarray()  # (n, M)
+        X = np.column_stack([xz[:, 0], np.full(xz.shape[0], ax.nodes[i]), xz[:, 1]]) - c
+        U = np.zeros((6, xz.shape[0], 3))
+        for a in range(3):
+            U[a, :, a] = 1.0
+            U[3 + a] = np.cross(np.eye(3)[a], X)
+        rhs = U.transpose(1, 0, 2).reshape(xz.shape[0], 18)
+        A, *_ = np.linalg.lstsq(F, rhs, rcond=None)
+        if np.linalg.norm(F @ A - rhs) > rtol * np.linalg.norm(rhs):
+            return None
+        coef = A.reshape(M, 6, 3).transpose(1, 0, 2)  # (mode, term, component)
+        d = beam.dof(i, np.arange(M)[:, None], np.arange(3)[None, :])  # (M, 3)
+        ok = d >= 0
+        R[:, d[ok]] = coef[:, ok]
+    return R
 
 
 class HybridSolution:

@@ -152,13 +152,27 @@ def test_kkt_equals_condensed(kin: str, overlap: float) -> None:
 
 
 def test_condensed_cg_gamg() -> None:
-    """CG + GAMG on the condensed system agrees with the KKT solve (rel 1e-8 at ksp_rtol 1e-12)."""
+    """CG + GAMG on the condensed system, with the structure's rigid-body motions as near null
+    space, agrees with the KKT solve (rel 1e-8 at ksp_rtol 1e-12) in 21 iterations (54 without
+    the near null space; limit 35)."""
     a = _solve("TE1", 3, 3.0)
     b = _model("TE1", 3, 3.0).solve_condensed(
         {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12})
-    assert b.info.solve is not None and b.info.solve.iterations > 1
+    assert b.info.solve is not None and 1 < b.info.solve.iterations <= 35
     assert np.abs(a.U - b.U).max() <= 1e-8 * np.abs(a.U).max()
     assert np.abs(a.lam - b.lam).max() <= 1e-8 * np.abs(a.lam).max()
+
+
+@pytest.mark.parametrize("kin", ["TE1", "L4", "L9"])
+def test_rigid_body_modes_of_the_coupled_structure(kin: str) -> None:
+    """The 6 rigid motions (PD particles and fitted beam coefficients) satisfy the tie, B R = 0,
+    and carry no energy, K R = 0 (both to 1e-12 relative)."""
+    hm = _model(kin, 2)
+    R = hm.rigid_body_modes()
+    assert R is not None and R.shape == (6, hm.num_dofs)
+    assert np.abs(hm.B @ R.T).max() < 1e-12 * np.abs(R).max()
+    K = hm.stiffness()
+    assert np.abs(K @ R.T).max() < 1e-12 * abs(K).max() * np.abs(R).max()
 
 
 @pytest.mark.parametrize("method", ["kkt", "condensed"])
