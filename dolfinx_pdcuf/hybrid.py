@@ -529,8 +529,9 @@ def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> n
     ax = beam.axial
     for i in range(ax.num_nodes):
         elems = np.flatnonzero(np.any(ax.connectivity == i, axis=1))
-        segs = np.unique([beam._element_segment[e] for e in elems])  # noqa: SLF001 - layout only
-        cells = np.unique(np.concatenate([beam.segment_cells(int(k)) for k in segs])).astype(np.int32)
+        ends = np.asarray(ax.ends)
+        segs = {beam.segment_at(0.5 * (ends[e] + ends[e + 1])) for e in elems}
+        cells = np.unique(np.concatenate([beam.segment_cells(k) for k in segs])).astype(np.int32)
         per_side = max(4, int(np.ceil(np.sqrt(2.0 * M / cells.size))) + 1)
         xz = _cell_sample_points(beam.section, cells, per_side)
         F = beam.expansion.evaluate(xz, cells=cells)[0].toarray()  # (n, M)
