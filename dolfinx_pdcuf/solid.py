@@ -714,3 +714,9 @@ def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence
     used, inv = np.unique(cells.ravel(), return_inverse=True)
     cells = inv.reshape(shape).astype(np.int64)
     return cells, X[used], sec_cell
+
+
+#: Public names of the extrusion helpers (the beam output of :mod:`dolfinx_pdcuf.output`
+#: writes CUF fields on the same extruded mesh).
+axial_layers = _axial_layers
+extrude = _extrude

@@ -1,0 +1,477 @@
+"""Files for ParaView: CUF beam fields on extruded 3D meshes, PD particle clouds, force vectors.
+
+Beams. A CUF beam's displacement u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i} is shown on the
+section mesh extruded along y (:func:`dolfinx_pdcuf.solid.extrude`, the same mesh builder
+as the 3D reference solid), with every axial element cut into ``n_sub`` layers so the
+axial polynomials are resolved. Where the kinematics are quadratic or higher (L6, L9,
+L16, TE2+, or B3/B4 axially) the output mesh has *quadratic geometry* (27-node hexahedra
+from quadrilateral sections, 10-node tetrahedra from triangular ones) and the fields are
+degree-2 Lagrange on it; otherwise everything is linear. The nodal values are the beam
+solution evaluated at the nodes (no projection), so within each output cell the field is
+the degree-2 interpolant of the CUF field: exact for L9 / L6 x B2 / B3, an interpolant
+for L16, TE3+ and B4.
+
+Formats (checked with the dolfinx 0.11 wheel):
+
+* XDMF (``<beam>.xdmf`` + ``.h5``, dolfinx :class:`~dolfinx.io.XDMFFile`): XDMF carries
+  Lagrange fields whose degree equals the geometry degree (or DG0), and it knows
+  second-order cells (``Hexahedron_27``, ``Tetrahedron_10``), so degree-2 fields on the
+  quadratic output mesh are written exactly, as node data. Each field is its own grid in
+  the file (dolfinx's layout); ParaView's "Xdmf3 Reader" shows them as blocks. The
+  section component of every cell is written as mesh tags ("component").
+* VTX (``<beam>.bp``, ADIOS2 via :class:`~dolfinx.io.VTXWriter`, built into this wheel):
+  the same fields in one ADIOS2 file (ParaView's "ADIOS2VTXReader"); optional, requested
+  with ``formats=("xdmf", "vtx")``. Needed only for degree > 2, which XDMF cannot hold.
+
+Tensors are written as full 3x3 tensors (XDMF ``AttributeType="Tensor"``, 9 components in
+row-major order xx, xy, xz, yx, ...), which ParaView reads as a 9-component tensor array
+(eigenvalues, glyphs, components by name). The strain tensor has tensorial shears,
+eps_xy = gamma_xy / 2; the package's Voigt vectors elsewhere use engineering shears.
+Strains and stresses of the CUF solution jump across section cells, materials and axial
+element ends; a node on such an interface carries the value that
+:meth:`~dolfinx_pdcuf.beam_model.BeamSolution.strain` returns there (one side).
+
+Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
+topology, HDF5 via h5py) with any per-particle fields (scalars, vectors, 6-component
+Voigt tensors as XDMF ``Tensor6``, integer ids and flags); :func:`write_vectors` writes
+force vectors on points (interface multipliers: ParaView "Glyph" filter, "Arrow", scale by
+the vector). Both take plain arrays so any solution object can call them.
+
+Serial note: the beam output mesh is built on rank 0 and distributed over ``comm``; the
+beam solution must be available on every rank. The particle writers are serial (the PD
+block lives on one process): call them on one rank.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+from mpi4py import MPI
+
+from dolfinx_pdcuf.beam import Beam
+from dolfinx_pdcuf.beam_model import BeamSolution
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
+from dolfinx_pdcuf.solid import Hole, axial_layers, extrude
+
+__all__ = [
+    "BeamOutputMesh",
+    "beam_output_mesh",
+    "beam_fields",
+    "von_mises",
+    "voigt_to_tensor",
+    "write_beam_xdmf",
+    "write_particles_xdmf",
+    "write_solid_xdmf",
+    "write_vectors",
+]
+
+#: Output file formats of :func:`write_beam_xdmf`.
+BEAM_FORMATS = ("xdmf", "vtx")
+
+
+# --------------------------------------------------------------------- tensors
+def voigt_to_tensor(v: npt.ArrayLike, engineering_shear: bool = False) -> npt.NDArray[np.float64]:
+    """(n, 6) Voigt [xx, yy, zz, yz, xz, xy] -> (n, 3, 3) symmetric tensors.
+
+    Args:
+        v: Voigt vectors.
+        engineering_shear: the shear entries are gamma = 2 eps (strains); halve them.
+    """
+    v = np.atleast_2d(np.asarray(v, dtype=float))
+    if v.shape[-1] != 6:
+        raise InputError(f"voigt_to_tensor: expected (n, 6) Voigt vectors, got shape {v.shape}.")
+    f = 0.5 if engineering_shear else 1.0
+    T = np.empty((v.shape[0], 3, 3))
+    T[:, 0, 0], T[:, 1, 1], T[:, 2, 2] = v[:, 0], v[:, 1], v[:, 2]
+    T[:, 1, 2] = T[:, 2, 1] = f * v[:, 3]
+    T[:, 0, 2] = T[:, 2, 0] = f * v[:, 4]
+    T[:, 0, 1] = T[:, 1, 0] = f * v[:, 5]
+    return T
+
+
+def von_mises(stress: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Von Mises stress of (n, 6) Voigt stresses [xx, yy, zz, yz, xz, xy].
+
+    sigma_vm = sqrt(((s_xx - s_yy)^2 + (s_yy - s_zz)^2 + (s_zz - s_xx)^2) / 2
+    + 3 (s_yz^2 + s_xz^2 + s_xy^2)).
+    """
+    s = np.atleast_2d(np.asarray(stress, dtype=float))
+    if s.shape[-1] != 6:
+        raise InputError(f"von_mises: expected (n, 6) Voigt stresses, got shape {s.shape}.")
+    d = (s[:, 0] - s[:, 1]) ** 2 + (s[:, 1] - s[:, 2]) ** 2 + (s[:, 2] - s[:, 0]) ** 2
+    return np.sqrt(0.5 * d + 3.0 * np.sum(s[:, 3:] ** 2, axis=1))
+
+
+# --------------------------------------------------------------------- beam meshes
+@dataclass
+class BeamOutputMesh:
+    """The 3D output mesh of one beam.
+
+    Attributes:
+        beam: the beam.
+        mesh: dolfinx 3D mesh (geometry degree ``degree``) distributed over the comm.
+        degree: Lagrange degree of the geometry and of the output fields (1 or 2).
+        y_layers: axial positions of the mesh layers.
+        cell_component: (local cells,) section component id of each local cell.
+    """
+
+    beam: Beam
+    mesh: object
+    degree: int
+    y_layers: npt.NDArray[np.float64]
+    cell_component: npt.NDArray[np.int32]
+
+
+def kinematics_degree(beam: Beam) -> int:
+    """Highest polynomial degree of the beam's expansion and axial element."""
+    e = beam.expansion
+    if isinstance(e, TaylorExpansion):
+        sec = e.N
+    elif isinstance(e, LagrangeExpansion):
+        sec = beam.section.degree
+    else:  # another Expansion: assume it is at least quadratic
+        sec = int(getattr(e, "degree", 2))
+    return max(int(sec), beam.axial.degree)
+
+
+def _holes(beam: Beam) -> list[Hole]:
+    """Section cells a segment leaves out, as solid.Hole descriptions over the segment."""
+    out = []
+    all_cells = np.arange(beam.section.num_cells)
+    for k, seg in enumerate(beam.segments):
+        gone = np.setdiff1d(all_cells, beam.segment_cells(k))
+        if gone.size:
+            out.append(Hole(tuple(int(c) for c in gone), float(seg.y0), float(seg.y1)))
+    return out
+
+
+def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = None,
+                     comm: MPI.Comm = MPI.COMM_SELF) -> BeamOutputMesh:
+    """The extruded section mesh on which a beam's fields are written.
+
+    Args:
+        beam: the beam.
+        n_sub: layers per axial element (default 2 x the axial degree: 2, 4, 6 for B2-B4).
+        degree: geometry / field degree, 1 or 2 (default 2 if the kinematics are quadratic
+            or higher, else 1).
+        comm: communicator the mesh is distributed over (built on rank 0).
+
+    Returns:
+        The mesh; cells of a segment's excluded section cells (holes) are left out over
+        that segment's axial range.
+    """
+    import basix.ufl
+    from dolfinx import fem, mesh as dmesh
+
+    if not isinstance(beam, Beam):
+        raise InputError(f"beam_output_mesh: expected a Beam, got {type(beam).__name__}.")
+    if n_sub is None:
+        n_sub = 2 * beam.axial.degree
+    if int(n_sub) != n_sub or n_sub < 1:
+        raise InputError(f"beam_output_mesh: n_sub = {n_sub!r}, expected a positive integer (layers per element).")
+    if degree is None:
+        degree = 2 if kinematics_degree(beam) >= 2 else 1
+    if degree not in (1, 2):
+        raise InputError(
+            f"beam_output_mesh: degree = {degree!r}, expected 1 or 2 (XDMF holds at most second-order cells).")
+    sec = beam.section
+    holes = _holes(beam)
+    ys = axial_layers(sec, np.asarray(beam.axial.ends), int(n_sub), None, holes)
+    cell3 = "hexahedron" if sec.cell_type == "quadrilateral" else "tetrahedron"
+    nodes_per_cell = {("hexahedron", 1): 8, ("hexahedron", 2): 27,
+                      ("tetrahedron", 1): 4, ("tetrahedron", 2): 10}[cell3, degree]
+    if comm.rank == 0:
+        cells, x, sec_cell = extrude(sec, ys, holes)
+        comp_in = sec.cell_component[sec_cell].astype(np.int32)
+        if degree == 2:
+            # Quadratic geometry from the P2 dof layout of the linear mesh: the P2 cell dofs are
+            # in the element's dof order, which is the node order create_mesh expects.
+            m1 = dmesh.create_mesh(MPI.COMM_SELF, cells, basix.ufl.element("Lagrange", cell3, 1, shape=(3,)), x)
+            V2 = fem.functionspace(m1, ("Lagrange", 2))
+            x = V2.tabulate_dof_coordinates()
+            cells = np.asarray(V2.dofmap.list, dtype=np.int64)
+            nloc1 = m1.topology.index_map(3).size_local
+            comp_in = comp_in[np.asarray(m1.topology.original_cell_index[:nloc1], dtype=np.int64)]
+    else:
+        cells, x = np.empty((0, nodes_per_cell), dtype=np.int64), np.empty((0, 3))
+        comp_in = np.empty(0, dtype=np.int32)
+    coord_el = basix.ufl.element("Lagrange", cell3, degree, shape=(3,))
+    msh = dmesh.create_mesh(comm, cells, coord_el, x)
+    nloc = msh.topology.index_map(3).size_local
+    orig = np.asarray(msh.topology.original_cell_index[:nloc], dtype=np.int64)
+    # Input cells live on rank 0 only: broadcast their component ids to map original indices.
+    comp_all = comm.bcast(comp_in if comm.rank == 0 else None, root=0)
+    return BeamOutputMesh(beam, msh, int(degree), ys, comp_all[orig].astype(np.int32))
+
+
+# --------------------------------------------------------------------- beam fields
+def beam_fields(solution: BeamSolution, beam: Beam, points: npt.ArrayLike
+                ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Displacement (n, 3), engineering strain (n, 6) and stress (n, 6) of one beam at points.
+
+    The beam's own operators are used (so beams that share an axial range are not mixed
+    up); the stress uses the material of the section cell found at each point, as
+    :meth:`BeamSolution.stress` does.
+    """
+    P = np.atleast_2d(np.asarray(points, dtype=float))
+    d = solution.beam_dofs(beam)
+    u = (beam.point_operator(P) @ d).reshape(-1, 3)
+    eps = (beam.strain_operator(P) @ d).reshape(-1, 6)
+    sig = np.zeros_like(eps)
+    comp = beam.section.cell_component[beam.section.locate(P[:, [0, 2]])]
+    for ci, name in enumerate(beam.section.components):
+        sel = comp == ci
+        if sel.any():
+            sig[sel] = eps[sel] @ beam.material_law(name).T
+    return u, eps, sig
+
+
+def _evaluation_points(V, ends: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Dof coordinates of V, snapped to the axial element ends and moved off hole faces.
+
+    The beam evaluates a point on an axial element end in the element *after* it, so a
+    node within round-off of an end is put exactly on it, and a node on the bottom face of
+    a hole (no material after it) is evaluated 1e-9 L below (its one-sided limit, within
+    1e-9 relative of the nodal value).
+    """
+    e = np.asarray(ends, dtype=float)
+    length = float(e[-1] - e[0])
+    y_end = float(e[-1])
+    X = V.tabulate_dof_coordinates().copy()
+    dm = np.asarray(V.dofmap.list)
+    tol = 1e-10 * length
+    k = np.clip(np.searchsorted(e, X[:, 1]), 1, e.size - 1)
+    near = np.where(np.abs(X[:, 1] - e[k - 1]) < np.abs(X[:, 1] - e[k]), e[k - 1], e[k])
+    snap = np.abs(X[:, 1] - near) <= tol
+    X[snap, 1] = near[snap]
+    ytop = X[dm, 1].max(axis=1)
+    above = np.zeros(X.shape[0], dtype=bool)
+    flag = ytop[:, None] > X[dm, 1] + tol
+    above[dm[flag]] = True
+    move = ~above & (X[:, 1] < y_end - tol)
+    X[move, 1] -= 1e-9 * length
+    return X
+
+
+def _beam_functions(solution: BeamSolution, out: BeamOutputMesh) -> list:
+    """u, strain, stress (3x3) and von Mises as dolfinx Functions on the output mesh."""
+    from dolfinx import fem
+
+    msh, k, b = out.mesh, out.degree, out.beam
+    V = fem.functionspace(msh, ("Lagrange", k, (3,)))
+    T = fem.functionspace(msh, ("Lagrange", k, (3, 3)))
+    S = fem.functionspace(msh, ("Lagrange", k))
+    P = _evaluation_points(S, b.axial.ends)
+    u, eps, sig = beam_fields(solution, b, P)
+    # The blocked spaces share the scalar space's dof layout (same element, same mesh); check.
+    for W in (V, T):
+        if not np.array_equal(W.tabulate_dof_coordinates(), S.tabulate_dof_coordinates()):
+            raise RuntimeError("output spaces do not share their dof layout (internal inconsistency)")
+    fu, fe, fs, fv = (fem.Function(V, name="u"), fem.Function(T, name="strain"),
+                      fem.Function(T, name="stress"), fem.Function(S, name="von_mises"))
+    fu.x.array[:] = u.ravel()
+    fe.x.array[:] = voigt_to_tensor(eps, engineering_shear=True).ravel()
+    fs.x.array[:] = voigt_to_tensor(sig).ravel()
+    fv.x.array[:] = von_mises(sig)
+    return [fu, fe, fs, fv]
+
+
+def write_beam_xdmf(
+    solution: BeamSolution,
+    folder: str | os.PathLike,
+    comm: MPI.Comm = MPI.COMM_SELF,
+    n_sub: int | None = None,
+    degree: int | None = None,
+    formats: Sequence[str] = ("xdmf",),
+    beams: Sequence[str] | None = None,
+) -> dict[str, list[Path]]:
+    """Write every beam of a solved model as a 3D field file (one per beam) into ``folder``.
+
+    Fields: ``u`` (vector), ``strain`` (3x3, tensorial shears), ``stress`` (3x3),
+    ``von_mises`` (scalar), at the nodes of the extruded output mesh (see the module notes
+    for the formats and the mesh).
+
+    Args:
+        solution: the solved beam model (for a coupled model, its ``beam_solution()``).
+        folder: output folder (created); files are ``<beam name>.xdmf`` / ``.h5`` / ``.bp``.
+        comm: communicator of the output mesh (the solution must exist on every rank).
+        n_sub: layers per axial element (default 2 x the axial degree).
+        degree: 1 or 2 (default: 2 where the kinematics are quadratic or higher).
+        formats: any of "xdmf", "vtx".
+        beams: names of the beams to write (default all).
+
+    Returns:
+        {beam name: [written paths]}.
+    """
+    from dolfinx import io, mesh as dmesh
+
+    if not isinstance(solution, BeamSolution):
+        raise InputError(
+            f"write_beam_xdmf: expected a BeamSolution, got {type(solution).__name__} (for a coupled "
+            "solution pass its beam_solution()).")
+    fmts = tuple(formats)
+    bad = [f for f in fmts if f not in BEAM_FORMATS]
+    if bad or not fmts:
+        raise InputError(f"write_beam_xdmf: formats = {formats!r}; choose from {BEAM_FORMATS}.")
+    if "vtx" in fmts and not io.has_adios2:
+        raise InputError("write_beam_xdmf: this dolfinx was built without ADIOS2, so VTX is unavailable; "
+                         "use formats=('xdmf',).")
+    names = [b.name for b in solution.model.beams] if beams is None else list(beams)
+    folder = Path(folder)
+    if comm.rank == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    written: dict[str, list[Path]] = {}
+    for name in names:
+        b = solution.model.beam(name)
+        out = beam_output_mesh(b, n_sub=n_sub, degree=degree, comm=comm)
+        funcs = _beam_functions(solution, out)
+        paths = []
+        if "xdmf" in fmts:
+            p = folder / f"{name}.xdmf"
+            msh = out.mesh
+            msh.name = "mesh"
+            nloc = msh.topology.index_map(3).size_local
+            tags = dmesh.meshtags(msh, 3, np.arange(nloc, dtype=np.int32), out.cell_component)
+            tags.name = "component"
+            with io.XDMFFile(comm, str(p), "w") as f:
+                f.write_mesh(msh)
+                f.write_meshtags(tags, msh.geometry)
+                for fn in funcs:
+                    f.write_function(fn, 0.0)
+            paths += [p, p.with_suffix(".h5")]
+        if "vtx" in fmts:
+            p = folder / f"{name}.bp"
+            with io.VTXWriter(comm, str(p), funcs, engine="BP4") as f:
+                f.write(0.0)
+            paths.append(p)
+        written[name] = paths
+    return written
+
+
+def write_solid_xdmf(solution, path: str | os.PathLike) -> Path:
+    """Write a :class:`~dolfinx_pdcuf.solid.SolidSolution` (mesh + vertex displacement) to XDMF."""
+    p = Path(path)
+    solution.write_xdmf(str(p))
+    return p
+
+
+# --------------------------------------------------------------------- point clouds
+def _attribute(name: str, a: npt.NDArray, n: int) -> tuple[npt.NDArray, str]:
+    """Array in storable form and its XDMF AttributeType."""
+    if a.dtype == bool:
+        a = a.astype(np.int32)
+    if a.shape[0] != n:
+        raise InputError(f"particle field {name!r} has {a.shape[0]} rows, expected one per point ({n}).")
+    if a.ndim == 3 and a.shape[1:] == (3, 3):
+        a = a.reshape(n, 9)
+    if a.ndim == 1:
+        return a, "Scalar"
+    if a.ndim == 2:
+        kind = {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}.get(a.shape[1], "Matrix")
+        return (a[:, 0] if a.shape[1] == 1 else a), kind
+    raise InputError(f"particle field {name!r} has shape {a.shape}; expected (n,), (n, k) or (n, 3, 3).")
+
+
+def _number_type(a: npt.NDArray) -> tuple[str, int]:
+    if np.issubdtype(a.dtype, np.floating):
+        return "Float", a.dtype.itemsize
+    if np.issubdtype(a.dtype, np.unsignedinteger):
+        return "UInt", a.dtype.itemsize
+    if np.issubdtype(a.dtype, np.integer):
+        return "Int", a.dtype.itemsize
+    raise InputError(f"cannot store an array of dtype {a.dtype} in XDMF; use numbers or booleans.")
+
+
+def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
+                         fields: Mapping[str, npt.ArrayLike] | None = None, name: str = "particles") -> Path:
+    """Write points with per-point data as an XDMF point cloud (``Polyvertex``, HDF5 heavy data).
+
+    Typical fields of a PD block: ``u`` (n, 3) displacement, ``energy_density`` (n,),
+    ``zone`` (n,) int id, ``tied`` (n,) bool flag. Shapes: (n,) scalar, (n, 3) vector, (n, 6)
+    Voigt tensor (XDMF ``Tensor6``: ParaView orders its components xx, xy, xz, yy, yz, zz,
+    so pass Voigt data only for display of single components), (n, 3, 3) or (n, 9) tensor,
+    other (n, k) as a k-component array. Booleans are stored as 0/1 int32.
+
+    Args:
+        path: the ``.xdmf`` file; the data go to the same name with ``.h5``.
+        x: (n, 3) point coordinates.
+        fields: name -> array with one row per point.
+        name: grid name.
+
+    Returns:
+        The xdmf path.
+    """
+    import h5py
+
+    X = np.asarray(x, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
+        raise InputError(f"write_particles_xdmf: x must be finite with shape (n, 3), got shape {X.shape}.")
+    n = X.shape[0]
+    path = Path(path)
+    if path.suffix != ".xdmf":
+        raise InputError(f"write_particles_xdmf: path {str(path)!r} must end in .xdmf.")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h5 = path.with_suffix(".h5")
+    attrs = []
+    with h5py.File(h5, "w") as f:
+        f.create_dataset("geometry", data=X)
+        f.create_dataset("topology", data=np.arange(n, dtype=np.int64))
+        for key, val in (fields or {}).items():
+            if "/" in key or not key:
+                raise InputError(f"write_particles_xdmf: field name {key!r} must be non-empty without '/'.")
+            a, kind = _attribute(key, np.asarray(val), n)
+            f.create_dataset(f"fields/{key}", data=a)
+            nt, prec = _number_type(a)
+            dims = " ".join(str(s) for s in a.shape)
+            attrs.append(
+                f'      <Attribute Name="{key}" AttributeType="{kind}" Center="Node">\n'
+                f'        <DataItem Dimensions="{dims}" NumberType="{nt}" Precision="{prec}" '
+                f'Format="HDF">{h5.name}:/fields/{key}</DataItem>\n'
+                f'      </Attribute>\n')
+    xml = (
+        '<?xml version="1.0"?>\n'
+        '<Xdmf Version="3.0">\n'
+        '  <Domain>\n'
+        f'    <Grid Name="{name}" GridType="Uniform">\n'
+        f'      <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">\n'
+        f'        <DataItem Dimensions="{n} 1" NumberType="Int" Precision="8" Format="HDF">'
+        f'{h5.name}:/topology</DataItem>\n'
+        '      </Topology>\n'
+        '      <Geometry GeometryType="XYZ">\n'
+        f'        <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">'
+        f'{h5.name}:/geometry</DataItem>\n'
+        '      </Geometry>\n'
+        + "".join(attrs)
+        + '    </Grid>\n'
+        '  </Domain>\n'
+        '</Xdmf>\n')
+    path.write_text(xml)
+    return path
+
+
+def write_vectors(path: str | os.PathLike, points: npt.ArrayLike, vectors: npt.ArrayLike,
+                  name: str = "force", fields: Mapping[str, npt.ArrayLike] | None = None) -> Path:
+    """Write vectors on points (e.g. interface multipliers as forces on the tied particles).
+
+    In ParaView: open the file, apply "Glyph" (Arrow, orientation and scale by ``name``).
+
+    Args:
+        path: the ``.xdmf`` file.
+        points: (n, 3) application points.
+        vectors: (n, 3) vectors.
+        name: the vector field's name.
+        fields: further per-point fields.
+    """
+    V = np.asarray(vectors, dtype=float)
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise InputError(f"write_vectors: vectors must have shape (n, 3), got {V.shape}.")
+    data = {name: V, "magnitude": np.linalg.norm(V, axis=1)}
+    data.update(fields or {})
+    return write_particles_xdmf(path, points, data, name=name)
