@@ -1,0 +1,361 @@
+"""Output files, plots and progress reporting (issue 6, the parts without the coupled scene).
+
+The beam files are read back with h5py (independently of dolfinx) and their nodal fields
+checked against :class:`BeamSolution` evaluated at the same node coordinates: the writer
+evaluates the beam at the nodes, so the values must agree to round-off (tolerance 1e-10
+relative to the field's maximum, a few hundred ulps of the sparse products). The particle
+files are read back with meshio (an independent XDMF reader) and h5py and must be bit-exact.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import dolfinx_pdcuf as pc
+from dolfinx_pdcuf import output, plots, progress
+from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial beam / PD objects")
+
+MAT = pc.IsotropicMaterial(1.0e4, 0.25)
+HOLE = pc.Rect(0.0, 5.0, 0.0, 5.0)
+RTOL = 1e-10  # round-off of the nodal evaluation (see the module docstring)
+
+
+def _solve(case: str) -> pc.BeamSolution:
+    """Small cantilevers (10 x 10 x 100, tip load): the kinematics under test."""
+    segments = None
+    if case == "L9":
+        sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", n=(2, 2))
+        beam = pc.Beam(sec, "L9", pc.AxialMesh.uniform(0, 100, 4, "B3"))
+    elif case == "TE3":
+        sec = pc.CrossSection.rectangle(10, 10, MAT, element="L4", n=(2, 2))
+        beam = pc.Beam(sec, "TE3", pc.AxialMesh.uniform(0, 100, 3, "B4"))
+    elif case == "L4-B2":
+        sec = pc.CrossSection.rectangle(10, 10, MAT, element="L4", n=(2, 2))
+        beam = pc.Beam(sec, "L4", pc.AxialMesh.uniform(0, 100, 6, "B2"))
+    elif case == "L6":
+        sec = pc.CrossSection.rectangle(10, 10, MAT, element="L6", n=(2, 2))
+        beam = pc.Beam(sec, "L6", pc.AxialMesh.uniform(0, 100, 4, "B3"))
+    elif case == "L9-holed":
+        sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", mesh_size=5.0, footprints={"hole": HOLE})
+        segments = [pc.BeamSegment(0, 50), pc.BeamSegment(50, 75, exclude_footprints=True),
+                    pc.BeamSegment(75, 100)]
+        beam = pc.Beam(sec, "L9", pc.AxialMesh.uniform(0, 100, 4, "B3"), segments=segments)
+    else:  # pragma: no cover
+        raise ValueError(case)
+    model = pc.BeamModel([beam], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))])
+    return model.solve()
+
+
+CASES = {  # case -> (XDMF topology, nodes per cell, output degree)
+    "L9": ("Hexahedron_27", 27, 2),
+    "TE3": ("Hexahedron_27", 27, 2),
+    "L4-B2": ("Hexahedron", 8, 1),
+    "L6": ("Tetrahedron_10", 10, 2),
+    "L9-holed": ("Hexahedron_27", 27, 2),
+}
+
+
+@pytest.fixture(scope="module")
+def solutions() -> dict[str, pc.BeamSolution]:
+    return {case: _solve(case) for case in CASES}
+
+
+def _read_beam(h5path) -> dict[str, np.ndarray]:
+    with h5py.File(h5path, "r") as f:
+        out = {"x": f["Mesh/mesh/geometry"][:], "cells": f["Mesh/mesh/topology"][:],
+               "component": f["MeshTags/component/Values"][:]}
+        for name in ("u", "strain", "stress", "von_mises"):
+            out[name] = f[f"Function/{name}/0"][:]
+    return out
+
+
+def _tensor_to_voigt(T: np.ndarray, engineering_shear: bool) -> np.ndarray:
+    T = T.reshape(-1, 3, 3)
+    f = 2.0 if engineering_shear else 1.0
+    return np.column_stack([T[:, 0, 0], T[:, 1, 1], T[:, 2, 2], f * T[:, 1, 2], f * T[:, 0, 2], f * T[:, 0, 1]])
+
+
+# --------------------------------------------------------------------- beam files
+@pytest.mark.parametrize("case", list(CASES))
+def test_beam_xdmf_round_trip(solutions, case, tmp_path):
+    sol = solutions[case]
+    beam = sol.model.beams[0]
+    written = output.write_beam_xdmf(sol, tmp_path, n_sub=3)
+    xdmf, h5 = written[beam.name]
+    topo, npc, degree = CASES[case]
+    assert f'TopologyType="{topo}"' in xdmf.read_text()
+    d = _read_beam(h5)
+    assert d["cells"].shape[1] == npc
+
+    # Cell count: every section cell in every layer (3 per axial element), minus the hole's
+    # cells in the holed segment; triangles become 3 tetrahedra per prism.
+    per_prism = 3 if beam.section.cell_type == "triangle" else 1
+    layers = 3 * beam.axial.num_elements
+    expected = beam.section.num_cells * layers
+    if case == "L9-holed":
+        n_hole = beam.section.cells().size - beam.segment_cells(1).size
+        expected -= n_hole * 3 * beam.segment_elements(1).size
+    assert d["cells"].shape[0] == per_prism * expected
+
+    X = d["x"]
+    ends = np.asarray(beam.axial.ends)
+    dist = np.abs(X[:, 1][:, None] - ends[None, :]).min(axis=1)
+    # Displacement is continuous: every node except hole-face nodes (evaluated 1e-9 L off).
+    if case == "L9-holed":
+        on_face = (np.isclose(X[:, 1], 50.0) | np.isclose(X[:, 1], 75.0)) & HOLE.contains(X[:, [0, 2]], tol=1e-9)
+        on_face_bottom = np.isclose(X[:, 1], 50.0) & HOLE.contains(X[:, [0, 2]], tol=1e-9) \
+            & ~np.isclose(X[:, 0], 0.0) & ~np.isclose(X[:, 2], 0.0)
+        assert on_face_bottom.any()
+        ok = ~on_face
+        # nodes of the hole's bottom face (beam material only below): one-sided, 1e-9 L off
+        ub = sol.displacement(X[on_face_bottom] - [0.0, 1e-7, 0.0])
+        assert np.allclose(d["u"][on_face_bottom], ub, rtol=0, atol=1e-7 * np.abs(d["u"]).max())
+    else:
+        ok = np.ones(X.shape[0], dtype=bool)
+    u_ref = sol.displacement(X[ok])
+    umax = np.abs(u_ref).max()
+    assert umax > 0
+    assert np.abs(d["u"][ok] - u_ref).max() <= RTOL * umax
+
+    # Strains and stresses jump at element ends: compare away from them (one-sided there).
+    inner = ok & (dist > 1e-6 * (ends[-1] - ends[0]))
+    eps_ref, sig_ref = sol.strain(X[inner]), sol.stress(X[inner])
+    eps = _tensor_to_voigt(d["strain"][inner], engineering_shear=True)
+    sig = _tensor_to_voigt(d["stress"][inner], engineering_shear=False)
+    assert np.abs(eps - eps_ref).max() <= RTOL * np.abs(eps_ref).max()
+    assert np.abs(sig - sig_ref).max() <= RTOL * np.abs(sig_ref).max()
+    assert np.allclose(d["stress"].reshape(-1, 3, 3), d["stress"].reshape(-1, 3, 3).transpose(0, 2, 1))
+    assert np.allclose(d["von_mises"][inner].ravel(), output.von_mises(sig_ref), rtol=1e-10)
+    assert np.all(d["component"] == 0)
+
+    if case == "L9-holed":  # no output cell inside the hole over its axial range
+        c = X[d["cells"][:, :8]].mean(axis=1)
+        in_hole = (c[:, 1] > 50) & (c[:, 1] < 75) & HOLE.contains(c[:, [0, 2]])
+        assert not in_hole.any()
+        assert ((c[:, 1] > 50) & (c[:, 1] < 75)).any()
+
+
+def test_beam_output_degree_and_layers(solutions):
+    sol = solutions["L9"]
+    beam = sol.model.beams[0]
+    m = output.beam_output_mesh(beam)  # default n_sub = 2 x axial degree (B3: 4)
+    assert m.degree == 2 and m.y_layers.size == 4 * 4 + 1
+    assert output.beam_output_mesh(solutions["L4-B2"].model.beams[0]).degree == 1
+    assert output.beam_output_mesh(beam, degree=1).degree == 1
+    with pytest.raises(pc.InputError, match="degree"):
+        output.beam_output_mesh(beam, degree=3)
+    with pytest.raises(pc.InputError, match="n_sub"):
+        output.beam_output_mesh(beam, n_sub=0)
+    with pytest.raises(pc.InputError, match="formats"):
+        output.write_beam_xdmf(sol, "unused", formats=("vtk",))
+
+
+def test_beam_vtx(solutions, tmp_path):
+    from dolfinx import io
+
+    if not io.has_adios2:
+        pytest.skip("dolfinx built without ADIOS2")
+    sol = solutions["TE3"]
+    written = output.write_beam_xdmf(sol, tmp_path, formats=("xdmf", "vtx"))
+    bp = written["beam"][-1]
+    assert bp.suffix == ".bp" and bp.is_dir() and (bp / "md.idx").stat().st_size > 0
+    adios2 = pytest.importorskip("adios2")  # reading back needs the ADIOS2 Python bindings
+    with adios2.FileReader(str(bp)) as f:
+        u = f.read("u")
+        x = f.read("geometry")
+    assert np.abs(u.reshape(-1, 3) - sol.displacement(x)).max() <= RTOL * np.abs(u).max()
+
+
+def test_voigt_and_von_mises():
+    s = np.array([[1.0, 2.0, 3.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
+    assert np.allclose(output.von_mises(s), [np.sqrt(3.0), np.sqrt(3.0)])  # 0.5*(1+1+4)=3; 3*tau^2
+    T = output.voigt_to_tensor([[1, 2, 3, 4, 5, 6]], engineering_shear=True)[0]
+    assert np.allclose(T, [[1, 3, 2.5], [3, 2, 2], [2.5, 2, 3]])
+
+
+# --------------------------------------------------------------------- particles
+def _pd_block() -> tuple[PDBlock, np.ndarray]:
+    block = PDBlock(PDZone(Box((0.0, 0.0, 0.0), (4.0, 6.0, 4.0)), dx=1.0, E=1.0e4, m=3.0))
+    x = block.x
+    # homogeneous strain eps_yy = 1e-3 (u = eps . x): the bulk energy density is C11 eps^2 / 2
+    u = np.column_stack([np.zeros(len(x)), 1e-3 * x[:, 1], np.zeros(len(x))])
+    return block, u
+
+
+def test_particles_round_trip(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    block, u = _pd_block()
+    x = block.x
+    W = block.energy_density(u.ravel())
+    tied = x[:, 1] < 1.0
+    zone = np.full(len(x), 3, dtype=np.int32)
+    voigt = np.tile(np.arange(6.0), (len(x), 1))
+    path = output.write_particles_xdmf(tmp_path / "pd.xdmf", x,
+                                       {"u": u, "energy_density": W, "zone": zone, "tied": tied, "eps": voigt})
+    m = meshio.read(path)
+    assert np.array_equal(m.points, x)
+    assert m.cells[0].type == "vertex" and len(m.cells[0].data) == len(x)
+    assert np.array_equal(m.point_data["u"], u)
+    assert np.array_equal(m.point_data["energy_density"], W)
+    assert np.array_equal(m.point_data["zone"], zone)
+    assert np.array_equal(m.point_data["tied"], tied.astype(np.int32))
+    assert np.array_equal(m.point_data["eps"], voigt)
+    root = ET.parse(path).getroot()
+    kinds = {a.get("Name"): a.get("AttributeType") for a in root.iter("Attribute")}
+    assert kinds == {"u": "Vector", "energy_density": "Scalar", "zone": "Scalar", "tied": "Scalar", "eps": "Tensor6"}
+    assert W.max() > 0
+
+    # Forces on tied particles (as the interface multipliers will be): vectors + magnitude.
+    f = np.column_stack([np.zeros(tied.sum()), -np.ones(tied.sum()), np.zeros(tied.sum())])
+    vpath = output.write_vectors(tmp_path / "forces.xdmf", x[tied], f, name="interface_force")
+    with h5py.File(vpath.with_suffix(".h5"), "r") as h:
+        assert np.array_equal(h["geometry"][:], x[tied])
+        assert np.array_equal(h["fields/interface_force"][:], f)
+        assert np.allclose(h["fields/magnitude"][:], 1.0)
+
+
+def test_particles_bad_input(tmp_path):
+    with pytest.raises(pc.InputError, match=r"\(n, 3\)"):
+        output.write_particles_xdmf(tmp_path / "a.xdmf", np.zeros((4, 2)))
+    with pytest.raises(pc.InputError, match="rows"):
+        output.write_particles_xdmf(tmp_path / "a.xdmf", np.zeros((4, 3)), {"w": np.zeros(3)})
+    with pytest.raises(pc.InputError, match=".xdmf"):
+        output.write_particles_xdmf(tmp_path / "a.h5", np.zeros((4, 3)))
+
+
+# --------------------------------------------------------------------- plots
+def _is_png(p) -> bool:
+    return p.stat().st_size > 1000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plots(solutions, tmp_path):
+    sol, holed = solutions["L9"], solutions["L9-holed"]
+    block, u = _pd_block()
+    p1 = plots.plot_displacement_along_line(
+        tmp_path / "line.png", {"L9": sol, "TE3": solutions["TE3"]}, (0, 0, 0), (0, 100, 0),
+        component="z", markers={"PD": (block.x, u)})
+    p2 = plots.plot_section_stress(tmp_path / "section.png", holed, 60.0, "yy")
+    p3 = plots.plot_section_stress(tmp_path / "section_tri.png", solutions["L6"], 10.0, "von_mises")
+    p4 = plots.plot_deformed(tmp_path / "deformed.png", holed, particles=(block.x + [0, 100, 0], u))
+    p5 = plots.plot_pareto(tmp_path / "pareto.png", [1.0, 2.0, 4.0, 3.0], [0.1, 0.02, 0.001, 0.05],
+                           labels=["TE1", "TE3", "L9", "TE2"], groups=["TE", "TE", "LE", "TE"])
+    assert all(_is_png(p) for p in (p1, p2, p3, p4, p5))
+    assert list(plots.pareto_front([1.0, 2.0, 4.0, 3.0], [0.1, 0.02, 0.001, 0.05])) == [0, 1, 2]
+    with pytest.raises(pc.InputError, match="positive"):
+        plots.plot_pareto(tmp_path / "bad.png", [0.0, 1.0], [0.1, 0.2])
+    with pytest.raises(pc.InputError, match="component"):
+        plots.plot_section_stress(tmp_path / "bad.png", sol, 10.0, "qq")
+
+
+def test_section_samples_stay_in_their_cells(solutions):
+    """The contour samples of a cell lie inside that cell (the per-cell stress is drawn)."""
+    sec = solutions["L6"].model.beams[0].section
+    cells = np.arange(sec.num_cells, dtype=np.int32)
+    xz, tri = plots._cell_samples(sec, cells, 4, 1e-6)
+    npc = xz.shape[0] // cells.size
+    owner = sec.locate(xz, tol=0.0)
+    assert np.array_equal(owner, np.repeat(cells, npc))
+    assert tri.max() < xz.shape[0]
+
+
+# --------------------------------------------------------------------- progress
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_progress_quiet_when_fast(caplog):
+    clock = FakeClock()
+    caplog.set_level(logging.INFO, logger="dolfinx_pdcuf")
+    with progress.Progress("fast", total=100, clock=clock) as p:
+        for _ in range(100):
+            clock.t += 0.015  # 1.5 s in all: below the 2 s delay
+            p.update()
+    assert p.lines == 0 and not caplog.records
+
+
+def test_progress_lines_when_slow(caplog):
+    clock = FakeClock()
+    caplog.set_level(logging.INFO, logger="dolfinx_pdcuf")
+    p = progress.Progress("PD assembly", total=10, unit="blocks", clock=clock)
+    for _ in p.track(range(10)):
+        clock.t += 1.0
+    msgs = [r.getMessage() for r in caplog.records]
+    # lines at t = 2, 4, 6, 8, 10 s (delay 2 s, interval 2 s) and the closing line
+    assert len(msgs) == 6 == p.lines
+    assert msgs[0] == "PD assembly: 2/10 blocks (20 %), 1 blocks/s, ETA 8.0 s"
+    assert msgs[-1] == "PD assembly: done, 10 blocks in 10.0 s (1 blocks/s)"
+
+
+def test_progress_silent_by_default():
+    """No level or handler is configured by the package: INFO lines are not shown."""
+    log = logging.getLogger("dolfinx_pdcuf.progress")
+    assert log.getEffectiveLevel() >= logging.WARNING or logging.getLogger().level == 0
+
+
+def test_progress_ksp_monitor(caplog):
+    from petsc4py import PETSc
+
+    clock = FakeClock()
+    caplog.set_level(logging.INFO, logger="dolfinx_pdcuf")
+    p = progress.Progress("CG", unit="its", delay=0.0, interval=1e-9, clock=clock)
+    mon = p.ksp_monitor(rtol=1e-8)
+
+    def ticking(ksp, its, rnorm):
+        clock.t += 1.0
+        mon(ksp, its, rnorm)
+
+    n = 50
+    A = PETSc.Mat().createAIJ([n, n], nnz=3, comm=MPI.COMM_SELF)
+    for i in range(n):  # 1D Laplacian
+        A.setValue(i, i, 2.0)
+        if i:
+            A.setValue(i, i - 1, -1.0)
+            A.setValue(i - 1, i, -1.0)
+    A.assemble()
+    b = A.createVecLeft()
+    b.set(1.0)
+    x = A.createVecRight()
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("cg")
+    ksp.getPC().setType("none")
+    ksp.setTolerances(rtol=1e-8)
+    ksp.setMonitor(ticking)
+    ksp.solve(b, x)
+    its = ksp.getIterationNumber()
+    for obj in (ksp, A, b, x):
+        obj.destroy()
+    msgs = [r.getMessage() for r in caplog.records]
+    assert its > 5 and len(msgs) == its + 1  # one line per monitor call (iterations 0..its)
+    assert re.search(r"CG: \d+ its, .* relative residual .*, ETA", msgs[-1])
+
+
+def test_tables():
+    s = progress.SolveSummary("KKT solve", dofs={"FE": 1200, "PD": 30000}, times={"assemble": 1.25, "solve": 3.5},
+                              residuals={"backward": 1.2345678e-13}, extra={"ksp": "preonly"}, memory_mb=512.0)
+    d = s.as_dict()
+    assert d["dofs_total"] == 31200 and d["time_total"] == 4.75 and d["ksp"] == "preonly"
+    text = s.table()
+    lines = text.splitlines()
+    assert lines[0] == "KKT solve"
+    assert any(re.fullmatch(r"residual_backward\s+1\.235e-13", ln) for ln in lines)
+    rows = [{"model": "TE3", "dofs": 120, "error": 0.0123456}, {"model": "L9", "dofs": 4800, "error": 1e-4}]
+    t = progress.format_table(rows).splitlines()
+    assert t[0].split() == ["model", "dofs", "error"]
+    assert t[2].split() == ["TE3", "120", "0.01235"] and t[3].split() == ["L9", "4800", "0.0001"]
+    # numbers right-aligned: the columns end at the same place
+    assert t[2].index("120") + 3 == t[3].index("4800") + 4
+    assert progress.peak_memory_mb() > 1.0
