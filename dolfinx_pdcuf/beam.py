@@ -298,6 +298,39 @@ class Beam:
         k = np.clip(np.searchsorted(e, y, side="right") - 1, 0, self.axial.num_elements - 1)
         return self._element_segment[k]
 
+    def locate_segments(self, points: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        """Segment holding each 3D point in its material, -1 where none does.
+
+        A point on an element end between two segments (e.g. the face of a hole) belongs
+        to whichever of them has material at its (x, z); the beam field is continuous there.
+        """
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        e = np.asarray(self.axial.ends)
+        tol = 1e-10 * (e[-1] - e[0])
+        y = P[:, 1]
+        out = np.full(P.shape[0], -1, dtype=np.int64)
+        inside = (y >= e[0] - tol) & (y <= e[-1] + tol)
+        k = np.clip(np.searchsorted(e, y, side="right") - 1, 0, self.axial.num_elements - 1)
+        right = self._element_segment[k]
+        # the element on the other side of an element end
+        near = np.argmin(np.abs(y[:, None] - e[None, :]), axis=1)
+        at_end = np.abs(y - e[near]) <= tol
+        other_el = np.where(near == k, k - 1, k + 1)
+        other_el = np.clip(other_el, 0, self.axial.num_elements - 1)
+        left = np.where(at_end, self._element_segment[other_el], right)
+        xz = P[:, [0, 2]]
+        for cand in (right, left):
+            todo = np.flatnonzero(inside & (out < 0))
+            for seg in np.unique(cand[todo]):
+                idx = todo[cand[todo] == seg]
+                found = self.section.locate(xz[idx], cells=self._seg_cells[seg])
+                out[idx[found >= 0]] = seg
+        return out
+
+    def contains(self, points: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Which 3D points lie in the beam's material (holes excluded, boundaries included)."""
+        return self.locate_segments(points) >= 0
+
     def point_operator(self, points: npt.ArrayLike, derivative: str | None = None) -> sp.csr_array:
         """Sparse (3n, ndofs) map from beam dofs to u (or a derivative of u) at 3D points.
 
@@ -312,7 +345,13 @@ class Beam:
         if not np.all(np.isfinite(P)):
             raise InputError(f"Beam {self.name!r}: points contain NaN or infinite coordinates.")
         n = P.shape[0]
-        seg = self._segments_vectorised(P[:, 1])
+        self._segments_vectorised(P[:, 1])  # raises for y outside the beam
+        seg = self.locate_segments(P)
+        if np.any(seg < 0):
+            p = P[np.flatnonzero(seg < 0)[0]]
+            raise OutsideDomainError(
+                f"Beam {self.name!r}: point ({p[0]:g}, {p[1]:g}, {p[2]:g}) lies outside the beam's material "
+                "(outside its section or in a hole of the segment at that y).")
         blocks = []
         order = []
         for k in np.unique(seg):

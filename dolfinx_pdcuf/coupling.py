@@ -48,7 +48,7 @@ Serial: everything is scipy on one process.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -65,6 +65,7 @@ __all__ = [
     "Tie",
     "coupling_matrix",
     "find_interface",
+    "material_particles",
     "remove_bonds_among",
     "tied_particles",
 ]
@@ -93,12 +94,17 @@ class Tie:
         tied_bonds: ``"keep"``, ``"drop"`` (remove the bonds between two tied particles, so
             that the overlap is not counted twice) or ``"auto"`` (drop for a volume layer,
             keep for the face layer, see :attr:`drops_tied_bonds`).
+        particles: explicit tied particle indices (e.g. chosen by the scene builder from the
+            geometry, :func:`material_particles`, for zones embedded in a holed beam); then
+            ``thickness`` is the depth of that layer (0: a face layer) and no end-face
+            interface is looked for.
     """
 
     block: int | str
     beam: str
     thickness: float | None = None
     tied_bonds: TiedBonds = "auto"
+    particles: npt.NDArray[np.int64] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.block, bool) or not isinstance(self.block, (int, np.integer, str)):
@@ -112,6 +118,13 @@ class Tie:
                 f"Tie: thickness = {t!r} must be None (the whole overlap) or a finite length >= 0 (0: face layer).")
         if self.tied_bonds not in TIED_BONDS:
             raise InputError(f"Tie: tied_bonds = {self.tied_bonds!r}; expected one of {TIED_BONDS}.")
+        if self.particles is not None:
+            p = np.unique(np.asarray(self.particles, dtype=np.int64).ravel())
+            if p.size == 0:
+                raise InputError(f"Tie of PD zone {self.block!r} to beam {self.beam!r}: the explicit particle set is empty.")
+            if t is None:
+                raise InputError("Tie: with explicit particles give the layer's thickness (0 for a face layer).")
+            object.__setattr__(self, "particles", p)
 
     def drops_tied_bonds(self, interface: Interface) -> bool:
         """Whether the bonds among the tied particles are removed from K^PD.
@@ -225,6 +238,38 @@ def tied_particles(block: PDBlock, beam: Beam, thickness: float | None = None) -
             f"{block.zone.layout!r}, dx = {block.dx:g}). Use the 'node' layout for a face-layer tie, or a "
             "zone overlapping the beam with thickness >= dx/2 for the 'cell' layout.")
     return idx.astype(np.int64)
+
+
+def material_particles(block: PDBlock, beam: Beam, core_lo: npt.ArrayLike, core_hi: npt.ArrayLike,
+                       rtol: float = PLANE_RTOL) -> npt.NDArray[np.int64]:
+    """Particles of a PD zone that lie in the beam's material and not strictly inside the core.
+
+    The general interface rule (end faces and lateral faces alike, METHOD.md section 3):
+    the PD *core* is the box modelled by PD only (the footprint the beam's section leaves
+    out over the core's y-range); the zone may reach beyond it into the surrounding beam
+    material by an overlap. The particles that lie in beam material (its section cells at
+    their y, holes excluded, boundaries included) are the tied ones: on the core's faces
+    that touch the beam (the face layer, overlap 0) and in the overlap. Particles on free
+    faces touch no beam material and stay free.
+
+    Args:
+        block: The PD block.
+        beam: The beam.
+        core_lo, core_hi: Corners of the core box.
+        rtol: Tolerance in units of dx for "strictly inside".
+
+    Returns:
+        Sorted particle indices (possibly empty).
+    """
+    lo, hi = np.asarray(core_lo, dtype=float), np.asarray(core_hi, dtype=float)
+    x = block.x
+    tol = rtol * block.dx
+    interior = np.all((x > lo + tol) & (x < hi - tol), axis=1)
+    a, b = beam.axial.y0, beam.axial.y1
+    cand = np.flatnonzero(~interior & (x[:, 1] >= a - tol) & (x[:, 1] <= b + tol))
+    if cand.size == 0:
+        return cand.astype(np.int64)
+    return cand[beam.contains(x[cand])].astype(np.int64)
 
 
 def beam_operator_at(beam: Beam, points: npt.NDArray[np.float64], what: str) -> sp.csr_array:

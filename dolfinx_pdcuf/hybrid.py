@@ -248,6 +248,12 @@ class HybridModel:
         beam = self.beam_model.beam(tie.beam)
         mi = self.beam_model.beam_index(beam)
         block = self.blocks[bi]
+        if tie.particles is not None:
+            if tie.particles.max() >= block.n_particles:
+                raise InputError(f"{tie}: particle index {tie.particles.max()} out of range for PD zone "
+                                 f"{block.zone.name!r} ({block.n_particles} particles).")
+            return _ResolvedTie(tie, bi, mi, tie.particles,
+                                Interface(y=float("nan"), side=0, overlap=float(tie.thickness)))
         return _ResolvedTie(tie, bi, mi, tied_particles(block, beam, tie.thickness),
                             find_interface(block, beam))
 

@@ -1,0 +1,357 @@
+"""Declarative scenes: beams, PD zones, supports, loads -> the model that the scene needs.
+
+A :class:`Scene` says *what* the structure is; :func:`build` makes only what it asks for:
+
+* no PD zone: a pure-FE :class:`~dolfinx_pdcuf.beam_model.BeamModel`;
+* PD zones: for every beam whose axial range meets a zone, the section over the zone's
+  y-range leaves out the zone's *footprint* (a footprint of the section named like the
+  zone), so FE and PD never stiffen each other; where a zone takes the whole section the
+  beam is split in two. The PD particles fill the zone's *core* box and, for the volume
+  interface variants, an overlap into the surrounding beam material; the particles that lie
+  in beam material are tied to that beam by Lagrange multipliers
+  (:func:`~dolfinx_pdcuf.coupling.material_particles`), on end faces and lateral faces alike.
+
+Interface variants (issue 4, METHOD.md section 3):
+
+* ``"face"`` (a), the paper's: particles on the core faces that touch beam material (grid
+  nodes, so it needs ``layout="node"``) are tied; the zone does not overlap the beam.
+* ``"layer"`` (b), the default: the zone reaches one horizon (rounded up to whole grid
+  spacings) into the beam material and that layer is tied: the PD zone gets the volume
+  boundary condition PD needs. The bonds among tied particles are dropped (they would
+  count the overlap's stiffness twice).
+* ``"overlap"`` (c): as (b) with a user-given overlap length.
+
+Why (b) is the default, measured on S1 (tests/test_coupling.py, demos/demo_bar_tension.py):
+tying the face layer only leaves an interface kink (strain next to the interface over the
+mid-zone strain) of 1.40 (delta = 2) and 2.37 (delta = 3); a layer one horizon thick brings
+it to 1.06 for both, at the cost of one horizon of extra particles per interface.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from mpi4py import MPI
+
+from dolfinx_pdcuf.axial import AxialMesh
+from dolfinx_pdcuf.beam import Beam, BeamSegment
+from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.coupling import Tie, material_particles
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
+from dolfinx_pdcuf.section import CrossSection
+
+__all__ = ["BeamPart", "PDPart", "Scene", "SceneModel", "build", "DIRECT_MAX_PD_DOFS"]
+
+InterfaceVariant = Literal["face", "layer", "overlap"]
+
+#: ``route="auto"``: up to this many PD dofs the KKT system is factorised (MUMPS LU); above,
+#: the condensed SPD system is solved by CG + GAMG with the rigid-body near null space.
+#: MUMPS on a 74,000-particle PD block had not finished after 4 min and 6 GB on the 2-core
+#: machine (issue 4), while CG + GAMG took about 20 iterations; on the S1 bar (7623 PD dofs)
+#: the KKT route takes 1.2 s and the condensed CG + GAMG 0.5 s (tests/test_coupling.py).
+DIRECT_MAX_PD_DOFS: int = 60_000
+
+
+@dataclass(frozen=True)
+class BeamPart:
+    """A CUF beam of the scene.
+
+    Args:
+        name: label (beams split by a full-section PD zone get ``name[0]``, ``name[1]``).
+        section: the cross-section; it must carry a footprint named like every PD zone that
+            sits in the beam (``CrossSection.*(..., footprints={zone: Rect(...)})``).
+        kinematics: "TE<N>" or the section's Lagrange element ("L4", "L9", ...).
+        ends: element ends along y (the PD zones' y-bounds must be among them).
+        element: axial element B2, B3 or B4.
+        poisson_correction: the TE1/TE2 Poisson-locking correction.
+    """
+
+    name: str
+    section: CrossSection
+    kinematics: str
+    ends: tuple[float, ...]
+    element: str = "B4"
+    poisson_correction: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ends", tuple(float(v) for v in self.ends))
+
+
+@dataclass(frozen=True)
+class PDPart:
+    """A PD zone of the scene: the core box modelled by peridynamics and how it is tied.
+
+    Args:
+        name: label; also the name of the section footprint it occupies.
+        lo, hi: corners of the core box (x, y, z); whole multiples of dx from each other.
+        dx: grid spacing.
+        E: Young's modulus of the PD material (bond-based: nu = 1/4).
+        m: horizon delta = m dx.
+        layout: "node" (particles on grid nodes, the paper's) or "cell".
+        partial_volume, surface_correction, bulk_correction, isotropic_calibration: see
+            :class:`~dolfinx_pdcuf.peridynamics.PDZone`.
+        interface: "face" (a), "layer" (b, default) or "overlap" (c); see the module notes.
+        overlap: overlap length for "overlap" (default 2 horizons).
+    """
+
+    name: str
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    dx: float
+    E: float
+    m: float = 3.0
+    layout: str = "node"
+    partial_volume: str = "none"
+    surface_correction: str = "none"
+    bulk_correction: bool | str = "none"
+    isotropic_calibration: bool = False
+    interface: InterfaceVariant = "layer"
+    overlap: float | None = None
+
+    def __post_init__(self) -> None:
+        lo, hi = np.asarray(self.lo, dtype=float), np.asarray(self.hi, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise InputError(f"PDPart {self.name!r}: lo and hi must be finite (x, y, z) corners.")
+        if np.any(hi <= lo):
+            raise InputError(f"PDPart {self.name!r}: need hi > lo in every coordinate, got lo={tuple(lo)}, hi={tuple(hi)}.")
+        if self.interface not in ("face", "layer", "overlap"):
+            raise InputError(f"PDPart {self.name!r}: interface={self.interface!r}; expected 'face', 'layer' or 'overlap'.")
+        if self.interface == "face" and self.layout != "node":
+            raise InputError(
+                f"PDPart {self.name!r}: the face interface ties the particles on the core's faces, which exist "
+                "only in the grid-node layout; use layout='node' or interface='layer'.")
+        if self.overlap is not None and (not np.isfinite(self.overlap) or self.overlap <= 0):
+            raise InputError(f"PDPart {self.name!r}: overlap={self.overlap!r} must be a positive length.")
+        object.__setattr__(self, "lo", tuple(float(v) for v in lo))
+        object.__setattr__(self, "hi", tuple(float(v) for v in hi))
+
+    @property
+    def delta(self) -> float:
+        return self.m * self.dx
+
+    @property
+    def tie_depth(self) -> float:
+        """Depth of the tied layer outside the core, in whole grid spacings (0 for "face")."""
+        if self.interface == "face":
+            return 0.0
+        t = self.delta if self.interface == "layer" else (self.overlap or 2 * self.delta)
+        return float(np.ceil(t / self.dx - 1e-9) * self.dx)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Beams, PD zones, supports and loads (loads act on the beams)."""
+
+    beams: tuple[BeamPart, ...]
+    zones: tuple[PDPart, ...] = ()
+    supports: tuple = ()
+    loads: tuple = ()
+    name: str = "scene"
+
+    def __post_init__(self) -> None:
+        for k in ("beams", "zones", "supports", "loads"):
+            object.__setattr__(self, k, tuple(getattr(self, k)))
+        if not self.beams:
+            raise InputError(f"Scene {self.name!r}: no beams.")
+
+
+@dataclass
+class SceneSolution:
+    """A solved scene: the FE solution, and the PD fields when there are zones."""
+
+    model: SceneModel
+    fe: BeamSolution
+    hybrid: HybridSolution | None
+    times: dict[str, float] = field(default_factory=dict)
+
+    def pd_displacement(self, zone: int | str = 0) -> npt.NDArray[np.float64]:
+        """(N, 3) displacement of the particles of a zone."""
+        if self.hybrid is None:
+            raise InputError("this scene has no PD zone.")
+        return self.hybrid.pd_displacement(self.model.zone_index(zone)).reshape(-1, 3)
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"fe_dofs": self.model.fe_dofs, "pd_dofs": self.model.pd_dofs}
+        if self.hybrid is not None:
+            info = self.hybrid.info
+            out.update(method=info.method, residual_equilibrium=info.residual_equilibrium,
+                       residual_constraint=info.residual_constraint, multipliers=self.model.hybrid.num_multipliers)
+        out.update({f"time_{k}": v for k, v in self.times.items()})
+        return out
+
+
+class SceneModel:
+    """What :func:`build` makes of a scene (see the module notes)."""
+
+    def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_SELF) -> None:
+        t0 = time.perf_counter()
+        self.scene = scene
+        self.comm = comm
+        _check_zones(scene)
+        self.beams = [b for part in scene.beams for b in _beams_of(part, scene.zones)]
+        self.beam_model = BeamModel(self.beams, scene.supports, scene.loads, comm=comm)
+        t1 = time.perf_counter()
+        self.blocks: list[PDBlock] = []
+        self.ties: list[Tie] = []
+        for zi, z in enumerate(scene.zones):
+            block = PDBlock(_pd_zone(z, self.beams))
+            n_tied = 0
+            for b in self.beams:
+                p = material_particles(block, b, z.lo, z.hi)
+                if p.size:
+                    self.ties.append(Tie(block=zi, beam=b.name, thickness=z.tie_depth, particles=p))
+                    n_tied += p.size
+            self.blocks.append(block)
+        t2 = time.perf_counter()
+        self.hybrid = (HybridModel(self.beam_model, self.blocks, self.ties, comm=comm)
+                       if self.blocks else None)
+        self.times = {"build_fe": t1 - t0, "build_pd": t2 - t1, "coupling": time.perf_counter() - t2}
+
+    @property
+    def fe_dofs(self) -> int:
+        return self.beam_model.num_dofs
+
+    @property
+    def pd_dofs(self) -> int:
+        return int(sum(b.n_dofs for b in self.blocks))
+
+    def zone_index(self, zone: int | str) -> int:
+        if isinstance(zone, str):
+            names = [z.name for z in self.scene.zones]
+            if zone not in names:
+                raise InputError(f"no PD zone {zone!r}; the scene has {names}.")
+            return names.index(zone)
+        return int(zone)
+
+    def solve(self, route: str = "auto", petsc_options: Mapping[str, Any] | None = None) -> SceneSolution:
+        """Solve the scene.
+
+        Args:
+            route: "auto" (pure FE: direct; coupled: KKT direct up to
+                :data:`DIRECT_MAX_PD_DOFS` PD dofs, condensed CG + GAMG above), "kkt",
+                "condensed" (MUMPS Cholesky unless ``petsc_options`` say otherwise) or
+                "condensed-gamg".
+            petsc_options: PETSc options overriding the route's defaults.
+        """
+        t0 = time.perf_counter()
+        if self.hybrid is None:
+            sol = self.beam_model.solve(petsc_options=petsc_options)
+            return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
+        if route not in ("auto", "kkt", "condensed", "condensed-gamg"):
+            raise InputError(f"route={route!r}; expected 'auto', 'kkt', 'condensed' or 'condensed-gamg'.")
+        if route == "auto":
+            route = "kkt" if self.pd_dofs <= DIRECT_MAX_PD_DOFS else "condensed-gamg"
+        if route == "kkt":
+            hs = self.hybrid.solve_kkt(petsc_options=petsc_options)
+        elif route == "condensed":
+            hs = self.hybrid.solve_condensed(petsc_options=petsc_options)
+        else:
+            opts = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
+            opts.update(petsc_options or {})
+            hs = self.hybrid.solve_condensed(petsc_options=opts)
+        return SceneSolution(self, hs.beam_solution(), hs, dict(self.times, solve=time.perf_counter() - t0))
+
+
+def build(scene: Scene, comm: MPI.Comm = MPI.COMM_SELF) -> SceneModel:
+    """Build the model a scene needs (pure FE, or FE + PD + ties)."""
+    if not isinstance(scene, Scene):
+        raise InputError(f"build: expected a Scene, got {type(scene).__name__}.")
+    return SceneModel(scene, comm)
+
+
+# --------------------------------------------------------------------------- internals
+def _check_zones(scene: Scene) -> None:
+    names = [z.name for z in scene.zones]
+    if len(set(names)) != len(names):
+        raise InputError(f"Scene {scene.name!r}: PD zone names must be distinct, got {names}.")
+    for i, a in enumerate(scene.zones):
+        for b in scene.zones[i + 1:]:
+            gap = np.minimum(a.hi, b.hi) - np.maximum(a.lo, b.lo)
+            if np.all(gap > 0):
+                raise InputError(
+                    f"Scene {scene.name!r}: PD zones {a.name!r} and {b.name!r} overlap; PD zones must be disjoint "
+                    "(merge them into one zone or move them apart).")
+        centre = 0.5 * (np.asarray(a.lo) + np.asarray(a.hi))
+        inside = False
+        for part in scene.beams:
+            if part.ends[0] <= centre[1] <= part.ends[-1]:
+                lo, hi = part.section.bounding_box()
+                if np.all(np.asarray(a.lo)[[0, 2]] >= lo - 1e-9) and np.all(np.asarray(a.hi)[[0, 2]] <= hi + 1e-9):
+                    inside = True
+        if not inside:
+            raise InputError(
+                f"Scene {scene.name!r}: PD zone {a.name!r} (lo={a.lo}, hi={a.hi}) lies in no beam: its y-range "
+                "must fall in a beam's range and its (x, z) extent within that beam's section.")
+
+
+def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> list[Beam]:
+    """The beam(s) of a part: holed over the zones it holds, split where a zone takes the whole section."""
+    ends = np.asarray(part.ends)
+    y0, y1 = ends[0], ends[-1]
+    here = [z for z in zones if min(z.hi[1], y1) - max(z.lo[1], y0) > 0]
+    tol = 1e-9 * (y1 - y0)
+    for z in here:
+        if z.name not in part.section.footprints:
+            raise InputError(
+                f"beam {part.name!r}: PD zone {z.name!r} sits in it but its section has no footprint named "
+                f"{z.name!r} (it has {list(part.section.footprints)}); build the section with "
+                f"footprints={{{z.name!r}: Rect({z.lo[0]}, {z.hi[0]}, {z.lo[2]}, {z.hi[2]})}} so that the mesh "
+                "conforms to the zone and the beam can leave it out.")
+        for v in (z.lo[1], z.hi[1]):
+            if y0 < v < y1 and np.min(np.abs(ends - v)) > tol:
+                raise InputError(
+                    f"beam {part.name!r}: PD zone {z.name!r} starts or ends at y = {v:g}, which is not an element "
+                    f"end of the beam ({list(part.ends)}); add it to the beam's element ends.")
+    cuts = np.unique(np.concatenate([[y0, y1], [v for z in here for v in (z.lo[1], z.hi[1]) if y0 < v < y1]]))
+    pieces: list[list[tuple[float, float, tuple[str, ...]]]] = [[]]
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        mid = 0.5 * (a + b)
+        excl = tuple(z.name for z in here if z.lo[1] < mid < z.hi[1])
+        if part.section.cells(exclude_footprints=excl).size == 0:
+            if pieces[-1]:
+                pieces.append([])
+            continue
+        pieces[-1].append((float(a), float(b), excl))
+    pieces = [p for p in pieces if p]
+    beams = []
+    for k, segs in enumerate(pieces):
+        a, b = segs[0][0], segs[-1][1]
+        e = ends[(ends >= a - tol) & (ends <= b + tol)]
+        name = part.name if len(pieces) == 1 else f"{part.name}[{k}]"
+        beams.append(Beam(part.section, part.kinematics, AxialMesh(tuple(e), part.element),
+                          segments=[BeamSegment(s0, s1, exclude_footprints=ex) for s0, s1, ex in segs],
+                          poisson_correction=part.poisson_correction, name=name))
+    return beams
+
+
+def _pd_zone(z: PDPart, beams: Sequence[Beam]) -> PDZone:
+    """PD zone of a part: the core plus the tied overlap that lies in beam material."""
+    t = z.tie_depth
+    lo = np.asarray(z.lo) - t
+    hi = np.asarray(z.hi) + t
+    clo, chi = np.asarray(z.lo), np.asarray(z.hi)
+    tol = 1e-6 * z.dx
+
+    def inside(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+        keep = np.all((points >= clo - tol) & (points <= chi + tol), axis=1)
+        if t > 0:
+            rest = np.flatnonzero(~keep)
+            for b in beams:
+                if rest.size == 0:
+                    break
+                hit = b.contains(points[rest])
+                keep[rest[hit]] = True
+                rest = rest[~hit]
+        return keep
+
+    region = PredicateRegion(inside, tuple(lo), tuple(hi))
+    return PDZone(region, z.dx, z.E, m=z.m, layout=z.layout, partial_volume=z.partial_volume,
+                  surface_correction=z.surface_correction, bulk_correction=z.bulk_correction,
+                  isotropic_calibration=z.isotropic_calibration, origin=tuple(lo), name=z.name)
