@@ -62,6 +62,8 @@ from dolfinx_pdcuf.solid import Hole, axial_layers, extrude
 __all__ = [
     "BeamOutputMesh",
     "beam_output_mesh",
+    "default_section_sub",
+    "kinematics_degree",
     "beam_fields",
     "von_mises",
     "voigt_to_tensor",
@@ -140,19 +142,96 @@ def kinematics_degree(beam: Beam) -> int:
     return max(int(sec), beam.axial.degree)
 
 
-def _holes(beam: Beam) -> list[Hole]:
-    """Section cells a segment leaves out, as solid.Hole descriptions over the segment."""
+def default_section_sub(beam: Beam, degree: int) -> int:
+    """In-plane subdivisions per section cell that resolve the cross-section expansion.
+
+    Lagrange expansions live on the section cells: ceil(section degree / output degree)
+    (1 for L4/L9 with linear/quadratic output, 2 for L16 with quadratic). Taylor terms
+    of order N span the whole section, so the output cells across its larger side are
+    made at least N / output degree.
+    """
+    e = beam.expansion
+    sec = beam.section
+    if isinstance(e, TaylorExpansion):
+        lo, hi = sec.bounding_box()
+        across = float(np.max(hi - lo)) / float(np.sqrt(sec.cell_areas().mean()))
+        return max(1, int(np.ceil(e.N / degree / max(across, 1e-12) - 1e-9)))
+    in_plane = sec.degree if isinstance(e, LagrangeExpansion) else kinematics_degree(beam)
+    return max(1, int(np.ceil(in_plane / degree - 1e-9)))
+
+
+@dataclass
+class _PlaneMesh:
+    """A section-like object for :func:`dolfinx_pdcuf.solid.extrude`: mesh and cell type."""
+
+    mesh: object
+    cell_type: str
+
+
+def _subdivide_section(section, s: int) -> tuple[_PlaneMesh, npt.NDArray[np.int64]]:
+    """Each straight-sided section cell cut into s x s quadrilaterals (s^2 triangles).
+
+    Returns:
+        The refined plane mesh (a serial dolfinx mesh) and the parent section cell of each
+        of its cells.
+    """
+    import basix.ufl
+    from dolfinx import mesh as dmesh
+
+    g = section.mesh.geometry
+    quad = section.cell_type == "quadrilateral"
+    nv = 4 if quad else 3
+    V = g.x[np.asarray(g.dofmaps[0])[:, :nv], :2]  # (nc, nv, 2) in dolfinx vertex order
+    nc = V.shape[0]
+    t = np.linspace(0.0, 1.0, s + 1)
+    if quad:  # tensor-product vertex order (0,0), (1,0), (0,1), (1,1)
+        r, q = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
+        W = np.stack([(1 - r) * (1 - q), r * (1 - q), (1 - r) * q, r * q], axis=1)
+        idx = np.arange((s + 1) ** 2).reshape(s + 1, s + 1)
+        sub = np.stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[:-1, 1:].ravel(),
+                        idx[1:, 1:].ravel()], axis=1)
+    else:
+        i, j = (a.ravel() for a in np.meshgrid(np.arange(s + 1), np.arange(s + 1), indexing="ij"))
+        keep = i + j <= s
+        i, j = i[keep], j[keep]
+        W = np.stack([1.0 - (i + j) / s, i / s, j / s], axis=1)
+        lut = -np.ones((s + 1, s + 1), dtype=np.int64)
+        lut[i, j] = np.arange(i.size)
+        ii, jj = np.meshgrid(np.arange(s), np.arange(s), indexing="ij")
+        up = ii + jj < s
+        down = ii + jj < s - 1
+        a, b = ii[up], jj[up]
+        c, d = ii[down], jj[down]
+        sub = np.concatenate([np.stack([lut[a, b], lut[a + 1, b], lut[a, b + 1]], axis=1),
+                              np.stack([lut[c + 1, d], lut[c + 1, d + 1], lut[c, d + 1]], axis=1)])
+    npc = W.shape[0]
+    X = np.einsum("pv,cvd->cpd", W, V).reshape(-1, 2)
+    cells = (sub[None, :, :] + (np.arange(nc) * npc)[:, None, None]).reshape(-1, sub.shape[1])
+    parent_in = np.repeat(np.arange(nc), sub.shape[0])
+    # Merge the nodes that neighbouring cells share (same coordinates up to round-off).
+    scale = float(np.max(np.ptp(X, axis=0))) or 1.0
+    key = np.round((X - X.min(axis=0)) / scale * 2.0 ** 30).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    X, cells = X[first], inv.ravel()[cells]
+    el = basix.ufl.element("Lagrange", section.cell_type, 1, shape=(2,))
+    msh = dmesh.create_mesh(MPI.COMM_SELF, cells.astype(np.int64), el, X)
+    n = msh.topology.index_map(2).size_local
+    parent = parent_in[np.asarray(msh.topology.original_cell_index[:n], dtype=np.int64)]
+    return _PlaneMesh(msh, section.cell_type), parent
+
+
+def _holes(beam: Beam, parent: npt.NDArray[np.int64]) -> list[Hole]:
+    """Cells (of the plane mesh with these parent section cells) a segment leaves out."""
     out = []
-    all_cells = np.arange(beam.section.num_cells)
     for k, seg in enumerate(beam.segments):
-        gone = np.setdiff1d(all_cells, beam.segment_cells(k))
-        if gone.size:
-            out.append(Hole(tuple(int(c) for c in gone), float(seg.y0), float(seg.y1)))
+        gone = ~np.isin(parent, beam.segment_cells(k))
+        if gone.any():
+            out.append(Hole(tuple(int(c) for c in np.flatnonzero(gone)), float(seg.y0), float(seg.y1)))
     return out
 
 
 def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = None,
-                     comm: MPI.Comm = MPI.COMM_SELF) -> BeamOutputMesh:
+                     comm: MPI.Comm = MPI.COMM_SELF, section_sub: int | None = None) -> BeamOutputMesh:
     """The extruded section mesh on which a beam's fields are written.
 
     Args:
@@ -161,6 +240,9 @@ def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = 
         degree: geometry / field degree, 1 or 2 (default 2 if the kinematics are quadratic
             or higher, else 1).
         comm: communicator the mesh is distributed over (built on rank 0).
+        section_sub: in-plane subdivisions of every section cell (default
+            :func:`default_section_sub`: 1 for L4/L6/L9, 2 for L16 at degree 2, enough
+            for the Taylor order on coarse sections).
 
     Returns:
         The mesh; cells of a segment's excluded section cells (holes) are left out over
@@ -180,15 +262,23 @@ def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = 
     if degree not in (1, 2):
         raise InputError(
             f"beam_output_mesh: degree = {degree!r}, expected 1 or 2 (XDMF holds at most second-order cells).")
+    if section_sub is None:
+        section_sub = default_section_sub(beam, degree)
+    if int(section_sub) != section_sub or section_sub < 1:
+        raise InputError(f"beam_output_mesh: section_sub = {section_sub!r}, expected a positive integer.")
     sec = beam.section
-    holes = _holes(beam)
+    if section_sub > 1:
+        plane, parent = _subdivide_section(sec, int(section_sub))
+    else:
+        plane, parent = sec, np.arange(sec.num_cells)
+    holes = _holes(beam, parent)
     ys = axial_layers(sec, np.asarray(beam.axial.ends), int(n_sub), None, holes)
     cell3 = "hexahedron" if sec.cell_type == "quadrilateral" else "tetrahedron"
     nodes_per_cell = {("hexahedron", 1): 8, ("hexahedron", 2): 27,
                       ("tetrahedron", 1): 4, ("tetrahedron", 2): 10}[cell3, degree]
     if comm.rank == 0:
-        cells, x, sec_cell = extrude(sec, ys, holes)
-        comp_in = sec.cell_component[sec_cell].astype(np.int32)
+        cells, x, plane_cell = extrude(plane, ys, holes)
+        comp_in = sec.cell_component[parent[plane_cell]].astype(np.int32)
         if degree == 2:
             # Quadratic geometry from the P2 dof layout of the linear mesh: the P2 cell dofs are
             # in the element's dof order, which is the node order create_mesh expects.
@@ -290,6 +380,7 @@ def write_beam_xdmf(
     degree: int | None = None,
     formats: Sequence[str] = ("xdmf",),
     beams: Sequence[str] | None = None,
+    section_sub: int | None = None,
 ) -> dict[str, list[Path]]:
     """Write every beam of a solved model as a 3D field file (one per beam) into ``folder``.
 
@@ -305,6 +396,8 @@ def write_beam_xdmf(
         degree: 1 or 2 (default: 2 where the kinematics are quadratic or higher).
         formats: any of "xdmf", "vtx".
         beams: names of the beams to write (default all).
+        section_sub: in-plane subdivisions of each section cell (default: enough for the
+            expansion, see :func:`default_section_sub`).
 
     Returns:
         {beam name: [written paths]}.
@@ -330,7 +423,7 @@ def write_beam_xdmf(
     written: dict[str, list[Path]] = {}
     for name in names:
         b = solution.model.beam(name)
-        out = beam_output_mesh(b, n_sub=n_sub, degree=degree, comm=comm)
+        out = beam_output_mesh(b, n_sub=n_sub, degree=degree, comm=comm, section_sub=section_sub)
         funcs = _beam_functions(solution, out)
         paths = []
         if "xdmf" in fmts:

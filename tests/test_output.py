@@ -359,3 +359,36 @@ def test_tables():
     # numbers right-aligned: the columns end at the same place
     assert t[2].index("120") + 3 == t[3].index("4800") + 4
     assert progress.peak_memory_mb() > 1.0
+
+
+@pytest.mark.parametrize("element", ["L4", "L3"])
+def test_section_subdivision(element, tmp_path):
+    """TE4 on a one-cell section: the output cuts the cell in-plane (TE4 / degree 2 -> 2 x 2)
+    and still carries the beam field at every node; the subdivided mesh is conforming (the
+    volume of the extrusion is the section area times the length)."""
+    import ufl
+    from dolfinx import fem
+    from dolfinx.mesh import compute_midpoints, exterior_facet_indices
+
+    sec = pc.CrossSection.rectangle(10, 10, MAT, element=element, n=(1, 1))
+    beam = pc.Beam(sec, "TE4", pc.AxialMesh.uniform(0, 100, 2, "B3"))
+    sol = pc.BeamModel([beam], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))]).solve()
+    assert output.default_section_sub(beam, 2) == 2
+    m = output.beam_output_mesh(beam, n_sub=2)
+    vol = fem.assemble_scalar(fem.form(fem.Constant(m.mesh, 1.0) * ufl.dx(domain=m.mesh)))
+    assert vol == pytest.approx(10 * 10 * 100, rel=1e-12)
+    tdim = 3
+    m.mesh.topology.create_connectivity(tdim - 1, tdim)
+    # conforming: exterior facets only on the box surface (none inside)
+    ext = exterior_facet_indices(m.mesh.topology)
+    mid = compute_midpoints(m.mesh, tdim - 1, ext)
+    on_box = np.isclose(np.abs(mid[:, 0]), 5) | np.isclose(np.abs(mid[:, 2]), 5) | np.isclose(mid[:, 1], 0) \
+        | np.isclose(mid[:, 1], 100)
+    assert on_box.all()
+    written = output.write_beam_xdmf(sol, tmp_path, n_sub=2)
+    d = _read_beam(written["beam"][1])
+    # per layer: every section cell -> 4 sub-cells; a quad -> a hexahedron, a triangle -> 3 tetrahedra
+    per_layer = 4 * sec.num_cells * (1 if element == "L4" else 3)
+    assert d["cells"].shape[0] == per_layer * 4
+    u_ref = sol.displacement(d["x"])
+    assert np.abs(d["u"] - u_ref).max() <= RTOL * np.abs(u_ref).max()
