@@ -322,30 +322,28 @@ def beam_fields(solution: BeamSolution, beam: Beam, points: npt.ArrayLike
     return u, eps, sig
 
 
-def _evaluation_points(V, ends: npt.ArrayLike) -> npt.NDArray[np.float64]:
+def _evaluation_points(V, beam: Beam) -> npt.NDArray[np.float64]:
     """Dof coordinates of V, snapped to the axial element ends and moved off hole faces.
 
     The beam evaluates a point on an axial element end in the element *after* it, so a
-    node within round-off of an end is put exactly on it, and a node on the bottom face of
-    a hole (no material after it) is evaluated 1e-9 L below (its one-sided limit, within
-    1e-9 relative of the nodal value).
+    node within round-off of an end is put exactly on it, and a node on an end whose next
+    segment lacks its section cell (the bottom face of a hole) is evaluated 1e-9 L below,
+    in the segment it belongs to (its one-sided limit, within 1e-9 relative).
     """
-    e = np.asarray(ends, dtype=float)
+    e = np.asarray(beam.axial.ends, dtype=float)
     length = float(e[-1] - e[0])
-    y_end = float(e[-1])
-    X = V.tabulate_dof_coordinates().copy()
-    dm = np.asarray(V.dofmap.list)
     tol = 1e-10 * length
+    X = V.tabulate_dof_coordinates().copy()
     k = np.clip(np.searchsorted(e, X[:, 1]), 1, e.size - 1)
     near = np.where(np.abs(X[:, 1] - e[k - 1]) < np.abs(X[:, 1] - e[k]), e[k - 1], e[k])
     snap = np.abs(X[:, 1] - near) <= tol
     X[snap, 1] = near[snap]
-    ytop = X[dm, 1].max(axis=1)
-    above = np.zeros(X.shape[0], dtype=bool)
-    flag = ytop[:, None] > X[dm, 1] + tol
-    above[dm[flag]] = True
-    move = ~above & (X[:, 1] < y_end - tol)
-    X[move, 1] -= 1e-9 * length
+    for yk in e[1:-1]:  # a handful of element ends
+        idx = np.flatnonzero(snap & (X[:, 1] == yk))
+        if idx.size:
+            cells = beam.segment_cells(beam.segment_at(float(yk)))
+            miss = beam.section.locate(X[idx][:, [0, 2]], cells=cells) < 0
+            X[idx[miss], 1] -= 1e-9 * length
     return X
 
 
@@ -357,7 +355,7 @@ def _beam_functions(solution: BeamSolution, out: BeamOutputMesh) -> list:
     V = fem.functionspace(msh, ("Lagrange", k, (3,)))
     T = fem.functionspace(msh, ("Lagrange", k, (3, 3)))
     S = fem.functionspace(msh, ("Lagrange", k))
-    P = _evaluation_points(S, b.axial.ends)
+    P = _evaluation_points(S, b)
     u, eps, sig = beam_fields(solution, b, P)
     # The blocked spaces share the scalar space's dof layout (same element, same mesh); check.
     for W in (V, T):

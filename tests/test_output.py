@@ -22,15 +22,21 @@ import dolfinx_pdcuf as pc
 from dolfinx_pdcuf import output, plots, progress
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
 
-pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial beam / PD objects")
+serial = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial beam / PD / plot objects")
 
 MAT = pc.IsotropicMaterial(1.0e4, 0.25)
 HOLE = pc.Rect(0.0, 5.0, 0.0, 5.0)
 RTOL = 1e-10  # round-off of the nodal evaluation (see the module docstring)
 
 
+def _shared(tmp_path):
+    """One folder for all ranks (pytest gives every rank its own tmp_path)."""
+    return MPI.COMM_WORLD.bcast(tmp_path, root=0)
+
+
 def _solve(case: str) -> pc.BeamSolution:
-    """Small cantilevers (10 x 10 x 100, tip load): the kinematics under test."""
+    """Small cantilevers (10 x 10 x 100, tip load): the kinematics under test (the beam
+    model is serial; under MPI every rank holds the same solution)."""
     segments = None
     if case == "L9":
         sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", n=(2, 2))
@@ -87,9 +93,12 @@ def _tensor_to_voigt(T: np.ndarray, engineering_shear: bool) -> np.ndarray:
 # --------------------------------------------------------------------- beam files
 @pytest.mark.parametrize("case", list(CASES))
 def test_beam_xdmf_round_trip(solutions, case, tmp_path):
+    """Also under mpirun: the output mesh is distributed over COMM_WORLD, the file is one."""
+    comm = MPI.COMM_WORLD
     sol = solutions[case]
     beam = sol.model.beams[0]
-    written = output.write_beam_xdmf(sol, tmp_path, n_sub=3)
+    written = output.write_beam_xdmf(sol, _shared(tmp_path), n_sub=3, comm=comm)
+    comm.barrier()
     xdmf, h5 = written[beam.name]
     topo, npc, degree = CASES[case]
     assert f'TopologyType="{topo}"' in xdmf.read_text()
@@ -144,6 +153,7 @@ def test_beam_xdmf_round_trip(solutions, case, tmp_path):
         assert ((c[:, 1] > 50) & (c[:, 1] < 75)).any()
 
 
+@serial
 def test_beam_output_degree_and_layers(solutions):
     sol = solutions["L9"]
     beam = sol.model.beams[0]
@@ -159,6 +169,7 @@ def test_beam_output_degree_and_layers(solutions):
         output.write_beam_xdmf(sol, "unused", formats=("vtk",))
 
 
+@serial
 def test_beam_vtx(solutions, tmp_path):
     from dolfinx import io
 
@@ -175,6 +186,7 @@ def test_beam_vtx(solutions, tmp_path):
     assert np.abs(u.reshape(-1, 3) - sol.displacement(x)).max() <= RTOL * np.abs(u).max()
 
 
+@serial
 def test_voigt_and_von_mises():
     s = np.array([[1.0, 2.0, 3.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
     assert np.allclose(output.von_mises(s), [np.sqrt(3.0), np.sqrt(3.0)])  # 0.5*(1+1+4)=3; 3*tau^2
@@ -191,6 +203,7 @@ def _pd_block() -> tuple[PDBlock, np.ndarray]:
     return block, u
 
 
+@serial
 def test_particles_round_trip(tmp_path):
     meshio = pytest.importorskip("meshio")
     block, u = _pd_block()
@@ -223,6 +236,7 @@ def test_particles_round_trip(tmp_path):
         assert np.allclose(h["fields/magnitude"][:], 1.0)
 
 
+@serial
 def test_particles_bad_input(tmp_path):
     with pytest.raises(pc.InputError, match=r"\(n, 3\)"):
         output.write_particles_xdmf(tmp_path / "a.xdmf", np.zeros((4, 2)))
@@ -237,6 +251,7 @@ def _is_png(p) -> bool:
     return p.stat().st_size > 1000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@serial
 def test_plots(solutions, tmp_path):
     sol, holed = solutions["L9"], solutions["L9-holed"]
     block, u = _pd_block()
@@ -256,6 +271,7 @@ def test_plots(solutions, tmp_path):
         plots.plot_section_stress(tmp_path / "bad.png", sol, 10.0, "qq")
 
 
+@serial
 def test_section_samples_stay_in_their_cells(solutions):
     """The contour samples of a cell lie inside that cell (the per-cell stress is drawn)."""
     sec = solutions["L6"].model.beams[0].section
@@ -276,6 +292,7 @@ class FakeClock:
         return self.t
 
 
+@serial
 def test_progress_quiet_when_fast(caplog):
     clock = FakeClock()
     caplog.set_level(logging.INFO, logger="dolfinx_pdcuf")
@@ -286,6 +303,7 @@ def test_progress_quiet_when_fast(caplog):
     assert p.lines == 0 and not caplog.records
 
 
+@serial
 def test_progress_lines_when_slow(caplog):
     clock = FakeClock()
     caplog.set_level(logging.INFO, logger="dolfinx_pdcuf")
@@ -299,12 +317,14 @@ def test_progress_lines_when_slow(caplog):
     assert msgs[-1] == "PD assembly: done, 10 blocks in 10.0 s (1 blocks/s)"
 
 
+@serial
 def test_progress_silent_by_default():
     """No level or handler is configured by the package: INFO lines are not shown."""
     log = logging.getLogger("dolfinx_pdcuf.progress")
     assert log.getEffectiveLevel() >= logging.WARNING or logging.getLogger().level == 0
 
 
+@serial
 def test_progress_ksp_monitor(caplog):
     from petsc4py import PETSc
 
@@ -343,6 +363,7 @@ def test_progress_ksp_monitor(caplog):
     assert re.search(r"CG: \d+ its, .* relative residual .*, ETA", msgs[-1])
 
 
+@serial
 def test_tables():
     s = progress.SolveSummary("KKT solve", dofs={"FE": 1200, "PD": 30000}, times={"assemble": 1.25, "solve": 3.5},
                               residuals={"backward": 1.2345678e-13}, extra={"ksp": "preonly"}, memory_mb=512.0)
@@ -361,6 +382,7 @@ def test_tables():
     assert progress.peak_memory_mb() > 1.0
 
 
+@serial
 @pytest.mark.parametrize("element", ["L4", "L3"])
 def test_section_subdivision(element, tmp_path):
     """TE4 on a one-cell section: the output cuts the cell in-plane (TE4 / degree 2 -> 2 x 2)
