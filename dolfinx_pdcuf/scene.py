@@ -304,6 +304,14 @@ def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> list[Beam]:
                 f"{z.name!r} (it has {list(part.section.footprints)}); build the section with "
                 f"footprints={{{z.name!r}: Rect({z.lo[0]}, {z.hi[0]}, {z.lo[2]}, {z.hi[2]})}} so that the mesh "
                 "conforms to the zone and the beam can leave it out.")
+        shapes = part.section.footprint_shapes.get(z.name, [])
+        want = (z.lo[0], z.hi[0], z.lo[2], z.hi[2])
+        if len(shapes) == 1 and hasattr(shapes[0], "x0"):
+            got = (shapes[0].x0, shapes[0].x1, shapes[0].z0, shapes[0].z1)
+            if not np.allclose(got, want, rtol=0, atol=1e-9 * part.section.size):
+                raise InputError(
+                    f"beam {part.name!r}: footprint {z.name!r} is Rect{got} but the PD zone's (x, z) extent is "
+                    f"Rect{want}; they must coincide, or FE and PD would overlap or leave a gap.")
         for v in (z.lo[1], z.hi[1]):
             if y0 < v < y1 and np.min(np.abs(ends - v)) > tol:
                 raise InputError(

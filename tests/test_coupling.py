@@ -17,9 +17,11 @@ import pytest
 import scipy.sparse as sp
 
 import dolfinx_pdcuf as pc
+from dolfinx_pdcuf import measure
 from dolfinx_pdcuf.coupling import Tie, remove_bonds_among, tied_particles
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
 from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.measure import measured_nu
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
 
 E, NU, P = 1.0e4, 0.25, 100.0
@@ -59,27 +61,9 @@ def _layer(x: npt.NDArray[np.float64], y: float) -> npt.NDArray[np.int64]:
     return np.flatnonzero(np.abs(x[:, 1] - yy) < 1e-9)
 
 
-def measured_nu(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]) -> float:
-    """nu = -eps_xx / eps_yy as BENCHMARKS.md S1 defines it.
-
-    eps_yy from the section-averaged u_y of the layers nearest y = 45 and y = 55; eps_xx from
-    the u_x of the outermost particles (x min, x max) of the layer nearest y = 50, averaged over z.
-    """
-    l45, l55, l50 = _layer(x, 45.0), _layer(x, 55.0), _layer(x, 50.0)
-    eyy = (u[l55, 1].mean() - u[l45, 1].mean()) / (x[l55[0], 1] - x[l45[0], 1])
-    xs = x[l50, 0]
-    lo, hi = l50[np.abs(xs - xs.min()) < 1e-9], l50[np.abs(xs - xs.max()) < 1e-9]
-    exx = (u[hi, 0].mean() - u[lo, 0].mean()) / (x[hi[0], 0] - x[lo[0], 0])
-    return float(-exx / eyy)
-
-
 def kink(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_last_tied: float = 40.0) -> float:
     """Axial strain between the last tied and the first free layer over the mid-zone strain (issue 4)."""
-    ys = np.unique(np.round(x[:, 1], 9))
-    uy = np.array([u[np.abs(x[:, 1] - y) < 1e-9, 1].mean() for y in ys])
-    e = np.diff(uy) / np.diff(ys)
-    ym = 0.5 * (ys[1:] + ys[:-1])
-    return float(e[np.argmin(np.abs(ym - (y_last_tied + 0.5)))] / e[np.argmin(np.abs(ym - 50.0))])
+    return measure.kink(x, u, y_last_tied, 50.0, side=+1)
 
 
 # ---------------------------------------------------------------------------- operators
