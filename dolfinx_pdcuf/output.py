@@ -33,7 +33,7 @@ element ends; a node on such an interface carries the value that
 
 Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
 topology, HDF5 via h5py) with any per-particle fields (scalars, vectors, 6-component
-Voigt tensors as XDMF ``Tensor6``, integer ids and flags); :func:`write_vectors` writes
+3x3 tensors, integer ids and flags); :func:`write_vectors` writes
 force vectors on points (interface multipliers: ParaView "Glyph" filter, "Arrow", scale by
 the vector). Both take plain arrays so any solution object can call them.
 
@@ -64,6 +64,8 @@ __all__ = [
     "beam_output_mesh",
     "default_section_sub",
     "kinematics_degree",
+    "pd_particle_fields",
+    "pd_strain",
     "beam_fields",
     "von_mises",
     "voigt_to_tensor",
@@ -454,6 +456,82 @@ def write_solid_xdmf(solution, path: str | os.PathLike) -> Path:
 
 
 # --------------------------------------------------------------------- point clouds
+def pd_strain(block, u: npt.ArrayLike, chunk: int = 1 << 14) -> npt.NDArray[np.float64]:
+    r"""Per-particle small strain of a PD displacement, (N, 6) Voigt with engineering shears.
+
+    The nonlocal deformation gradient of state-based PD (Silling et al., J. Elasticity 88
+    (2007) 151-184, eq. 5.2): with bonds xi = x_j - x_i and eta = u_j - u_i over the
+    horizon, weighted by the neighbour volumes,
+
+    $$ \mathbf K_i = \sum_j V_j\, \boldsymbol\xi \otimes \boldsymbol\xi, \qquad
+       \nabla\mathbf u_i \approx \Big(\sum_j V_j\, \boldsymbol\eta \otimes \boldsymbol\xi\Big)\mathbf K_i^{-1}, $$
+
+    a least-squares fit, exact for affine displacements (also at surfaces), so a
+    homogeneous strain is recovered at every particle; eps = sym(grad u).
+
+    Args:
+        block: a :class:`~dolfinx_pdcuf.peridynamics.PDBlock`.
+        u: interleaved displacement (3N,) or (N, 3).
+        chunk: particles per vectorised batch (bounds the (chunk, n_offsets, 3) temporaries).
+    """
+    U = np.asarray(u, dtype=float).reshape(-1, 3)
+    x = block.x
+    if U.shape[0] != x.shape[0]:
+        raise InputError(f"pd_strain: u has {U.shape[0]} particles' values, the block has {x.shape[0]}.")
+    table = block.neighbours.table
+    vol = block.volume
+    out = np.empty((x.shape[0], 6))
+    for s in range(0, x.shape[0], chunk):
+        t = table[s:s + chunk]
+        valid = t >= 0
+        j = np.where(valid, t, 0)
+        w = np.where(valid, vol[j], 0.0)
+        xi = x[j] - x[s:s + chunk, None, :]
+        eta = U[j] - U[s:s + chunk, None, :]
+        K = np.einsum("pk,pka,pkb->pab", w, xi, xi)
+        G = np.einsum("pk,pka,pkb->pab", w, eta, xi)
+        H = np.linalg.solve(K.transpose(0, 2, 1), G.transpose(0, 2, 1)).transpose(0, 2, 1)  # G K^-1
+        out[s:s + chunk] = np.column_stack([H[:, 0, 0], H[:, 1, 1], H[:, 2, 2], H[:, 1, 2] + H[:, 2, 1],
+                                            H[:, 0, 2] + H[:, 2, 0], H[:, 0, 1] + H[:, 1, 0]])
+    return out
+
+
+def pd_particle_fields(block, u: npt.ArrayLike, tied: npt.ArrayLike | None = None,
+                       zone: int = 0) -> dict[str, npt.NDArray]:
+    """The standard per-particle fields of a PD block for :func:`write_particles_xdmf`.
+
+    Args:
+        block: a :class:`~dolfinx_pdcuf.peridynamics.PDBlock`.
+        u: its interleaved displacement (3N,).
+        tied: indices of the tied (interface) particles, or an (N,) boolean mask.
+        zone: zone id written for every particle.
+
+    Returns:
+        {"u" (N, 3), "energy_density" (N,) (:meth:`PDBlock.energy_density`), "strain"
+        (N, 3, 3) (:func:`pd_strain`, tensorial shears), "zone" (N,), "tied" (N,)}.
+    """
+    n = block.n_particles
+    U = np.asarray(u, dtype=float).reshape(-1)
+    if U.size != 3 * n:
+        raise InputError(f"pd_particle_fields: u has {U.size} entries, expected 3 N = {3 * n}.")
+    flag = np.zeros(n, dtype=bool)
+    if tied is not None:
+        t = np.asarray(tied)
+        if t.dtype == bool:
+            if t.shape != (n,):
+                raise InputError(f"pd_particle_fields: tied mask has shape {t.shape}, expected ({n},).")
+            flag = t.copy()
+        else:
+            flag[t.astype(np.int64)] = True
+    return {
+        "u": U.reshape(n, 3),
+        "energy_density": block.energy_density(U),
+        "strain": voigt_to_tensor(pd_strain(block, U), engineering_shear=True),
+        "zone": np.full(n, int(zone), dtype=np.int32),
+        "tied": flag,
+    }
+
+
 def _attribute(name: str, a: npt.NDArray, n: int) -> tuple[npt.NDArray, str]:
     """Array in storable form and its XDMF AttributeType."""
     if a.dtype == bool:
@@ -465,7 +543,7 @@ def _attribute(name: str, a: npt.NDArray, n: int) -> tuple[npt.NDArray, str]:
     if a.ndim == 1:
         return a, "Scalar"
     if a.ndim == 2:
-        kind = {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}.get(a.shape[1], "Matrix")
+        kind = {1: "Scalar", 3: "Vector", 9: "Tensor"}.get(a.shape[1], "Matrix")
         return (a[:, 0] if a.shape[1] == 1 else a), kind
     raise InputError(f"particle field {name!r} has shape {a.shape}; expected (n,), (n, k) or (n, 3, 3).")
 
@@ -485,10 +563,12 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     """Write points with per-point data as an XDMF point cloud (``Polyvertex``, HDF5 heavy data).
 
     Typical fields of a PD block: ``u`` (n, 3) displacement, ``energy_density`` (n,),
-    ``zone`` (n,) int id, ``tied`` (n,) bool flag. Shapes: (n,) scalar, (n, 3) vector, (n, 6)
-    Voigt tensor (XDMF ``Tensor6``: ParaView orders its components xx, xy, xz, yy, yz, zz,
-    so pass Voigt data only for display of single components), (n, 3, 3) or (n, 9) tensor,
-    other (n, k) as a k-component array. Booleans are stored as 0/1 int32.
+    ``zone`` (n,) int id, ``tied`` (n,) bool flag. Shapes: (n,) scalar, (n, 3) vector,
+    (n, 3, 3) or (n, 9) tensor (XDMF ``Tensor``, row-major), any other (n, k) as a plain
+    k-component array (XDMF ``Matrix``; e.g. the package's 6-component Voigt vectors, which
+    are written as they are: XDMF's ``Tensor6`` means another component order, so use
+    :func:`voigt_to_tensor` for a tensor ParaView understands). Booleans are stored as 0/1
+    int32.
 
     Args:
         path: the ``.xdmf`` file; the data go to the same name with ``.h5``.

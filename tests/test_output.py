@@ -224,7 +224,7 @@ def test_particles_round_trip(tmp_path):
     assert np.array_equal(m.point_data["eps"], voigt)
     root = ET.parse(path).getroot()
     kinds = {a.get("Name"): a.get("AttributeType") for a in root.iter("Attribute")}
-    assert kinds == {"u": "Vector", "energy_density": "Scalar", "zone": "Scalar", "tied": "Scalar", "eps": "Tensor6"}
+    assert kinds == {"u": "Vector", "energy_density": "Scalar", "zone": "Scalar", "tied": "Scalar", "eps": "Matrix"}
     assert W.max() > 0
 
     # Forces on tied particles (as the interface multipliers will be): vectors + magnitude.
@@ -414,3 +414,27 @@ def test_section_subdivision(element, tmp_path):
     assert d["cells"].shape[0] == per_layer * 4
     u_ref = sol.displacement(d["x"])
     assert np.abs(d["u"] - u_ref).max() <= RTOL * np.abs(u_ref).max()
+
+
+@serial
+def test_pd_strain_and_fields(tmp_path):
+    """A homogeneous strain is recovered exactly at every particle, surface ones included
+    (the least-squares gradient is exact for affine fields)."""
+    block, _ = _pd_block()
+    x = block.x
+    G = np.array([[1.0, 2.0, 0.5], [-1.0, 3.0, 0.0], [0.25, 0.0, -2.0]]) * 1e-3
+    u = x @ G.T + [0.1, -0.2, 0.3]
+    eps = output.pd_strain(block, u.ravel())
+    S = 0.5 * (G + G.T)
+    ref = [S[0, 0], S[1, 1], S[2, 2], 2 * S[1, 2], 2 * S[0, 2], 2 * S[0, 1]]
+    assert np.abs(eps - ref).max() <= 1e-12
+    # small chunks give the same result as one batch
+    assert np.array_equal(output.pd_strain(block, u, chunk=7), eps)
+    tied = block.surface_layer("y-")
+    f = output.pd_particle_fields(block, u.ravel(), tied=tied, zone=2)
+    assert f["tied"].sum() == np.unique(tied).size and np.all(f["zone"] == 2)
+    assert np.allclose(f["strain"], np.broadcast_to(S, f["strain"].shape), atol=1e-12)
+    path = output.write_particles_xdmf(tmp_path / "pd.xdmf", x, f)
+    root = ET.parse(path).getroot()
+    kinds = {a.get("Name"): a.get("AttributeType") for a in root.iter("Attribute")}
+    assert kinds["strain"] == "Tensor" and kinds["tied"] == "Scalar"
