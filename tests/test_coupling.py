@@ -55,12 +55,6 @@ def _solve(kin: str, m: int, overlap: float = 0.0, pv: str = "none", tied_bonds:
     return hm.solve_kkt() if method == "kkt" else hm.solve_condensed()
 
 
-def _layer(x: npt.NDArray[np.float64], y: float) -> npt.NDArray[np.int64]:
-    """The particle layer nearest the plane y."""
-    yy = x[np.argmin(np.abs(x[:, 1] - y)), 1]
-    return np.flatnonzero(np.abs(x[:, 1] - yy) < 1e-9)
-
-
 def kink(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_last_tied: float = 40.0) -> float:
     """Axial strain between the last tied and the first free layer over the mid-zone strain (issue 4)."""
     return measure.kink(x, u, y_last_tied, 50.0, side=+1)
