@@ -2,14 +2,17 @@
 
 Beams. A CUF beam's displacement u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i} is shown on the
 section mesh extruded along y (:func:`dolfinx_pdcuf.solid.extrude`, the same mesh builder
-as the 3D reference solid), with every axial element cut into ``n_sub`` layers so the
-axial polynomials are resolved. Where the kinematics are quadratic or higher (L6, L9,
-L16, TE2+, or B3/B4 axially) the output mesh has *quadratic geometry* (27-node hexahedra
-from quadrilateral sections, 10-node tetrahedra from triangular ones) and the fields are
-degree-2 Lagrange on it; otherwise everything is linear. The nodal values are the beam
-solution evaluated at the nodes (no projection), so within each output cell the field is
-the degree-2 interpolant of the CUF field: exact for L9 / L6 x B2 / B3, an interpolant
-for L16, TE3+ and B4.
+as the 3D reference solid), with every axial element cut into ``n_sub`` layers and, where
+the section expansion needs it (Taylor terms on a coarse section mesh, L16), every section
+cell cut into ``section_sub`` x ``section_sub`` pieces. Where the kinematics are quadratic
+or higher (L6, L9, L16, TE2+, or B3/B4 axially) the output mesh has *quadratic geometry*
+(27-node hexahedra from quadrilateral sections, 10-node tetrahedra from triangular ones)
+and the fields are degree-2 Lagrange on it; otherwise everything is linear. The nodal
+values are the beam solution evaluated at the nodes (no projection), so each output cell
+holds the Lagrange interpolant of the CUF field: the field itself where it lies in the
+output space (L4 x B2 on trilinear hexahedra; L9, TE1, TE2 x B2, B3 on triquadratic ones),
+a layer-by-layer interpolant otherwise (B4, TE3+, L16, and tetrahedra, whose complete
+polynomials miss the products of in-plane and axial terms).
 
 Formats (checked with the dolfinx 0.11 wheel):
 
@@ -20,8 +23,10 @@ Formats (checked with the dolfinx 0.11 wheel):
   the file (dolfinx's layout); ParaView's "Xdmf3 Reader" shows them as blocks. The
   section component of every cell is written as mesh tags ("component").
 * VTX (``<beam>.bp``, ADIOS2 via :class:`~dolfinx.io.VTXWriter`, built into this wheel):
-  the same fields in one ADIOS2 file (ParaView's "ADIOS2VTXReader"); optional, requested
-  with ``formats=("xdmf", "vtx")``. Needed only for degree > 2, which XDMF cannot hold.
+  the same fields in one ADIOS2 file (ParaView's "ADIOS2VTXReader"; Python: ``adios2``
+  ``FileReader``, variables ``geometry``, ``u``, ...), requested with
+  ``formats=("xdmf", "vtx")``. VTX would also take degrees above 2 (XDMF stops at second-order
+  cells); this module does not need them, the layers resolve the kinematics.
 
 Tensors are written as full 3x3 tensors (XDMF ``AttributeType="Tensor"``, 9 components in
 row-major order xx, xy, xz, yx, ...), which ParaView reads as a 9-component tensor array
@@ -32,8 +37,9 @@ element ends; a node on such an interface carries the value that
 :meth:`~dolfinx_pdcuf.beam_model.BeamSolution.strain` returns there (one side).
 
 Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
-topology, HDF5 via h5py) with any per-particle fields (scalars, vectors, 6-component
-3x3 tensors, integer ids and flags); :func:`write_vectors` writes
+topology, HDF5 via h5py) with any per-particle fields (scalars, vectors,
+3x3 tensors, integer ids and flags; :func:`pd_particle_fields` makes the standard set of a
+PD block: displacement, strain energy density, nonlocal strain, zone id, tied flag); :func:`write_vectors` writes
 force vectors on points (interface multipliers: ParaView "Glyph" filter, "Arrow", scale by
 the vector). Both take plain arrays so any solution object can call them.
 

@@ -438,3 +438,33 @@ def test_pd_strain_and_fields(tmp_path):
     root = ET.parse(path).getroot()
     kinds = {a.get("Name"): a.get("AttributeType") for a in root.iter("Attribute")}
     assert kinds["strain"] == "Tensor" and kinds["tied"] == "Scalar"
+
+
+def _interior_error(sol, n_sub, section_sub=None, n=400, seed=0):
+    """Max |u_file - u_beam| at random points inside the beam, relative to max |u|."""
+    from dolfinx import geometry
+
+    beam = sol.model.beams[0]
+    out = output.beam_output_mesh(beam, n_sub=n_sub, section_sub=section_sub)
+    fu = output._beam_functions(sol, out)[0]
+    rng = np.random.default_rng(seed)
+    P = rng.uniform([-5, 0, -5], [5, 100, 5], size=(n, 3)) * [0.999, 1, 0.999]
+    msh = out.mesh
+    tree = geometry.bb_tree(msh, 3)
+    hits = geometry.compute_colliding_cells(msh, geometry.compute_collisions_points(tree, P), P)
+    cells = np.array([hits.links(i)[0] for i in range(n)], dtype=np.int32)
+    u = fu.eval(P, cells)
+    ref = sol.displacement(P)
+    return np.abs(u - ref).max() / np.abs(ref).max()
+
+
+@serial
+def test_output_space_holds_the_kinematics(solutions):
+    """Inside the cells, not only at the nodes: L4 x B2 lies in Q1 and L9 x B3 in Q2, so the
+    written field is the beam field to round-off even with one layer per element; TE3 x B4
+    (cubic) is interpolated, with an error that falls with the layers (about h^3)."""
+    assert _interior_error(solutions["L4-B2"], n_sub=1) < 1e-10
+    assert _interior_error(solutions["L9"], n_sub=1) < 1e-10
+    e1 = _interior_error(solutions["TE3"], n_sub=1, section_sub=1)
+    e3 = _interior_error(solutions["TE3"], n_sub=3, section_sub=3)
+    assert e3 < e1 / 5 and e3 < 1e-2
