@@ -164,6 +164,7 @@ def plot_section_stress(
     y: float,
     component: str = "yy",
     beam: Any = None,
+    section: Any = None,
     samples_per_cell: int = 6,
     levels: int = 21,
     cmap: str = "RdBu_r",
@@ -183,6 +184,9 @@ def plot_section_stress(
         y: axial position.
         component: "xx", "yy", "zz", "yz", "xz", "xy", or "von_mises".
         beam: the :class:`Beam` whose section is drawn (default the first beam at y).
+        section: draw this :class:`CrossSection` (all its cells) instead, e.g. for a
+            :class:`~dolfinx_pdcuf.solid.SolidSolution` (whose ``model.section`` is the default
+            when the solution has no beams).
         samples_per_cell: sample intervals per cell side.
         levels: number of contour levels.
         cmap: matplotlib colour map.
@@ -197,9 +201,14 @@ def plot_section_stress(
     if component != "von_mises" and component not in STRESS_COMPONENTS:
         raise InputError(f"plot_section_stress: component = {component!r}, expected one of "
                          f"{sorted(set(STRESS_COMPONENTS) - {'zy', 'zx', 'yx'})} or 'von_mises'.")
-    b = beam if beam is not None else solution.model.beams_at(y)[0]
-    cells = b.segment_cells(b.segment_at(y)) if hasattr(b, "segment_cells") else np.arange(b.section.num_cells)
-    xz, tri = _cell_samples(b.section, np.asarray(cells), int(samples_per_cell), 1e-6)
+    if section is None and beam is None and not hasattr(solution.model, "beams_at"):
+        section = solution.model.section
+    if section is not None:
+        sec, cells = section, np.arange(section.num_cells, dtype=np.int32)
+    else:
+        b = beam if beam is not None else solution.model.beams_at(y)[0]
+        sec, cells = b.section, b.segment_cells(b.segment_at(y))
+    xz, tri = _cell_samples(sec, np.asarray(cells), int(samples_per_cell), 1e-6)
     P = np.column_stack([xz[:, 0], np.full(xz.shape[0], float(y)), xz[:, 1]])
     sig = np.asarray(solution.stress(P))
     val = von_mises(sig) if component == "von_mises" else sig[:, STRESS_COMPONENTS[component]]

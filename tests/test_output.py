@@ -263,7 +263,10 @@ def test_plots(solutions, tmp_path):
     p4 = plots.plot_deformed(tmp_path / "deformed.png", holed, particles=(block.x + [0, 100, 0], u))
     p5 = plots.plot_pareto(tmp_path / "pareto.png", [1.0, 2.0, 4.0, 3.0], [0.1, 0.02, 0.001, 0.05],
                            labels=["TE1", "TE3", "L9", "TE2"], groups=["TE", "TE", "LE", "TE"])
-    assert all(_is_png(p) for p in (p1, p2, p3, p4, p5))
+    solid = pc.SolidModel(sol.model.beams[0].section, y=(0.0, 100.0), n_layers=4, degree=1).solve(
+        [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))])
+    p6 = plots.plot_section_stress(tmp_path / "section_solid.png", solid, 50.0, "yy")
+    assert all(_is_png(p) for p in (p1, p2, p3, p4, p5, p6))
     assert list(plots.pareto_front([1.0, 2.0, 4.0, 3.0], [0.1, 0.02, 0.001, 0.05])) == [0, 1, 2]
     with pytest.raises(pc.InputError, match="positive"):
         plots.plot_pareto(tmp_path / "bad.png", [0.0, 1.0], [0.1, 0.2])
