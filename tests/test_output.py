@@ -321,10 +321,46 @@ def test_progress_lines_when_slow(caplog):
 
 
 @serial
-def test_progress_silent_by_default():
-    """No level or handler is configured by the package: INFO lines are not shown."""
-    log = logging.getLogger("dolfinx_pdcuf.progress")
-    assert log.getEffectiveLevel() >= logging.WARNING or logging.getLogger().level == 0
+def test_progress_silent_by_default_and_enable_logging():
+    """The package sets no level and adds only a NullHandler: with Python's default root
+    level (WARNING) a slow phase prints nothing; enable_logging() shows its lines."""
+    import io
+
+    pkg = logging.getLogger("dolfinx_pdcuf")
+    root = logging.getLogger()
+    saved = (root.level, pkg.level, list(pkg.handlers))
+    seen: list[logging.LogRecord] = []
+
+    class Catch(logging.Handler):
+        def emit(self, record):
+            seen.append(record)
+
+    catch = Catch()
+    root.addHandler(catch)
+    try:
+        root.setLevel(logging.WARNING)
+        pkg.setLevel(logging.NOTSET)
+        assert all(isinstance(h, logging.NullHandler) for h in pkg.handlers)
+        clock = FakeClock()
+        with progress.Progress("slow", total=3, clock=clock) as p:
+            for _ in range(3):
+                clock.t += 5.0
+                p.update()
+        assert not seen
+        stream = io.StringIO()
+        progress.enable_logging(stream=stream)
+        progress.enable_logging(stream=stream)  # idempotent: one handler
+        with progress.Progress("slow", total=3, clock=clock) as p:
+            for _ in range(3):
+                clock.t += 5.0
+                p.update()
+        text = stream.getvalue()
+        assert text.count("slow: ") == 4 and "ETA" in text
+    finally:
+        root.removeHandler(catch)
+        root.setLevel(saved[0])
+        pkg.setLevel(saved[1])
+        pkg.handlers[:] = saved[2]
 
 
 @serial
