@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mpi4py import MPI
 
@@ -28,3 +29,27 @@ def test_demo_cantilever_quick(tmp_path):
     sq = {r["model"]: r for r in rows if r["scene"] == "square"}
     assert abs(sq["L9"]["err_pct(tip)"]) < 0.5
     assert (tmp_path / "ibeam_deflection_B.png").stat().st_size > 0
+
+
+def test_demo_bar_tension_quick(tmp_path):
+    """S1 (BENCHMARKS.md): TE1-PD and L4-PD give the same nu to round-off; nu is within 0.03 of
+    the lattice's own nu_bulk for every row; the multipliers carry the 100 N load through each
+    interface; the default (layer) tie keeps the kink below 1.25; the tip displacement matches
+    the series-spring estimate (FE parts + PD lattice modulus over the particles' area) within
+    3 % (the rest is the PD surface effect) except for the rigid-section rows, which are stiffer
+    by the constrained modulus."""
+    subprocess.run([sys.executable, str(DEMOS / "demo_bar_tension.py"), str(tmp_path), "--quick"],
+                   check=True, timeout=600)
+    rows = json.loads((tmp_path / "results.json").read_text())
+    face = {(r["model"], r["delta"]): r for r in rows if r["interface"] == "face"}
+    for m in (2.0, 3.0):
+        assert abs(face["TE1-PD", m]["nu"] - face["L4-PD", m]["nu"]) < 1e-10
+        assert abs(face["L9-PD", m]["nu"] - face["L4-PD", m]["nu"]) < 2e-3
+    for r in rows:
+        assert abs(r["nu"] - r["nu_bulk"]) < 0.03, r["model"]
+        np.testing.assert_allclose(r["interface_forces"], [100.0, -100.0], rtol=1e-9)
+        if "rigid" not in r["model"]:
+            assert abs(r["u_tip"] / r["u_tip_analytic"] - 1.0) < 0.03, r["model"]
+        if r["interface"] == "layer":
+            assert r["kink"] < 1.25
+    assert (tmp_path / "bar_uy.png").stat().st_size > 0
