@@ -507,3 +507,25 @@ def test_output_space_holds_the_kinematics(solutions):
     e1 = _interior_error(solutions["TE3"], n_sub=1, section_sub=1)
     e3 = _interior_error(solutions["TE3"], n_sub=3, section_sub=3)
     assert e3 < e1 / 5 and e3 < 1e-2
+
+
+@serial
+def test_two_beams_one_file_each(tmp_path):
+    """A model with two beams (as either side of a PD zone) writes one file per beam, each
+    with its own beam's field (the beams are evaluated with their own operators)."""
+    sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", n=(2, 2))
+    a = pc.Beam(sec, "L9", pc.AxialMesh.uniform(0, 40, 2, "B3"), name="left")
+    b = pc.Beam(sec, "L9", pc.AxialMesh.uniform(60, 100, 2, "B3"), name="right")
+    model = pc.BeamModel([a, b], [pc.Clamp(0.0, beam="left"), pc.Clamp(100.0, beam="right")],
+                         [pc.SurfaceTraction(40.0, None, total_force=(0, 0, -1.0)),
+                          pc.SurfaceTraction(60.0, None, total_force=(0, 0, 1.0))])
+    sol = model.solve()
+    written = output.write_beam_xdmf(sol, tmp_path, n_sub=2)
+    assert sorted(written) == ["left", "right"]
+    for name, (lo, hi) in (("left", (0, 40)), ("right", (60, 100))):
+        d = _read_beam(written[name][1])
+        X = d["x"]
+        assert X[:, 1].min() == pytest.approx(lo) and X[:, 1].max() == pytest.approx(hi)
+        ref = sol.displacement(X)
+        assert np.abs(d["u"] - ref).max() <= RTOL * np.abs(ref).max()
+    assert list(output.write_beam_xdmf(sol, tmp_path / "one", beams=["right"])) == ["right"]
