@@ -599,7 +599,7 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     attrs = []
     with h5py.File(h5, "w") as f:
         f.create_dataset("geometry", data=X)
-        f.create_dataset("topology", data=np.arange(n, dtype=np.int64))
+        f.create_dataset("topology", data=np.arange(n, dtype=np.int64).reshape(n, 1))
         for key, val in (fields or {}).items():
             if "/" in key or not key:
                 raise InputError(f"write_particles_xdmf: field name {key!r} must be non-empty without '/'.")
