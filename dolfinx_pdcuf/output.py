@@ -238,6 +238,28 @@ def _holes(beam: Beam, parent: npt.NDArray[np.int64]) -> list[Hole]:
     return out
 
 
+def _right_handed(cells: npt.NDArray[np.int64], x: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Cells reordered where needed so that every cell has a positive Jacobian.
+
+    A counter-clockwise section cell in the (x, z) plane extruded along +y is a
+    left-handed cell in (x, y, z); dolfinx does not mind, but ParaView/VTK then see
+    negative volumes (and inward face normals). Hexahedra (tensor order) swap their
+    bottom and top faces, tetrahedra their first two vertices.
+    """
+    c = cells.copy()
+    if c.shape[1] == 8:
+        a, b = 4, 2  # third axis: vertex 4; second axis: vertex 2
+        flip_perm = [4, 5, 6, 7, 0, 1, 2, 3]
+    else:
+        a, b = 3, 2
+        flip_perm = [1, 0, 2, 3]
+    v0 = x[c[:, 0]]
+    det = np.einsum("ij,ij->i", np.cross(x[c[:, 1]] - v0, x[c[:, b]] - v0), x[c[:, a]] - v0)
+    neg = det < 0
+    c[neg] = c[neg][:, flip_perm]
+    return c
+
+
 def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = None,
                      comm: MPI.Comm = MPI.COMM_SELF, section_sub: int | None = None) -> BeamOutputMesh:
     """The extruded section mesh on which a beam's fields are written.
@@ -286,6 +308,7 @@ def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = 
                       ("tetrahedron", 1): 4, ("tetrahedron", 2): 10}[cell3, degree]
     if comm.rank == 0:
         cells, x, plane_cell = extrude(plane, ys, holes)
+        cells = _right_handed(cells, x)
         comp_in = sec.cell_component[parent[plane_cell]].astype(np.int32)
         if degree == 2:
             # Quadratic geometry from the P2 dof layout of the linear mesh: the P2 cell dofs are
