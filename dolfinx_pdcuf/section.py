@@ -10,9 +10,10 @@ Each cell carries two labels:
 
 * its *component* (a named part of the section that owns a material: "web",
   "top_flange", "skin", ...), from the gmsh physical groups;
-* its *footprint* (or -1): the region where a PD zone will sit, which the mesh is made to
-  conform to by a gmsh fragment, so that a beam segment can leave those cells out and the
-  section becomes holed or disconnected there.
+* its *footprints* (a bit mask, 0 for none; footprints may overlap, e.g. a load patch
+  inside a PD footprint): the regions where PD zones will sit or loads act, which the mesh
+  is made to conform to by a gmsh fragment, so that a beam segment can leave those cells
+  out and the section becomes holed or disconnected there.
 
 The gmsh x axis is the section's x, the gmsh y axis the section's z.
 """
@@ -140,7 +141,8 @@ class CrossSection:
         materials: material of each component, by name.
         footprints: footprint names, in id order.
         cell_component: (ncells,) component id of each cell.
-        cell_footprint: (ncells,) footprint id of each cell, -1 outside every footprint.
+        cell_footprint: (ncells,) bit mask of the footprints holding each cell (bit f for
+            footprint id f; 0 outside every footprint).
     """
 
     def __init__(
@@ -162,7 +164,7 @@ class CrossSection:
         self.footprints = tuple(footprints)
         self.footprint_shapes = dict(footprint_shapes or {})
         self.cell_component = np.asarray(cell_component, dtype=np.int32)
-        self.cell_footprint = np.asarray(cell_footprint, dtype=np.int32)
+        self.cell_footprint = np.asarray(cell_footprint, dtype=np.int64)
         missing = [c for c in self.components if c not in self.materials]
         if missing:
             raise InputError(
@@ -282,6 +284,7 @@ class CrossSection:
         if not comp:
             raise InputError("from_shapes: no components given.")
         fps = {name: _as_shapes(s, f"footprint {name!r}") for name, s in (footprints or {}).items()}
+        _check_footprint_count(fps)
         if mesh_size is not None and not (np.isfinite(mesh_size) and mesh_size > 0):
             raise InputError(f"mesh_size={mesh_size} must be a positive number.")
         all_rect = all(isinstance(s, Rect) for ss in itertools.chain(comp.values(), fps.values()) for s in ss)
@@ -329,6 +332,7 @@ class CrossSection:
             raise InputError("CrossSection meshes are serial: pass comm=MPI.COMM_SELF.")
         cell_type, degree = element_family(element)
         fps = {name: _as_shapes(s, f"footprint {name!r}") for name, s in (footprints or {}).items()}
+        _check_footprint_count(fps)
         started = not gmsh.isInitialized()
         if started:
             gmsh.initialize(interruptible=False)
@@ -371,7 +375,7 @@ class CrossSection:
             for fi, tags in enumerate(fp_tags):
                 for _ in tags:
                     for d, t in out_map[k]:
-                        fp_of[t] = fi
+                        fp_of[t] = fp_of.get(t, 0) | (1 << fi)
                     k += 1
             # Footprint pieces outside every component are not part of the section.
             stray = [(2, t) for _, t in out if t not in comp_of]
@@ -432,10 +436,10 @@ class CrossSection:
             ids = [self.component_id(c) for c in components]
             mask &= np.isin(self.cell_component, ids)
         if exclude_footprints is True:
-            mask &= self.cell_footprint < 0
+            mask &= self.cell_footprint == 0
         elif exclude_footprints:
-            ids = [self.footprint_id(f) for f in exclude_footprints]
-            mask &= ~np.isin(self.cell_footprint, ids)
+            bits = sum(1 << self.footprint_id(f) for f in set(exclude_footprints))
+            mask &= (self.cell_footprint & bits) == 0
         return np.flatnonzero(mask).astype(np.int32)
 
     def area(self, cells: npt.NDArray[np.int32] | None = None) -> float:
@@ -528,6 +532,11 @@ def _points_in_cells(verts: npt.NDArray[np.float64], p: npt.NDArray[np.float64],
     return np.all(d >= -tol, axis=1) | np.all(d <= tol, axis=1)
 
 
+def _check_footprint_count(fps: Mapping[str, object]) -> None:
+    if len(fps) > MAX_FOOTPRINTS:
+        raise InputError(f"a section takes at most {MAX_FOOTPRINTS} footprints, got {len(fps)}; merge some.")
+
+
 def _occ_shape(model, s: Shape) -> int:
     if isinstance(s, Rect):
         return model.occ.addRectangle(s.x0, s.z0, 0.0, s.x1 - s.x0, s.z1 - s.z0)
@@ -538,15 +547,18 @@ def _occ_shape(model, s: Shape) -> int:
     return model.occ.addPlaneSurface([loop])
 
 
-def _encode(comp: int, fp: int) -> int:
-    """Physical tag of a (component, footprint) pair; decoded in :func:`_to_section`."""
-    return 1 + comp + 1000 * (fp + 1)
+MAX_FOOTPRINTS = 20  # the footprint bit mask goes into a gmsh physical tag (int32)
+
+
+def _encode(comp: int, fp_mask: int) -> int:
+    """Physical tag of a (component, footprint mask) pair; decoded in :func:`_to_section`."""
+    return 1 + comp + 1000 * fp_mask
 
 
 def _add_encoded_groups(model, comp_of: Mapping[int, int], fp_of: Mapping[int, int]) -> None:
     by_tag: dict[int, list[int]] = {}
     for t, c in comp_of.items():
-        by_tag.setdefault(_encode(c, fp_of.get(t, -1)), []).append(t)
+        by_tag.setdefault(_encode(c, fp_of.get(t, 0)), []).append(t)
     for ptag, tags in by_tag.items():
         model.addPhysicalGroup(2, tags, tag=ptag)
 
@@ -562,7 +574,7 @@ def _to_section(model, names, materials, fp_names, element, fp_shapes) -> CrossS
     if np.any(tags == 0):
         raise InputError("section mesh has cells outside every component (internal error in tagging).")
     comp = (tags - 1) % 1000
-    fp = tags // 1000 - 1
+    fp = (tags - 1) // 1000
     cell_type = element_family(element)[0]
     got = msh.topology.cell_name()
     if got != cell_type:
@@ -592,7 +604,7 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
     zs = breaks([c for r in allr for c in (r.z0, r.z1)])
     xm, zm = 0.5 * (xs[:-1] + xs[1:]), 0.5 * (zs[:-1] + zs[1:])
     owner = np.full((xm.size, zm.size), -1)
-    fp_owner = np.full((xm.size, zm.size), -1)
+    fp_owner = np.zeros((xm.size, zm.size), dtype=np.int64)
     X, Z = np.meshgrid(xm, zm, indexing="ij")
     pts = np.column_stack([X.ravel(), Z.ravel()])
     names = list(comp)
@@ -604,7 +616,7 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
             raise InputError(f"from_shapes: components {other!r} and {names[ci]!r} overlap; they may only touch.")
         owner[inside] = ci
     for fi, r in frects:
-        fp_owner[r.contains(pts).reshape(owner.shape)] = fi
+        fp_owner[r.contains(pts).reshape(owner.shape)] |= 1 << fi
     if divisions is not None:
         if xs.size != 2 or zs.size != 2:
             raise InputError("divisions=(nx, nz) applies to a single rectangle without footprints; use mesh_size.")
@@ -641,7 +653,7 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
             loop = geo.addCurveLoop([b, r, -t, -l])
             s = geo.addPlaneSurface([loop])
             comp_of[s] = int(owner[i, j])
-            if fp_owner[i, j] >= 0:
+            if fp_owner[i, j]:
                 fp_of[s] = int(fp_owner[i, j])
         geo.synchronize()
         for (i, j), tag in hline.items():
