@@ -76,6 +76,7 @@ __all__ = [
     "von_mises",
     "voigt_to_tensor",
     "write_beam_xdmf",
+    "write_hybrid_xdmf",
     "write_particles_xdmf",
     "write_solid_xdmf",
     "write_vectors",
@@ -482,6 +483,46 @@ def write_solid_xdmf(solution, path: str | os.PathLike) -> Path:
     p = Path(path)
     solution.write_xdmf(str(p))
     return p
+
+
+# --------------------------------------------------------------------- coupled results
+def write_hybrid_xdmf(solution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
+                      **beam_options) -> dict[str, list[Path]]:
+    """Write a solved coupled model (a :class:`~dolfinx_pdcuf.hybrid.HybridSolution`) to a folder.
+
+    Files: ``<beam>.xdmf`` per beam (:func:`write_beam_xdmf`), ``pd_<zone>.xdmf`` per PD
+    block (:func:`pd_particle_fields`: displacement, strain energy density, nonlocal
+    strain, zone id = block index, tied flag) and ``interface_<k>.xdmf`` per tie (the
+    multipliers as forces at the tied particles: the force each particle exerts on the
+    beam, :meth:`HybridSolution.multipliers`).
+
+    Args:
+        solution: the coupled solution.
+        folder: output folder (created).
+        comm: communicator of the beam output meshes; the particle files are written by
+            rank 0.
+        beam_options: passed to :func:`write_beam_xdmf` (``n_sub``, ``degree``, ``formats``, ...).
+
+    Returns:
+        {file stem: [written paths]}.
+    """
+    model = solution.model
+    folder = Path(folder)
+    written = write_beam_xdmf(solution.beam_solution(), folder, comm=comm, **beam_options)
+    if comm.rank == 0:
+        for bi, block in enumerate(model.blocks):
+            tied = [solution.tied_particles(t) for t, r in enumerate(model.ties) if r.block == bi]
+            tied_idx = np.concatenate(tied) if tied else np.zeros(0, dtype=np.int64)
+            fields = pd_particle_fields(block, solution.pd_displacement(bi).ravel(), tied=tied_idx, zone=bi)
+            stem = f"pd_{block.zone.name}"
+            p = write_particles_xdmf(folder / f"{stem}.xdmf", block.x, fields, name=stem)
+            written[stem] = [p, p.with_suffix(".h5")]
+        for t, r in enumerate(model.ties):
+            x = model.blocks[r.block].x[solution.tied_particles(t)]
+            stem = f"interface_{t}"
+            p = write_vectors(folder / f"{stem}.xdmf", x, solution.multipliers(t), name="force")
+            written[stem] = [p, p.with_suffix(".h5")]
+    return written
 
 
 # --------------------------------------------------------------------- point clouds

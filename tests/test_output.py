@@ -529,3 +529,31 @@ def test_two_beams_one_file_each(tmp_path):
         ref = sol.displacement(X)
         assert np.abs(d["u"] - ref).max() <= RTOL * np.abs(ref).max()
     assert list(output.write_beam_xdmf(sol, tmp_path / "one", beams=["right"])) == ["right"]
+
+
+@serial
+def test_hybrid_folder(tmp_path):
+    """A coupled bar (two L4 beams tied to a PD zone, the set-up of tests/test_coupling.py)
+    written in one call: beams, particles, interface forces; the multipliers read back sum
+    to the applied axial load (equilibrium of the PD zone)."""
+    from dolfinx_pdcuf.coupling import Tie
+    from dolfinx_pdcuf.hybrid import HybridModel
+
+    sec = pc.CrossSection.rectangle(10, 10, MAT, element="L4", n=(1, 1))
+    left = pc.Beam(sec, "L4", pc.AxialMesh((0.0, 40.0), "B2"), name="left")
+    right = pc.Beam(sec, "L4", pc.AxialMesh((60.0, 100.0), "B2"), name="right")
+    beams = pc.BeamModel([left, right], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 100.0, 0))])
+    block = PDBlock(PDZone(Box((-5.0, 40.0, -5.0), (5.0, 60.0, 5.0)), dx=2.0, E=1.0e4, m=3, layout="node", name="bar"))
+    sol = HybridModel(beams, [block], [Tie(0, "left"), Tie(0, "right")]).solve_kkt()
+    written = output.write_hybrid_xdmf(sol, tmp_path, n_sub=1)
+    assert sorted(written) == ["interface_0", "interface_1", "left", "pd_bar", "right"]
+    with h5py.File(written["pd_bar"][1], "r") as f:
+        assert np.array_equal(f["fields/u"][:], sol.pd_displacement(0))
+        tied = f["fields/tied"][:]
+        assert tied.sum() == sol.tied_particles(0).size + sol.tied_particles(1).size
+    for t in (0, 1):
+        with h5py.File(written[f"interface_{t}"][1], "r") as f:
+            assert np.array_equal(f["fields/force"][:], sol.multipliers(t))
+            total = f["fields/force"][:].sum(axis=0)
+        # |resultant| = the 100 N axial load carried through the zone (round-off of the KKT solve)
+        assert abs(abs(total[1]) - 100.0) < 1e-6 * 100.0
