@@ -321,18 +321,39 @@ class SolveSummary:
     memory_mb: float = field(default_factory=peak_memory_mb)
 
     def as_dict(self) -> dict[str, Any]:
-        """Flat dict: ``dofs_<block>``, ``dofs_total``, ``time_<phase>``, ``time_total``,
-        ``residual_<name>``, ``memory_mb`` and the extra entries."""
+        """Flat dict: ``dofs_<block>``, ``time_<phase>``, ``residual_<name>`` (names that already
+        start with "residual" or "constraint" as they are), ``memory_mb`` and the extra entries. No totals are added: the blocks and phases a solver reports may
+        overlap (free dofs within all dofs, a solve phase within the total time)."""
         d: dict[str, Any] = {f"dofs_{k}": int(v) for k, v in self.dofs.items()}
-        if self.dofs:
-            d["dofs_total"] = int(sum(self.dofs.values()))
         d.update({f"time_{k}": float(v) for k, v in self.times.items()})
-        if self.times:
-            d["time_total"] = float(sum(self.times.values()))
-        d.update({f"residual_{k}": float(v) for k, v in self.residuals.items()})
+        d.update({(k if k.startswith(("residual", "constraint")) else f"residual_{k}"): float(v)
+                  for k, v in self.residuals.items()})
         d["memory_mb"] = float(self.memory_mb)
         d.update(self.extra)
         return d
+
+    @classmethod
+    def from_info(cls, info: Any, title: str | None = None, **extra: Any) -> SolveSummary:
+        """Summary of a solver's info object (duck-typed).
+
+        Reads ``dofs`` (a dict) or ``num_dofs``, ``times``, every float attribute whose name
+        starts with ``residual`` or ``constraint``, and ``method``, ``iterations``,
+        ``converged_reason`` where present (e.g. :class:`~dolfinx_pdcuf.solvers.SolveInfo`,
+        :class:`~dolfinx_pdcuf.hybrid.HybridSolveInfo`).
+        """
+        attrs = dict(vars(info)) if hasattr(info, "__dict__") else {}
+        dofs = attrs.get("dofs")
+        if not isinstance(dofs, Mapping):
+            dofs = {"total": attrs["num_dofs"]} if "num_dofs" in attrs else {}
+        res = {k: float(v) for k, v in attrs.items()
+               if (k.startswith("residual") or k.startswith("constraint")) and isinstance(v, (int, float))}
+        more = {k: attrs[k] for k in ("method", "iterations", "converged_reason") if k in attrs}
+        inner = attrs.get("solve")
+        if inner is not None and hasattr(inner, "iterations"):
+            more.setdefault("iterations", inner.iterations)
+        more.update(extra)
+        return cls(title or f"{attrs.get('method', '')} solve".strip(), dict(dofs), dict(attrs.get("times", {})),
+                   res, more)
 
     def table(self, digits: int = 4) -> str:
         """The summary as an aligned two-column table headed by the title."""

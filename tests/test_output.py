@@ -407,7 +407,7 @@ def test_tables():
     s = progress.SolveSummary("KKT solve", dofs={"FE": 1200, "PD": 30000}, times={"assemble": 1.25, "solve": 3.5},
                               residuals={"backward": 1.2345678e-13}, extra={"ksp": "preonly"}, memory_mb=512.0)
     d = s.as_dict()
-    assert d["dofs_total"] == 31200 and d["time_total"] == 4.75 and d["ksp"] == "preonly"
+    assert d["dofs_PD"] == 30000 and d["time_solve"] == 3.5 and d["ksp"] == "preonly"
     text = s.table()
     lines = text.splitlines()
     assert lines[0] == "KKT solve"
@@ -545,6 +545,11 @@ def test_hybrid_folder(tmp_path):
     beams = pc.BeamModel([left, right], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 100.0, 0))])
     block = PDBlock(PDZone(Box((-5.0, 40.0, -5.0), (5.0, 60.0, 5.0)), dx=2.0, E=1.0e4, m=3, layout="node", name="bar"))
     sol = HybridModel(beams, [block], [Tie(0, "left"), Tie(0, "right")]).solve_kkt()
+    summary = progress.SolveSummary.from_info(sol.info)
+    d = summary.as_dict()
+    assert summary.title == "kkt solve" and d["dofs_pd:bar"] == 3 * block.n_particles
+    assert d["residual_equilibrium"] < 1e-10 and "time_solve" in d and d["constraint_relative"] < 1e-10
+    assert "residual_equilibrium" in summary.table()
     written = output.write_hybrid_xdmf(sol, tmp_path, n_sub=1)
     assert sorted(written) == ["interface_0", "interface_1", "left", "pd_bar", "right"]
     with h5py.File(written["pd_bar"][1], "r") as f:
