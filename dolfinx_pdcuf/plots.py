@@ -320,15 +320,15 @@ def plot_deformed(
     umax = max([float(np.abs(d).max()) for d in disp] + ([float(np.abs(U_p).max())] if U_p is not None else [0.0]))
     if scale is None:
         scale = 0.1 * size / umax if umax > 0 else 1.0
-    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3d projection)
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection  # also registers the 3d projection
 
     fig = Figure(figsize=(8, 6))
     ax = fig.add_subplot(projection="3d")
-    for L, D in zip(lines, disp):
+    if lines:  # one collection per style: thousands of outline edges stay cheap
         if undeformed:
-            ax.plot(L[:, 0], L[:, 1], L[:, 2], color="0.75", lw=0.5)
-        Q = L + scale * D
-        ax.plot(Q[:, 0], Q[:, 1], Q[:, 2], color="C0", lw=0.8)
+            ax.add_collection3d(Line3DCollection(lines, colors="0.75", linewidths=0.5))
+        ax.add_collection3d(Line3DCollection([L + scale * D for L, D in zip(lines, disp)],
+                                             colors="C0", linewidths=0.8))
     if X is not None:
         Q = X + scale * U_p
         ax.scatter(Q[:, 0], Q[:, 1], Q[:, 2], s=particle_size, color="C3", depthshade=False, label="PD particles")
@@ -336,7 +336,15 @@ def plot_deformed(
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
-    lo, hi = allx.min(axis=0), allx.max(axis=0)
+    drawn = [allx] + [L + scale * D for L, D in zip(lines, disp)]
+    if X is not None:
+        drawn.append(X + scale * U_p)
+    allq = np.concatenate(drawn)
+    lo, hi = allq.min(axis=0), allq.max(axis=0)
+    pad = 0.02 * size
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_zlim(lo[2] - pad, hi[2] + pad)
     ax.set_box_aspect(np.maximum(hi - lo, 0.05 * size))
     ax.view_init(elev=elev, azim=azim)
     ax.set_title(title or f"deformed shape (displacements x {scale:.3g})")
