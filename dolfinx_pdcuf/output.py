@@ -232,10 +232,14 @@ def _subdivide_section(section, s: int) -> tuple[_PlaneMesh, npt.NDArray[np.int6
 def _holes(beam: Beam, parent: npt.NDArray[np.int64]) -> list[Hole]:
     """Cells (of the plane mesh with these parent section cells) a segment leaves out."""
     out = []
-    for k, seg in enumerate(beam.segments):
+    ends = np.asarray(beam.axial.ends)
+    for k in range(len(beam.segments)):
         gone = ~np.isin(parent, beam.segment_cells(k))
         if gone.any():
-            out.append(Hole(tuple(int(c) for c in np.flatnonzero(gone)), float(seg.y0), float(seg.y1)))
+            # the segment's range exactly on element ends (its y0, y1 may differ by round-off)
+            el = beam.segment_elements(k)
+            out.append(Hole(tuple(int(c) for c in np.flatnonzero(gone)), float(ends[el.min()]),
+                            float(ends[el.max() + 1])))
     return out
 
 
