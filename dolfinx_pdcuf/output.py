@@ -27,14 +27,17 @@ Formats (checked with the dolfinx 0.11 wheel):
   ``FileReader``, variables ``geometry``, ``u``, ...), requested with
   ``formats=("xdmf", "vtx")``. VTX would also take degrees above 2 (XDMF stops at second-order
   cells); this module does not need them, the layers resolve the kinematics.
+* VTX with discontinuous fields (``<beam>_dg.bp``, ``formats=(..., "vtx-dg")``): strain,
+  stress and von Mises in DG spaces of the same degree, each cell with its own values.
 
 Tensors are written as full 3x3 tensors (XDMF ``AttributeType="Tensor"``, 9 components in
 row-major order xx, xy, xz, yx, ...), which ParaView reads as a 9-component tensor array
 (eigenvalues, glyphs, components by name). The strain tensor has tensorial shears,
 eps_xy = gamma_xy / 2; the package's Voigt vectors elsewhere use engineering shears.
 Strains and stresses of the CUF solution jump across section cells, materials and axial
-element ends; a node on such an interface carries the value that
-:meth:`~dolfinx_pdcuf.beam_model.BeamSolution.strain` returns there (one side).
+element ends; in the continuous fields a node on such an interface carries the value that
+:meth:`~dolfinx_pdcuf.beam_model.BeamSolution.strain` returns there (one side), the DG
+fields of "vtx-dg" keep both sides.
 
 Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
 topology, HDF5 via h5py) with any per-particle fields (scalars, vectors,
@@ -82,8 +85,9 @@ __all__ = [
     "write_vectors",
 ]
 
-#: Output file formats of :func:`write_beam_xdmf`.
-BEAM_FORMATS = ("xdmf", "vtx")
+#: Output file formats of :func:`write_beam_xdmf` ("vtx-dg": discontinuous strains and
+#: stresses, VTX only).
+BEAM_FORMATS = ("xdmf", "vtx", "vtx-dg")
 
 
 # --------------------------------------------------------------------- tensors
@@ -406,6 +410,34 @@ def _beam_functions(solution: BeamSolution, out: BeamOutputMesh) -> list:
     return [fu, fe, fs, fv]
 
 
+def _beam_dg_functions(solution: BeamSolution, out: BeamOutputMesh) -> list:
+    """Strain, stress (3x3) and von Mises as discontinuous Lagrange Functions.
+
+    Every DG dof belongs to one cell and is evaluated a relative 1e-9 towards that cell's
+    centroid, so it carries that cell's own value: the jumps of the CUF strains across
+    section cells, materials and axial element ends are kept.
+    """
+    from dolfinx import fem
+
+    msh, k, b = out.mesh, out.degree, out.beam
+    T = fem.functionspace(msh, ("DG", k, (3, 3)))
+    S = fem.functionspace(msh, ("DG", k))
+    X = S.tabulate_dof_coordinates()
+    dm = np.asarray(S.dofmap.list)
+    centroid = X[dm].mean(axis=1)  # (cells, 3): mean of the cell's nodes, inside the cell
+    P = X.copy()
+    P[dm] = X[dm] + 1e-9 * (centroid[:, None, :] - X[dm])
+    if not np.array_equal(T.tabulate_dof_coordinates(), X):
+        raise RuntimeError("output spaces do not share their dof layout (internal inconsistency)")
+    _, eps, sig = beam_fields(solution, b, P)
+    fe, fs, fv = (fem.Function(T, name="strain"), fem.Function(T, name="stress"),
+                  fem.Function(S, name="von_mises"))
+    fe.x.array[:] = voigt_to_tensor(eps, engineering_shear=True).ravel()
+    fs.x.array[:] = voigt_to_tensor(sig).ravel()
+    fv.x.array[:] = von_mises(sig)
+    return [fe, fs, fv]
+
+
 def write_beam_xdmf(
     solution: BeamSolution,
     folder: str | os.PathLike,
@@ -428,7 +460,10 @@ def write_beam_xdmf(
         comm: communicator of the output mesh (the solution must exist on every rank).
         n_sub: layers per axial element (default 2 x the axial degree).
         degree: 1 or 2 (default: 2 where the kinematics are quadratic or higher).
-        formats: any of "xdmf", "vtx".
+        formats: any of "xdmf", "vtx" (the same fields in ADIOS2 VTX), "vtx-dg"
+            (``<beam>_dg.bp``: strain, stress and von Mises in discontinuous Lagrange
+            spaces, each cell with its own values, so the jumps between section cells,
+            materials and axial elements show; XDMF cannot hold DG fields above degree 0).
         beams: names of the beams to write (default all).
         section_sub: in-plane subdivisions of each section cell (default: enough for the
             expansion, see :func:`default_section_sub`).
@@ -446,7 +481,7 @@ def write_beam_xdmf(
     bad = [f for f in fmts if f not in BEAM_FORMATS]
     if bad or not fmts:
         raise InputError(f"write_beam_xdmf: formats = {formats!r}; choose from {BEAM_FORMATS}.")
-    if "vtx" in fmts and not io.has_adios2:
+    if any(f.startswith("vtx") for f in fmts) and not io.has_adios2:
         raise InputError("write_beam_xdmf: this dolfinx was built without ADIOS2, so VTX is unavailable; "
                          "use formats=('xdmf',).")
     names = [b.name for b in solution.model.beams] if beams is None else list(beams)
@@ -476,6 +511,11 @@ def write_beam_xdmf(
         if "vtx" in fmts:
             p = folder / f"{name}.bp"
             with io.VTXWriter(comm, str(p), funcs, engine="BP4") as f:
+                f.write(0.0)
+            paths.append(p)
+        if "vtx-dg" in fmts:
+            p = folder / f"{name}_dg.bp"
+            with io.VTXWriter(comm, str(p), _beam_dg_functions(solution, out), engine="BP4") as f:
                 f.write(0.0)
             paths.append(p)
         written[name] = paths

@@ -562,3 +562,38 @@ def test_hybrid_folder(tmp_path):
             total = f["fields/force"][:].sum(axis=0)
         # |resultant| = the 100 N axial load carried through the zone (round-off of the KKT solve)
         assert abs(abs(total[1]) - 100.0) < 1e-6 * 100.0
+
+
+@serial
+def test_discontinuous_stress(solutions, tmp_path):
+    """DG fields keep each cell's own stress: at a node shared by two axial elements the two
+    cells carry the two one-sided values of the beam (which differ: the CUF stress jumps)."""
+    from dolfinx import fem, io
+
+    sol = solutions["L9"]
+    beam = sol.model.beams[0]
+    out = output.beam_output_mesh(beam, n_sub=1)
+    fe, fs, fv = output._beam_dg_functions(sol, out)
+    S = fs.function_space
+    X = S.tabulate_dof_coordinates()
+    dm = np.asarray(S.dofmap.list)
+    sig = fs.x.array.reshape(-1, 3, 3)
+    # dofs at the element end y = 25 on the free surface point (5, 25, 5), from both sides
+    at = np.flatnonzero(np.all(np.isclose(X, [5.0, 25.0, 5.0]), axis=1))
+    assert at.size >= 2
+    owner = np.zeros(X.shape[0], dtype=np.int64)
+    owner[dm.ravel()] = np.repeat(np.arange(dm.shape[0]), dm.shape[1])
+    ymid = X[dm].mean(axis=1)[owner[at], 1]
+    below, above = at[ymid < 25][0], at[ymid > 25][0]
+    ref_below = sol.stress([[5.0, 25.0 - 1e-7, 5.0]])[0]
+    ref_above = sol.stress([[5.0, 25.0 + 1e-7, 5.0]])[0]
+    scale = np.abs(ref_below).max()
+    assert np.abs(_tensor_to_voigt(sig[below], False)[0] - ref_below).max() <= 1e-7 * scale
+    assert np.abs(_tensor_to_voigt(sig[above], False)[0] - ref_above).max() <= 1e-7 * scale
+    assert np.abs(ref_above - ref_below).max() > 1e-3 * scale  # the jump is real
+    assert np.allclose(fv.x.array, output.von_mises(_tensor_to_voigt(sig, False)))
+    if io.has_adios2:
+        written = output.write_beam_xdmf(sol, tmp_path, formats=("xdmf", "vtx-dg"))
+        dg = written["beam"][-1]
+        assert dg.name == "beam_dg.bp" and (dg / "md.idx").exists()
+    assert isinstance(fe, fem.Function)
