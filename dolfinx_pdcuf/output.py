@@ -57,6 +57,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -66,18 +67,23 @@ from dolfinx_pdcuf.beam import Beam
 from dolfinx_pdcuf.beam_model import BeamSolution
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
-from dolfinx_pdcuf.solid import Hole, axial_layers, extrude
+from dolfinx_pdcuf.solid import Hole, SolidSolution, axial_layers, extrude
+
+if TYPE_CHECKING:
+    import dolfinx.mesh
+
+    from dolfinx_pdcuf.hybrid import HybridSolution
 
 __all__ = [
     "BeamOutputMesh",
+    "beam_fields",
     "beam_output_mesh",
     "default_section_sub",
     "kinematics_degree",
     "pd_particle_fields",
     "pd_strain",
-    "beam_fields",
-    "von_mises",
     "voigt_to_tensor",
+    "von_mises",
     "write_beam_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",
@@ -137,7 +143,7 @@ class BeamOutputMesh:
     """
 
     beam: Beam
-    mesh: object
+    mesh: dolfinx.mesh.Mesh
     degree: int
     y_layers: npt.NDArray[np.float64]
     cell_component: npt.NDArray[np.int32]
@@ -522,7 +528,7 @@ def write_beam_xdmf(
     return written
 
 
-def write_solid_xdmf(solution, path: str | os.PathLike) -> Path:
+def write_solid_xdmf(solution: SolidSolution, path: str | os.PathLike) -> Path:
     """Write a :class:`~dolfinx_pdcuf.solid.SolidSolution` (mesh + vertex displacement) to XDMF."""
     p = Path(path)
     solution.write_xdmf(str(p))
@@ -530,7 +536,7 @@ def write_solid_xdmf(solution, path: str | os.PathLike) -> Path:
 
 
 # --------------------------------------------------------------------- coupled results
-def write_hybrid_xdmf(solution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
+def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
                       **beam_options) -> dict[str, list[Path]]:
     """Write a solved coupled model (a :class:`~dolfinx_pdcuf.hybrid.HybridSolution`) to a folder.
 

@@ -267,6 +267,11 @@ def test_plots(solutions, tmp_path):
         [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))])
     p6 = plots.plot_section_stress(tmp_path / "section_solid.png", solid, 50.0, "yy")
     assert all(_is_png(p) for p in (p1, p2, p3, p4, p5, p6))
+    # the solid's own XDMF (vertex displacement) through the wrapper
+    xs = output.write_solid_xdmf(solid, tmp_path / "solid.xdmf")
+    with h5py.File(xs.with_suffix(".h5"), "r") as f:
+        X, U = f["Mesh/mesh/geometry"][:], f["Function/u/0"][:]
+    assert np.abs(U - solid.displacement(X)).max() <= 1e-10 * np.abs(U).max()
     assert list(plots.pareto_front([1.0, 2.0, 4.0, 3.0], [0.1, 0.02, 0.001, 0.05])) == [0, 1, 2]
     with pytest.raises(pc.InputError, match="positive"):
         plots.plot_pareto(tmp_path / "bad.png", [0.0, 1.0], [0.1, 0.2])
