@@ -355,22 +355,24 @@ def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) ->
     Returns:
         The reduced stiffness as CSR.
     """
-    A = sp.coo_array(K)
+    A = sp.bsr_array(K, blocksize=(3, 3))
+    A.sort_indices()
     n_part = A.shape[0] // 3
     mark = np.zeros(n_part, dtype=bool)
     mark[np.asarray(particles, dtype=np.int64)] = True
-    pi, pj = A.row // 3, A.col // 3
-    sel = mark[pi] & mark[pj] & (pi != pj)
+    brow = np.repeat(np.arange(n_part), np.diff(A.indptr))  # block row of every stored block
+    bcol = A.indices
+    sel = mark[brow] & mark[bcol] & (brow != bcol)
     if not sel.any():
         return sp.csr_array(A)
-    r, c, v = A.row[sel], A.col[sel], A.data[sel]
-    # minus the removed off-diagonal entries, plus their sum on the diagonal block of the row's particle
-    dr = r
-    dc = 3 * (r // 3) + c % 3
-    rows = np.concatenate([A.row, r, dr])
-    cols = np.concatenate([A.col, c, dc])
-    vals = np.concatenate([A.data, -v, v])
-    out = sp.csr_array(sp.coo_array((vals, (rows, cols)), shape=A.shape))
-    out.sum_duplicates()
-    out.eliminate_zeros()
-    return out
+    data = A.data.copy()
+    # K_ii += K_ij for every removed bond (i, j), then K_ij = 0 (worked on 3x3 blocks in place)
+    removed = np.zeros((n_part, 3, 3))
+    np.add.at(removed, brow[sel], data[sel])
+    diag = np.flatnonzero(brow == bcol)
+    data[diag] += removed[brow[diag]]
+    data[sel] = 0.0
+    keep = ~sel
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(brow[keep], minlength=n_part))])
+    out = sp.bsr_array((data[keep], bcol[keep], indptr), shape=A.shape)
+    return sp.csr_array(out)
