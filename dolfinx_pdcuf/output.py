@@ -699,7 +699,10 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     Returns:
         The xdmf path.
     """
-    import h5py
+    try:
+        import h5py
+    except ImportError as e:  # an optional dependency (the "test" extra has it)
+        raise ImportError("write_particles_xdmf needs h5py for the HDF5 heavy data: pip install h5py") from e
 
     X = np.asarray(x, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
