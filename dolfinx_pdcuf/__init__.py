@@ -18,8 +18,10 @@ from mpi4py import MPI  # noqa: F401  (import order matters)
 from dolfinx_pdcuf.axial import AxialMesh
 from dolfinx_pdcuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.coupling import Tie
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, PDCUFError, SingularSystemError
 from dolfinx_pdcuf.expansions import Expansion, LagrangeExpansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
 from dolfinx_pdcuf.loads import (
     BodyForce,
     Clamp,
@@ -30,7 +32,10 @@ from dolfinx_pdcuf.loads import (
     Symmetry,
 )
 from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, Material, orthotropic
+from dolfinx_pdcuf.output import write_beam_xdmf, write_hybrid_xdmf, write_particles_xdmf
 from dolfinx_pdcuf.peridynamics import Box, BoxUnion, GmshVolume, PDBlock, PDZone, PredicateRegion
+from dolfinx_pdcuf.progress import Progress, SolveSummary
+from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, SceneModel, SceneSolution, build
 from dolfinx_pdcuf.section import CrossSection, Polygon, Rect
 from dolfinx_pdcuf.solid import SolidModel, SolidSolution
 
@@ -39,6 +44,7 @@ __all__ = [
     "AxialMesh",
     "Beam",
     "BeamModel",
+    "BeamPart",
     "BeamSegment",
     "BeamSolution",
     "BodyForce",
@@ -49,6 +55,8 @@ __all__ = [
     "Expansion",
     "FixDofs",
     "GmshVolume",
+    "HybridModel",
+    "HybridSolution",
     "InputError",
     "IsotropicMaterial",
     "LagrangeExpansion",
@@ -57,19 +65,30 @@ __all__ = [
     "OutsideDomainError",
     "PDBlock",
     "PDCUFError",
+    "PDPart",
     "PDZone",
     "PointForce",
     "Polygon",
     "PredicateRegion",
+    "Progress",
     "Rect",
+    "Scene",
+    "SceneModel",
+    "SceneSolution",
     "SingularSystemError",
     "SolidModel",
     "SolidSolution",
+    "SolveSummary",
     "SurfaceTraction",
     "Symmetry",
     "TaylorExpansion",
+    "Tie",
+    "build",
     "make_expansion",
     "orthotropic",
+    "write_beam_xdmf",
+    "write_hybrid_xdmf",
+    "write_particles_xdmf",
 ]
 
 __version__ = "0.1.0"
