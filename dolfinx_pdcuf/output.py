@@ -73,6 +73,7 @@ if TYPE_CHECKING:
     import dolfinx.mesh
 
     from dolfinx_pdcuf.hybrid import HybridSolution
+    from dolfinx_pdcuf.scene import SceneSolution
 
 __all__ = [
     "BeamOutputMesh",
@@ -87,6 +88,7 @@ __all__ = [
     "write_beam_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",
+    "write_scene",
     "write_solid_xdmf",
     "write_vectors",
 ]
@@ -573,6 +575,33 @@ def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm:
             p = write_vectors(folder / f"{stem}.xdmf", x, solution.multipliers(t), name="force")
             written[stem] = [p, p.with_suffix(".h5")]
     return written
+
+
+def write_scene(solution: SceneSolution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
+                **beam_options) -> dict[str, list[Path]]:
+    """Write a whole solved scene (:class:`~dolfinx_pdcuf.scene.SceneSolution`) to a folder.
+
+    A coupled scene (``solution.hybrid`` set) goes through :func:`write_hybrid_xdmf` (beams,
+    ``pd_<zone>`` particle clouds, ``interface_<k>`` multiplier forces), a pure-FE one through
+    :func:`write_beam_xdmf` (one file per beam).
+
+    Args:
+        solution: the solved scene (``build(scene).solve()``).
+        folder: output folder (created).
+        comm: communicator of the beam output meshes.
+        beam_options: passed to :func:`write_beam_xdmf` (``n_sub``, ``degree``, ``formats``, ...).
+
+    Returns:
+        {file stem: [written paths]}.
+    """
+    fe = getattr(solution, "fe", None)
+    if not isinstance(fe, BeamSolution) or not hasattr(solution, "hybrid"):
+        raise InputError(
+            f"write_scene: expected a SceneSolution (build(scene).solve()), got {type(solution).__name__}; "
+            "for a BeamSolution use write_beam_xdmf, for a HybridSolution write_hybrid_xdmf.")
+    if solution.hybrid is None:
+        return write_beam_xdmf(fe, folder, comm=comm, **beam_options)
+    return write_hybrid_xdmf(solution.hybrid, folder, comm=comm, **beam_options)
 
 
 # --------------------------------------------------------------------- point clouds

@@ -1,0 +1,234 @@
+"""Command line: run a built-in scene (BENCHMARKS.md S1-S3) and report or write its results.
+
+``python -m dolfinx_pdcuf SCENE [options]`` (or the ``dolfinx-pdcuf`` console script)
+builds one of the scenes of :mod:`dolfinx_pdcuf.scenes` with the main parameters as
+options, solves it (:meth:`~dolfinx_pdcuf.scene.SceneModel.solve`), prints a summary
+table (:class:`~dolfinx_pdcuf.progress.SolveSummary`) and, with ``--output``, writes the
+solved scene for ParaView (:func:`~dolfinx_pdcuf.output.write_scene`) and ``results.json``.
+
+Examples::
+
+    python -m dolfinx_pdcuf bar --kinematics TE1 --horizon 2 --output out/bar
+    python -m dolfinx_pdcuf ibeam --kinematics TE4 --dx 2 --no-pd
+    python -m dolfinx_pdcuf panel --solver condensed-gamg --petsc-option ksp_rtol=1e-10 -v
+
+Quantities of interest (the names the table prints and ``results.json`` holds): at the
+scene's points ``u_y(<point>)`` for the bar in tension (S1), ``-u_z(<point>)`` for the
+bent I-beam and panel (S2, S3); ``sigma_yy(<point>)`` at its stress points; for coupled
+scenes ``F_<c>(interface <k>)``, the resultant of the multipliers of tie k (the force the
+PD zone exerts on the beam there; in S1 +100 N at y = 40 and -100 N at y = 60).
+
+Exit status: 0 on success, 2 for invalid options (the message says which and what is
+expected), 1 when the solve fails (:class:`~dolfinx_pdcuf.errors.SingularSystemError`).
+
+Serial (the coupled model is serial).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SCENE_NAMES", "build_parser", "main", "run"]
+
+#: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scenes.SCENES`).
+SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
+SOLVERS: tuple[str, ...] = ("auto", "kkt", "condensed", "condensed-gamg")
+INTERFACES: tuple[str, ...] = ("face", "layer", "overlap")
+
+log = logging.getLogger("dolfinx_pdcuf.cli")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
+def _petsc_option(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    key = key.strip().lstrip("-")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KEY=VALUE with a PETSc option name without prefix, e.g. ksp_rtol=1e-10")
+    return key, value.strip()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m dolfinx_pdcuf``."""
+    p = argparse.ArgumentParser(
+        prog="dolfinx-pdcuf",
+        description="Solve a built-in scene of dolfinx_pdcuf (CUF beams + peridynamic zones, BENCHMARKS.md "
+                    "S1-S3) and report the quantities of interest.",
+        epilog="Defaults of --kinematics, --dx and --horizon are the scene's own (L9, dx = 1, m = 3).")
+    p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1, tension), ibeam (S2), panel (S3)")
+    p.add_argument("--kinematics", metavar="KIN", help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16")
+    p.add_argument("--dx", type=_positive_float, help="PD grid spacing (mm)")
+    p.add_argument("--horizon", type=_positive_float, metavar="M",
+                   help="PD horizon as a multiple of dx (delta = M dx)")
+    p.add_argument("--interface", choices=INTERFACES, help="PD/FE interface variant (default: layer)")
+    p.add_argument("--no-pd", action="store_true", help="pure FE model (no PD zones)")
+    p.add_argument("--solver", choices=SOLVERS, default="auto",
+                   help="coupled solve route (default auto: KKT + MUMPS, CG + GAMG for large PD zones)")
+    p.add_argument("--output", metavar="FOLDER", type=Path,
+                   help="write XDMF files of the solved scene and results.json into FOLDER")
+    p.add_argument("--petsc-option", metavar="KEY=VALUE", type=_petsc_option, action="append", default=[],
+                   help="PETSc option overriding the solver's defaults (repeatable), e.g. ksp_rtol=1e-10")
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="log progress (INFO); -vv also debug lines")
+    return p
+
+
+def _scene_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kw: dict[str, Any] = {"with_pd": not args.no_pd}
+    if args.kinematics is not None:
+        kw["kinematics"] = args.kinematics
+    if args.dx is not None:
+        kw["dx"] = args.dx
+    if args.horizon is not None:
+        kw["m"] = args.horizon
+    if args.interface is not None:
+        kw["interface"] = args.interface
+    return kw
+
+
+def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[dict[str, Any]]]:
+    """Scalar quantities of interest, the displacement at every point, the interface forces."""
+    import numpy as np
+
+    fe = solution.fe
+    tension = case.scene.name == "S1"
+    q: dict[str, float] = {}
+    points: dict[str, Any] = {}
+    if case.points:
+        names = list(case.points)
+        U = fe.displacement(np.array([case.points[n] for n in names], dtype=float))
+        for n, u in zip(names, U):
+            points[n] = {"x": [float(v) for v in case.points[n]], "u": [float(v) for v in u]}
+            if tension:
+                q[f"u_y({n})"] = float(u[1])
+            else:
+                q[f"-u_z({n})"] = float(-u[2])
+    if case.stress_points:
+        names = list(case.stress_points)
+        S = fe.stress(np.array([case.stress_points[n] for n in names], dtype=float))
+        for n, s in zip(names, S):
+            q[f"sigma_yy({n})"] = float(s[1])
+    interfaces: list[dict[str, Any]] = []
+    if solution.hybrid is not None:
+        model = solution.model
+        for k, tie in enumerate(model.ties):
+            f = solution.hybrid.interface_force(k)
+            interfaces.append({"tie": k, "zone": model.scene.zones[tie.block].name, "beam": tie.beam,
+                               "particles": int(tie.particles.size), "force": [float(v) for v in f]})
+            for c, name in enumerate("xyz"):
+                q[f"F_{name}(interface {k})"] = float(f[c])
+    return q, points, interfaces
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Build, solve and (with ``args.output``) write the scene; returns the results record.
+
+    Raises:
+        InputError: a parameter the scene rejects (e.g. unknown kinematics).
+        SingularSystemError: the solve failed.
+    """
+    from dolfinx_pdcuf.progress import SolveSummary
+    from dolfinx_pdcuf.scene import build
+    from dolfinx_pdcuf.scenes import SCENES
+
+    t0 = time.perf_counter()
+    case = SCENES[args.scene](**_scene_kwargs(args))
+    t_scene = time.perf_counter() - t0
+    log.info("%s (%s): building the model", args.scene, case.scene.name)
+    model = build(case.scene)
+    log.info("%s: %d FE dofs, %d PD dofs; solving (%s)", args.scene, model.fe_dofs, model.pd_dofs, args.solver)
+    petsc_options = dict(args.petsc_option) or None
+    solution = model.solve(route=args.solver, petsc_options=petsc_options)
+    times = {"scene": t_scene, **solution.times}
+    q, points, interfaces = _quantities(case, solution)
+
+    dofs = {"fe": model.fe_dofs, "pd": model.pd_dofs}
+    residuals: dict[str, float] = {}
+    extra: dict[str, Any] = {}
+    if solution.hybrid is not None:
+        info = solution.hybrid.info
+        dofs["multipliers"] = int(info.dofs.get("multipliers", 0))
+        dofs["system"] = int(info.dofs.get("system", 0))
+        residuals = {"residual_equilibrium": info.residual_equilibrium,
+                     "residual_constraint": info.residual_constraint}
+        inner = info.solve
+        extra["method"] = info.method
+    else:
+        inner = solution.fe.info
+        residuals = {"residual": inner.residual}
+        extra["method"] = "fe"
+    if inner is not None:
+        extra["ksp/pc"] = f"{inner.options.get('ksp_type', '?')}/{inner.options.get('pc_type', '?')}"
+        extra["iterations"] = int(inner.iterations)
+    extra.update(q)
+
+    files: dict[str, list[str]] = {}
+    if args.output is not None:
+        from dolfinx_pdcuf.output import write_scene
+
+        t1 = time.perf_counter()
+        log.info("%s: writing %s", args.scene, args.output)
+        written = write_scene(solution, args.output)
+        files = {k: [str(p) for p in v] for k, v in written.items()}
+        times["write"] = time.perf_counter() - t1
+    kin = args.kinematics or "L9"
+    title = f"{case.scene.name} {args.scene}, {kin}, {'FE' if solution.hybrid is None else 'FE + PD'}"
+    summary = SolveSummary(title, dofs, times, residuals, extra)
+    record = {"scene": args.scene, "name": case.scene.name,
+              "options": {"kinematics": kin, "dx": args.dx, "horizon": args.horizon, "interface": args.interface,
+                          "pd": not args.no_pd, "solver": args.solver, "petsc_options": dict(args.petsc_option)},
+              "quantities": q, "points": points, "interfaces": interfaces,
+              "summary": summary.as_dict(), "files": files}
+    record["_table"] = summary.table()
+    if args.output is not None:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        rec = {k: v for k, v in record.items() if not k.startswith("_")}
+        (out / "results.json").write_text(json.dumps(rec, indent=1))
+        record["files"]["results"] = [str(out / "results.json")]
+    return record
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m dolfinx_pdcuf`` and ``dolfinx-pdcuf``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    # mpi4py before petsc4py (the package's __init__ takes care of the order)
+    import dolfinx_pdcuf  # noqa: F401
+    from dolfinx_pdcuf.errors import InputError, SingularSystemError
+    from dolfinx_pdcuf.progress import enable_logging
+
+    if args.verbose:
+        enable_logging(logging.DEBUG if args.verbose > 1 else logging.INFO)
+    try:
+        record = run(args)
+    except InputError as e:
+        parser.error(str(e))  # exits with status 2
+    except SingularSystemError as e:
+        print(f"{parser.prog}: solve failed: {e}", file=sys.stderr)
+        return 1
+    print(record["_table"])
+    if args.output is not None:
+        n = sum(len(v) for v in record["files"].values())
+        print(f"wrote {n} files to {args.output} (XDMF + HDF5 per beam, PD zone and interface; results.json)")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
