@@ -7,6 +7,7 @@ added without changing callers.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.progress import Progress, logger as progress_logger
 
 __all__ = ["DEFAULT_DIRECT", "SolveInfo", "petsc_matrix", "solve_linear"]
 
@@ -139,6 +141,10 @@ def solve_linear(
         ksp.setUp()
         null_pivots = _mumps_null_pivots(ksp)
         t2 = time.perf_counter()
+        if t2 - t1 > _REPORT_AFTER:
+            progress_logger.info("%s: PETSc set-up (%s %s, %d dofs) took %.1f s", what, ksp.getType(),
+                                 ksp.getPC().getType(), A.shape[0], t2 - t1)
+        progress = _ksp_progress(ksp, what, A.shape[0], options)
         ksp.solve(bp, xp)
         reason = ksp.getConvergedReason()
         its = ksp.getIterationNumber()
@@ -154,6 +160,8 @@ def solve_linear(
             res = _backward_error(A, x, b)
             refinements += 1
         t3 = time.perf_counter()
+        if progress is not None:
+            progress.close()
     except PETSc.Error as exc:
         raise SingularSystemError(
             f"PETSc failed to solve the {what} ({A.shape[0]} dofs): {exc}. A failing factorisation "
@@ -178,6 +186,30 @@ def solve_linear(
             f"{res:.3g} (limit {rtol_check:g}), relative residual {rel:.3g}. The system is singular or nearly "
             "so: check that the structure is supported against every rigid-body motion.")
     return x, info
+
+
+#: Seconds a phase must last before it is reported (progress lines, set-up times).
+_REPORT_AFTER: float = 2.0
+#: Time source of the progress lines (replaceable in tests).
+_clock = time.perf_counter
+
+
+def _ksp_progress(ksp, what: str, n: int, options: Mapping[str, Any]) -> Progress | None:
+    """A :class:`~dolfinx_pdcuf.progress.Progress` monitor on an iterative KSP, or None.
+
+    None for ``preonly`` (a direct solve has no iterations to report) and when the progress
+    logger would drop INFO lines anyway, so the default (quiet) run pays nothing per iteration.
+    """
+    if ksp.getType() == "preonly" or not progress_logger.isEnabledFor(logging.INFO):
+        return None
+    try:
+        rtol: float | None = float(options["ksp_rtol"]) if "ksp_rtol" in options else ksp.getTolerances()[0]
+    except (TypeError, ValueError):
+        rtol = None
+    p = Progress(f"{what} ({ksp.getType()}/{ksp.getPC().getType()}, {n} dofs)", unit="its",
+                 delay=_REPORT_AFTER, interval=_REPORT_AFTER, clock=_clock)
+    ksp.setMonitor(p.ksp_monitor(rtol=rtol))
+    return p
 
 
 def _mumps_null_pivots(ksp) -> int:

@@ -6,6 +6,7 @@ Serial: everything lives on one process; the PETSc objects take a communicator a
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from functools import cached_property
 
@@ -34,6 +35,10 @@ from dolfinx_pdcuf.peridynamics.stiffness import (
     stencil_blocks,
 )
 from dolfinx_pdcuf.peridynamics.zone import PDZone, ParticleGrid, generate_particles
+from dolfinx_pdcuf.progress import logger as _progress_log
+
+#: A phase (block build, K^PD assembly) taking longer than this many seconds is logged.
+_REPORT_AFTER: float = 2.0
 
 
 class PDBlock:
@@ -54,6 +59,8 @@ class PDBlock:
         if not isinstance(zone, PDZone):
             raise InputError(f"PDBlock: got {type(zone).__name__}, expected a PDZone.")
         self.zone = zone
+        t0 = time.perf_counter()
+        _progress_log.debug("PD zone %r: generating particles and bonds", zone.name)
         self.grid: ParticleGrid = generate_particles(zone)
         z = f"PDZone {zone.name!r}"
         thin = [("x", "y", "z")[d] for d in range(3) if self.grid.shape[d] < 2]
@@ -86,6 +93,10 @@ class PDBlock:
         self.blocks = stencil_blocks(offsets, self.offset_weights, zone.E, zone.m, zone.dx)
         #: Surface-correction particle factors (None, (N,) or (N, 3)).
         self.surface = surface_factors(zone.surface_correction, self.neighbours, self.beta, self.offset_weights)
+        t = time.perf_counter() - t0
+        if t > _REPORT_AFTER:
+            _progress_log.info("PD zone %r: %d particles, %d bonds built in %.1f s", zone.name, self.n_particles,
+                               self.n_bonds, t)
 
     # -- particles ------------------------------------------------------------------------
     @property
@@ -156,7 +167,13 @@ class PDBlock:
             The matrix (do not modify it in place).
         """
         if "_K" not in self.__dict__:
+            t0 = time.perf_counter()
+            _progress_log.debug("PD zone %r: assembling K^PD (%d dofs)", self.zone.name, self.n_dofs)
             self._K = assemble_bsr(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
+            t = time.perf_counter() - t0
+            if t > _REPORT_AFTER:
+                _progress_log.info("PD zone %r: K^PD assembled (%d dofs, %d nonzero 3x3 blocks) in %.1f s",
+                                   self.zone.name, self.n_dofs, self._K.indices.size, t)
         return self._K
 
     def stiffness_petsc(
