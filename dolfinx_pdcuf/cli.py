@@ -199,9 +199,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.output is not None:
         out = Path(args.output)
         out.mkdir(parents=True, exist_ok=True)
+        record["files"]["results"] = [str(out / "results.json")]
         rec = {k: v for k, v in record.items() if not k.startswith("_")}
         (out / "results.json").write_text(json.dumps(rec, indent=1))
-        record["files"]["results"] = [str(out / "results.json")]
     return record
 
 
