@@ -27,6 +27,7 @@ Serial (the coupled model is serial).
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import logging
 import sys
@@ -100,6 +101,15 @@ def _scene_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     if args.interface is not None:
         kw["interface"] = args.interface
     return kw
+
+
+def _used_parameters(factory, args: argparse.Namespace) -> dict[str, Any]:
+    """Kinematics, dx, horizon (m) and interface of the run: the options given, else the scene's defaults."""
+    defaults = {k: v.default for k, v in inspect.signature(factory).parameters.items()}
+    given = _scene_kwargs(args)
+    return {"kinematics": given.get("kinematics", defaults.get("kinematics")),
+            "dx": given.get("dx", defaults.get("dx")), "horizon": given.get("m", defaults.get("m")),
+            "interface": given.get("interface", defaults.get("interface"))}
 
 
 def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[dict[str, Any]]]:
@@ -187,12 +197,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         written = write_scene(solution, args.output)
         files = {k: [str(p) for p in v] for k, v in written.items()}
         times["write"] = time.perf_counter() - t1
-    kin = args.kinematics or "L9"
-    title = f"{case.scene.name} {args.scene}, {kin}, {'FE' if solution.hybrid is None else 'FE + PD'}"
+    used = _used_parameters(SCENES[args.scene], args)
+    title = f"{case.scene.name} {args.scene}, {used['kinematics']}, {'FE' if solution.hybrid is None else 'FE + PD'}"
     summary = SolveSummary(title, dofs, times, residuals, extra)
     record = {"scene": args.scene, "name": case.scene.name,
-              "options": {"kinematics": kin, "dx": args.dx, "horizon": args.horizon, "interface": args.interface,
-                          "pd": not args.no_pd, "solver": args.solver, "petsc_options": dict(args.petsc_option)},
+              "options": {**used, "pd": not args.no_pd, "solver": args.solver,
+                          "petsc_options": dict(args.petsc_option)},
               "quantities": q, "points": points, "interfaces": interfaces,
               "summary": summary.as_dict(), "files": files}
     record["_table"] = summary.table()
