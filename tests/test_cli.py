@@ -126,6 +126,15 @@ def test_cli_bad_option_subprocess():
     assert "kinematics 'XX'" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_cli_failed_solve(capsys):
+    """A solve that does not converge (CG stopped after 2 iterations) exits with status 1 and
+    the solver's message, not a traceback."""
+    code = cli.main(["bar", "--kinematics", "TE1", "--horizon", "2", "--dx", "2", "--solver", "condensed-gamg",
+                     "--petsc-option", "ksp_max_it=2"])
+    assert code == 1
+    assert "solve failed" in capsys.readouterr().err
+
+
 def test_write_scene_rejects_other_objects(tmp_path):
     with pytest.raises(InputError, match="expected a SceneSolution"):
         output.write_scene(object(), tmp_path)
