@@ -48,9 +48,9 @@ from pathlib import Path
 
 import numpy as np
 
-import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.measure import kink, layer_profile, measured_nu
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, build
+from dolfinx_pdcuf.scene import build
+from dolfinx_pdcuf.scenes import bar_scene
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S1: PD bar between two CUF beams")
 parser.add_argument("out", nargs="?", default="output/demo_bar_tension", help="output folder")
@@ -59,15 +59,15 @@ args = parser.parse_args()
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 
-E = 1.0e4
-mat = pc.IsotropicMaterial(E, 0.25)
+E = 1.0e4  # the paper's material for FE and PD (dolfinx_pdcuf.scenes.E_PAPER)
 PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.250,
          ("L9", 2): 0.244, ("L9", 3): 0.251}
 # -
 
 # ## The scene
 #
-# One beam part over $[0, 100]$ with element ends at 0, 40, 60, 100: the PD zone takes
+# `dolfinx_pdcuf.scenes.bar_scene` builds it through the public API: one beam part over
+# $[0, 100]$ with element ends at 0, 40, 60, 100; the PD zone takes
 # the whole section over $[40, 60]$, so the scene builder splits the beam into two beams
 # of one B2 element each. The section carries the zone as a footprint. The interface is
 # the paper's (`"face"`: the particles on the faces $y = 40$ and $y = 60$ are tied) or
@@ -75,24 +75,9 @@ PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.25
 # tied, bonds among tied particles dropped).
 
 # +
-def bar_scene(kin: str, m: float, interface: str, layout: str = "node", rule: str = "none",
-              iso: bool = False, rigid: bool = False) -> Scene:
-    el = "L9" if kin == "L9" else "L4"
-    sec = pc.CrossSection.rectangle(10.0, 10.0, mat, element=el, n=(1, 1),
-                                    footprints={"bar_pd": pc.Rect(-5, 5, -5, 5)})
-    supports = [pc.Clamp(0.0)]
-    if rigid:  # rigid section: no in-plane linear field (torsion is zero in this scene)
-        supports += [pc.FixDofs(y, terms=(1, 2), components=(0, 2)) for y in (0.0, 40.0, 60.0, 100.0)]
-    zone = PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, 60.0, 5.0), dx=1.0, E=E, m=m, layout=layout,
-                  partial_volume=rule, isotropic_calibration=iso, interface=interface)
-    return Scene(beams=(BeamPart("bar", sec, kin, (0.0, 40.0, 60.0, 100.0), "B2"),), zones=(zone,),
-                 supports=tuple(supports),
-                 loads=(pc.SurfaceTraction(100.0, None, total_force=(0.0, 100.0, 0.0)),), name="S1")
-
-
 def run(label: str, kin: str, m: float, interface: str, **kw) -> dict:
     t0 = time.perf_counter()
-    model = build(bar_scene(kin, m, interface, **kw))
+    model = build(bar_scene(kin, m, interface=interface, **kw).scene)
     sol = model.solve()
     block = model.blocks[0]
     x, u = block.x, sol.pd_displacement(0)
@@ -104,7 +89,7 @@ def run(label: str, kin: str, m: float, interface: str, **kw) -> dict:
         mid = x[np.argmin(np.abs(x[:, 1] - 50.0)), 1]
         a_pd = block.volume[np.abs(x[:, 1] - mid) < 1e-9].sum() / 1.0
     rec = {"model": label, "kinematics": kin, "delta": m, "interface": interface,
-           "layout": kw.get("layout", "node"), "rule": kw.get("rule", "none"),
+           "layout": kw.get("layout", "node"), "rule": kw.get("partial_volume", "none"),
            "fe_dofs": model.fe_dofs, "pd_dofs": model.pd_dofs,
            "nu": measured_nu(x, u), "nu_bulk": block.nu_bulk,
            "kink": kink(x, u, tied_last, 50.0, side=+1),
@@ -112,7 +97,7 @@ def run(label: str, kin: str, m: float, interface: str, **kw) -> dict:
            "u_tip_analytic": 80.0 / E + 20.0 * 100.0 / (a_pd * block.E_bulk),  # 1 MPa, series springs
            "time_s": time.perf_counter() - t0, "_x": x, "_u": u, "_sol": sol}
     rec["err_pct"] = 100.0 * (rec["nu"] - 0.25) / 0.25
-    rec["paper_nu"] = PAPER.get((kin, int(m))) if interface == "face" and not kw.get("rigid") else None
+    rec["paper_nu"] = PAPER.get((kin, int(m))) if interface == "face" and not kw.get("rigid_section") else None
     return rec
 # -
 
@@ -124,7 +109,7 @@ kins = ["TE1", "L4", "L9"]
 for m in (2.0, 3.0):
     for kin in kins:
         rows.append(run(f"{kin}-PD", kin, m, "face"))
-    rows.append(run("TE1-PD rigid section", "TE1", m, "face", rigid=True))
+    rows.append(run("TE1-PD rigid section", "TE1", m, "face", rigid_section=True))
 
 
 def show(title: str, rs: list[dict]) -> None:
@@ -157,7 +142,8 @@ for m in (2.0, 3.0):
         for rule, iso in variants:
             for kin in (["TE1"] if args.quick else ["TE1", "L9"]):
                 tag = f"{kin}-PD {'iso' if iso else rule}"
-                more.append(run(tag, kin, m, "layer", layout=layout, rule=rule, iso=iso))
+                more.append(run(tag, kin, m, "layer", layout=layout, partial_volume=rule,
+                                isotropic_calibration=iso))
 show("Default interface (layer one horizon thick)", more)
 # -
 

@@ -1,0 +1,125 @@
+"""The built-in scenes of BENCHMARKS.md (S1 bar, S2 I-beam, S3 stiffened panel).
+
+Each factory returns a :class:`~dolfinx_pdcuf.scene.Scene` with its quantities of
+interest; the demos, the command line and the tests share them. Units N, mm, MPa.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.loads import Clamp, FixDofs, SurfaceTraction
+from dolfinx_pdcuf.materials import IsotropicMaterial
+from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene
+from dolfinx_pdcuf.section import CrossSection, Rect
+
+__all__ = ["E_PAPER", "SceneCase", "bar_scene", "ibeam_scene", "panel_scene", "SCENES"]
+
+#: The paper's material for FE and PD alike (10 GPa), with nu = 1/4 (bond-based PD).
+E_PAPER = 1.0e4
+
+
+@dataclass(frozen=True)
+class SceneCase:
+    """A scene and where to read its results.
+
+    Attributes:
+        scene: the scene.
+        points: named points where -u_z (S2, S3) or u (S1) is reported.
+        stress_points: named points where sigma_yy is reported.
+    """
+
+    scene: Scene
+    points: dict[str, tuple[float, float, float]]
+    stress_points: dict[str, tuple[float, float, float]]
+
+
+def _section_element(kinematics: str) -> str:
+    k = kinematics.upper()
+    if k.startswith("TE"):
+        return "L4"  # integration mesh of the Taylor terms (exact on rectangles)
+    if k in ("L4", "L9", "L16"):
+        return k
+    raise InputError(f"kinematics {kinematics!r}: the built-in scenes take TE<N>, L4, L9 or L16.")
+
+
+def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface: str = "layer",
+              layout: str = "node", partial_volume: str = "none", isotropic_calibration: bool = False,
+              rigid_section: bool = False, with_pd: bool = True) -> SceneCase:
+    """S1: bar 10 x 10 x 100 in tension, PD over 40 <= y <= 60, one B2 element per beam.
+
+    Args:
+        kinematics: TE<N>, L4 or L9 (one section element covering the section).
+        m, dx, interface, layout, partial_volume, isotropic_calibration: the PD zone.
+        rigid_section: fix the in-plane linear terms of the section (torsion-free here), the
+            classical rigid-section beam as a restriction of TE1.
+        with_pd: False gives the pure-FE bar.
+    """
+    mat = IsotropicMaterial(E_PAPER, 0.25)
+    sec = CrossSection.rectangle(10.0, 10.0, mat, element=_section_element(kinematics), n=(1, 1),
+                                 footprints={"bar_pd": Rect(-5, 5, -5, 5)})
+    supports: list = [Clamp(0.0)]
+    if rigid_section:
+        supports += [FixDofs(y, terms=(1, 2), components=(0, 2)) for y in (0.0, 40.0, 60.0, 100.0)]
+    zones = (PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, 60.0, 5.0), dx=dx, E=E_PAPER, m=m, layout=layout,
+                    partial_volume=partial_volume, isotropic_calibration=isotropic_calibration,
+                    interface=interface),) if with_pd else ()
+    scene = Scene((BeamPart("bar", sec, kinematics, (0.0, 40.0, 60.0, 100.0), "B2"),), zones, tuple(supports),
+                  (SurfaceTraction(100.0, None, total_force=(0.0, 100.0, 0.0)),), name="S1")
+    return SceneCase(scene, {"tip": (0.0, 100.0, 0.0)}, {})
+
+
+def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
+                n_elements: int = 10, length: float = 1000.0, with_pd: bool = True,
+                le_mesh_size: float = 5.0) -> SceneCase:
+    """S2: I-section cantilever, bending + torsion, PD "cap" and "arm" over 400 <= y <= 600.
+
+    With dx = 2 the cap's inner edge moves from x = 15 to 16 so that it lies on the grid.
+    """
+    mat = IsotropicMaterial(E_PAPER, 0.25)
+    x_cap = 15.0 if abs(25.0 / dx - round(25.0 / dx)) < 1e-9 else 16.0
+    patch = Rect(30.0, 40.0, 40.0, 50.0)
+    fps = {"cap": Rect(x_cap, 40.0, 40.0, 50.0), "arm": Rect(-5.0, 5.0, 0.0, 12.0), "load": patch}
+    el = _section_element(kinematics)
+    sec = CrossSection.i_section(100, 80, 10, 10, mat, element=el,
+                                 mesh_size=10.0 if el == "L4" and kinematics.upper().startswith("TE") else le_mesh_size,
+                                 footprints=fps)
+    y0, y1 = 0.4 * length, 0.6 * length
+    ends = tuple(np.linspace(0.0, length, n_elements + 1))
+    if min(abs(np.asarray(ends) - y0)) > 1e-9 or min(abs(np.asarray(ends) - y1)) > 1e-9:
+        raise InputError(f"ibeam_scene: n_elements={n_elements} must put element ends at y = {y0:g} and {y1:g}.")
+    zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, E_PAPER, m=m, interface=interface),
+             PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface)) if with_pd else ()
+    scene = Scene((BeamPart("ibeam", sec, kinematics, ends, "B4"),), zones, (Clamp(0.0),),
+                  (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
+    return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
+
+
+def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
+                n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0) -> SceneCase:
+    """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400)."""
+    mat = IsotropicMaterial(E_PAPER, 0.25)
+    patch = Rect(140.0, 150.0, 0.0, 4.0)
+    comps = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
+    fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
+    el = _section_element(kinematics)
+    mesh = None if kinematics.upper().startswith("TE") else le_mesh_size
+    sec = CrossSection.from_shapes(comps, {"skin": mat, "stringers": mat}, element=el, mesh_size=mesh, footprints=fps)
+    L = 600.0
+    ends = tuple(np.linspace(0.0, L, n_elements + 1))
+    for v in (100.0, 200.0, 400.0):
+        if min(abs(np.asarray(ends) - v)) > 1e-9:
+            raise InputError(f"panel_scene: n_elements={n_elements} must put element ends at y = 100, 200, 400.")
+    zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface),
+             PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx, E_PAPER, m=m,
+                    interface=interface)) if with_pd else ()
+    scene = Scene((BeamPart("panel", sec, kinematics, ends, "B4"),), zones, (Clamp(0.0),),
+                  (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
+    return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})
+
+
+#: Built-in scenes by name (the command line's choices).
+SCENES = {"bar": bar_scene, "ibeam": ibeam_scene, "panel": panel_scene}
