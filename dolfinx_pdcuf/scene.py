@@ -53,10 +53,12 @@ InterfaceVariant = Literal["face", "layer", "overlap"]
 
 #: ``route="auto"``: up to this many PD dofs the KKT system is factorised (MUMPS LU); above,
 #: the condensed SPD system is solved by CG + GAMG with the rigid-body near null space.
-#: MUMPS on a 74,000-particle PD block had not finished after 4 min and 6 GB on the 2-core
-#: machine (issue 4), while CG + GAMG took about 20 iterations; on the S1 bar (7623 PD dofs)
-#: the KKT route takes 1.2 s and the condensed CG + GAMG 0.5 s (tests/test_coupling.py).
-DIRECT_MAX_PD_DOFS: int = 60_000
+#: Measured on the 2-core, 24 GB machine (benchmarks/bench_coupled.py and the S2/S3 demos):
+#: S3 panel at dx = 2 (41,244 PD dofs, thin skin): KKT 4.7 s, CG + GAMG 211 s (the thin
+#: walls make AMG converge slowly); S2 I-beam at dx = 1 (284,280 PD dofs): KKT 135 s with a
+#: peak of 18.9 GB, CG + GAMG about 130 s at 5 GB. So direct wins on time up to well past
+#: 10^5 PD dofs, and memory, not time, sets the crossover.
+DIRECT_MAX_PD_DOFS: int = 100_000
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,10 @@ class PDPart:
         dx: grid spacing.
         E: Young's modulus of the PD material (bond-based: nu = 1/4).
         m: horizon delta = m dx.
-        layout: "node" (particles on grid nodes, the paper's) or "cell".
+        layout: "cell" (default: particles at cell centres, volumes summing exactly to the
+            zone) or "node" (on grid nodes, faces included: the paper's layout, needed by the
+            face interface; each particle carries dx^3, so a zone n cells thick weighs
+            (n + 1)/n too much: 10 % in a 10 mm wall at dx = 1, 50 % in a 4 mm skin at dx = 2).
         partial_volume, surface_correction, bulk_correction, isotropic_calibration: see
             :class:`~dolfinx_pdcuf.peridynamics.PDZone`.
         interface: "face" (a), "layer" (b, default) or "overlap" (c); see the module notes.
@@ -107,7 +112,7 @@ class PDPart:
     dx: float
     E: float
     m: float = 3.0
-    layout: str = "node"
+    layout: str = "cell"
     partial_volume: str = "none"
     surface_correction: str = "none"
     bulk_correction: bool | str = "none"

@@ -1,0 +1,145 @@
+# # Reinforced panel with PD zones in the skin and a stringer (BENCHMARKS.md S3, paper Table 3)
+#
+# A skin 300 x 4 (x in [-150, 150], z in [0, 4]) with two blade stringers 4 x 30 on top
+# (x in [-77, -73] and [73, 77]), length 600, clamped at $y = 0$ and loaded by 100 N in $-z$
+# on the free corner of the skin, $x \in [140, 150]$, $z \in [0, 4]$ at $y = 600$: bending
+# plus torsion of an open thin-walled section. Skin and stringers are separate components
+# of the section that share nodes where they touch (a component-wise model). Two PD zones:
+# "skin" ($x \in [90, 140]$, $z \in [0, 4]$, $200 \le y \le 400$) and "stringer" (the whole
+# $-x$ stringer for $100 \le y \le 400$).
+#
+# Reported as in the paper's Table 3: FE dofs, PD dofs, $-u_z$ at A = (150, 600, 2) and
+# B = (-150, 600, 2), $\sigma_{yy}$ at C = (75, 100, 34) on top of the $+x$ stringer, for the
+# pure-FE and coupled models of TE1, TE3, TE5 and L9 (6 B4 elements), and the 3D solid.
+#
+# **What to expect.** On this open, thin-walled section Taylor models are far off (tens of
+# percent): a polynomial field over the whole section cannot let the skin twist and the
+# stringers bend separately. Only the section-deformable L9 model captures the torsion; the
+# paper's Table 3 shows the same (its TE5 and L9 differ by a factor of two at A). The PD
+# zones change each model by a fraction of a percent. $\sigma_{yy}$ at C, 100 mm from the
+# clamp, converges slowly with the axial mesh: its convergence with the number of B4
+# elements is printed too.
+#
+# Run: `python demos/demo_stiffened_panel.py [output folder] [--quick]` (`--quick`: dx = 2,
+# coarse reference, TE1/TE3/L9; the tests run it).
+
+# +
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import dolfinx_pdcuf as pc
+from dolfinx_pdcuf.scene import Scene
+from dolfinx_pdcuf.scenes import panel_scene
+from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
+
+parser = argparse.ArgumentParser(description="BENCHMARKS.md S3: stiffened panel with PD zones")
+parser.add_argument("out", nargs="?", default="output/demo_stiffened_panel", help="output folder")
+parser.add_argument("--quick", action="store_true", help="dx = 2, coarse reference, fewer kinematics (tests)")
+args = parser.parse_args()
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+E = 1.0e4
+mat = pc.IsotropicMaterial(E, 0.25)
+L = 600.0
+dx = 2.0 if args.quick else 1.0
+patch = pc.Rect(140.0, 150.0, 0.0, 4.0)
+A, B, C = (150.0, L, 2.0), (-150.0, L, 2.0), (75.0, 100.0, 34.0)
+components = {"skin": pc.Rect(-150, 150, 0, 4), "stringers": [pc.Rect(-77, -73, 4, 34), pc.Rect(73, 77, 4, 34)]}
+materials = {"skin": mat, "stringers": mat}
+kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
+# -
+
+# ## The scene
+#
+# `dolfinx_pdcuf.scenes.panel_scene` builds it through the public API: the section from
+# `CrossSection.from_shapes` (components "skin" and "stringers", the PD footprints and the
+# load patch as footprints), one beam of 6 B4 elements, the two PD zones and the loads.
+
+# +
+def scene(kin: str, with_pd: bool, n_elements: int = 6) -> Scene:
+    return panel_scene(kin, dx=dx, with_pd=with_pd, n_elements=n_elements).scene
+# -
+
+# ## Pure FE and coupled models
+
+# +
+rows = []
+for kin in kinematics:
+    pure = scene_row(kin, scene(kin, False), [A, B], [C], keep=kin == "L9")
+    coupled = scene_row(f"{kin}-PD", scene(kin, True), [A, B], [C], keep=kin == "L9")
+    for k in (0, 1):
+        coupled[f"vs_pure%({k})"] = relative_change(coupled[f"-uz({k})"], pure[f"-uz({k})"])
+    coupled["vs_pure%(C)"] = relative_change(coupled["syy(0)"], pure["syy(0)"])
+    rows += [pure, coupled]
+    print(f"{kin}: pure {pure['time_s']:.1f} s, coupled {coupled['time_s']:.1f} s "
+          f"({coupled['pd_dofs']} PD dofs, {coupled.get('route')})", flush=True)
+# -
+
+# ## The 3D solid reference (Q2 hexahedra; y = 100 is a mesh layer for C)
+
+# +
+ref_sec = pc.CrossSection.from_shapes(components, materials, element="L4", mesh_size=8.0 if args.quick else 2.0,
+                                      footprints={"load": patch})
+solid = pc.SolidModel(ref_sec, y=(0.0, 100.0, L), axial_size=20.0 if args.quick else 10.0)
+ref_sol = solid.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))])
+u_ref = ref_sol.displacement([A, B])
+ref = {"model": "3D solid (Q2)", "fe_dofs": solid.num_dofs, "pd_dofs": 0, "-uz(0)": float(-u_ref[0, 2]),
+       "-uz(1)": float(-u_ref[1, 2]), "syy(0)": float(ref_sol.stress([C])[0, 1]),
+       "time_s": sum(ref_sol.timings.values()), "peak_rss_gb": peak_rss_gb()}
+add_errors(rows + [ref], ref, ["-uz(0)", "-uz(1)", "syy(0)"])
+cols = [("model", "model", ">9"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+        ("-uz(0)", "-u_z(A)", ".4f"), ("err%(-uz(0))", "err A %", ".1f"), ("-uz(1)", "-u_z(B)", ".4f"),
+        ("err%(-uz(1))", "err B %", ".1f"), ("syy(0)", "s_yy(C)", ".3f"), ("err%(syy(0))", "err C %", ".1f"),
+        ("vs_pure%(0)", "vs FE A %", ".2f"), ("vs_pure%(1)", "vs FE B %", ".2f"), ("time_s", "time s", ".1f"),
+        ("peak_rss_gb", "peak GB", ".1f")]
+print("\nS3 panel: -u_z at A (loaded corner) and B (opposite edge), sigma_yy at C, against the 3D solid")
+print(format_table(rows + [ref], cols))
+# -
+
+# ## sigma_yy at C against the axial mesh (pure L9)
+
+# +
+conv = []
+for n in ((6, 12) if args.quick else (6, 12, 24)):
+    r = scene_row(f"L9 x {n} B4", scene("L9", False, n), [A], [C])
+    r["n_elements"] = n
+    conv.append(r)
+add_errors(conv, ref, ["syy(0)"])
+print("\nsigma_yy at C (75, 100, 34) with the number of B4 elements (L9):")
+print(format_table(conv, [("n_elements", "B4 elements", "d"), ("fe_dofs", "FE dofs", "d"),
+                          ("syy(0)", "s_yy(C)", ".4f"), ("err%(syy(0))", "err %", ".2f")]))
+# -
+
+# ## Span-wise deflection along the line through B (paper Fig. 13)
+
+# +
+try:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    y = np.linspace(0.0, L, 121)
+    line = np.column_stack([np.full_like(y, -150.0), y, np.full_like(y, 2.0)])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, style in (("L9", "k-"), ("L9-PD", "r--")):
+        sol = next(r for r in rows if r["model"] == name)["_solution"]
+        ax.plot(y, -sol.fe.displacement(line)[:, 2], style, label=name)
+    ax.plot(y, -ref_sol.displacement(line)[:, 2], "b:", label="3D solid")
+    ax.set_xlabel("y [mm]")
+    ax.set_ylabel("-u_z at x = -150, z = 2 [mm]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "panel_deflection_B.png", dpi=120)
+except ImportError:
+    print("matplotlib not installed: no PNG written")
+records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + [ref]]
+(out / "results.json").write_text(json.dumps({"rows": records, "syy_convergence": conv}, indent=1))
+print(f"\nwrote {out / 'results.json'} and {out / 'panel_deflection_B.png'}")
+# -
