@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from dolfinx_pdcuf.measure import kink, layer_profile, measured_nu
+from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.scene import build
 from dolfinx_pdcuf.scenes import bar_scene
 
@@ -184,6 +185,7 @@ try:
     fig.savefig(out / "bar_uy.png", dpi=120)
 except ImportError:
     print("matplotlib not installed: no PNG written")
+write_scene(next(q for q in more if q["kinematics"] == "TE1" and q["delta"] == 2.0)["_sol"], out / "TE1-PD_layer")
 (out / "results.json").write_text(json.dumps(records, indent=1))
-print(f"\nwrote {out / 'results.json'} and {out / 'bar_uy.png'}")
+print(f"\nwrote {out / 'results.json'}, {out / 'bar_uy.png'} and {out / 'TE1-PD_layer'}/*.xdmf")
 # -

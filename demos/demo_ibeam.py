@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import dolfinx_pdcuf as pc
+from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.scene import Scene
 from dolfinx_pdcuf.scenes import ibeam_scene
 from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
@@ -102,29 +103,31 @@ print("\nS2 I-beam: -u_z at A (section centre) and B (flange tip), errors agains
 print(format_table(rows + [ref], cols))
 # -
 
-# ## Stresses at the interface planes (paper Fig. 10)
+# ## Stresses near the interface planes (paper Fig. 10)
 #
-# sigma_yy and sigma_yz in the FE zone outside the PD zones and their tied overlap
-# (y = 390 and 610: the tied layer reaches 3 mm into the beam at dx = 1, 6 mm at dx = 2),
-# along the web and the top flange: the coupled L9 model against the pure L9 model. Inside
-# the tied overlap the multipliers act and the FE stress carries their imprint; outside it
-# the PD zones leave the FE stresses undisturbed to within the printed fractions.
+# sigma_yy and sigma_yz in the FE zone at growing distances from the PD zones (y = 390,
+# 350, 300, 200 before them and 610, 650, 700, 800 after), along the web (x = 0) and the
+# top flange (z = 45): the coupled L9 model against the pure L9 model. The PD zones change
+# the stiffness of the walls over [400, 600] (a lattice is not the continuum; a horizon is a
+# large part of a 10 mm wall) and the multipliers act over the tied layer, so the FE
+# stresses carry an imprint next to the interface; the table shows how fast it decays. The
+# B4 elements are 100 long: the imprint spreads over the element next to the interface.
 
 # +
 pure9 = next(r for r in rows if r["model"] == "L9")["_solution"]
 coup9 = next(r for r in rows if r["model"] == "L9-PD")["_solution"]
 stress_report = {}
-for y in (390.0, 610.0):
-    zline = np.linspace(-49.0, 49.0, 99)
-    web = np.column_stack([np.full_like(zline, 0.0), np.full_like(zline, y), zline])
-    xline = np.linspace(-39.0, 39.0, 79)
+zline = np.linspace(-49.0, 49.0, 99)
+xline = np.linspace(-39.0, 39.0, 79)
+for y in (390.0, 350.0, 300.0, 200.0, 610.0, 650.0, 700.0, 800.0):
+    web = np.column_stack([np.zeros_like(zline), np.full_like(zline, y), zline])
     flange = np.column_stack([xline, np.full_like(xline, y), np.full_like(xline, 45.0)])
     for name, P in (("web", web), ("top flange", flange)):
         s0, s1 = pure9.fe.stress(P), coup9.fe.stress(P)
         for comp, c in (("syy", 1), ("syz", 3)):
             scale = np.abs(s0[:, c]).max()
             stress_report[f"{comp} {name} y={y:g}"] = float(np.abs(s1[:, c] - s0[:, c]).max() / scale)
-print("\nmax |sigma(coupled) - sigma(pure)| / max |sigma(pure)| on lines 10 mm outside the PD zones (L9):")
+print("\nmax |sigma(coupled) - sigma(pure)| / max |sigma(pure)| on lines outside the PD zones (L9):")
 for k, v in stress_report.items():
     print(f"  {k:>24}: {100 * v:6.3f} %")
 try:
@@ -146,7 +149,11 @@ try:
     fig.savefig(out / "ibeam_interface_stress.png", dpi=120)
 except ImportError:
     print("matplotlib not installed: no PNG written")
+# The coupled L9 model and the solid to XDMF (ParaView: open with the Xdmf3 reader).
+write_scene(coup9, out / "L9-PD")
+ref_sol.write_xdmf(str(out / "solid.xdmf"))
 records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + [ref]]
 (out / "results.json").write_text(json.dumps({"rows": records, "interface_stress": stress_report}, indent=1))
-print(f"\nwrote {out / 'results.json'} and {out / 'ibeam_interface_stress.png'}")
+print(f"\nwrote {out / 'results.json'}, {out / 'ibeam_interface_stress.png'}, {out / 'L9-PD'}/*.xdmf, "
+      f"{out / 'solid.xdmf'}")
 # -

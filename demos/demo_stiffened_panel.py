@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 import dolfinx_pdcuf as pc
+from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.scene import Scene
 from dolfinx_pdcuf.scenes import panel_scene
 from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
@@ -139,7 +140,10 @@ try:
     fig.savefig(out / "panel_deflection_B.png", dpi=120)
 except ImportError:
     print("matplotlib not installed: no PNG written")
+write_scene(next(r for r in rows if r["model"] == "L9-PD")["_solution"], out / "L9-PD")
+ref_sol.write_xdmf(str(out / "solid.xdmf"))
 records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + [ref]]
 (out / "results.json").write_text(json.dumps({"rows": records, "syy_convergence": conv}, indent=1))
-print(f"\nwrote {out / 'results.json'} and {out / 'panel_deflection_B.png'}")
+print(f"\nwrote {out / 'results.json'}, {out / 'panel_deflection_B.png'}, {out / 'L9-PD'}/*.xdmf, "
+      f"{out / 'solid.xdmf'}")
 # -

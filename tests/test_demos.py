@@ -53,3 +53,43 @@ def test_demo_bar_tension_quick(tmp_path):
         if r["interface"] == "layer":
             assert r["kink"] < 1.25
     assert (tmp_path / "bar_uy.png").stat().st_size > 0
+
+
+def test_demo_ibeam_quick(tmp_path):
+    """S2 pattern (BENCHMARKS.md, paper Table 2) on the coarse variant (dx = 2): L9 pure and
+    coupled within 2 % of the 3D solid at A and B; coupled vs pure FE of the same kinematics
+    within 1 %; TE1 -> TE4 -> L9 moves towards the reference at B (torsion); the imprint of the
+    PD zones on the FE stresses decays away from the interfaces: below 5 % of the peak one
+    element (100 mm) away, below 1.5 % two elements away (measured 3.4 % and 0.9 % at dx = 2)."""
+    subprocess.run([sys.executable, str(DEMOS / "demo_ibeam.py"), str(tmp_path), "--quick"], check=True, timeout=900)
+    res = json.loads((tmp_path / "results.json").read_text())
+    rows = {r["model"]: r for r in res["rows"]}
+    for name in ("L9", "L9-PD"):
+        assert abs(rows[name]["err%(-uz(0))"]) < 2.0 and abs(rows[name]["err%(-uz(1))"]) < 2.0
+    for kin in ("TE1", "TE4", "L9"):
+        assert abs(rows[f"{kin}-PD"]["vs_pure%(0)"]) < 1.0 and abs(rows[f"{kin}-PD"]["vs_pure%(1)"]) < 1.0
+    errs_b = [abs(rows[k]["err%(-uz(1))"]) for k in ("TE1", "TE4", "L9")]
+    assert errs_b == sorted(errs_b, reverse=True)
+    st = res["interface_stress"]
+    assert max(v for k, v in st.items() if k.endswith(("y=300", "y=700"))) < 0.05
+    assert max(v for k, v in st.items() if k.endswith(("y=200", "y=800"))) < 0.015
+    assert (tmp_path / "L9-PD" / "pd_cap.xdmf").exists()
+
+
+def test_demo_stiffened_panel_quick(tmp_path):
+    """S3 pattern on the coarse variant (dx = 2, a 4 mm skin two particles thick): Taylor models
+    miss the torsion of the open section by tens of percent at A while pure L9 is within 1 %
+    of the 3D solid at A and B; sigma_yy at C converges with the axial mesh (12 B4 elements
+    within 1 % of the solid). At dx = 2 the PD zones are too coarse for the 1 % agreement of
+    coupled and pure L9 that the full model shows; here they agree within 10 %."""
+    subprocess.run([sys.executable, str(DEMOS / "demo_stiffened_panel.py"), str(tmp_path), "--quick"],
+                   check=True, timeout=900)
+    res = json.loads((tmp_path / "results.json").read_text())
+    rows = {r["model"]: r for r in res["rows"]}
+    for kin in ("TE1", "TE3"):
+        assert rows[kin]["err%(-uz(0))"] < -20.0
+    assert abs(rows["L9"]["err%(-uz(0))"]) < 1.0 and abs(rows["L9"]["err%(-uz(1))"]) < 1.0
+    assert abs(rows["L9-PD"]["vs_pure%(0)"]) < 10.0
+    conv = res["syy_convergence"]
+    assert abs(conv[-1]["err%(syy(0))"]) < 1.0 < abs(conv[0]["err%(syy(0))"])
+    assert (tmp_path / "panel_deflection_B.png").stat().st_size > 0
