@@ -20,6 +20,7 @@ The gmsh x axis is the section's x, the gmsh y axis the section's z.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -333,12 +334,7 @@ class CrossSection:
         cell_type, degree = element_family(element)
         fps = {name: _as_shapes(s, f"footprint {name!r}") for name, s in (footprints or {}).items()}
         _check_footprint_count(fps)
-        started = not gmsh.isInitialized()
-        if started:
-            gmsh.initialize(interruptible=False)
-        try:
-            gmsh.option.setNumber("General.Terminal", 0)
-            gmsh.model.add("dolfinx_pdcuf_section")
+        with _gmsh_model("dolfinx_pdcuf_section"):
             groups = build(gmsh.model)
             gmsh.model.occ.synchronize()
             if not groups:
@@ -397,10 +393,6 @@ class CrossSection:
                 gmsh.option.setNumber("Mesh.SubdivisionAlgorithm", 1)
             gmsh.model.mesh.generate(2)
             section = _to_section(gmsh.model, names, materials, fp_names, element, fps)
-        finally:
-            gmsh.model.remove()
-            if started:
-                gmsh.finalize()
         return section
 
     # ------------------------------------------------------------------ queries
@@ -532,6 +524,24 @@ def _points_in_cells(verts: npt.NDArray[np.float64], p: npt.NDArray[np.float64],
     return np.all(d >= -tol, axis=1) | np.all(d <= tol, axis=1)
 
 
+@contextlib.contextmanager
+def _gmsh_model(name: str):
+    """A fresh, current gmsh model (gmsh initialised if needed), removed afterwards."""
+    import gmsh
+
+    started = not gmsh.isInitialized()
+    if started:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add(name)
+        yield gmsh.model
+    finally:
+        gmsh.model.remove()
+        if started:
+            gmsh.finalize()
+
+
 def _check_footprint_count(fps: Mapping[str, object]) -> None:
     if len(fps) > MAX_FOOTPRINTS:
         raise InputError(f"a section takes at most {MAX_FOOTPRINTS} footprints, got {len(fps)}; merge some.")
@@ -627,12 +637,7 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
         nx_cols = [max(1, int(np.ceil((xs[i + 1] - xs[i]) / mesh_size - 1e-9))) for i in range(xm.size)]
         nz_rows = [max(1, int(np.ceil((zs[j + 1] - zs[j]) / mesh_size - 1e-9))) for j in range(zm.size)]
 
-    started = not gmsh.isInitialized()
-    if started:
-        gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("dolfinx_pdcuf_rect_section")
+    with _gmsh_model("dolfinx_pdcuf_rect_section"):
         geo = gmsh.model.geo
         pt = {}
         for i, j in itertools.product(range(xs.size), range(zs.size)):
@@ -667,10 +672,6 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
         _add_encoded_groups(gmsh.model, comp_of, fp_of)
         gmsh.model.mesh.generate(2)
         section = _to_section(gmsh.model, names, materials, list(fps), element, fps)
-    finally:
-        gmsh.model.remove()
-        if started:
-            gmsh.finalize()
     return section
 
 
