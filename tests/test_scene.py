@@ -93,7 +93,7 @@ def test_routes_agree():
 def test_full_section_zone_splits_the_beam():
     sec = pc.CrossSection.rectangle(10, 10, MAT, element="L4", n=(1, 1), footprints={"z": pc.Rect(-5, 5, -5, 5)})
     sc = Scene((BeamPart("bar", sec, "TE1", (0, 40, 60, 100), "B2"),),
-               (PDPart("z", (-5, 40, -5), (5, 60, 5), 1.0, 1e4, m=2, interface="face"),),
+               (PDPart("z", (-5, 40, -5), (5, 60, 5), 1.0, 1e4, m=2, layout="node", interface="face"),),
                (pc.Clamp(0.0),), (pc.SurfaceTraction(100.0, None, total_force=(0, 100, 0)),))
     model = build(sc)
     assert [b.name for b in model.beams] == ["bar[0]", "bar[1]"]
