@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dolfinx_pdcuf.measure import kink, layer_profile, measured_nu
+from dolfinx_pdcuf.measure import kink, layer_profile, measured_nu, uniform_deviation
 from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.scene import build
 from dolfinx_pdcuf.scenes import bar_scene
@@ -94,6 +94,7 @@ def run(label: str, kin: str, m: float, interface: str, **kw) -> dict:
            "fe_dofs": model.fe_dofs, "pd_dofs": model.pd_dofs,
            "nu": measured_nu(x, u), "nu_bulk": block.nu_bulk,
            "kink": kink(x, u, tied_last, 50.0, side=+1),
+           "uy_dev": uniform_deviation(x, u, 40.0, 60.0),
            "interface_forces": forces, "u_tip": u_tip,
            "u_tip_analytic": 80.0 / E + 20.0 * 100.0 / (a_pd * block.E_bulk),  # 1 MPa, series springs
            "time_s": time.perf_counter() - t0, "_x": x, "_u": u, "_sol": sol}
@@ -116,12 +117,13 @@ for m in (2.0, 3.0):
 def show(title: str, rs: list[dict]) -> None:
     print(f"\n{title}")
     print(f"{'model':>22} {'delta':>5} {'itf':>5} {'layout':>6} {'rule':>6} {'FE dofs':>7} {'PD dofs':>7} "
-          f"{'nu':>7} {'err %':>6} {'paper':>6} {'nu_bulk':>7} {'kink':>5} {'tip/an':>6} {'s':>5}")
+          f"{'nu':>7} {'err %':>6} {'paper':>6} {'nu_bulk':>7} {'kink':>5} {'uy dev':>6} {'tip/an':>6} {'s':>5}")
     for r in rs:
         paper = f"{r['paper_nu']:.3f}" if r["paper_nu"] is not None else "-"
         print(f"{r['model']:>22} {r['delta']:5.0f} {r['interface']:>5} {r['layout']:>6} {r['rule']:>6} "
               f"{r['fe_dofs']:7d} {r['pd_dofs']:7d} {r['nu']:7.4f} {r['err_pct']:6.1f} {paper:>6} "
-              f"{r['nu_bulk']:7.4f} {r['kink']:5.2f} {r['u_tip'] / r['u_tip_analytic']:6.3f} {r['time_s']:5.2f}")
+              f"{r['nu_bulk']:7.4f} {r['kink']:5.2f} {r['uy_dev']:6.4f} {r['u_tip'] / r['u_tip_analytic']:6.3f} "
+              f"{r['time_s']:5.2f}")
 
 
 show("Table 1 (paper layout): nu in the PD zone", rows)
@@ -130,7 +132,11 @@ show("Table 1 (paper layout): nu in the PD zone", rows)
 # ## Our default interface, both grid layouts, partial volumes, the isotropic calibration
 #
 # The tied layer one horizon thick removes the interface kink (strain next to the
-# interface over mid-zone strain) that the face tie leaves; $\nu$ barely moves. Cell-centred
+# interface over mid-zone strain) that the face tie leaves; $\nu$ barely moves. `uy dev` is
+# the largest deviation of the layer-averaged $u_y$ from the zone's own uniform field
+# (fitted over the middle half of the zone), over the zone's elongation. Variant (c), an
+# overlap of two horizons, all tied, is no better than one horizon: one horizon is what the
+# PD boundary condition needs, so "layer" is the default. Cell-centred
 # particles (volumes summing exactly to the zone) need the layer: no particle sits on the
 # faces.
 
@@ -145,7 +151,9 @@ for m in (2.0, 3.0):
                 tag = f"{kin}-PD {'iso' if iso else rule}"
                 more.append(run(tag, kin, m, "layer", layout=layout, partial_volume=rule,
                                 isotropic_calibration=iso))
-show("Default interface (layer one horizon thick)", more)
+for m in (2.0, 3.0):  # variant (c): an overlap of two horizons, all of it tied
+    more.append(run("TE1-PD overlap 2 delta", "TE1", m, "overlap"))
+show("Default interface (layer one horizon thick) and the overlap variant (c)", more)
 # -
 
 # ## Axial displacement along the bar axis (paper Fig. 6)

@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
 
-__all__ = ["layer_nearest", "layer_profile", "measured_nu", "kink"]
+__all__ = ["layer_nearest", "layer_profile", "measured_nu", "kink", "uniform_deviation"]
 
 
 def layer_nearest(x: npt.NDArray[np.float64], y: float, tol: float = 1e-9) -> npt.NDArray[np.int64]:
@@ -62,3 +62,23 @@ def kink(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_last_tied: fl
     i = np.argmin(np.abs(ys - y_last_tied))
     j = i if side > 0 else i - 1
     return float(e[j] / e[np.argmin(np.abs(ym - y_mid))])
+
+
+def uniform_deviation(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_lo: float, y_hi: float,
+                      core: float = 0.5) -> float:
+    """Largest deviation of the layer-averaged u_y from the zone's own uniform field.
+
+    The uniform field u_y = a + b y is fitted (least squares) to the layers in the middle
+    ``core`` fraction of [y_lo, y_hi], away from both interfaces; the deviation of every
+    layer in [y_lo, y_hi] from it is divided by b (y_hi - y_lo), the zone's elongation.
+    0 for a zone that stretches uniformly up to its interfaces.
+    """
+    ys, uy = layer_profile(x, u)
+    span = y_hi - y_lo
+    mid = 0.5 * (y_lo + y_hi)
+    sel = np.abs(ys - mid) <= 0.5 * core * span + 1e-9
+    if sel.sum() < 2:
+        raise InputError("uniform_deviation: fewer than two particle layers in the middle of the zone.")
+    b, a = np.polyfit(ys[sel], uy[sel], 1)
+    zone = (ys >= y_lo - 1e-9) & (ys <= y_hi + 1e-9)
+    return float(np.abs(uy[zone] - (a + b * ys[zone])).max() / abs(b * span))
