@@ -121,9 +121,10 @@ pts = np.array([[0.0, L, 0.0], [40.0, L, 45.0]])
 loads = [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))]
 kin = ["TE1", "TE4", "TE8", "L9"] if args.quick else ["TE1", "TE4", "TE8", "TE14", "L9"]
 rows = cuf_rows({"L": L}, ibeam, kin, [pc.Clamp(0.0)], loads, pts, 10)
-ref_size = 5.0 if args.quick else 2.5
-ref_section = pc.CrossSection.i_section(100.0, 80.0, 10.0, 10.0, mat, element="L4", mesh_size=ref_size)
-ref = reference(ref_section, L, patch, (0.0, 0.0, -100.0), pts, 4 * ref_size)
+# Q2 solid: section size 5 (two elements through each wall), layers of 20 (quick) or 10:
+# within 0.01 % (A) and 0.1 % (B) of the converged values (dolfinx_pdcuf/solid.py).
+ref_section = pc.CrossSection.i_section(100.0, 80.0, 10.0, 10.0, mat, element="L4", mesh_size=5.0)
+ref = reference(ref_section, L, patch, (0.0, 0.0, -100.0), pts, 20.0 if args.quick else 10.0)
 print_table("I-section cantilever, 100 N on the flange tip: -u_z at A (centre) and B (flange tip)",
             rows, ref, ["A", "B"])
 # -
