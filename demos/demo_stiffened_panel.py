@@ -34,6 +34,7 @@ import numpy as np
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.output import write_scene
+from dolfinx_pdcuf.plots import plot_deformed, plot_displacement_along_line, plot_section_stress
 from dolfinx_pdcuf.scene import Scene
 from dolfinx_pdcuf.scenes import panel_scene
 from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
@@ -117,33 +118,27 @@ print(format_table(conv, [("n_elements", "B4 elements", "d"), ("fe_dofs", "FE do
                           ("syy(0)", "s_yy(C)", ".4f"), ("err%(syy(0))", "err %", ".2f")]))
 # -
 
-# ## Span-wise deflection along the line through B (paper Fig. 13)
+# ## Span-wise deflection along the line through B (paper Fig. 13), stresses, deformed shape
+#
+# With `dolfinx_pdcuf.plots`: the deflection along x = -150, z = 2 for pure L9, L9-PD and the
+# solid; sigma_yy over the section at y = 100 (the section of C); the deformed panel with the
+# PD particles.
 
 # +
-try:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    y = np.linspace(0.0, L, 121)
-    line = np.column_stack([np.full_like(y, -150.0), y, np.full_like(y, 2.0)])
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, style in (("L9", "k-"), ("L9-PD", "r--")):
-        sol = next(r for r in rows if r["model"] == name)["_solution"]
-        ax.plot(y, -sol.fe.displacement(line)[:, 2], style, label=name)
-    ax.plot(y, -ref_sol.displacement(line)[:, 2], "b:", label="3D solid")
-    ax.set_xlabel("y [mm]")
-    ax.set_ylabel("-u_z at x = -150, z = 2 [mm]")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "panel_deflection_B.png", dpi=120)
-except ImportError:
-    print("matplotlib not installed: no PNG written")
+pure9 = next(r for r in rows if r["model"] == "L9")["_solution"]
+coup9 = next(r for r in rows if r["model"] == "L9-PD")["_solution"]
+plot_displacement_along_line(out / "panel_deflection_B.png", {"L9": pure9.fe, "L9-PD": coup9.fe, "3D solid": ref_sol},
+                             (-150.0, 0.0, 2.0), (-150.0, L, 2.0), component="z",
+                             title="S3: u_z along x = -150, z = 2")
+plot_section_stress(out / "panel_syy_y100.png", coup9.fe, 100.0, component="yy",
+                    title="S3, L9-PD: sigma_yy at y = 100")
+zone = coup9.model.zone_index("stringer_pd")
+plot_deformed(out / "panel_deformed.png", coup9.fe,
+              particles=(coup9.model.blocks[zone].x, coup9.pd_displacement(zone)),
+              title="S3, L9-PD: deformed shape with the stringer's PD particles")
 write_scene(next(r for r in rows if r["model"] == "L9-PD")["_solution"], out / "L9-PD")
 ref_sol.write_xdmf(str(out / "solid.xdmf"))
 records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + [ref]]
 (out / "results.json").write_text(json.dumps({"rows": records, "syy_convergence": conv}, indent=1))
-print(f"\nwrote {out / 'results.json'}, {out / 'panel_deflection_B.png'}, {out / 'L9-PD'}/*.xdmf, "
-      f"{out / 'solid.xdmf'}")
+print(f"\nwrote {out / 'results.json'}, panel_*.png, {out / 'L9-PD'}/*.xdmf and {out / 'solid.xdmf'} in {out}")
 # -
