@@ -1,0 +1,443 @@
+"""Speed/accuracy trade-off studies: sweep a scene over its knobs, tabulate, find the Pareto front.
+
+A sweep (issue 7, "The trade-off study") builds and solves one scene per combination of
+knob values (kinematics, dx, m, interface, axial element count, solver route, ...) and
+records per row: the dofs of each block, the wall time of each phase, the peak memory, the
+quantities of interest (QoI) and their error against a reference. The reference is the
+finest model of the sweep (most dofs), a dict of values, or any solution with
+``displacement(points)`` / ``stress(points)`` such as a 3D
+:class:`~dolfinx_pdcuf.solid.SolidSolution` of the same scene (:func:`solid_reference`).
+
+The error of a row is the largest relative deviation over its QoI,
+
+$$ e = \\max_k \\frac{|q_k - q_k^{ref}|}{|q_k^{ref}|} , $$
+
+and the Pareto-optimal rows are those no other row beats in both error and total wall time
+(:func:`~dolfinx_pdcuf.plots.pareto_front`).
+
+Peak memory is ``getrusage(RUSAGE_SELF).ru_maxrss``: the peak of the *process so far*, so
+in one process it never decreases along a sweep and a row only shows its own peak when it
+sets a new one. ``sweep(..., isolate=True)`` runs every row in a fresh subprocess (spawn
+start method; the factory must then be picklable, i.e. a module-level function or a
+``functools.partial`` of one, and a calling script needs the ``if __name__ == "__main__"``
+guard) so that each row's peak is its own.
+
+Failures (an invalid knob value, a singular system, a solver error) are recorded in the row
+(``failure``: the exception's type and message, ``phase``: where it happened) and the sweep
+goes on. Serial: every model is built on ``MPI.COMM_SELF``.
+
+Example::
+
+    from dolfinx_pdcuf.scenes import ibeam_scene
+    res = sweep(ibeam_scene, {"kinematics": ["TE1", "TE4", "L9"], "with_pd": [False]})
+    print(res.table())
+    res.plot("output/tradeoff/pareto.png")
+    res.to_json("output/tradeoff/results.json")
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import resource
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dolfinx_pdcuf.errors import InputError
+
+__all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
+
+#: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`, not to the factory.
+SOLVE_KNOBS = ("route",)
+
+Quantities = Callable[[Any, Any], dict[str, float]]
+
+
+# --------------------------------------------------------------------------- quantities
+def default_quantities(case: Any, field: Any) -> dict[str, float]:
+    """The QoI of a scene case, evaluated on any solution with ``displacement`` / ``stress``.
+
+    The names are those of the command line: ``u_y(<point>)`` for the bar in tension
+    (scene "S1"), ``-u_z(<point>)`` otherwise, and ``sigma_yy(<point>)`` at the stress points.
+
+    Args:
+        case: a :class:`~dolfinx_pdcuf.scenes.SceneCase` (``scene``, ``points``, ``stress_points``).
+        field: a :class:`~dolfinx_pdcuf.beam_model.BeamSolution`, a
+            :class:`~dolfinx_pdcuf.solid.SolidSolution` or anything with
+            ``displacement(points (n, 3)) -> (n, 3)`` and ``stress(points) -> (n, 6)``.
+    """
+    q: dict[str, float] = {}
+    tension = getattr(case.scene, "name", "") == "S1"
+    if case.points:
+        names = list(case.points)
+        U = np.asarray(field.displacement(np.array([case.points[n] for n in names], dtype=float)))
+        for n, u in zip(names, U):
+            if tension:
+                q[f"u_y({n})"] = float(u[1])
+            else:
+                q[f"-u_z({n})"] = float(-u[2])
+    if case.stress_points:
+        names = list(case.stress_points)
+        S = np.asarray(field.stress(np.array([case.stress_points[n] for n in names], dtype=float)))
+        for n, s in zip(names, S):
+            q[f"sigma_yy({n})"] = float(s[1])
+    return q
+
+
+def solid_reference(case: Any, section: Any = None, axial_size: float | None = None, **solid_kwargs: Any):
+    """3D solid (:class:`~dolfinx_pdcuf.solid.SolidModel`) of a scene case, solved: a sweep reference.
+
+    The solid is the case's (first) beam extruded over its whole length, with the scene's
+    supports and loads; PD zones are not modelled (the solid is the continuum they
+    approximate).
+
+    Args:
+        case: the scene case (e.g. the factory's output for the finest knobs).
+        section: the cross-section to extrude (default: the beam's own; a TE beam's section
+            is only its integration mesh, so pass a Lagrange-meshed one for accuracy).
+        axial_size: layer thickness of the solid mesh (default: the section cell size).
+        solid_kwargs: further :class:`~dolfinx_pdcuf.solid.SolidModel` arguments.
+
+    Returns:
+        The :class:`~dolfinx_pdcuf.solid.SolidSolution`; pass it as ``sweep(reference=...)``.
+    """
+    from mpi4py import MPI
+
+    from dolfinx_pdcuf.solid import SolidModel
+
+    part = case.scene.beams[0]
+    sec = section if section is not None else part.section
+    y = (float(part.ends[0]), float(part.ends[-1]))
+    solid_kwargs.setdefault("comm", MPI.COMM_SELF)
+    model = SolidModel(sec, y=y, axial_size=axial_size, **solid_kwargs)
+    return model.solve(list(case.scene.supports), list(case.scene.loads))
+
+
+# --------------------------------------------------------------------------- one row
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # Linux: kB
+
+
+def _label(knobs: Mapping[str, Any]) -> str:
+    return ", ".join(str(v) if isinstance(v, str) else f"{k}={v}" for k, v in knobs.items())
+
+
+def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
+             qoi: Quantities, petsc_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Build and solve one knob combination; never raises (failures go into the record)."""
+    from dolfinx_pdcuf.scene import build
+
+    scene_knobs = {k: v for k, v in knobs.items() if k not in SOLVE_KNOBS}
+    route = knobs.get("route", route)
+    rec: dict[str, Any] = {"label": _label(knobs), "knobs": dict(knobs), "status": "ok", "failure": None,
+                           "phase": None}
+    phase = "factory"
+    t0 = time.perf_counter()
+    try:
+        case = factory(**scene_knobs)
+        phase = "build"
+        t1 = time.perf_counter()
+        model = build(case.scene)
+        t2 = time.perf_counter()
+        rec.update(fe_dofs=int(model.fe_dofs), pd_dofs=int(model.pd_dofs),
+                   dofs=int(model.fe_dofs) + int(model.pd_dofs))
+        rec.update({f"time_{k}": float(v) for k, v in model.times.items()})
+        rec["time_build"] = t2 - t1
+        phase = "solve"
+        sol = model.solve(route=route, petsc_options=petsc_options)
+        t3 = time.perf_counter()
+        rec["time_solve"] = float(sol.times.get("solve", t3 - t2))
+        rec["time_total"] = rec["time_build"] + rec["time_solve"]
+        if sol.hybrid is not None:
+            info = sol.hybrid.info
+            rec["route"] = info.method
+            rec["iterations"] = int(info.solve.iterations) if info.solve is not None else 0
+            rec["multipliers"] = int(model.hybrid.num_multipliers)
+        else:
+            rec["route"] = "fe"
+        phase = "quantities"
+        rec["quantities"] = {k: float(v) for k, v in qoi(case, sol.fe).items()}
+        rec["time_factory"] = t1 - t0
+    except Exception as e:  # noqa: BLE001 - every failure is the row's result
+        rec.update(status="failed", failure=f"{type(e).__name__}: {e}", phase=phase,
+                   traceback=traceback.format_exc(limit=8))
+    rec["peak_rss_mb"] = _peak_rss_mb()
+    return rec
+
+
+def _run_isolated(factory, knobs, route, qoi, petsc_options) -> dict[str, Any]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")
+    try:
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
+            return ex.submit(_run_row, factory, knobs, route, qoi, petsc_options).result()
+    except Exception as e:  # noqa: BLE001 - a dead worker (e.g. out of memory) or an unpicklable factory
+        return {"label": _label(knobs), "knobs": dict(knobs), "status": "failed",
+                "failure": f"{type(e).__name__}: {e}", "phase": "subprocess"}
+
+
+# --------------------------------------------------------------------------- result
+@dataclass
+class TradeoffResult:
+    """The rows of a sweep.
+
+    Attributes:
+        records: one dict per knob combination, in grid order: ``label``, ``knobs``,
+            ``status`` ("ok" / "failed"), ``failure`` (message or None), ``phase``,
+            ``fe_dofs``, ``pd_dofs``, ``dofs``, ``time_build_fe``, ``time_build_pd``,
+            ``time_coupling``, ``time_build``, ``time_solve``, ``time_total`` (s),
+            ``peak_rss_mb``, ``route``, ``quantities`` (name -> value), ``errors``
+            (name -> relative error, signed), ``error`` (max of their magnitudes),
+            ``reference`` (True for the row used as reference).
+        knob_names: the grid's knobs, in order.
+        reference: the reference values (QoI name -> value).
+        reference_label: where the reference came from.
+        memory: "process" (peak of the sweep's process so far, monotone) or "row" (isolated rows).
+    """
+
+    records: list[dict[str, Any]]
+    knob_names: list[str]
+    reference: dict[str, float] = field(default_factory=dict)
+    reference_label: str = ""
+    memory: str = "process"
+
+    @property
+    def quantity_names(self) -> list[str]:
+        names: dict[str, None] = {}
+        for r in self.records:
+            names.update(dict.fromkeys(r.get("quantities") or {}))
+        return list(names)
+
+    def ok(self) -> list[int]:
+        """Indices of the rows that solved and have an error against the reference."""
+        return [i for i, r in enumerate(self.records)
+                if r["status"] == "ok" and r.get("error") is not None and math.isfinite(r["error"])]
+
+    def pareto(self) -> list[int]:
+        """Indices (into :attr:`records`) of the Pareto-optimal rows, error against total time.
+
+        A row is on the front when no other row is at least as fast and at least as accurate
+        and strictly better in one (:func:`~dolfinx_pdcuf.plots.pareto_front`); sorted by time.
+        Failed rows take no part.
+        """
+        from dolfinx_pdcuf.plots import pareto_front
+
+        idx = self.ok()
+        if not idx:
+            return []
+        t = [self.records[i]["time_total"] for i in idx]
+        e = [self.records[i]["error"] for i in idx]
+        return [idx[j] for j in pareto_front(t, e)]
+
+    def table(self) -> str:
+        """Aligned text table: knobs, dofs, times, memory, QoI, error %, Pareto mark, failures."""
+        front = set(self.pareto())
+        qn = self.quantity_names
+        head = [*self.knob_names, "FE dofs", "PD dofs", "build s", "solve s", "peak MB",
+                *qn, "error %", "pareto"]
+        rows = [head]
+        notes = []
+        for i, r in enumerate(self.records):
+            line = [str(r["knobs"].get(k, "")) for k in self.knob_names]
+            if r["status"] != "ok":
+                line += ["-"] * (len(head) - len(line) - 1) + ["failed"]
+                notes.append(f"  row {i} ({r['label']}) failed in {r['phase']}: {r['failure']}")
+            else:
+                q = r.get("quantities", {})
+                err = r.get("error")
+                line += [str(r["fe_dofs"]), str(r["pd_dofs"]), f"{r['time_build']:.3g}",
+                         f"{r['time_solve']:.3g}", f"{r['peak_rss_mb']:.0f}",
+                         *[f"{q[k]:.6g}" if k in q else "-" for k in qn],
+                         "-" if err is None else ("0 (ref)" if r.get("reference") else f"{100 * err:.3g}"),
+                         "*" if i in front else ""]
+            rows.append(line)
+        widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
+        text = "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows)
+        mem = ("peak MB: peak RSS of the sweep's process so far (monotone along the sweep)"
+               if self.memory == "process" else "peak MB: peak RSS of the row's own process")
+        text += f"\nreference: {self.reference_label}; error: max relative deviation over the QoI; {mem}"
+        if notes:
+            text += "\n" + "\n".join(notes)
+        return text
+
+    def to_json(self, path: str | os.PathLike) -> Path:
+        """Write the sweep (records without tracebacks, reference, Pareto indices) as JSON."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"knob_names": self.knob_names, "reference": self.reference,
+               "reference_label": self.reference_label, "memory": self.memory, "pareto": self.pareto(),
+               "records": [{k: v for k, v in r.items() if k != "traceback"} for r in self.records]}
+        p.write_text(json.dumps(doc, indent=1, default=_json_default))
+        return p
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike) -> TradeoffResult:
+        """Read a sweep written by :meth:`to_json`."""
+        doc = json.loads(Path(path).read_text())
+        return cls(doc["records"], doc["knob_names"], doc.get("reference", {}),
+                   doc.get("reference_label", ""), doc.get("memory", "process"))
+
+    def plot(self, path: str | os.PathLike, title: str | None = None) -> Path:
+        """Pareto plot (PNG): error against total wall time, log axes, every row labelled.
+
+        The reference row (error 0) is drawn at a floor of a tenth of the smallest non-zero
+        error (log axes) and labelled "(ref)".
+        """
+        from dolfinx_pdcuf.plots import plot_pareto
+
+        idx = self.ok()
+        if not idx:
+            raise InputError("TradeoffResult.plot: no row solved with an error against the reference; nothing to plot.")
+        t = np.array([self.records[i]["time_total"] for i in idx], dtype=float)
+        e = np.array([self.records[i]["error"] for i in idx], dtype=float)
+        pos = e[e > 0]
+        floor = (pos.min() / 10.0) if pos.size else 1e-16
+        labels = [self.records[i]["label"] + (" (ref)" if self.records[i].get("reference") else "") for i in idx]
+        return plot_pareto(path, np.maximum(t, 1e-6), np.maximum(e, floor), labels=labels,
+                           ylabel="max relative error of the QoI", xlabel="wall time, build + solve [s]",
+                           title=title or f"trade-off against {self.reference_label}")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+# --------------------------------------------------------------------------- sweep
+def _errors(rows: Sequence[dict[str, Any]], ref: Mapping[str, float]) -> None:
+    scale = max((abs(v) for v in ref.values()), default=0.0)
+    for r in rows:
+        if r["status"] != "ok":
+            continue
+        q = r["quantities"]
+        errs = {}
+        for k, v in ref.items():
+            if k in q:
+                d = abs(v) if abs(v) > 1e-14 * scale else scale  # a zero reference: relative to the largest QoI
+                errs[k] = (q[k] - v) / d if d > 0 else math.nan
+        r["errors"] = errs
+        r["error"] = max((abs(x) for x in errs.values()), default=None) if errs else None
+
+
+def sweep(
+    factory: Callable[..., Any],
+    grid: Mapping[str, Sequence[Any]],
+    reference: None | str | Mapping[str, float] | Any | Callable[[Any], Any] = None,
+    qoi: Quantities | Sequence[str] | None = None,
+    route: str = "auto",
+    petsc_options: Mapping[str, Any] | None = None,
+    isolate: bool = False,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+) -> TradeoffResult:
+    """Build and solve ``factory(**knobs)`` for every combination of the grid; tabulate the trade-off.
+
+    Args:
+        factory: returns a :class:`~dolfinx_pdcuf.scenes.SceneCase` for keyword knobs, e.g.
+            :func:`~dolfinx_pdcuf.scenes.bar_scene`, :func:`~dolfinx_pdcuf.scenes.ibeam_scene`.
+        grid: knob name -> values; the rows are the Cartesian product in the given order
+            (last knob fastest). The knob ``route`` goes to the solve instead of the factory.
+        reference: None or "finest": the successful row with the most dofs (FE + PD; the last
+            of equals); a dict QoI name -> value; a solution with ``displacement`` /
+            ``stress`` (e.g. :func:`solid_reference`), evaluated with ``qoi`` on the first
+            successful row's case; or a callable ``reference(case) -> dict | solution``.
+        qoi: ``qoi(case, solution) -> dict[name, value]`` (default :func:`default_quantities`),
+            or a list of names to keep from the default ones.
+        route: solver route of every row (see :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`).
+        petsc_options: PETSc options of every solve.
+        isolate: run each row in a fresh subprocess (its own peak memory; see the module notes).
+        progress: called as ``progress(i, n, record)`` after each row.
+
+    Returns:
+        The :class:`TradeoffResult`.
+
+    Raises:
+        InputError: an empty grid or a knob without values, or an invalid ``reference``.
+    """
+    if not isinstance(grid, Mapping) or not grid:
+        raise InputError(f"sweep: grid must be a non-empty dict knob -> list of values, got {grid!r}.")
+    for k, vals in grid.items():
+        if isinstance(vals, (str, bytes)) or not isinstance(vals, Sequence) or len(vals) == 0:
+            raise InputError(f"sweep: grid[{k!r}] = {vals!r}; expected a non-empty list of values.")
+    if isinstance(reference, str) and reference != "finest":
+        raise InputError(f"sweep: reference = {reference!r}; expected None, 'finest', a dict of values, "
+                         "a solution with displacement/stress or a callable.")
+    if qoi is None:
+        qfun: Quantities = default_quantities
+    elif callable(qoi):
+        qfun = qoi
+    else:
+        names = list(qoi)
+        qfun = _Subset(names)
+
+    names = list(grid)
+    combos = [dict(zip(names, vals)) for vals in itertools.product(*(grid[k] for k in names))]
+    records: list[dict[str, Any]] = []
+    for i, knobs in enumerate(combos):
+        run = _run_isolated if isolate else _run_row
+        rec = run(factory, knobs, route, qfun, petsc_options)
+        rec["index"] = i
+        records.append(rec)
+        if progress is not None:
+            progress(i, len(combos), rec)
+
+    ok = [r for r in records if r["status"] == "ok"]
+    ref_values: dict[str, float] = {}
+    label = ""
+    if reference is None or reference == "finest":
+        if ok:
+            best = max(range(len(ok)), key=lambda j: (ok[j]["dofs"], j))
+            ok[best]["reference"] = True
+            ref_values = dict(ok[best]["quantities"])
+            label = f"finest model of the sweep ({ok[best]['label']}, {ok[best]['dofs']} dofs)"
+        else:
+            label = "finest model of the sweep (none solved)"
+    elif isinstance(reference, Mapping):
+        ref_values = {k: float(v) for k, v in reference.items()}
+        label = "given values"
+    else:
+        src = reference
+        case = factory(**{k: v for k, v in ok[0]["knobs"].items() if k not in SOLVE_KNOBS}) if ok else None
+        if callable(src) and not hasattr(src, "displacement"):
+            if case is None:
+                raise InputError("sweep: no row solved, so the reference callable has no case to work on.")
+            src = src(case)
+        if isinstance(src, Mapping):
+            ref_values = {k: float(v) for k, v in src.items()}
+            label = "given values"
+        elif hasattr(src, "displacement"):
+            if case is not None:
+                ref_values = qfun(case, src)
+            n = getattr(src, "num_dofs", None)
+            label = f"{type(src).__name__}" + (f" ({n} dofs)" if n is not None else "")
+        else:
+            raise InputError(f"sweep: reference of type {type(src).__name__}; expected None, 'finest', a dict, "
+                             "a solution with displacement(points) or a callable returning one.")
+    _errors(records, ref_values)
+    return TradeoffResult(records, names, ref_values, label, "row" if isolate else "process")
+
+
+@dataclass(frozen=True)
+class _Subset:
+    """The default QoI restricted to some names (picklable, for isolated rows)."""
+
+    names: list[str]
+
+    def __call__(self, case: Any, field: Any) -> dict[str, float]:
+        q = default_quantities(case, field)
+        missing = [n for n in self.names if n not in q]
+        if missing:
+            raise InputError(f"qoi: {missing} are not quantities of this scene; it has {list(q)}.")
+        return {n: q[n] for n in self.names}
