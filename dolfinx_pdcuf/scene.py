@@ -207,12 +207,10 @@ class SceneModel:
         self.ties: list[Tie] = []
         for zi, z in enumerate(scene.zones):
             block = PDBlock(_pd_zone(z, self.beams))
-            n_tied = 0
             for b in self.beams:
                 p = material_particles(block, b, z.lo, z.hi)
                 if p.size:
                     self.ties.append(Tie(block=zi, beam=b.name, thickness=z.tie_depth, particles=p))
-                    n_tied += p.size
             self.blocks.append(block)
         t2 = time.perf_counter()
         self.hybrid = (HybridModel(self.beam_model, self.blocks, self.ties, comm=comm)

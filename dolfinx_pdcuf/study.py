@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import resource
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from dolfinx_pdcuf.scene import Scene, build
 
-__all__ = ["peak_rss_gb", "format_table", "scene_row", "add_errors"]
+__all__ = ["add_errors", "format_table", "peak_rss_gb", "relative_change", "scene_row"]
 
 
 def peak_rss_gb() -> float:
@@ -96,5 +96,3 @@ def relative_change(a: float, b: float) -> float:
     """100 (a - b) / b."""
     return 100.0 * (a - b) / b
 
-
-Factory = Callable[..., Scene]
