@@ -223,12 +223,13 @@ class TradeoffResult:
         return [i for i, r in enumerate(self.records)
                 if r["status"] == "ok" and r.get("error") is not None and math.isfinite(r["error"])]
 
-    def pareto(self) -> list[int]:
+    def pareto(self, rtol: float = 1e-9) -> list[int]:
         """Indices (into :attr:`records`) of the Pareto-optimal rows, error against total time.
 
         A row is on the front when no other row is at least as fast and at least as accurate
         and strictly better in one (:func:`~dolfinx_pdcuf.plots.pareto_front`); sorted by time.
-        Failed rows take no part.
+        Errors that agree to ``rtol`` count as equal, so a slower model with the same answer
+        to round-off (e.g. TE1 and L4 in S1) is not on the front. Failed rows take no part.
         """
         from dolfinx_pdcuf.plots import pareto_front
 
@@ -236,7 +237,7 @@ class TradeoffResult:
         if not idx:
             return []
         t = [self.records[i]["time_total"] for i in idx]
-        e = [self.records[i]["error"] for i in idx]
+        e = _snap([self.records[i]["error"] for i in idx], rtol)
         return [idx[j] for j in pareto_front(t, e)]
 
     def table(self) -> str:
@@ -287,11 +288,17 @@ class TradeoffResult:
         return cls(doc["records"], doc["knob_names"], doc.get("reference", {}),
                    doc.get("reference_label", ""), doc.get("memory", "process"))
 
-    def plot(self, path: str | os.PathLike, title: str | None = None) -> Path:
+    def plot(self, path: str | os.PathLike, title: str | None = None, group_by: str | None = "auto") -> Path:
         """Pareto plot (PNG): error against total wall time, log axes, every row labelled.
 
         The reference row (error 0) is drawn at a floor of a tenth of the smallest non-zero
         error (log axes) and labelled "(ref)".
+
+        Args:
+            path: the PNG.
+            title: the figure title (default: names the reference).
+            group_by: a knob whose values get one colour each ("auto": the first knob
+                that takes more than one value; None: one colour).
         """
         from dolfinx_pdcuf.plots import plot_pareto
 
@@ -299,13 +306,32 @@ class TradeoffResult:
         if not idx:
             raise InputError("TradeoffResult.plot: no row solved with an error against the reference; nothing to plot.")
         t = np.array([self.records[i]["time_total"] for i in idx], dtype=float)
-        e = np.array([self.records[i]["error"] for i in idx], dtype=float)
+        e = _snap([self.records[i]["error"] for i in idx], 1e-9)  # the front of pareto()
         pos = e[e > 0]
         floor = (pos.min() / 10.0) if pos.size else 1e-16
+        if group_by == "auto":
+            vals = {k: {str(self.records[i]["knobs"].get(k)) for i in idx} for k in self.knob_names}
+            group_by = next((k for k in self.knob_names if len(vals[k]) > 1), None)
+        if group_by is not None and group_by not in self.knob_names:
+            raise InputError(f"TradeoffResult.plot: group_by = {group_by!r}; the knobs are {self.knob_names}.")
+        groups = None if group_by is None else [f"{group_by}={self.records[i]['knobs'].get(group_by)}" for i in idx]
         labels = [self.records[i]["label"] + (" (ref)" if self.records[i].get("reference") else "") for i in idx]
-        return plot_pareto(path, np.maximum(t, 1e-6), np.maximum(e, floor), labels=labels,
+        return plot_pareto(path, np.maximum(t, 1e-6), np.maximum(e, floor), labels=labels, groups=groups,
                            ylabel="max relative error of the QoI", xlabel="wall time, build + solve [s]",
                            title=title or f"trade-off against {self.reference_label}")
+
+
+def _snap(errors: Sequence[float], rtol: float) -> np.ndarray:
+    """Errors with values that agree to ``rtol`` (chained, in increasing order) replaced by the smallest."""
+    e = np.asarray(errors, dtype=float)
+    out = e.copy()
+    order = np.argsort(e, kind="stable")
+    base = None
+    for i in order:
+        if base is None or e[i] > base * (1.0 + rtol) + 1e-300:
+            base = e[i]
+        out[i] = base
+    return out
 
 
 def _json_default(o: Any) -> Any:
@@ -384,11 +410,13 @@ def sweep(
 
     names = list(grid)
     combos = [dict(zip(names, vals)) for vals in itertools.product(*(grid[k] for k in names))]
+    varying = [k for k in names if len(grid[k]) > 1]  # labels name only what changes
     records: list[dict[str, Any]] = []
     for i, knobs in enumerate(combos):
         run = _run_isolated if isolate else _run_row
         rec = run(factory, knobs, route, qfun, petsc_options)
         rec["index"] = i
+        rec["label"] = _label({k: v for k, v in knobs.items() if k in varying} or knobs)
         records.append(rec)
         if progress is not None:
             progress(i, len(combos), rec)
