@@ -154,3 +154,133 @@ def test_te20_tension_current_accuracy(shape):
 def test_te20_tension_exact_to_round_off(shape):
     """TE20 reproduces uniaxial tension to ROUND_OFF = 1e-9 relative, like TE1 and TE10."""
     assert _te_tension_error(shape, 20) < ROUND_OFF
+
+
+# ---------------------------------------------------------------------------- slenderness 1 .. 1000
+SLENDERNESS = (1, 3, 10, 30, 100, 300, 1000)
+
+
+def _timoshenko_tip(L: float, a: float, mat: pc.IsotropicMaterial = MAT) -> float:
+    """Tip deflection of a square cantilever under a unit end load: L^3/(3EI) + L/(k G A), k = 5/6."""
+    return L**3 / (3 * mat.E * a**4 / 12) + L / (5.0 / 6.0 * mat.G * a * a)
+
+
+def _tip(sec: pc.CrossSection, kin: str, L: float, n_el: int, element: str,
+         poisson_correction: bool = False) -> float:
+    b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, L, n_el, element), poisson_correction=poisson_correction)
+    m = pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(L, None, total_force=(0.0, 0.0, -1.0))])
+    return float(-m.solve().displacement([[0.0, L, 0.0]])[0, 2])
+
+
+@cache
+def _slenderness_table() -> dict[str, dict[int, float]]:
+    """w / w_Timoshenko of TE2 (Poisson-corrected, the Timoshenko-consistent CUF beam)
+    with 2 axial elements of each type, square 10 x 10, unit end load."""
+    a = 10.0
+    sec = _rect(a, a, (2, 2))
+    return {el: {r: _tip(sec, "TE2", r * a, 2, el, poisson_correction=True) / _timoshenko_tip(r * a, a)
+                 for r in SLENDERNESS} for el in ("B2", "B3", "B4")}
+
+
+def test_slenderness_table_and_shear_locking():
+    """Square cantilever, L/h = 1 .. 1000, TE2 with the Poisson correction, 2 elements.
+
+    Measured (w / w_Timoshenko):
+
+    ====  ========  ======  ========
+    L/h   B2        B3      B4
+    ====  ========  ======  ========
+    1     0.8442    0.9279  0.9286
+    3     0.5196    0.9784  0.9872
+    10    0.0908    0.9574  0.9988
+    30    0.0110    0.9407  0.99986
+    100   9.99e-4   0.9378  0.99999
+    300   1.11e-4   0.9375  1.000003
+    1000  1.00e-5   0.9380  1.0005
+    ====  ========  ======  ========
+
+    B4 is within 1 % of Timoshenko for L/h >= 10 (the cubic element holds the exact cubic
+    deflection; at L/h = 1 the Timoshenko formula itself is not the 3D answer). B2 locks in
+    shear: its ratio falls as 10 / (L/h)^2 (9.990, 9.999, 10.000 times (L/h)^-2 measured at
+    L/h = 100, 300, 1000), 1e-5 at
+    L/h = 1000. B3 (2 elements) settles at 15/16 = 0.9375 (a quadratic cannot follow the cubic
+    deflection and two elements do not lock).
+    """
+    t = _slenderness_table()
+    print("\nL/h      B2           B3        B4   (w / w_Timoshenko, TE2 + Poisson correction, 2 elements)")
+    for r in SLENDERNESS:
+        print(f"{r:5d}  {t['B2'][r]:.4e}  {t['B3'][r]:.5f}  {t['B4'][r]:.6f}")
+    for r in SLENDERNESS:
+        if r >= 10:
+            assert abs(t["B4"][r] - 1.0) < 0.01
+            assert 0.93 < t["B3"][r] < 0.96
+        if r >= 100:  # locking law of the 2-element B2 mesh: ratio (L/h)^2 -> 10, to 2e-3
+            assert t["B2"][r] * r**2 == pytest.approx(10.0, rel=2e-3)
+    assert t["B2"][1000] < 1e-4  # shear locking: far below 1
+    assert t["B3"][300] == pytest.approx(15.0 / 16.0, abs=1e-3)
+
+
+@pytest.mark.xfail(strict=True, raises=pc.SingularSystemError, reason=(
+    "solvers.solve_linear rejects a well-posed, clamped slender cantilever as singular: L9 "
+    "(2 x 2 L9 section, 2 B4 elements) at L/h = 300 has cond(K) = 2.5e12; MUMPS solves it with "
+    "backward error 1.2e-16, but the extra check |b - A x| / |b| <= 1e-6 fails (7e-5), "
+    "which eps * cond(K) makes unreachable for any solver. The scipy solution of the same "
+    "system gives w / w_Timoshenko = 0.9815 (20 elements: 0.9982). Same false error for "
+    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 at nu = 0.4999, L/h = 20. "
+    "Fix: judge the solve by the backward error only (or scale the relative-residual limit "
+    "by the condition estimate)."))
+def test_slender_l9_cantilever_is_not_reported_singular():
+    """A clamped L9 cantilever at L/h = 300 solves; it is within 2 % of Timoshenko (the
+    scipy solution of the same system: 0.9815, the 3D anticlastic effect of the full law)."""
+    a, L = 10.0, 3000.0
+    sec = _rect(a, a, (2, 2), element="L9")
+    assert _tip(sec, "L9", L, 2, "B4") / _timoshenko_tip(L, a) == pytest.approx(1.0, abs=0.02)
+
+
+# ---------------------------------------------------------------------------- nearly incompressible
+def test_nearly_incompressible_tension_exact():
+    """nu = 0.499 (lambda / mu = 499): uniaxial tension stays exact for L9 to 1e-12 relative
+    (measured 5e-14): the linear field has no volumetric constraint to lock."""
+    mat = pc.IsotropicMaterial(E, 0.499)
+    assert _tension_error(_rect(10.0, 10.0, (2, 2), mat, "L9"), "L9", 10.0, 10.0, mat=mat) < 1e-12
+
+
+@cache
+def _incompressible_tip_ratio(nu: float, n_section: int, n_el: int) -> float:
+    """w / w_Euler-Bernoulli of an L9 cantilever, L/h = 20, n_el B4 elements."""
+    a, L = 10.0, 200.0
+    mat = pc.IsotropicMaterial(E, nu)
+    sec = _rect(a, a, (n_section, n_section), mat, "L9")
+    return _tip(sec, "L9", L, n_el, "B4") / (L**3 / (3 * E * a**4 / 12))
+
+
+def test_nearly_incompressible_cantilever_locks_at_the_clamp():
+    """nu = 0.499, L9 cantilever L/h = 20 against Euler-Bernoulli (Saint-Venant: w does not
+    depend on nu). Measured w / w_EB:
+
+    ============  ======  ======  ======  ======
+    B4 elements   5       10      20      40
+    ============  ======  ======  ======  ======
+    nu = 0.25     0.9944  0.9975  0.9988  0.9991
+    nu = 0.499    0.9203  0.9635  0.9805  0.9873
+    ============  ======  ======  ======  ======
+
+    The stiffening (3.6 % with 10 elements) is volumetric locking of the axial discretisation
+    in the clamp's boundary layer (the clamp forbids the lateral contraction that an
+    isochoric bending field needs): it shrinks with axial refinement, while refining the
+    L9 section mesh 1 x 1 -> 2 x 2 changes it by 0.03 % only (0.9632 -> 0.9635), so the
+    section mesh does not lock. Tolerances: 2e-3 on the measured values, monotone in n_el.
+    """
+    r = {n: _incompressible_tip_ratio(0.499, 2, n) for n in (5, 10, 20, 40)}
+    print("\nnu = 0.499, L/h = 20, L9: w / w_EB per B4 count", {n: round(v, 4) for n, v in r.items()})
+    assert r[10] == pytest.approx(0.9635, abs=2e-3)
+    assert r[40] == pytest.approx(0.9873, abs=2e-3)
+    assert r[5] < r[10] < r[20] < r[40] < 1.0
+    assert _incompressible_tip_ratio(0.25, 2, 10) == pytest.approx(0.9975, abs=2e-3)
+    assert abs(_incompressible_tip_ratio(0.499, 1, 10) - r[10]) < 1e-3  # not the section mesh
+
+
+def test_incompressible_material_is_refused():
+    """nu = 0.5 has no displacement-based stiffness (lambda infinite): a clear InputError."""
+    with pytest.raises(pc.InputError, match=r"nu = 0\.5.*open interval \(-1, 0\.5\)"):
+        pc.IsotropicMaterial(E, 0.5)
