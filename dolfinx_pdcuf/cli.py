@@ -18,6 +18,10 @@ bent I-beam and panel (S2, S3); ``sigma_yy(<point>)`` at its stress points; for 
 scenes ``F_<c>(interface <k>)``, the resultant of the multipliers of tie k (the force the
 PD zone exerts on the beam there; in S1 +100 N at y = 40 and -100 N at y = 60).
 
+``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...`` sweeps a scene over its
+knobs instead (:func:`dolfinx_pdcuf.tradeoff.main`: trade-off table, ``results.json``,
+``pareto.png``).
+
 Exit status: 0 on success, 2 for invalid options (the message says which and what is
 expected), 1 when the solve fails (:class:`~dolfinx_pdcuf.errors.SingularSystemError`).
 
@@ -71,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dolfinx-pdcuf",
         description="Solve a built-in scene of dolfinx_pdcuf (CUF beams + peridynamic zones, BENCHMARKS.md "
                     "S1-S3) and report the quantities of interest.",
-        epilog="Defaults of --kinematics, --dx and --horizon are the scene's own (L9, dx = 1, m = 3).")
+        epilog="Defaults of --kinematics, --dx and --horizon are the scene's own (L9, dx = 1, m = 3). "
+               "Trade-off sweeps: dolfinx-pdcuf tradeoff SCENE --grid KNOB=V1,V2 ... (see tradeoff -h).")
     p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1, tension), ibeam (S2), panel (S3)")
     p.add_argument("--kinematics", metavar="KIN", help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16")
     p.add_argument("--dx", type=_positive_float, help="PD grid spacing (mm)")
@@ -217,6 +222,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m dolfinx_pdcuf`` and ``dolfinx-pdcuf``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["tradeoff"]:  # the sweep sub-command has its own parser
+        import dolfinx_pdcuf  # noqa: F401  (mpi4py before petsc4py)
+        from dolfinx_pdcuf.tradeoff import main as tradeoff_main
+
+        return tradeoff_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     # mpi4py before petsc4py (the package's __init__ takes care of the order)

@@ -55,6 +55,10 @@ from dolfinx_pdcuf.errors import InputError
 
 __all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
 
+#: Record keys that can serve as the cost of the Pareto front, with their axis labels.
+COSTS = {"time_total": "wall time, build + solve [s]", "time_solve": "wall time, solve [s]",
+         "dofs": "dofs (FE + PD)", "peak_rss_mb": "peak memory [MB]"}
+
 #: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`, not to the factory.
 SOLVE_KNOBS = ("route",)
 
@@ -95,7 +99,8 @@ def default_quantities(case: Any, field: Any) -> dict[str, float]:
 def solid_reference(case: Any, section: Any = None, axial_size: float | None = None, **solid_kwargs: Any):
     """3D solid (:class:`~dolfinx_pdcuf.solid.SolidModel`) of a scene case, solved: a sweep reference.
 
-    The solid is the case's (first) beam extruded over its whole length, with the scene's
+    The solid is the case's (first) beam extruded over its whole length (its element ends
+    are mesh layers), with the scene's
     supports and loads; PD zones are not modelled (the solid is the continuum they
     approximate).
 
@@ -115,7 +120,7 @@ def solid_reference(case: Any, section: Any = None, axial_size: float | None = N
 
     part = case.scene.beams[0]
     sec = section if section is not None else part.section
-    y = (float(part.ends[0]), float(part.ends[-1]))
+    y = tuple(float(v) for v in part.ends)  # element ends as mesh layers: supports and loads sit there
     solid_kwargs.setdefault("comm", MPI.COMM_SELF)
     model = SolidModel(sec, y=y, axial_size=axial_size, **solid_kwargs)
     return model.solve(list(case.scene.supports), list(case.scene.loads))
@@ -223,22 +228,32 @@ class TradeoffResult:
         return [i for i, r in enumerate(self.records)
                 if r["status"] == "ok" and r.get("error") is not None and math.isfinite(r["error"])]
 
-    def pareto(self, rtol: float = 1e-9) -> list[int]:
-        """Indices (into :attr:`records`) of the Pareto-optimal rows, error against total time.
+    def pareto(self, rtol: float = 1e-9, cost: str = "time_total") -> list[int]:
+        """Indices (into :attr:`records`) of the Pareto-optimal rows, error against cost.
 
-        A row is on the front when no other row is at least as fast and at least as accurate
-        and strictly better in one (:func:`~dolfinx_pdcuf.plots.pareto_front`); sorted by time.
+        A row is on the front when no other row is at least as cheap and at least as accurate
+        and strictly better in one (:func:`~dolfinx_pdcuf.plots.pareto_front`); sorted by cost.
         Errors that agree to ``rtol`` count as equal, so a slower model with the same answer
         to round-off (e.g. TE1 and L4 in S1) is not on the front. Failed rows take no part.
+
+        Args:
+            rtol: relative tolerance below which two errors are equal.
+            cost: the record key of the cost: "time_total" (build + solve, s; wall times
+                are noisy at the millisecond level), "time_solve", "dofs" or "peak_rss_mb".
         """
         from dolfinx_pdcuf.plots import pareto_front
 
         idx = self.ok()
         if not idx:
             return []
-        t = [self.records[i]["time_total"] for i in idx]
+        t = [self._cost(i, cost) for i in idx]
         e = _snap([self.records[i]["error"] for i in idx], rtol)
         return [idx[j] for j in pareto_front(t, e)]
+
+    def _cost(self, i: int, cost: str) -> float:
+        if cost not in COSTS:
+            raise InputError(f"TradeoffResult: cost = {cost!r}; expected one of {list(COSTS)}.")
+        return float(self.records[i][cost])
 
     def table(self) -> str:
         """Aligned text table: knobs, dofs, times, memory, QoI, error %, Pareto mark, failures."""
@@ -288,8 +303,9 @@ class TradeoffResult:
         return cls(doc["records"], doc["knob_names"], doc.get("reference", {}),
                    doc.get("reference_label", ""), doc.get("memory", "process"))
 
-    def plot(self, path: str | os.PathLike, title: str | None = None, group_by: str | None = "auto") -> Path:
-        """Pareto plot (PNG): error against total wall time, log axes, every row labelled.
+    def plot(self, path: str | os.PathLike, title: str | None = None, group_by: str | None = "auto",
+             cost: str = "time_total") -> Path:
+        """Pareto plot (PNG): error against total wall time (or another cost), log axes, rows labelled.
 
         The reference row (error 0) is drawn at a floor of a tenth of the smallest non-zero
         error (log axes) and labelled "(ref)".
@@ -299,13 +315,14 @@ class TradeoffResult:
             title: the figure title (default: names the reference).
             group_by: a knob whose values get one colour each ("auto": the first knob
                 that takes more than one value; None: one colour).
+            cost: the x axis, as in :meth:`pareto`.
         """
         from dolfinx_pdcuf.plots import plot_pareto
 
         idx = self.ok()
         if not idx:
             raise InputError("TradeoffResult.plot: no row solved with an error against the reference; nothing to plot.")
-        t = np.array([self.records[i]["time_total"] for i in idx], dtype=float)
+        t = np.array([self._cost(i, cost) for i in idx], dtype=float)
         e = _snap([self.records[i]["error"] for i in idx], 1e-9)  # the front of pareto()
         pos = e[e > 0]
         floor = (pos.min() / 10.0) if pos.size else 1e-16
@@ -317,7 +334,7 @@ class TradeoffResult:
         groups = None if group_by is None else [f"{group_by}={self.records[i]['knobs'].get(group_by)}" for i in idx]
         labels = [self.records[i]["label"] + (" (ref)" if self.records[i].get("reference") else "") for i in idx]
         return plot_pareto(path, np.maximum(t, 1e-6), np.maximum(e, floor), labels=labels, groups=groups,
-                           ylabel="max relative error of the QoI", xlabel="wall time, build + solve [s]",
+                           ylabel="max relative error of the QoI", xlabel=COSTS[cost],
                            title=title or f"trade-off against {self.reference_label}")
 
 
@@ -469,3 +486,102 @@ class _Subset:
         if missing:
             raise InputError(f"qoi: {missing} are not quantities of this scene; it has {list(q)}.")
         return {n: q[n] for n in self.names}
+
+
+# --------------------------------------------------------------------------- command line
+def _value(text: str) -> Any:
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text.strip()
+
+
+def _grid_option(text: str) -> tuple[str, list[Any]]:
+    import argparse
+
+    key, sep, values = text.partition("=")
+    vals = [v for v in values.split(",") if v.strip()]
+    if not sep or not key.strip() or not vals:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected KNOB=V1,V2,... e.g. kinematics=TE1,TE4,L9")
+    return key.strip(), [_value(v) for v in vals]
+
+
+def _reference_value(text: str) -> tuple[str, float]:
+    import argparse
+
+    key, sep, value = text.rpartition("=")  # names such as "-u_z(A)" hold no "="
+    try:
+        return key.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE, e.g. '-u_z(A)=0.9318'") from None
+
+
+def build_parser():
+    """The argument parser of ``python -m dolfinx_pdcuf tradeoff``."""
+    import argparse
+
+    from dolfinx_pdcuf.cli import SCENE_NAMES
+
+    p = argparse.ArgumentParser(
+        prog="dolfinx-pdcuf tradeoff",
+        description="Sweep a built-in scene over its knobs; print the trade-off table (dofs, times, memory, "
+                    "errors against the finest model or given values) and, with --output, write results.json "
+                    "and pareto.png.",
+        epilog="Knobs are the scene factory's arguments (dolfinx_pdcuf.scenes), e.g. kinematics, dx, m, interface, "
+               "n_elements, with_pd, plus route (the solver). Example: tradeoff ibeam --grid kinematics=TE1,TE4,L9 "
+               "--grid with_pd=false")
+    p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1), ibeam (S2), panel (S3)")
+    p.add_argument("--grid", metavar="KNOB=V1,V2", type=_grid_option, action="append", default=[],
+                   help="values of one knob (repeatable; the rows are all combinations)")
+    p.add_argument("--reference-value", metavar="NAME=VALUE", type=_reference_value, action="append", default=[],
+                   help="reference value of a quantity of interest, written with '=' as the names start with '-': "
+                        "--reference-value=-u_z(A)=0.9318 (repeatable; default: the finest model)")
+    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg"),
+                   help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
+    p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
+    p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...``; returns the exit status.
+
+    Exit status 0 when at least one row solved, 1 when none did, 2 for invalid options.
+    """
+    import inspect
+    import sys
+
+    from dolfinx_pdcuf.scenes import SCENES
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    factory = SCENES[args.scene]
+    allowed = set(inspect.signature(factory).parameters) | set(SOLVE_KNOBS)
+    grid: dict[str, list[Any]] = {}
+    for k, vals in args.grid:
+        if k not in allowed:
+            parser.error(f"--grid {k}=...: {args.scene} has no knob {k!r}; knobs: {', '.join(sorted(allowed))}")
+        grid[k] = vals
+    if not grid:
+        parser.error("give at least one --grid KNOB=V1,V2,...")
+    reference = dict(args.reference_value) or None
+
+    def progress(i: int, n: int, rec: dict[str, Any]) -> None:
+        tail = f"{rec['time_total']:.2f} s" if rec["status"] == "ok" else f"failed: {rec['failure']}"
+        print(f"[{i + 1}/{n}] {rec['label']}: {tail}", file=sys.stderr, flush=True)
+
+    res = sweep(factory, grid, reference=reference, route=args.solver, isolate=args.isolate, progress=progress)
+    print(res.table())
+    if args.output is not None:
+        out = Path(args.output)
+        res.to_json(out / "results.json")
+        written = [out / "results.json"]
+        if res.ok():
+            written.append(res.plot(out / "pareto.png", title=f"{args.scene}: error against time"))
+        print(f"wrote {', '.join(str(w) for w in written)}")
+    return 0 if any(r["status"] == "ok" for r in res.records) else 1

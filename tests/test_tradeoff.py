@@ -199,3 +199,35 @@ def test_plot_needs_a_solved_row(tmp_path):
     assert res.pareto() == [] and "none solved" in res.reference_label
     with pytest.raises(pc.InputError, match="nothing to plot"):
         res.plot(tmp_path / "p.png")
+
+
+def test_cli_tradeoff(tmp_path, capsys):
+    from dolfinx_pdcuf.cli import main
+
+    out = tmp_path / "cli"
+    rc = main(["tradeoff", "ibeam", "--grid", "kinematics=TE1,TE4,XX", "--grid", "with_pd=false",
+               "--reference-value=-u_z(A)=0.9318", "--reference-value=-u_z(B)=1.3521", "--output", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "given values" in text and "failed" in text and "42.8" in text  # README: TE1 -42.8 % at B
+    back = TradeoffResult.from_json(out / "results.json")
+    assert [r["status"] for r in back.records] == ["ok", "ok", "failed"]
+    assert back.records[0]["knobs"] == {"kinematics": "TE1", "with_pd": False}
+    assert (out / "pareto.png").exists()
+
+
+@pytest.mark.parametrize("argv", [["tradeoff", "bar", "--grid", "foo=1"], ["tradeoff", "bar"],
+                                  ["tradeoff", "bar", "--grid", "m"]])
+def test_cli_tradeoff_bad_options(argv, capsys):
+    from dolfinx_pdcuf.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "tradeoff" in capsys.readouterr().err
+
+
+def test_cli_tradeoff_nothing_solved(capsys):
+    from dolfinx_pdcuf.tradeoff import main
+
+    assert main(["ibeam", "--grid", "kinematics=XX"]) == 1
