@@ -47,18 +47,25 @@ from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
 from dolfinx_pdcuf.section import CrossSection
 
-__all__ = ["BeamPart", "PDPart", "Scene", "SceneModel", "build", "DIRECT_MAX_PD_DOFS"]
+__all__ = ["DIRECT_MAX_PD_DOFS", "DIRECT_MAX_PD_DOFS_THIN", "BeamPart", "PDPart", "Scene", "SceneModel", "SceneSolution", "build"]
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
 
-#: ``route="auto"``: up to this many PD dofs the KKT system is factorised (MUMPS LU); above,
-#: the condensed SPD system is solved by CG + GAMG with the rigid-body near null space.
-#: Measured on the 2-core, 24 GB machine (benchmarks/bench_coupled.py and the S2/S3 demos):
-#: S3 panel at dx = 2 (41,244 PD dofs, thin skin): KKT 4.7 s, CG + GAMG 211 s (the thin
-#: walls make AMG converge slowly); S2 I-beam at dx = 1 (284,280 PD dofs): KKT 135 s with a
-#: peak of 18.9 GB, CG + GAMG about 130 s at 5 GB. So direct wins on time up to well past
-#: 10^5 PD dofs, and memory, not time, sets the crossover.
-DIRECT_MAX_PD_DOFS: int = 100_000
+#: ``route="auto"`` picks the KKT direct solve (MUMPS LU) or the condensed CG + GAMG by size
+#: and shape of the PD zones. Measured on the 2-core, 24 GB machine
+#: (benchmarks/bench_coupled.py and the S2/S3 demos), KKT direct vs CG + GAMG:
+#:
+#: * compact bars (S1 type, 10 x 10 or 20 x 20 particles across): 7,800 PD dofs 1.5 s vs
+#:   0.37 s; 19,800: 4.9 s vs 1.6 s; 55,200: 40 s vs 10 s (GAMG 18 - 28 iterations);
+#: * thin walls: S3 at dx = 2 (a skin two particles thick, 41,244 PD dofs) 4.7 s vs 211 s;
+#:   S2 at dx = 1 (10-particle walls, 284,280 PD dofs) 135 s at 18.9 GB peak vs about 130 s
+#:   at 5 GB (GAMG 129 - 219 iterations).
+#:
+#: So: direct for small systems (both are quick, direct is robust) and for zones thinner
+#: than two horizons (where AMG converges slowly) up to a memory bound; CG + GAMG otherwise.
+DIRECT_MAX_PD_DOFS: int = 20_000
+#: Up to this many PD dofs, zones thinner than two horizons are still solved directly.
+DIRECT_MAX_PD_DOFS_THIN: int = 300_000
 
 
 @dataclass(frozen=True)
@@ -238,7 +245,8 @@ class SceneModel:
 
         Args:
             route: "auto" (pure FE: direct; coupled: KKT direct up to
-                :data:`DIRECT_MAX_PD_DOFS` PD dofs, condensed CG + GAMG above), "kkt",
+                :data:`DIRECT_MAX_PD_DOFS` PD dofs, or :data:`DIRECT_MAX_PD_DOFS_THIN` for
+                zones thinner than two horizons, condensed CG + GAMG above), "kkt",
                 "condensed" (MUMPS Cholesky unless ``petsc_options`` say otherwise) or
                 "condensed-gamg".
             petsc_options: PETSc options overriding the route's defaults.
@@ -250,7 +258,9 @@ class SceneModel:
         if route not in ("auto", "kkt", "condensed", "condensed-gamg"):
             raise InputError(f"route={route!r}; expected 'auto', 'kkt', 'condensed' or 'condensed-gamg'.")
         if route == "auto":
-            route = "kkt" if self.pd_dofs <= DIRECT_MAX_PD_DOFS else "condensed-gamg"
+            thin = min(min(np.subtract(z.hi, z.lo)) / z.delta for z in self.scene.zones) < 2.0
+            direct = self.pd_dofs <= DIRECT_MAX_PD_DOFS or (thin and self.pd_dofs <= DIRECT_MAX_PD_DOFS_THIN)
+            route = "kkt" if direct else "condensed-gamg"
         if route == "kkt":
             hs = self.hybrid.solve_kkt(petsc_options=petsc_options)
         elif route == "condensed":
