@@ -44,6 +44,7 @@ import os
 import resource
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -471,6 +472,10 @@ def sweep(
             raise InputError(f"sweep: reference of type {type(src).__name__}; expected None, 'finest', a dict, "
                              "a solution with displacement(points) or a callable returning one.")
     _errors(records, ref_values)
+    solved = [r for r in records if r["status"] == "ok"]
+    if solved and not any(r.get("errors") for r in solved):
+        warnings.warn(f"sweep: the reference names {sorted(ref_values)} share no quantity of interest with the "
+                      f"rows ({sorted(solved[0]['quantities'])}); no row has an error.", stacklevel=2)
     return TradeoffResult(records, names, ref_values, label, "row" if isolate else "process")
 
 

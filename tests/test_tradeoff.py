@@ -231,3 +231,9 @@ def test_cli_tradeoff_nothing_solved(capsys):
     from dolfinx_pdcuf.tradeoff import main
 
     assert main(["ibeam", "--grid", "kinematics=XX"]) == 1
+
+
+def test_reference_without_common_names_warns():
+    with pytest.warns(UserWarning, match="share no quantity"):
+        res = sweep(ibeam_scene, {"kinematics": ["TE1"], "with_pd": [False]}, reference={"u_y(tip)": 0.01})
+    assert res.records[0]["error"] is None and res.pareto() == []
