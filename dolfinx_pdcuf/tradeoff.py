@@ -13,6 +13,7 @@ The error of a row is the largest relative deviation over its QoI,
 $$ e = \\max_k \\frac{|q_k - q_k^{ref}|}{|q_k^{ref}|} , $$
 
 and the Pareto-optimal rows are those no other row beats in both error and total wall time
+(scene set-up with its section meshes, build, solve)
 (:func:`~dolfinx_pdcuf.plots.pareto_front`).
 
 Peak memory is ``getrusage(RUSAGE_SELF).ru_maxrss``: the peak of the *process so far*, so
@@ -57,7 +58,7 @@ from dolfinx_pdcuf.errors import InputError
 __all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
 
 #: Record keys that can serve as the cost of the Pareto front, with their axis labels.
-COSTS = {"time_total": "wall time, build + solve [s]", "time_solve": "wall time, solve [s]",
+COSTS = {"time_total": "wall time, scene + build + solve [s]", "time_solve": "wall time, solve [s]",
          "dofs": "dofs (FE + PD)", "peak_rss_mb": "peak memory [MB]"}
 
 #: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`, not to the factory.
@@ -151,6 +152,7 @@ def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
         case = factory(**scene_knobs)
         phase = "build"
         t1 = time.perf_counter()
+        rec["time_scene"] = t1 - t0  # the section meshes (gmsh) and the scene description
         model = build(case.scene)
         t2 = time.perf_counter()
         rec.update(fe_dofs=int(model.fe_dofs), pd_dofs=int(model.pd_dofs),
@@ -161,7 +163,7 @@ def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
         sol = model.solve(route=route, petsc_options=petsc_options)
         t3 = time.perf_counter()
         rec["time_solve"] = float(sol.times.get("solve", t3 - t2))
-        rec["time_total"] = rec["time_build"] + rec["time_solve"]
+        rec["time_total"] = rec["time_scene"] + rec["time_build"] + rec["time_solve"]
         if sol.hybrid is not None:
             info = sol.hybrid.info
             rec["route"] = info.method
@@ -171,7 +173,6 @@ def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
             rec["route"] = "fe"
         phase = "quantities"
         rec["quantities"] = {k: float(v) for k, v in qoi(case, sol.fe).items()}
-        rec["time_factory"] = t1 - t0
     except Exception as e:  # noqa: BLE001 - every failure is the row's result
         rec.update(status="failed", failure=f"{type(e).__name__}: {e}", phase=phase,
                    traceback=traceback.format_exc(limit=8))
@@ -201,7 +202,8 @@ class TradeoffResult:
         records: one dict per knob combination, in grid order: ``label``, ``knobs``,
             ``status`` ("ok" / "failed"), ``failure`` (message or None), ``phase``,
             ``fe_dofs``, ``pd_dofs``, ``dofs``, ``time_build_fe``, ``time_build_pd``,
-            ``time_coupling``, ``time_build``, ``time_solve``, ``time_total`` (s),
+            ``time_coupling``, ``time_scene`` (the factory: section meshing), ``time_build``,
+            ``time_solve``, ``time_total`` (their sum; s),
             ``peak_rss_mb``, ``route``, ``quantities`` (name -> value), ``errors``
             (name -> relative error, signed), ``error`` (max of their magnitudes),
             ``reference`` (True for the row used as reference).
@@ -239,7 +241,7 @@ class TradeoffResult:
 
         Args:
             rtol: relative tolerance below which two errors are equal.
-            cost: the record key of the cost: "time_total" (build + solve, s; wall times
+            cost: the record key of the cost: "time_total" (scene + build + solve, s; wall times
                 are noisy at the millisecond level), "time_solve", "dofs" or "peak_rss_mb".
         """
         from dolfinx_pdcuf.plots import pareto_front
@@ -257,11 +259,13 @@ class TradeoffResult:
         return float(self.records[i][cost])
 
     def table(self) -> str:
-        """Aligned text table: knobs, dofs, times, memory, QoI, error %, Pareto mark, failures."""
+        """Aligned text table: knobs, dofs, times, memory, QoI, signed error % of each QoI (when
+        there are several), the row's error %, the Pareto mark (``*``, by total time), failures."""
         front = set(self.pareto())
         qn = self.quantity_names
-        head = [*self.knob_names, "FE dofs", "PD dofs", "build s", "solve s", "peak MB",
-                *qn, "error %", "pareto"]
+        en = [k for k in qn if any(k in (r.get("errors") or {}) for r in self.records)] if len(qn) > 1 else []
+        head = [*self.knob_names, "FE dofs", "PD dofs", "scene s", "build s", "solve s", "peak MB",
+                *qn, *[f"err {k} %" for k in en], "error %", "pareto"]
         rows = [head]
         notes = []
         for i, r in enumerate(self.records):
@@ -272,9 +276,10 @@ class TradeoffResult:
             else:
                 q = r.get("quantities", {})
                 err = r.get("error")
-                line += [str(r["fe_dofs"]), str(r["pd_dofs"]), f"{r['time_build']:.3g}",
+                line += [str(r["fe_dofs"]), str(r["pd_dofs"]), f"{r.get('time_scene', math.nan):.3g}", f"{r['time_build']:.3g}",
                          f"{r['time_solve']:.3g}", f"{r['peak_rss_mb']:.0f}",
                          *[f"{q[k]:.6g}" if k in q else "-" for k in qn],
+                         *[f"{100 * r['errors'][k]:+.3g}" if k in (r.get("errors") or {}) else "-" for k in en],
                          "-" if err is None else ("0 (ref)" if r.get("reference") else f"{100 * err:.3g}"),
                          "*" if i in front else ""]
             rows.append(line)

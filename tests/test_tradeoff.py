@@ -71,7 +71,7 @@ def test_s2_rows_and_reference(s2):
     assert set(res.reference) == {"-u_z(A)", "-u_z(B)"}
     for r in ok:
         assert r["pd_dofs"] == 0 and r["route"] == "fe"
-        assert r["time_total"] == pytest.approx(r["time_build"] + r["time_solve"])
+        assert r["time_total"] == pytest.approx(r["time_scene"] + r["time_build"] + r["time_solve"])
         assert r["peak_rss_mb"] > 0
         for k, v in r["quantities"].items():
             assert r["errors"][k] == pytest.approx((v - res.reference[k]) / abs(res.reference[k]), rel=1e-12)
