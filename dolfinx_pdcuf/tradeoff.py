@@ -64,11 +64,13 @@ COSTS = {"time_total": "wall time, scene + build + solve [s]", "time_solve": "wa
 #: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`, not to the factory.
 SOLVE_KNOBS = ("route",)
 
+#: ``qoi(case, solution) -> {name: value}``: a scene case and its solved
+#: :class:`~dolfinx_pdcuf.scene.SceneSolution` (or the reference solution of the sweep).
 Quantities = Callable[[Any, Any], dict[str, float]]
 
 
 # --------------------------------------------------------------------------- quantities
-def default_quantities(case: Any, field: Any) -> dict[str, float]:
+def default_quantities(case: Any, solution: Any) -> dict[str, float]:
     """The QoI of a scene case, evaluated on any solution with ``displacement`` / ``stress``.
 
     The names are those of the command line: ``u_y(<point>)`` for the bar in tension
@@ -76,15 +78,17 @@ def default_quantities(case: Any, field: Any) -> dict[str, float]:
 
     Args:
         case: a :class:`~dolfinx_pdcuf.scenes.SceneCase` (``scene``, ``points``, ``stress_points``).
-        field: a :class:`~dolfinx_pdcuf.beam_model.BeamSolution`, a
+        solution: a :class:`~dolfinx_pdcuf.scene.SceneSolution` (its beams are evaluated), a
+            :class:`~dolfinx_pdcuf.beam_model.BeamSolution`, a
             :class:`~dolfinx_pdcuf.solid.SolidSolution` or anything with
             ``displacement(points (n, 3)) -> (n, 3)`` and ``stress(points) -> (n, 6)``.
     """
+    fe = getattr(solution, "fe", solution)
     q: dict[str, float] = {}
     tension = getattr(case.scene, "name", "") == "S1"
     if case.points:
         names = list(case.points)
-        U = np.asarray(field.displacement(np.array([case.points[n] for n in names], dtype=float)))
+        U = np.asarray(fe.displacement(np.array([case.points[n] for n in names], dtype=float)))
         for n, u in zip(names, U):
             if tension:
                 q[f"u_y({n})"] = float(u[1])
@@ -92,7 +96,7 @@ def default_quantities(case: Any, field: Any) -> dict[str, float]:
                 q[f"-u_z({n})"] = float(-u[2])
     if case.stress_points:
         names = list(case.stress_points)
-        S = np.asarray(field.stress(np.array([case.stress_points[n] for n in names], dtype=float)))
+        S = np.asarray(fe.stress(np.array([case.stress_points[n] for n in names], dtype=float)))
         for n, s in zip(names, S):
             q[f"sigma_yy({n})"] = float(s[1])
     return q
@@ -172,7 +176,7 @@ def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
         else:
             rec["route"] = "fe"
         phase = "quantities"
-        rec["quantities"] = {k: float(v) for k, v in qoi(case, sol.fe).items()}
+        rec["quantities"] = {k: float(v) for k, v in qoi(case, sol).items()}
     except Exception as e:  # noqa: BLE001 - every failure is the row's result
         rec.update(status="failed", failure=f"{type(e).__name__}: {e}", phase=phase,
                    traceback=traceback.format_exc(limit=8))
@@ -402,8 +406,10 @@ def sweep(
             of equals); a dict QoI name -> value; a solution with ``displacement`` /
             ``stress`` (e.g. :func:`solid_reference`), evaluated with ``qoi`` on the first
             successful row's case; or a callable ``reference(case) -> dict | solution``.
-        qoi: ``qoi(case, solution) -> dict[name, value]`` (default :func:`default_quantities`),
-            or a list of names to keep from the default ones.
+        qoi: ``qoi(case, solution) -> dict[name, value]`` with the row's
+            :class:`~dolfinx_pdcuf.scene.SceneSolution` (PD fields included; a solution
+            ``reference`` is passed the same way), default :func:`default_quantities`; or a
+            list of names to keep from the default ones.
         route: solver route of every row (see :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`).
         petsc_options: PETSc options of every solve.
         isolate: run each row in a fresh subprocess (its own peak memory; see the module notes).
@@ -490,8 +496,8 @@ class _Subset:
 
     names: list[str]
 
-    def __call__(self, case: Any, field: Any) -> dict[str, float]:
-        q = default_quantities(case, field)
+    def __call__(self, case: Any, solution: Any) -> dict[str, float]:
+        q = default_quantities(case, solution)
         missing = [n for n in self.names if n not in q]
         if missing:
             raise InputError(f"qoi: {missing} are not quantities of this scene; it has {list(q)}.")

@@ -237,3 +237,17 @@ def test_reference_without_common_names_warns():
     with pytest.warns(UserWarning, match="share no quantity"):
         res = sweep(ibeam_scene, {"kinematics": ["TE1"], "with_pd": [False]}, reference={"u_y(tip)": 0.01})
     assert res.records[0]["error"] is None and res.pareto() == []
+
+
+def test_custom_qoi_s1_poisson_ratio():
+    """A QoI from the PD field: nu in the S1 zone (measure.measured_nu), README S1 table (TE1-PD, face tie)."""
+    from dolfinx_pdcuf.measure import measured_nu
+
+    def nu(case, sol):
+        return {"nu": measured_nu(sol.model.blocks[0].x, sol.pd_displacement(0))}
+
+    res = sweep(bar_scene, {"kinematics": ["TE1"], "m": [2, 3], "interface": ["face"], "layout": ["node"]}, qoi=nu,
+                reference={"nu": 0.25})  # the material's nu: what the lattice misses
+    got = [r["quantities"]["nu"] for r in res.records]
+    assert got == pytest.approx([0.2269, 0.2996], abs=1e-4)  # README, 4 digits
+    assert [r["errors"]["nu"] for r in res.records] == pytest.approx([(g - 0.25) / 0.25 for g in got], rel=1e-12)
