@@ -177,6 +177,10 @@ def test_solid_reference_s1():
     # contraction over the whole element: measured 1.85 % too stiff; bound 3 %
     for r in res.records:
         assert r["errors"]["u_y(tip)"] < 0 and r["error"] < 0.03
+    # the same as a callable of the sweep's first case
+    res2 = sweep(bar_scene, {"kinematics": ["TE1"], "with_pd": [False]},
+                 reference=lambda c: solid_reference(c, section=sec, axial_size=2.5))
+    assert res2.records[0]["error"] == pytest.approx(res.records[0]["error"], rel=1e-9)
 
 
 def test_isolated_rows():
