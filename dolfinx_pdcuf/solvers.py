@@ -140,6 +140,7 @@ def solve_linear(
         bp.array[:] = b
         ksp.setUp()
         null_pivots = _mumps_null_pivots(ksp)
+        mumps_status = _mumps_info(ksp, 1)
         t2 = time.perf_counter()
         if t2 - t1 > _REPORT_AFTER:
             progress_logger.info("%s: PETSc set-up (%s %s, %d dofs) took %.1f s", what, ksp.getType(),
@@ -180,6 +181,12 @@ def solve_linear(
             f"the {what} ({A.shape[0]} dofs) is singular: the factorisation found {null_pivots} null pivot(s), "
             "i.e. that many independent motions without stiffness. Check that the structure is supported "
             "against every rigid-body motion and that no part is left floating.")
+    if mumps_status in (-8, -9, -11, -12, -13, -14, -15, -17, -19, -20):
+        raise SingularSystemError(
+            f"the {what} ({A.shape[0]} dofs): the MUMPS factorisation ran out of memory or workspace "
+            f"(INFOG(1) = {mumps_status}). The system is too large for a direct solve on this machine: use an "
+            "iterative route (e.g. route='condensed-gamg' for coupled scenes, or petsc_options "
+            "{'ksp_type': 'cg', 'pc_type': 'gamg'}), or more memory.")
     if reason < 0 or res > rtol_check or rel > 1e-6:
         raise SingularSystemError(
             f"the {what} ({A.shape[0]} dofs) could not be solved: PETSc reason {reason}, backward error "
@@ -212,15 +219,20 @@ def _ksp_progress(ksp, what: str, n: int, options: Mapping[str, Any]) -> Progres
     return p
 
 
-def _mumps_null_pivots(ksp) -> int:
-    """Number of null pivots MUMPS found (INFOG(28)); 0 when MUMPS is not the factoriser."""
+def _mumps_info(ksp, k: int) -> int:
+    """MUMPS INFOG(k) after the factorisation (0 when MUMPS is not the factoriser)."""
     try:
         pc = ksp.getPC()
         if pc.getType() not in ("lu", "cholesky") or pc.getFactorSolverType() != "mumps":
             return 0
-        return int(pc.getFactorMatrix().getMumpsInfog(28))
+        return int(pc.getFactorMatrix().getMumpsInfog(k))
     except Exception:  # noqa: BLE001 - informational only
         return 0
+
+
+def _mumps_null_pivots(ksp) -> int:
+    """Number of null pivots MUMPS found (INFOG(28)); 0 when MUMPS is not the factoriser."""
+    return _mumps_info(ksp, 28)
 
 
 def _backward_error(A: sp.csr_array, x: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:

@@ -288,3 +288,13 @@ def test_unsupported_and_underconstrained_beams():
     with pytest.raises(pc.SingularSystemError):
         # axial dofs fixed only: the beam can still translate in x and z
         pc.BeamModel([b], [pc.FixDofs(0.0, components=(1,))], load).solve()
+
+
+def test_direct_solver_out_of_memory_is_reported():
+    """A MUMPS factorisation that runs out of its memory (here capped at 5 MB with ICNTL(23))
+    is reported as such, with the iterative way out, not as a singular system."""
+    s = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9", n=(4, 4))
+    b = pc.Beam(s, "L9", pc.AxialMesh.uniform(0.0, 100.0, 10, "B4"))
+    m = pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))])
+    with pytest.raises(pc.SingularSystemError, match="ran out of memory"):
+        m.solve(petsc_options={"mat_mumps_icntl_23": 1})
