@@ -284,3 +284,271 @@ def test_incompressible_material_is_refused():
     """nu = 0.5 has no displacement-based stiffness (lambda infinite): a clear InputError."""
     with pytest.raises(pc.InputError, match=r"nu = 0\.5.*open interval \(-1, 0\.5\)"):
         pc.IsotropicMaterial(E, 0.5)
+
+
+# ---------------------------------------------------------------------------- PD horizon m = 1.5 .. 6
+HORIZONS = (1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0)
+
+
+@pytest.mark.parametrize("rule", ["none", "linear"])
+@pytest.mark.parametrize("m", HORIZONS)
+def test_lattice_constants_exist_and_are_stable(m, rule):
+    """The periodic-bulk constants exist for every horizon from 1.5 to 6 and describe a stable
+    cubic crystal: C11 - C12 > 0, C11 + 2 C12 > 0, C44 > 0 (Born criteria), with the bond-based
+    Cauchy relation C12 = C44 to round-off, and E > 0, 0 < nu < 0.5 along an axis. Measured
+    (units of E): C11 from 0.956 (m = 2, linear) to 1.822 (m = 1.5, none), nu 0.185 - 0.278."""
+    from dolfinx_pdcuf.peridynamics import lattice_constants
+
+    L = lattice_constants(m, rule)
+    vals = np.array([L.C11, L.C12, L.C44, L.E, L.K])
+    assert np.all(np.isfinite(vals)) and np.all(vals > 0)
+    assert L.C11 - L.C12 > 0.5 and L.C11 + 2 * L.C12 > 0 and L.C44 > 0.2
+    assert L.C12 == pytest.approx(L.C44, rel=1e-12)
+    assert 0.18 < L.nu < 0.28
+
+
+@pytest.mark.parametrize("rule", ["none", "linear"])
+def test_large_horizon_approaches_the_continuum(rule):
+    """At m = 6 the lattice sums approach the continuum PMB values C11 = 1.2 E, C12 = 0.4 E
+    (Silling & Askari 2005, nu = 1/4): within 8 % (measured: none +0.8 % / +6.2 %, linear
+    -7.4 % / -4.7 %), against +52 % / +33 % (none) at m = 1.5."""
+    from dolfinx_pdcuf.peridynamics import lattice_constants
+
+    L6, L15 = lattice_constants(6.0, rule), lattice_constants(1.5, rule)
+    assert abs(L6.C11 / 1.2 - 1) < 0.08 and abs(L6.C12 / 0.4 - 1) < 0.08
+    assert abs(L6.C11 / 1.2 - 1) < abs(L15.C11 / 1.2 - 1)
+
+
+@pytest.mark.parametrize("rule", ["none", "linear"])
+@pytest.mark.parametrize("m", [1.5, 6.0])
+def test_pd_rigid_modes_in_null_space_at_extreme_horizons(m, rule):
+    """A 5 x 6 x 7 block (210 particles; at m = 6 the horizon spans the whole block): K is
+    symmetric, K R = 0 for the 6 rigid-body modes (1e-14 of |K| |R|, measured 8e-16) and
+    there are exactly 6 zero eigenvalues: |lambda_1..6| < 1e-12 lambda_max (measured 2e-15),
+    lambda_7 > 1e-3 lambda_max (measured 9e-3 at m = 1.5, 8e-2 at m = 6)."""
+    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+
+    block = PDBlock(PDZone(Box((0.3, -1.0, 2.0), (5.3, 5.0, 9.0)), dx=1.0, E=E, m=m, partial_volume=rule))
+    K = block.stiffness_scipy()
+    scale = np.abs(K.data).max()
+    assert abs(K - K.T).max() <= 1e-14 * scale
+    R = block.rigid_body_modes()
+    assert R.shape == (6, block.n_dofs)
+    assert np.abs(K @ R.T).max() <= 1e-14 * scale * max(1.0, np.abs(R).max())
+    ev = np.linalg.eigvalsh(K.toarray())
+    assert np.abs(ev[:6]).max() < 1e-12 * ev[-1] and ev[6] > 1e-3 * ev[-1]
+
+
+@pytest.mark.slow
+def test_very_fine_grid_assembles():
+    """336,000 particles (60 x 70 x 80 cells, dx = 0.5, m = 2): K^PD assembles from the grid
+    stencil in about 1 s (1.8 GB peak here), with exactly the bond count of the stencil on a
+    box, sum over offsets o of prod_i (n_i - |o_i|) / 2 = 5,216,656, and translations in its
+    null space to 1e-14 (measured 1.4e-16)."""
+    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+    from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
+
+    n = np.array([60, 70, 80])
+    block = PDBlock(PDZone(Box((0.0, 0.0, 0.0), tuple(0.5 * n)), dx=0.5, E=E, m=2.0))
+    assert block.n_particles == 336_000
+    o = stencil_offsets(2.0)
+    o = o[np.any(o != 0, axis=1)]
+    assert block.n_bonds == np.prod(n[None, :] - np.abs(o), axis=1).sum() // 2 == 5_216_656
+    K = block.stiffness_scipy()
+    scale = np.abs(K.data).max()
+    for c in range(3):
+        t = np.zeros((block.n_particles, 3))
+        t[:, c] = 1.0
+        assert np.abs(K @ t.ravel()).max() < 1e-14 * scale
+
+
+# ---------------------------------------------------------------------------- PD/FE modulus ratio, S1 bar
+P_BAR = 100.0
+RATIOS = (1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3)
+
+
+def _bar_scene(E_pd: float, dx: float = 2.0, y1: float = 60.0, ends: tuple[float, ...] | None = None,
+               layout: str = "node", interface: str = "layer", m: float = 3.0) -> pc.Scene:
+    """S1 (dolfinx_pdcuf.scenes.bar_scene) with the PD modulus as a free knob: bar 10 x 10 x 100,
+    L9 (one element covering the section), B2 beams, PD core over 40 <= y <= y1, clamp at
+    y = 0, 100 N axial on y = 100."""
+    sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9", n=(1, 1),
+                                    footprints={"bar_pd": pc.Rect(-5, 5, -5, 5)})
+    zone = pc.PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, y1, 5.0), dx=dx, E=E_pd, m=m, layout=layout,
+                     interface=interface)
+    return pc.Scene((pc.BeamPart("bar", sec, "L9", ends or (0.0, 40.0, y1, 100.0), "B2"),), (zone,),
+                    (pc.Clamp(0.0),), (pc.SurfaceTraction(100.0, None, total_force=(0.0, P_BAR, 0.0)),),
+                    name="S1")
+
+
+@cache
+def _bar_solutions(ratio: float):
+    model = pc.build(_bar_scene(ratio * E))
+    return model, model.solve("kkt"), model.solve("condensed")
+
+
+def _check_coupled(model, sol, eq_tol: float) -> None:
+    """Residuals at round-off and each interface passing the 100 N (atol 1e-8 P)."""
+    info = sol.hybrid.info
+    assert info.residual_equilibrium < eq_tol
+    assert info.constraint_relative < 1e-12
+    assert len(model.ties) == 2
+    forces = sorted((sol.hybrid.interface_force(t) for t in range(2)), key=lambda f: f[1])
+    np.testing.assert_allclose(forces, [[0, -P_BAR, 0], [0, P_BAR, 0]], rtol=0, atol=1e-8 * P_BAR)
+
+
+def test_modulus_ratio_table():
+    """PD/FE modulus ratio 1e-3 .. 1e3 (S1, dx = 2, m = 3, node layout, layer interface),
+    printed with pytest -s. Measured (KKT vs condensed; residuals of sol.hybrid.info):
+
+    ======  ========  ==========  =======  ========  ========  =========  =======  ========
+    ratio   |dU|/|U|  |dlam|/lam  eq KKT   eq cond.  BU/U KKT  BU/U cond  scale s  u_y tip
+    ======  ========  ==========  =======  ========  ========  =========  =======  ========
+    1e-3    7.3e-11   1.2e-11     6.9e-12  6.6e-12   2.4e-14   1.5e-15    8.21e0   1.8353
+    1e-2    5.9e-12   1.1e-12     5.1e-13  4.2e-13   2.7e-14   1.8e-15    8.21e1   0.19048
+    1e-1    7.3e-13   1.6e-13     5.4e-14  9.9e-14   8.5e-15   1.5e-15    8.21e2   0.025989
+    1       3.3e-14   6.8e-14     2.4e-14  4.3e-14   1.6e-14   1.3e-15    8.21e3   0.0094092
+    1e1     1.8e-13   1.0e-13     9.1e-14  1.5e-13   8.1e-15   1.1e-15    8.21e4   0.0068595
+    1e2     2.9e-13   2.6e-13     4.3e-13  5.5e-13   7.3e-15   1.1e-15    6.26e5   0.0035436
+    1e3     5.8e-12   6.3e-13     8.3e-13  9.5e-13   6.7e-15   1.1e-15    6.26e6   0.00067345
+    ======  ========  ==========  =======  ========  ========  =========  =======  ========
+
+    The soft end (1e-3) loses most digits, still 1e8 below the 1e-8 asserted next; the KKT
+    scale s (median diagonal of K) follows the PD modulus. Asserted here: the tip
+    displacement falls monotonically with the PD modulus.
+    """
+    print("\nratio   |dU|/|U|  |dlam|/|lam|  eq_kkt    eq_cond   BU/U_kkt  BU/U_cond  scale     u_y(tip)")
+    for r in RATIOS:
+        model, k, c = _bar_solutions(r)
+        dU = np.abs(k.hybrid.U - c.hybrid.U).max() / np.abs(k.hybrid.U).max()
+        dl = np.abs(k.hybrid.lam - c.hybrid.lam).max() / np.abs(k.hybrid.lam).max()
+        ik, ic = k.hybrid.info, c.hybrid.info
+        print(f"{r:6.0e}  {dU:.1e}   {dl:.1e}       {ik.residual_equilibrium:.1e}   {ic.residual_equilibrium:.1e}   "
+              f"{ik.constraint_relative:.1e}   {ic.constraint_relative:.1e}    {ik.scale:.2e}  "
+              f"{k.fe.displacement([[0.0, 100.0, 0.0]])[0, 1]:.5g}")
+    tips = [_bar_solutions(r)[1].fe.displacement([[0.0, 100.0, 0.0]])[0, 1] for r in RATIOS]
+    assert all(t1 < t0 for t0, t1 in zip(tips, tips[1:]))
+
+
+@pytest.mark.parametrize("ratio", RATIOS)
+def test_modulus_ratio_kkt_and_condensed_agree(ratio):
+    """Both routes solve the same well-posed system, each with backward error ~1e-16: U and
+    lambda agree to 1e-8 relative (measured <= 7.3e-11, table above); the scaled KKT keeps the
+    equilibrium residual below 1e-10 and |B U| / |U|_max below 1e-12 (measured <= 6.9e-12 and
+    2.7e-14) over six decades of contrast; both interfaces carry the 100 N (atol 1e-6 N)."""
+    model, k, c = _bar_solutions(ratio)
+    np.testing.assert_allclose(c.hybrid.U, k.hybrid.U, rtol=0, atol=1e-8 * np.abs(k.hybrid.U).max())
+    np.testing.assert_allclose(c.hybrid.lam, k.hybrid.lam, rtol=0, atol=1e-8 * np.abs(k.hybrid.lam).max())
+    for sol in (k, c):
+        _check_coupled(model, sol, 1e-10)
+
+
+def test_stiff_pd_zone_holds_the_coarse_beam_element():
+    """Stiff limit (ratio 1e3): the tied layer (one horizon, 6 mm, into each beam) lies in the
+    beam's single B2 element, whose strain is constant, so the stiff PD bonds from the core to
+    the tied particles hold the whole 40 mm element: the tip moves 6.7e-4 (measured), far below
+    the 8.0e-3 the two free 40 mm beams alone stretch (P L / (E A)). Giving the tied layers
+    their own elements (ends at 34 and 66) leaves 68 mm of free beam: P 68 / (E A) = 6.8e-3,
+    measured 6.3e-3 (within 10 %). A discretisation effect to know, not a solver error."""
+    _, coarse, _ = _bar_solutions(1e3)
+    fine = pc.build(_bar_scene(1e3 * E, ends=(0.0, 34.0, 40.0, 60.0, 66.0, 100.0))).solve("kkt")
+    u_coarse = coarse.fe.displacement([[0.0, 100.0, 0.0]])[0, 1]
+    u_fine = fine.fe.displacement([[0.0, 100.0, 0.0]])[0, 1]
+    assert u_coarse < 0.1 * P_BAR * 80.0 / (E * 100.0)
+    assert u_fine == pytest.approx(P_BAR * 68.0 / (E * 100.0), rel=0.1)
+
+
+# ---------------------------------------------------------------------------- one-horizon zone, iterations
+@cache
+def _thin_zone(layout: str, interface: str):
+    model = pc.build(_bar_scene(E, dx=1.0, y1=43.0, layout=layout, interface=interface))
+    return model, {r: model.solve(r) for r in ("kkt", "condensed", "condensed-gamg")}
+
+
+@pytest.mark.parametrize("layout, interface", [("node", "layer"), ("cell", "layer"), ("node", "face")])
+def test_pd_zone_one_horizon_thick(layout, interface):
+    """A PD zone only one horizon long (3 dx at m = 3, 40 <= y <= 43): every particle feels
+    both interfaces. The three routes agree (direct: 1e-8, CG + GAMG at ksp_rtol 1e-12: 1e-8
+    on U), the residuals stay at round-off (equilibrium < 1e-10, measured <= 2.6e-11 for GAMG,
+    5e-14 direct; |BU|/|U| < 1e-12, measured 1e-14) and both interfaces carry the 100 N."""
+    model, sols = _thin_zone(layout, interface)
+    k = sols["kkt"]
+    for sol in sols.values():
+        np.testing.assert_allclose(sol.hybrid.U, k.hybrid.U, rtol=0, atol=1e-8 * np.abs(k.hybrid.U).max())
+        _check_coupled(model, sol, 1e-10)
+
+
+def test_iterative_route_reports_iterations():
+    """Route "condensed-gamg" (CG + GAMG with the rigid-body near null space) reports its
+    iteration count: measured 26 on the one-horizon zone; asserted 1 < its < 200, while the
+    direct routes do one application of the factorisation."""
+    _, sols = _thin_zone("node", "layer")
+    its = sols["condensed-gamg"].hybrid.info.solve.iterations
+    print(f"\nCG + GAMG iterations: {its}")
+    assert 1 < its < 200
+    assert sols["condensed-gamg"].hybrid.info.solve.options.get("ksp_type") == "cg"
+    assert sols["kkt"].hybrid.info.solve.iterations <= 1
+
+
+# ---------------------------------------------------------------------------- singular systems
+def _free_beam(kin: str = "L4", supports=(), load=(0.0, 100.0, 0.0), n_el: int = 2) -> pc.BeamModel:
+    sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9" if kin == "L9" else "L4", n=(1, 1))
+    b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, 100.0, n_el, "B2"))
+    return pc.BeamModel([b], list(supports), [pc.SurfaceTraction(100.0, None, total_force=load)])
+
+
+@pytest.mark.parametrize("kin", ["TE1", "TE3", "L4"])
+def test_unsupported_beam_is_refused(kin):
+    with pytest.raises(pc.InputError, match="no supports.*add e.g. Clamp"):
+        _free_beam(kin).solve()
+
+
+@pytest.mark.parametrize("kin", ["TE1", "TE2", "L4", "L9"])
+def test_axially_supported_beam_is_singular(kin):
+    """Only u_y fixed at y = 0: translations in x and z and the twist are free. The LE and
+    low-TE factorisations find the null pivots (measured: 3 for L4, 1 for TE1) and the solve
+    says so instead of returning a rigid motion."""
+    with pytest.raises(pc.SingularSystemError, match=r"null pivot.*supported against every rigid-body motion"):
+        _free_beam(kin, [pc.FixDofs(0.0, components=(1,))]).solve()
+
+
+@pytest.mark.parametrize("kin", ["TE3", "TE4"])
+def test_axially_supported_beam_lateral_load_is_singular(kin):
+    """A load with a component along a free rigid motion makes the singular system
+    inconsistent: the residual check reports it (SingularSystemError)."""
+    with pytest.raises(pc.SingularSystemError, match="singular"):
+        _free_beam(kin, [pc.FixDofs(0.0, components=(1,))], load=(0.0, 0.0, 1.0)).solve()
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "BeamModel.solve returns garbage for a consistent singular system: a TE3 (or TE4; TE1/TE2 "
+    "with one element) beam with only u_y fixed at y = 0 under an axial load has 3 free rigid "
+    "motions (x, z translations, twist), but MUMPS null-pivot detection (mat_mumps_icntl_24 = 1, "
+    "default threshold) reports none and the load is orthogonal to them, so the residual check "
+    "passes: the solution carries an arbitrary rigid motion, |u_x|, |u_z| = 2.3e-4 at the tip "
+    "against u_y = 0.01. Fix: check the supports against the beam's rigid-body modes "
+    "(hybrid.beam_rigid_modes) before factorising, as HybridModel does for floating parts."))
+@pytest.mark.parametrize("kin", ["TE3", "TE4"])
+def test_axially_supported_taylor_beam_is_singular(kin):
+    model = _free_beam(kin, [pc.FixDofs(0.0, components=(1,))])
+    try:
+        sol = model.solve()
+    except pc.SingularSystemError:
+        return
+    u = sol.displacement([[0.0, 100.0, 0.0]])[0]
+    raise AssertionError(f"{kin}: singular system solved without error, tip displacement {u}")
+
+
+def test_floating_pd_zone_is_refused():
+    """A PD zone tied to nothing floats (6 rigid modes of K^PD): HybridModel refuses it before
+    any assembly, naming the zone and the fix."""
+    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+
+    sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L4", n=(1, 1))
+    bm = pc.BeamModel([pc.Beam(sec, "TE1", pc.AxialMesh((0.0, 40.0), "B2"))], [pc.Clamp(0.0)], [])
+    block = PDBlock(PDZone(Box((-5, 40, -5), (5, 50, 5)), dx=1.0, E=E, m=3, name="z"))
+    with pytest.raises(pc.InputError, match=r"PD zone 'z' \(block 0\) is tied to no beam, so it floats"):
+        pc.HybridModel(bm, [block], [])
+    unsupported = pc.BeamModel([pc.Beam(sec, "TE1", pc.AxialMesh((0.0, 40.0), "B2"))], [], [])
+    with pytest.raises(pc.InputError, match="no supports"):
+        pc.HybridModel(unsupported, [block], [pc.Tie(block=0, beam=unsupported.beams[0].name, thickness=3.0)])
