@@ -24,6 +24,8 @@ from numpy.polynomial import legendre
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.expansions import SectionIntegrals
+from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone, lattice_constants
+from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial section/beam/PD objects")
 
@@ -95,9 +97,11 @@ def _te_tension_error(shape: tuple, N: int) -> float:
 
 
 # ---------------------------------------------------------------------------- TE order up to 20
-#: Round-off target of a problem the kinematics represents exactly: eps * cond(K) with
-#: cond(K) <= 6e6 (TE20 on 100 x 2, two B2 elements) is ~1e-9.
+#: Round-off target of a problem the kinematics represents exactly: the bound eps * cond(K)
+#: with cond(K) <= 6e6 (TE20 on 100 x 2, two B2 elements; 1.4e5 on 10 x 10); exact section
+#: integrals give 4e-15, far inside it.
 ROUND_OFF = 1e-9
+
 
 @pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
 def test_te20_section_mass_matrix_exact_and_well_conditioned(shape):
@@ -120,7 +124,7 @@ def test_te20_section_mass_matrix_exact_and_well_conditioned(shape):
 def test_high_te_order_keeps_uniaxial_tension_exact(shape, N):
     """Uniaxial tension lies in TE1, so TE1 and TE10 must reproduce it to round-off: relative
     error below ROUND_OFF = 1e-9 (measured 1e-15 for TE1, 3e-11 (thin) / 3e-12 (thick) for TE10;
-    with exact section integrals 4e-15 even at TE20, cond(K) = 6e6 allowing ~1e-9)."""
+    with exact section integrals 4e-15 even at TE20)."""
     assert _te_tension_error(shape, N) < ROUND_OFF
 
 
@@ -200,11 +204,11 @@ def test_slenderness_table_and_shear_locking():
     ====  ========  ======  ========
 
     B4 is within 1 % of Timoshenko for L/h >= 10 (the cubic element holds the exact cubic
-    deflection; at L/h = 1 the Timoshenko formula itself is not the 3D answer). B2 locks in
+    deflection; at L/h <= 3 the Timoshenko formula itself is not the 3D answer). B2 locks in
     shear: its ratio falls as 10 / (L/h)^2 (9.990, 9.999, 10.000 times (L/h)^-2 measured at
-    L/h = 100, 300, 1000), 1e-5 at
-    L/h = 1000. B3 (2 elements) settles at 15/16 = 0.9375 (a quadratic cannot follow the cubic
-    deflection and two elements do not lock).
+    L/h = 100, 300, 1000), 1e-5 at L/h = 1000. B3 (2 elements) settles at 0.9375 (= 15/16 to 4e-5 at L/h = 300) without
+    falling further as L/h grows (no shear locking; two quadratic elements under-represent the
+    cubic deflection). Tolerances: 1 % (B4, the issue's), the measured band for B3.
     """
     t = _slenderness_table()
     print("\nL/h      B2           B3        B4   (w / w_Timoshenko, TE2 + Poisson correction, 2 elements)")
@@ -226,7 +230,7 @@ def test_slenderness_table_and_shear_locking():
     "backward error 1.2e-16, but the extra check |b - A x| / |b| <= 1e-6 fails (7e-5), "
     "which eps * cond(K) makes unreachable for any solver. The scipy solution of the same "
     "system gives w / w_Timoshenko = 0.9815 (20 elements: 0.9982). Same false error for "
-    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 at nu = 0.4999, L/h = 20. "
+    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 (4 x 4 section, 10 B4) at nu = 0.4999, L/h = 20 and at nu = 0.25, L/h = 100. "
     "Fix: judge the solve by the backward error only (or scale the relative-residual limit "
     "by the condition estimate)."))
 def test_slender_l9_cantilever_is_not_reported_singular():
@@ -297,8 +301,6 @@ def test_lattice_constants_exist_and_are_stable(m, rule):
     cubic crystal: C11 - C12 > 0, C11 + 2 C12 > 0, C44 > 0 (Born criteria), with the bond-based
     Cauchy relation C12 = C44 to round-off, and E > 0, 0 < nu < 0.5 along an axis. Measured
     (units of E): C11 from 0.956 (m = 2, linear) to 1.822 (m = 1.5, none), nu 0.185 - 0.278."""
-    from dolfinx_pdcuf.peridynamics import lattice_constants
-
     L = lattice_constants(m, rule)
     vals = np.array([L.C11, L.C12, L.C44, L.E, L.K])
     assert np.all(np.isfinite(vals)) and np.all(vals > 0)
@@ -312,8 +314,6 @@ def test_large_horizon_approaches_the_continuum(rule):
     """At m = 6 the lattice sums approach the continuum PMB values C11 = 1.2 E, C12 = 0.4 E
     (Silling & Askari 2005, nu = 1/4): within 8 % (measured: none +0.8 % / +6.2 %, linear
     -7.4 % / -4.7 %), against +52 % / +33 % (none) at m = 1.5."""
-    from dolfinx_pdcuf.peridynamics import lattice_constants
-
     L6, L15 = lattice_constants(6.0, rule), lattice_constants(1.5, rule)
     assert abs(L6.C11 / 1.2 - 1) < 0.08 and abs(L6.C12 / 0.4 - 1) < 0.08
     assert abs(L6.C11 / 1.2 - 1) < abs(L15.C11 / 1.2 - 1)
@@ -326,8 +326,6 @@ def test_pd_rigid_modes_in_null_space_at_extreme_horizons(m, rule):
     symmetric, K R = 0 for the 6 rigid-body modes (1e-14 of |K| |R|, measured 8e-16) and
     there are exactly 6 zero eigenvalues: |lambda_1..6| < 1e-12 lambda_max (measured 2e-15),
     lambda_7 > 1e-3 lambda_max (measured 9e-3 at m = 1.5, 8e-2 at m = 6)."""
-    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
-
     block = PDBlock(PDZone(Box((0.3, -1.0, 2.0), (5.3, 5.0, 9.0)), dx=1.0, E=E, m=m, partial_volume=rule))
     K = block.stiffness_scipy()
     scale = np.abs(K.data).max()
@@ -345,9 +343,6 @@ def test_very_fine_grid_assembles():
     stencil in about 1 s (1.8 GB peak here), with exactly the bond count of the stencil on a
     box, sum over offsets o of prod_i (n_i - |o_i|) / 2 = 5,216,656, and translations in its
     null space to 1e-14 (measured 1.4e-16)."""
-    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
-    from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
-
     n = np.array([60, 70, 80])
     block = PDBlock(PDZone(Box((0.0, 0.0, 0.0), tuple(0.5 * n)), dx=0.5, E=E, m=2.0))
     assert block.n_particles == 336_000
@@ -470,7 +465,7 @@ def test_pd_zone_one_horizon_thick(layout, interface):
     """A PD zone only one horizon long (3 dx at m = 3, 40 <= y <= 43): every particle feels
     both interfaces. The three routes agree (direct: 1e-8, CG + GAMG at ksp_rtol 1e-12: 1e-8
     on U), the residuals stay at round-off (equilibrium < 1e-10, measured <= 2.6e-11 for GAMG,
-    5e-14 direct; |BU|/|U| < 1e-12, measured 1e-14) and both interfaces carry the 100 N."""
+    8e-14 direct; |BU|/|U| < 1e-12, measured <= 1.1e-14) and both interfaces carry the 100 N."""
     model, sols = _thin_zone(layout, interface)
     k = sols["kkt"]
     for sol in sols.values():
@@ -542,8 +537,6 @@ def test_axially_supported_taylor_beam_is_singular(kin):
 def test_floating_pd_zone_is_refused():
     """A PD zone tied to nothing floats (6 rigid modes of K^PD): HybridModel refuses it before
     any assembly, naming the zone and the fix."""
-    from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
-
     sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L4", n=(1, 1))
     bm = pc.BeamModel([pc.Beam(sec, "TE1", pc.AxialMesh((0.0, 40.0), "B2"))], [pc.Clamp(0.0)], [])
     block = PDBlock(PDZone(Box((-5, 40, -5), (5, 50, 5)), dx=1.0, E=E, m=3, name="z"))
