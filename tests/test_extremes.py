@@ -227,12 +227,12 @@ def test_slenderness_table_and_shear_locking():
 @pytest.mark.xfail(strict=True, raises=pc.SingularSystemError, reason=(
     "solvers.solve_linear rejects a well-posed, clamped slender cantilever as singular: L9 "
     "(2 x 2 L9 section, 2 B4 elements) at L/h = 300 has cond(K) = 2.5e12; MUMPS solves it with "
-    "backward error 1.2e-16, but the extra check |b - A x| / |b| <= 1e-6 fails (7e-5), "
-    "which eps * cond(K) makes unreachable for any solver. The scipy solution of the same "
-    "system gives w / w_Timoshenko = 0.9815 (20 elements: 0.9982). Same false error for "
-    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 (4 x 4 section, 10 B4) at nu = 0.4999, L/h = 20 and at nu = 0.25, L/h = 100. "
-    "Fix: judge the solve by the backward error only (or scale the relative-residual limit "
-    "by the condition estimate)."))
+    "backward error 1.2e-16, but the extra check |b - A x| / |b| <= 1e-6 fails (7e-5): with "
+    "|A| |x| / |b| ~ 1e12 no backward-stable solve can reach it. The scipy solution of the "
+    "same system gives w / w_Timoshenko = 0.9815 (20 elements: 0.9982). Same false error for "
+    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 (4 x 4 section, 10 B4) at "
+    "nu = 0.4999, L/h = 20 and at nu = 0.25, L/h = 100. Fix: judge the solve by the backward "
+    "error only (or scale the relative-residual limit by a condition estimate)."))
 def test_slender_l9_cantilever_is_not_reported_singular():
     """A clamped L9 cantilever at L/h = 300 solves; it is within 2 % of Timoshenko (the
     scipy solution of the same system: 0.9815, the 3D anticlastic effect of the full law)."""
