@@ -17,8 +17,8 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from dolfinx_pdcuf.beam import Beam
-from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.beam import Beam, beam_rigid_modes
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.loads import (
     BodyForce,
     Clamp,
@@ -190,6 +190,32 @@ class BeamModel:
         raise InputError(f"unknown load {load!r}; expected PointForce, SurfaceTraction, LateralTraction or BodyForce.")
 
     # ------------------------------------------------------------------ solve
+    def check_supports(self, fixed: npt.NDArray[np.int64] | None = None) -> None:
+        """Raise if the supports leave a rigid-body motion of some beam free.
+
+        Each beam's 6 rigid motions (exact in every TE and LE expansion) are restricted to its
+        supported dofs; a combination that vanishes there is a motion without stiffness, and
+        K would be singular. This is decided before any factorisation: a singular system whose
+        load happens to be orthogonal to the free motion would otherwise be "solved".
+
+        Raises:
+            SingularSystemError: naming the beam and the free motions.
+        """
+        fixed = self.constrained_dofs() if fixed is None else fixed
+        for i, b in enumerate(self.beams):
+            lo, hi = self.offsets[i], self.offsets[i + 1]
+            local = fixed[(fixed >= lo) & (fixed < hi)] - lo
+            centre = np.array([*b.section.centroid[:1], 0.5 * (b.axial.y0 + b.axial.y1), b.section.centroid[1]])
+            R = beam_rigid_modes(b, centre)
+            if R is None:
+                continue
+            free = _free_motions(R, local)
+            if free:
+                raise SingularSystemError(
+                    f"the beam system is singular: the supports of beam {b.name!r} leave {len(free)} rigid-body "
+                    f"motion(s) free ({', '.join(free)}), which have no stiffness. Add supports against them "
+                    "(e.g. Clamp(y) or FixDofs on the free components).")
+
     def solve(
         self,
         petsc_options: Mapping[str, Any] | None = None,
@@ -209,6 +235,7 @@ class BeamModel:
         t0 = time.perf_counter()
         F = self.load_vector()
         fixed = self.constrained_dofs()
+        self.check_supports(fixed)
         self.times["loads_supports"] = time.perf_counter() - t0
         free = np.setdiff1d(np.arange(self.num_dofs), fixed)
         Kff = sp.csr_array(K[free][:, free])
@@ -218,6 +245,24 @@ class BeamModel:
         U[free] = uf
         info.times.update(self.times)
         return BeamSolution(self, U, K @ U - F, fixed, info)
+
+
+_MODE_NAMES = ("translation along x", "translation along y", "translation along z",
+               "rotation about x", "rotation about y", "rotation about z")
+
+
+def _free_motions(R: npt.NDArray[np.float64], fixed: npt.NDArray[np.int64], rtol: float = 1e-8) -> list[str]:
+    """Rigid motions (rows of R, 6 x n) that the fixed dofs leave free, named by their main part."""
+    Rf = R[:, fixed] if fixed.size else np.zeros((6, 0))
+    scale = np.abs(R).max()
+    if Rf.shape[1] == 0:
+        return list(_MODE_NAMES)
+    U, sv, _ = np.linalg.svd(Rf, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(6 - sv.size)])
+    free = U[:, sv <= rtol * scale * np.sqrt(max(1, Rf.shape[1]))]
+    names = sorted({int(np.argmax(np.abs(v))) for v in free.T})
+    return [_MODE_NAMES[k] for k in names] if len(names) == free.shape[1] else \
+        [f"{free.shape[1]} combinations of " + ", ".join(_MODE_NAMES[k] for k in names)]
 
 
 def _degree(b: Beam) -> int:

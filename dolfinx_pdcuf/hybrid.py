@@ -41,6 +41,7 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.beam import Beam
 from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import PDBlock
@@ -495,66 +496,6 @@ class HybridModel:
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
         return HybridSolution(self, U, lam, hinfo)
-
-
-def _cell_sample_points(section: CrossSection, cells: npt.NDArray[np.int32], per_side: int) -> npt.NDArray[np.float64]:
-    """Interior sample points (n, 2) of section cells: a per_side x per_side bilinear grid in each
-    quadrilateral, the interior points of the degree ``per_side + 2`` barycentric lattice in each triangle."""
-    v = section.cell_vertices()[cells]  # (nc, nv, 2), counter-clockwise
-    if v.shape[1] == 4:
-        s = (np.arange(per_side) + 0.5) / per_side
-        a, b = (g.ravel() for g in np.meshgrid(s, s, indexing="ij"))
-        w = np.stack([(1 - a) * (1 - b), a * (1 - b), a * b, (1 - a) * b], axis=1)  # (np, 4)
-    else:
-        d = per_side + 2
-        ij = np.array([(i, j) for i in range(1, d) for j in range(1, d - i)])
-        w = np.column_stack([ij[:, 0], ij[:, 1], d - ij.sum(axis=1)]) / d
-    return np.einsum("pv,cvk->cpk", w, v).reshape(-1, 2)
-
-
-def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> npt.NDArray[np.float64] | None:
-    """Generalised coefficients (6, beam.num_dofs) of the 6 rigid-body motions of a beam.
-
-    ``u = t`` (3 translations) and ``u = e_a x (x - centre)`` (3 rotations) are linear in
-    (x, y, z), hence exact in any TE (N >= 1) or LE expansion and any Lagrange axial element.
-    At an axial node only that node's N_i is non-zero, so the coefficients follow node by node
-    from a least-squares fit of F_tau at interior points of the section cells of the adjacent
-    elements. Used as the GAMG near null space of the condensed system.
-
-    Args:
-        beam: The beam.
-        centre: Centre of the rotations (3,).
-        rtol: Largest relative fit residual accepted.
-
-    Returns:
-        The modes, or None if the expansion cannot represent them (fit residual above rtol).
-    """
-    c = np.asarray(centre, dtype=np.float64)
-    M = beam.M
-    R = np.zeros((6, beam.num_dofs))
-    ax = beam.axial
-    for i in range(ax.num_nodes):
-        elems = np.flatnonzero(np.any(ax.connectivity == i, axis=1))
-        ends = np.asarray(ax.ends)
-        segs = {beam.segment_at(0.5 * (ends[e] + ends[e + 1])) for e in elems}
-        cells = np.unique(np.concatenate([beam.segment_cells(k) for k in segs])).astype(np.int32)
-        per_side = max(4, int(np.ceil(np.sqrt(2.0 * M / cells.size))) + 1)
-        xz = _cell_sample_points(beam.section, cells, per_side)
-        F = beam.expansion.evaluate(xz, cells=cells)[0].toarray()  # (n, M)
-        X = np.column_stack([xz[:, 0], np.full(xz.shape[0], ax.nodes[i]), xz[:, 1]]) - c
-        U = np.zeros((6, xz.shape[0], 3))
-        for a in range(3):
-            U[a, :, a] = 1.0
-            U[3 + a] = np.cross(np.eye(3)[a], X)
-        rhs = U.transpose(1, 0, 2).reshape(xz.shape[0], 18)
-        A, *_ = np.linalg.lstsq(F, rhs, rcond=None)
-        if np.linalg.norm(F @ A - rhs) > rtol * np.linalg.norm(rhs):
-            return None
-        coef = A.reshape(M, 6, 3).transpose(1, 0, 2)  # (mode, term, component)
-        d = beam.dof(i, np.arange(M)[:, None], np.arange(3)[None, :])  # (M, 3)
-        ok = d >= 0
-        R[:, d[ok]] = coef[:, ok]
-    return R
 
 
 class HybridSolution:

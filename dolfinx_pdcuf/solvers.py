@@ -187,7 +187,10 @@ def solve_linear(
             f"(INFOG(1) = {mumps_status}). The system is too large for a direct solve on this machine: use an "
             "iterative route (e.g. route='condensed-gamg' for coupled scenes, or petsc_options "
             "{'ksp_type': 'cg', 'pc_type': 'gamg'}), or more memory.")
-    if reason < 0 or res > rtol_check or rel > 1e-6:
+    # Judged by the backward error: slender beams reach cond(K) ~ 1e12, where no backward-stable
+    # solve gets |b - A x| / |b| small; singular systems are caught before (supports checked
+    # against the rigid-body modes) and by MUMPS's null-pivot detection.
+    if reason < 0 or res > rtol_check:
         raise SingularSystemError(
             f"the {what} ({A.shape[0]} dofs) could not be solved: PETSc reason {reason}, backward error "
             f"{res:.3g} (limit {rtol_check:g}), relative residual {rel:.3g}. The system is singular or nearly "

@@ -224,15 +224,6 @@ def test_slenderness_table_and_shear_locking():
     assert t["B3"][300] == pytest.approx(15.0 / 16.0, abs=1e-3)
 
 
-@pytest.mark.xfail(strict=True, raises=pc.SingularSystemError, reason=(
-    "solvers.solve_linear rejects a well-posed, clamped slender cantilever as singular: L9 "
-    "(2 x 2 L9 section, 2 B4 elements) at L/h = 300 has cond(K) = 2.5e12; MUMPS solves it with "
-    "backward error 1.2e-16, but the extra check |b - A x| / |b| <= 1e-6 fails (7e-5): with "
-    "|A| |x| / |b| ~ 1e12 no backward-stable solve can reach it. The scipy solution of the "
-    "same system gives w / w_Timoshenko = 0.9815 (20 elements: 0.9982). Same false error for "
-    "TE1/TE2/TE4 with 20 B4 elements at L/h = 1000 and for L9 (4 x 4 section, 10 B4) at "
-    "nu = 0.4999, L/h = 20 and at nu = 0.25, L/h = 100. Fix: judge the solve by the backward "
-    "error only (or scale the relative-residual limit by a condition estimate)."))
 def test_slender_l9_cantilever_is_not_reported_singular():
     """A clamped L9 cantilever at L/h = 300 solves; it is within 2 % of Timoshenko (the
     scipy solution of the same system: 0.9815, the 3D anticlastic effect of the full law)."""
@@ -500,10 +491,11 @@ def test_unsupported_beam_is_refused(kin):
 
 @pytest.mark.parametrize("kin", ["TE1", "TE2", "L4", "L9"])
 def test_axially_supported_beam_is_singular(kin):
-    """Only u_y fixed at y = 0: translations in x and z and the twist are free. The LE and
-    low-TE factorisations find the null pivots (measured: 3 for L4, 1 for TE1) and the solve
-    says so instead of returning a rigid motion."""
-    with pytest.raises(pc.SingularSystemError, match=r"null pivot.*supported against every rigid-body motion"):
+    """Only u_y fixed at y = 0: translations in x and z and the twist are free. The supports are
+    checked against the beam's rigid-body modes before any factorisation, and the error names
+    the free motions."""
+    with pytest.raises(pc.SingularSystemError, match=r"leave 3 rigid-body motion\(s\) free \(translation along x, "
+                       r"translation along z, rotation about y\)"):
         _free_beam(kin, [pc.FixDofs(0.0, components=(1,))]).solve()
 
 
@@ -515,14 +507,6 @@ def test_axially_supported_beam_lateral_load_is_singular(kin):
         _free_beam(kin, [pc.FixDofs(0.0, components=(1,))], load=(0.0, 0.0, 1.0)).solve()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "BeamModel.solve returns garbage for a consistent singular system: a TE3 (or TE4; TE1/TE2 "
-    "with one element) beam with only u_y fixed at y = 0 under an axial load has 3 free rigid "
-    "motions (x, z translations, twist), but MUMPS null-pivot detection (mat_mumps_icntl_24 = 1, "
-    "default threshold) reports none and the load is orthogonal to them, so the residual check "
-    "passes: the solution carries an arbitrary rigid motion, |u_x|, |u_z| = 2.3e-4 at the tip "
-    "against u_y = 0.01. Fix: check the supports against the beam's rigid-body modes "
-    "(hybrid.beam_rigid_modes) before factorising, as HybridModel does for floating parts."))
 @pytest.mark.parametrize("kin", ["TE3", "TE4"])
 def test_axially_supported_taylor_beam_is_singular(kin):
     model = _free_beam(kin, [pc.FixDofs(0.0, components=(1,))])
