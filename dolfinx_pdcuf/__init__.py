@@ -38,6 +38,7 @@ from dolfinx_pdcuf.progress import Progress, SolveSummary
 from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, SceneModel, SceneSolution, build
 from dolfinx_pdcuf.section import CrossSection, Polygon, Rect
 from dolfinx_pdcuf.solid import SolidModel, SolidSolution
+from dolfinx_pdcuf.tradeoff import TradeoffResult, sweep
 
 __all__ = [
     "AnisotropicMaterial",
@@ -83,9 +84,11 @@ __all__ = [
     "Symmetry",
     "TaylorExpansion",
     "Tie",
+    "TradeoffResult",
     "build",
     "make_expansion",
     "orthotropic",
+    "sweep",
     "write_beam_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",
