@@ -121,24 +121,16 @@ def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[
     """Scalar quantities of interest, the displacement at every point, the interface forces."""
     import numpy as np
 
+    from dolfinx_pdcuf.tradeoff import default_quantities
+
     fe = solution.fe
-    tension = case.scene.name == "S1"
-    q: dict[str, float] = {}
+    q = default_quantities(case, solution)  # the one naming of the quantities of interest
     points: dict[str, Any] = {}
     if case.points:
         names = list(case.points)
         U = fe.displacement(np.array([case.points[n] for n in names], dtype=float))
         for n, u in zip(names, U):
             points[n] = {"x": [float(v) for v in case.points[n]], "u": [float(v) for v in u]}
-            if tension:
-                q[f"u_y({n})"] = float(u[1])
-            else:
-                q[f"-u_z({n})"] = float(-u[2])
-    if case.stress_points:
-        names = list(case.stress_points)
-        S = fe.stress(np.array([case.stress_points[n] for n in names], dtype=float))
-        for n, s in zip(names, S):
-            q[f"sigma_yy({n})"] = float(s[1])
     interfaces: list[dict[str, Any]] = []
     if solution.hybrid is not None:
         model = solution.model
