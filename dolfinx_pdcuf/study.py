@@ -7,7 +7,6 @@ pure-FE model, the coupled FE-PD model and the 3D solid; these helpers make the 
 
 from __future__ import annotations
 
-import resource
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -15,14 +14,15 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from dolfinx_pdcuf.progress import peak_memory_mb
 from dolfinx_pdcuf.scene import Scene, build
 
 __all__ = ["add_errors", "format_table", "peak_rss_gb", "relative_change", "scene_row"]
 
 
 def peak_rss_gb() -> float:
-    """Peak resident memory of this process so far, in GB (Linux ru_maxrss is in kB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    """Peak resident memory of this process so far, in GB."""
+    return peak_memory_mb() / 1024.0
 
 
 def scene_row(

@@ -46,7 +46,6 @@ import itertools
 import json
 import math
 import os
-import resource
 import time
 import traceback
 import warnings
@@ -58,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.progress import peak_memory_mb
 
 __all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
 
@@ -137,10 +137,6 @@ def solid_reference(case: Any, section: Any = None, axial_size: float | None = N
 
 
 # --------------------------------------------------------------------------- one row
-def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # Linux: kB
-
-
 def _label(knobs: Mapping[str, Any]) -> str:
     return ", ".join(str(v) if isinstance(v, str) else f"{k}={v}" for k, v in knobs.items())
 
@@ -184,7 +180,7 @@ def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
     except Exception as e:  # noqa: BLE001 - every failure is the row's result
         rec.update(status="failed", failure=f"{type(e).__name__}: {e}", phase=phase,
                    traceback=traceback.format_exc(limit=8))
-    rec["peak_rss_mb"] = _peak_rss_mb()
+    rec["peak_rss_mb"] = peak_memory_mb()
     return rec
 
 
