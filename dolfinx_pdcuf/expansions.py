@@ -7,14 +7,13 @@ the :class:`Expansion` protocol, so beam assembly never asks which one it has:
   space on the section mesh (L3/L6/L4/L9/L16); the unknowns are displacements of the
   section nodes.
 * :class:`TaylorExpansion` (TE-N): the span of the monomials x^a z^b, a + b <= N,
-  M = (N+1)(N+2)/2. It is represented exactly in a Lagrange space of degree N on the same
-  section mesh (straight-sided triangles or parallelograms: the Lagrange space contains
-  the polynomials of degree N), so that the same dolfinx forms give its integrals:
-  S_TE = sum_c P_c^T A_c P_c over the cells c, with P_c the nodal interpolation of the
-  terms and A_c the element matrices (from the broken space, assembled once). Raw monomials in
-  physical units are hopeless at high N (x^14 in mm); by default the terms are products of
-  Legendre polynomials P_a(xi) P_b(zeta) in coordinates scaled to the section's bounding
-  box, which span exactly the same space and stay well conditioned up to N = 20 and beyond.
+  M = (N+1)(N+2)/2. Its section integrals are Gauss quadratures on the cells of the same
+  dolfinx section mesh, mapped by the mesh's coordinate element and exact for the degree 2N
+  of the products on straight-sided cells (triangles, parallelograms): S_TE = sum_c R_c, so
+  any cell subset (segment, material) is a sum. Raw monomials in physical units are hopeless
+  at high N (x^14 in mm); by default the terms are products of Legendre polynomials
+  P_a(xi) P_b(zeta) in coordinates scaled to the section's bounding box, which span exactly
+  the same space and stay well conditioned up to N = 20 and beyond.
 
 Section integrals are returned as ``S[p][q] = int F_s^{(p)} F_tau^{(q)} dOmega`` (rows s:
 test term, columns tau: trial term), p, q in {0: value, 1: d/dx, 2: d/dz}.
@@ -144,42 +143,41 @@ class _SectionForms:
         return np.array(b.array[: self.V.dofmap.index_map.size_local])
 
 
-class _CellwiseForms:
-    """Per-cell section matrices of global functions given by their nodal values.
+class _CellwiseIntegrals:
+    """Per-cell section matrices of polynomial terms, by Gauss quadrature on each cell.
 
-    The same dolfinx forms as :class:`_SectionForms`, assembled once on the broken
-    (discontinuous) Lagrange space of the given degree: its matrices are block diagonal,
-    one block per cell, i.e. the element matrices A_c. For terms with nodal values P_c on
-    cell c (exact interpolation: the terms lie in the space), the cell contributions
-    R_c = P_c^T A_c P_c are formed once; the matrices of any cell subset are then sums of
-    R_c, so beam segments and materials cost nothing more.
+    R_c[p, q] = sum_g w_g F^{(p)}(x_g) F^{(q)}(x_g)^T over the Gauss points of cell c, with a
+    rule exact for the degree 2N of the products (straight-sided cells: the terms are
+    polynomials of degree N in the reference coordinates too). The matrices of any cell
+    subset are sums of R_c, so beam segments and materials cost nothing more.
+
+    Why not dolfinx forms on the degree-N Lagrange space (P_c^T A_c P_c with the nodal
+    interpolation P_c of the terms): the products with the element matrices lose digits as N
+    grows; at N = 20 the section matrices carried relative errors up to 3.5e-11 and uniaxial
+    tension came out 2e-7 wrong. Tabulating the terms at the Gauss points keeps every entry
+    at round-off (tests/test_extremes.py).
     """
 
-    def __init__(self, section: CrossSection, degree: int, terms) -> None:
-        import ufl
-        from dolfinx import fem
+    #: Bytes of term values tabulated at once (cells are processed in chunks).
+    CHUNK_BYTES = 64 * 2**20
 
-        msh = section.mesh
-        V = fem.functionspace(msh, ("DG", degree))
-        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-        d = [lambda w: w, lambda w: w.dx(0), lambda w: w.dx(1)]
+    def __init__(self, section: CrossSection, N: int, terms) -> None:
+        from dolfinx_pdcuf.section import cell_quadrature
+
+        pts, w = cell_quadrature(section, 2 * N)
+        nc, nq = w.shape
+        M = terms(pts[0, :1], True)[0].shape[1]
         pairs = [(p, q) for p in range(3) for q in range(p, 3)]
-        forms = fem.form([d[q](u) * d[p](v) * ufl.dx for p, q in pairs])
-        dofs = np.asarray(V.dofmap.list)  # (ncells, nd)
-        X = V.tabulate_dof_coordinates()[:, :2]
-        P = terms(X[dofs.ravel()]).reshape(dofs.shape[0], dofs.shape[1], -1)  # (nc, nd, M)
-        P = np.ascontiguousarray(P)
-        Pt = np.ascontiguousarray(P.transpose(0, 2, 1))
-        nc, nd = dofs.shape
-        rows, cols = np.repeat(dofs, nd, axis=1).ravel(), np.tile(dofs, (1, nd)).ravel()
-        self.R: dict[tuple[int, int], npt.NDArray[np.float64]] = {}
-        for (p, q), f in zip(pairs, forms):
-            A = sp.csr_array(fem.assemble_matrix(f).to_scipy())
-            Ac = np.asarray(A[rows, cols]).reshape(nc, nd, nd)  # element matrices
-            self.R[p, q] = np.matmul(np.matmul(Pt, Ac), P)  # (nc, M, M)
-        b = fem.assemble_vector(fem.form(v * ufl.dx))
-        bc = np.asarray(b.array)[dofs]  # (nc, nd)
-        self.r = np.einsum("cim,ci->cm", P, bc)  # (nc, M)
+        self.R = {pq: np.empty((nc, M, M)) for pq in pairs}
+        self.r = np.empty((nc, M))
+        step = max(1, int(self.CHUNK_BYTES // (3 * nq * M * 8)))
+        for c0 in range(0, nc, step):
+            c1 = min(nc, c0 + step)
+            F = [f.reshape(c1 - c0, nq, M) for f in terms(pts[c0:c1].reshape(-1, 2), True)]
+            wc = w[c0:c1, :, None]
+            for p, q in pairs:
+                self.R[p, q][c0:c1] = np.matmul((F[p] * wc).transpose(0, 2, 1), F[q])
+            self.r[c0:c1] = np.einsum("cqm,cq->cm", F[0], w[c0:c1])
 
     def matrices(self, cells: npt.NDArray[np.int32]) -> list[list[npt.NDArray[np.float64]]]:
         S: list[list[npt.NDArray[np.float64] | None]] = [[None] * 3 for _ in range(3)]
@@ -348,8 +346,7 @@ class TaylorExpansion:
         lo, hi = section.bounding_box()
         self.center = 0.5 * (lo + hi)
         self.half = np.maximum(0.5 * (hi - lo), 1e-300)
-        # Nodal interpolation is exact: the terms lie in the degree-N Lagrange space.
-        self._forms = _CellwiseForms(section, self.N, lambda X: self._terms(X, derivatives=False)[0])
+        self._forms = _CellwiseIntegrals(section, self.N, self._terms)
         self._cache: dict[bytes, SectionIntegrals] = {}
 
     @property

@@ -738,6 +738,42 @@ def patch_quadrature(
     return np.vstack(pts), np.concatenate(wts)
 
 
+def cell_quadrature(
+    section: CrossSection, degree: int, cells: npt.NDArray[np.int32] | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Gauss points and weights on every cell, vectorised: exact for polynomials of ``degree``
+    in the physical coordinates on straight-sided cells (affine triangles, parallelograms).
+
+    The reference rule (basix: Gauss-Jacobi on triangles, tensor Gauss-Legendre on
+    quadrilaterals) is mapped by the mesh's own coordinate element, x(X) = sum_k phi_k(X) x_k,
+    with weights w |det dx/dX|.
+
+    Args:
+        section: the meshed section.
+        degree: polynomial degree integrated exactly.
+        cells: the cells (default all).
+
+    Returns:
+        points (nc, nq, 2) and weights (nc, nq).
+    """
+    import basix
+
+    if degree < 0:
+        raise InputError(f"cell_quadrature: degree={degree} must be >= 0.")
+    g = section.mesh.geometry
+    cmap = g.cmaps[0]
+    ctype = basix.CellType.triangle if section.cell_type == "triangle" else basix.CellType.quadrilateral
+    celt = basix.create_element(basix.ElementFamily.P, ctype, cmap.degree, basix.LagrangeVariant(cmap.variant))
+    X, w = basix.make_quadrature(ctype, max(int(degree), 1))
+    ids = np.arange(section.num_cells) if cells is None else np.asarray(cells)
+    xg = g.x[:, :2][g.dofmaps[0][ids]]  # (nc, nk, 2)
+    tab = celt.tabulate(1, X)[:, :, :, 0]  # (3, nq, nk)
+    pts = np.einsum("qk,ckj->cqj", tab[0], xg)
+    J = np.einsum("dqk,ckj->cqjd", tab[1:], xg)  # J[c, q, j, d] = dx_j / dX_d
+    detJ = np.abs(J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0])
+    return pts, w[None, :] * detJ
+
+
 def line_quadrature(
     section: CrossSection, p0: npt.ArrayLike, p1: npt.ArrayLike, degree: int = 8,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:

@@ -84,7 +84,7 @@ def _all_cells(sec: pc.CrossSection) -> np.ndarray:
 
 @cache
 def _taylor(shape: tuple, N: int) -> pc.TaylorExpansion:
-    """One TE-N expansion per section (its DG-N section forms cost ~3 s at N = 20)."""
+    """One TE-N expansion per section (cached: a few per session)."""
     w, h, n = shape
     return pc.TaylorExpansion(_rect(w, h, n), N)
 
@@ -120,12 +120,27 @@ def test_te20_section_mass_matrix_exact_and_well_conditioned(shape):
 
 
 @pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
-@pytest.mark.parametrize("N", [1, 10])
+@pytest.mark.parametrize("N", [1, 10, 20])
 def test_high_te_order_keeps_uniaxial_tension_exact(shape, N):
-    """Uniaxial tension lies in TE1, so TE1 and TE10 must reproduce it to round-off: relative
-    error below ROUND_OFF = 1e-9 (measured 1e-15 for TE1, 3e-11 (thin) / 3e-12 (thick) for TE10;
-    with exact section integrals 4e-15 even at TE20)."""
+    """Uniaxial tension lies in TE1, so TE1, TE10 and TE20 must reproduce it to round-off:
+    relative error below ROUND_OFF = 1e-9, the bound eps * cond(K) (measured: 1.2e-15 / 1.4e-15 /
+    6.1e-15 on the thin section, 5e-16 / 5e-16 / 1.2e-15 on the thick one)."""
     assert _te_tension_error(shape, N) < ROUND_OFF
+
+
+@pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
+def test_te20_section_integrals_match_exact_gauss_legendre(shape):
+    """The package's TE20 section matrices (Gauss points on each mesh cell) against the exact
+    tensor Gauss-Legendre integrals on the rectangle: every S[p][q] to 1e-12 of its largest
+    entry (measured 2.2e-13 thin, 1.7e-13 thick). The earlier nodal interpolation into DG-20
+    left 3.5e-11 here and a tension error of 2e-7."""
+    w, h, _ = shape
+    ex = _taylor(shape, 20)
+    S = _exact_legendre_integrals(ex, w, h)
+    G = ex.integrals(_all_cells(ex.section)).S
+    for p in range(3):
+        for q in range(3):
+            assert np.abs(np.asarray(G[p][q]) - S[p][q]).max() < 1e-12 * np.abs(S[p][q]).max()
 
 
 @pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
@@ -138,26 +153,6 @@ def test_te20_tension_given_exact_section_integrals(shape):
     S = _exact_legendre_integrals(ex, w, h)
     ex.integrals = lambda cells: SectionIntegrals(tuple(tuple(r) for r in S))  # one segment: all cells
     assert _tension_error(ex.section, ex, w, h) < 1e-12
-
-
-@pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
-def test_te20_tension_current_accuracy(shape):
-    """What the package's own TE20 section integrals give today: relative error below 1e-6
-    (measured 2.0e-7 thin, 2.7e-8 thick); a regression guard next to the xfail below."""
-    assert _te_tension_error(shape, 20) < 1e-6
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "TaylorExpansion integrates its terms by nodal interpolation into DG-N on the section mesh "
-    "(_CellwiseForms): at N = 20 the section matrices carry relative errors up to 3.5e-11 "
-    "(1e-15 at N = 10) against exact Gauss-Legendre integrals, which cond(K) ~ 1e5-6e6 turns "
-    "into a uniaxial-tension error of 2e-7 (100 x 2) / 2.7e-8 (10 x 10, 2 x 2 L3 mesh). With exact integrals "
-    "the same solve is exact to 4e-15 (test_te20_tension_given_exact_section_integrals). "
-    "Fix: tabulate the terms at Gauss points instead of interpolating into DG-N."))
-@pytest.mark.parametrize("shape", [THIN, THICK], ids=["thin100x2", "thick10x10"])
-def test_te20_tension_exact_to_round_off(shape):
-    """TE20 reproduces uniaxial tension to ROUND_OFF = 1e-9 relative, like TE1 and TE10."""
-    assert _te_tension_error(shape, 20) < ROUND_OFF
 
 
 # ---------------------------------------------------------------------------- slenderness 1 .. 1000
