@@ -22,6 +22,7 @@ from dolfinx_pdcuf.coupling import Tie
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, PDCUFError, SingularSystemError
 from dolfinx_pdcuf.expansions import Expansion, LagrangeExpansion, TaylorExpansion, make_expansion
 from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.joints import BeamJoint
 from dolfinx_pdcuf.loads import (
     BodyForce,
     Clamp,
@@ -44,6 +45,7 @@ __all__ = [
     "AnisotropicMaterial",
     "AxialMesh",
     "Beam",
+    "BeamJoint",
     "BeamModel",
     "BeamPart",
     "BeamSegment",

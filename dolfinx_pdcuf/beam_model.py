@@ -2,8 +2,10 @@
 
 The global FE layout concatenates the beams' reduced dof layouts (beam b occupies
 ``offsets[b]:offsets[b+1]``), interleaved with block size 3 inside each beam. The
-stiffness is block diagonal over beams; beams are tied to each other only through other
-blocks (PD zones, interface multipliers) assembled on top of this one.
+stiffness is block diagonal over beams. Beams are joined to each other by
+:class:`~dolfinx_pdcuf.joints.BeamJoint` (consecutive pieces of different kinematics: the
+coarse side's joint dofs are slaves of the fine side's, ``u = Z u``, eliminated in the
+solve) or through other blocks (PD zones, interface multipliers) assembled on top of this one.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from dolfinx_pdcuf.loads import (
     Symmetry,
 )
 from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
+from dolfinx_pdcuf.joints import BeamJoint, joint_constraint, joint_map
 from dolfinx_pdcuf.section import line_quadrature, patch_quadrature
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
@@ -46,6 +49,8 @@ class BeamModel:
         supports: :class:`Clamp`, :class:`FixDofs`, :class:`Symmetry`.
         loads: :class:`PointForce`, :class:`SurfaceTraction`, :class:`LateralTraction`,
             :class:`BodyForce`.
+        joints: :class:`~dolfinx_pdcuf.joints.BeamJoint` between beams that meet end to end
+            (variable kinematics along the axis).
         comm: communicator of the solve (serial for now: ``MPI.COMM_SELF``).
     """
 
@@ -55,6 +60,7 @@ class BeamModel:
         supports: Sequence[Support] = (),
         loads: Sequence[Load] = (),
         comm: MPI.Comm = MPI.COMM_SELF,
+        joints: Sequence[BeamJoint] = (),
     ) -> None:
         self.beams = list(beams)
         if not self.beams:
@@ -67,6 +73,12 @@ class BeamModel:
         self.comm = comm
         self.offsets = np.concatenate([[0], np.cumsum([b.num_dofs for b in self.beams])]).astype(np.int64)
         self.times: dict[str, float] = {}
+        self.joints = list(joints)
+        for j in self.joints:
+            if not isinstance(j, BeamJoint):
+                raise InputError(f"BeamModel: joints holds a {type(j).__name__}, expected BeamJoint instances.")
+            self.beam(j.a), self.beam(j.b)  # unknown names raise here
+        self._joint_rows: tuple[npt.NDArray[np.int64], sp.csr_array] | None = None
 
     # ------------------------------------------------------------------ layout
     @property
@@ -119,6 +131,71 @@ class BeamModel:
         if not out:
             return np.zeros(0, dtype=np.int64)
         return np.unique(np.concatenate(out)).astype(np.int64)
+
+    def joint_constraints(self) -> tuple[npt.NDArray[np.int64], sp.csr_array]:
+        """The joints as ``u[slaves] = G @ u`` (global FE layout; G is zero on slave columns).
+
+        A supported slave dof stays supported (u = 0) and its joint row is dropped: supports
+        win. With a Symmetry plane or a Clamp through the joint the two agree anyway (the
+        projection of a symmetric field is symmetric, of zero is zero).
+
+        Returns:
+            The slave dofs (sorted as the joints come) and G (len(slaves), num_dofs).
+
+        Raises:
+            InputError: a beam end takes part in two joints (a slave would also be a master).
+        """
+        if self._joint_rows is None:
+            n = self.num_dofs
+            slaves, rows, cols, vals = [], [], [], []
+            r0 = 0
+            for j in self.joints:
+                ia, ib = self.beam_index(self.beam(j.a)), self.beam_index(self.beam(j.b))
+                jc = joint_constraint(j, self.beams[ia], self.beams[ib])
+                oc, of = self.offsets[(ia, ib)[jc.coarse]], self.offsets[(ia, ib)[jc.fine]]
+                slaves.append(oc + jc.slaves)
+                rr, cc = np.meshgrid(np.arange(jc.slaves.size), jc.masters, indexing="ij")
+                rows.append(r0 + rr.ravel())
+                cols.append(of + cc.ravel())
+                vals.append(jc.T.ravel())
+                r0 += jc.slaves.size
+            s = np.concatenate(slaves) if slaves else np.zeros(0, dtype=np.int64)
+            G = sp.csr_array(sp.coo_array(
+                (np.concatenate(vals) if vals else np.zeros(0),
+                 (np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64),
+                  np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64))), shape=(s.size, n)))
+            fixed = self.constrained_dofs()
+            keep = ~np.isin(s, fixed)
+            s, G = s[keep], sp.csr_array(G[np.flatnonzero(keep)])
+            G.eliminate_zeros()
+            if np.unique(s).size != s.size or np.isin(G.indices, s).any():
+                raise InputError(
+                    "BeamModel: a beam end takes part in two joints (or a joint's coarse side is the fine side "
+                    "of another joint at the same section); join at most two beams per section.")
+            self._joint_rows = (s.astype(np.int64), G)
+        return self._joint_rows
+
+    def joint_map(self) -> sp.csr_array:
+        """Z (num_dofs, num_dofs) with ``u = Z u`` for every u that satisfies the joints."""
+        s, G = self.joint_constraints()
+        return joint_map(self.num_dofs, s, G)
+
+    def joint_groups(self) -> list[list[int]]:
+        """Beam indices joined into one structure by the joints (each beam in one group)."""
+        parent = list(range(len(self.beams)))
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for j in self.joints:
+            parent[root(self.beam_index(self.beam(j.a)))] = root(self.beam_index(self.beam(j.b)))
+        groups: dict[int, list[int]] = {}
+        for i in range(len(self.beams)):
+            groups.setdefault(root(i), []).append(i)
+        return list(groups.values())
 
     def load_vector(self) -> npt.NDArray[np.float64]:
         """Consistent nodal load vector of all loads (global FE layout)."""
@@ -202,17 +279,21 @@ class BeamModel:
             SingularSystemError: naming the beam and the free motions.
         """
         fixed = self.constrained_dofs() if fixed is None else fixed
-        for i, b in enumerate(self.beams):
-            lo, hi = self.offsets[i], self.offsets[i + 1]
-            local = fixed[(fixed >= lo) & (fixed < hi)] - lo
-            centre = np.array([*b.section.centroid[:1], 0.5 * (b.axial.y0 + b.axial.y1), b.section.centroid[1]])
-            R = beam_rigid_modes(b, centre)
-            if R is None:
+        for group in self.joint_groups():
+            dofs = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in group])
+            centre = np.mean([[*self.beams[i].section.centroid[:1], 0.5 * (self.beams[i].axial.y0 + self.beams[i].axial.y1),
+                               self.beams[i].section.centroid[1]] for i in group], axis=0)
+            parts = [beam_rigid_modes(self.beams[i], centre) for i in group]
+            if any(R is None for R in parts):
                 continue
+            R = np.concatenate(parts, axis=1)
+            local = np.flatnonzero(np.isin(dofs, fixed))
             free = _free_motions(R, local)
             if free:
+                names = ", ".join(repr(self.beams[i].name) for i in group)
+                what = f"beam {names}" if len(group) == 1 else f"the joined beams {names}"
                 raise SingularSystemError(
-                    f"the beam system is singular: the supports of beam {b.name!r} leave {len(free)} rigid-body "
+                    f"the beam system is singular: the supports of {what} leave {len(free)} rigid-body "
                     f"motion(s) free ({', '.join(free)}), which have no stiffness. Add supports against them "
                     "(e.g. Clamp(y) or FixDofs on the free components).")
 
@@ -236,13 +317,20 @@ class BeamModel:
         F = self.load_vector()
         fixed = self.constrained_dofs()
         self.check_supports(fixed)
+        slaves, G = self.joint_constraints()
+        free = np.setdiff1d(np.arange(self.num_dofs), np.union1d(fixed, slaves))
+        if slaves.size:
+            Z = sp.csr_array(self.joint_map()[:, free])
+            Kff, Ff = sp.csr_array(Z.T @ K @ Z), Z.T @ F
+        else:
+            Kff, Ff = sp.csr_array(K[free][:, free]), F[free]
         self.times["loads_supports"] = time.perf_counter() - t0
-        free = np.setdiff1d(np.arange(self.num_dofs), fixed)
-        Kff = sp.csr_array(K[free][:, free])
-        uf, info = solve_linear(Kff, F[free], petsc_options, petsc_options_prefix, self.comm,
+        uf, info = solve_linear(Kff, Ff, petsc_options, petsc_options_prefix, self.comm,
                                 what="beam system")
         U = np.zeros(self.num_dofs)
         U[free] = uf
+        if slaves.size:
+            U = self.joint_map() @ U
         info.times.update(self.times)
         return BeamSolution(self, U, K @ U - F, fixed, info)
 
@@ -266,8 +354,7 @@ def _free_motions(R: npt.NDArray[np.float64], fixed: npt.NDArray[np.int64], rtol
 
 
 def _degree(b: Beam) -> int:
-    e = b.expansion
-    return e.N if isinstance(e, TaylorExpansion) else b.section.degree
+    return int(b.expansion.degree)
 
 
 def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:

@@ -66,6 +66,11 @@ class Expansion(Protocol):
         """Number of expansion terms."""
         ...
 
+    @property
+    def degree(self) -> int:
+        """Polynomial degree of the terms on each section cell (sets quadrature rules)."""
+        ...
+
     def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
         """Section matrices over a subset of the section cells."""
         ...
@@ -278,6 +283,10 @@ class LagrangeExpansion:
     def M(self) -> int:
         return int(self.V.dofmap.index_map.size_local)
 
+    @property
+    def degree(self) -> int:
+        return int(self.section.degree)
+
     def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
         key = np.asarray(cells, dtype=np.int32).tobytes()
         if key not in self._cache:
@@ -356,6 +365,10 @@ class TaylorExpansion:
     @property
     def M(self) -> int:
         return int(self.exponents.shape[0])
+
+    @property
+    def degree(self) -> int:
+        return self.N
 
     def _terms(self, xz: npt.NDArray[np.float64], derivatives: bool) -> list[npt.NDArray[np.float64]]:
         from numpy.polynomial import legendre, polynomial

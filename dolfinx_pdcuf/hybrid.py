@@ -14,6 +14,11 @@ Sign convention: with ``+I`` on the PD dofs in B, the PD equation of a tied part
 the particle). In the bar of BENCHMARKS.md S1 the multipliers of the interface at y = 40 sum
 to +P e_y, those at y = 60 to -P e_y.
 
+Beam joints (pieces of different kinematics, :mod:`dolfinx_pdcuf.joints`) add rows
+``u_s - G u = 0`` after the tie rows, one per coarse-side joint dof s; the tie rows are written
+on the joints' master dofs, so every row has its own slave dof (``tied_dofs``) and both routes
+below treat ties and joints alike.
+
 Two routes to the same U and lambda:
 
 - :meth:`HybridModel.solve_kkt`: the saddle-point matrix as one PETSc AIJ matrix, sparse
@@ -192,9 +197,23 @@ class HybridModel:
         self.num_dofs = self.fe_offset + beam_model.num_dofs
         self.times: dict[str, float] = {}
         t0 = time.perf_counter()
-        self.B, self.tie_rows = coupling_matrix(
+        B, self.tie_rows = coupling_matrix(
             self.blocks, beam_model.beams, self.pd_offsets, self.fe_offset + beam_model.offsets,
             [(r.block, r.beam, r.particles) for r in self.ties])
+        self._slaves = self._tied_pd_dofs(B)
+        slaves, G = beam_model.joint_constraints()
+        if slaves.size:
+            # Joints between beams (BeamModel.joint_constraints): rows u_s - G u = 0 after the
+            # tie rows, with the tie rows' FE part rewritten on the joints' masters (B Z), so that
+            # every slave dof (tied PD dof or joint slave) appears in its own row only.
+            nfe = beam_model.num_dofs
+            Zj = sp.block_diag([sp.eye_array(self.fe_offset), beam_model.joint_map()], format="csr")
+            S = sp.csr_array(sp.coo_array((np.ones(slaves.size), (np.arange(slaves.size), slaves)),
+                                          shape=(slaves.size, nfe)))
+            J = sp.hstack([sp.csr_array((slaves.size, self.fe_offset)), S - G], format="csr")
+            B = sp.csr_array(sp.vstack([B @ Zj, J], format="csr"))
+            self._slaves = np.concatenate([self._slaves, self.fe_offset + slaves])
+        self.B = B
         self.times["coupling"] = time.perf_counter() - t0
         self._K: sp.csr_array | None = None
         self._F: npt.NDArray[np.float64] | None = None
@@ -217,6 +236,9 @@ class HybridModel:
 
         for r in self.ties:
             parent[root(nb + r.block)] = root(r.beam)
+        for group in self.beam_model.joint_groups():
+            for i in group[1:]:
+                parent[root(i)] = root(group[0])
         fixed = self.beam_model.constrained_dofs()
         off = self.beam_model.offsets
         supported = {root(i) for i in range(nb) if np.any((fixed >= off[i]) & (fixed < off[i + 1]))}
@@ -270,7 +292,7 @@ class HybridModel:
 
     @property
     def num_multipliers(self) -> int:
-        """3 per tied particle."""
+        """3 per tied particle, plus 3 per coarse-side term of every beam joint."""
         return int(self.B.shape[0])
 
     def dof_counts(self) -> dict[str, int]:
@@ -286,9 +308,13 @@ class HybridModel:
         return self.fe_offset + self.beam_model.constrained_dofs()
 
     def tied_dofs(self) -> npt.NDArray[np.int64]:
-        """Global PD dof of every row of B (its ``+1`` entry), in the row order of B."""
-        pd_part = self.B[:, : self.fe_offset].tocoo()
-        d = np.empty(self.B.shape[0], dtype=np.int64)
+        """The slave dof of every row of B (its ``+1`` entry, in no other row), in row order:
+        the tied PD dofs, then the coarse-side FE dofs of the beam joints."""
+        return self._slaves
+
+    def _tied_pd_dofs(self, B: sp.csr_array) -> npt.NDArray[np.int64]:
+        pd_part = B[:, : self.fe_offset].tocoo()
+        d = np.empty(B.shape[0], dtype=np.int64)
         d[pd_part.row] = pd_part.col
         return d
 

@@ -43,7 +43,9 @@ from dolfinx_pdcuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
 from dolfinx_pdcuf.coupling import Tie, material_particles
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.expansions import Expansion, TaylorExpansion, make_expansion
 from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.joints import BeamJoint
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
 from dolfinx_pdcuf.section import CrossSection
 
@@ -70,27 +72,58 @@ DIRECT_MAX_PD_DOFS_THIN: int = 300_000
 
 @dataclass(frozen=True)
 class BeamPart:
-    """A CUF beam of the scene.
+    """A CUF beam of the scene, with one kinematics or several along its axis.
 
     Args:
-        name: label (beams split by a full-section PD zone get ``name[0]``, ``name[1]``).
+        name: label (beams split by a full-section PD zone get ``name[0]``, ``name[1]``;
+            pieces of different kinematics get ``name.0``, ``name.1``, ... in y order).
         section: the cross-section; it must carry a footprint named like every PD zone that
-            sits in the beam (``CrossSection.*(..., footprints={zone: Rect(...)})``).
-        kinematics: "TE<N>" or the section's Lagrange element ("L4", "L9", ...).
+            sits in the beam (``CrossSection.*(..., footprints={zone: Rect(...)})``). With
+            Lagrange kinematics anywhere, mesh it with that element: the Taylor pieces
+            integrate on the same mesh (exact on straight-sided cells).
+        kinematics: "TE<N>" or the section's Lagrange element ("L4", "L9", ...) for the whole
+            beam; or ``((y0, y1, kin), ...)`` ranges covering the beam, bounds on element ends.
         ends: element ends along y (the PD zones' y-bounds must be among them).
         element: axial element B2, B3 or B4.
-        poisson_correction: the TE1/TE2 Poisson-locking correction.
+        poisson_correction: the TE1/TE2 Poisson-locking correction (applied to pieces of
+            order <= 2 only).
+        near_zones: variable kinematics by rule: this kinematics (e.g. "L9") over every PD
+            zone's y-range widened by ``near_margin`` on both sides and extended outwards to the
+            next element ends (at least one element beyond each zone face, so that no joint
+            sits on a face); ``kinematics`` (a single name) elsewhere.
+        near_margin: the widening (length, >= 0).
+
+    The pieces are joined by :class:`~dolfinx_pdcuf.joints.BeamJoint` (mortar projection of
+    the finer section field onto the coarser one; :mod:`dolfinx_pdcuf.joints`).
     """
 
     name: str
     section: CrossSection
-    kinematics: str
+    kinematics: str | tuple[tuple[float, float, str], ...]
     ends: tuple[float, ...]
     element: str = "B4"
     poisson_correction: bool = False
+    near_zones: str | None = None
+    near_margin: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ends", tuple(float(v) for v in self.ends))
+        if isinstance(self.kinematics, str):
+            pass
+        else:
+            try:
+                ranges = tuple((float(a), float(b), str(k)) for a, b, k in self.kinematics)
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"BeamPart {self.name!r}: kinematics={self.kinematics!r}; expected a name such as 'TE2' or "
+                    "'L9', or ((y0, y1, name), ...) ranges.") from None
+            if not ranges:
+                raise InputError(f"BeamPart {self.name!r}: empty kinematics ranges.")
+            object.__setattr__(self, "kinematics", ranges)
+            if self.near_zones is not None:
+                raise InputError(f"BeamPart {self.name!r}: give either kinematics ranges or near_zones, not both.")
+        if not np.isfinite(self.near_margin) or self.near_margin < 0:
+            raise InputError(f"BeamPart {self.name!r}: near_margin={self.near_margin!r} must be a length >= 0.")
 
 
 @dataclass(frozen=True)
@@ -207,8 +240,13 @@ class SceneModel:
         self.scene = scene
         self.comm = comm
         _check_zones(scene)
-        self.beams = [b for part in scene.beams for b in _beams_of(part, scene.zones)]
-        self.beam_model = BeamModel(self.beams, scene.supports, scene.loads, comm=comm)
+        self.beams: list[Beam] = []
+        self.joints: list[BeamJoint] = []
+        for part in scene.beams:
+            beams, joints = _beams_of(part, scene.zones)
+            self.beams += beams
+            self.joints += joints
+        self.beam_model = BeamModel(self.beams, scene.supports, scene.loads, comm=comm, joints=self.joints)
         t1 = time.perf_counter()
         self.blocks: list[PDBlock] = []
         self.ties: list[Tie] = []
@@ -304,8 +342,67 @@ def _check_zones(scene: Scene) -> None:
                 "must fall in a beam's range and its (x, z) extent within that beam's section.")
 
 
-def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> list[Beam]:
-    """The beam(s) of a part: holed over the zones it holds, split where a zone takes the whole section."""
+def _kinematic_ranges(part: BeamPart, zones: Sequence[PDPart]) -> list[tuple[float, float, str]]:
+    """(y0, y1, kinematics) pieces of a part covering its ends, neighbours distinct, bounds on element ends."""
+    ends = np.asarray(part.ends)
+    y0, y1 = float(ends[0]), float(ends[-1])
+    tol = 1e-9 * (y1 - y0)
+    if isinstance(part.kinematics, str):
+        if part.near_zones is None:
+            return [(y0, y1, part.kinematics)]
+        near = []
+        for z in zones:
+            a, b = z.lo[1] - part.near_margin, z.hi[1] + part.near_margin
+            if b <= y0 or a >= y1:
+                continue
+            # Outwards to element ends, strictly beyond the zone's faces (a joint on a face would
+            # meet the holed section on one side and the whole one on the other).
+            a = float(ends[(ends <= a + tol) & (ends < z.lo[1] - tol)].max(initial=y0))
+            b = float(ends[(ends >= b - tol) & (ends > z.hi[1] + tol)].min(initial=y1))
+            near.append([a, b])
+        near.sort()
+        merged: list[list[float]] = []
+        for a, b in near:
+            if merged and a <= merged[-1][1] + tol:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        ranges, y = [], y0
+        for a, b in merged:
+            if a > y + tol:
+                ranges.append((y, a, part.kinematics))
+            ranges.append((a, b, part.near_zones))
+            y = b
+        if y < y1 - tol:
+            ranges.append((y, y1, part.kinematics))
+    else:
+        ranges = list(part.kinematics)
+        y = y0
+        for a, b, k in ranges:
+            if abs(a - y) > tol or b <= a:
+                raise InputError(
+                    f"BeamPart {part.name!r}: kinematics ranges {part.kinematics} must cover [{y0:g}, {y1:g}] "
+                    f"in order without gaps or overlaps (the range starting at {a:g} should start at {y:g}).")
+            for v in (a, b):
+                if np.min(np.abs(ends - v)) > tol:
+                    raise InputError(
+                        f"BeamPart {part.name!r}: the kinematics range bound y = {v:g} is not an element end "
+                        f"({list(part.ends)}); add it to the element ends.")
+            y = b
+        if abs(y - y1) > tol:
+            raise InputError(f"BeamPart {part.name!r}: kinematics ranges end at {y:g}, the beam at {y1:g}.")
+    out: list[tuple[float, float, str]] = []
+    for a, b, k in ranges:  # merge neighbours of the same kinematics
+        if out and out[-1][2].upper() == k.upper():
+            out[-1] = (out[-1][0], b, out[-1][2])
+        else:
+            out.append((a, b, k))
+    return out
+
+
+def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> tuple[list[Beam], list[BeamJoint]]:
+    """The beam(s) of a part and their joints: holed over the zones it holds, split where a zone
+    takes the whole section, and cut where the kinematics changes (joined there)."""
     ends = np.asarray(part.ends)
     y0, y1 = ends[0], ends[-1]
     here = [z for z in zones if min(z.hi[1], y1) - max(z.lo[1], y0) > 0]
@@ -341,15 +438,28 @@ def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> list[Beam]:
             continue
         pieces[-1].append((float(a), float(b), excl))
     pieces = [p for p in pieces if p]
-    beams = []
+    kin_ranges = _kinematic_ranges(part, zones)
+    expansions: dict[str, Expansion] = {}
+    beams: list[Beam] = []
+    joints: list[BeamJoint] = []
     for k, segs in enumerate(pieces):
         a, b = segs[0][0], segs[-1][1]
-        e = ends[(ends >= a - tol) & (ends <= b + tol)]
-        name = part.name if len(pieces) == 1 else f"{part.name}[{k}]"
-        beams.append(Beam(part.section, part.kinematics, AxialMesh(tuple(e), part.element),
-                          segments=[BeamSegment(s0, s1, exclude_footprints=ex) for s0, s1, ex in segs],
-                          poisson_correction=part.poisson_correction, name=name))
-    return beams
+        base = part.name if len(pieces) == 1 else f"{part.name}[{k}]"
+        here_k = [(max(a, k0), min(b, k1), kin) for k0, k1, kin in kin_ranges if min(b, k1) - max(a, k0) > tol]
+        for j, (ka, kb, kin) in enumerate(here_k):
+            e = ends[(ends >= ka - tol) & (ends <= kb + tol)]
+            sub = [(max(s0, ka), min(s1, kb), ex) for s0, s1, ex in segs if min(s1, kb) - max(s0, ka) > tol]
+            name = base if len(here_k) == 1 else f"{base}.{j}"
+            if kin.upper() not in expansions:  # one expansion (and its section integrals) per kinematics
+                expansions[kin.upper()] = make_expansion(part.section, kin)
+            ex_ = expansions[kin.upper()]
+            pc_ = part.poisson_correction and (len(kin_ranges) == 1 or (isinstance(ex_, TaylorExpansion) and ex_.N <= 2))
+            beams.append(Beam(part.section, ex_, AxialMesh(tuple(e), part.element),
+                              segments=[BeamSegment(s0, s1, exclude_footprints=ex) for s0, s1, ex in sub],
+                              poisson_correction=pc_, name=name))
+            if j:
+                joints.append(BeamJoint(beams[-2].name, name, ka))
+    return beams, joints
 
 
 def _pd_zone(z: PDPart, beams: Sequence[Beam]) -> PDZone:
