@@ -127,22 +127,29 @@ def joint_constraint(joint: BeamJoint, a: Beam, b: Beam) -> JointConstraint:
             "cannot sit on the face of a PD zone: move it at least one element away.")
     pts, w = cell_quadrature(bf.section, _degree(bc) + _degree(bf) + 1, cells_f)
     P = np.column_stack([pts.reshape(-1, 2)[:, 0], np.full(w.size, y), pts.reshape(-1, 2)[:, 1]])
-    W = sp.diags_array(np.repeat(w.ravel(), 3))
-    Ec, Ef = bc.point_operator(P), bf.point_operator(P)
-    EcW = sp.csr_array(Ec.T @ W)
-    Acc, Acf = (EcW @ Ec).tocsr(), (EcW @ Ef).tocsc()
     node_c = 0 if _end_at(bc, y, tol) == 0 else bc.axial.num_nodes - 1
     node_f = 0 if _end_at(bf, y, tol) == 0 else bf.axial.num_nodes - 1
     slaves, masters = bc.node_dofs(node_c), bf.node_dofs(node_f)
-    S = Acc[slaves][:, slaves].toarray()
-    C = Acf[slaves][:, masters].toarray()
-    scale = np.abs(np.diag(S)).max(initial=0.0)
-    ev = np.linalg.eigvalsh(S) if S.size else np.zeros(1)
-    if scale <= 0 or ev.min() <= 1e-12 * ev.max():
+    # At the joint node's section only that node's shape function is nonzero: restrict the
+    # point operators to its dofs before forming the (small, dense) mass matrices.
+    Ec = bc.point_operator(P)[:, slaves].toarray()  # (3 nq, 3 M_c), dense for TE
+    Ef = sp.csc_array(bf.point_operator(P)[:, masters])
+    WEc = np.repeat(w.ravel(), 3)[:, None] * Ec
+    S = Ec.T @ WEc
+    C = np.asarray((Ef.T @ WEc).T)
+    import scipy.linalg as sla
+
+    try:
+        Lc = sla.cholesky(S, lower=True)
+        d = np.diag(Lc) ** 2
+        ok = d.size > 0 and d.min() > 1e-12 * d.max()
+    except sla.LinAlgError:
+        ok = False
+    if not ok:
         raise InputError(
-            f"{joint}: the section mass matrix of {bc.kinematics} at y = {y:g} is singular on the joint's cells "
-            f"(eigenvalues {ev.min():.3g} .. {ev.max():.3g}); some of its terms vanish there.")
-    T = np.linalg.solve(S, C)
+            f"{joint}: the section mass matrix of {bc.kinematics} at y = {y:g} is singular on the joint's cells; "
+            "some of its terms vanish there.")
+    T = sla.cho_solve((Lc, True), C)
     return JointConstraint(coarse, fine, slaves.astype(np.int64), masters.astype(np.int64), T, y)
 
 

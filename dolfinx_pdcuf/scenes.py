@@ -37,6 +37,13 @@ class SceneCase:
     stress_points: dict[str, tuple[float, float, float]]
 
 
+def _beam_part(name, sec, kinematics, ends, element, far_kinematics, near_margin) -> BeamPart:
+    """One kinematics, or ``kinematics`` near the PD zones and ``far_kinematics`` elsewhere."""
+    if far_kinematics is None:
+        return BeamPart(name, sec, kinematics, ends, element)
+    return BeamPart(name, sec, far_kinematics, ends, element, near_zones=kinematics, near_margin=near_margin)
+
+
 def _section_element(kinematics: str) -> str:
     k = kinematics.upper()
     if k.startswith("TE"):
@@ -48,7 +55,8 @@ def _section_element(kinematics: str) -> str:
 
 def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface: str = "layer",
               layout: str = "node", partial_volume: str = "none", isotropic_calibration: bool = False,
-              rigid_section: bool = False, with_pd: bool = True) -> SceneCase:
+              rigid_section: bool = False, with_pd: bool = True, far_kinematics: str | None = None,
+              near_margin: float = 0.0, n_elements: int = 1) -> SceneCase:
     """S1: bar 10 x 10 x 100 in tension, PD over 40 <= y <= 60, one B2 element per beam.
 
     Args:
@@ -57,6 +65,8 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
         rigid_section: fix the in-plane linear terms of the section (torsion-free here), the
             classical rigid-section beam as a restriction of TE1.
         with_pd: False gives the pure-FE bar.
+        far_kinematics, near_margin: variable kinematics as in :func:`ibeam_scene`.
+        n_elements: B2 elements per 40 mm beam piece (the paper: 1).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     sec = CrossSection.rectangle(10.0, 10.0, mat, element=_section_element(kinematics), n=(1, 1),
@@ -67,25 +77,39 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
     zones = (PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, 60.0, 5.0), dx=dx, E=E_PAPER, m=m, layout=layout,
                     partial_volume=partial_volume, isotropic_calibration=isotropic_calibration,
                     interface=interface),) if with_pd else ()
-    scene = Scene((BeamPart("bar", sec, kinematics, (0.0, 40.0, 60.0, 100.0), "B2"),), zones, tuple(supports),
+    if isinstance(n_elements, bool) or not isinstance(n_elements, (int, np.integer)) or n_elements < 1:
+        raise InputError(f"bar_scene: n_elements={n_elements!r} must be an integer >= 1.")
+    ends = tuple(np.concatenate([np.linspace(0.0, 40.0, n_elements + 1), [60.0],
+                                 np.linspace(60.0, 100.0, n_elements + 1)[1:]]))
+    scene = Scene((_beam_part("bar", sec, kinematics, ends, "B2", far_kinematics, near_margin),), zones, tuple(supports),
                   (SurfaceTraction(100.0, None, total_force=(0.0, 100.0, 0.0)),), name="S1")
     return SceneCase(scene, {"tip": (0.0, 100.0, 0.0)}, {})
 
 
 def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 10, length: float = 1000.0, with_pd: bool = True,
-                le_mesh_size: float = 5.0) -> SceneCase:
+                le_mesh_size: float = 5.0, far_kinematics: str | None = None, near_margin: float = 0.0,
+                load: str = "corner") -> SceneCase:
     """S2: I-section cantilever, bending + torsion, PD "cap" and "arm" over 400 <= y <= 600.
 
     With dx = 2 the cap's inner edge moves from x = 15 to 16 so that it lies on the grid.
+
+    Args:
+        far_kinematics: variable kinematics: ``kinematics`` over the PD zones (widened by
+            ``near_margin``, out to element ends) and this one elsewhere (None: one kinematics).
+        load: ``"corner"`` (the paper's: 100 N down on the flange tip 30 <= x <= 40, bending +
+            torsion) or ``"centre"`` (the same force over -5 <= x <= 5 above the web: bending only).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     x_cap = 15.0 if abs(25.0 / dx - round(25.0 / dx)) < 1e-9 else 16.0
-    patch = Rect(30.0, 40.0, 40.0, 50.0)
+    if load not in ("corner", "centre"):
+        raise InputError(f"ibeam_scene: load={load!r}; expected 'corner' (bending + torsion) or 'centre' (bending).")
+    patch = Rect(30.0, 40.0, 40.0, 50.0) if load == "corner" else Rect(-5.0, 5.0, 40.0, 50.0)
     fps = {"cap": Rect(x_cap, 40.0, 40.0, 50.0), "arm": Rect(-5.0, 5.0, 0.0, 12.0), "load": patch}
     el = _section_element(kinematics)
+    te_only = kinematics.upper().startswith("TE") and (far_kinematics is None or far_kinematics.upper().startswith("TE"))
     sec = CrossSection.i_section(100, 80, 10, 10, mat, element=el,
-                                 mesh_size=10.0 if el == "L4" and kinematics.upper().startswith("TE") else le_mesh_size,
+                                 mesh_size=10.0 if el == "L4" and te_only else le_mesh_size,
                                  footprints=fps)
     y0, y1 = 0.4 * length, 0.6 * length
     ends = tuple(np.linspace(0.0, length, n_elements + 1))
@@ -93,20 +117,24 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
         raise InputError(f"ibeam_scene: n_elements={n_elements} must put element ends at y = {y0:g} and {y1:g}.")
     zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, E_PAPER, m=m, interface=interface),
              PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface)) if with_pd else ()
-    scene = Scene((BeamPart("ibeam", sec, kinematics, ends, "B4"),), zones, (Clamp(0.0),),
+    scene = Scene((_beam_part("ibeam", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
     return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
 
 
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
-                n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0) -> SceneCase:
-    """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400)."""
+                n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0,
+                far_kinematics: str | None = None, near_margin: float = 0.0) -> SceneCase:
+    """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400).
+
+    ``far_kinematics``, ``near_margin``: variable kinematics as in :func:`ibeam_scene`.
+    """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     patch = Rect(140.0, 150.0, 0.0, 4.0)
     comps = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
     fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
     el = _section_element(kinematics)
-    mesh = None if kinematics.upper().startswith("TE") else le_mesh_size
+    mesh = None if kinematics.upper().startswith("TE") and far_kinematics is None else le_mesh_size
     sec = CrossSection.from_shapes(comps, {"skin": mat, "stringers": mat}, element=el, mesh_size=mesh, footprints=fps)
     L = 600.0
     ends = tuple(np.linspace(0.0, L, n_elements + 1))
@@ -116,7 +144,7 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface),
              PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx, E_PAPER, m=m,
                     interface=interface)) if with_pd else ()
-    scene = Scene((BeamPart("panel", sec, kinematics, ends, "B4"),), zones, (Clamp(0.0),),
+    scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
     return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})
 
