@@ -690,9 +690,13 @@ def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence
         rows = (ymid > h.y0) & (ymid < h.y1)
         keep[np.ix_(rows, np.asarray(h.cells))] = False
     off = (np.arange(nl, dtype=np.int64) * nn)[:, None, None]
+    # The section cells are counter-clockwise in (x, z) and e_x x e_z = -e_y: extruded along +y
+    # they would be left-handed (negative volumes in ParaView). Each cell's in-plane order is
+    # mirrored (quadrilateral: tensor axes swapped; tetrahedron: two vertices swapped).
     if nv == 4:
         # dolfinx hexahedron = quadrilateral (tensor order) at the bottom, then at the top.
-        cells = np.concatenate([dm[None] + off, dm[None] + off + nn], axis=2)  # (nl, nc, 8)
+        q = dm[:, [0, 2, 1, 3]]
+        cells = np.concatenate([q[None] + off, q[None] + off + nn], axis=2)  # (nl, nc, 8)
     else:
         a, b, c = np.sort(dm, axis=1).T
         a, b, c = (t[None, :] + off[:, :, 0] for t in (a, b, c))
@@ -700,6 +704,14 @@ def _extrude(section: CrossSection, ys: npt.NDArray[np.float64], holes: Sequence
         # Sorted a < b < c and bottom < top: the three prism faces are cut along a-B, a-C, b-C.
         cells = np.stack([np.stack([a, b, c, Cc], -1), np.stack([a, b, B, Cc], -1),
                           np.stack([a, A, B, Cc], -1)], axis=2)  # (nl, nc, 3, 4)
+        # Sorting lost the orientation: swap two vertices where the tetrahedron is left-handed.
+        Xs = np.column_stack([xz[:, 0], xz[:, 1]])
+        def signed(t):  # 6 x signed volume in (x, y, z), nodes k * nn + i
+            P = np.stack([np.column_stack([Xs[v % nn, 0], ys[v // nn], Xs[v % nn, 1]]) for v in
+                          (t[..., 0].ravel(), t[..., 1].ravel(), t[..., 2].ravel(), t[..., 3].ravel())])
+            return np.einsum("ij,ij->i", np.cross(P[1] - P[0], P[2] - P[0]), P[3] - P[0]).reshape(t.shape[:-1])
+        flip = signed(cells) < 0
+        cells[flip] = cells[flip][:, [0, 1, 3, 2]]
     sec_cell = np.broadcast_to(np.arange(nc), (nl, nc))[keep]
     cells = cells[keep]
     if nv == 3:

@@ -303,3 +303,17 @@ def test_s3_reference_mesh():
     assert -u[0, 2] == pytest.approx(31.393, rel=0.01)
     assert -u[1, 2] == pytest.approx(-5.315, rel=0.01)
     assert sol.stress([[75.0, 100.0, 34.0]])[0, 1] == pytest.approx(37.20, rel=0.01)
+
+
+@pytest.mark.parametrize("element", ["L4", "L3"])
+def test_extruded_cells_are_right_handed(element):
+    """Every extruded hexahedron / tetrahedron has a positive Jacobian in (x, y, z) (ParaView
+    shows left-handed cells with negative volumes); the section is counter-clockwise in (x, z)."""
+    from dolfinx_pdcuf.solid import extrude
+
+    sec = CrossSection.i_section(100, 80, 10, 10, IsotropicMaterial(1e4, 0.25), element=element, mesh_size=10.0)
+    cells, X, _ = extrude(sec, np.linspace(0.0, 100.0, 4), [])
+    P = X[cells]
+    third = 4 if cells.shape[1] == 8 else 3
+    J = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, third] - P[:, 0]], axis=-1)
+    assert np.all(np.linalg.det(J) > 0)
