@@ -44,7 +44,7 @@ __all__ = ["SCENE_NAMES", "build_parser", "main", "run"]
 
 #: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scenes.SCENES`).
 SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
-SOLVERS: tuple[str, ...] = ("auto", "kkt", "condensed", "condensed-gamg")
+SOLVERS: tuple[str, ...] = ("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg")
 INTERFACES: tuple[str, ...] = ("face", "layer", "overlap")
 
 log = logging.getLogger("dolfinx_pdcuf.cli")

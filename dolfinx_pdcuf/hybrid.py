@@ -465,6 +465,7 @@ class HybridModel:
         self,
         petsc_options: Mapping[str, Any] | None = None,
         petsc_options_prefix: str = "pdcuf_cond_",
+        multigrid: Mapping[str, Any] | None = None,
     ) -> HybridSolution:
         """Eliminate the tied PD dofs and solve the SPD system ``Z^T K Z v = Z^T F``.
 
@@ -472,16 +473,25 @@ class HybridModel:
         which is the PD row of ``K U + B^T lambda = F`` (same sign as :meth:`solve_kkt`).
 
         With ``pc_type = "gamg"`` the rigid-body motions of the structure restricted to the
-        independent dofs (:meth:`rigid_body_modes`) are the near null space.
+        independent dofs (:meth:`rigid_body_modes`) are the near null space. With
+        ``pc_type = "mg"`` the preconditioner is the geometric multigrid on the particle grids
+        (:func:`dolfinx_pdcuf.multigrid.solve_condensed_gmg`; its
+        :data:`~dolfinx_pdcuf.multigrid.GMG_OPTIONS` fill in the options not given).
 
         Args:
             petsc_options: Overrides of :data:`CONDENSED_OPTIONS`, e.g.
                 ``{"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}``.
             petsc_options_prefix: Options prefix of the KSP.
+            multigrid: With ``pc_type = "mg"``: the hierarchy's parameters (``max_levels``,
+                ``coarse_pd_dofs``, ``min_nodes``; :func:`~dolfinx_pdcuf.multigrid.hybrid_prolongations`).
 
         Returns:
             The solution.
         """
+        if (petsc_options or {}).get("pc_type") == "mg":  # geometric multigrid (issue 5)
+            from dolfinx_pdcuf.multigrid import solve_condensed_gmg
+
+            return solve_condensed_gmg(self, petsc_options, petsc_options_prefix, multigrid)
         t0 = time.perf_counter()
         K, F = self.stiffness(), self.load_vector()
         t1 = time.perf_counter()

@@ -53,8 +53,8 @@ __all__ = ["DIRECT_MAX_PD_DOFS", "DIRECT_MAX_PD_DOFS_THIN", "BeamPart", "PDPart"
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
 
-#: ``route="auto"`` picks the KKT direct solve (MUMPS LU) or the condensed CG + GAMG by size
-#: and shape of the PD zones. Measured on the 2-core, 24 GB machine
+#: ``route="auto"`` picks the KKT direct solve (MUMPS LU) or the condensed CG + geometric
+#: multigrid by the size of the PD zones. Measured on the 2-core, 24 GB machine
 #: (benchmarks/bench_coupled.py and the S2/S3 demos), KKT direct vs CG + GAMG:
 #:
 #: * compact bars (S1 type, 10 x 10 or 20 x 20 particles across): 7,800 PD dofs 1.5 s vs
@@ -63,10 +63,17 @@ InterfaceVariant = Literal["face", "layer", "overlap"]
 #:   S2 at dx = 1 (10-particle walls, 284,280 PD dofs) 135 s at 18.9 GB peak vs about 130 s
 #:   at 5 GB (GAMG 129 - 219 iterations).
 #:
-#: So: direct for small systems (both are quick, direct is robust) and for zones thinner
-#: than two horizons (where AMG converges slowly) up to a memory bound; CG + GAMG otherwise.
+#: CG + the geometric multigrid on the particle grids (route "condensed-gmg",
+#: :mod:`dolfinx_pdcuf.multigrid`, benchmarks/bench_gmg.py) converges in 7 - 12 iterations on
+#: all of them, thin walls included: S2 at dx = 1 (TE4) 13 s for PC set-up and 8 iterations
+#: against 179 s for GAMG (143 iterations), 35 s against 205 s from the scene up, 5.5 GB
+#: peak for both; S3 at dx = 2 1.0 s (10 iterations) against 35 s for GAMG (1,407
+#: iterations); bars of 7,800 / 19,800 / 55,200 / 127,200 PD dofs 0.19 / 0.80 / 4.4 / 11.6 s
+#: (8 - 9 iterations; GAMG 0.52 / 1.5 / 5.2 / 13.4 s in the same run, KKT 1.0 / 3.6 s).
+#:
+#: So: direct for small systems (both are quick, direct is robust), CG + GMG above.
 DIRECT_MAX_PD_DOFS: int = 20_000
-#: Up to this many PD dofs, zones thinner than two horizons are still solved directly.
+#: No longer used by ``route="auto"`` (GMG converges in thin walls too); kept for callers.
 DIRECT_MAX_PD_DOFS_THIN: int = 300_000
 
 
@@ -283,26 +290,27 @@ class SceneModel:
 
         Args:
             route: "auto" (pure FE: direct; coupled: KKT direct up to
-                :data:`DIRECT_MAX_PD_DOFS` PD dofs, or :data:`DIRECT_MAX_PD_DOFS_THIN` for
-                zones thinner than two horizons, condensed CG + GAMG above), "kkt",
-                "condensed" (MUMPS Cholesky unless ``petsc_options`` say otherwise) or
-                "condensed-gamg".
+                :data:`DIRECT_MAX_PD_DOFS` PD dofs, condensed CG + GMG above), "kkt",
+                "condensed" (MUMPS Cholesky unless ``petsc_options`` say otherwise),
+                "condensed-gamg" or "condensed-gmg" (CG + geometric multigrid on the particle
+                grids, :mod:`dolfinx_pdcuf.multigrid`).
             petsc_options: PETSc options overriding the route's defaults.
         """
         t0 = time.perf_counter()
         if self.hybrid is None:
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
-        if route not in ("auto", "kkt", "condensed", "condensed-gamg"):
-            raise InputError(f"route={route!r}; expected 'auto', 'kkt', 'condensed' or 'condensed-gamg'.")
+        if route not in ("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"):
+            raise InputError(f"route={route!r}; expected 'auto', 'kkt', 'condensed', 'condensed-gamg' or "
+                             "'condensed-gmg'.")
         if route == "auto":
-            thin = min(min(np.subtract(z.hi, z.lo)) / z.delta for z in self.scene.zones) < 2.0
-            direct = self.pd_dofs <= DIRECT_MAX_PD_DOFS or (thin and self.pd_dofs <= DIRECT_MAX_PD_DOFS_THIN)
-            route = "kkt" if direct else "condensed-gamg"
+            route = "kkt" if self.pd_dofs <= DIRECT_MAX_PD_DOFS else "condensed-gmg"
         if route == "kkt":
             hs = self.hybrid.solve_kkt(petsc_options=petsc_options)
         elif route == "condensed":
             hs = self.hybrid.solve_condensed(petsc_options=petsc_options)
+        elif route == "condensed-gmg":
+            hs = self.hybrid.solve_condensed(petsc_options={"pc_type": "mg", **(petsc_options or {})})
         else:
             opts = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
             opts.update(petsc_options or {})

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -90,6 +90,7 @@ def solve_linear(
     near_nullspace: npt.NDArray[np.float64] | None = None,
     block_size: int = 1,
     what: str = "system",
+    ksp_setup: Callable[[Any], None] | None = None,
 ) -> tuple[npt.NDArray[np.float64], SolveInfo]:
     """Solve A x = b with a PETSc KSP and check the residual.
 
@@ -108,6 +109,10 @@ def solve_linear(
         near_nullspace: optional (nvec, n) rigid-body vectors for algebraic multigrid.
         block_size: PETSc block size of the matrix (3 for displacement dofs).
         what: name used in error messages.
+        ksp_setup: optional ``ksp_setup(ksp)`` called after the operators and the options
+            prefix are set and before ``ksp.setFromOptions()``, for what options cannot say
+            (e.g. the interpolations of a geometric multigrid,
+            :func:`dolfinx_pdcuf.multigrid.mg_setup`).
 
     Returns:
         The solution and a :class:`SolveInfo`.
@@ -135,6 +140,8 @@ def solve_linear(
     ksp.setOptionsPrefix(petsc_options_prefix)
     _set_options(petsc_options_prefix, options)
     try:
+        if ksp_setup is not None:
+            ksp_setup(ksp)
         ksp.setFromOptions()
         bp, xp = Ap.createVecRight(), Ap.createVecLeft()
         bp.array[:] = b

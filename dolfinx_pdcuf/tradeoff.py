@@ -557,7 +557,7 @@ def build_parser():
     p.add_argument("--reference-value", metavar="NAME=VALUE", type=_reference_value, action="append", default=[],
                    help="reference value of a quantity of interest, written with '=' as the names start with '-': "
                         "--reference-value=-u_z(A)=0.9318 (repeatable; default: the finest model)")
-    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg"),
+    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"),
                    help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
     p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
     p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")
