@@ -93,3 +93,20 @@ def test_demo_stiffened_panel_quick(tmp_path):
     conv = res["syy_convergence"]
     assert abs(conv[-1]["err%(syy(0))"]) < 1.0 < abs(conv[0]["err%(syy(0))"])
     assert (tmp_path / "panel_deflection_B.png").stat().st_size > 0
+
+
+def test_demo_variable_kinematics_quick(tmp_path):
+    """Variable kinematics on S2 (dx = 2) against the all-L9 coupled model. Bending only: TE4 far
+    and L9 over the zones within 0.5 % at A and B and 0.6 % in the PD field, with under half
+    of the FE dofs (measured 0.33 / 0.36 / 0.42 %, 42 %). Bending + torsion: the far kinematics
+    set the twist, TE4 | L9 misses B by more than 10 % and TE8 | L9 by less (measured 16.8 and
+    7.7 %)."""
+    subprocess.run([sys.executable, str(DEMOS / "demo_variable_kinematics.py"), str(tmp_path), "--quick"],
+                   check=True, timeout=900)
+    rows = {(r["load"], r["model"]): r for r in json.loads((tmp_path / "results.json").read_text())["rows"]}
+    c = rows["centre", "TE4|L9"]
+    assert abs(c["vs_L9%(A)"]) < 0.5 and abs(c["vs_L9%(B)"]) < 0.5 and c["pd_dev%"] < 0.6
+    assert c["fe_share%"] < 50.0
+    assert c["pieces"] == "TE4 | L9 | TE4"
+    assert abs(rows["corner", "TE4|L9"]["vs_L9%(B)"]) > 10.0
+    assert abs(rows["corner", "TE8|L9"]["vs_L9%(B)"]) < abs(rows["corner", "TE4|L9"]["vs_L9%(B)"])

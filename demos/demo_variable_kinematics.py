@@ -1,0 +1,133 @@
+# # Variable kinematics: pay for section deformation only next to the PD zones
+#
+# The coupled I-beam of BENCHMARKS.md S2 (PD "cap" and "arm" in the walls over
+# $400 \le y \le 600$, 10 B4 elements) with *variable kinematics along the axis*: the
+# section-deformable L9 model over the PD zones and one element beyond each zone face
+# ($300 \le y \le 700$), a Taylor model TE-N elsewhere. The pieces meet at beam joints
+# (`dolfinx_pdcuf.joints`): over the joint section $\Omega$ the coarser section field is the
+# $L^2$ projection of the finer one,
+#
+# $$ \int_\Omega F^{c}_s \,(u^{c} - u^{f})\, d\Omega = 0 \quad \text{for every term } s
+#    \text{ of the coarse expansion}, $$
+#
+# a mortar condition whose multipliers live in the coarse space; the coarse joint dofs are
+# eliminated as slaves of the fine ones.
+#
+# Each model is compared with the all-L9 coupled model of the same scene (same PD grid, same
+# ties): $-u_z$ at A = (0, 1000, 0) and B = (40, 1000, 45), and the largest deviation of the
+# PD particles' displacements (both zones), which is what a user of the PD zone cares about.
+# Two load cases: the paper's flange-tip load (bending + torsion) and the same force centred
+# above the web (bending only).
+#
+# Run: `python demos/demo_variable_kinematics.py [output folder] [--quick]` (`--quick`: fewer
+# rows; the tests run it). Both variants use dx = 2 (the PD grid is not the knob studied here).
+
+# +
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dolfinx_pdcuf.scenes import ibeam_scene
+from dolfinx_pdcuf.study import format_table, relative_change, scene_row
+
+parser = argparse.ArgumentParser(description="S2 with variable kinematics along the beam")
+parser.add_argument("out", nargs="?", default="output/demo_variable_kinematics", help="output folder")
+parser.add_argument("--quick", action="store_true", help="fewer rows (tests)")
+args = parser.parse_args()
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+dx = 2.0
+A, B = (0.0, 1000.0, 0.0), (40.0, 1000.0, 45.0)
+# (label, near kinematics, far kinematics or None for one kinematics everywhere)
+if args.quick:
+    models = {"centre": [("L9", "L9", None), ("TE4", "TE4", None), ("TE4|L9", "L9", "TE4")],
+              "corner": [("L9", "L9", None), ("TE4|L9", "L9", "TE4"), ("TE8|L9", "L9", "TE8")]}
+else:
+    models = {"centre": [("L9", "L9", None), ("TE2", "TE2", None), ("TE4", "TE4", None),
+                         ("TE2|L9", "L9", "TE2"), ("TE4|L9", "L9", "TE4")],
+              "corner": [("L9", "L9", None), ("TE4", "TE4", None), ("TE14", "TE14", None),
+                         ("TE4|L9", "L9", "TE4"), ("TE8|L9", "L9", "TE8"), ("TE14|L9", "L9", "TE14")]}
+# -
+
+# ## The models, load case by load case
+#
+# `ibeam_scene(kinematics, far_kinematics=...)` gives the beam part
+# `BeamPart(..., kinematics=far, near_zones=kinematics)`; the scene builder cuts it into
+# pieces `ibeam.0` (TE-N, $0 \le y \le 300$), `ibeam.1` (L9), `ibeam.2` (TE-N) and joins them.
+
+# +
+def pd_field(sol) -> np.ndarray:
+    return np.concatenate([sol.pd_displacement(z).ravel() for z in (0, 1)])
+
+
+rows = []
+for load, specs in models.items():
+    ref_field = None
+    for label, near, far in specs:
+        case = ibeam_scene(near, dx=dx, far_kinematics=far, load=load)
+        r = scene_row(label, case.scene, [A, B], keep=True)
+        sol = r.pop("_solution")
+        field = pd_field(sol)
+        if ref_field is None:  # the first row of each load case is the all-L9 model
+            ref_field, ref = field, r
+        r["load"] = load
+        r["pieces"] = " | ".join(b.kinematics for b in sol.model.beams)
+        r["vs_L9%(A)"] = relative_change(r["-uz(0)"], ref["-uz(0)"])
+        r["vs_L9%(B)"] = relative_change(r["-uz(1)"], ref["-uz(1)"])
+        r["pd_dev%"] = 100.0 * float(np.abs(field - ref_field).max() / np.abs(ref_field).max())
+        r["fe_share%"] = 100.0 * r["fe_dofs"] / ref["fe_dofs"]
+        r["time_share%"] = 100.0 * r["time_s"] / ref["time_s"]
+        rows.append(r)
+        print(f"{load:6s} {label:8s} {r['fe_dofs']:6d} FE dofs, {r['time_s']:.1f} s", flush=True)
+# -
+
+# ## The table
+#
+# `vs L9 %`: change against the all-L9 coupled model of the same load case; `PD dev %`: the
+# largest difference of the particle displacements over the largest particle displacement;
+# `FE %`, `time %`: FE dofs and wall time (build + solve) as a share of the all-L9 model.
+
+# +
+cols = [("load", "load", ">6"), ("model", "model", ">8"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+        ("-uz(0)", "-u_z(A)", ".5f"), ("vs_L9%(A)", "vs L9 A %", ".2f"), ("-uz(1)", "-u_z(B)", ".5f"),
+        ("vs_L9%(B)", "vs L9 B %", ".2f"), ("pd_dev%", "PD dev %", ".2f"), ("fe_share%", "FE %", ".0f"),
+        ("time_s", "time s", ".1f"), ("time_share%", "time %", ".0f"), ("peak_rss_gb", "peak GB", ".1f")]
+print(f"\nS2 with variable kinematics (dx = {dx:g}, L9 over 300 <= y <= 700 in the 'TE-N|L9' rows)")
+print(format_table(rows, cols))
+(out / "results.json").write_text(json.dumps({"dx": dx, "rows": rows}, indent=1))
+print(f"\nwrote {out / 'results.json'}")
+# -
+
+# ## What it teaches
+#
+# Measured on the 2-core machine (full variant, dx = 2, 42,930 PD dofs; vs the all-L9 coupled
+# model: A / B / PD field, %; FE dofs and time as a share of it):
+#
+# | load | model | vs L9 A / B % | PD dev % | FE dofs % | time % |
+# |---|---|---|---|---|---|
+# | centre | TE4 everywhere | -0.54 / -0.51 | 0.75 | 3 | 49 |
+# | centre | TE4 \| L9 | -0.33 / -0.36 | 0.42 | 42 | 77 |
+# | centre | TE2 \| L9 | -1.15 / -1.25 | 1.44 | 41 | 73 |
+# | corner | TE4 everywhere | -0.48 / -21.7 | 22.2 | 3 | 81 |
+# | corner | TE4 \| L9 | -0.33 / -16.8 | 12.7 | 42 | 62 |
+# | corner | TE8 \| L9 | -0.11 / -7.7 | 5.3 | 46 | 70 |
+# | corner | TE14 \| L9 | -0.06 / -2.3 | 1.2 | 56 | 208 |
+# | corner | TE14 everywhere | -0.10 / -3.3 | 3.0 | 24 | 246 |
+#
+# * Bending (load centred above the web): the far field is beam-like. TE4 far and L9 over
+#   the zones reproduces the all-L9 model to 0.4 % (A, B and the PD field) with 42 % of its FE
+#   dofs; L9 near the zones halves the PD-field deviation of TE4 everywhere (0.42 vs 0.75 %).
+# * Bending + torsion (the paper's load): the tip twist is a global warping response of the
+#   open section, so the far kinematics decide it, and the PD field inherits their error:
+#   TE4 | L9 misses B by 17 %, TE8 | L9 by 8 %, TE14 | L9 by 2.3 %. Pick the far kinematics for
+#   the global load path and L9 near the zones for the local field.
+# * The cost: here the PD block (42,930 dofs) is as large as the L9 beam, so fewer FE dofs buy
+#   a quarter to a third of the wall time, not more. High Taylor orders are dense (TE14: 360
+#   dofs per axial node coupled to all of their element's nodes) and make the coupled
+#   factorisation slower than the sparse L9 model (208 - 246 %): past TE8, L9 is the cheaper
+#   way to accuracy in this scene. The saving grows with the share of the beam far from the
+#   zones and with the cost of the LE section (fine meshes, long beams).
