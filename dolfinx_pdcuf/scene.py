@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -99,6 +99,11 @@ class BeamPart:
             next element ends (at least one element beyond each zone face, so that no joint
             sits on a face); ``kinematics`` (a single name) elsewhere.
         near_margin: the widening (length, >= 0).
+        tie_element_ends: add element ends at the depth of every zone's tied layer (its y-faces
+            +- ``PDPart.tie_depth``), so the tied layer has elements of its own. Needed when the
+            PD zone is much stiffer than the beam and the beam elements are long: a stiff tied
+            layer inside a long element holds that element's strain (tests/test_extremes.py:
+            S1 at modulus ratio 1e3, tip 6.7e-4 with one B2 per beam, 6.3e-3 with these ends).
 
     The pieces are joined by :class:`~dolfinx_pdcuf.joints.BeamJoint` (mortar projection of
     the finer section field onto the coarser one; :mod:`dolfinx_pdcuf.joints`).
@@ -112,6 +117,7 @@ class BeamPart:
     poisson_correction: bool = False
     near_zones: str | None = None
     near_margin: float = 0.0
+    tie_element_ends: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ends", tuple(float(v) for v in self.ends))
@@ -250,7 +256,7 @@ class SceneModel:
         self.beams: list[Beam] = []
         self.joints: list[BeamJoint] = []
         for part in scene.beams:
-            beams, joints = _beams_of(part, scene.zones)
+            beams, joints = _beams_of(_with_tie_ends(part, scene.zones), scene.zones)
             self.beams += beams
             self.joints += joints
         self.beam_model = BeamModel(self.beams, scene.supports, scene.loads, comm=comm, joints=self.joints)
@@ -348,6 +354,20 @@ def _check_zones(scene: Scene) -> None:
             raise InputError(
                 f"Scene {scene.name!r}: PD zone {a.name!r} (lo={a.lo}, hi={a.hi}) lies in no beam: its y-range "
                 "must fall in a beam's range and its (x, z) extent within that beam's section.")
+
+
+def _with_tie_ends(part: BeamPart, zones: Sequence[PDPart]) -> BeamPart:
+    """The part with element ends added at the depth of the zones' tied layers (if it asks for them)."""
+    if not part.tie_element_ends:
+        return part
+    ends = np.asarray(part.ends)
+    y0, y1 = ends[0], ends[-1]
+    tol = 1e-9 * (y1 - y0)
+    new = [v for z in zones for v in (z.lo[1] - z.tie_depth, z.hi[1] + z.tie_depth)
+           if y0 + tol < v < y1 - tol and np.min(np.abs(ends - v)) > tol]
+    if not new:
+        return part
+    return replace(part, ends=tuple(np.unique(np.concatenate([ends, new]))))
 
 
 def _kinematic_ranges(part: BeamPart, zones: Sequence[PDPart]) -> list[tuple[float, float, str]]:

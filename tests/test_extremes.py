@@ -15,6 +15,7 @@ rigid-body null space of bond-based PD (Silling 2000) and the multipliers as rea
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -437,6 +438,13 @@ def test_stiff_pd_zone_holds_the_coarse_beam_element():
     u_fine = fine.fe.displacement([[0.0, 100.0, 0.0]])[0, 1]
     assert u_coarse < 0.1 * P_BAR * 80.0 / (E * 100.0)
     assert u_fine == pytest.approx(P_BAR * 68.0 / (E * 100.0), rel=0.1)
+    # BeamPart(tie_element_ends=True) adds exactly those ends (zone faces -+ the 6 mm tie depth).
+    scene = _bar_scene(1e3 * E)
+    auto = replace(scene, beams=(replace(scene.beams[0], tie_element_ends=True),))
+    model = pc.build(auto)
+    assert [b.axial.ends for b in model.beams] == [(0.0, 34.0, 40.0), (60.0, 66.0, 100.0)]
+    u_auto = model.solve("kkt").fe.displacement([[0.0, 100.0, 0.0]])[0, 1]
+    assert u_auto == pytest.approx(u_fine, rel=1e-10)
 
 
 # ---------------------------------------------------------------------------- one-horizon zone, iterations
