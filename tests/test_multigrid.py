@@ -16,7 +16,7 @@ from mpi4py import MPI
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.multigrid import galerkin_operators, grid_prolongation, hybrid_prolongations, solve_condensed_gmg
 from dolfinx_pdcuf.scene import DIRECT_MAX_PD_DOFS, build
-from dolfinx_pdcuf.scenes import ibeam_scene
+from dolfinx_pdcuf.scenes import bar_scene, ibeam_scene
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the coupled model is serial")
 
@@ -109,3 +109,18 @@ def test_scene_route_condensed_gmg(thin_model):
         sol = model.solve(route=route)
         assert sol.hybrid.info.solve.options.get("pc_type") == "mg"
         np.testing.assert_allclose(sol.hybrid.U, ref.U, rtol=0, atol=1e-12 * np.abs(ref.U).max())
+
+
+@pytest.mark.parametrize(("kinematics", "m", "interface", "partial_volume"), [
+    ("TE1", 2.0, "face", "none"), ("L4", 3.0, "layer", "none"), ("L9", 3.0, "overlap", "linear")])
+def test_gmg_bar_variants(kinematics, m, interface, partial_volume):
+    """S1 bar (node layout, PD over the whole section): GMG = KKT for every interface variant.
+
+    Measured: 7 - 9 CG iterations, U and lambda within 3e-12 of the KKT solve.
+    """
+    model = build(bar_scene(kinematics, m=m, interface=interface, partial_volume=partial_volume).scene)
+    ref = model.hybrid.solve_kkt()
+    sol = solve_condensed_gmg(model.hybrid)
+    assert sol.info.solve.iterations <= 15
+    assert np.linalg.norm(sol.U - ref.U) <= 1e-8 * np.linalg.norm(ref.U)
+    assert np.linalg.norm(sol.lam - ref.lam) <= 1e-8 * np.linalg.norm(ref.lam)
