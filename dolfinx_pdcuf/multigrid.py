@@ -374,7 +374,8 @@ def solve_condensed_gmg(
     K, F = model.stiffness(), model.load_vector()
     t1 = time.perf_counter()
     Z, indep = model.condensation()
-    Kc = sp.csr_array(Z.T @ K @ Z)
+    # Z^T (K Z) with Z^T as CSR: 3.4 s against 5.6 s for (Z^T K) Z on S2 at dx = 1 (TE4)
+    Kc = sp.csr_array(sp.csr_array(Z.T) @ (K @ Z))
     Fc = Z.T @ F
     t2 = time.perf_counter()
     setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
