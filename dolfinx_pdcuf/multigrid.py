@@ -14,7 +14,10 @@ of spacing ``2^l dx`` gives the prolongations of a geometric multigrid:
 * Tied particles: the prolongation is built on all particles of a block and then
   restricted to the rows of the independent (free) dofs; the coarse nodes left without
   any row are dropped. Every row of a free fine particle keeps all its coarse parents, so
-  the rows sum to one everywhere (near the tied layer too).
+  the rows sum to one everywhere (near the tied layer too). Measured against the
+  alternative of keeping only the coarse nodes that sit on a free particle (rows
+  renormalised): 7 against 15 CG iterations on S2 (dx = 2, TE4), 8 against 84 on S3
+  (dx = 2, L9).
 * FE dofs: the identity on every level (the CUF dofs are few next to the PD ones: 1,395
   for TE4 and 44,910 for L9 on S2), so the coarsest level carries the whole beam and the
   coarse PD fields, solved by MUMPS Cholesky.
