@@ -10,7 +10,9 @@ of spacing ``2^l dx`` gives the prolongations of a geometric multigrid:
   ``min_nodes`` grid lines (semi-coarsening): a wall 10 particles thick is coarsened
   across its thickness twice (10 -> 6 -> 4 lines), the long directions further.
   Trilinear interpolation reproduces linear fields, so the rigid-body motions are in the
-  range of every prolongation.
+  range of every prolongation. Piecewise-constant aggregation of 2 x 2 x 2 particles
+  instead took 38 against 7 CG iterations on S2 (dx = 2, TE4), 78 against 8 on S3
+  (dx = 2, L9).
 * Tied particles: the prolongation is built on all particles of a block and then
   restricted to the rows of the independent (free) dofs; the coarse nodes left without
   any row are dropped. Every row of a free fine particle keeps all its coarse parents, so
