@@ -16,7 +16,12 @@
 # percent): a polynomial field over the whole section cannot let the skin twist and the
 # stringers bend separately. Only the section-deformable L9 model captures the torsion; the
 # paper's Table 3 shows the same (its TE5 and L9 differ by a factor of two at A). The PD
-# zones change each model by a fraction of a percent. $\sigma_{yy}$ at C, 100 mm from the
+# zones change the L9 model by about a percent, the Taylor models by 10 - 30 %: a Taylor
+# section cannot deform around the holes the zones leave in it, the PD particles can, so
+# the coupled TE models are markedly softer than the pure ones. A 4 mm skin is only four
+# particles thick at dx = 1 with a 3 mm horizon: the surface softening of bond-based PD is
+# then visible, and the row "L9-PD vol." applies the volume surface correction of
+# `PDZone` (Le & Bobaru 2018) to both zones. $\sigma_{yy}$ at C, 100 mm from the
 # clamp, converges slowly with the axial mesh: its convergence with the number of B4
 # elements is printed too.
 #
@@ -64,8 +69,9 @@ kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
 # load patch as footprints), one beam of 6 B4 elements, the two PD zones and the loads.
 
 # +
-def scene(kin: str, with_pd: bool, n_elements: int = 6) -> Scene:
-    return panel_scene(kin, dx=dx, with_pd=with_pd, n_elements=n_elements).scene
+def scene(kin: str, with_pd: bool, n_elements: int = 6, surface_correction: str = "none") -> Scene:
+    return panel_scene(kin, dx=dx, with_pd=with_pd, n_elements=n_elements,
+                       surface_correction=surface_correction).scene
 # -
 
 # ## Pure FE and coupled models
@@ -79,6 +85,12 @@ for kin in kinematics:
         coupled[f"vs_pure%({k})"] = relative_change(coupled[f"-uz({k})"], pure[f"-uz({k})"])
     coupled["vs_pure%(C)"] = relative_change(coupled["syy(0)"], pure["syy(0)"])
     rows += [pure, coupled]
+    if kin == "L9":
+        vol = scene_row("L9-PD vol.", scene(kin, True, surface_correction="volume"), [A, B], [C])
+        for k in (0, 1):
+            vol[f"vs_pure%({k})"] = relative_change(vol[f"-uz({k})"], pure[f"-uz({k})"])
+        vol["vs_pure%(C)"] = relative_change(vol["syy(0)"], pure["syy(0)"])
+        rows.append(vol)
     print(f"{kin}: pure {pure['time_s']:.1f} s, coupled {coupled['time_s']:.1f} s "
           f"({coupled['pd_dofs']} PD dofs, {coupled.get('route')})", flush=True)
 # -
@@ -95,10 +107,11 @@ ref = {"model": "3D solid (Q2)", "fe_dofs": solid.num_dofs, "pd_dofs": 0, "-uz(0
        "-uz(1)": float(-u_ref[1, 2]), "syy(0)": float(ref_sol.stress([C])[0, 1]),
        "time_s": sum(ref_sol.timings.values()), "peak_rss_gb": peak_rss_gb()}
 add_errors(rows + [ref], ref, ["-uz(0)", "-uz(1)", "syy(0)"])
-cols = [("model", "model", ">9"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+cols = [("model", "model", ">10"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
         ("-uz(0)", "-u_z(A)", ".4f"), ("err%(-uz(0))", "err A %", ".1f"), ("-uz(1)", "-u_z(B)", ".4f"),
         ("err%(-uz(1))", "err B %", ".1f"), ("syy(0)", "s_yy(C)", ".3f"), ("err%(syy(0))", "err C %", ".1f"),
-        ("vs_pure%(0)", "vs FE A %", ".2f"), ("vs_pure%(1)", "vs FE B %", ".2f"), ("time_s", "time s", ".1f"),
+        ("vs_pure%(0)", "vs FE A %", ".2f"), ("vs_pure%(1)", "vs FE B %", ".2f"), ("vs_pure%(C)", "vs FE C %", ".2f"),
+        ("time_s", "time s", ".1f"),
         ("peak_rss_gb", "peak GB", ".1f")]
 print("\nS3 panel: -u_z at A (loaded corner) and B (opposite edge), sigma_yy at C, against the 3D solid")
 print(format_table(rows + [ref], cols))

@@ -281,9 +281,10 @@ class BeamModel:
         fixed = self.constrained_dofs() if fixed is None else fixed
         for group in self.joint_groups():
             dofs = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in group])
-            centre = np.mean([[*self.beams[i].section.centroid[:1], 0.5 * (self.beams[i].axial.y0 + self.beams[i].axial.y1),
-                               self.beams[i].section.centroid[1]] for i in group], axis=0)
-            parts = [beam_rigid_modes(self.beams[i], centre) for i in group]
+            beams = [self.beams[i] for i in group]
+            centre = np.mean([[b.section.centroid[0], 0.5 * (b.axial.y0 + b.axial.y1), b.section.centroid[1]]
+                              for b in beams], axis=0)
+            parts = [beam_rigid_modes(b, centre) for b in beams]
             if any(R is None for R in parts):
                 continue
             R = np.concatenate(parts, axis=1)

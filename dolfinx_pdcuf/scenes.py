@@ -89,7 +89,7 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
 def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 10, length: float = 1000.0, with_pd: bool = True,
                 le_mesh_size: float = 5.0, far_kinematics: str | None = None, near_margin: float = 0.0,
-                load: str = "corner") -> SceneCase:
+                load: str = "corner", surface_correction: str = "none") -> SceneCase:
     """S2: I-section cantilever, bending + torsion, PD "cap" and "arm" over 400 <= y <= 600.
 
     With dx = 2 the cap's inner edge moves from x = 15 to 16 so that it lies on the grid.
@@ -99,6 +99,8 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
             ``near_margin``, out to element ends) and this one elsewhere (None: one kinematics).
         load: ``"corner"`` (the paper's: 100 N down on the flange tip 30 <= x <= 40, bending +
             torsion) or ``"centre"`` (the same force over -5 <= x <= 5 above the web: bending only).
+        surface_correction: of the PD zones (:class:`~dolfinx_pdcuf.peridynamics.PDZone`):
+            "none" (plain PD, the paper's), "volume" or "energy".
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     x_cap = 15.0 if abs(25.0 / dx - round(25.0 / dx)) < 1e-9 else 16.0
@@ -115,8 +117,10 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     ends = tuple(np.linspace(0.0, length, n_elements + 1))
     if min(abs(np.asarray(ends) - y0)) > 1e-9 or min(abs(np.asarray(ends) - y1)) > 1e-9:
         raise InputError(f"ibeam_scene: n_elements={n_elements} must put element ends at y = {y0:g} and {y1:g}.")
-    zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, E_PAPER, m=m, interface=interface),
-             PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface)) if with_pd else ()
+    zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, E_PAPER, m=m, interface=interface,
+                    surface_correction=surface_correction),
+             PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface,
+                    surface_correction=surface_correction)) if with_pd else ()
     scene = Scene((_beam_part("ibeam", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
     return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
@@ -124,10 +128,11 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
 
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0,
-                far_kinematics: str | None = None, near_margin: float = 0.0) -> SceneCase:
+                far_kinematics: str | None = None, near_margin: float = 0.0,
+                surface_correction: str = "none") -> SceneCase:
     """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400).
 
-    ``far_kinematics``, ``near_margin``: variable kinematics as in :func:`ibeam_scene`.
+    ``far_kinematics``, ``near_margin``, ``surface_correction``: as in :func:`ibeam_scene`.
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     patch = Rect(140.0, 150.0, 0.0, 4.0)
@@ -141,9 +146,10 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     for v in (100.0, 200.0, 400.0):
         if min(abs(np.asarray(ends) - v)) > 1e-9:
             raise InputError(f"panel_scene: n_elements={n_elements} must put element ends at y = 100, 200, 400.")
-    zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface),
+    zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface,
+                    surface_correction=surface_correction),
              PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx, E_PAPER, m=m,
-                    interface=interface)) if with_pd else ()
+                    interface=interface, surface_correction=surface_correction)) if with_pd else ()
     scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
     return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})

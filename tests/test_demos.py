@@ -90,6 +90,10 @@ def test_demo_stiffened_panel_quick(tmp_path):
         assert rows[kin]["err%(-uz(0))"] < -20.0
     assert abs(rows["L9"]["err%(-uz(0))"]) < 1.0 and abs(rows["L9"]["err%(-uz(1))"]) < 1.0
     assert abs(rows["L9-PD"]["vs_pure%(0)"]) < 10.0
+    # the volume surface correction removes most of the skin's softening at A and C (measured at
+    # dx = 2: +2.50 -> +0.18 % at A, +2.04 -> +0.38 % at C)
+    for key in ("vs_pure%(0)", "vs_pure%(C)"):
+        assert abs(rows["L9-PD vol."][key]) < 0.5 * abs(rows["L9-PD"][key])
     conv = res["syy_convergence"]
     assert abs(conv[-1]["err%(syy(0))"]) < 1.0 < abs(conv[0]["err%(syy(0))"])
     assert (tmp_path / "panel_deflection_B.png").stat().st_size > 0
