@@ -104,30 +104,34 @@ print(f"\nwrote {out / 'results.json'}")
 
 # ## What it teaches
 #
-# Measured on the 2-core machine (full variant, dx = 2, 42,930 PD dofs; vs the all-L9 coupled
-# model: A / B / PD field, %; FE dofs and time as a share of it):
+# Measured on the 2-core machine (full variant, dx = 2, 42,930 PD dofs, route "auto" = CG +
+# geometric multigrid; against the all-L9 coupled model: A / B / PD field, %; FE dofs and
+# wall time (build + solve) as a share of it):
 #
 # | load | model | vs L9 A / B % | PD dev % | FE dofs % | time % |
 # |---|---|---|---|---|---|
-# | centre | TE4 everywhere | -0.54 / -0.51 | 0.75 | 3 | 49 |
-# | centre | TE4 \| L9 | -0.33 / -0.36 | 0.42 | 42 | 77 |
-# | centre | TE2 \| L9 | -1.15 / -1.25 | 1.44 | 41 | 73 |
-# | corner | TE4 everywhere | -0.48 / -21.7 | 22.2 | 3 | 81 |
-# | corner | TE4 \| L9 | -0.33 / -16.8 | 12.7 | 42 | 62 |
-# | corner | TE8 \| L9 | -0.11 / -7.7 | 5.3 | 46 | 70 |
-# | corner | TE14 \| L9 | -0.06 / -2.3 | 1.2 | 56 | 208 |
-# | corner | TE14 everywhere | -0.10 / -3.3 | 3.0 | 24 | 246 |
+# | centre | TE4 everywhere | -0.54 / -0.51 | 0.75 | 3 | 35 |
+# | centre | TE2 \| L9 | -1.15 / -1.25 | 1.44 | 41 | 106 |
+# | centre | TE4 \| L9 | -0.33 / -0.36 | 0.42 | 42 | 102 |
+# | corner | TE4 everywhere | -0.48 / -21.7 | 22.2 | 3 | 32 |
+# | corner | TE4 \| L9 | -0.33 / -16.8 | 12.7 | 42 | 57 |
+# | corner | TE8 \| L9 | -0.11 / -7.7 | 5.3 | 46 | 71 |
+# | corner | TE14 \| L9 | -0.06 / -2.3 | 1.2 | 56 | 172 |
+# | corner | TE14 everywhere | -0.10 / -3.3 | 3.0 | 24 | 360 |
 #
 # * Bending (load centred above the web): the far field is beam-like. TE4 far and L9 over
 #   the zones reproduces the all-L9 model to 0.4 % (A, B and the PD field) with 42 % of its FE
-#   dofs; L9 near the zones halves the PD-field deviation of TE4 everywhere (0.42 vs 0.75 %).
+#   dofs, and halves the PD-field deviation of TE4 everywhere (0.42 vs 0.75 %).
 # * Bending + torsion (the paper's load): the tip twist is a global warping response of the
 #   open section, so the far kinematics decide it, and the PD field inherits their error:
 #   TE4 | L9 misses B by 17 %, TE8 | L9 by 8 %, TE14 | L9 by 2.3 %. Pick the far kinematics for
 #   the global load path and L9 near the zones for the local field.
-# * The cost: here the PD block (42,930 dofs) is as large as the L9 beam, so fewer FE dofs buy
-#   a quarter to a third of the wall time, not more. High Taylor orders are dense (TE14: 360
-#   dofs per axial node coupled to all of their element's nodes) and make the coupled
-#   factorisation slower than the sparse L9 model (208 - 246 %): past TE8, L9 is the cheaper
-#   way to accuracy in this scene. The saving grows with the share of the beam far from the
-#   zones and with the cost of the LE section (fine meshes, long beams).
+# * Wall time: with a PD block as large as the L9 beam the solve is PD-dominated, and the
+#   multigrid's coarsest level carries every FE dof (dense Taylor blocks and the joint rows
+#   factorise no faster than the sparse L9 ones), so TE4 | L9 costs what all-L9 costs;
+#   TE4 everywhere is then the cheaper choice where its 0.75 % serves. Where the zones would
+#   otherwise be tied to a high Taylor order, variable kinematics pays in time too: a tied
+#   particle's row holds all 3 x 4 x M terms of its element (M = 120 for TE14), and TE14
+#   everywhere takes 3.6 times the all-L9 time, TE14 | L9 (ties to L9) half of that, and is
+#   more accurate. The FE share of the cost, and with it the saving, grows with long beams,
+#   small zones and fine LE sections.
