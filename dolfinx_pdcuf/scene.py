@@ -49,7 +49,7 @@ from dolfinx_pdcuf.joints import BeamJoint
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
 from dolfinx_pdcuf.section import CrossSection
 
-__all__ = ["DIRECT_MAX_PD_DOFS", "DIRECT_MAX_PD_DOFS_THIN", "BeamPart", "PDPart", "Scene", "SceneModel", "SceneSolution", "build"]
+__all__ = ["DIRECT_MAX_PD_DOFS", "BeamPart", "PDPart", "Scene", "SceneModel", "SceneSolution", "build"]
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
 
@@ -73,8 +73,6 @@ InterfaceVariant = Literal["face", "layer", "overlap"]
 #:
 #: So: direct for small systems (both are quick, direct is robust), CG + GMG above.
 DIRECT_MAX_PD_DOFS: int = 20_000
-#: No longer used by ``route="auto"`` (GMG converges in thin walls too); kept for callers.
-DIRECT_MAX_PD_DOFS_THIN: int = 300_000
 
 
 @dataclass(frozen=True)

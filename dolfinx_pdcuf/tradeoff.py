@@ -506,9 +506,12 @@ class _Subset:
 
 # --------------------------------------------------------------------------- command line
 def _value(text: str) -> Any:
+    """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``), numbers, text."""
     low = text.strip().lower()
     if low in ("true", "false"):
         return low == "true"
+    if low == "none":
+        return None
     for conv in (int, float):
         try:
             return conv(text)

@@ -255,3 +255,20 @@ def test_custom_qoi_s1_poisson_ratio():
     got = [r["quantities"]["nu"] for r in res.records]
     assert got == pytest.approx([0.2269, 0.2996], abs=1e-4)  # README, 4 digits
     assert [r["errors"]["nu"] for r in res.records] == pytest.approx([(g - 0.25) / 0.25 for g in got], rel=1e-12)
+
+
+def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
+    """``--grid far_kinematics=none,TE1`` sweeps one kinematics against TE1 far from the zone
+    and L9 over it (S1 with two B2 per beam piece): both rows solve, 'none' reaches the factory
+    as None (one kinematics), TE1 | L9 has fewer FE dofs (144 against 162), and in tension the
+    joined model gives the same tip displacement to 1e-4 (measured 3.8e-5)."""
+    from dolfinx_pdcuf.cli import main
+
+    rc = main(["tradeoff", "bar", "--grid", "far_kinematics=none,TE1", "--grid", "kinematics=L9",
+               "--grid", "n_elements=2", "--grid", "dx=2", "--output", str(tmp_path)])
+    assert rc == 0
+    recs = TradeoffResult.from_json(tmp_path / "results.json").records
+    assert [r["status"] for r in recs] == ["ok", "ok"]
+    assert recs[0]["knobs"]["far_kinematics"] is None and recs[1]["knobs"]["far_kinematics"] == "TE1"
+    assert recs[1]["fe_dofs"] < recs[0]["fe_dofs"]
+    assert recs[1]["error"] < 1e-4
