@@ -29,13 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg as sla
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.beam import Beam
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.section import cell_quadrature
 
-__all__ = ["BeamJoint", "JointConstraint", "joint_constraint"]
+__all__ = ["BeamJoint", "JointConstraint", "joint_constraint", "joint_map"]
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,6 @@ def joint_constraint(joint: BeamJoint, a: Beam, b: Beam) -> JointConstraint:
     WEc = np.repeat(w.ravel(), 3)[:, None] * Ec
     S = Ec.T @ WEc
     C = np.asarray((Ef.T @ WEc).T)
-    import scipy.linalg as sla
-
     try:
         Lc = sla.cholesky(S, lower=True)
         d = np.diag(Lc) ** 2
