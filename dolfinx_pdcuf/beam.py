@@ -445,25 +445,45 @@ def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> n
     Returns:
         The modes, or None if the expansion cannot represent them (fit residual above rtol).
     """
+    import scipy.sparse.linalg as spla
+
     c = np.asarray(centre, dtype=np.float64)
     M = beam.M
     R = np.zeros((6, beam.num_dofs))
     ax = beam.axial
+    ends = np.asarray(ax.ends)
+    fits: dict[bytes, tuple] = {}  # one fit per distinct cell set (segments repeat along the beam)
     for i in range(ax.num_nodes):
         elems = np.flatnonzero(np.any(ax.connectivity == i, axis=1))
-        ends = np.asarray(ax.ends)
         segs = {beam.segment_at(0.5 * (ends[e] + ends[e + 1])) for e in elems}
         cells = np.unique(np.concatenate([beam.segment_cells(k) for k in segs])).astype(np.int32)
-        per_side = max(4, int(np.ceil(np.sqrt(2.0 * M / cells.size))) + 1)
-        xz = _cell_sample_points(beam.section, cells, per_side)
-        F = beam.expansion.evaluate(xz, cells=cells)[0].toarray()  # (n, M)
+        key = cells.tobytes()
+        if key not in fits:
+            per_side = max(4, int(np.ceil(np.sqrt(2.0 * M / cells.size))) + 1)
+            xz = _cell_sample_points(beam.section, cells, per_side)
+            F = sp.csr_array(beam.expansion.evaluate(xz, cells=cells)[0])  # (n, M)
+            lu = None
+            if M > 300:
+                # Large Lagrange expansions: F is sparse (a sample sees its cell's nodes only) and
+                # its normal matrix is a well-conditioned sampled mass matrix; dense least squares
+                # cost 30 s for 3,500 section nodes.
+                try:
+                    lu = spla.splu(sp.csc_matrix(F.T @ F))
+                except RuntimeError:  # singular normal matrix: fall back to dense least squares
+                    lu = None
+            if lu is not None:
+                fits[key] = (xz, F, lambda rhs, F=F, lu=lu: lu.solve(np.asarray(F.T @ rhs)))
+            else:
+                Fd = F.toarray()
+                fits[key] = (xz, F, lambda rhs, Fd=Fd: np.linalg.lstsq(Fd, rhs, rcond=None)[0])
+        xz, F, fit = fits[key]
         X = np.column_stack([xz[:, 0], np.full(xz.shape[0], ax.nodes[i]), xz[:, 1]]) - c
         U = np.zeros((6, xz.shape[0], 3))
         for a in range(3):
             U[a, :, a] = 1.0
             U[3 + a] = np.cross(np.eye(3)[a], X)
         rhs = U.transpose(1, 0, 2).reshape(xz.shape[0], 18)
-        A, *_ = np.linalg.lstsq(F, rhs, rcond=None)
+        A = fit(rhs)
         if np.linalg.norm(F @ A - rhs) > rtol * np.linalg.norm(rhs):
             return None
         coef = A.reshape(M, 6, 3).transpose(1, 0, 2)  # (mode, term, component)
