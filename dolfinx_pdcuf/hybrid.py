@@ -25,9 +25,10 @@ Two routes to the same U and lambda:
   direct LU (MUMPS; symmetric indefinite). B is scaled by a typical diagonal entry s of K
   (``[[K, s B^T], [s B, 0]]``, lambda = s mu) so that both blocks have similar magnitude.
 - :meth:`HybridModel.solve_condensed`: the tied PD dofs are eliminated, ``u_k = E(x_k) U^FE``
-  (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default, or CG +
-  GAMG through ``petsc_options``); lambda is recovered as the reaction at the tied particles,
-  ``lambda_k = f_k - (K U)_k``.
+  (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default; CG +
+  the geometric multigrid of :mod:`dolfinx_pdcuf.multigrid` with ``{"pc_type": "mg"}``, the
+  choice for large zones, thin walls included; or CG + GAMG through ``petsc_options``);
+  lambda is recovered as the reaction at the tied particles, ``lambda_k = f_k - (K U)_k``.
 
 Serial (scipy assembly, PETSc on ``MPI.COMM_SELF``).
 """
