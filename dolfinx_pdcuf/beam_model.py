@@ -182,20 +182,9 @@ class BeamModel:
 
     def joint_groups(self) -> list[list[int]]:
         """Beam indices joined into one structure by the joints (each beam in one group)."""
-        parent = list(range(len(self.beams)))
-
-        def root(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
-
-        for j in self.joints:
-            parent[root(self.beam_index(self.beam(j.a)))] = root(self.beam_index(self.beam(j.b)))
-        groups: dict[int, list[int]] = {}
-        for i in range(len(self.beams)):
-            groups.setdefault(root(i), []).append(i)
-        return list(groups.values())
+        edges = [(self.beam_index(self.beam(j.a)), self.beam_index(self.beam(j.b))) for j in self.joints]
+        labels = connected_parts(len(self.beams), edges)
+        return [np.flatnonzero(labels == k).tolist() for k in np.unique(labels)]
 
     def load_vector(self) -> npt.NDArray[np.float64]:
         """Consistent nodal load vector of all loads (global FE layout)."""
@@ -219,7 +208,7 @@ class BeamModel:
             y = max(b.axial.y1 for b in self.beams) if load.y is None else load.y
             b = self.beams_at(y)[0]
             k = b.segment_at(y)
-            deg = 2 * _degree(b) + 2
+            deg = 2 * b.expansion.degree + 2
             pts, w = patch_quadrature(b.section, load.patch, b.segment_cells(k), degree=deg)
             area = float(w.sum())
             if area <= 0:
@@ -234,7 +223,7 @@ class BeamModel:
                 lo, hi = max(load.y0, b.axial.y0), min(load.y1, b.axial.y1)
                 if hi <= lo:
                     continue
-                sp_, sw = line_quadrature(b.section, load.p0, load.p1, degree=2 * _degree(b) + 2)
+                sp_, sw = line_quadrature(b.section, load.p0, load.p1, degree=2 * b.expansion.degree + 2)
                 ends = np.asarray(b.axial.ends)
                 cuts = np.unique(np.concatenate([[lo, hi], ends[(ends > lo) & (ends < hi)]]))
                 xg, wg = np.polynomial.legendre.leggauss(b.axial.degree + 2)
@@ -321,7 +310,8 @@ class BeamModel:
         slaves, G = self.joint_constraints()
         free = np.setdiff1d(np.arange(self.num_dofs), np.union1d(fixed, slaves))
         if slaves.size:
-            Z = sp.csr_array(self.joint_map()[:, free])
+            Zj = self.joint_map()
+            Z = sp.csr_array(Zj[:, free])
             Kff, Ff = sp.csr_array(Z.T @ K @ Z), Z.T @ F
         else:
             Kff, Ff = sp.csr_array(K[free][:, free]), F[free]
@@ -331,9 +321,18 @@ class BeamModel:
         U = np.zeros(self.num_dofs)
         U[free] = uf
         if slaves.size:
-            U = self.joint_map() @ U
+            U = Zj @ U
         info.times.update(self.times)
         return BeamSolution(self, U, K @ U - F, fixed, info)
+
+
+def connected_parts(n: int, edges: Sequence[tuple[int, int]]) -> npt.NDArray[np.int64]:
+    """Label (n,) of the connected part of each of n items joined by the given pairs."""
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    graph = sp.coo_array((np.ones(e.shape[0]), (e[:, 0], e[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 _MODE_NAMES = ("translation along x", "translation along y", "translation along z",
@@ -352,10 +351,6 @@ def _free_motions(R: npt.NDArray[np.float64], fixed: npt.NDArray[np.int64], rtol
     names = sorted({int(np.argmax(np.abs(v))) for v in free.T})
     return [_MODE_NAMES[k] for k in names] if len(names) == free.shape[1] else \
         [f"{free.shape[1]} combinations of " + ", ".join(_MODE_NAMES[k] for k in names)]
-
-
-def _degree(b: Beam) -> int:
-    return int(b.expansion.degree)
 
 
 def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:

@@ -46,12 +46,11 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.beam import Beam
-from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import PDBlock
-from dolfinx_pdcuf.section import CrossSection
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
@@ -227,32 +226,23 @@ class HybridModel:
                 and the factorisation would meet null pivots).
         """
         nb = len(self.beam_model.beams)
-        parent = list(range(nb + len(self.blocks)))  # beams first, then PD blocks
-
-        def root(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
-
-        for r in self.ties:
-            parent[root(nb + r.block)] = root(r.beam)
-        for group in self.beam_model.joint_groups():
-            for i in group[1:]:
-                parent[root(i)] = root(group[0])
+        # beams first, then PD blocks; joined by ties and by beam joints
+        edges = [(nb + r.block, r.beam) for r in self.ties]
+        edges += [(g[0], i) for g in self.beam_model.joint_groups() for i in g[1:]]
+        part = connected_parts(nb + len(self.blocks), edges)
         fixed = self.beam_model.constrained_dofs()
         off = self.beam_model.offsets
-        supported = {root(i) for i in range(nb) if np.any((fixed >= off[i]) & (fixed < off[i + 1]))}
+        supported = {part[i] for i in range(nb) if np.any((fixed >= off[i]) & (fixed < off[i + 1]))}
         free_parts: dict[int, list[str]] = {}
         for i in range(nb + len(self.blocks)):
-            if root(i) not in supported:
+            if part[i] not in supported:
                 name = (f"beam {self.beam_model.beams[i].name!r}" if i < nb
                         else f"PD zone {self.blocks[i - nb].zone.name!r}")
-                free_parts.setdefault(root(i), []).append(name)
+                free_parts.setdefault(int(part[i]), []).append(name)
         if free_parts:
-            part = next(iter(free_parts.values()))
+            names = next(iter(free_parts.values()))
             raise InputError(
-                f"HybridModel: {', '.join(part)} form a part with no support and no tie to a supported beam, "
+                f"HybridModel: {', '.join(names)} form a part with no support and no tie to a supported beam, "
                 "so it can move rigidly and the coupled system is singular. Add a support or a Tie.")
 
     def _resolve(self, tie: Tie) -> _ResolvedTie:
@@ -493,6 +483,26 @@ class HybridModel:
             from dolfinx_pdcuf.multigrid import solve_condensed_gmg
 
             return solve_condensed_gmg(self, petsc_options, petsc_options_prefix, multigrid)
+        Z, indep, Kc, Fc, times = self.condensed_system()
+        t2 = time.perf_counter()
+        options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
+        nns = None
+        if options.get("pc_type") == "gamg":
+            R = self.rigid_body_modes()
+            nns = None if R is None else R[:, indep]
+        times["near_nullspace"] = time.perf_counter() - t2
+        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=3,
+                               near_nullspace=nns, what="condensed coupled system")
+        return self.condensed_solution(Z, v, info, times)
+
+    def condensed_system(self) -> tuple[sp.csr_array, npt.NDArray[np.int64], sp.csr_array,
+                                         npt.NDArray[np.float64], dict[str, float]]:
+        """The condensed SPD system ``Z^T K Z v = Z^T F`` (:meth:`condensation`).
+
+        Returns:
+            Z, the independent dofs, ``Kc = Z^T K Z`` (CSR), ``Fc = Z^T F`` and the times of
+            the phases so far (the model's own, ``assemble`` and ``system``).
+        """
         t0 = time.perf_counter()
         K, F = self.stiffness(), self.load_vector()
         t1 = time.perf_counter()
@@ -500,21 +510,19 @@ class HybridModel:
         # Z^T (K Z) with Z^T as CSR: 3.4 s against 5.6 s for (Z^T K) Z on S2 at dx = 1 (TE4)
         Kc = sp.csr_array(sp.csr_array(Z.T) @ (K @ Z))
         Fc = Z.T @ F
-        t2 = time.perf_counter()
-        options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
-        nns = None
-        if options.get("pc_type") == "gamg":
-            R = self.rigid_body_modes()
-            nns = None if R is None else R[:, indep]
-        t2b = time.perf_counter()
-        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=3,
-                               near_nullspace=nns, what="condensed coupled system")
+        return Z, indep, Kc, Fc, {**self.times, "assemble": t1 - t0, "system": time.perf_counter() - t1}
+
+    def condensed_solution(self, Z: sp.csr_array, v: npt.NDArray[np.float64], info: SolveInfo,
+                           times: dict[str, float]) -> HybridSolution:
+        """The solution from the condensed unknowns v: ``U = Z v`` and the multipliers as the
+        reactions at the slave dofs, ``lambda = F_s - (K U)_s``."""
         t3 = time.perf_counter()
+        K, F = self.stiffness(), self.load_vector()
         U = Z @ v
-        lam = F[self.tied_dofs()] - (K @ U)[self.tied_dofs()]
-        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, "near_nullspace": t2b - t2,
-                 **info.times, "recover": 0.0}
-        return self._solution("condensed", U, lam, info, times, Kc.shape[0], 1.0, t3)
+        tied = self.tied_dofs()
+        lam = F[tied] - (K @ U)[tied]
+        times = {**times, **info.times, "recover": 0.0}
+        return self._solution("condensed", U, lam, info, times, Z.shape[1], 1.0, t3)
 
     def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
                   info: SolveInfo, times: dict[str, float], n_system: int, scale: float,

@@ -88,10 +88,6 @@ def _end_at(beam: Beam, y: float, tol: float) -> int:
     return -1
 
 
-def _degree(beam: Beam) -> int:
-    return int(beam.expansion.degree)
-
-
 def joint_constraint(joint: BeamJoint, a: Beam, b: Beam) -> JointConstraint:
     """The mortar constraint of a joint (module notes), as slave dofs of the coarser beam.
 
@@ -126,7 +122,7 @@ def joint_constraint(joint: BeamJoint, a: Beam, b: Beam) -> JointConstraint:
             f"{joint}: the sections of {bc.name!r} and {bf.name!r} at y = {y:g} differ (areas {area_c:g} and "
             f"{area_f:g}); joined beams must have the same section (and the same holes) at the joint. A joint "
             "cannot sit on the face of a PD zone: move it at least one element away.")
-    pts, w = cell_quadrature(bf.section, _degree(bc) + _degree(bf) + 1, cells_f)
+    pts, w = cell_quadrature(bf.section, bc.expansion.degree + bf.expansion.degree + 1, cells_f)
     P = np.column_stack([pts.reshape(-1, 2)[:, 0], np.full(w.size, y), pts.reshape(-1, 2)[:, 1]])
     node_c = 0 if _end_at(bc, y, tol) == 0 else bc.axial.num_nodes - 1
     node_f = 0 if _end_at(bf, y, tol) == 0 else bf.axial.num_nodes - 1

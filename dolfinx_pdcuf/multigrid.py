@@ -375,23 +375,11 @@ def solve_condensed_gmg(
     """
     from dolfinx_pdcuf.solvers import solve_linear
 
-    t0 = time.perf_counter()
-    K, F = model.stiffness(), model.load_vector()
-    t1 = time.perf_counter()
-    Z, indep = model.condensation()
-    # Z^T (K Z) with Z^T as CSR: 3.4 s against 5.6 s for (Z^T K) Z on S2 at dx = 1 (TE4)
-    Kc = sp.csr_array(sp.csr_array(Z.T) @ (K @ Z))
-    Fc = Z.T @ F
-    t2 = time.perf_counter()
+    Z, indep, Kc, Fc, times = model.condensed_system()
     setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
     options = {**GMG_OPTIONS, **(petsc_options or {})}
     v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm, block_size=3,
                            what="condensed coupled system (GMG)", ksp_setup=setup)
-    t3 = time.perf_counter()
-    U = Z @ v
-    tied = model.tied_dofs()
-    lam = F[tied] - (K @ U)[tied]
-    times = {**model.times, "assemble": t1 - t0, "system": t2 - t1, **t_mg, **info.times, "recover": 0.0}
-    sol = model._solution("condensed", U, lam, info, times, Kc.shape[0], 1.0, t3)
+    sol = model.condensed_solution(Z, v, info, {**times, **t_mg})
     sol.info.dofs.update({f"mg_level{i}": lv.size for i, lv in enumerate(levels)})
     return sol

@@ -66,7 +66,7 @@ from mpi4py import MPI
 from dolfinx_pdcuf.beam import Beam
 from dolfinx_pdcuf.beam_model import BeamSolution
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
+from dolfinx_pdcuf.expansions import TaylorExpansion
 from dolfinx_pdcuf.solid import Hole, SolidSolution, axial_layers, extrude
 
 if TYPE_CHECKING:
@@ -153,14 +153,7 @@ class BeamOutputMesh:
 
 def kinematics_degree(beam: Beam) -> int:
     """Highest polynomial degree of the beam's expansion and axial element."""
-    e = beam.expansion
-    if isinstance(e, TaylorExpansion):
-        sec = e.N
-    elif isinstance(e, LagrangeExpansion):
-        sec = beam.section.degree
-    else:  # another Expansion: assume it is at least quadratic
-        sec = int(getattr(e, "degree", 2))
-    return max(int(sec), beam.axial.degree)
+    return max(int(beam.expansion.degree), beam.axial.degree)
 
 
 def default_section_sub(beam: Beam, degree: int) -> int:
@@ -177,7 +170,7 @@ def default_section_sub(beam: Beam, degree: int) -> int:
         lo, hi = sec.bounding_box()
         across = float(np.max(hi - lo)) / float(np.sqrt(sec.cell_areas().mean()))
         return max(1, int(np.ceil(e.N / degree / max(across, 1e-12) - 1e-9)))
-    in_plane = sec.degree if isinstance(e, LagrangeExpansion) else kinematics_degree(beam)
+    in_plane = int(e.degree)
     return max(1, int(np.ceil(in_plane / degree - 1e-9)))
 
 
