@@ -177,6 +177,15 @@ class PDPart:
             raise InputError(f"PDPart {self.name!r}: lo and hi must be finite (x, y, z) corners.")
         if np.any(hi <= lo):
             raise InputError(f"PDPart {self.name!r}: need hi > lo in every coordinate, got lo={tuple(lo)}, hi={tuple(hi)}.")
+        if not (isinstance(self.dx, (int, float, np.floating, np.integer)) and np.isfinite(self.dx) and self.dx > 0):
+            raise InputError(f"PDPart {self.name!r}: dx={self.dx!r} must be a finite positive grid spacing.")
+        cells = (hi - lo) / self.dx
+        if np.any(np.abs(cells - np.round(cells)) > 1e-6 * np.maximum(1.0, cells)):
+            fmt = lambda v: "(" + ", ".join(f"{float(c):g}" for c in v) + ")"  # noqa: E731
+            raise InputError(
+                f"PDPart {self.name!r}: the core box {fmt(lo)} - {fmt(hi)} has sides {fmt(hi - lo)}, not whole "
+                f"multiples of dx={float(self.dx):g} ({fmt(np.round(cells, 3))} cells); choose a dx that divides "
+                "every side, or move the box onto the grid.")
         if self.interface not in ("face", "layer", "overlap"):
             raise InputError(f"PDPart {self.name!r}: interface={self.interface!r}; expected 'face', 'layer' or 'overlap'.")
         if self.interface == "face" and self.layout != "node":

@@ -129,10 +129,14 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0,
                 far_kinematics: str | None = None, near_margin: float = 0.0,
-                surface_correction: str = "none") -> SceneCase:
+                surface_correction: str = "none", stringer_dx: float | None = None) -> SceneCase:
     """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400).
 
     ``far_kinematics``, ``near_margin``, ``surface_correction``: as in :func:`ibeam_scene`.
+    ``stringer_dx``: grid spacing of the stringer zone (default ``dx``; same m, so its horizon
+    scales with it). The 4 mm blade is four particles thick at dx = 1; 2/3 makes it six (the
+    blade's discretisation error at B, +1.1 % with the volume correction, drops to -0.01 %).
+    It must divide 4, 30 and 300 (e.g. 2, 1, 2/3, 1/2).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     patch = Rect(140.0, 150.0, 0.0, 4.0)
@@ -148,7 +152,8 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
             raise InputError(f"panel_scene: n_elements={n_elements} must put element ends at y = 100, 200, 400.")
     zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface,
                     surface_correction=surface_correction),
-             PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx, E_PAPER, m=m,
+             PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx if stringer_dx is None else stringer_dx,
+                    E_PAPER, m=m,
                     interface=interface, surface_correction=surface_correction)) if with_pd else ()
     scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")

@@ -117,6 +117,9 @@ def _bar(zones, footprints={"z": pc.Rect(-5, 5, -5, 5)}, ends=(0, 40, 60, 100)):
         (lambda: _bar((PDPart("z", (-4, 40, -5), (5, 60, 5), 1.0, 1e4),)), "must coincide"),
         (lambda: PDPart("z", (-5, 40, -5), (5, 60, 5), 1.0, 1e4, layout="cell", interface="face"), "node layout"),
         (lambda: PDPart("z", (-5, 40, -5), (5, 30, 5), 1.0, 1e4), "hi > lo"),
+        (lambda: PDPart("z", (-5, 40, -5), (5, 60, 5), 3.0, 1e4), "not whole multiples of dx=3"),
+        (lambda: PDPart("z", (-5, 40, -5), (5, 60, 5), 0.0, 1e4), "finite positive grid spacing"),
+        (lambda: _bar((PDPart("z", (-5, 40, -5), (5, 60, 5), 1.5, 1e4),)), r"sides \(10, 20, 10\)"),
     ],
 )
 def test_bad_scenes(scene, match):

@@ -1,0 +1,63 @@
+"""S3 (stiffened panel) at reduced cost: what the coupled Taylor models measure, and the
+grid of one zone on its own (issue 5)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from mpi4py import MPI
+
+import dolfinx_pdcuf as pc
+from dolfinx_pdcuf.scenes import panel_scene
+from dolfinx_pdcuf.study import relative_change, scene_row
+
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial scene objects")
+
+A, B, C = (150.0, 600.0, 2.0), (-150.0, 600.0, 2.0), (75.0, 100.0, 34.0)
+
+
+def test_stringer_dx_sets_that_zone_only():
+    zones = {z.name: z for z in panel_scene("TE1", dx=2.0, stringer_dx=1.0).scene.zones}
+    assert zones["skin_pd"].dx == 2.0 and zones["stringer_pd"].dx == 1.0
+    with pytest.raises(pc.InputError, match="stringer_pd.*not whole multiples of dx=0.7"):
+        panel_scene("TE1", stringer_dx=0.7)
+
+
+def test_te1_stringer_zone_needs_the_surface_correction():
+    """TE1 bends the panel like a rigid section, so TE1-PD measures the PD stringer's axial
+    stiffness: the 4 mm blade four particles thick (dx = 1, horizon 3) is 10 % soft with
+    plain PD, and the volume surface correction brings it back to the FE stringer (measured:
+    +9.63 / +9.62 % at A / B plain, +0.24 / +0.13 % with the correction)."""
+    pure = scene_row("TE1", panel_scene("TE1", with_pd=False).scene, [A, B], [C])
+    dev = {}
+    for corr in ("none", "volume"):
+        sc = panel_scene("TE1", dx=2.0, stringer_dx=1.0, surface_correction=corr).scene
+        sc = dataclasses.replace(sc, zones=tuple(z for z in sc.zones if z.name == "stringer_pd"))
+        row = scene_row(corr, sc, [A, B], [C])
+        dev[corr] = [relative_change(row[f"-uz({k})"], pure[f"-uz({k})"]) for k in (0, 1)]
+    assert min(dev["none"]) > 5.0
+    assert max(abs(v) for v in dev["volume"]) < 0.5
+
+
+@pytest.mark.parametrize("kin, corrections", [("TE3", ("none", "volume")), ("TE5", ("volume",))])
+def test_coupled_taylor_models_lie_between_pure_and_section_deformable(kin, corrections):
+    """On S3 the coupled TE-N models differ from the pure ones by 3 - 40 %. That is the Taylor
+    kinematics: the PD stringer frees the skin's polynomial field of the 30 mm blade. The
+    coupled model moves from pure TE-N towards the pure-FE model that is section-deformable
+    (L9) over the zones' span 100 <= y <= 400, at A, B and C alike, and stays short of it.
+    Measured with the stringer zone at dx = 1 (fraction of the way at A / B / C): TE3 plain
+    0.38 / 0.06 / 0.42, TE3 volume-corrected 0.10 / 0.38 / 0.25, TE5 volume-corrected
+    0.61 / 0.82 / 0.65."""
+    keys = ("-uz(0)", "-uz(1)", "syy(0)")
+    pure = scene_row(kin, panel_scene(kin, with_pd=False).scene, [A, B], [C])
+    sc = panel_scene("L9", with_pd=False).scene
+    beam = dataclasses.replace(sc.beams[0], kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, 600.0, kin)))
+    relaxed = scene_row("relaxed", dataclasses.replace(sc, beams=(beam,)), [A, B], [C])
+    for corr in corrections:
+        s = panel_scene(kin, dx=2.0, stringer_dx=1.0, surface_correction=corr).scene
+        s = dataclasses.replace(s, zones=tuple(z for z in s.zones if z.name == "stringer_pd"))
+        row = scene_row(corr, s, [A, B], [C])
+        for k in keys:
+            fraction = (row[k] - pure[k]) / (relaxed[k] - pure[k])
+            assert 0.03 < fraction < 0.95, (corr, k, fraction)
