@@ -15,15 +15,32 @@
 # **What to expect.** On this open, thin-walled section Taylor models are far off (tens of
 # percent): a polynomial field over the whole section cannot let the skin twist and the
 # stringers bend separately. Only the section-deformable L9 model captures the torsion; the
-# paper's Table 3 shows the same (its TE5 and L9 differ by a factor of two at A). The PD
-# zones change the L9 model by about a percent, the Taylor models by 10 - 30 %: a Taylor
-# section cannot deform around the holes the zones leave in it, the PD particles can, so
-# the coupled TE models are markedly softer than the pure ones. A 4 mm skin is only four
-# particles thick at dx = 1 with a 3 mm horizon: the surface softening of bond-based PD is
-# then visible, and the row "L9-PD vol." applies the volume surface correction of
-# `PDZone` (Le & Bobaru 2018) to both zones. $\sigma_{yy}$ at C, 100 mm from the
-# clamp, converges slowly with the axial mesh: its convergence with the number of B4
-# elements is printed too.
+# paper's Table 3 shows the same (its TE5 and L9 differ by a factor of two at A).
+#
+# The coupled models, row by row (full size, measured):
+#
+# - Plain PD softens the 4 mm walls: at dx = 1 they are four particles thick with a 3 mm
+#   horizon, and a particle near a free face misses part of its horizon. L9-PD is 1.2 / 2.7 %
+#   off pure L9 at A / B. TE1-PD is 10 % off TE1: TE1 bends the panel like a rigid section,
+#   so its stiffness is the stringers' axial stiffness, and the PD blade is 10 % soft in it.
+# - The volume surface correction of `PDZone` (Le & Bobaru 2018; rows "vol.") removes that
+#   softening: TE1-PD agrees with TE1 to 0.3 / 0.02 % at A / B, L9-PD with L9 to 0.2 / 1.0 %.
+# - What is left at B comes from the stringer blade being only four particles thick. With
+#   a finer grid in the stringer zone alone (dx = 2/3, six particles; row "L9-PD vol. fine")
+#   L9-PD agrees with L9 to 0.3 / 0.1 / 0.2 % at A / B / C.
+# - The coupled TE3 and TE5 models stay 3 - 40 % away from the pure ones, with plain PD and
+#   with the correction, and this is the Taylor kinematics, not the coupling. In a pure TE-N
+#   model the -x stringer is part of one degree-N polynomial field over the whole section,
+#   and being 30 mm tall it stiffens that field for the skin too. Where the stringer is PD,
+#   tied to the skin along its base, the skin's polynomial is free of it. What the
+#   measurements show: the coupled models
+#   move towards L9 at A, B and C alike, and they stay between pure TE-N and the pure-FE model
+#   that is section-deformable (L9) over the zones' span 100 <= y <= 400 (rows
+#   "TE<N>|L9|TE<N>"). The paper's Table 3 shows the same direction, smaller: its Taylor
+#   models are closer to its L9.
+#
+# $\sigma_{yy}$ at C, 100 mm from the clamp, converges slowly with the axial mesh: its
+# convergence with the number of B4 elements is printed too.
 #
 # Run: `python demos/demo_stiffened_panel.py [output folder] [--quick]` (`--quick`: dx = 2,
 # coarse reference, TE1/TE3/L9; the tests run it).
@@ -32,6 +49,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -69,28 +87,50 @@ kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
 # load patch as footprints), one beam of 6 B4 elements, the two PD zones and the loads.
 
 # +
-def scene(kin: str, with_pd: bool, n_elements: int = 6, surface_correction: str = "none") -> Scene:
+def scene(kin: str, with_pd: bool, n_elements: int = 6, surface_correction: str = "none",
+          stringer_dx: float | None = None) -> Scene:
     return panel_scene(kin, dx=dx, with_pd=with_pd, n_elements=n_elements,
-                       surface_correction=surface_correction).scene
+                       surface_correction=surface_correction, stringer_dx=stringer_dx).scene
+
+
+def relaxed(kin: str) -> Scene:
+    """Pure FE: ``kin`` with L9 over 100 <= y <= 400, the zones' span (section-deformable there)."""
+    sc = panel_scene("L9", with_pd=False).scene
+    beam = dataclasses.replace(sc.beams[0], kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, L, kin)))
+    return dataclasses.replace(sc, beams=(beam,))
+
+
+def versus(row: dict, pure: dict) -> dict:
+    for k in (0, 1):
+        row[f"vs_pure%({k})"] = relative_change(row[f"-uz({k})"], pure[f"-uz({k})"])
+    row["vs_pure%(C)"] = relative_change(row["syy(0)"], pure["syy(0)"])
+    return row
 # -
 
 # ## Pure FE and coupled models
+#
+# Per kinematics: pure FE, coupled with plain PD (the paper's), coupled with the volume
+# surface correction ("vol."). For TE3 and TE5 also the pure-FE model that is
+# section-deformable (L9) over the zones' span 100 <= y <= 400 ("TE<N>|L9|TE<N>"). For TE1
+# that model would say nothing: L9 over half the span releases the global torsion that TE1
+# locks. For L9 also the coupled model with a finer grid in the stringer zone ("fine":
+# dx = 2/3 at full size, the blade six particles thick; dx = 1 in the quick variant).
 
 # +
+fine_dx = 1.0 if args.quick else 2.0 / 3.0
 rows = []
 for kin in kinematics:
     pure = scene_row(kin, scene(kin, False), [A, B], [C], keep=kin == "L9")
-    coupled = scene_row(f"{kin}-PD", scene(kin, True), [A, B], [C], keep=kin == "L9")
-    for k in (0, 1):
-        coupled[f"vs_pure%({k})"] = relative_change(coupled[f"-uz({k})"], pure[f"-uz({k})"])
-    coupled["vs_pure%(C)"] = relative_change(coupled["syy(0)"], pure["syy(0)"])
-    rows += [pure, coupled]
-    if kin == "L9":
-        vol = scene_row("L9-PD vol.", scene(kin, True, surface_correction="volume"), [A, B], [C])
-        for k in (0, 1):
-            vol[f"vs_pure%({k})"] = relative_change(vol[f"-uz({k})"], pure[f"-uz({k})"])
-        vol["vs_pure%(C)"] = relative_change(vol["syy(0)"], pure["syy(0)"])
-        rows.append(vol)
+    coupled = versus(scene_row(f"{kin}-PD", scene(kin, True), [A, B], [C], keep=kin == "L9"), pure)
+    vol = versus(scene_row(f"{kin}-PD vol.", scene(kin, True, surface_correction="volume"), [A, B], [C]), pure)
+    rows += [pure, coupled, vol]
+    if kin.startswith("TE") and kin != "TE1":  # TE1|L9|TE1 would release TE1's global torsion
+        rows.append(versus(scene_row(f"{kin}|L9|{kin}", relaxed(kin), [A, B], [C]), pure))
+    elif kin == "L9":
+        fine = scene_row("L9-PD vol. fine", scene(kin, True, surface_correction="volume", stringer_dx=fine_dx),
+                         [A, B], [C])
+        fine["stringer_dx"] = fine_dx
+        rows.append(versus(fine, pure))
     print(f"{kin}: pure {pure['time_s']:.1f} s, coupled {coupled['time_s']:.1f} s "
           f"({coupled['pd_dofs']} PD dofs, {coupled.get('route')})", flush=True)
 # -

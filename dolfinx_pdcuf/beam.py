@@ -203,6 +203,24 @@ class Beam:
         k = int(np.clip(np.searchsorted(e, y, side="right") - 1, 0, self.axial.num_elements - 1))
         return int(self._element_segment[k])
 
+    def term_conditioning(self) -> list[tuple[float, float, float]]:
+        """Per segment (y0, y1, cond): the condition number of the Gram matrix int F_s F_tau
+        of a Taylor expansion over the segment's section material.
+
+        Near 1 / eps = 4.5e15 the terms are numerically dependent on that material: high
+        Taylor orders on sections whose walls fill little of their bounding box (on S3's skin
+        and one stringer: TE8 9e14, TE12 6e16). Lagrange expansions give [] (their Gram
+        matrix is a mass matrix, conditioned like the section mesh).
+        """
+        if not isinstance(self.expansion, TaylorExpansion):
+            return []
+        out = []
+        for seg, cells in zip(self.segments, self._seg_cells):
+            G = np.asarray(self.expansion.integrals(cells).S[0][0])
+            w = np.linalg.eigvalsh(0.5 * (G + G.T))
+            out.append((seg.y0, seg.y1, float(w[-1] / w[0]) if w[0] > 0 else np.inf))
+        return out
+
     def segment_cells(self, k: int) -> npt.NDArray[np.int32]:
         return self._seg_cells[k]
 

@@ -42,7 +42,7 @@ from dolfinx_pdcuf.axial import AxialMesh
 from dolfinx_pdcuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
 from dolfinx_pdcuf.coupling import Tie, material_particles
-from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.errors import InputError, SingularSystemError
 from dolfinx_pdcuf.expansions import Expansion, TaylorExpansion, make_expansion
 from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
 from dolfinx_pdcuf.joints import BeamJoint
@@ -309,6 +309,15 @@ class SceneModel:
                 grids, :mod:`dolfinx_pdcuf.multigrid`).
             petsc_options: PETSc options overriding the route's defaults.
         """
+        try:
+            return self._solve(route, petsc_options)
+        except SingularSystemError as exc:
+            hint = "" if "out of memory" in str(exc) else dependent_terms_hint(self.beams)
+            if hint:
+                raise SingularSystemError(f"{exc} {hint}") from exc
+            raise
+
+    def _solve(self, route: str, petsc_options: Mapping[str, Any] | None) -> SceneSolution:
         t0 = time.perf_counter()
         if self.hybrid is None:
             sol = self.beam_model.solve(petsc_options=petsc_options)
@@ -329,6 +338,29 @@ class SceneModel:
             opts.update(petsc_options or {})
             hs = self.hybrid.solve_condensed(petsc_options=opts)
         return SceneSolution(self, hs.beam_solution(), hs, dict(self.times, solve=time.perf_counter() - t0))
+
+
+#: Gram-matrix condition of a beam's Taylor terms above which a failed solve names them.
+DEPENDENT_TERMS_COND: float = 1e14
+
+
+def dependent_terms_hint(beams: Sequence[Beam]) -> str:
+    """Why a supported structure can still be singular: Taylor terms that are numerically
+    dependent on the section material of some segment (:meth:`Beam.term_conditioning`).
+    Returns "" when no segment's condition exceeds :data:`DEPENDENT_TERMS_COND`."""
+    worst = None
+    for b in beams:
+        for y0, y1, cond in b.term_conditioning():
+            if cond > DEPENDENT_TERMS_COND and (worst is None or cond > worst[3]):
+                worst = (b, y0, y1, cond)
+    if worst is None:
+        return ""
+    b, y0, y1, cond = worst
+    return (f"The supports hold every rigid-body motion (checked before the solve); the likely cause is the "
+            f"kinematics: the {b.kinematics} terms of beam {b.name!r} are numerically dependent on its section "
+            f"material at {y0:g} <= y <= {y1:g} (Gram matrix condition {cond:.2g}, against 1 / eps = 4.5e15 in float64). "
+            f"A Taylor order that high cannot be told apart on walls that fill so little of the section's "
+            f"bounding box: use a lower Taylor order or a Lagrange expansion (e.g. L9) there.")
 
 
 def build(scene: Scene, comm: MPI.Comm = MPI.COMM_SELF) -> SceneModel:

@@ -94,6 +94,11 @@ def test_demo_stiffened_panel_quick(tmp_path):
     # dx = 2: +2.50 -> +0.18 % at A, +2.04 -> +0.38 % at C)
     for key in ("vs_pure%(0)", "vs_pure%(C)"):
         assert abs(rows["L9-PD vol."][key]) < 0.5 * abs(rows["L9-PD"][key])
+    # at B what is left is the blade's grid: the stringer zone alone at dx = 1 (measured
+    # +5.11 -> +2.82 %; at full size, dx = 2/3 in that zone, +1.00 -> -0.13 %)
+    assert rows["L9-PD vol. fine"]["stringer_dx"] == 1.0
+    assert abs(rows["L9-PD vol. fine"]["vs_pure%(1)"]) < 0.7 * abs(rows["L9-PD vol."]["vs_pure%(1)"])
+    assert "TE3|L9|TE3" in rows and "TE1|L9|TE1" not in rows
     conv = res["syy_convergence"]
     assert abs(conv[-1]["err%(syy(0))"]) < 1.0 < abs(conv[0]["err%(syy(0))"])
     assert (tmp_path / "panel_deflection_B.png").stat().st_size > 0

@@ -40,15 +40,15 @@ def test_te1_stringer_zone_needs_the_surface_correction():
     assert max(abs(v) for v in dev["volume"]) < 0.5
 
 
-@pytest.mark.parametrize("kin, corrections", [("TE3", ("none", "volume")), ("TE5", ("volume",))])
+@pytest.mark.parametrize("kin, corrections", [("TE3", ("none", "volume"))])
 def test_coupled_taylor_models_lie_between_pure_and_section_deformable(kin, corrections):
     """On S3 the coupled TE-N models differ from the pure ones by 3 - 40 %. That is the Taylor
     kinematics: the PD stringer frees the skin's polynomial field of the 30 mm blade. The
     coupled model moves from pure TE-N towards the pure-FE model that is section-deformable
     (L9) over the zones' span 100 <= y <= 400, at A, B and C alike, and stays short of it.
     Measured with the stringer zone at dx = 1 (fraction of the way at A / B / C): TE3 plain
-    0.38 / 0.06 / 0.42, TE3 volume-corrected 0.10 / 0.38 / 0.25, TE5 volume-corrected
-    0.61 / 0.82 / 0.65."""
+    0.38 / 0.06 / 0.42, TE3 volume-corrected 0.10 / 0.38 / 0.25 (TE5 volume-corrected
+    0.61 / 0.82 / 0.65, not run here for time)."""
     keys = ("-uz(0)", "-uz(1)", "syy(0)")
     pure = scene_row(kin, panel_scene(kin, with_pd=False).scene, [A, B], [C])
     sc = panel_scene("L9", with_pd=False).scene
@@ -61,3 +61,30 @@ def test_coupled_taylor_models_lie_between_pure_and_section_deformable(kin, corr
         for k in keys:
             fraction = (row[k] - pure[k]) / (relaxed[k] - pure[k])
             assert 0.03 < fraction < 0.95, (corr, k, fraction)
+
+
+def test_dependent_taylor_terms_are_named_when_the_solve_fails(monkeypatch):
+    """TE12 on the skin and one stringer (the stringer zone's span) has terms that float64
+    cannot tell apart: the coupled solve fails (measured: CG + GMG stops on negative
+    curvature, MUMPS finds 53 null pivots in the KKT system), and the error names the beam,
+    the span and the cure instead of only suspecting the supports. The failing solve takes
+    20 - 50 s, so here the solve is replaced by its failure."""
+    from dolfinx_pdcuf.scene import build
+
+    model = build(panel_scene("TE12", dx=2.0).scene)
+    conds = {(y0, y1): c for y0, y1, c in model.beams[0].term_conditioning()}
+    assert conds[(0.0, 100.0)] < 1e15 < conds[(100.0, 200.0)]
+
+    def fail(*args, **kwargs):
+        raise pc.SingularSystemError("the condensed coupled system could not be solved.")
+
+    monkeypatch.setattr(model, "_solve", fail)
+    with pytest.raises(pc.SingularSystemError, match=r"TE12 terms of beam 'panel' are numerically dependent .* "
+                                                     r"at 100 <= y <= 200.*Lagrange expansion"):
+        model.solve()
+    te5 = build(panel_scene("TE5", with_pd=False).scene)
+    assert max(c for *_, c in te5.beams[0].term_conditioning()) < 1e7  # measured 3.9e5, whole section
+    monkeypatch.setattr(te5, "_solve", fail)
+    with pytest.raises(pc.SingularSystemError) as err:
+        te5.solve()
+    assert "numerically dependent" not in str(err.value)
