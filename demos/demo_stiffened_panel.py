@@ -28,7 +28,7 @@
 # - What is left at B comes from the stringer blade being only four particles thick. With
 #   a finer grid in the stringer zone alone (dx = 2/3, six particles; row "L9-PD vol. fine")
 #   L9-PD agrees with L9 to 0.3 / 0.1 / 0.2 % at A / B / C.
-# - The coupled TE3 and TE5 models stay 3 - 40 % away from the pure ones, with plain PD and
+# - The coupled TE3 and TE5 models stay 2 - 42 % away from the pure ones, with plain PD and
 #   with the correction, and this is the Taylor kinematics, not the coupling. In a pure TE-N
 #   model the -x stringer is part of one degree-N polynomial field over the whole section,
 #   and being 30 mm tall it stiffens that field for the skin too. Where the stringer is PD,
