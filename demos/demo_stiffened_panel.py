@@ -22,7 +22,8 @@
 # - Plain PD softens the 4 mm walls: at dx = 1 they are four particles thick with a 3 mm
 #   horizon, and a particle near a free face misses part of its horizon. L9-PD is 1.2 / 2.7 %
 #   off pure L9 at A / B. TE1-PD is 10 % off TE1: TE1 bends the panel like a rigid section,
-#   so its stiffness is the stringers' axial stiffness, and the PD blade is 10 % soft in it.
+#   whose second moment of area is 86 % the stringers', so TE1-PD measures the PD blade's
+#   axial stiffness, and plain PD is 10 % soft in it.
 # - The volume surface correction of `PDZone` (Le & Bobaru 2018; rows "vol.") removes that
 #   softening: TE1-PD agrees with TE1 to 0.3 / 0.02 % at A / B, L9-PD with L9 to 0.2 / 1.0 %.
 # - What is left at B comes from the stringer blade being only four particles thick. With
@@ -33,11 +34,10 @@
 #   model the -x stringer is part of one degree-N polynomial field over the whole section,
 #   and being 30 mm tall it stiffens that field for the skin too. Where the stringer is PD,
 #   tied to the skin along its base, the skin's polynomial is free of it. What the
-#   measurements show: the coupled models
-#   move towards L9 at A, B and C alike, and they stay between pure TE-N and the pure-FE model
-#   that is section-deformable (L9) over the zones' span 100 <= y <= 400 (rows
-#   "TE<N>|L9|TE<N>"). The paper's Table 3 shows the same direction, smaller: its Taylor
-#   models are closer to its L9.
+#   measurements show: the coupled models move towards L9 at A, B and C alike, and they
+#   stay between pure TE-N and the pure-FE model that is section-deformable (L9) over the
+#   zones' span 100 <= y <= 400 (rows "TE<N>|L9|TE<N>"). The paper's Table 3 shows the same
+#   direction, smaller: its Taylor models are closer to its L9.
 #
 # $\sigma_{yy}$ at C, 100 mm from the clamp, converges slowly with the axial mesh: its
 # convergence with the number of B4 elements is printed too.
