@@ -30,7 +30,7 @@ import numpy as np
 from dolfinx_pdcuf.multigrid import solve_condensed_gmg
 from dolfinx_pdcuf.progress import peak_memory_mb
 from dolfinx_pdcuf.scene import build
-from dolfinx_pdcuf.scenes import ibeam_scene, panel_scene
+from dolfinx_pdcuf.scenes import ibeam_scene, panel_scene, solid_section
 
 #: The GAMG options of SceneModel.solve(route="condensed-gamg").
 GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
@@ -63,28 +63,13 @@ def run_solid(scene: str, kinematics: str, dx: float) -> dict:
     out = {}
     for name, (h, a) in SOLID_MESHES[scene].items():
         t0 = time.perf_counter()
-        sol = solid_reference(case, _solid_section(scene, h), axial_size=a)
+        sol = solid_reference(case, solid_section(scene, h), axial_size=a)
         t1 = time.perf_counter()
         out[name] = {"route": name, "times": {"solid": t1 - t0}, "iterations": 0, "peak_mb": peak_memory_mb(),
                      "dofs": {"solid": int(sol.model.num_dofs)},
                      "u_AB": np.asarray(sol.displacement([case.points["A"], case.points["B"]])).tolist(),
                      "residual": float("nan")}
     return out
-
-
-def _solid_section(scene: str, h: float):
-    """The scene's section meshed with L4 quadrilaterals of size h (load patch as a footprint)."""
-    from dolfinx_pdcuf.materials import IsotropicMaterial
-    from dolfinx_pdcuf.scenes import E_PAPER
-    from dolfinx_pdcuf.section import CrossSection, Rect
-
-    mat = IsotropicMaterial(E_PAPER, 0.25)
-    if scene == "ibeam":
-        return CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=h,
-                                      footprints={"load": Rect(30.0, 40.0, 40.0, 50.0)})
-    comps = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
-    return CrossSection.from_shapes(comps, {"skin": mat, "stringers": mat}, element="L4", mesh_size=h,
-                                    footprints={"load": Rect(140.0, 150.0, 0.0, 4.0)})
 
 
 def run_route(route: str, scene: str, kinematics: str, dx: float) -> dict:

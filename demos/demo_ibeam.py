@@ -33,7 +33,7 @@ import numpy as np
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.scene import Scene
-from dolfinx_pdcuf.scenes import ibeam_scene
+from dolfinx_pdcuf.scenes import ibeam_scene, solid_section
 from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S2: I-beam with PD zones")
@@ -43,8 +43,6 @@ args = parser.parse_args()
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 
-E = 1.0e4
-mat = pc.IsotropicMaterial(E, 0.25)
 L = 1000.0
 dx = 2.0 if args.quick else 1.0
 patch = pc.Rect(30.0, 40.0, 40.0, 50.0)
@@ -87,8 +85,7 @@ for kin in kinematics:
 # see `dolfinx_pdcuf/solid.py`).
 
 # +
-ref_sec = pc.CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=10.0 if args.quick else 5.0,
-                                    footprints={"load": patch})
+ref_sec = solid_section("ibeam", mesh_size=10.0 if args.quick else 5.0)  # the whole section, load patch
 solid = pc.SolidModel(ref_sec, y=(0.0, L), axial_size=20.0 if args.quick else 10.0)
 ref_sol = solid.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))])
 u_ref = ref_sol.displacement([A, B])

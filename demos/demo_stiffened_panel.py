@@ -53,13 +53,11 @@ import dataclasses
 import json
 from pathlib import Path
 
-import numpy as np
-
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.output import write_scene
 from dolfinx_pdcuf.plots import plot_deformed, plot_displacement_along_line, plot_section_stress
 from dolfinx_pdcuf.scene import Scene
-from dolfinx_pdcuf.scenes import panel_scene
+from dolfinx_pdcuf.scenes import panel_scene, solid_section
 from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S3: stiffened panel with PD zones")
@@ -69,14 +67,10 @@ args = parser.parse_args()
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 
-E = 1.0e4
-mat = pc.IsotropicMaterial(E, 0.25)
 L = 600.0
 dx = 2.0 if args.quick else 1.0
 patch = pc.Rect(140.0, 150.0, 0.0, 4.0)
 A, B, C = (150.0, L, 2.0), (-150.0, L, 2.0), (75.0, 100.0, 34.0)
-components = {"skin": pc.Rect(-150, 150, 0, 4), "stringers": [pc.Rect(-77, -73, 4, 34), pc.Rect(73, 77, 4, 34)]}
-materials = {"skin": mat, "stringers": mat}
 kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
 # -
 
@@ -138,8 +132,7 @@ for kin in kinematics:
 # ## The 3D solid reference (Q2 hexahedra; y = 100 is a mesh layer for C)
 
 # +
-ref_sec = pc.CrossSection.from_shapes(components, materials, element="L4", mesh_size=8.0 if args.quick else 2.0,
-                                      footprints={"load": patch})
+ref_sec = solid_section("panel", mesh_size=8.0 if args.quick else 2.0)  # the whole section, load patch
 solid = pc.SolidModel(ref_sec, y=(0.0, 100.0, L), axial_size=20.0 if args.quick else 10.0)
 ref_sol = solid.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))])
 u_ref = ref_sol.displacement([A, B])

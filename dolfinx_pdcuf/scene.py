@@ -177,7 +177,8 @@ class PDPart:
             raise InputError(f"PDPart {self.name!r}: lo and hi must be finite (x, y, z) corners.")
         if np.any(hi <= lo):
             raise InputError(f"PDPart {self.name!r}: need hi > lo in every coordinate, got lo={tuple(lo)}, hi={tuple(hi)}.")
-        if not (isinstance(self.dx, (int, float, np.floating, np.integer)) and np.isfinite(self.dx) and self.dx > 0):
+        if isinstance(self.dx, bool) or not (isinstance(self.dx, (int, float, np.floating, np.integer))
+                                             and np.isfinite(self.dx) and self.dx > 0):
             raise InputError(f"PDPart {self.name!r}: dx={self.dx!r} must be a finite positive grid spacing.")
         cells = (hi - lo) / self.dx
         if np.any(np.abs(cells - np.round(cells)) > 1e-6 * np.maximum(1.0, cells)):
@@ -358,7 +359,8 @@ def dependent_terms_hint(beams: Sequence[Beam]) -> str:
     b, y0, y1, cond = worst
     return (f"The supports hold every rigid-body motion (checked before the solve); the likely cause is the "
             f"kinematics: the {b.kinematics} terms of beam {b.name!r} are numerically dependent on its section "
-            f"material at {y0:g} <= y <= {y1:g} (Gram matrix condition {cond:.2g}, against 1 / eps = 4.5e15 in float64). "
+            f"material at {y0:g} <= y <= {y1:g} (Gram matrix condition {cond:.2g}, against 1 / eps = 4.5e15 "
+            f"in float64). "
             f"A Taylor order that high cannot be told apart on walls that fill so little of the section's "
             f"bounding box: use a lower Taylor order or a Lagrange expansion (e.g. L9) there.")
 

@@ -16,7 +16,7 @@ from dolfinx_pdcuf.materials import IsotropicMaterial
 from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene
 from dolfinx_pdcuf.section import CrossSection, Rect
 
-__all__ = ["E_PAPER", "SceneCase", "bar_scene", "ibeam_scene", "panel_scene", "SCENES"]
+__all__ = ["E_PAPER", "SceneCase", "bar_scene", "ibeam_scene", "panel_scene", "solid_section", "SCENES"]
 
 #: The paper's material for FE and PD alike (10 GPa), with nu = 1/4 (bond-based PD).
 E_PAPER = 1.0e4
@@ -126,6 +126,10 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
 
 
+#: S3's section: the skin and the two blade stringers (components of the section).
+PANEL_COMPONENTS = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
+
+
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0,
                 far_kinematics: str | None = None, near_margin: float = 0.0,
@@ -134,17 +138,17 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
 
     ``far_kinematics``, ``near_margin``, ``surface_correction``: as in :func:`ibeam_scene`.
     ``stringer_dx``: grid spacing of the stringer zone (default ``dx``; same m, so its horizon
-    scales with it). The 4 mm blade is four particles thick at dx = 1; 2/3 makes it six (the
-    blade's discretisation error at B, +1.1 % with the volume correction, drops to -0.01 %).
-    It must divide 4, 30 and 300 (e.g. 2, 1, 2/3, 1/2).
+    scales with it). The 4 mm blade is four particles thick at dx = 1 and six at 2/3: with the
+    volume correction, the stringer zone alone moves L9 at B by +1.13 % at dx = 1 and by
+    -0.01 % at 2/3. It must divide 4, 30 and 300 (e.g. 2, 1, 2/3, 1/2).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     patch = Rect(140.0, 150.0, 0.0, 4.0)
-    comps = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
     fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
     el = _section_element(kinematics)
     mesh = None if kinematics.upper().startswith("TE") and far_kinematics is None else le_mesh_size
-    sec = CrossSection.from_shapes(comps, {"skin": mat, "stringers": mat}, element=el, mesh_size=mesh, footprints=fps)
+    sec = CrossSection.from_shapes(PANEL_COMPONENTS, {"skin": mat, "stringers": mat}, element=el, mesh_size=mesh,
+                                   footprints=fps)
     L = 600.0
     ends = tuple(np.linspace(0.0, L, n_elements + 1))
     for v in (100.0, 200.0, 400.0):
@@ -152,12 +156,27 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
             raise InputError(f"panel_scene: n_elements={n_elements} must put element ends at y = 100, 200, 400.")
     zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface,
                     surface_correction=surface_correction),
-             PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0), dx if stringer_dx is None else stringer_dx,
-                    E_PAPER, m=m,
+             PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0),
+                    dx if stringer_dx is None else stringer_dx, E_PAPER, m=m,
                     interface=interface, surface_correction=surface_correction)) if with_pd else ()
     scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
                   (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
     return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})
+
+
+def solid_section(scene: str, mesh_size: float) -> CrossSection:
+    """The whole section of S2 (``"ibeam"``) or S3 (``"panel"``) for the 3D solid reference:
+    L4 quadrilaterals of size ``mesh_size``, the corner load patch as a footprint (so that the
+    traction has a face of its own), no PD footprints."""
+    mat = IsotropicMaterial(E_PAPER, 0.25)
+    if scene == "ibeam":
+        return CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=mesh_size,
+                                      footprints={"load": Rect(30.0, 40.0, 40.0, 50.0)})
+    if scene == "panel":
+        return CrossSection.from_shapes(PANEL_COMPONENTS, {"skin": mat, "stringers": mat}, element="L4",
+                                        mesh_size=mesh_size, footprints={"load": Rect(140.0, 150.0, 0.0, 4.0)})
+    raise InputError(f"solid_section: scene={scene!r}; expected 'ibeam' or 'panel' (the bar's section is "
+                     "CrossSection.rectangle(10, 10, ...)).")
 
 
 #: Built-in scenes by name (the command line's choices).

@@ -36,7 +36,8 @@ Example::
     res.to_json("output/tradeoff/results.json")
 
     # against the 3D solid of the same beam, on a finer section mesh than TE models carry
-    ref_sec = CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=5.0, footprints=...)
+    from dolfinx_pdcuf.scenes import solid_section
+    ref_sec = solid_section("ibeam", mesh_size=5.0)
     res = sweep(ibeam_scene, grid, reference=lambda case: solid_reference(case, ref_sec, axial_size=10.0))
 """
 
