@@ -33,7 +33,7 @@ from dolfinx_pdcuf.loads import (
 from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
 from dolfinx_pdcuf.joints import BeamJoint, joint_constraint, joint_map
 from dolfinx_pdcuf.section import line_quadrature, patch_quadrature
-from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
+from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
 
 __all__ = ["BeamModel", "BeamSolution"]
 
@@ -112,7 +112,7 @@ class BeamModel:
     def stiffness(self) -> sp.csr_array:
         """K^FE (all beams, block diagonal)."""
         t = time.perf_counter()
-        K = sp.block_diag([b.stiffness() for b in self.beams], format="csr")
+        K = block_diag_csr([b.stiffness() for b in self.beams])
         self.times["assemble_fe"] = time.perf_counter() - t
         return sp.csr_array(K)
 

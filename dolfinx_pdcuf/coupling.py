@@ -349,14 +349,19 @@ def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) ->
     Rigid-body modes stay in the null space; symmetry is kept.
 
     Args:
-        K: Stiffness with interleaved dofs ``3 i + c`` (scipy, any format).
+        K: Stiffness with interleaved dofs ``3 i + c`` (scipy, any format; BSR with 3x3
+            blocks is used as it is, without a conversion, and not modified).
         particles: Particle indices.
 
     Returns:
-        The reduced stiffness as CSR.
+        The reduced stiffness: BSR with 3x3 blocks if ``K`` was, else CSR (the conversions of
+        a large K cost more than the removal: do several removals on BSR, convert once).
     """
-    A = sp.bsr_array(K, blocksize=(3, 3))
-    A.sort_indices()
+    bsr_in = K.format == "bsr" and K.blocksize == (3, 3)
+    A = K if bsr_in else sp.bsr_array(K, blocksize=(3, 3))
+    if not A.has_sorted_indices:
+        A = A.copy()
+        A.sort_indices()
     n_part = A.shape[0] // 3
     mark = np.zeros(n_part, dtype=bool)
     mark[np.asarray(particles, dtype=np.int64)] = True
@@ -364,7 +369,7 @@ def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) ->
     bcol = A.indices
     sel = mark[brow] & mark[bcol] & (brow != bcol)
     if not sel.any():
-        return sp.csr_array(A)
+        return A if bsr_in else sp.csr_array(A)
     data = A.data.copy()
     # K_ii += K_ij for every removed bond (i, j), then K_ij = 0 (worked on 3x3 blocks in place)
     removed = np.zeros((n_part, 3, 3))
@@ -375,4 +380,4 @@ def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) ->
     keep = ~sel
     indptr = np.concatenate([[0], np.cumsum(np.bincount(brow[keep], minlength=n_part))])
     out = sp.bsr_array((data[keep], bcol[keep], indptr), shape=A.shape)
-    return sp.csr_array(out)
+    return out if bsr_in else sp.csr_array(out)

@@ -51,7 +51,7 @@ from dolfinx_pdcuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import PDBlock
-from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
+from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
 
@@ -337,11 +337,11 @@ class HybridModel:
     # ------------------------------------------------------------------ operators
     def pd_stiffness(self, b: int) -> sp.csr_array:
         """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
-        K = sp.csr_array(self.blocks[b].stiffness_scipy())
+        K = self.blocks[b].stiffness_scipy()  # BSR 3x3; the bonds are removed on it, one conversion at the end
         drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
         for p in drop:
             K = remove_bonds_among(K, p)
-        return K
+        return sp.csr_array(K)
 
     def stiffness(self) -> sp.csr_array:
         """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout (cached)."""
@@ -350,7 +350,7 @@ class HybridModel:
             parts = [self.pd_stiffness(b) for b in range(len(self.blocks))]
             t1 = time.perf_counter()
             parts.append(sp.csr_array(self.beam_model.stiffness()))
-            self._K = sp.csr_array(sp.block_diag(parts, format="csr"))
+            self._K = block_diag_csr(parts)
             self.times["assemble_pd"] = t1 - t0
             self.times["assemble_fe"] = time.perf_counter() - t1
         return self._K

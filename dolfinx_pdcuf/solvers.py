@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +44,27 @@ class SolveInfo:
     times: dict[str, float] = field(default_factory=dict)
     options: dict[str, Any] = field(default_factory=dict)
     refinements: int = 0
+
+
+def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
+    """``diag(parts[0], parts[1], ...)`` as CSR, by concatenating the parts' CSR arrays.
+
+    scipy's ``block_diag`` goes through COO and a sort of all entries; on the full S2 system
+    (105 M nonzeros) that took 8 s, this takes a copy of the arrays.
+    """
+    csr = [p if isinstance(p, sp.csr_array) else sp.csr_array(p) for p in parts]
+    for k, p in enumerate(csr):
+        if not p.has_canonical_format:  # sorted, no duplicates; on a copy, not on the caller's
+            csr[k] = p = p.copy()
+            p.sum_duplicates()
+    nr = np.cumsum([0] + [p.shape[0] for p in csr])
+    nc = np.cumsum([0] + [p.shape[1] for p in csr])
+    nz = np.cumsum([0] + [p.nnz for p in csr])
+    idx = np.int32 if max(nc[-1], nz[-1]) < np.iinfo(np.int32).max else np.int64
+    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, p in enumerate(csr)] + [np.array([nz[-1]], idx)])
+    indices = np.concatenate([p.indices.astype(idx) + idx(nc[k]) for k, p in enumerate(csr)])
+    data = np.concatenate([p.data for p in csr])
+    return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
 
 
 def petsc_matrix(A: sp.csr_array, comm: MPI.Comm = MPI.COMM_SELF, block_size: int = 1):

@@ -298,3 +298,31 @@ def test_kkt_matrix_structure() -> None:
     assert lower.nnz == hm.num_multipliers and abs(lower).max() == 0.0
     assert s == pytest.approx(float(np.median(hm.stiffness()[free][:, free].diagonal())), rel=1e-15)
     np.testing.assert_array_equal(rhs[n:], 0.0)
+
+
+def test_remove_bonds_among_on_bsr_matches_csr_and_keeps_the_input():
+    """The BSR fast path (what HybridModel uses) gives the same matrix as the CSR path and
+    leaves the cached K^PD untouched."""
+    block = PDBlock(PDZone(Box((0, 0, 0), (4, 5, 4)), dx=1.0, E=E, m=2, layout="node"))
+    Kb = block.stiffness_scipy()
+    before = Kb.data.copy()
+    tied = block.layer("y", 0.0, 1.0)
+    out = remove_bonds_among(Kb, tied)
+    assert out.format == "bsr" and out.blocksize == (3, 3)
+    ref = remove_bonds_among(sp.csr_array(Kb), tied)
+    assert ref.format == "csr"
+    assert abs(sp.csr_array(out) - ref).max() == 0.0
+    assert np.array_equal(Kb.data, before)
+
+
+def test_block_diag_csr_matches_scipy():
+    from dolfinx_pdcuf.solvers import block_diag_csr
+
+    rng = np.random.default_rng(1)
+    parts = [sp.random_array((5, 7), density=0.4, rng=rng, format="csr"), sp.csr_array((0, 3)),
+             sp.random_array((4, 4), density=0.5, rng=rng, format="coo"), sp.eye_array(3, format="bsr")]
+    dup = sp.csr_array((np.array([1.0, 2.0]), np.array([1, 1]), np.array([0, 2, 2])), shape=(2, 3))  # duplicates
+    parts.append(dup)
+    got = block_diag_csr(parts)
+    want = sp.csr_array(sp.block_diag(parts, format="csr"))
+    assert got.shape == want.shape and abs(got - want).max() == 0.0 and got.has_canonical_format
