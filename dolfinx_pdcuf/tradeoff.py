@@ -507,7 +507,8 @@ class _Subset:
 
 # --------------------------------------------------------------------------- command line
 def _value(text: str) -> Any:
-    """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``), numbers, text."""
+    """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``),
+    numbers, fractions (``stringer_dx=2/3``: a grid spacing that divides 4 and 30 exactly), text."""
     low = text.strip().lower()
     if low in ("true", "false"):
         return low == "true"
@@ -517,6 +518,12 @@ def _value(text: str) -> Any:
         try:
             return conv(text)
         except ValueError:
+            pass
+    num, slash, den = low.partition("/")
+    if slash:
+        try:
+            return float(num) / float(den)
+        except (ValueError, ZeroDivisionError):
             pass
     return text.strip()
 

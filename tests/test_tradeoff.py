@@ -272,3 +272,12 @@ def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
     assert recs[0]["knobs"]["far_kinematics"] is None and recs[1]["knobs"]["far_kinematics"] == "TE1"
     assert recs[1]["fe_dofs"] < recs[0]["fe_dofs"]
     assert recs[1]["error"] < 1e-4
+
+
+def test_grid_values_from_the_command_line():
+    from dolfinx_pdcuf.tradeoff import _value
+
+    assert _value("2/3") == 2.0 / 3.0 and _value(" 1 / 2 ") == 0.5
+    assert _value("3") == 3 and isinstance(_value("3"), int) and _value("0.5") == 0.5
+    assert _value("None") is None and _value("true") is True
+    assert _value("TE4") == "TE4" and _value("1/0") == "1/0" and _value("a/b") == "a/b"
