@@ -114,7 +114,7 @@ class BeamModel:
         t = time.perf_counter()
         K = block_diag_csr([b.stiffness() for b in self.beams])
         self.times["assemble_fe"] = time.perf_counter() - t
-        return sp.csr_array(K)
+        return K
 
     def constrained_dofs(self) -> npt.NDArray[np.int64]:
         """Global FE dofs fixed by the supports (sorted, unique)."""

@@ -349,7 +349,7 @@ class HybridModel:
             t0 = time.perf_counter()
             parts = [self.pd_stiffness(b) for b in range(len(self.blocks))]
             t1 = time.perf_counter()
-            parts.append(sp.csr_array(self.beam_model.stiffness()))
+            parts.append(self.beam_model.stiffness())
             self._K = block_diag_csr(parts)
             self.times["assemble_pd"] = t1 - t0
             self.times["assemble_fe"] = time.perf_counter() - t1

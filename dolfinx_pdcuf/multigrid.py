@@ -44,6 +44,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.progress import logger as _log
+from dolfinx_pdcuf.solvers import block_diag_csr
 
 if TYPE_CHECKING:  # pragma: no cover
     from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
@@ -181,7 +182,7 @@ def _coarsen_level(level: GridLevel, min_nodes: int) -> tuple[sp.csr_array, Grid
         dofs.append(3 * np.searchsorted(cn, used // 3) + used % 3)
         flags.append(fl)
     blocks.append(sp.csr_array(sp.identity(level.n_fe, format="csr")))
-    P = sp.csr_array(sp.block_diag(blocks, format="csr"))
+    P = block_diag_csr(blocks)
     return P, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags))
 
 

@@ -86,6 +86,12 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
     return SceneCase(scene, {"tip": (0.0, 100.0, 0.0)}, {})
 
 
+#: S2's I-section (CrossSection.i_section arguments: height, flange width, web and flange
+#: thickness) and its load patch (the flange tip: bending + torsion).
+IBEAM_DIMENSIONS = (100, 80, 10, 10)
+IBEAM_CORNER_PATCH = Rect(30.0, 40.0, 40.0, 50.0)
+
+
 def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 10, length: float = 1000.0, with_pd: bool = True,
                 le_mesh_size: float = 5.0, far_kinematics: str | None = None, near_margin: float = 0.0,
@@ -106,11 +112,11 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     x_cap = 15.0 if abs(25.0 / dx - round(25.0 / dx)) < 1e-9 else 16.0
     if load not in ("corner", "centre"):
         raise InputError(f"ibeam_scene: load={load!r}; expected 'corner' (bending + torsion) or 'centre' (bending).")
-    patch = Rect(30.0, 40.0, 40.0, 50.0) if load == "corner" else Rect(-5.0, 5.0, 40.0, 50.0)
+    patch = IBEAM_CORNER_PATCH if load == "corner" else Rect(-5.0, 5.0, 40.0, 50.0)
     fps = {"cap": Rect(x_cap, 40.0, 40.0, 50.0), "arm": Rect(-5.0, 5.0, 0.0, 12.0), "load": patch}
     el = _section_element(kinematics)
     te_only = kinematics.upper().startswith("TE") and (far_kinematics is None or far_kinematics.upper().startswith("TE"))
-    sec = CrossSection.i_section(100, 80, 10, 10, mat, element=el,
+    sec = CrossSection.i_section(*IBEAM_DIMENSIONS, mat, element=el,
                                  mesh_size=10.0 if el == "L4" and te_only else le_mesh_size,
                                  footprints=fps)
     y0, y1 = 0.4 * length, 0.6 * length
@@ -128,6 +134,8 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
 
 #: S3's section: the skin and the two blade stringers (components of the section).
 PANEL_COMPONENTS = {"skin": Rect(-150, 150, 0, 4), "stringers": [Rect(-77, -73, 4, 34), Rect(73, 77, 4, 34)]}
+#: S3's load patch: the free corner of the skin at the tip.
+PANEL_PATCH = Rect(140.0, 150.0, 0.0, 4.0)
 
 
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
@@ -143,7 +151,7 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     -0.01 % at 2/3. It must divide 4, 30 and 300 (e.g. 2, 1, 2/3, 1/2).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
-    patch = Rect(140.0, 150.0, 0.0, 4.0)
+    patch = PANEL_PATCH
     fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
     el = _section_element(kinematics)
     mesh = None if kinematics.upper().startswith("TE") and far_kinematics is None else le_mesh_size
@@ -170,11 +178,11 @@ def solid_section(scene: str, mesh_size: float) -> CrossSection:
     traction has a face of its own), no PD footprints."""
     mat = IsotropicMaterial(E_PAPER, 0.25)
     if scene == "ibeam":
-        return CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=mesh_size,
-                                      footprints={"load": Rect(30.0, 40.0, 40.0, 50.0)})
+        return CrossSection.i_section(*IBEAM_DIMENSIONS, mat, element="L4", mesh_size=mesh_size,
+                                      footprints={"load": IBEAM_CORNER_PATCH})
     if scene == "panel":
         return CrossSection.from_shapes(PANEL_COMPONENTS, {"skin": mat, "stringers": mat}, element="L4",
-                                        mesh_size=mesh_size, footprints={"load": Rect(140.0, 150.0, 0.0, 4.0)})
+                                        mesh_size=mesh_size, footprints={"load": PANEL_PATCH})
     raise InputError(f"solid_section: scene={scene!r}; expected 'ibeam' or 'panel' (the bar's section is "
                      "CrossSection.rectangle(10, 10, ...)).")
 

@@ -17,6 +17,12 @@ pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial scene ob
 A, B, C = (150.0, 600.0, 2.0), (-150.0, 600.0, 2.0), (75.0, 100.0, 34.0)
 
 
+def _stringer_zone_only(kin: str, surface_correction: str):
+    """S3 with the stringer zone alone, at dx = 1 (the skin is FE)."""
+    sc = panel_scene(kin, dx=2.0, stringer_dx=1.0, surface_correction=surface_correction).scene
+    return dataclasses.replace(sc, zones=tuple(z for z in sc.zones if z.name == "stringer_pd"))
+
+
 def test_stringer_dx_sets_that_zone_only():
     zones = {z.name: z for z in panel_scene("TE1", dx=2.0, stringer_dx=1.0).scene.zones}
     assert zones["skin_pd"].dx == 2.0 and zones["stringer_pd"].dx == 1.0
@@ -32,9 +38,7 @@ def test_te1_stringer_zone_needs_the_surface_correction():
     pure = scene_row("TE1", panel_scene("TE1", with_pd=False).scene, [A, B], [C])
     dev = {}
     for corr in ("none", "volume"):
-        sc = panel_scene("TE1", dx=2.0, stringer_dx=1.0, surface_correction=corr).scene
-        sc = dataclasses.replace(sc, zones=tuple(z for z in sc.zones if z.name == "stringer_pd"))
-        row = scene_row(corr, sc, [A, B], [C])
+        row = scene_row(corr, _stringer_zone_only("TE1", corr), [A, B], [C])
         dev[corr] = [relative_change(row[f"-uz({k})"], pure[f"-uz({k})"]) for k in (0, 1)]
     assert min(dev["none"]) > 5.0
     assert max(abs(v) for v in dev["volume"]) < 0.5
@@ -55,9 +59,7 @@ def test_coupled_taylor_models_lie_between_pure_and_section_deformable(kin, corr
     beam = dataclasses.replace(sc.beams[0], kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, 600.0, kin)))
     relaxed = scene_row("relaxed", dataclasses.replace(sc, beams=(beam,)), [A, B], [C])
     for corr in corrections:
-        s = panel_scene(kin, dx=2.0, stringer_dx=1.0, surface_correction=corr).scene
-        s = dataclasses.replace(s, zones=tuple(z for z in s.zones if z.name == "stringer_pd"))
-        row = scene_row(corr, s, [A, B], [C])
+        row = scene_row(corr, _stringer_zone_only(kin, corr), [A, B], [C])
         for k in keys:
             fraction = (row[k] - pure[k]) / (relaxed[k] - pure[k])
             assert 0.03 < fraction < 0.95, (corr, k, fraction)
