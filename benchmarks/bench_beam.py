@@ -12,8 +12,6 @@ from __future__ import annotations
 import resource
 import time
 
-import numpy as np
-
 import dolfinx_pdcuf as pc
 
 

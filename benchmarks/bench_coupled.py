@@ -2,8 +2,8 @@
 
 Bars of BENCHMARKS.md S1 type (TE1 beams, PD zone over the whole section, m = 3, dx = 1,
 layer tie) with growing PD zones; for each size the three routes of
-:meth:`dolfinx_pdcuf.scene.SceneModel.solve` are timed in the same run and checked to agree.
-The crossover sets :data:`dolfinx_pdcuf.scene.DIRECT_MAX_PD_DOFS`.
+:meth:`dolfinx_pdcuf.scene.builder.SceneModel.solve` are timed in the same run and checked to agree.
+The crossover sets :data:`dolfinx_pdcuf.scene.builder.DIRECT_MAX_PD_DOFS`.
 
 Run: .venv/bin/python benchmarks/bench_coupled.py [--max-direct 200000]
 """
@@ -17,7 +17,8 @@ import time
 import numpy as np
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, build
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 
 
 def scene(a: float, lz: float) -> Scene:

@@ -1,10 +1,10 @@
 """Full-size thin-walled coupled models by every solver, beside the 3D solid (issue 5).
 
-Builds S2 (BENCHMARKS.md, :func:`dolfinx_pdcuf.scenes.ibeam_scene`: PD cap and arm in the
+Builds S2 (BENCHMARKS.md, :func:`dolfinx_pdcuf.scene.builtin.ibeam_scene`: PD cap and arm in the
 10 mm walls, m = 3) or S3 (``--scene panel``, 4 mm skin) and solves it end to end by each
 route: ``kkt`` (the saddle-point system, MUMPS LU), ``gamg`` (condensed ``Z^T K Z v = Z^T F``,
 CG + GAMG) and ``gmg`` (condensed, CG + the geometric multigrid of
-:mod:`dolfinx_pdcuf.multigrid`); ``solid`` adds the 3D solid (Q2 hexahedra, no PD zones: the
+:mod:`dolfinx_pdcuf.coupling.multigrid`); ``solid`` adds the 3D solid (Q2 hexahedra, no PD zones: the
 continuum they approximate) on two meshes, one about as accurate at A and B as the L9 models
 and one converged. Each route runs in its own child process (same scene, built from scratch),
 so the peak memory reported is that route's own (:func:`dolfinx_pdcuf.progress.peak_memory_mb`,
@@ -27,10 +27,10 @@ import time
 
 import numpy as np
 
-from dolfinx_pdcuf.multigrid import solve_condensed_gmg
+from dolfinx_pdcuf.coupling.multigrid import solve_condensed_gmg
 from dolfinx_pdcuf.progress import peak_memory_mb
-from dolfinx_pdcuf.scene import build
-from dolfinx_pdcuf.scenes import ibeam_scene, panel_scene, solid_section
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.builtin import ibeam_scene, panel_scene, solid_section
 
 #: The GAMG options of SceneModel.solve(route="condensed-gamg").
 GAMG = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
@@ -56,7 +56,7 @@ SOLID_MESHES = {"ibeam": {"solid (coarse)": (10.0, 20.0), "solid (converged)": (
 
 def run_solid(scene: str, kinematics: str, dx: float) -> dict:
     """The 3D solid of the scene on each of SOLID_MESHES: dofs, times, memory, A/B displacements."""
-    from dolfinx_pdcuf.tradeoff import solid_reference
+    from dolfinx_pdcuf.studies.sweep import solid_reference
 
     factory = ibeam_scene if scene == "ibeam" else panel_scene
     case = factory(kinematics, dx=dx, with_pd=False)

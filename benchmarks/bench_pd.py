@@ -23,13 +23,10 @@ import time
 import tracemalloc
 
 import numpy as np
-
-import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
 import scipy.sparse as sp
-from mpi4py import MPI
-from petsc4py import PETSc
 from scipy.spatial import cKDTree
 
+import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone, partial_volume_factor
 
 

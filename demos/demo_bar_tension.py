@@ -48,10 +48,15 @@ from pathlib import Path
 
 import numpy as np
 
-from dolfinx_pdcuf.measure import kink, layer_profile, measured_nu, uniform_deviation
-from dolfinx_pdcuf.output import write_scene
-from dolfinx_pdcuf.scene import build
-from dolfinx_pdcuf.scenes import bar_scene
+from dolfinx_pdcuf.io.xdmf import write_scene
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.builtin import bar_scene
+from dolfinx_pdcuf.studies.measures import (
+    kink,
+    layer_profile,
+    measured_nu,
+    uniform_deviation,
+)
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S1: PD bar between two CUF beams")
 parser.add_argument("out", nargs="?", default="output/demo_bar_tension", help="output folder")
@@ -60,14 +65,14 @@ args = parser.parse_args()
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 
-E = 1.0e4  # the paper's material for FE and PD (dolfinx_pdcuf.scenes.E_PAPER)
+E = 1.0e4  # the paper's material for FE and PD (dolfinx_pdcuf.scene.builtin.E_PAPER)
 PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.250,
          ("L9", 2): 0.244, ("L9", 3): 0.251}
 # -
 
 # ## The scene
 #
-# `dolfinx_pdcuf.scenes.bar_scene` builds it through the public API: one beam part over
+# `dolfinx_pdcuf.scene.builtin.bar_scene` builds it through the public API: one beam part over
 # $[0, 100]$ with element ends at 0, 40, 60, 100; the PD zone takes
 # the whole section over $[40, 60]$, so the scene builder splits the beam into two beams
 # of one B2 element each. The section carries the zone as a footprint. The interface is

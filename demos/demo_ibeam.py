@@ -31,10 +31,16 @@ from pathlib import Path
 import numpy as np
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.output import write_scene
-from dolfinx_pdcuf.scene import Scene
-from dolfinx_pdcuf.scenes import ibeam_scene, solid_section
-from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
+from dolfinx_pdcuf.io.xdmf import write_scene
+from dolfinx_pdcuf.scene.builtin import ibeam_scene, solid_section
+from dolfinx_pdcuf.scene.types import Scene
+from dolfinx_pdcuf.studies.rows import (
+    add_errors,
+    format_table,
+    peak_rss_gb,
+    relative_change,
+    scene_row,
+)
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S2: I-beam with PD zones")
 parser.add_argument("out", nargs="?", default="output/demo_ibeam", help="output folder")
@@ -52,7 +58,7 @@ kinematics = ["TE1", "TE4", "L9"] if args.quick else ["TE1", "TE4", "TE8", "TE14
 
 # ## The scene
 #
-# `dolfinx_pdcuf.scenes.ibeam_scene` builds it through the public API: the I-section from
+# `dolfinx_pdcuf.scene.builtin.ibeam_scene` builds it through the public API: the I-section from
 # `CrossSection.i_section` with the two PD footprints and the load patch as footprints (so
 # the mesh conforms to them), one beam of 10 B4 elements, the two PD zones (m = 3, the
 # default tie one horizon thick), the clamp and the end traction. Taylor models integrate on

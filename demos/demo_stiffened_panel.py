@@ -54,11 +54,21 @@ import json
 from pathlib import Path
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.output import write_scene
-from dolfinx_pdcuf.plots import plot_deformed, plot_displacement_along_line, plot_section_stress
-from dolfinx_pdcuf.scene import Scene
-from dolfinx_pdcuf.scenes import panel_scene, solid_section
-from dolfinx_pdcuf.study import add_errors, format_table, peak_rss_gb, relative_change, scene_row
+from dolfinx_pdcuf.io.plots import (
+    plot_deformed,
+    plot_displacement_along_line,
+    plot_section_stress,
+)
+from dolfinx_pdcuf.io.xdmf import write_scene
+from dolfinx_pdcuf.scene.builtin import panel_scene, solid_section
+from dolfinx_pdcuf.scene.types import Scene
+from dolfinx_pdcuf.studies.rows import (
+    add_errors,
+    format_table,
+    peak_rss_gb,
+    relative_change,
+    scene_row,
+)
 
 parser = argparse.ArgumentParser(description="BENCHMARKS.md S3: stiffened panel with PD zones")
 parser.add_argument("out", nargs="?", default="output/demo_stiffened_panel", help="output folder")
@@ -76,7 +86,7 @@ kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
 
 # ## The scene
 #
-# `dolfinx_pdcuf.scenes.panel_scene` builds it through the public API: the section from
+# `dolfinx_pdcuf.scene.builtin.panel_scene` builds it through the public API: the section from
 # `CrossSection.from_shapes` (components "skin" and "stringers", the PD footprints and the
 # load patch as footprints), one beam of 6 B4 elements, the two PD zones and the loads.
 
@@ -166,7 +176,7 @@ print(format_table(conv, [("n_elements", "B4 elements", "d"), ("fe_dofs", "FE do
 
 # ## Span-wise deflection along the line through B (paper Fig. 13), stresses, deformed shape
 #
-# With `dolfinx_pdcuf.plots`: the deflection along x = -150, z = 2 for pure L9, L9-PD and the
+# With `dolfinx_pdcuf.io.plots`: the deflection along x = -150, z = 2 for pure L9, L9-PD and the
 # solid; sigma_yy over the section at y = 100 (the section of C); the deformed panel with the
 # PD particles.
 

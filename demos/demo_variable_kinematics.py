@@ -4,7 +4,7 @@
 # $400 \le y \le 600$, 10 B4 elements) with *variable kinematics along the axis*: the
 # section-deformable L9 model over the PD zones and one element beyond each zone face
 # ($300 \le y \le 700$), a Taylor model TE-N elsewhere. The pieces meet at beam joints
-# (`dolfinx_pdcuf.joints`): over the joint section $\Omega$ the coarser section field is the
+# (`dolfinx_pdcuf.cuf.joints`): over the joint section $\Omega$ the coarser section field is the
 # $L^2$ projection of the finer one,
 #
 # $$ \int_\Omega F^{c}_s \,(u^{c} - u^{f})\, d\Omega = 0 \quad \text{for every term } s
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dolfinx_pdcuf.scenes import ibeam_scene
-from dolfinx_pdcuf.study import format_table, relative_change, scene_row
+from dolfinx_pdcuf.scene.builtin import ibeam_scene
+from dolfinx_pdcuf.studies.rows import format_table, relative_change, scene_row
 
 parser = argparse.ArgumentParser(description="S2 with variable kinematics along the beam")
 parser.add_argument("out", nargs="?", default="output/demo_variable_kinematics", help="output folder")

@@ -15,15 +15,19 @@ from __future__ import annotations
 # mpi4py must initialise MPI before dolfinx/petsc4py load libmpi (the wheel's requirement).
 from mpi4py import MPI  # noqa: F401  (import order matters)
 
-from dolfinx_pdcuf.axial import AxialMesh
-from dolfinx_pdcuf.beam import Beam, BeamSegment
-from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution
-from dolfinx_pdcuf.coupling import Tie
-from dolfinx_pdcuf.errors import InputError, OutsideDomainError, PDCUFError, SingularSystemError
-from dolfinx_pdcuf.expansions import Expansion, LagrangeExpansion, TaylorExpansion, make_expansion
-from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
-from dolfinx_pdcuf.joints import BeamJoint
-from dolfinx_pdcuf.loads import (
+from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.coupling.ties import Tie
+from dolfinx_pdcuf.cuf.axial import AxialMesh
+from dolfinx_pdcuf.cuf.beam import Beam, BeamSegment
+from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution
+from dolfinx_pdcuf.cuf.expansions import (
+    Expansion,
+    LagrangeExpansion,
+    TaylorExpansion,
+    make_expansion,
+)
+from dolfinx_pdcuf.cuf.joints import BeamJoint
+from dolfinx_pdcuf.cuf.loads import (
     BodyForce,
     Clamp,
     FixDofs,
@@ -32,14 +36,38 @@ from dolfinx_pdcuf.loads import (
     SurfaceTraction,
     Symmetry,
 )
-from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, Material, orthotropic
-from dolfinx_pdcuf.output import write_beam_xdmf, write_hybrid_xdmf, write_particles_xdmf
-from dolfinx_pdcuf.peridynamics import Box, BoxUnion, GmshVolume, PDBlock, PDZone, PredicateRegion
+from dolfinx_pdcuf.cuf.section import CrossSection
+from dolfinx_pdcuf.cuf.shapes import Polygon, Rect
+from dolfinx_pdcuf.errors import (
+    InputError,
+    OutsideDomainError,
+    PDCUFError,
+    SingularSystemError,
+)
+from dolfinx_pdcuf.io.xdmf import (
+    write_beam_xdmf,
+    write_hybrid_xdmf,
+    write_particles_xdmf,
+)
+from dolfinx_pdcuf.materials import (
+    AnisotropicMaterial,
+    IsotropicMaterial,
+    Material,
+    orthotropic,
+)
+from dolfinx_pdcuf.peridynamics import (
+    Box,
+    BoxUnion,
+    GmshVolume,
+    PDBlock,
+    PDZone,
+    PredicateRegion,
+)
 from dolfinx_pdcuf.progress import Progress, SolveSummary
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, SceneModel, SceneSolution, build
-from dolfinx_pdcuf.section import CrossSection, Polygon, Rect
+from dolfinx_pdcuf.scene.builder import SceneModel, SceneSolution, build
+from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 from dolfinx_pdcuf.solid import SolidModel, SolidSolution
-from dolfinx_pdcuf.tradeoff import TradeoffResult, sweep
+from dolfinx_pdcuf.studies.sweep import TradeoffResult, sweep
 
 __all__ = [
     "AnisotropicMaterial",

@@ -1,10 +1,10 @@
 """Command line: run a built-in scene (BENCHMARKS.md S1-S3) and report or write its results.
 
 ``python -m dolfinx_pdcuf SCENE [options]`` (or the ``dolfinx-pdcuf`` console script)
-builds one of the scenes of :mod:`dolfinx_pdcuf.scenes` with the main parameters as
-options, solves it (:meth:`~dolfinx_pdcuf.scene.SceneModel.solve`), prints a summary
+builds one of the scenes of :mod:`dolfinx_pdcuf.scene.builtin` with the main parameters as
+options, solves it (:meth:`~dolfinx_pdcuf.scene.builder.SceneModel.solve`), prints a summary
 table (:class:`~dolfinx_pdcuf.progress.SolveSummary`) and, with ``--output``, writes the
-solved scene for ParaView (:func:`~dolfinx_pdcuf.output.write_scene`) and ``results.json``.
+solved scene for ParaView (:func:`~dolfinx_pdcuf.io.xdmf.write_scene`) and ``results.json``.
 
 Examples::
 
@@ -19,7 +19,7 @@ scenes ``F_<c>(interface <k>)``, the resultant of the multipliers of tie k (the 
 PD zone exerts on the beam there; in S1 +100 N at y = 40 and -100 N at y = 60).
 
 ``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...`` sweeps a scene over its
-knobs instead (:func:`dolfinx_pdcuf.tradeoff.main`: trade-off table, ``results.json``,
+knobs instead (:func:`tradeoff_main`: trade-off table, ``results.json``,
 ``pareto.png``).
 
 Exit status: 0 on success, 2 for invalid options (the message says which and what is
@@ -40,9 +40,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCENE_NAMES", "build_parser", "main", "run"]
+__all__ = ["SCENE_NAMES", "build_parser", "main", "run", "tradeoff_main", "tradeoff_parser"]
 
-#: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scenes.SCENES`).
+#: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scene.builtin.SCENES`).
 SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
 SOLVERS: tuple[str, ...] = ("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg")
 INTERFACES: tuple[str, ...] = ("face", "layer", "overlap")
@@ -121,7 +121,7 @@ def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[
     """Scalar quantities of interest, the displacement at every point, the interface forces."""
     import numpy as np
 
-    from dolfinx_pdcuf.tradeoff import default_quantities
+    from dolfinx_pdcuf.studies.sweep import default_quantities
 
     fe = solution.fe
     q = default_quantities(case, solution)  # the one naming of the quantities of interest
@@ -151,8 +151,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         SingularSystemError: the solve failed.
     """
     from dolfinx_pdcuf.progress import SolveSummary
-    from dolfinx_pdcuf.scene import build
-    from dolfinx_pdcuf.scenes import SCENES
+    from dolfinx_pdcuf.scene.builder import build
+    from dolfinx_pdcuf.scene.builtin import SCENES
 
     t0 = time.perf_counter()
     case = SCENES[args.scene](**_scene_kwargs(args))
@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     files: dict[str, list[str]] = {}
     if args.output is not None:
-        from dolfinx_pdcuf.output import write_scene
+        from dolfinx_pdcuf.io.xdmf import write_scene
 
         t1 = time.perf_counter()
         log.info("%s: writing %s", args.scene, args.output)
@@ -212,12 +212,111 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return record
 
 
+# --------------------------------------------------------------------------- tradeoff
+# --------------------------------------------------------------------------- command line
+def _value(text: str) -> Any:
+    """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``),
+    numbers, fractions (``stringer_dx=2/3``: a grid spacing that divides 4 and 30 exactly), text."""
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low == "none":
+        return None
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    num, slash, den = low.partition("/")
+    if slash:
+        try:
+            return float(num) / float(den)
+        except (ValueError, ZeroDivisionError):
+            pass
+    return text.strip()
+
+
+def _grid_option(text: str) -> tuple[str, list[Any]]:
+    key, sep, values = text.partition("=")
+    vals = [v for v in values.split(",") if v.strip()]
+    if not sep or not key.strip() or not vals:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected KNOB=V1,V2,... e.g. kinematics=TE1,TE4,L9")
+    return key.strip(), [_value(v) for v in vals]
+
+
+def _reference_value(text: str) -> tuple[str, float]:
+    key, sep, value = text.rpartition("=")  # names such as "-u_z(A)" hold no "="
+    try:
+        return key.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE, e.g. '-u_z(A)=0.9318'") from None
+
+
+def tradeoff_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m dolfinx_pdcuf tradeoff``."""
+    p = argparse.ArgumentParser(
+        prog="dolfinx-pdcuf tradeoff",
+        description="Sweep a built-in scene over its knobs; print the trade-off table (dofs, times, memory, "
+                    "errors against the finest model or given values) and, with --output, write results.json "
+                    "and pareto.png.",
+        epilog="Knobs are the scene factory's arguments (dolfinx_pdcuf.scenes), e.g. kinematics, dx, m, interface, "
+               "n_elements, with_pd, plus route (the solver). Example: tradeoff ibeam --grid kinematics=TE1,TE4,L9 "
+               "--grid with_pd=false")
+    p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1), ibeam (S2), panel (S3)")
+    p.add_argument("--grid", metavar="KNOB=V1,V2", type=_grid_option, action="append", default=[],
+                   help="values of one knob (repeatable; the rows are all combinations)")
+    p.add_argument("--reference-value", metavar="NAME=VALUE", type=_reference_value, action="append", default=[],
+                   help="reference value of a quantity of interest, written with '=' as the names start with '-': "
+                        "--reference-value=-u_z(A)=0.9318 (repeatable; default: the finest model)")
+    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"),
+                   help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
+    p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
+    p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")
+    return p
+
+
+def tradeoff_main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...``; returns the exit status.
+
+    Exit status 0 when at least one row solved, 1 when none did, 2 for invalid options.
+    """
+    from dolfinx_pdcuf.scene.builtin import SCENES
+    from dolfinx_pdcuf.studies.sweep import SOLVE_KNOBS, sweep
+
+    parser = tradeoff_parser()
+    args = parser.parse_args(argv)
+    factory = SCENES[args.scene]
+    allowed = set(inspect.signature(factory).parameters) | set(SOLVE_KNOBS)
+    grid: dict[str, list[Any]] = {}
+    for k, vals in args.grid:
+        if k not in allowed:
+            parser.error(f"--grid {k}=...: {args.scene} has no knob {k!r}; knobs: {', '.join(sorted(allowed))}")
+        grid[k] = vals
+    if not grid:
+        parser.error("give at least one --grid KNOB=V1,V2,...")
+    reference = dict(args.reference_value) or None
+
+    def progress(i: int, n: int, rec: dict[str, Any]) -> None:
+        tail = f"{rec['time_total']:.2f} s" if rec["status"] == "ok" else f"failed: {rec['failure']}"
+        print(f"[{i + 1}/{n}] {rec['label']}: {tail}", file=sys.stderr, flush=True)
+
+    res = sweep(factory, grid, reference=reference, route=args.solver, isolate=args.isolate, progress=progress)
+    print(res.table())
+    if args.output is not None:
+        out = Path(args.output)
+        res.to_json(out / "results.json")
+        written = [out / "results.json"]
+        if res.ok():
+            written.append(res.plot(out / "pareto.png", title=f"{args.scene}: error against time"))
+        print(f"wrote {', '.join(str(w) for w in written)}")
+    return 0 if any(r["status"] == "ok" for r in res.records) else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m dolfinx_pdcuf`` and ``dolfinx-pdcuf``; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["tradeoff"]:  # the sweep sub-command has its own parser
         import dolfinx_pdcuf  # noqa: F401  (mpi4py before petsc4py)
-        from dolfinx_pdcuf.tradeoff import main as tradeoff_main
 
         return tradeoff_main(argv[1:])
     parser = build_parser()

@@ -134,3 +134,36 @@ def orthotropic(
             f"(nu12={nu12}, nu13={nu13}, nu23={nu23}); check the Poisson ratios."
         )
     return AnisotropicMaterial(np.linalg.inv(S), name=name)
+
+
+# --------------------------------------------------------------------- tensors
+def voigt_to_tensor(v: npt.ArrayLike, engineering_shear: bool = False) -> npt.NDArray[np.float64]:
+    """(n, 6) Voigt [xx, yy, zz, yz, xz, xy] -> (n, 3, 3) symmetric tensors.
+
+    Args:
+        v: Voigt vectors.
+        engineering_shear: the shear entries are gamma = 2 eps (strains); halve them.
+    """
+    v = np.atleast_2d(np.asarray(v, dtype=float))
+    if v.shape[-1] != 6:
+        raise InputError(f"voigt_to_tensor: expected (n, 6) Voigt vectors, got shape {v.shape}.")
+    f = 0.5 if engineering_shear else 1.0
+    T = np.empty((v.shape[0], 3, 3))
+    T[:, 0, 0], T[:, 1, 1], T[:, 2, 2] = v[:, 0], v[:, 1], v[:, 2]
+    T[:, 1, 2] = T[:, 2, 1] = f * v[:, 3]
+    T[:, 0, 2] = T[:, 2, 0] = f * v[:, 4]
+    T[:, 0, 1] = T[:, 1, 0] = f * v[:, 5]
+    return T
+
+
+def von_mises(stress: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Von Mises stress of (n, 6) Voigt stresses [xx, yy, zz, yz, xz, xy].
+
+    sigma_vm = sqrt(((s_xx - s_yy)^2 + (s_yy - s_zz)^2 + (s_zz - s_xx)^2) / 2
+    + 3 (s_yz^2 + s_xz^2 + s_xy^2)).
+    """
+    s = np.atleast_2d(np.asarray(stress, dtype=float))
+    if s.shape[-1] != 6:
+        raise InputError(f"von_mises: expected (n, 6) Voigt stresses, got shape {s.shape}.")
+    d = (s[:, 0] - s[:, 1]) ** 2 + (s[:, 1] - s[:, 2]) ** 2 + (s[:, 2] - s[:, 0]) ** 2
+    return np.sqrt(0.5 * d + 3.0 * np.sum(s[:, 3:] ** 2, axis=1))

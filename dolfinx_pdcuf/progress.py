@@ -339,7 +339,7 @@ class SolveSummary:
         Reads ``dofs`` (a dict) or ``num_dofs``, ``times``, every float attribute whose name
         starts with ``residual`` or ``constraint``, and ``method``, ``iterations``,
         ``converged_reason`` where present (e.g. :class:`~dolfinx_pdcuf.solvers.SolveInfo`,
-        :class:`~dolfinx_pdcuf.hybrid.HybridSolveInfo`).
+        :class:`~dolfinx_pdcuf.coupling.hybrid.HybridSolveInfo`).
         """
         attrs = dict(vars(info)) if hasattr(info, "__dict__") else {}
         dofs = attrs.get("dofs")

@@ -19,7 +19,8 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
-from dolfinx_pdcuf.progress import Progress, logger as progress_logger
+from dolfinx_pdcuf.progress import Progress
+from dolfinx_pdcuf.progress import logger as progress_logger
 
 __all__ = ["DEFAULT_DIRECT", "SolveInfo", "petsc_matrix", "solve_linear"]
 
@@ -133,7 +134,7 @@ def solve_linear(
         ksp_setup: optional ``ksp_setup(ksp)`` called after the operators and the options
             prefix are set and before ``ksp.setFromOptions()``, for what options cannot say
             (e.g. the interpolations of a geometric multigrid,
-            :func:`dolfinx_pdcuf.multigrid.mg_setup`).
+            :func:`dolfinx_pdcuf.coupling.multigrid.mg_setup`).
 
     Returns:
         The solution and a :class:`SolveInfo`.

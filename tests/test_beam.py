@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.section import patch_quadrature
+from dolfinx_pdcuf.cuf.quadrature import patch_quadrature
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial section/beam objects")
 

@@ -19,8 +19,9 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 import dolfinx_pdcuf  # noqa: F401  (before petsc4py)
-from dolfinx_pdcuf import cli, output, solvers
+from dolfinx_pdcuf import cli, solvers
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.io import xdmf as output
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the command line is serial")
 
@@ -36,7 +37,7 @@ def test_cli_bar_coupled(tmp_path):
     """The coupled bar: results.json and the XDMF files agree with each other and with statics.
 
     Statics: the multipliers of each interface carry the 100 N through it (+P at y = 40, -P at
-    y = 60, the sign convention of dolfinx_pdcuf.hybrid), to the KKT solve's round-off (1e-9 P).
+    y = 60, the sign convention of dolfinx_pdcuf.coupling.hybrid), to the KKT solve's round-off (1e-9 P).
     Files: the beam file's u_y at the tip nodes is the tip u_y of results.json (TE1 in tension:
     u_y is uniform over the section, so every tip node has it, to 1e-8 relative); the particle
     file holds dofs_pd / 3 particles; the interface files' forces sum to the reported resultants.

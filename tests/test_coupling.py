@@ -17,12 +17,13 @@ import pytest
 import scipy.sparse as sp
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf import measure
-from dolfinx_pdcuf.coupling import Tie, remove_bonds_among, tied_particles
+from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.coupling.ties import Tie, tied_particles
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
-from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
-from dolfinx_pdcuf.measure import measured_nu
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
+from dolfinx_pdcuf.studies import measures as measure
+from dolfinx_pdcuf.studies.measures import measured_nu
 
 E, NU, P = 1.0e4, 0.25, 100.0
 MAT = pc.IsotropicMaterial(E, NU)
@@ -243,7 +244,7 @@ def test_cell_layout_needs_an_overlap() -> None:
 # ---------------------------------------------------------------------------- bad input
 def test_floating_zone_is_refused_before_factorisation(monkeypatch: pytest.MonkeyPatch) -> None:
     """A PD zone tied to no beam floats: HybridModel refuses it before anything is factorised."""
-    import dolfinx_pdcuf.hybrid as hybrid
+    import dolfinx_pdcuf.coupling.hybrid as hybrid
 
     def no_solve(*args: object, **kwargs: object) -> None:
         raise AssertionError("solve_linear must not be reached")

@@ -24,7 +24,7 @@ from mpi4py import MPI
 from numpy.polynomial import legendre
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.expansions import SectionIntegrals
+from dolfinx_pdcuf.cuf.expansions import SectionIntegrals
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone, lattice_constants
 from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
 
@@ -351,7 +351,7 @@ RATIOS = (1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3)
 
 def _bar_scene(E_pd: float, dx: float = 2.0, y1: float = 60.0, ends: tuple[float, ...] | None = None,
                layout: str = "node", interface: str = "layer", m: float = 3.0) -> pc.Scene:
-    """S1 (dolfinx_pdcuf.scenes.bar_scene) with the PD modulus as a free knob: bar 10 x 10 x 100,
+    """S1 (dolfinx_pdcuf.scene.builtin.bar_scene) with the PD modulus as a free knob: bar 10 x 10 x 100,
     L9 (one element covering the section), B2 beams, PD core over 40 <= y <= y1, clamp at
     y = 0, 100 N axial on y = 100."""
     sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9", n=(1, 1),

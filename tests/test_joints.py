@@ -1,5 +1,5 @@
 """Variable kinematics along a beam: pieces of different CUF kinematics joined by a mortar
-projection (dolfinx_pdcuf.joints, issue 7 "model only what a scene requires").
+projection (dolfinx_pdcuf.cuf.joints, issue 7 "model only what a scene requires").
 
 Sources: uniaxial tension (Timoshenko & Goodier) as the patch test of the joint (every
 kinematics represents it, so the joined beam must reproduce it to round-off); rigid-body
@@ -9,16 +9,14 @@ condensed routes of the coupled model agreeing (METHOD.md section 3).
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, build
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial section/beam objects")
 

@@ -19,8 +19,12 @@ import pytest
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf import output, plots, progress
+from dolfinx_pdcuf import progress
+from dolfinx_pdcuf.io import plots
+from dolfinx_pdcuf.io import xdmf as output
+from dolfinx_pdcuf.materials import voigt_to_tensor, von_mises
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone
+from dolfinx_pdcuf.peridynamics.fields import pd_particle_fields, pd_strain
 
 serial = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial beam / PD / plot objects")
 
@@ -143,7 +147,7 @@ def test_beam_xdmf_round_trip(solutions, case, tmp_path):
     assert np.abs(eps - eps_ref).max() <= RTOL * np.abs(eps_ref).max()
     assert np.abs(sig - sig_ref).max() <= RTOL * np.abs(sig_ref).max()
     assert np.allclose(d["stress"].reshape(-1, 3, 3), d["stress"].reshape(-1, 3, 3).transpose(0, 2, 1))
-    assert np.allclose(d["von_mises"][inner].ravel(), output.von_mises(sig_ref), rtol=1e-10)
+    assert np.allclose(d["von_mises"][inner].ravel(), von_mises(sig_ref), rtol=1e-10)
     assert np.all(d["component"] == 0)
 
     if case == "L9-holed":  # no output cell inside the hole over its axial range
@@ -189,8 +193,8 @@ def test_beam_vtx(solutions, tmp_path):
 @serial
 def test_voigt_and_von_mises():
     s = np.array([[1.0, 2.0, 3.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
-    assert np.allclose(output.von_mises(s), [np.sqrt(3.0), np.sqrt(3.0)])  # 0.5*(1+1+4)=3; 3*tau^2
-    T = output.voigt_to_tensor([[1, 2, 3, 4, 5, 6]], engineering_shear=True)[0]
+    assert np.allclose(von_mises(s), [np.sqrt(3.0), np.sqrt(3.0)])  # 0.5*(1+1+4)=3; 3*tau^2
+    T = voigt_to_tensor([[1, 2, 3, 4, 5, 6]], engineering_shear=True)[0]
     assert np.allclose(T, [[1, 3, 2.5], [3, 2, 2], [2.5, 2, 3]])
 
 
@@ -468,14 +472,14 @@ def test_pd_strain_and_fields(tmp_path):
     x = block.x
     G = np.array([[1.0, 2.0, 0.5], [-1.0, 3.0, 0.0], [0.25, 0.0, -2.0]]) * 1e-3
     u = x @ G.T + [0.1, -0.2, 0.3]
-    eps = output.pd_strain(block, u.ravel())
+    eps = pd_strain(block, u.ravel())
     S = 0.5 * (G + G.T)
     ref = [S[0, 0], S[1, 1], S[2, 2], 2 * S[1, 2], 2 * S[0, 2], 2 * S[0, 1]]
     assert np.abs(eps - ref).max() <= 1e-12
     # small chunks give the same result as one batch
-    assert np.array_equal(output.pd_strain(block, u, chunk=7), eps)
+    assert np.array_equal(pd_strain(block, u, chunk=7), eps)
     tied = block.surface_layer("y-")
-    f = output.pd_particle_fields(block, u.ravel(), tied=tied, zone=2)
+    f = pd_particle_fields(block, u.ravel(), tied=tied, zone=2)
     assert f["tied"].sum() == np.unique(tied).size and np.all(f["zone"] == 2)
     assert np.allclose(f["strain"], np.broadcast_to(S, f["strain"].shape), atol=1e-12)
     path = output.write_particles_xdmf(tmp_path / "pd.xdmf", x, f)
@@ -541,8 +545,8 @@ def test_hybrid_folder(tmp_path):
     """A coupled bar (two L4 beams tied to a PD zone, the set-up of tests/test_coupling.py)
     written in one call: beams, particles, interface forces; the multipliers read back sum
     to the applied axial load (equilibrium of the PD zone)."""
-    from dolfinx_pdcuf.coupling import Tie
-    from dolfinx_pdcuf.hybrid import HybridModel
+    from dolfinx_pdcuf.coupling.hybrid import HybridModel
+    from dolfinx_pdcuf.coupling.ties import Tie
 
     sec = pc.CrossSection.rectangle(10, 10, MAT, element="L4", n=(1, 1))
     left = pc.Beam(sec, "L4", pc.AxialMesh((0.0, 40.0), "B2"), name="left")
@@ -596,7 +600,7 @@ def test_discontinuous_stress(solutions, tmp_path):
     assert np.abs(_tensor_to_voigt(sig[below], False)[0] - ref_below).max() <= 1e-7 * scale
     assert np.abs(_tensor_to_voigt(sig[above], False)[0] - ref_above).max() <= 1e-7 * scale
     assert np.abs(ref_above - ref_below).max() > 1e-3 * scale  # the jump is real
-    assert np.allclose(fv.x.array, output.von_mises(_tensor_to_voigt(sig, False)))
+    assert np.allclose(fv.x.array, von_mises(_tensor_to_voigt(sig, False)))
     if io.has_adios2:
         written = output.write_beam_xdmf(sol, tmp_path, formats=("xdmf", "vtx-dg"))
         dg = written["beam"][-1]

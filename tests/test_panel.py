@@ -9,8 +9,8 @@ import pytest
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.scenes import panel_scene
-from dolfinx_pdcuf.study import relative_change, scene_row
+from dolfinx_pdcuf.scene.builtin import panel_scene
+from dolfinx_pdcuf.studies.rows import relative_change, scene_row
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial scene objects")
 
@@ -71,7 +71,7 @@ def test_dependent_taylor_terms_are_named_when_the_solve_fails(monkeypatch):
     curvature, MUMPS finds 53 null pivots in the KKT system), and the error names the beam,
     the span and the cure instead of only suspecting the supports. The failing solve takes
     20 - 50 s, so here the solve is replaced by its failure."""
-    from dolfinx_pdcuf.scene import build
+    from dolfinx_pdcuf.scene.builder import build
 
     model = build(panel_scene("TE12", dx=2.0).scene)
     conds = {(y0, y1): c for y0, y1, c in model.beams[0].term_conditioning()}

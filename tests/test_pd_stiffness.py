@@ -13,13 +13,17 @@ import itertools
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
-from mpi4py import MPI
-from petsc4py import PETSc
-
-from dolfinx_pdcuf.peridynamics import Box, BoxUnion, PDBlock, PDZone, partial_volume_factor
+from dolfinx_pdcuf.peridynamics import (
+    Box,
+    BoxUnion,
+    PDBlock,
+    PDZone,
+    partial_volume_factor,
+)
 
 E = 5.0
 

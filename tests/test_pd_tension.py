@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import itertools
 
-import numpy as np
 import pytest
 
 import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)

@@ -10,7 +10,8 @@ import pytest
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene, build
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial scene objects")
 

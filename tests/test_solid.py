@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 import dolfinx_pdcuf  # noqa: F401  (initialises MPI before dolfinx)
+from dolfinx_pdcuf.cuf.extrusion import Hole
+from dolfinx_pdcuf.cuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
+from dolfinx_pdcuf.cuf.section import CrossSection
+from dolfinx_pdcuf.cuf.shapes import Rect
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.materials import AnisotropicMaterial, IsotropicMaterial, orthotropic
-from dolfinx_pdcuf.section import CrossSection, Rect
-from dolfinx_pdcuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
-from dolfinx_pdcuf.solid import Hole, NodeSupport, SolidModel, default_petsc_options
+from dolfinx_pdcuf.solid import NodeSupport, SolidModel, default_petsc_options
 
 E, NU = 1.0e4, 0.25
 MAT = IsotropicMaterial(E, NU)
@@ -309,7 +311,7 @@ def test_s3_reference_mesh():
 def test_extruded_cells_are_right_handed(element):
     """Every extruded hexahedron / tetrahedron has a positive Jacobian in (x, y, z) (ParaView
     shows left-handed cells with negative volumes); the section is counter-clockwise in (x, z)."""
-    from dolfinx_pdcuf.solid import extrude
+    from dolfinx_pdcuf.cuf.extrusion import extrude
 
     sec = CrossSection.i_section(100, 80, 10, 10, IsotropicMaterial(1e4, 0.25), element=element, mesh_size=10.0)
     cells, X, _ = extrude(sec, np.linspace(0.0, 100.0, 4), [])

@@ -1,4 +1,4 @@
-"""Trade-off sweeps (dolfinx_pdcuf.tradeoff): rows, errors against the reference, Pareto front, failures, I/O.
+"""Trade-off sweeps (dolfinx_pdcuf.studies.sweep): rows, errors against the reference, Pareto front, failures, I/O.
 
 Scenes of BENCHMARKS.md: S1 (bar in tension, coupled, ``bar_scene``) and S2 (I-beam,
 pure FE, ``ibeam_scene(with_pd=False)``). About 30 s in all.
@@ -12,8 +12,13 @@ import pytest
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
-from dolfinx_pdcuf.scenes import E_PAPER, bar_scene, ibeam_scene
-from dolfinx_pdcuf.tradeoff import TradeoffResult, default_quantities, solid_reference, sweep
+from dolfinx_pdcuf.scene.builtin import E_PAPER, bar_scene, ibeam_scene
+from dolfinx_pdcuf.studies.sweep import (
+    TradeoffResult,
+    default_quantities,
+    solid_reference,
+    sweep,
+)
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="sweeps build serial models")
 
@@ -232,9 +237,9 @@ def test_cli_tradeoff_bad_options(argv, capsys):
 
 
 def test_cli_tradeoff_nothing_solved(capsys):
-    from dolfinx_pdcuf.tradeoff import main
+    from dolfinx_pdcuf.cli import main
 
-    assert main(["ibeam", "--grid", "kinematics=XX"]) == 1
+    assert main(["tradeoff", "ibeam", "--grid", "kinematics=XX"]) == 1
 
 
 def test_reference_without_common_names_warns():
@@ -245,7 +250,7 @@ def test_reference_without_common_names_warns():
 
 def test_custom_qoi_s1_poisson_ratio():
     """A QoI from the PD field: nu in the S1 zone (measure.measured_nu), README S1 table (TE1-PD, face tie)."""
-    from dolfinx_pdcuf.measure import measured_nu
+    from dolfinx_pdcuf.studies.measures import measured_nu
 
     def nu(case, sol):
         return {"nu": measured_nu(sol.model.blocks[0].x, sol.pd_displacement(0))}
@@ -275,7 +280,7 @@ def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
 
 
 def test_grid_values_from_the_command_line():
-    from dolfinx_pdcuf.tradeoff import _value
+    from dolfinx_pdcuf.cli import _value
 
     assert _value("2/3") == 2.0 / 3.0 and _value(" 1 / 2 ") == 0.5
     assert _value("3") == 3 and isinstance(_value("3"), int) and _value("0.5") == 0.5

@@ -10,14 +10,19 @@ Serial: the PD block lives on one process.
 from __future__ import annotations
 
 from dolfinx_pdcuf.peridynamics.block import PDBlock
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours, partial_volume_factor, stencil_offsets
+from dolfinx_pdcuf.peridynamics.bonds import (
+    Neighbours,
+    find_neighbours,
+    partial_volume_factor,
+    stencil_offsets,
+)
 from dolfinx_pdcuf.peridynamics.corrections import (
-    bond_factors,
     BULK_CORRECTIONS,
+    bond_factors,
     bulk_modulus_factor,
-    uniaxial_strain_factor,
     offset_weights,
     surface_factors,
+    uniaxial_strain_factor,
 )
 from dolfinx_pdcuf.peridynamics.lattice import (
     LatticeConstants,
@@ -28,7 +33,12 @@ from dolfinx_pdcuf.peridynamics.lattice import (
 from dolfinx_pdcuf.peridynamics.loads import FACES, PrescribedDisplacement, dofs_of
 from dolfinx_pdcuf.peridynamics.operator import StencilOperator, shell_mat
 from dolfinx_pdcuf.peridynamics.solve import DEFAULT_PETSC_OPTIONS, solve_static
-from dolfinx_pdcuf.peridynamics.stiffness import assemble_bsr, bsr_to_petsc, diagonal_blocks, stencil_blocks
+from dolfinx_pdcuf.peridynamics.stiffness import (
+    assemble_bsr,
+    bsr_to_petsc,
+    diagonal_blocks,
+    stencil_blocks,
+)
 from dolfinx_pdcuf.peridynamics.zone import (
     Box,
     BoxUnion,

@@ -17,7 +17,12 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours, partial_volume_factor, stencil_offsets
+from dolfinx_pdcuf.peridynamics.bonds import (
+    Neighbours,
+    find_neighbours,
+    partial_volume_factor,
+    stencil_offsets,
+)
 from dolfinx_pdcuf.peridynamics.corrections import offset_weights, surface_factors
 from dolfinx_pdcuf.peridynamics.lattice import LatticeConstants, constants_from_weights
 from dolfinx_pdcuf.peridynamics.loads import (
@@ -34,7 +39,7 @@ from dolfinx_pdcuf.peridynamics.stiffness import (
     diagonal_blocks,
     stencil_blocks,
 )
-from dolfinx_pdcuf.peridynamics.zone import PDZone, ParticleGrid, generate_particles
+from dolfinx_pdcuf.peridynamics.zone import ParticleGrid, PDZone, generate_particles
 from dolfinx_pdcuf.progress import logger as _progress_log
 
 #: A phase (block build, K^PD assembly) taking longer than this many seconds is logged.

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import partial_volume_factor, stencil_offsets
+from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
 
 
 @dataclass(frozen=True)

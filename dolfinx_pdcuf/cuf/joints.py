@@ -2,7 +2,7 @@
 
 A scene pays for section-deformable kinematics (LE) only where it needs them (next to the
 PD zones) and uses cheap ones (TE1, TE2) elsewhere: the beam is cut into pieces, one
-:class:`~dolfinx_pdcuf.beam.Beam` per kinematics, and consecutive pieces meet at a
+:class:`~dolfinx_pdcuf.cuf.beam.Beam` per kinematics, and consecutive pieces meet at a
 :class:`BeamJoint`.
 
 The pieces are joined by Lagrange multipliers in the space of the *coarser* expansion c
@@ -32,9 +32,9 @@ import numpy.typing as npt
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from dolfinx_pdcuf.beam import Beam
+from dolfinx_pdcuf.cuf.beam import Beam
+from dolfinx_pdcuf.cuf.quadrature import cell_quadrature
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.section import cell_quadrature
 
 __all__ = ["BeamJoint", "JointConstraint", "joint_constraint", "joint_map"]
 

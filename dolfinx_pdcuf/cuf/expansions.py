@@ -28,8 +28,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
+from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
-from dolfinx_pdcuf.section import CrossSection
 
 __all__ = [
     "Expansion",
@@ -167,7 +167,7 @@ class _CellwiseIntegrals:
     CHUNK_BYTES = 64 * 2**20
 
     def __init__(self, section: CrossSection, N: int, terms) -> None:
-        from dolfinx_pdcuf.section import cell_quadrature
+        from dolfinx_pdcuf.cuf.quadrature import cell_quadrature
 
         pts, w = cell_quadrature(section, 2 * N)
         nc, nq = w.shape

@@ -23,16 +23,14 @@ from __future__ import annotations
 import contextlib
 import itertools
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from mpi4py import MPI
 
+from dolfinx_pdcuf.cuf.shapes import Rect, Shape, _as_shapes
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.materials import Material
-
-__all__ = ["CrossSection", "ELEMENT_FAMILIES", "Rect", "Polygon"]
 
 #: Section element families of the Lagrange expansion: name -> (cell type, degree).
 ELEMENT_FAMILIES: dict[str, tuple[str, int]] = {
@@ -53,79 +51,6 @@ def element_family(name: str) -> tuple[str, int]:
             f"unknown section element {name!r}; expected one of {sorted(ELEMENT_FAMILIES)} "
             "(L3/L6 triangles of degree 1/2, L4/L9/L16 quadrilaterals of degree 1/2/3)."
         ) from None
-
-
-@dataclass(frozen=True)
-class Rect:
-    """Axis-aligned rectangle [x0, x1] x [z0, z1] of the section plane."""
-
-    x0: float
-    x1: float
-    z0: float
-    z1: float
-
-    def __post_init__(self) -> None:
-        vals = (self.x0, self.x1, self.z0, self.z1)
-        if not all(np.isfinite(v) for v in vals):
-            raise InputError(f"Rect{vals}: coordinates must be finite numbers.")
-        if not (self.x1 > self.x0 and self.z1 > self.z0):
-            raise InputError(
-                f"Rect(x0={self.x0}, x1={self.x1}, z0={self.z0}, z1={self.z1}) has zero or negative "
-                "width/height: expected x1 > x0 and z1 > z0."
-            )
-
-    @property
-    def area(self) -> float:
-        return (self.x1 - self.x0) * (self.z1 - self.z0)
-
-    def vertices(self) -> npt.NDArray[np.float64]:
-        return np.array([[self.x0, self.z0], [self.x1, self.z0], [self.x1, self.z1], [self.x0, self.z1]])
-
-    def contains(self, xz: npt.ArrayLike, tol: float = 0.0) -> npt.NDArray[np.bool_]:
-        """Which points (n, 2) lie in the closed rectangle grown by ``tol``."""
-        p = np.atleast_2d(np.asarray(xz, dtype=float))
-        return (
-            (p[:, 0] >= self.x0 - tol) & (p[:, 0] <= self.x1 + tol)
-            & (p[:, 1] >= self.z0 - tol) & (p[:, 1] <= self.z1 + tol)
-        )
-
-
-@dataclass(frozen=True)
-class Polygon:
-    """Simple polygon of the section plane given by its vertices (counter-clockwise or not)."""
-
-    vertices_xz: tuple[tuple[float, float], ...]
-
-    def __post_init__(self) -> None:
-        v = np.asarray(self.vertices_xz, dtype=float)
-        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
-            raise InputError(f"Polygon needs at least 3 (x, z) vertices, got array of shape {v.shape}.")
-        if not np.all(np.isfinite(v)):
-            raise InputError("Polygon vertices must be finite numbers.")
-        if abs(_shoelace(v)) <= 1e-14 * max(np.ptp(v[:, 0]), np.ptp(v[:, 1])) ** 2:
-            raise InputError("Polygon has zero area (collinear vertices).")
-
-    def vertices(self) -> npt.NDArray[np.float64]:
-        return np.asarray(self.vertices_xz, dtype=float)
-
-    @property
-    def area(self) -> float:
-        return abs(_shoelace(self.vertices()))
-
-
-Shape = Rect | Polygon
-
-
-def _shoelace(v: npt.NDArray[np.float64]) -> float:
-    x, z = v[:, 0], v[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(z, -1)) - np.dot(np.roll(x, -1), z))
-
-
-def _as_shapes(value: Shape | Sequence[Shape], what: str) -> list[Shape]:
-    shapes = [value] if isinstance(value, (Rect, Polygon)) else list(value)
-    if not shapes or not all(isinstance(s, (Rect, Polygon)) for s in shapes):
-        raise InputError(f"{what}: expected a Rect, a Polygon or a non-empty list of them, got {value!r}.")
-    return shapes
 
 
 class CrossSection:
@@ -673,137 +598,3 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
         gmsh.model.mesh.generate(2)
         section = _to_section(gmsh.model, names, materials, list(fps), element, fps)
     return section
-
-
-# --------------------------------------------------------------------------- quadrature on parts
-def _clip_polygon(poly: npt.NDArray[np.float64], r: Rect) -> npt.NDArray[np.float64]:
-    """Sutherland-Hodgman clip of a convex polygon (k, 2) by an axis-aligned rectangle."""
-    out = poly
-    for axis, bound, keep_below in ((0, r.x0, False), (0, r.x1, True), (1, r.z0, False), (1, r.z1, True)):
-        if out.shape[0] == 0:
-            break
-        inside = out[:, axis] <= bound if keep_below else out[:, axis] >= bound
-        res = []
-        k = out.shape[0]
-        for i in range(k):
-            a, b = out[i], out[(i + 1) % k]
-            ia, ib = inside[i], inside[(i + 1) % k]
-            if ia:
-                res.append(a)
-            if ia != ib:
-                t = (bound - a[axis]) / (b[axis] - a[axis])
-                res.append(a + t * (b - a))
-        out = np.array(res).reshape(-1, 2)
-    return out
-
-
-def patch_quadrature(
-    section: CrossSection, patch: Rect | None, cells: npt.NDArray[np.int32] | None = None, degree: int = 8,
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Quadrature points and weights on (patch intersected with the section cells).
-
-    Each cell is clipped by the patch and the clipped convex polygon is integrated with a
-    triangle rule of the given degree, so integrals of functions that are polynomial on
-    each cell are exact whether or not the mesh conforms to the patch. The loop runs over
-    the cells the patch overlaps (a load set-up, not a hot path).
-
-    Returns:
-        points (n, 2) and weights (n,).
-    """
-    import basix
-
-    verts = section.cell_vertices()
-    ids = np.arange(section.num_cells) if cells is None else np.asarray(cells)
-    if patch is not None:
-        lo, hi = verts[ids].min(axis=1), verts[ids].max(axis=1)
-        ov = (lo[:, 0] < patch.x1) & (hi[:, 0] > patch.x0) & (lo[:, 1] < patch.z1) & (hi[:, 1] > patch.z0)
-        ids = ids[ov]
-    qp, qw = basix.make_quadrature(basix.CellType.triangle, degree)
-    pts, wts = [], []
-    for c in ids:
-        poly = verts[c] if patch is None else _clip_polygon(verts[c], patch)
-        if poly.shape[0] < 3:
-            continue
-        a = poly[0]
-        for j in range(1, poly.shape[0] - 1):
-            b, d = poly[j], poly[j + 1]
-            J = np.column_stack([b - a, d - a])
-            det = abs(np.linalg.det(J))
-            if det <= 0:
-                continue
-            pts.append(a + qp @ J.T)
-            wts.append(qw * det)
-    if not pts:
-        return np.zeros((0, 2)), np.zeros(0)
-    return np.vstack(pts), np.concatenate(wts)
-
-
-def cell_quadrature(
-    section: CrossSection, degree: int, cells: npt.NDArray[np.int32] | None = None,
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Gauss points and weights on every cell, vectorised: exact for polynomials of ``degree``
-    in the physical coordinates on straight-sided cells (affine triangles, parallelograms).
-
-    The reference rule (basix: Gauss-Jacobi on triangles, tensor Gauss-Legendre on
-    quadrilaterals) is mapped by the mesh's own coordinate element, x(X) = sum_k phi_k(X) x_k,
-    with weights w |det dx/dX|.
-
-    Args:
-        section: the meshed section.
-        degree: polynomial degree integrated exactly.
-        cells: the cells (default all).
-
-    Returns:
-        points (nc, nq, 2) and weights (nc, nq).
-    """
-    import basix
-
-    if degree < 0:
-        raise InputError(f"cell_quadrature: degree={degree} must be >= 0.")
-    g = section.mesh.geometry
-    cmap = g.cmaps[0]
-    ctype = basix.CellType.triangle if section.cell_type == "triangle" else basix.CellType.quadrilateral
-    celt = basix.create_element(basix.ElementFamily.P, ctype, cmap.degree, basix.LagrangeVariant(cmap.variant))
-    X, w = basix.make_quadrature(ctype, max(int(degree), 1))
-    ids = np.arange(section.num_cells) if cells is None else np.asarray(cells)
-    xg = g.x[:, :2][g.dofmaps[0][ids]]  # (nc, nk, 2)
-    tab = celt.tabulate(1, X)[:, :, :, 0]  # (3, nq, nk)
-    pts = np.einsum("qk,ckj->cqj", tab[0], xg)
-    J = np.einsum("dqk,ckj->cqjd", tab[1:], xg)  # J[c, q, j, d] = dx_j / dX_d
-    detJ = np.abs(J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0])
-    return pts, w[None, :] * detJ
-
-
-def line_quadrature(
-    section: CrossSection, p0: npt.ArrayLike, p1: npt.ArrayLike, degree: int = 8,
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Gauss points and weights on the straight segment p0-p1, split where it crosses cell edges.
-
-    Exact for functions polynomial on each cell (up to ``degree``) along the segment.
-    """
-    a, b = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
-    d = b - a
-    L = float(np.linalg.norm(d))
-    if L <= 0:
-        raise InputError(f"line_quadrature: the segment from {tuple(a)} to {tuple(b)} has zero length.")
-    v = section.cell_vertices()
-    e0 = v.reshape(-1, 2)
-    e1 = np.roll(v, -1, axis=1).reshape(-1, 2)
-    # intersection parameters t on the segment with every cell edge
-    r = e1 - e0
-    den = d[0] * r[:, 1] - d[1] * r[:, 0]
-    w = e0 - a
-    ok = np.abs(den) > 1e-14 * L * np.linalg.norm(r, axis=1)
-    t = np.where(ok, (w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]) / np.where(ok, den, 1.0), -1.0)
-    s = np.where(ok, (w[:, 0] * d[1] - w[:, 1] * d[0]) / np.where(ok, den, 1.0), -1.0)
-    hit = ok & (s >= -1e-12) & (s <= 1 + 1e-12) & (t > 0) & (t < 1)
-    # vertices lying on the segment (edges collinear with it)
-    tv = ((e0 - a) @ d) / L**2
-    dist = np.abs((e0[:, 0] - a[0]) * d[1] - (e0[:, 1] - a[1]) * d[0]) / L
-    onv = (dist < 1e-10 * section.size) & (tv > 0) & (tv < 1)
-    ts = np.unique(np.round(np.concatenate([[0.0, 1.0], t[hit], tv[onv]]), 12))
-    xg, wg = np.polynomial.legendre.leggauss(max(1, (degree + 2) // 2))
-    lo, hi = ts[:-1], ts[1:]
-    tq = (0.5 * (lo[:, None] + hi[:, None]) + 0.5 * (hi - lo)[:, None] * xg[None, :]).ravel()
-    wq = (0.5 * (hi - lo)[:, None] * wg[None, :]).ravel() * L
-    return a[None, :] + tq[:, None] * d[None, :], wq

@@ -47,7 +47,7 @@ from dolfinx_pdcuf.progress import logger as _log
 from dolfinx_pdcuf.solvers import block_diag_csr
 
 if TYPE_CHECKING:  # pragma: no cover
-    from dolfinx_pdcuf.hybrid import HybridModel, HybridSolution
+    from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
 
 __all__ = ["GMG_OPTIONS", "GridLevel", "condensed_mg_setup", "galerkin_operators", "grid_prolongation",
            "hybrid_prolongations", "mg_setup", "solve_condensed_gmg"]

@@ -1,6 +1,6 @@
 """The built-in scenes of BENCHMARKS.md (S1 bar, S2 I-beam, S3 stiffened panel).
 
-Each factory returns a :class:`~dolfinx_pdcuf.scene.Scene` with its quantities of
+Each factory returns a :class:`~dolfinx_pdcuf.scene.builder.Scene` with its quantities of
 interest; the demos, the command line and the tests share them. Units N, mm, MPa.
 """
 
@@ -10,11 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dolfinx_pdcuf.cuf.loads import Clamp, FixDofs, SurfaceTraction
+from dolfinx_pdcuf.cuf.section import CrossSection
+from dolfinx_pdcuf.cuf.shapes import Rect
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.loads import Clamp, FixDofs, SurfaceTraction
 from dolfinx_pdcuf.materials import IsotropicMaterial
-from dolfinx_pdcuf.scene import BeamPart, PDPart, Scene
-from dolfinx_pdcuf.section import CrossSection, Rect
+from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 
 __all__ = ["E_PAPER", "SceneCase", "bar_scene", "ibeam_scene", "panel_scene", "solid_section", "SCENES"]
 

@@ -55,7 +55,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
-from dolfinx_pdcuf.beam import Beam
+from dolfinx_pdcuf.cuf.beam import Beam
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
 from dolfinx_pdcuf.peridynamics import PDBlock
 
@@ -66,12 +66,15 @@ __all__ = [
     "coupling_matrix",
     "find_interface",
     "material_particles",
-    "remove_bonds_among",
     "tied_particles",
 ]
 
+
 TiedBonds = Literal["auto", "keep", "drop"]
+
+
 TIED_BONDS: tuple[str, ...] = ("auto", "keep", "drop")
+
 
 #: Tolerance, in units of the grid spacing dx, of the geometric tests on particle positions.
 PLANE_RTOL: float = 1e-6
@@ -338,46 +341,3 @@ def coupling_matrix(
                                   shape=(r0, n_total)))
     B.sum_duplicates()
     return B, rows
-
-
-def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) -> sp.csr_array:
-    """Remove from a bond-based stiffness the bonds whose two ends are both in ``particles``.
-
-    Bond-based PD is a sum over bonds of ``[[C, -C], [-C, C]]`` on the two particles'
-    dofs (METHOD.md section 1), so the off-diagonal 3x3 block is ``K_ij = -C_ij`` and
-    removing the bond (i, j) means ``K_ij = K_ji = 0``, ``K_ii += K_ij``, ``K_jj += K_ji``.
-    Rigid-body modes stay in the null space; symmetry is kept.
-
-    Args:
-        K: Stiffness with interleaved dofs ``3 i + c`` (scipy, any format; BSR with 3x3
-            blocks is used as it is, without a conversion, and not modified).
-        particles: Particle indices.
-
-    Returns:
-        The reduced stiffness: BSR with 3x3 blocks if ``K`` was, else CSR (the conversions of
-        a large K cost more than the removal: do several removals on BSR, convert once).
-    """
-    bsr_in = K.format == "bsr" and K.blocksize == (3, 3)
-    A = K if bsr_in else sp.bsr_array(K, blocksize=(3, 3))
-    if not A.has_sorted_indices:
-        A = A.copy()
-        A.sort_indices()
-    n_part = A.shape[0] // 3
-    mark = np.zeros(n_part, dtype=bool)
-    mark[np.asarray(particles, dtype=np.int64)] = True
-    brow = np.repeat(np.arange(n_part), np.diff(A.indptr))  # block row of every stored block
-    bcol = A.indices
-    sel = mark[brow] & mark[bcol] & (brow != bcol)
-    if not sel.any():
-        return A if bsr_in else sp.csr_array(A)
-    data = A.data.copy()
-    # K_ii += K_ij for every removed bond (i, j), then K_ij = 0 (worked on 3x3 blocks in place)
-    removed = np.zeros((n_part, 3, 3))
-    np.add.at(removed, brow[sel], data[sel])
-    diag = np.flatnonzero(brow == bcol)
-    data[diag] += removed[brow[diag]]
-    data[sel] = 0.0
-    keep = ~sel
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(brow[keep], minlength=n_part))])
-    out = sp.bsr_array((data[keep], bcol[keep], indptr), shape=A.shape)
-    return out if bsr_in else sp.csr_array(out)

@@ -3,7 +3,7 @@
 The global FE layout concatenates the beams' reduced dof layouts (beam b occupies
 ``offsets[b]:offsets[b+1]``), interleaved with block size 3 inside each beam. The
 stiffness is block diagonal over beams. Beams are joined to each other by
-:class:`~dolfinx_pdcuf.joints.BeamJoint` (consecutive pieces of different kinematics: the
+:class:`~dolfinx_pdcuf.cuf.joints.BeamJoint` (consecutive pieces of different kinematics: the
 coarse side's joint dofs are slaves of the fine side's, ``u = Z u``, eliminated in the
 solve) or through other blocks (PD zones, interface multipliers) assembled on top of this one.
 """
@@ -19,9 +19,10 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from dolfinx_pdcuf.beam import Beam, beam_rigid_modes
-from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
-from dolfinx_pdcuf.loads import (
+from dolfinx_pdcuf.cuf.beam import Beam, beam_rigid_modes
+from dolfinx_pdcuf.cuf.expansions import LagrangeExpansion, TaylorExpansion
+from dolfinx_pdcuf.cuf.joints import BeamJoint, joint_constraint, joint_map
+from dolfinx_pdcuf.cuf.loads import (
     BodyForce,
     Clamp,
     FixDofs,
@@ -30,9 +31,8 @@ from dolfinx_pdcuf.loads import (
     SurfaceTraction,
     Symmetry,
 )
-from dolfinx_pdcuf.expansions import LagrangeExpansion, TaylorExpansion
-from dolfinx_pdcuf.joints import BeamJoint, joint_constraint, joint_map
-from dolfinx_pdcuf.section import line_quadrature, patch_quadrature
+from dolfinx_pdcuf.cuf.quadrature import line_quadrature, patch_quadrature
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
 
 __all__ = ["BeamModel", "BeamSolution"]
@@ -49,7 +49,7 @@ class BeamModel:
         supports: :class:`Clamp`, :class:`FixDofs`, :class:`Symmetry`.
         loads: :class:`PointForce`, :class:`SurfaceTraction`, :class:`LateralTraction`,
             :class:`BodyForce`.
-        joints: :class:`~dolfinx_pdcuf.joints.BeamJoint` between beams that meet end to end
+        joints: :class:`~dolfinx_pdcuf.cuf.joints.BeamJoint` between beams that meet end to end
             (variable kinematics along the axis).
         comm: communicator of the solve (serial for now: ``MPI.COMM_SELF``).
     """

@@ -14,7 +14,7 @@ $$ e = \\max_k \\frac{|q_k - q_k^{ref}|}{|q_k^{ref}|} , $$
 
 and the Pareto-optimal rows are those no other row beats in both error and total wall time
 (scene set-up with its section meshes, build, solve)
-(:func:`~dolfinx_pdcuf.plots.pareto_front`).
+(:func:`~dolfinx_pdcuf.io.plots.pareto_front`).
 
 Peak memory is ``getrusage(RUSAGE_SELF).ru_maxrss``: the peak of the *process so far*, so
 in one process it never decreases along a sweep and a row only shows its own peak when it
@@ -29,14 +29,14 @@ goes on. Serial: every model is built on ``MPI.COMM_SELF``.
 
 Example::
 
-    from dolfinx_pdcuf.scenes import ibeam_scene
+    from dolfinx_pdcuf.scene.builtin import ibeam_scene
     res = sweep(ibeam_scene, {"kinematics": ["TE1", "TE4", "L9"], "with_pd": [False]})
     print(res.table())
     res.plot("output/tradeoff/pareto.png")
     res.to_json("output/tradeoff/results.json")
 
     # against the 3D solid of the same beam, on a finer section mesh than TE models carry
-    from dolfinx_pdcuf.scenes import solid_section
+    from dolfinx_pdcuf.scene.builtin import solid_section
     ref_sec = solid_section("ibeam", mesh_size=5.0)
     res = sweep(ibeam_scene, grid, reference=lambda case: solid_reference(case, ref_sec, axial_size=10.0))
 """
@@ -62,15 +62,18 @@ from dolfinx_pdcuf.progress import peak_memory_mb
 
 __all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
 
+
 #: Record keys that can serve as the cost of the Pareto front, with their axis labels.
 COSTS = {"time_total": "wall time, scene + build + solve [s]", "time_solve": "wall time, solve [s]",
          "dofs": "dofs (FE + PD)", "peak_rss_mb": "peak memory [MB]"}
 
-#: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`, not to the factory.
+
+#: Knobs of the grid that go to :meth:`~dolfinx_pdcuf.scene.builder.SceneModel.solve`, not to the factory.
 SOLVE_KNOBS = ("route",)
 
+
 #: ``qoi(case, solution) -> {name: value}``: a scene case and its solved
-#: :class:`~dolfinx_pdcuf.scene.SceneSolution` (or the reference solution of the sweep).
+#: :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (or the reference solution of the sweep).
 Quantities = Callable[[Any, Any], dict[str, float]]
 
 
@@ -82,9 +85,9 @@ def default_quantities(case: Any, solution: Any) -> dict[str, float]:
     (scene "S1"), ``-u_z(<point>)`` otherwise, and ``sigma_yy(<point>)`` at the stress points.
 
     Args:
-        case: a :class:`~dolfinx_pdcuf.scenes.SceneCase` (``scene``, ``points``, ``stress_points``).
-        solution: a :class:`~dolfinx_pdcuf.scene.SceneSolution` (its beams are evaluated), a
-            :class:`~dolfinx_pdcuf.beam_model.BeamSolution`, a
+        case: a :class:`~dolfinx_pdcuf.scene.builtin.SceneCase` (``scene``, ``points``, ``stress_points``).
+        solution: a :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (its beams are evaluated), a
+            :class:`~dolfinx_pdcuf.cuf.beam_model.BeamSolution`, a
             :class:`~dolfinx_pdcuf.solid.SolidSolution` or anything with
             ``displacement(points (n, 3)) -> (n, 3)`` and ``stress(points) -> (n, 6)``.
     """
@@ -145,7 +148,7 @@ def _label(knobs: Mapping[str, Any]) -> str:
 def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
              qoi: Quantities, petsc_options: Mapping[str, Any] | None) -> dict[str, Any]:
     """Build and solve one knob combination; never raises (failures go into the record)."""
-    from dolfinx_pdcuf.scene import build
+    from dolfinx_pdcuf.scene.builder import build
 
     scene_knobs = {k: v for k, v in knobs.items() if k not in SOLVE_KNOBS}
     route = knobs.get("route", route)
@@ -240,7 +243,7 @@ class TradeoffResult:
         """Indices (into :attr:`records`) of the Pareto-optimal rows, error against cost.
 
         A row is on the front when no other row is at least as cheap and at least as accurate
-        and strictly better in one (:func:`~dolfinx_pdcuf.plots.pareto_front`); sorted by cost.
+        and strictly better in one (:func:`~dolfinx_pdcuf.io.plots.pareto_front`); sorted by cost.
         Errors that agree to ``rtol`` count as equal, so a slower model with the same answer
         to round-off (e.g. TE1 and L4 in S1) is not on the front. Failed rows take no part.
 
@@ -249,7 +252,7 @@ class TradeoffResult:
             cost: the record key of the cost: "time_total" (scene + build + solve, s; wall times
                 are noisy at the millisecond level), "time_solve", "dofs" or "peak_rss_mb".
         """
-        from dolfinx_pdcuf.plots import pareto_front
+        from dolfinx_pdcuf.io.plots import pareto_front
 
         idx = self.ok()
         if not idx:
@@ -328,7 +331,7 @@ class TradeoffResult:
                 that takes more than one value; None: one colour).
             cost: the x axis, as in :meth:`pareto`.
         """
-        from dolfinx_pdcuf.plots import plot_pareto
+        from dolfinx_pdcuf.io.plots import plot_pareto
 
         idx = self.ok()
         if not idx:
@@ -399,8 +402,8 @@ def sweep(
     """Build and solve ``factory(**knobs)`` for every combination of the grid; tabulate the trade-off.
 
     Args:
-        factory: returns a :class:`~dolfinx_pdcuf.scenes.SceneCase` for keyword knobs, e.g.
-            :func:`~dolfinx_pdcuf.scenes.bar_scene`, :func:`~dolfinx_pdcuf.scenes.ibeam_scene`.
+        factory: returns a :class:`~dolfinx_pdcuf.scene.builtin.SceneCase` for keyword knobs, e.g.
+            :func:`~dolfinx_pdcuf.scene.builtin.bar_scene`, :func:`~dolfinx_pdcuf.scene.builtin.ibeam_scene`.
         grid: knob name -> values; the rows are the Cartesian product in the given order
             (last knob fastest). The knob ``route`` goes to the solve instead of the factory.
         reference: None or "finest": the successful row with the most dofs (FE + PD; the last
@@ -408,10 +411,10 @@ def sweep(
             ``stress`` (e.g. :func:`solid_reference`), evaluated with ``qoi`` on the first
             successful row's case; or a callable ``reference(case) -> dict | solution``.
         qoi: ``qoi(case, solution) -> dict[name, value]`` with the row's
-            :class:`~dolfinx_pdcuf.scene.SceneSolution` (PD fields included; a solution
+            :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (PD fields included; a solution
             ``reference`` is passed the same way), default :func:`default_quantities`; or a
             list of names to keep from the default ones.
-        route: solver route of every row (see :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`).
+        route: solver route of every row (see :meth:`~dolfinx_pdcuf.scene.builder.SceneModel.solve`).
         petsc_options: PETSc options of every solve.
         isolate: run each row in a fresh subprocess (its own peak memory; see the module notes).
         progress: called as ``progress(i, n, record)`` after each row.
@@ -503,112 +506,3 @@ class _Subset:
         if missing:
             raise InputError(f"qoi: {missing} are not quantities of this scene; it has {list(q)}.")
         return {n: q[n] for n in self.names}
-
-
-# --------------------------------------------------------------------------- command line
-def _value(text: str) -> Any:
-    """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``),
-    numbers, fractions (``stringer_dx=2/3``: a grid spacing that divides 4 and 30 exactly), text."""
-    low = text.strip().lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low == "none":
-        return None
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    num, slash, den = low.partition("/")
-    if slash:
-        try:
-            return float(num) / float(den)
-        except (ValueError, ZeroDivisionError):
-            pass
-    return text.strip()
-
-
-def _grid_option(text: str) -> tuple[str, list[Any]]:
-    import argparse
-
-    key, sep, values = text.partition("=")
-    vals = [v for v in values.split(",") if v.strip()]
-    if not sep or not key.strip() or not vals:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected KNOB=V1,V2,... e.g. kinematics=TE1,TE4,L9")
-    return key.strip(), [_value(v) for v in vals]
-
-
-def _reference_value(text: str) -> tuple[str, float]:
-    import argparse
-
-    key, sep, value = text.rpartition("=")  # names such as "-u_z(A)" hold no "="
-    try:
-        return key.strip(), float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE, e.g. '-u_z(A)=0.9318'") from None
-
-
-def build_parser():
-    """The argument parser of ``python -m dolfinx_pdcuf tradeoff``."""
-    import argparse
-
-    from dolfinx_pdcuf.cli import SCENE_NAMES
-
-    p = argparse.ArgumentParser(
-        prog="dolfinx-pdcuf tradeoff",
-        description="Sweep a built-in scene over its knobs; print the trade-off table (dofs, times, memory, "
-                    "errors against the finest model or given values) and, with --output, write results.json "
-                    "and pareto.png.",
-        epilog="Knobs are the scene factory's arguments (dolfinx_pdcuf.scenes), e.g. kinematics, dx, m, interface, "
-               "n_elements, with_pd, plus route (the solver). Example: tradeoff ibeam --grid kinematics=TE1,TE4,L9 "
-               "--grid with_pd=false")
-    p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1), ibeam (S2), panel (S3)")
-    p.add_argument("--grid", metavar="KNOB=V1,V2", type=_grid_option, action="append", default=[],
-                   help="values of one knob (repeatable; the rows are all combinations)")
-    p.add_argument("--reference-value", metavar="NAME=VALUE", type=_reference_value, action="append", default=[],
-                   help="reference value of a quantity of interest, written with '=' as the names start with '-': "
-                        "--reference-value=-u_z(A)=0.9318 (repeatable; default: the finest model)")
-    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"),
-                   help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
-    p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
-    p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...``; returns the exit status.
-
-    Exit status 0 when at least one row solved, 1 when none did, 2 for invalid options.
-    """
-    import inspect
-    import sys
-
-    from dolfinx_pdcuf.scenes import SCENES
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    factory = SCENES[args.scene]
-    allowed = set(inspect.signature(factory).parameters) | set(SOLVE_KNOBS)
-    grid: dict[str, list[Any]] = {}
-    for k, vals in args.grid:
-        if k not in allowed:
-            parser.error(f"--grid {k}=...: {args.scene} has no knob {k!r}; knobs: {', '.join(sorted(allowed))}")
-        grid[k] = vals
-    if not grid:
-        parser.error("give at least one --grid KNOB=V1,V2,...")
-    reference = dict(args.reference_value) or None
-
-    def progress(i: int, n: int, rec: dict[str, Any]) -> None:
-        tail = f"{rec['time_total']:.2f} s" if rec["status"] == "ok" else f"failed: {rec['failure']}"
-        print(f"[{i + 1}/{n}] {rec['label']}: {tail}", file=sys.stderr, flush=True)
-
-    res = sweep(factory, grid, reference=reference, route=args.solver, isolate=args.isolate, progress=progress)
-    print(res.table())
-    if args.output is not None:
-        out = Path(args.output)
-        res.to_json(out / "results.json")
-        written = [out / "results.json"]
-        if res.ok():
-            written.append(res.plot(out / "pareto.png", title=f"{args.scene}: error against time"))
-        print(f"wrote {', '.join(str(w) for w in written)}")
-    return 0 if any(r["status"] == "ok" for r in res.records) else 1

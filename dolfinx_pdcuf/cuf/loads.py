@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dolfinx_pdcuf.cuf.shapes import Rect
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.section import Rect
 
 __all__ = [
     "BodyForce",

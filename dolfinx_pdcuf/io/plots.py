@@ -4,7 +4,7 @@ Every function draws one figure, saves it as a PNG and returns the path. Figures
 made as :class:`matplotlib.figure.Figure` objects rendered by the Agg canvas, without
 pyplot: no window opens, no global backend is switched and nothing stays in memory. Solutions are
 used through their evaluation methods only (``displacement(points)``, ``stress(points)``
-of :class:`~dolfinx_pdcuf.beam_model.BeamSolution` or
+of :class:`~dolfinx_pdcuf.cuf.beam_model.BeamSolution` or
 :class:`~dolfinx_pdcuf.solid.SolidSolution`), PD data as plain arrays, so pure FE,
 coupled and reference solutions go into the same plot.
 """
@@ -196,7 +196,7 @@ def plot_section_stress(
     """
     import matplotlib.tri as mtri
 
-    from dolfinx_pdcuf.output import von_mises
+    from dolfinx_pdcuf.materials import von_mises
 
     if component != "von_mises" and component not in STRESS_COMPONENTS:
         raise InputError(f"plot_section_stress: component = {component!r}, expected one of "
@@ -320,7 +320,9 @@ def plot_deformed(
     umax = max([float(np.abs(d).max()) for d in disp] + ([float(np.abs(U_p).max())] if U_p is not None else [0.0]))
     if scale is None:
         scale = 0.1 * size / umax if umax > 0 else 1.0
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection  # also registers the 3d projection
+    from mpl_toolkits.mplot3d.art3d import (
+        Line3DCollection,  # also registers the 3d projection
+    )
 
     fig = Figure(figsize=(8, 6))
     ax = fig.add_subplot(projection="3d")

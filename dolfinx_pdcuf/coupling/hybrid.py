@@ -14,7 +14,7 @@ Sign convention: with ``+I`` on the PD dofs in B, the PD equation of a tied part
 the particle). In the bar of BENCHMARKS.md S1 the multipliers of the interface at y = 40 sum
 to +P e_y, those at y = 60 to -P e_y.
 
-Beam joints (pieces of different kinematics, :mod:`dolfinx_pdcuf.joints`) add rows
+Beam joints (pieces of different kinematics, :mod:`dolfinx_pdcuf.cuf.joints`) add rows
 ``u_s - G u = 0`` after the tie rows, one per coarse-side joint dof s; the tie rows are written
 on the joints' master dofs, so every row has its own slave dof (``tied_dofs``) and both routes
 below treat ties and joints alike.
@@ -26,7 +26,7 @@ Two routes to the same U and lambda:
   (``[[K, s B^T], [s B, 0]]``, lambda = s mu) so that both blocks have similar magnitude.
 - :meth:`HybridModel.solve_condensed`: the tied PD dofs are eliminated, ``u_k = E(x_k) U^FE``
   (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default; CG +
-  the geometric multigrid of :mod:`dolfinx_pdcuf.multigrid` with ``{"pc_type": "mg"}``, the
+  the geometric multigrid of :mod:`dolfinx_pdcuf.coupling.multigrid` with ``{"pc_type": "mg"}``, the
   choice for large zones, thin walls included; or CG + GAMG through ``petsc_options``);
   lambda is recovered as the reaction at the tied particles, ``lambda_k = f_k - (K U)_k``.
 
@@ -45,12 +45,18 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from dolfinx_pdcuf.beam import Beam
-from dolfinx_pdcuf.beam_model import BeamModel, BeamSolution, connected_parts
-from dolfinx_pdcuf.beam import beam_rigid_modes
-from dolfinx_pdcuf.coupling import Interface, Tie, coupling_matrix, find_interface, remove_bonds_among, tied_particles
+from dolfinx_pdcuf.coupling.ties import (
+    Interface,
+    Tie,
+    coupling_matrix,
+    find_interface,
+    tied_particles,
+)
+from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
+from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import PDBlock
+from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
 from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
@@ -126,7 +132,7 @@ class HybridModel:
     Args:
         beam_model: The beams with their supports and FE loads.
         pd_blocks: The PD blocks (one per zone).
-        ties: One :class:`~dolfinx_pdcuf.coupling.Tie` per (zone, beam) interface.
+        ties: One :class:`~dolfinx_pdcuf.coupling.ties.Tie` per (zone, beam) interface.
         pd_loads: Optional force vector (3 N_b,) per PD block (None: unloaded).
         comm: Communicator of the solve (serial: size 1).
 
@@ -135,7 +141,7 @@ class HybridModel:
             would float), a part of the structure (beams and zones joined by ties) has no
             support, a tie names an unknown block or beam, a particle is tied twice, the beam
             model has no supports, or a tied particle lies outside the beam (see
-            :mod:`dolfinx_pdcuf.coupling`).
+            :mod:`dolfinx_pdcuf.coupling.ties`).
     """
 
     def __init__(
@@ -466,21 +472,21 @@ class HybridModel:
         With ``pc_type = "gamg"`` the rigid-body motions of the structure restricted to the
         independent dofs (:meth:`rigid_body_modes`) are the near null space. With
         ``pc_type = "mg"`` the preconditioner is the geometric multigrid on the particle grids
-        (:func:`dolfinx_pdcuf.multigrid.solve_condensed_gmg`; its
-        :data:`~dolfinx_pdcuf.multigrid.GMG_OPTIONS` fill in the options not given).
+        (:func:`dolfinx_pdcuf.coupling.multigrid.solve_condensed_gmg`; its
+        :data:`~dolfinx_pdcuf.coupling.multigrid.GMG_OPTIONS` fill in the options not given).
 
         Args:
             petsc_options: Overrides of :data:`CONDENSED_OPTIONS`, e.g.
                 ``{"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}``.
             petsc_options_prefix: Options prefix of the KSP.
             multigrid: With ``pc_type = "mg"``: the hierarchy's parameters (``max_levels``,
-                ``coarse_pd_dofs``, ``min_nodes``; :func:`~dolfinx_pdcuf.multigrid.hybrid_prolongations`).
+                ``coarse_pd_dofs``, ``min_nodes``; :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`).
 
         Returns:
             The solution.
         """
         if (petsc_options or {}).get("pc_type") == "mg":  # geometric multigrid (issue 5)
-            from dolfinx_pdcuf.multigrid import solve_condensed_gmg
+            from dolfinx_pdcuf.coupling.multigrid import solve_condensed_gmg
 
             return solve_condensed_gmg(self, petsc_options, petsc_options_prefix, multigrid)
         Z, indep, Kc, Fc, times = self.condensed_system()
@@ -571,7 +577,7 @@ class HybridSolution:
         return self.U[self.model.fe_dofs]
 
     def beam_solution(self) -> BeamSolution:
-        """The FE part as a :class:`~dolfinx_pdcuf.beam_model.BeamSolution` (evaluation, strains, reactions).
+        """The FE part as a :class:`~dolfinx_pdcuf.cuf.beam_model.BeamSolution` (evaluation, strains, reactions).
 
         Its residual forces ``K^FE U - F^FE - (B^T lambda)_FE`` are the support reactions.
         """

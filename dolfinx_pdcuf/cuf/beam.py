@@ -30,10 +30,10 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
-from dolfinx_pdcuf.axial import AxialMesh
+from dolfinx_pdcuf.cuf.axial import AxialMesh
+from dolfinx_pdcuf.cuf.expansions import Expansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
-from dolfinx_pdcuf.expansions import Expansion, TaylorExpansion, make_expansion
-from dolfinx_pdcuf.section import CrossSection
 
 __all__ = ["Beam", "BeamSegment", "beam_rigid_modes", "poisson_locking_corrected", "strain_operators"]
 
@@ -101,7 +101,7 @@ class Beam:
 
     Args:
         section: the meshed cross-section.
-        kinematics: an :class:`~dolfinx_pdcuf.expansions.Expansion` or a name ("TE2",
+        kinematics: an :class:`~dolfinx_pdcuf.cuf.expansions.Expansion` or a name ("TE2",
             "TE14", "L9" for the section's own Lagrange mesh, ...).
         axial: the axial mesh (element ends and type B2/B3/B4).
         segments: axial ranges with their section cells; default one segment, whole

@@ -36,7 +36,7 @@ row-major order xx, xy, xz, yx, ...), which ParaView reads as a 9-component tens
 eps_xy = gamma_xy / 2; the package's Voigt vectors elsewhere use engineering shears.
 Strains and stresses of the CUF solution jump across section cells, materials and axial
 element ends; in the continuous fields a node on such an interface carries the value that
-:meth:`~dolfinx_pdcuf.beam_model.BeamSolution.strain` returns there (one side), the DG
+:meth:`~dolfinx_pdcuf.cuf.beam_model.BeamSolution.strain` returns there (one side), the DG
 fields of "vtx-dg" keep both sides.
 
 Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
@@ -63,17 +63,20 @@ import numpy as np
 import numpy.typing as npt
 from mpi4py import MPI
 
-from dolfinx_pdcuf.beam import Beam
-from dolfinx_pdcuf.beam_model import BeamSolution
+from dolfinx_pdcuf.cuf.beam import Beam
+from dolfinx_pdcuf.cuf.beam_model import BeamSolution
+from dolfinx_pdcuf.cuf.expansions import TaylorExpansion
+from dolfinx_pdcuf.cuf.extrusion import Hole, axial_layers, extrude
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.expansions import TaylorExpansion
-from dolfinx_pdcuf.solid import Hole, SolidSolution, axial_layers, extrude
+from dolfinx_pdcuf.solid import SolidSolution
 
 if TYPE_CHECKING:
     import dolfinx.mesh
 
-    from dolfinx_pdcuf.hybrid import HybridSolution
-    from dolfinx_pdcuf.scene import SceneSolution
+    from dolfinx_pdcuf.coupling.hybrid import HybridSolution
+    from dolfinx_pdcuf.scene.builder import SceneSolution
+from dolfinx_pdcuf.materials import voigt_to_tensor, von_mises
+from dolfinx_pdcuf.peridynamics.fields import pd_particle_fields
 
 __all__ = [
     "BeamOutputMesh",
@@ -81,10 +84,6 @@ __all__ = [
     "beam_output_mesh",
     "default_section_sub",
     "kinematics_degree",
-    "pd_particle_fields",
-    "pd_strain",
-    "voigt_to_tensor",
-    "von_mises",
     "write_beam_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",
@@ -93,42 +92,14 @@ __all__ = [
     "write_vectors",
 ]
 
+
 #: Output file formats of :func:`write_beam_xdmf` ("vtx-dg": discontinuous strains and
 #: stresses, VTX only).
 BEAM_FORMATS = ("xdmf", "vtx", "vtx-dg")
 
 
-# --------------------------------------------------------------------- tensors
-def voigt_to_tensor(v: npt.ArrayLike, engineering_shear: bool = False) -> npt.NDArray[np.float64]:
-    """(n, 6) Voigt [xx, yy, zz, yz, xz, xy] -> (n, 3, 3) symmetric tensors.
-
-    Args:
-        v: Voigt vectors.
-        engineering_shear: the shear entries are gamma = 2 eps (strains); halve them.
-    """
-    v = np.atleast_2d(np.asarray(v, dtype=float))
-    if v.shape[-1] != 6:
-        raise InputError(f"voigt_to_tensor: expected (n, 6) Voigt vectors, got shape {v.shape}.")
-    f = 0.5 if engineering_shear else 1.0
-    T = np.empty((v.shape[0], 3, 3))
-    T[:, 0, 0], T[:, 1, 1], T[:, 2, 2] = v[:, 0], v[:, 1], v[:, 2]
-    T[:, 1, 2] = T[:, 2, 1] = f * v[:, 3]
-    T[:, 0, 2] = T[:, 2, 0] = f * v[:, 4]
-    T[:, 0, 1] = T[:, 1, 0] = f * v[:, 5]
-    return T
 
 
-def von_mises(stress: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Von Mises stress of (n, 6) Voigt stresses [xx, yy, zz, yz, xz, xy].
-
-    sigma_vm = sqrt(((s_xx - s_yy)^2 + (s_yy - s_zz)^2 + (s_zz - s_xx)^2) / 2
-    + 3 (s_yz^2 + s_xz^2 + s_xy^2)).
-    """
-    s = np.atleast_2d(np.asarray(stress, dtype=float))
-    if s.shape[-1] != 6:
-        raise InputError(f"von_mises: expected (n, 6) Voigt stresses, got shape {s.shape}.")
-    d = (s[:, 0] - s[:, 1]) ** 2 + (s[:, 1] - s[:, 2]) ** 2 + (s[:, 2] - s[:, 0]) ** 2
-    return np.sqrt(0.5 * d + 3.0 * np.sum(s[:, 3:] ** 2, axis=1))
 
 
 # --------------------------------------------------------------------- beam meshes
@@ -289,7 +260,8 @@ def beam_output_mesh(beam: Beam, n_sub: int | None = None, degree: int | None = 
         that segment's axial range.
     """
     import basix.ufl
-    from dolfinx import fem, mesh as dmesh
+    from dolfinx import fem
+    from dolfinx import mesh as dmesh
 
     if not isinstance(beam, Beam):
         raise InputError(f"beam_output_mesh: expected a Beam, got {type(beam).__name__}.")
@@ -472,7 +444,8 @@ def write_beam_xdmf(
     Returns:
         {beam name: [written paths]}.
     """
-    from dolfinx import io, mesh as dmesh
+    from dolfinx import io
+    from dolfinx import mesh as dmesh
 
     if not isinstance(solution, BeamSolution):
         raise InputError(
@@ -533,7 +506,7 @@ def write_solid_xdmf(solution: SolidSolution, path: str | os.PathLike) -> Path:
 # --------------------------------------------------------------------- coupled results
 def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
                       **beam_options) -> dict[str, list[Path]]:
-    """Write a solved coupled model (a :class:`~dolfinx_pdcuf.hybrid.HybridSolution`) to a folder.
+    """Write a solved coupled model (a :class:`~dolfinx_pdcuf.coupling.hybrid.HybridSolution`) to a folder.
 
     Files: ``<beam>.xdmf`` per beam (:func:`write_beam_xdmf`), ``pd_<zone>.xdmf`` per PD
     block (:func:`pd_particle_fields`: displacement, strain energy density, nonlocal
@@ -572,7 +545,7 @@ def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm:
 
 def write_scene(solution: SceneSolution, folder: str | os.PathLike, comm: MPI.Comm = MPI.COMM_SELF,
                 **beam_options) -> dict[str, list[Path]]:
-    """Write a whole solved scene (:class:`~dolfinx_pdcuf.scene.SceneSolution`) to a folder.
+    """Write a whole solved scene (:class:`~dolfinx_pdcuf.scene.builder.SceneSolution`) to a folder.
 
     A coupled scene (``solution.hybrid`` set) goes through :func:`write_hybrid_xdmf` (beams,
     ``pd_<zone>`` particle clouds, ``interface_<k>`` multiplier forces), a pure-FE one through
@@ -595,83 +568,6 @@ def write_scene(solution: SceneSolution, folder: str | os.PathLike, comm: MPI.Co
     if solution.hybrid is None:
         return write_beam_xdmf(fe, folder, comm=comm, **beam_options)
     return write_hybrid_xdmf(solution.hybrid, folder, comm=comm, **beam_options)
-
-
-# --------------------------------------------------------------------- point clouds
-def pd_strain(block, u: npt.ArrayLike, chunk: int = 1 << 14) -> npt.NDArray[np.float64]:
-    r"""Per-particle small strain of a PD displacement, (N, 6) Voigt with engineering shears.
-
-    The nonlocal deformation gradient of state-based PD (Silling et al., J. Elasticity 88
-    (2007) 151-184, eq. 5.2): with bonds xi = x_j - x_i and eta = u_j - u_i over the
-    horizon, weighted by the neighbour volumes,
-
-    $$ \mathbf K_i = \sum_j V_j\, \boldsymbol\xi \otimes \boldsymbol\xi, \qquad
-       \nabla\mathbf u_i \approx \Big(\sum_j V_j\, \boldsymbol\eta \otimes \boldsymbol\xi\Big)\mathbf K_i^{-1}, $$
-
-    a least-squares fit, exact for affine displacements (also at surfaces), so a
-    homogeneous strain is recovered at every particle; eps = sym(grad u).
-
-    Args:
-        block: a :class:`~dolfinx_pdcuf.peridynamics.PDBlock`.
-        u: interleaved displacement (3N,) or (N, 3).
-        chunk: particles per vectorised batch (bounds the (chunk, n_offsets, 3) temporaries).
-    """
-    U = np.asarray(u, dtype=float).reshape(-1, 3)
-    x = block.x
-    if U.shape[0] != x.shape[0]:
-        raise InputError(f"pd_strain: u has {U.shape[0]} particles' values, the block has {x.shape[0]}.")
-    table = block.neighbours.table
-    vol = block.volume
-    out = np.empty((x.shape[0], 6))
-    for s in range(0, x.shape[0], chunk):
-        t = table[s:s + chunk]
-        valid = t >= 0
-        j = np.where(valid, t, 0)
-        w = np.where(valid, vol[j], 0.0)
-        xi = x[j] - x[s:s + chunk, None, :]
-        eta = U[j] - U[s:s + chunk, None, :]
-        K = np.einsum("pk,pka,pkb->pab", w, xi, xi)
-        G = np.einsum("pk,pka,pkb->pab", w, eta, xi)
-        H = np.linalg.solve(K.transpose(0, 2, 1), G.transpose(0, 2, 1)).transpose(0, 2, 1)  # G K^-1
-        out[s:s + chunk] = np.column_stack([H[:, 0, 0], H[:, 1, 1], H[:, 2, 2], H[:, 1, 2] + H[:, 2, 1],
-                                            H[:, 0, 2] + H[:, 2, 0], H[:, 0, 1] + H[:, 1, 0]])
-    return out
-
-
-def pd_particle_fields(block, u: npt.ArrayLike, tied: npt.ArrayLike | None = None,
-                       zone: int = 0) -> dict[str, npt.NDArray]:
-    """The standard per-particle fields of a PD block for :func:`write_particles_xdmf`.
-
-    Args:
-        block: a :class:`~dolfinx_pdcuf.peridynamics.PDBlock`.
-        u: its interleaved displacement (3N,).
-        tied: indices of the tied (interface) particles, or an (N,) boolean mask.
-        zone: zone id written for every particle.
-
-    Returns:
-        {"u" (N, 3), "energy_density" (N,) (:meth:`PDBlock.energy_density`), "strain"
-        (N, 3, 3) (:func:`pd_strain`, tensorial shears), "zone" (N,), "tied" (N,)}.
-    """
-    n = block.n_particles
-    U = np.asarray(u, dtype=float).reshape(-1)
-    if U.size != 3 * n:
-        raise InputError(f"pd_particle_fields: u has {U.size} entries, expected 3 N = {3 * n}.")
-    flag = np.zeros(n, dtype=bool)
-    if tied is not None:
-        t = np.asarray(tied)
-        if t.dtype == bool:
-            if t.shape != (n,):
-                raise InputError(f"pd_particle_fields: tied mask has shape {t.shape}, expected ({n},).")
-            flag = t.copy()
-        else:
-            flag[t.astype(np.int64)] = True
-    return {
-        "u": U.reshape(n, 3),
-        "energy_density": block.energy_density(U),
-        "strain": voigt_to_tensor(pd_strain(block, U), engineering_shear=True),
-        "zone": np.full(n, int(zone), dtype=np.int32),
-        "tied": flag,
-    }
 
 
 def _attribute(name: str, a: npt.NDArray, n: int) -> tuple[npt.NDArray, str]:

@@ -15,7 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.progress import peak_memory_mb
-from dolfinx_pdcuf.scene import Scene, build
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.types import Scene
 
 __all__ = ["add_errors", "format_table", "peak_rss_gb", "relative_change", "scene_row"]
 
@@ -40,7 +41,7 @@ def scene_row(
         scene: the scene.
         displacement_points: (n, 3) points where -u_z is reported (keys "-uz(0)", ...).
         stress_points: (m, 3) points where sigma_yy is reported ("syy(0)", ...).
-        route: solver route of :meth:`~dolfinx_pdcuf.scene.SceneModel.solve`.
+        route: solver route of :meth:`~dolfinx_pdcuf.scene.builder.SceneModel.solve`.
         keep: keep the solution object under "_solution" (for plots; not serialisable).
     """
     t0 = time.perf_counter()

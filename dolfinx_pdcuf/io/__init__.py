@@ -1,0 +1,1 @@
+"""Output: XDMF files for ParaView (:mod:`.xdmf`) and matplotlib figures (:mod:`.plots`)."""
