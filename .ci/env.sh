@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Source this file: it creates (once) the project's virtual environment in .venv with a
-# Python >= 3.12 found on this machine, installs the package with its test extra, and
+# Python >= 3.12 found on this machine, installs the package with its test and docs extras, and
 # exports VENV_PY. Re-running it on an existing, complete environment costs nothing.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -30,7 +30,7 @@ if [ ! -x "$VENV/bin/python" ] || [ ! -f "$VENV/.installed" ]; then
   rm -rf "$VENV"
   "$PY" -m venv "$VENV"
   "$VENV/bin/python" -m pip install -q --upgrade pip
-  "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,docs]"
   touch "$VENV/.installed"
 fi
 export VENV_PY="$VENV/bin/python"

@@ -1,4 +1,4 @@
-"""Beam assembly vs solve cost (issue 2 performance): S2 I-section, TE14 and a fine L9 mesh.
+"""Beam assembly vs solve cost: S2 I-section, TE14 and a fine L9 mesh.
 
 Prints, per model: dofs, time of the section integrals (dolfinx forms), of the Kronecker
 assembly, of loads/supports, of the PETSc solve, the ratio assembly/solve and dofs/s.

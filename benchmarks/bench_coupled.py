@@ -1,6 +1,6 @@
-"""Coupled PD-CUF solves: direct KKT vs condensed CG + GAMG, and where they cross (issue 4).
+"""Coupled PD-CUF solves: direct KKT vs condensed CG + GAMG, and where they cross.
 
-Bars of BENCHMARKS.md S1 type (TE1 beams, PD zone over the whole section, m = 3, dx = 1,
+Bars of scene S1 type (TE1 beams, PD zone over the whole section, m = 3, dx = 1,
 layer tie) with growing PD zones; for each size the three routes of
 :meth:`dolfinx_pdcuf.scene.builder.SceneModel.solve` are timed in the same run and checked to agree.
 The crossover sets :data:`dolfinx_pdcuf.scene.builder.DIRECT_MAX_PD_DOFS`.

@@ -1,6 +1,6 @@
-"""Full-size thin-walled coupled models by every solver, beside the 3D solid (issue 5).
+"""Full-size thin-walled coupled models by every solver, beside the 3D solid.
 
-Builds S2 (BENCHMARKS.md, :func:`dolfinx_pdcuf.scene.builtin.ibeam_scene`: PD cap and arm in the
+Builds S2 (docs/scenes.md, :func:`dolfinx_pdcuf.scene.builtin.ibeam_scene`: PD cap and arm in the
 10 mm walls, m = 3) or S3 (``--scene panel``, 4 mm skin) and solves it end to end by each
 route: ``kkt`` (the saddle-point system, MUMPS LU), ``gamg`` (condensed ``Z^T K Z v = Z^T F``,
 CG + GAMG) and ``gmg`` (condensed, CG + the geometric multigrid of
@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from dolfinx_pdcuf.coupling.multigrid import solve_condensed_gmg
+from dolfinx_pdcuf.coupling.routes import solve_condensed_gmg
 from dolfinx_pdcuf.progress import peak_memory_mb
 from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.builtin import ibeam_scene, panel_scene, solid_section
@@ -130,7 +130,8 @@ def main() -> None:
               f"{d.get('multipliers', 0)}")
         for k, v in coupled.items():
             levels = [str(n) for key, n in v["dofs"].items() if key.startswith("mg_level")]
-            print(f"  {k}: system {v['dofs']['system']} dofs" + (f" (GMG levels {' > '.join(levels)})" if levels else ""))
+            print(f"  {k}: system {v['dofs']['system']} dofs"
+                  + (f" (GMG levels {' > '.join(levels)})" if levels else ""))
     names = list(res)
     w = max(12, max(len(n) for n in names) + 1)
     print(f"\n{'phase (s)':32s}" + "".join(f"{n:>{w}s}" for n in names))

@@ -1,4 +1,4 @@
-"""Benchmark: neighbour search + K^PD assembly, SpMV and the matrix-free apply (issue 3).
+"""Benchmark: neighbour search + K^PD assembly, SpMV and the matrix-free apply.
 
 For a box of N particles at m = 3 (default N = 75,000 and 300,000) it measures, in one run:
 
@@ -59,8 +59,10 @@ def kdtree_coo(block: PDBlock) -> sp.csr_matrix:
     blocks = (k[:, None, None] * xi[:, :, None] * xi[:, None, :]).reshape(-1, 9)
     ii, jj = pairs[:, 0], pairs[:, 1]
     a, b = np.divmod(np.arange(9), 3)
-    rows = np.concatenate([(3 * ii[:, None] + a), (3 * jj[:, None] + a), (3 * ii[:, None] + a), (3 * jj[:, None] + a)]).ravel()
-    cols = np.concatenate([(3 * jj[:, None] + b), (3 * ii[:, None] + b), (3 * ii[:, None] + b), (3 * jj[:, None] + b)]).ravel()
+    rows = np.concatenate([(3 * ii[:, None] + a), (3 * jj[:, None] + a),
+                           (3 * ii[:, None] + a), (3 * jj[:, None] + a)]).ravel()
+    cols = np.concatenate([(3 * jj[:, None] + b), (3 * ii[:, None] + b),
+                           (3 * ii[:, None] + b), (3 * jj[:, None] + b)]).ravel()
     vals = np.concatenate([-blocks, -blocks, blocks, blocks]).ravel()
     n = 3 * x.shape[0]
     return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
@@ -96,11 +98,13 @@ def run(n_target: int, baseline_max: int, m: float) -> None:
     S.destroy()
     print(f"\n== N = {N} particles, m = {m}, {nb} bonds, {K.nnz // 9} blocks, matrix {mat_bytes / 2**20:.0f} MiB "
           f"({mat_bytes / nb:.0f} B/bond; 2 x 9 doubles = 144 B/bond)")
-    print(f"SpMV: PETSc AIJ {t_spmv * 1e3:.1f} ms (the unit), PETSc BAIJ {t_spmv_baij / t_spmv:.2f}, scipy BSR {t_spmv_scipy / t_spmv:.2f}")
+    print(f"SpMV: PETSc AIJ {t_spmv * 1e3:.1f} ms (the unit), PETSc BAIJ {t_spmv_baij / t_spmv:.2f}, "
+          f"scipy BSR {t_spmv_scipy / t_spmv:.2f}")
     print(f"stencil neighbours + BSR assembly: {t_asm / t_spmv:.1f} SpMV-equivalents "
           f"({t_asm / t_spmv_scipy:.1f} scipy-BSR SpMVs), {nb / t_asm:.3g} bonds/s, "
           f"peak numpy memory {mem_asm / 2**20:.0f} MiB = {mem_asm / mat_bytes:.2f} x matrix")
-    print(f"matrix-free shell apply (FFT): {t_shell / t_spmv:.2f} SpMV-equivalents ({t_shell / t_spmv_scipy:.2f} scipy-BSR) (max rel. diff {err_shell:.1e})")
+    print(f"matrix-free shell apply (FFT): {t_shell / t_spmv:.2f} SpMV-equivalents "
+          f"({t_shell / t_spmv_scipy:.2f} scipy-BSR) (max rel. diff {err_shell:.1e})")
     if N <= baseline_max:
         C, t_kd, mem_kd = measure(lambda: kdtree_coo(block))
         diff = abs(C - K.tocsr()).max() / np.abs(K.data).max()

@@ -1,4 +1,18 @@
-# # Bar in tension: peridynamics glued to CUF beams (BENCHMARKS.md S1, paper Table 1)
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# # Bar in tension: peridynamics glued to CUF beams (scene S1, paper Table 1)
 #
 # A square bar 10 x 10 x 100 (mm), clamped at $y = 0$ and pulled by 100 N (1 MPa) at
 # $y = 100$. The middle, $40 \le y \le 60$, is 3D bond-based peridynamics (PD) on a grid of
@@ -11,7 +25,7 @@
 #    B_k\,U = \mathbf u_k^{PD} - F_\tau(x_k, z_k)\,N_i(y_k)\,\mathbf u_{\tau i}. $$
 #
 # The quantity of the paper's Table 1 is the Poisson ratio measured in the PD zone,
-# $\nu = -\varepsilon_{xx}/\varepsilon_{yy}$ (BENCHMARKS.md S1 gives the stencil).
+# $\nu = -\varepsilon_{xx}/\varepsilon_{yy}$ (the scenes page of the docs gives the stencil).
 #
 # **What to expect.** Bond-based PD is bound to $\nu = 1/4$ in the *continuum*; the
 # discrete simple-cubic lattice is cubic, not isotropic, and its own uniaxial Poisson ratio
@@ -41,16 +55,15 @@
 # +
 from __future__ import annotations
 
-import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 
 from dolfinx_pdcuf.io.xdmf import write_scene
 from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.builtin import bar_scene
+from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 from dolfinx_pdcuf.studies.measures import (
     kink,
     layer_profile,
@@ -58,12 +71,9 @@ from dolfinx_pdcuf.studies.measures import (
     uniform_deviation,
 )
 
-parser = argparse.ArgumentParser(description="BENCHMARKS.md S1: PD bar between two CUF beams")
-parser.add_argument("out", nargs="?", default="output/demo_bar_tension", help="output folder")
-parser.add_argument("--quick", action="store_true", help="fewer rows (used by the tests)")
-args = parser.parse_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+args = demo_options("demo_bar_tension", "S1: a PD bar between two CUF beams",
+                    "fewer rows (used by the tests)")
+out = args.out
 
 E = 1.0e4  # the paper's material for FE and PD (dolfinx_pdcuf.scene.builtin.E_PAPER)
 PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.250,
@@ -201,4 +211,5 @@ except ImportError:
 write_scene(next(q for q in more if q["kinematics"] == "TE1" and q["delta"] == 2.0)["_sol"], out / "TE1-PD_layer")
 (out / "results.json").write_text(json.dumps(records, indent=1))
 print(f"\nwrote {out / 'results.json'}, {out / 'bar_uy.png'} and {out / 'TE1-PD_layer'}/*.xdmf")
+show_figures(out / "bar_uy.png")  # in a notebook only (the docs)
 # -

@@ -1,3 +1,17 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
 # # Refined CUF cantilevers against 3D elasticity
 #
 # The default demo of dolfinx_pdcuf: two cantilevers modelled with refined 1D elements of
@@ -5,7 +19,7 @@
 # dolfinx solid of quadratic elements.
 #
 # * a square section 10 x 10, length 100 (L/h = 10), end load 1 N in -z;
-# * the I-section of BENCHMARKS.md S2 (height 100, flanges 80 x 10, web 10), length 1000,
+# * the I-section of scene S2 (height 100, flanges 80 x 10, web 10), length 1000,
 #   loaded by 100 N in -z on the flange-tip patch x in [30, 40], z in [40, 50] of the free
 #   end: bending plus torsion. Points A = (0, 1000, 0) and B = (40, 1000, 45).
 #
@@ -25,22 +39,18 @@
 # +
 from __future__ import annotations
 
-import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf import solid
+from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 
-parser = argparse.ArgumentParser(description=__doc__)
-parser.add_argument("out", nargs="?", default="output/demo_cantilever", help="output folder")
-parser.add_argument("--quick", action="store_true", help="coarser reference and fewer models (tests)")
-args = parser.parse_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+args = demo_options("demo_cantilever", "Refined CUF cantilevers against 3D elasticity",
+                    "coarser reference and fewer models (tests)")
+out = args.out
 mat = pc.IsotropicMaterial(1.0e4, 0.25)
 # -
 
@@ -75,7 +85,7 @@ def reference(section, L, patch, force, points, axial_size):
 
 def print_table(title, rows, ref, labels):
     print(f"\n{title}")
-    head = f"{'model':>14} {'dofs':>8} " + " ".join(f"{'-uz(' + l + ')':>11} {'err %':>7}" for l in labels)
+    head = f"{'model':>14} {'dofs':>8} " + " ".join(f"{'-uz(' + lab + ')':>11} {'err %':>7}" for lab in labels)
     print(head + f" {'time s':>7}")
     for r in rows + [ref]:
         cells = []
@@ -106,7 +116,7 @@ sq_ref = reference(sq_ref_section, L_sq, None, (0.0, 0.0, -1.0), sq_pts, 5.0 if 
 print_table("Square cantilever 10 x 10 x 100, 1 N end load: tip deflection", sq_rows, sq_ref, ["tip"])
 # -
 
-# ## I-section cantilever (BENCHMARKS.md S2 geometry, no PD)
+# ## I-section cantilever (scene S2 geometry, no PD)
 #
 # The load patch is made a footprint of the L9 section so that the mesh conforms to it.
 
@@ -166,4 +176,5 @@ for scene, rs, labels in (("square", sq_rows + [sq_ref], ["tip"]), ("ibeam", row
         records.append(rec)
 (out / "results.json").write_text(json.dumps(records, indent=1))
 print(f"\nwrote {out / 'results.json'}, {out / 'ibeam_deflection_B.png'}, {out / 'ibeam_solid.xdmf'}")
+show_figures(out / "ibeam_deflection_B.png")  # in a notebook only (the docs)
 # -

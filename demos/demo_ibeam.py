@@ -1,6 +1,20 @@
-# # I-section cantilever with PD zones in its walls (BENCHMARKS.md S2, paper Table 2)
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# # I-section cantilever with PD zones in its walls (scene S2, paper Table 2)
 #
-# A cantilever of length 1000 with the I-section of BENCHMARKS.md S2 (height 100, flanges
+# A cantilever of length 1000 with the I-section of scene S2 (height 100, flanges
 # 80 x 10, web 10), clamped at $y = 0$ and loaded by 100 N in $-z$ on the flange-tip patch
 # $x \in [30, 40]$, $z \in [40, 50]$ of the free end: bending plus torsion. Two PD zones sit
 # in the walls over $400 \le y \le 600$: the "cap" (part of the loaded top flange,
@@ -24,30 +38,25 @@
 # +
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.io.xdmf import write_scene
-from dolfinx_pdcuf.scene.builtin import ibeam_scene, solid_section
-from dolfinx_pdcuf.scene.types import Scene
+from dolfinx_pdcuf.progress import format_table
+from dolfinx_pdcuf.scene.builtin import SceneCase, ibeam_scene, solid_section
+from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 from dolfinx_pdcuf.studies.rows import (
     add_errors,
-    format_table,
-    peak_rss_gb,
+    reference_row,
     relative_change,
-    scene_row,
+    run_row,
 )
 
-parser = argparse.ArgumentParser(description="BENCHMARKS.md S2: I-beam with PD zones")
-parser.add_argument("out", nargs="?", default="output/demo_ibeam", help="output folder")
-parser.add_argument("--quick", action="store_true", help="dx = 2, coarse reference, TE1/TE4/L9 (tests)")
-args = parser.parse_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+args = demo_options("demo_ibeam", "S2: I-beam with PD zones",
+                    "dx = 2, coarse reference, TE1/TE4/L9 (tests)")
+out = args.out
 
 L = 1000.0
 dx = 2.0 if args.quick else 1.0
@@ -66,8 +75,8 @@ kinematics = ["TE1", "TE4", "L9"] if args.quick else ["TE1", "TE4", "TE8", "TE14
 # model's mesh (5 mm: two elements through every wall) is its kinematics.
 
 # +
-def scene(kin: str, with_pd: bool) -> Scene:
-    return ibeam_scene(kin, dx=dx, with_pd=with_pd).scene
+def scene(kin: str, with_pd: bool) -> SceneCase:
+    return ibeam_scene(kin, dx=dx, with_pd=with_pd)  # the scene and its points A, B
 # -
 
 # ## Pure FE and coupled models, kinematics by kinematics
@@ -75,12 +84,14 @@ def scene(kin: str, with_pd: bool) -> Scene:
 # +
 rows = []
 for kin in kinematics:
-    pure = scene_row(f"{kin}", scene(kin, False), [A, B], keep=kin == "L9")
-    coupled = scene_row(f"{kin}-PD", scene(kin, True), [A, B], keep=kin == "L9")
-    for k in (0, 1):
-        coupled[f"vs_pure%({k})"] = relative_change(coupled[f"-uz({k})"], pure[f"-uz({k})"])
+    case = scene(kin, False)
+    pure = run_row(case, kin, keep=kin == "L9")
+    coupled = run_row(scene(kin, True), f"{kin}-PD", keep=kin == "L9")
+    for p in ("A", "B"):
+        coupled[f"vs_pure%({p})"] = relative_change(coupled["quantities"][f"-u_z({p})"],
+                                                    pure["quantities"][f"-u_z({p})"])
     rows += [pure, coupled]
-    print(f"{kin}: pure {pure['time_s']:.1f} s, coupled {coupled['time_s']:.1f} s "
+    print(f"{kin}: pure {pure['time_total']:.1f} s, coupled {coupled['time_total']:.1f} s "
           f"({coupled['pd_dofs']} PD dofs, {coupled.get('route')})", flush=True)
 # -
 
@@ -94,14 +105,13 @@ for kin in kinematics:
 ref_sec = solid_section("ibeam", mesh_size=10.0 if args.quick else 5.0)  # the whole section, load patch
 solid = pc.SolidModel(ref_sec, y=(0.0, L), axial_size=20.0 if args.quick else 10.0)
 ref_sol = solid.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))])
-u_ref = ref_sol.displacement([A, B])
-ref = {"model": "3D solid (Q2)", "fe_dofs": solid.num_dofs, "pd_dofs": 0, "-uz(0)": float(-u_ref[0, 2]),
-       "-uz(1)": float(-u_ref[1, 2]), "time_s": sum(ref_sol.timings.values()), "peak_rss_gb": peak_rss_gb()}
-add_errors(rows + [ref], ref, ["-uz(0)", "-uz(1)"])
-cols = [("model", "model", ">9"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
-        ("-uz(0)", "-u_z(A)", ".5f"), ("err%(-uz(0))", "err A %", ".2f"), ("-uz(1)", "-u_z(B)", ".5f"),
-        ("err%(-uz(1))", "err B %", ".2f"), ("vs_pure%(0)", "vs FE A %", ".2f"), ("vs_pure%(1)", "vs FE B %", ".2f"),
-        ("time_s", "time s", ".1f"), ("peak_rss_gb", "peak GB", ".1f")]
+ref = reference_row("3D solid (Q2)", case, ref_sol)  # -u_z at the case's A and B
+add_errors(rows + [ref], ref["quantities"])
+cols = [("label", "model"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+        ("quantities.-u_z(A)", "-u_z(A)", ".5f"), ("errors.-u_z(A)", "err A", "+.2%"),
+        ("quantities.-u_z(B)", "-u_z(B)", ".5f"), ("errors.-u_z(B)", "err B", "+.2%"),
+        ("vs_pure%(A)", "vs FE A %", ".2f"), ("vs_pure%(B)", "vs FE B %", ".2f"),
+        ("time_total", "time s", ".1f"), ("peak_rss_mb", "peak MB", ".0f")]
 print("\nS2 I-beam: -u_z at A (section centre) and B (flange tip), errors against the 3D solid")
 print(format_table(rows + [ref], cols))
 # -
@@ -117,8 +127,8 @@ print(format_table(rows + [ref], cols))
 # B4 elements are 100 long: the imprint spreads over the element next to the interface.
 
 # +
-pure9 = next(r for r in rows if r["model"] == "L9")["_solution"]
-coup9 = next(r for r in rows if r["model"] == "L9-PD")["_solution"]
+pure9 = next(r for r in rows if r["label"] == "L9")["_solution"]
+coup9 = next(r for r in rows if r["label"] == "L9-PD")["_solution"]
 stress_report = {}
 zline = np.linspace(-49.0, 49.0, 99)
 xline = np.linspace(-39.0, 39.0, 79)
@@ -159,4 +169,5 @@ records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows +
 (out / "results.json").write_text(json.dumps({"rows": records, "interface_stress": stress_report}, indent=1))
 print(f"\nwrote {out / 'results.json'}, {out / 'ibeam_interface_stress.png'}, {out / 'L9-PD'}/*.xdmf, "
       f"{out / 'solid.xdmf'}")
+show_figures(out / "ibeam_interface_stress.png")  # in a notebook only (the docs)
 # -

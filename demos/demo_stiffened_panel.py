@@ -1,4 +1,18 @@
-# # Reinforced panel with PD zones in the skin and a stringer (BENCHMARKS.md S3, paper Table 3)
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# # Reinforced panel with PD zones in the skin and a stringer (scene S3, paper Table 3)
 #
 # A skin 300 x 4 (x in [-150, 150], z in [0, 4]) with two blade stringers 4 x 30 on top
 # (x in [-77, -73] and [73, 77]), length 600, clamped at $y = 0$ and loaded by 100 N in $-z$
@@ -48,10 +62,8 @@
 # +
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-from pathlib import Path
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.io.plots import (
@@ -60,22 +72,20 @@ from dolfinx_pdcuf.io.plots import (
     plot_section_stress,
 )
 from dolfinx_pdcuf.io.xdmf import write_scene
-from dolfinx_pdcuf.scene.builtin import panel_scene, solid_section
-from dolfinx_pdcuf.scene.types import Scene
+from dolfinx_pdcuf.progress import format_table
+from dolfinx_pdcuf.scene.builtin import SceneCase, panel_scene, solid_section
+from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 from dolfinx_pdcuf.studies.rows import (
+    Row,
     add_errors,
-    format_table,
-    peak_rss_gb,
+    reference_row,
     relative_change,
-    scene_row,
+    run_row,
 )
 
-parser = argparse.ArgumentParser(description="BENCHMARKS.md S3: stiffened panel with PD zones")
-parser.add_argument("out", nargs="?", default="output/demo_stiffened_panel", help="output folder")
-parser.add_argument("--quick", action="store_true", help="dx = 2, coarse reference, fewer kinematics (tests)")
-args = parser.parse_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+args = demo_options("demo_stiffened_panel", "S3: stiffened panel with PD zones",
+                    "dx = 2, coarse reference, fewer kinematics (tests)")
+out = args.out
 
 L = 600.0
 dx = 2.0 if args.quick else 1.0
@@ -92,22 +102,22 @@ kinematics = ["TE1", "TE3", "L9"] if args.quick else ["TE1", "TE3", "TE5", "L9"]
 
 # +
 def scene(kin: str, with_pd: bool, n_elements: int = 6, surface_correction: str = "none",
-          stringer_dx: float | None = None) -> Scene:
+          stringer_dx: float | None = None) -> SceneCase:
     return panel_scene(kin, dx=dx, with_pd=with_pd, n_elements=n_elements,
-                       surface_correction=surface_correction, stringer_dx=stringer_dx).scene
+                       surface_correction=surface_correction, stringer_dx=stringer_dx)  # with A, B, C
 
 
-def relaxed(kin: str) -> Scene:
+def relaxed(kin: str) -> SceneCase:
     """Pure FE: ``kin`` with L9 over 100 <= y <= 400, the zones' span (section-deformable there)."""
-    sc = panel_scene("L9", with_pd=False).scene
-    beam = dataclasses.replace(sc.beams[0], kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, L, kin)))
-    return dataclasses.replace(sc, beams=(beam,))
+    case = panel_scene("L9", with_pd=False)
+    beam = dataclasses.replace(case.scene.beams[0],
+                               kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, L, kin)))
+    return dataclasses.replace(case, scene=dataclasses.replace(case.scene, beams=(beam,)))
 
 
-def versus(row: dict, pure: dict) -> dict:
-    for k in (0, 1):
-        row[f"vs_pure%({k})"] = relative_change(row[f"-uz({k})"], pure[f"-uz({k})"])
-    row["vs_pure%(C)"] = relative_change(row["syy(0)"], pure["syy(0)"])
+def versus(row: Row, pure: Row) -> Row:
+    for p, q in (("A", "-u_z(A)"), ("B", "-u_z(B)"), ("C", "sigma_yy(C)")):
+        row[f"vs_pure%({p})"] = relative_change(row["quantities"][q], pure["quantities"][q])
     return row
 # -
 
@@ -124,18 +134,18 @@ def versus(row: dict, pure: dict) -> dict:
 fine_dx = 1.0 if args.quick else 2.0 / 3.0
 rows = []
 for kin in kinematics:
-    pure = scene_row(kin, scene(kin, False), [A, B], [C], keep=kin == "L9")
-    coupled = versus(scene_row(f"{kin}-PD", scene(kin, True), [A, B], [C], keep=kin == "L9"), pure)
-    vol = versus(scene_row(f"{kin}-PD vol.", scene(kin, True, surface_correction="volume"), [A, B], [C]), pure)
+    case = scene(kin, False)
+    pure = run_row(case, kin, keep=kin == "L9")
+    coupled = versus(run_row(scene(kin, True), f"{kin}-PD", keep=kin == "L9"), pure)
+    vol = versus(run_row(scene(kin, True, surface_correction="volume"), f"{kin}-PD vol."), pure)
     rows += [pure, coupled, vol]
     if kin.startswith("TE") and kin != "TE1":  # TE1|L9|TE1 would release TE1's global torsion
-        rows.append(versus(scene_row(f"{kin}|L9|{kin}", relaxed(kin), [A, B], [C]), pure))
+        rows.append(versus(run_row(relaxed(kin), f"{kin}|L9|{kin}"), pure))
     elif kin == "L9":
-        fine = scene_row("L9-PD vol. fine", scene(kin, True, surface_correction="volume", stringer_dx=fine_dx),
-                         [A, B], [C])
+        fine = run_row(scene(kin, True, surface_correction="volume", stringer_dx=fine_dx), "L9-PD vol. fine")
         fine["stringer_dx"] = fine_dx
         rows.append(versus(fine, pure))
-    print(f"{kin}: pure {pure['time_s']:.1f} s, coupled {coupled['time_s']:.1f} s "
+    print(f"{kin}: pure {pure['time_total']:.1f} s, coupled {coupled['time_total']:.1f} s "
           f"({coupled['pd_dofs']} PD dofs, {coupled.get('route')})", flush=True)
 # -
 
@@ -145,17 +155,14 @@ for kin in kinematics:
 ref_sec = solid_section("panel", mesh_size=8.0 if args.quick else 2.0)  # the whole section, load patch
 solid = pc.SolidModel(ref_sec, y=(0.0, 100.0, L), axial_size=20.0 if args.quick else 10.0)
 ref_sol = solid.solve([pc.Clamp(0.0)], [pc.SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0))])
-u_ref = ref_sol.displacement([A, B])
-ref = {"model": "3D solid (Q2)", "fe_dofs": solid.num_dofs, "pd_dofs": 0, "-uz(0)": float(-u_ref[0, 2]),
-       "-uz(1)": float(-u_ref[1, 2]), "syy(0)": float(ref_sol.stress([C])[0, 1]),
-       "time_s": sum(ref_sol.timings.values()), "peak_rss_gb": peak_rss_gb()}
-add_errors(rows + [ref], ref, ["-uz(0)", "-uz(1)", "syy(0)"])
-cols = [("model", "model", ">10"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
-        ("-uz(0)", "-u_z(A)", ".4f"), ("err%(-uz(0))", "err A %", ".1f"), ("-uz(1)", "-u_z(B)", ".4f"),
-        ("err%(-uz(1))", "err B %", ".1f"), ("syy(0)", "s_yy(C)", ".3f"), ("err%(syy(0))", "err C %", ".1f"),
-        ("vs_pure%(0)", "vs FE A %", ".2f"), ("vs_pure%(1)", "vs FE B %", ".2f"), ("vs_pure%(C)", "vs FE C %", ".2f"),
-        ("time_s", "time s", ".1f"),
-        ("peak_rss_gb", "peak GB", ".1f")]
+ref = reference_row("3D solid (Q2)", case, ref_sol)  # -u_z at the case's A, B and sigma_yy at C
+add_errors(rows + [ref], ref["quantities"])
+cols = [("label", "model"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+        ("quantities.-u_z(A)", "-u_z(A)", ".4f"), ("errors.-u_z(A)", "err A", "+.1%"),
+        ("quantities.-u_z(B)", "-u_z(B)", ".4f"), ("errors.-u_z(B)", "err B", "+.1%"),
+        ("quantities.sigma_yy(C)", "s_yy(C)", ".3f"), ("errors.sigma_yy(C)", "err C", "+.1%"),
+        ("vs_pure%(A)", "vs FE A %", ".2f"), ("vs_pure%(B)", "vs FE B %", ".2f"), ("vs_pure%(C)", "vs FE C %", ".2f"),
+        ("time_total", "time s", ".1f"), ("peak_rss_mb", "peak MB", ".0f")]
 print("\nS3 panel: -u_z at A (loaded corner) and B (opposite edge), sigma_yy at C, against the 3D solid")
 print(format_table(rows + [ref], cols))
 # -
@@ -165,13 +172,13 @@ print(format_table(rows + [ref], cols))
 # +
 conv = []
 for n in ((6, 12) if args.quick else (6, 12, 24)):
-    r = scene_row(f"L9 x {n} B4", scene("L9", False, n), [A], [C])
+    r = run_row(scene("L9", False, n), f"L9 x {n} B4")
     r["n_elements"] = n
     conv.append(r)
-add_errors(conv, ref, ["syy(0)"])
+add_errors(conv, ref["quantities"], ["sigma_yy(C)"])
 print("\nsigma_yy at C (75, 100, 34) with the number of B4 elements (L9):")
 print(format_table(conv, [("n_elements", "B4 elements", "d"), ("fe_dofs", "FE dofs", "d"),
-                          ("syy(0)", "s_yy(C)", ".4f"), ("err%(syy(0))", "err %", ".2f")]))
+                          ("quantities.sigma_yy(C)", "s_yy(C)", ".4f"), ("errors.sigma_yy(C)", "err", "+.2%")]))
 # -
 
 # ## Span-wise deflection along the line through B (paper Fig. 13), stresses, deformed shape
@@ -181,8 +188,8 @@ print(format_table(conv, [("n_elements", "B4 elements", "d"), ("fe_dofs", "FE do
 # PD particles.
 
 # +
-pure9 = next(r for r in rows if r["model"] == "L9")["_solution"]
-coup9 = next(r for r in rows if r["model"] == "L9-PD")["_solution"]
+pure9 = next(r for r in rows if r["label"] == "L9")["_solution"]
+coup9 = next(r for r in rows if r["label"] == "L9-PD")["_solution"]
 plot_displacement_along_line(out / "panel_deflection_B.png", {"L9": pure9.fe, "L9-PD": coup9.fe, "3D solid": ref_sol},
                              (-150.0, 0.0, 2.0), (-150.0, L, 2.0), component="z",
                              title="S3: u_z along x = -150, z = 2")
@@ -192,9 +199,11 @@ zone = coup9.model.zone_index("stringer_pd")
 plot_deformed(out / "panel_deformed.png", coup9.fe,
               particles=(coup9.model.blocks[zone].x, coup9.pd_displacement(zone)),
               title="S3, L9-PD: deformed shape with the stringer's PD particles")
-write_scene(next(r for r in rows if r["model"] == "L9-PD")["_solution"], out / "L9-PD")
+write_scene(next(r for r in rows if r["label"] == "L9-PD")["_solution"], out / "L9-PD")
 ref_sol.write_xdmf(str(out / "solid.xdmf"))
 records = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows + [ref]]
 (out / "results.json").write_text(json.dumps({"rows": records, "syy_convergence": conv}, indent=1))
 print(f"\nwrote {out / 'results.json'}, panel_*.png, {out / 'L9-PD'}/*.xdmf and {out / 'solid.xdmf'} in {out}")
+# in a notebook only (the docs)
+show_figures(out / "panel_deflection_B.png", out / "panel_syy_y100.png", out / "panel_deformed.png")
 # -

@@ -1,6 +1,20 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
 # # Variable kinematics: pay for section deformation only next to the PD zones
 #
-# The coupled I-beam of BENCHMARKS.md S2 (PD "cap" and "arm" in the walls over
+# The coupled I-beam of scene S2 (PD "cap" and "arm" in the walls over
 # $400 \le y \le 600$, 10 B4 elements) with *variable kinematics along the axis*: the
 # section-deformable L9 model over the PD zones and one element beyond each zone face
 # ($300 \le y \le 700$), a Taylor model TE-N elsewhere. The pieces meet at beam joints
@@ -25,21 +39,18 @@
 # +
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 
+from dolfinx_pdcuf.progress import format_table
 from dolfinx_pdcuf.scene.builtin import ibeam_scene
-from dolfinx_pdcuf.studies.rows import format_table, relative_change, scene_row
+from dolfinx_pdcuf.studies.demo import demo_options
+from dolfinx_pdcuf.studies.rows import relative_change, run_row
 
-parser = argparse.ArgumentParser(description="S2 with variable kinematics along the beam")
-parser.add_argument("out", nargs="?", default="output/demo_variable_kinematics", help="output folder")
-parser.add_argument("--quick", action="store_true", help="fewer rows (tests)")
-args = parser.parse_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+args = demo_options("demo_variable_kinematics", "S2 with variable kinematics along the beam",
+                    "fewer rows (tests)")
+out = args.out
 dx = 2.0
 A, B = (0.0, 1000.0, 0.0), (40.0, 1000.0, 45.0)
 # (label, near kinematics, far kinematics or None for one kinematics everywhere)
@@ -68,21 +79,21 @@ rows = []
 for load, specs in models.items():
     ref_field = None
     for label, near, far in specs:
-        case = ibeam_scene(near, dx=dx, far_kinematics=far, load=load)
-        r = scene_row(label, case.scene, [A, B], keep=True)
+        case = ibeam_scene(near, dx=dx, far_kinematics=far, load=load)  # -u_z at its points A, B
+        r = run_row(case, label, keep=True)
         sol = r.pop("_solution")
         field = pd_field(sol)
         if ref_field is None:  # the first row of each load case is the all-L9 model
             ref_field, ref = field, r
         r["load"] = load
         r["pieces"] = " | ".join(b.kinematics for b in sol.model.beams)
-        r["vs_L9%(A)"] = relative_change(r["-uz(0)"], ref["-uz(0)"])
-        r["vs_L9%(B)"] = relative_change(r["-uz(1)"], ref["-uz(1)"])
+        for p in ("A", "B"):
+            r[f"vs_L9%({p})"] = relative_change(r["quantities"][f"-u_z({p})"], ref["quantities"][f"-u_z({p})"])
         r["pd_dev%"] = 100.0 * float(np.abs(field - ref_field).max() / np.abs(ref_field).max())
         r["fe_share%"] = 100.0 * r["fe_dofs"] / ref["fe_dofs"]
-        r["time_share%"] = 100.0 * r["time_s"] / ref["time_s"]
+        r["time_share%"] = 100.0 * r["time_total"] / ref["time_total"]
         rows.append(r)
-        print(f"{load:6s} {label:8s} {r['fe_dofs']:6d} FE dofs, {r['time_s']:.1f} s", flush=True)
+        print(f"{load:6s} {label:8s} {r['fe_dofs']:6d} FE dofs, {r['time_total']:.1f} s", flush=True)
 # -
 
 # ## The table
@@ -92,10 +103,11 @@ for load, specs in models.items():
 # `FE %`, `time %`: FE dofs and wall time (build + solve) as a share of the all-L9 model.
 
 # +
-cols = [("load", "load", ">6"), ("model", "model", ">8"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
-        ("-uz(0)", "-u_z(A)", ".5f"), ("vs_L9%(A)", "vs L9 A %", ".2f"), ("-uz(1)", "-u_z(B)", ".5f"),
-        ("vs_L9%(B)", "vs L9 B %", ".2f"), ("pd_dev%", "PD dev %", ".2f"), ("fe_share%", "FE %", ".0f"),
-        ("time_s", "time s", ".1f"), ("time_share%", "time %", ".0f"), ("peak_rss_gb", "peak GB", ".1f")]
+cols = [("load", "load"), ("label", "model"), ("fe_dofs", "FE dofs", "d"), ("pd_dofs", "PD dofs", "d"),
+        ("quantities.-u_z(A)", "-u_z(A)", ".5f"), ("vs_L9%(A)", "vs L9 A %", ".2f"),
+        ("quantities.-u_z(B)", "-u_z(B)", ".5f"), ("vs_L9%(B)", "vs L9 B %", ".2f"), ("pd_dev%", "PD dev %", ".2f"),
+        ("fe_share%", "FE %", ".0f"), ("time_total", "time s", ".1f"), ("time_share%", "time %", ".0f"),
+        ("peak_rss_mb", "peak MB", ".0f")]
 print(f"\nS2 with variable kinematics (dx = {dx:g}, L9 over 300 <= y <= 700 in the 'TE-N|L9' rows)")
 print(format_table(rows, cols))
 (out / "results.json").write_text(json.dumps({"dx": dx, "rows": rows}, indent=1))

@@ -24,7 +24,10 @@ from dolfinx_pdcuf.cuf.expansions import (
     Expansion,
     LagrangeExpansion,
     TaylorExpansion,
+    expansion_names,
     make_expansion,
+    register_expansion,
+    unregister_expansion,
 )
 from dolfinx_pdcuf.cuf.joints import BeamJoint
 from dolfinx_pdcuf.cuf.loads import (
@@ -62,6 +65,11 @@ from dolfinx_pdcuf.peridynamics import (
     PDBlock,
     PDZone,
     PredicateRegion,
+    Region,
+    make_region,
+    region_names,
+    register_region,
+    unregister_region,
 )
 from dolfinx_pdcuf.progress import Progress, SolveSummary
 from dolfinx_pdcuf.scene.builder import SceneModel, SceneSolution, build
@@ -103,6 +111,7 @@ __all__ = [
     "PredicateRegion",
     "Progress",
     "Rect",
+    "Region",
     "Scene",
     "SceneModel",
     "SceneSolution",
@@ -116,9 +125,16 @@ __all__ = [
     "Tie",
     "TradeoffResult",
     "build",
+    "expansion_names",
     "make_expansion",
+    "make_region",
     "orthotropic",
+    "region_names",
+    "register_expansion",
+    "register_region",
     "sweep",
+    "unregister_expansion",
+    "unregister_region",
     "write_beam_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",

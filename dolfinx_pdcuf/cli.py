@@ -1,4 +1,4 @@
-"""Command line: run a built-in scene (BENCHMARKS.md S1-S3) and report or write its results.
+"""Command line: run a built-in scene (S1-S3, docs/scenes.md) and report or write its results.
 
 ``python -m dolfinx_pdcuf SCENE [options]`` (or the ``dolfinx-pdcuf`` console script)
 builds one of the scenes of :mod:`dolfinx_pdcuf.scene.builtin` with the main parameters as
@@ -44,10 +44,16 @@ __all__ = ["SCENE_NAMES", "build_parser", "main", "run", "tradeoff_main", "trade
 
 #: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scene.builtin.SCENES`).
 SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
-SOLVERS: tuple[str, ...] = ("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg")
 INTERFACES: tuple[str, ...] = ("face", "layer", "overlap")
 
 log = logging.getLogger("dolfinx_pdcuf.cli")
+
+
+def _solver_choices() -> tuple[str, ...]:
+    """``auto`` and the registered solver routes (:mod:`dolfinx_pdcuf.coupling.routes`)."""
+    from dolfinx_pdcuf.coupling.routes import route_names
+
+    return ("auto", *route_names())
 
 
 def _positive_float(text: str) -> float:
@@ -73,19 +79,22 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m dolfinx_pdcuf``."""
     p = argparse.ArgumentParser(
         prog="dolfinx-pdcuf",
-        description="Solve a built-in scene of dolfinx_pdcuf (CUF beams + peridynamic zones, BENCHMARKS.md "
+        description="Solve a built-in scene of dolfinx_pdcuf (CUF beams + peridynamic zones, scenes "
                     "S1-S3) and report the quantities of interest.",
         epilog="Defaults of --kinematics, --dx and --horizon are the scene's own (L9, dx = 1, m = 3). "
                "Trade-off sweeps: dolfinx-pdcuf tradeoff SCENE --grid KNOB=V1,V2 ... (see tradeoff -h).")
     p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1, tension), ibeam (S2), panel (S3)")
-    p.add_argument("--kinematics", metavar="KIN", help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16")
+    p.add_argument("--kinematics", metavar="KIN",
+                   help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16, or a name added with "
+                   "dolfinx_pdcuf.cuf.expansions.register_expansion")
     p.add_argument("--dx", type=_positive_float, help="PD grid spacing (mm)")
     p.add_argument("--horizon", type=_positive_float, metavar="M",
                    help="PD horizon as a multiple of dx (delta = M dx)")
     p.add_argument("--interface", choices=INTERFACES, help="PD/FE interface variant (default: layer)")
     p.add_argument("--no-pd", action="store_true", help="pure FE model (no PD zones)")
-    p.add_argument("--solver", choices=SOLVERS, default="auto",
-                   help="coupled solve route (default auto: KKT + MUMPS, CG + GAMG for large PD zones)")
+    p.add_argument("--solver", choices=_solver_choices(), default="auto",
+                   help="coupled solve route (default auto: KKT + MUMPS up to 20,000 PD dofs, "
+                   "CG + geometric multigrid above)")
     p.add_argument("--output", metavar="FOLDER", type=Path,
                    help="write XDMF files of the solved scene and results.json into FOLDER")
     p.add_argument("--petsc-option", metavar="KEY=VALUE", type=_petsc_option, action="append", default=[],
@@ -121,7 +130,7 @@ def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[
     """Scalar quantities of interest, the displacement at every point, the interface forces."""
     import numpy as np
 
-    from dolfinx_pdcuf.studies.sweep import default_quantities
+    from dolfinx_pdcuf.studies.rows import default_quantities
 
     fe = solution.fe
     q = default_quantities(case, solution)  # the one naming of the quantities of interest
@@ -216,7 +225,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 # --------------------------------------------------------------------------- command line
 def _value(text: str) -> Any:
     """A grid value from the command line: true/false, none (e.g. ``far_kinematics=none,TE4``),
-    numbers, fractions (``stringer_dx=2/3``: a grid spacing that divides 4 and 30 exactly), text."""
+    numbers, fractions (``stringer_dx=2/3``: a grid spacing that divides 4 and 30 exactly), text.
+    """
     low = text.strip().lower()
     if low in ("true", "false"):
         return low == "true"
@@ -259,8 +269,9 @@ def tradeoff_parser() -> argparse.ArgumentParser:
         description="Sweep a built-in scene over its knobs; print the trade-off table (dofs, times, memory, "
                     "errors against the finest model or given values) and, with --output, write results.json "
                     "and pareto.png.",
-        epilog="Knobs are the scene factory's arguments (dolfinx_pdcuf.scenes), e.g. kinematics, dx, m, interface, "
-               "n_elements, with_pd, plus route (the solver). Example: tradeoff ibeam --grid kinematics=TE1,TE4,L9 "
+        epilog="Knobs are the scene factory's arguments (dolfinx_pdcuf.scene.builtin), e.g. kinematics, dx, m, "
+               "interface, n_elements, with_pd, plus route (the solver). Example: tradeoff ibeam "
+               "--grid kinematics=TE1,TE4,L9 "
                "--grid with_pd=false")
     p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1), ibeam (S2), panel (S3)")
     p.add_argument("--grid", metavar="KNOB=V1,V2", type=_grid_option, action="append", default=[],
@@ -268,7 +279,7 @@ def tradeoff_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-value", metavar="NAME=VALUE", type=_reference_value, action="append", default=[],
                    help="reference value of a quantity of interest, written with '=' as the names start with '-': "
                         "--reference-value=-u_z(A)=0.9318 (repeatable; default: the finest model)")
-    p.add_argument("--solver", default="auto", choices=("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"),
+    p.add_argument("--solver", default="auto", choices=_solver_choices(),
                    help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
     p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
     p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")

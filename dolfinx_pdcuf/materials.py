@@ -22,7 +22,9 @@ class Material(Protocol):
     """Anything with a 6x6 Voigt stiffness matrix ``C`` (MPa when lengths are mm)."""
 
     @property
-    def C(self) -> npt.NDArray[np.float64]: ...
+    def C(self) -> npt.NDArray[np.float64]:
+        """6x6 stiffness matrix in the package's Voigt order (engineering shear strains)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class IsotropicMaterial:
 
     @property
     def C(self) -> npt.NDArray[np.float64]:
+        """6x6 isotropic stiffness matrix (Voigt order, engineering shear strains) from lambda and G."""
         lam, mu = self.lmbda, self.G
         C = np.zeros((6, 6))
         C[:3, :3] = lam
@@ -109,9 +112,15 @@ def orthotropic(
     """Orthotropic material with material axes 1, 2, 3 along the global x, y, z.
 
     Args:
-        E1, E2, E3: Young's moduli along x, y, z.
-        nu12, nu13, nu23: Poisson ratios nu_ij = -eps_j / eps_i under stress along i.
-        G12, G13, G23: shear moduli in the xy, xz, yz planes.
+        E1: Young's modulus along x.
+        E2: Young's modulus along y.
+        E3: Young's modulus along z.
+        nu12: Poisson ratio nu_12 = -eps_2 / eps_1 under stress along 1 (x).
+        nu13: Poisson ratio nu_13 = -eps_3 / eps_1 under stress along 1 (x).
+        nu23: Poisson ratio nu_23 = -eps_3 / eps_2 under stress along 2 (y).
+        G12: shear modulus in the xy plane.
+        G13: shear modulus in the xz plane.
+        G23: shear modulus in the yz plane.
         name: Optional label.
 
     Returns:

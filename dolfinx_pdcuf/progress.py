@@ -21,7 +21,8 @@ Usage::
 
 Summaries: :class:`SolveSummary` holds what a solve reports (dofs per block, time per
 phase, memory, residuals) as a dict and prints it as an aligned table;
-:func:`format_table` prints a list of records (one row each) the same way.
+:func:`format_table` prints a list of records (one row each, e.g. the rows of
+:mod:`dolfinx_pdcuf.studies.rows`) the same way.
 """
 
 from __future__ import annotations
@@ -132,6 +133,7 @@ class Progress:
     # ------------------------------------------------------------------ counting
     @property
     def elapsed(self) -> float:
+        """Seconds since the start."""
         return self.clock() - self.start
 
     def update(self, n: int = 1) -> None:
@@ -257,39 +259,62 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+#: A column of :func:`format_table`: a record key (also the header), ``(key, header)`` or
+#: ``(key, header, fmt)`` with ``fmt`` a format spec (``"d"``, ``".2f"``, ``".1%"`` for a
+#: fraction in percent) or a callable ``value -> str``.
+Column = str | tuple[str, str] | tuple[str, str, str | Callable[[Any], str]]
+
+
+def _cell(v: Any, fmt: str | Callable[[Any], str] | None, digits: int) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, str):
+        return v
+    if fmt is None:
+        return format_value(v, digits)
+    return fmt(v) if callable(fmt) else format(v, fmt)
+
+
 def format_table(records: Sequence[Mapping[str, Any]] | Mapping[str, Any],
-                 columns: Sequence[str] | None = None, digits: int = 4, title: str | None = None) -> str:
-    """Aligned text table.
+                 columns: Sequence[Column] | None = None, digits: int = 4, title: str | None = None) -> str:
+    """Aligned text table: the package's one table printer (study rows, sweeps, solve summaries).
 
     Args:
         records: one mapping per row (columns = the union of the keys in first-seen
             order), or one mapping printed as two columns (quantity, value); nested
-            mappings are flattened to ``outer.inner`` keys.
-        columns: columns to show, in order (default all).
-        digits: significant digits of floats.
+            mappings are flattened to ``outer.inner`` keys (``"quantities.-u_z(A)"``).
+        columns: columns to show, in order (default all), each a :data:`Column`: a key, or
+            ``(key, header)``, or ``(key, header, fmt)``.
+        digits: significant digits of floats without a ``fmt``.
         title: a line printed above the table.
 
     Returns:
-        The table (numbers right-aligned, text left-aligned), without a final newline.
+        The table: the headers, a rule, one line per record (a missing or None value shows
+        as "-", text as it is); columns of numbers right-aligned, the others left-aligned;
+        without a final newline.
     """
     if isinstance(records, Mapping):
         flat = _flatten(records)
         rows = [{"quantity": k, "value": v} for k, v in flat.items()]
-        cols = ["quantity", "value"]
+        specs: list[tuple[str, str, Any]] = [("quantity", "quantity", None), ("value", "value", None)]
     else:
         rows = [_flatten(r) for r in records]
         cols = list(columns) if columns is not None else list(dict.fromkeys(k for r in rows for k in r))
-    cells = [[format_value(r.get(c, ""), digits) for c in cols] for r in rows]
-    numeric = [all(isinstance(r.get(c), (int, float)) and not isinstance(r.get(c), bool)
-                   or _is_np_number(r.get(c)) or c not in r for r in rows) for c in cols]
-    widths = [max([len(c)] + [len(row[i]) for row in cells]) for i, c in enumerate(cols)]
+        specs = [(c, c, None) if isinstance(c, str) else (c[0], c[1], c[2] if len(c) > 2 else None) for c in cols]
+    cells = [[_cell(r.get(key), fmt, digits) for key, _, fmt in specs] for r in rows]
+    numeric = [all(_is_number(r[key]) for r in rows if r.get(key) is not None) for key, _, _ in specs]
+    widths = [max([len(h)] + [len(row[i]) for row in cells]) for i, (_, h, _) in enumerate(specs)]
 
     def line(vals: Sequence[str]) -> str:
         return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(vals, widths, numeric)).rstrip()
 
-    out = ([title] if title else []) + [line(cols), "  ".join("-" * w for w in widths)]
+    out = ([title] if title else []) + [line([h for _, h, _ in specs]), "  ".join("-" * w for w in widths)]
     out += [line(row) for row in cells]
     return "\n".join(out)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) or _is_np_number(v)
 
 
 def _is_np_number(v: Any) -> bool:
@@ -321,9 +346,12 @@ class SolveSummary:
     memory_mb: float = field(default_factory=peak_memory_mb)
 
     def as_dict(self) -> dict[str, Any]:
-        """Flat dict: ``dofs_<block>``, ``time_<phase>``, ``residual_<name>`` (names that already
-        start with "residual" or "constraint" as they are), ``memory_mb`` and the extra entries. No totals are added: the blocks and phases a solver reports may
-        overlap (free dofs within all dofs, a solve phase within the total time)."""
+        """Flat dict: ``dofs_<block>``, ``time_<phase>``, ``residual_<name>``, ``memory_mb``, extras.
+
+        Names that already start with "residual" or "constraint" stay as they are. No totals
+        are added: the blocks and phases a solver reports may overlap (free dofs within all
+        dofs, a solve phase within the total time).
+        """
         d: dict[str, Any] = {f"dofs_{k}": int(v) for k, v in self.dofs.items()}
         d.update({f"time_{k}": float(v) for k, v in self.times.items()})
         d.update({(k if k.startswith(("residual", "constraint")) else f"residual_{k}"): float(v)

@@ -1,4 +1,4 @@
-"""3D linear-elastic solid reference on the extruded cross-section.
+r"""3D linear-elastic solid reference on the extruded cross-section.
 
 The beam geometry of the package (a :class:`~dolfinx_pdcuf.cuf.section.CrossSection` in the
 (x, z) plane, extruded along the beam axis y) solved as 3D linear elasticity with
@@ -16,10 +16,10 @@ The mesh is built on rank 0 and distributed by dolfinx over ``comm``.
 Physics. Small-strain elasticity with a 6x6 law per section component, in the package's
 Voigt order ``[xx, yy, zz, yz, xz, xy]`` with engineering shear strains:
 
-$$ \\int_\\Omega \\boldsymbol\\varepsilon(\\mathbf v)^T \\mathbf C\\, \\boldsymbol\\varepsilon(\\mathbf u)\\, dV
-   = \\int_\\Omega \\mathbf v\\cdot\\mathbf b\\, dV + \\int_{\\Gamma_t} \\mathbf v\\cdot\\mathbf t\\, dA , $$
+$$ \int_\Omega \boldsymbol\varepsilon(\mathbf v)^T \mathbf C\, \boldsymbol\varepsilon(\mathbf u)\, dV
+   = \int_\Omega \mathbf v\cdot\mathbf b\, dV + \int_{\Gamma_t} \mathbf v\cdot\mathbf t\, dA , $$
 
-$$ \\boldsymbol\\varepsilon = [u_{x,x},\\ u_{y,y},\\ u_{z,z},\\ u_{y,z}+u_{z,y},\\ u_{x,z}+u_{z,x},\\ u_{x,y}+u_{y,x}]^T . $$
+$$ \boldsymbol\varepsilon = [u_{x,x},\ u_{y,y},\ u_{z,z},\ u_{y,z}+u_{z,y},\ u_{x,z}+u_{z,x},\ u_{x,y}+u_{y,x}]^T . $$
 
 Supports are Dirichlet conditions (:class:`Clamp`, :class:`Symmetry`); loads are uniform
 tractions over rectangular patches of an end face (:class:`SurfaceTraction`) and body forces
@@ -28,7 +28,7 @@ displacement is infinite at the point of application (Kelvin/Boussinesq solution
 mesh-converged value does not exist; spread it over a small patch with
 :class:`SurfaceTraction` instead.
 
-Typical use (BENCHMARKS.md S2)::
+Typical use (scene S2, docs/scenes.md)::
 
     patch = Rect(30, 40, 40, 50)
     sec = CrossSection.i_section(100, 80, 10, 10, mat, element="L4", mesh_size=5,
@@ -65,6 +65,7 @@ from dolfinx_pdcuf.cuf.extrusion import Hole, axial_layers, extrude
 from dolfinx_pdcuf.cuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
+from dolfinx_pdcuf.linalg import near_nullspace, rigid_body_motions
 
 __all__ = [
     "DIRECT_SOLVER_MAX_DOFS",
@@ -463,34 +464,11 @@ class SolidModel:
 
     def _rigid_body_modes(self, A):
         """The six rigid-body modes (orthonormalised) as a PETSc near null space of A."""
-        from petsc4py import PETSc
-
         V = self.V
         n = V.dofmap.index_map.size_local
         X = V.tabulate_dof_coordinates()[:n]
-        c = self.comm.allreduce(X.sum(axis=0), op=MPI.SUM) / max(
-            self.comm.allreduce(n, op=MPI.SUM), 1)
-        X = X - c
-        vecs = [A.createVecLeft() for _ in range(6)]
-        for k, vec in enumerate(vecs):
-            a = np.zeros((n, 3))
-            if k < 3:
-                a[:, k] = 1.0
-            elif k == 3:  # rotation about z
-                a[:, 0], a[:, 1] = -X[:, 1], X[:, 0]
-            elif k == 4:  # rotation about x
-                a[:, 1], a[:, 2] = -X[:, 2], X[:, 1]
-            else:  # rotation about y
-                a[:, 0], a[:, 2] = X[:, 2], -X[:, 0]
-            vec.setArray(a.ravel())
-        for i, vi in enumerate(vecs):  # modified Gram-Schmidt (global dots)
-            for vj in vecs[:i]:
-                vi.axpy(-vi.dot(vj), vj)
-            vi.normalize()
-        ns = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
-        for vec in vecs:
-            vec.destroy()
-        return ns
+        c = self.comm.allreduce(X.sum(axis=0), op=MPI.SUM) / max(self.comm.allreduce(n, op=MPI.SUM), 1)
+        return near_nullspace(rigid_body_motions(X, c).reshape(6, -1), self.comm, template=A)
 
 
 # --------------------------------------------------------------------- solution
@@ -518,6 +496,7 @@ class SolidSolution:
 
     @property
     def num_dofs(self) -> int:
+        """Global number of displacement dofs of the solved model."""
         return self.model.num_dofs
 
     def displacement(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +19,7 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.progress import Progress
 from dolfinx_pdcuf.progress import logger as progress_logger
 
@@ -45,27 +46,6 @@ class SolveInfo:
     times: dict[str, float] = field(default_factory=dict)
     options: dict[str, Any] = field(default_factory=dict)
     refinements: int = 0
-
-
-def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
-    """``diag(parts[0], parts[1], ...)`` as CSR, by concatenating the parts' CSR arrays.
-
-    scipy's ``block_diag`` goes through COO and a sort of all entries; on the full S2 system
-    (105 M nonzeros) that took 8 s, this takes a copy of the arrays.
-    """
-    csr = [p if isinstance(p, sp.csr_array) else sp.csr_array(p) for p in parts]
-    for k, p in enumerate(csr):
-        if not p.has_canonical_format:  # sorted, no duplicates; on a copy, not on the caller's
-            csr[k] = p = p.copy()
-            p.sum_duplicates()
-    nr = np.cumsum([0] + [p.shape[0] for p in csr])
-    nc = np.cumsum([0] + [p.shape[1] for p in csr])
-    nz = np.cumsum([0] + [p.nnz for p in csr])
-    idx = np.int32 if max(nc[-1], nz[-1]) < np.iinfo(np.int32).max else np.int64
-    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, p in enumerate(csr)] + [np.array([nz[-1]], idx)])
-    indices = np.concatenate([p.indices.astype(idx) + idx(nc[k]) for k, p in enumerate(csr)])
-    data = np.concatenate([p.data for p in csr])
-    return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
 
 
 def petsc_matrix(A: sp.csr_array, comm: MPI.Comm = MPI.COMM_SELF, block_size: int = 1):
@@ -148,14 +128,8 @@ def solve_linear(
     t0 = time.perf_counter()
     Ap = petsc_matrix(A, comm, block_size=block_size)
     if near_nullspace is not None:
-        vecs = []
-        for v in near_nullspace:
-            pv = Ap.createVecLeft()
-            pv.array[:] = v
-            vecs.append(pv)
         # GAMG wants an orthonormal basis
-        nsp = PETSc.NullSpace().create(vectors=_orthonormal(vecs), comm=comm)
-        Ap.setNearNullSpace(nsp)
+        Ap.setNearNullSpace(linalg_near_nullspace(near_nullspace, comm, template=Ap))
     t1 = time.perf_counter()
     ksp = PETSc.KSP().create(comm)
     ksp.setOperators(Ap)
@@ -275,16 +249,3 @@ def _backward_error(A: sp.csr_array, x: npt.NDArray[np.float64], b: npt.NDArray[
     normA = float(abs(A).sum(axis=1).max()) if A.nnz else 0.0
     den = normA * float(np.abs(x).max(initial=0.0)) + float(np.abs(b).max(initial=0.0))
     return float(np.abs(r).max(initial=0.0)) / (den if den > 0 else 1.0)
-
-
-def _orthonormal(vecs):
-    """Modified Gram-Schmidt on PETSc vectors (in place), dropping dependent ones."""
-    out = []
-    for v in vecs:
-        for u in out:
-            v.axpy(-v.dot(u), u)
-        n = v.norm()
-        if n > 1e-12:
-            v.scale(1.0 / n)
-            out.append(v)
-    return out

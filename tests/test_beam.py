@@ -1,4 +1,4 @@
-"""Verification of the refined CUF beam elements (issue 2).
+"""Verification of the refined CUF beam elements.
 
 Sources: uniaxial tension and Euler-Bernoulli/Timoshenko cantilevers (Timoshenko & Goodier,
 Theory of Elasticity, 1970); the Poisson-locking factor of TE1 with the full 3D law and its
@@ -63,7 +63,8 @@ def test_stiffness_symmetric_with_six_rigid_modes(kin):
 @pytest.mark.parametrize("kin", ["TE1", "TE2", "TE4", "L3", "L6", "L4", "L9", "L16"])
 def test_uniaxial_tension_exact(kin):
     """Uniform stress sigma_yy = 1: u_y = y/E and u_x = -nu x/E, u_z = -nu z/E exactly
-    (every kinematics contains the linear in-plane field, so every one is exact)."""
+    (every kinematics contains the linear in-plane field, so every one is exact).
+    """
     a, L = 10.0, 100.0
     b = pc.Beam(_section(kin, a, n=2), kin, pc.AxialMesh.uniform(0.0, L, 2, "B2"))
     supports = [pc.FixDofs(0.0, components=(1,)), pc.Symmetry("x"), pc.Symmetry("z")]
@@ -79,7 +80,8 @@ def test_uniaxial_tension_exact(kin):
 def test_tension_with_lateral_restraint_matches_3d_law():
     """With u_x = u_z = 0 imposed everywhere (all in-plane terms fixed), the section cannot
     contract: the axial stiffness is the constrained modulus lambda + 2 mu, not E, which is
-    exactly where a rigid-section theory differs from the 3D law."""
+    exactly where a rigid-section theory differs from the 3D law.
+    """
     a, L = 10.0, 100.0
     b = pc.Beam(_section("TE1", a, n=1), "TE1", pc.AxialMesh.uniform(0.0, L, 1, "B2"))
     sup = [pc.FixDofs(0.0, components=(1,))] + [pc.FixDofs(y, terms=(1, 2), components=(0, 2)) for y in (0.0, L)]
@@ -92,7 +94,8 @@ def test_tension_with_lateral_restraint_matches_3d_law():
 def test_poisson_locking_and_correction():
     """Slender cantilever (L/h = 100), end load: with the full 3D law TE1 is too stiff by
     exactly (1 - nu - 2 nu^2)/(1 - nu) (= 0.8333 for nu = 0.25); the reduced law
-    (sigma_xx = sigma_zz = 0) brings TE1 and TE2 to Timoshenko within 1e-4."""
+    (sigma_xx = sigma_zz = 0) brings TE1 and TE2 to Timoshenko within 1e-4.
+    """
     a, L = 10.0, 1000.0
     Iz = a**4 / 12
     w_tim = L**3 / (3 * E * Iz) + L / (5.0 / 6.0 * MAT.G * a * a)
@@ -108,7 +111,8 @@ def test_poisson_locking_and_correction():
 def test_euler_bernoulli_limit_full_law(kin):
     """Section-deformable kinematics with the full 3D law: the slender cantilever deflects
     as Euler-Bernoulli within 0.5 % (what remains is the 3D anticlastic effect near the
-    clamp and the shear term), and the refined models agree with each other to 0.05 %."""
+    clamp and the shear term), and the refined models agree with each other to 0.05 %.
+    """
     a, L = 10.0, 1000.0
     w_eb = L**3 / (3 * E * a**4 / 12)
     w = _cantilever_tip(kin, L)
@@ -118,7 +122,8 @@ def test_euler_bernoulli_limit_full_law(kin):
 
 def test_taylor_hierarchy():
     """TE-N contains TE-(N-1): the lower terms are exactly representable, and the cantilever
-    grows (weakly) more flexible with N."""
+    grows (weakly) more flexible with N.
+    """
     s = _section("TE1")
     pts, _ = patch_quadrature(s, None, degree=10)
     tips = []
@@ -155,7 +160,8 @@ def _torsion_constant(kin: str, a: float = 10.0, n: int = 2) -> float:
 
 def test_saint_venant_torsion_square():
     """J/a^4 converges to 0.1406 (Saint-Venant) from above as the TE order or the LE mesh
-    grows; TE1 gives the polar moment a^4/6 (no warping)."""
+    grows; TE1 gives the polar moment a^4/6 (no warping).
+    """
     J = {k: _torsion_constant(k) for k in ("TE1", "TE3", "TE5", "TE8")}
     assert J["TE1"] == pytest.approx(1.0 / 6.0, rel=1e-3)
     vals = [J[k] for k in ("TE1", "TE3", "TE5", "TE8")]
@@ -195,7 +201,8 @@ def test_orthotropic_tension():
 
 def test_holed_segment_removes_unused_dofs():
     """A segment that leaves out a footprint: the LE nodes inside the hole are used only by
-    the full segments; a beam whose single segment has a hole drops those dofs."""
+    the full segments; a beam whose single segment has a hole drops those dofs.
+    """
     s = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L4", mesh_size=1.0,
                                   footprints={"hole": pc.Rect(-2, 2, -2, 2)})
     full = pc.Beam(s, "L4", pc.AxialMesh.uniform(0, 10, 2, "B2"))
@@ -243,7 +250,8 @@ def test_taylor_conditioning_high_order():
 
 def test_kronecker_assembly_matches_nucleus_loop():
     """The Kronecker-product stiffness equals a direct quadrature of eps^T C eps (one B2
-    element, TE2), evaluated by brute force at Gauss points."""
+    element, TE2), evaluated by brute force at Gauss points.
+    """
     a, L = 2.0, 3.0
     s = _section("TE2", a, n=1)
     b = pc.Beam(s, "TE2", pc.AxialMesh.uniform(0.0, L, 1, "B2"))
@@ -291,7 +299,8 @@ def test_unsupported_and_underconstrained_beams():
 
 def test_direct_solver_out_of_memory_is_reported():
     """A MUMPS factorisation that runs out of its memory (here capped at 5 MB with ICNTL(23))
-    is reported as such, with the iterative way out, not as a singular system."""
+    is reported as such, with the iterative way out, not as a singular system.
+    """
     s = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9", n=(4, 4))
     b = pc.Beam(s, "L9", pc.AxialMesh.uniform(0.0, 100.0, 10, "B4"))
     m = pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(100.0, None, total_force=(0, 0, -1.0))])

@@ -1,7 +1,7 @@
 """The command line (``python -m dolfinx_pdcuf``), :func:`output.write_scene` and the progress
 lines of iterative solves.
 
-The runs use the S1 bar (BENCHMARKS.md: 10 x 10 x 100, 100 N tension, PD over 40 <= y <= 60)
+The runs use the S1 bar (docs/scenes.md: 10 x 10 x 100, 100 N tension, PD over 40 <= y <= 60)
 with TE1 kinematics and delta = 2 dx, which solves in about a second.
 """
 
@@ -76,7 +76,8 @@ def test_cli_no_pd_verbose(tmp_path):
     """Pure FE: one beam file, no interfaces; -v logs the phases on stderr.
 
     The tip u_y lies within 3 % below P L / (E A) = 0.01 (uniaxial tension): the clamp stops the
-    Poisson contraction at y = 0, which stiffens the bar (measured: 2.1 % for TE1)."""
+    Poisson contraction at y = 0, which stiffens the bar (measured: 2.1 % for TE1).
+    """
     r = _run("bar", "--kinematics", "TE1", "--no-pd", "--output", str(tmp_path), "-v")
     assert r.returncode == 0, r.stderr
     assert "dolfinx_pdcuf.cli: bar (S1): building the model" in r.stderr
@@ -91,7 +92,8 @@ def test_cli_no_pd_verbose(tmp_path):
 
 def test_cli_solver_and_petsc_options(tmp_path, capsys):
     """--solver and --petsc-option reach the solve (CG + GAMG, the given tolerance); the
-    interface forces still balance the load (to the iterative solve's tolerance, 1e-6 P)."""
+    interface forces still balance the load (to the iterative solve's tolerance, 1e-6 P).
+    """
     code = cli.main(["bar", "--kinematics", "TE1", "--horizon", "2", "--dx", "2", "--solver", "condensed-gamg",
                      "--petsc-option", "ksp_rtol=1e-11", "--output", str(tmp_path)])
     assert code == 0
@@ -129,7 +131,8 @@ def test_cli_bad_option_subprocess():
 
 def test_cli_failed_solve(capsys):
     """A solve that does not converge (CG stopped after 2 iterations) exits with status 1 and
-    the solver's message, not a traceback."""
+    the solver's message, not a traceback.
+    """
     code = cli.main(["bar", "--kinematics", "TE1", "--horizon", "2", "--dx", "2", "--solver", "condensed-gamg",
                      "--petsc-option", "ksp_max_it=2"])
     assert code == 1
@@ -151,7 +154,8 @@ CG = {"ksp_type": "cg", "pc_type": "none", "ksp_rtol": 1e-12}
 
 def test_solve_progress_lines_with_fake_clock(monkeypatch, caplog):
     """A CG solve whose clock runs 1 s per reading: one line per iteration after the 2 s delay
-    (iterations, relative residual, ETA) and a final "done" line; the solution is unchanged."""
+    (iterations, relative residual, ETA) and a final "done" line; the solution is unchanged.
+    """
     ticks = iter(range(10 ** 6))
     monkeypatch.setattr(solvers, "_clock", lambda: float(next(ticks)))
     caplog.set_level(logging.INFO, logger="dolfinx_pdcuf.progress")

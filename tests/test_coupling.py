@@ -1,4 +1,4 @@
-"""Lagrange-multiplier coupling of PD zones and CUF beams (METHOD.md section 3, BENCHMARKS.md S1).
+"""Lagrange-multiplier coupling of PD zones and CUF beams (docs/method/coupling.md, scene S1).
 
 The scene is the bar of Pagani & Carrera (IJNME 2020) section 5.1: section 10 x 10, beams
 y in [0, 40] and [60, 100] with one B2 element each, PD zone the whole section for
@@ -57,7 +57,7 @@ def _solve(kin: str, m: int, overlap: float = 0.0, pv: str = "none", tied_bonds:
 
 
 def kink(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_last_tied: float = 40.0) -> float:
-    """Axial strain between the last tied and the first free layer over the mid-zone strain (issue 4)."""
+    """Axial strain between the last tied and the first free layer over the mid-zone strain."""
     return measure.kink(x, u, y_last_tied, 50.0, side=+1)
 
 
@@ -96,7 +96,8 @@ def test_tied_layers_and_coupling_matrix() -> None:
 
 def test_remove_bonds_among_keeps_rigid_modes() -> None:
     """Dropping the bonds among tied particles keeps symmetry and the 6 rigid-body modes
-    (to 1e-12 relative), leaves the rest of K untouched, and dropping all bonds gives 0."""
+    (to 1e-12 relative), leaves the rest of K untouched, and dropping all bonds gives 0.
+    """
     block = PDBlock(PDZone(Box((0, 0, 0), (4, 5, 4)), dx=1.0, E=E, m=2, layout="node"))
     K = sp.csr_array(block.stiffness_scipy())
     tied = block.layer("y", 0.0, 1.0)
@@ -116,7 +117,8 @@ def test_remove_bonds_among_keeps_rigid_modes() -> None:
 def test_kkt_equals_condensed(kin: str, overlap: float) -> None:
     """The saddle-point (MUMPS LU) and the condensed SPD (MUMPS Cholesky) routes give the same U
     and the same multipliers (rel 1e-8: both are direct solves with backward error ~1e-16);
-    both satisfy equilibrium and the constraint to round-off."""
+    both satisfy equilibrium and the constraint to round-off.
+    """
     a = _solve(kin, 3, overlap, method="kkt")
     b = _solve(kin, 3, overlap, method="condensed")
     assert np.abs(a.U - b.U).max() <= 1e-8 * np.abs(a.U).max()
@@ -133,7 +135,8 @@ def test_kkt_equals_condensed(kin: str, overlap: float) -> None:
 def test_condensed_cg_gamg() -> None:
     """CG + GAMG on the condensed system, with the structure's rigid-body motions as near null
     space, agrees with the KKT solve (rel 1e-8 at ksp_rtol 1e-12) in 21 iterations (54 without
-    the near null space; limit 35)."""
+    the near null space; limit 35).
+    """
     a = _solve("TE1", 3, 3.0)
     b = _model("TE1", 3, 3.0).solve_condensed(
         {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12})
@@ -145,7 +148,8 @@ def test_condensed_cg_gamg() -> None:
 @pytest.mark.parametrize("kin", ["TE1", "L4", "L9"])
 def test_rigid_body_modes_of_the_coupled_structure(kin: str) -> None:
     """The 6 rigid motions (PD particles and fitted beam coefficients) satisfy the tie, B R = 0,
-    and carry no energy, K R = 0 (both to 1e-12 relative)."""
+    and carry no energy, K R = 0 (both to 1e-12 relative).
+    """
     hm = _model(kin, 2)
     R = hm.rigid_body_modes()
     assert R is not None and R.shape == (6, hm.num_dofs)
@@ -158,7 +162,8 @@ def test_rigid_body_modes_of_the_coupled_structure(kin: str) -> None:
 @pytest.mark.parametrize("overlap", [0.0, 3.0])
 def test_multipliers_balance_the_load(overlap: float, method: str) -> None:
     """Each interface transmits the axial load: the multipliers (forces of the PD zone on the beam)
-    sum to +P e_y at y = 40 and -P e_y at y = 60 (rel 1e-8); the clamp reacts -P e_y."""
+    sum to +P e_y at y = 40 and -P e_y at y = 60 (rel 1e-8); the clamp reacts -P e_y.
+    """
     s = _solve("L4", 3, overlap, method=method)
     np.testing.assert_allclose(s.interface_force(0), [0.0, P, 0.0], rtol=0, atol=1e-8 * P)
     np.testing.assert_allclose(s.interface_force(1), [0.0, -P, 0.0], rtol=0, atol=1e-8 * P)
@@ -168,11 +173,12 @@ def test_multipliers_balance_the_load(overlap: float, method: str) -> None:
 @pytest.mark.parametrize("pv", ["none", "linear"])
 @pytest.mark.parametrize("m", [2, 3])
 def test_nu_follows_the_lattice(m: int, pv: str) -> None:
-    """nu measured in the PD zone (S1 definition) is set by the PD lattice: within 0.03 of the
-    lattice's nu_bulk for the same bond rule (issue 4; the outermost particles sit in the soft
+    """The nu measured in the PD zone (S1 definition) is set by the PD lattice: within 0.03 of the
+    lattice's nu_bulk for the same bond rule (the outermost particles sit in the soft
     surface skin, which shifts nu by 0.005 - 0.022 here). TE1-PD and L4-PD give the same nu and
     the same PD field to round-off (1e-10): TE1 with the full 3D law holds the uniform in-plane
-    stretch, and the xz term of one L4 element has no load in this symmetric scene."""
+    stretch, and the xz term of one L4 element has no load in this symmetric scene.
+    """
     te1, l4 = _solve("TE1", m, pv=pv), _solve("L4", m, pv=pv)
     block = _model("TE1", m, pv=pv).blocks[0]
     nu_te1 = measured_nu(block.x, te1.pd_displacement())
@@ -183,7 +189,7 @@ def test_nu_follows_the_lattice(m: int, pv: str) -> None:
 
 
 def test_l9_close_to_l4() -> None:
-    """L9-PD differs from L4-PD by less than 0.002 in nu (BENCHMARKS.md S1), delta = 3."""
+    """L9-PD differs from L4-PD by less than 0.002 in nu (scene S1), delta = 3."""
     block = _model("L9", 3).blocks[0]
     nu9 = measured_nu(block.x, _solve("L9", 3).pd_displacement())
     nu4 = measured_nu(block.x, _solve("L4", 3).pd_displacement())
@@ -191,9 +197,10 @@ def test_l9_close_to_l4() -> None:
 
 
 def test_volume_layer_removes_the_kink() -> None:
-    """Interface distortion (issue 4): with the face tie the strain next to the interface is
+    """Interface distortion: with the face tie the strain next to the interface is
     2.37 times the mid-zone strain at delta = 3 (the PD skin at the zone's end face); a tied
-    layer one horizon thick (zone overlapping the beams) brings it to 1.06 (< 1.25)."""
+    layer one horizon thick (zone overlapping the beams) brings it to 1.06 (< 1.25).
+    """
     block = _model("TE1", 3).blocks[0]
     k_face = kink(block.x, _solve("TE1", 3).pd_displacement())
     thick = _model("TE1", 3, 3.0).blocks[0]
@@ -206,7 +213,8 @@ def test_overlap_without_double_counting() -> None:
     """Over the overlap the beam carries the material: dropping the bonds among the tied particles
     leaves the beam's end displacement within 1.5 % of the pure-FE beam (the same clamped
     [0, 40] beam under P), keeping them stiffens the beam by more than 5 % (double counting).
-    The face tie matches the pure-FE beam within 0.5 %."""
+    The face tie matches the pure-FE beam within 0.5 %.
+    """
     ref_model = _beams("TE1")
     left = ref_model.beam("left")
     ref = pc.BeamModel([left], [pc.Clamp(0.0)], [pc.SurfaceTraction(40.0, None, total_force=(0, P, 0))]).solve()
@@ -228,7 +236,8 @@ def test_cell_layout_needs_an_overlap() -> None:
     """Cell-centred particles have none on the interface plane: a face tie is refused with a
     hint; with the zone overlapping the beams by one horizon the tied layer is the cell layers
     inside the beam (two at delta = 2), the multipliers carry P (rel 1e-8) and nu is within 0.03 of nu_bulk
-    (0.2287 vs 0.2217 measured at delta = 2)."""
+    (0.2287 vs 0.2217 measured at delta = 2).
+    """
     beams = _beams("TE1")
     flush = PDBlock(PDZone(Box((-5, 40, -5), (5, 60, 5)), dx=1.0, E=E, m=2, layout="cell"))
     with pytest.raises(InputError, match="'node' layout"):
@@ -261,7 +270,8 @@ def test_floating_zone_is_refused_before_factorisation(monkeypatch: pytest.Monke
 def test_bad_ties() -> None:
     """Clear errors where the tie is wrong: a beam the zone does not reach, a tied layer thicker
     than the overlap, a face wider than the section, a particle tied twice, a beam left hanging,
-    no supports."""
+    no supports.
+    """
     beams = _beams("L4")
     far = PDBlock(PDZone(Box((-5, 45, -5), (5, 55, 5)), dx=1.0, E=E, m=2, layout="node"))
     with pytest.raises(InputError, match="do not touch"):
@@ -288,7 +298,8 @@ def test_bad_ties() -> None:
 def test_kkt_matrix_structure() -> None:
     """The KKT matrix is symmetric (exactly: K^PD, K^FE and the scaled B blocks are), its
     multiplier block is an explicit zero diagonal (a full diagonal pattern), and B is scaled
-    by the median diagonal entry of K."""
+    by the median diagonal entry of K.
+    """
     hm = _model("L4", 2)
     A, rhs, free, s = hm.kkt_system()
     n = free.size
@@ -303,7 +314,8 @@ def test_kkt_matrix_structure() -> None:
 
 def test_remove_bonds_among_on_bsr_matches_csr_and_keeps_the_input():
     """The BSR fast path (what HybridModel uses) gives the same matrix as the CSR path and
-    leaves the cached K^PD untouched."""
+    leaves the cached K^PD untouched.
+    """
     block = PDBlock(PDZone(Box((0, 0, 0), (4, 5, 4)), dx=1.0, E=E, m=2, layout="node"))
     Kb = block.stiffness_scipy()
     before = Kb.data.copy()
@@ -317,7 +329,7 @@ def test_remove_bonds_among_on_bsr_matches_csr_and_keeps_the_input():
 
 
 def test_block_diag_csr_matches_scipy():
-    from dolfinx_pdcuf.solvers import block_diag_csr
+    from dolfinx_pdcuf.linalg import block_diag_csr
 
     rng = np.random.default_rng(1)
     parts = [sp.random_array((5, 7), density=0.4, rng=rng, format="csr"), sp.csr_array((0, 3)),

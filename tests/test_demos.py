@@ -1,4 +1,4 @@
-"""Every demo runs (small variants) and writes its result table (STYLE.md: demos are tested)."""
+"""Every demo runs (small variants) and writes its result table (docs that run: every demo is tested)."""
 
 from __future__ import annotations
 
@@ -16,9 +16,15 @@ pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="demos run as se
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 
 
+def err_pct(row: dict, quantity: str) -> float:
+    """A row's signed error against the reference (dolfinx_pdcuf.studies.rows.Row), in percent."""
+    return 100.0 * row["errors"][quantity]
+
+
 def test_demo_cantilever_quick(tmp_path):
     """The CUF hierarchy moves towards the 3D solid: at B (torsion) TE1 -> TE4 -> TE8 -> L9
-    errors shrink, and L9 is within 2 % of the solid at A and B (BENCHMARKS.md S2 pattern)."""
+    errors shrink, and L9 is within 2 % of the solid at A and B (the S2 pattern, docs/scenes.md).
+    """
     subprocess.run([sys.executable, str(DEMOS / "demo_cantilever.py"), str(tmp_path), "--quick"],
                    check=True, timeout=600)
     rows = json.loads((tmp_path / "results.json").read_text())
@@ -32,12 +38,13 @@ def test_demo_cantilever_quick(tmp_path):
 
 
 def test_demo_bar_tension_quick(tmp_path):
-    """S1 (BENCHMARKS.md): TE1-PD and L4-PD give the same nu to round-off; nu is within 0.03 of
+    """S1 (docs/scenes.md): TE1-PD and L4-PD give the same nu to round-off; nu is within 0.03 of
     the lattice's own nu_bulk for every row; the multipliers carry the 100 N load through each
     interface; the default (layer) tie keeps the kink below 1.25; the tip displacement matches
     the series-spring estimate (FE parts + PD lattice modulus over the particles' area) within
     3 % (the rest is the PD surface effect) except for the rigid-section rows, which are stiffer
-    by the constrained modulus."""
+    by the constrained modulus.
+    """
     subprocess.run([sys.executable, str(DEMOS / "demo_bar_tension.py"), str(tmp_path), "--quick"],
                    check=True, timeout=600)
     rows = json.loads((tmp_path / "results.json").read_text())
@@ -56,19 +63,20 @@ def test_demo_bar_tension_quick(tmp_path):
 
 
 def test_demo_ibeam_quick(tmp_path):
-    """S2 pattern (BENCHMARKS.md, paper Table 2) on the coarse variant (dx = 2): L9 pure and
+    """S2 pattern (docs/scenes.md, paper Table 2) on the coarse variant (dx = 2): L9 pure and
     coupled within 2 % of the 3D solid at A and B; coupled vs pure FE of the same kinematics
     within 1 %; TE1 -> TE4 -> L9 moves towards the reference at B (torsion); the imprint of the
     PD zones on the FE stresses decays away from the interfaces: below 5 % of the peak one
-    element (100 mm) away, below 1.5 % two elements away (measured 3.4 % and 0.9 % at dx = 2)."""
+    element (100 mm) away, below 1.5 % two elements away (measured 3.4 % and 0.9 % at dx = 2).
+    """
     subprocess.run([sys.executable, str(DEMOS / "demo_ibeam.py"), str(tmp_path), "--quick"], check=True, timeout=900)
     res = json.loads((tmp_path / "results.json").read_text())
-    rows = {r["model"]: r for r in res["rows"]}
+    rows = {r["label"]: r for r in res["rows"]}
     for name in ("L9", "L9-PD"):
-        assert abs(rows[name]["err%(-uz(0))"]) < 2.0 and abs(rows[name]["err%(-uz(1))"]) < 2.0
+        assert abs(err_pct(rows[name], "-u_z(A)")) < 2.0 and abs(err_pct(rows[name], "-u_z(B)")) < 2.0
     for kin in ("TE1", "TE4", "L9"):
-        assert abs(rows[f"{kin}-PD"]["vs_pure%(0)"]) < 1.0 and abs(rows[f"{kin}-PD"]["vs_pure%(1)"]) < 1.0
-    errs_b = [abs(rows[k]["err%(-uz(1))"]) for k in ("TE1", "TE4", "L9")]
+        assert abs(rows[f"{kin}-PD"]["vs_pure%(A)"]) < 1.0 and abs(rows[f"{kin}-PD"]["vs_pure%(B)"]) < 1.0
+    errs_b = [abs(err_pct(rows[k], "-u_z(B)")) for k in ("TE1", "TE4", "L9")]
     assert errs_b == sorted(errs_b, reverse=True)
     st = res["interface_stress"]
     assert max(v for k, v in st.items() if k.endswith(("y=300", "y=700"))) < 0.05
@@ -81,26 +89,27 @@ def test_demo_stiffened_panel_quick(tmp_path):
     miss the torsion of the open section by tens of percent at A while pure L9 is within 1 %
     of the 3D solid at A and B; sigma_yy at C converges with the axial mesh (12 B4 elements
     within 1 % of the solid). At dx = 2 the PD zones are too coarse for the 1 % agreement of
-    coupled and pure L9 that the full model shows; here they agree within 10 %."""
+    coupled and pure L9 that the full model shows; here they agree within 10 %.
+    """
     subprocess.run([sys.executable, str(DEMOS / "demo_stiffened_panel.py"), str(tmp_path), "--quick"],
                    check=True, timeout=900)
     res = json.loads((tmp_path / "results.json").read_text())
-    rows = {r["model"]: r for r in res["rows"]}
+    rows = {r["label"]: r for r in res["rows"]}
     for kin in ("TE1", "TE3"):
-        assert rows[kin]["err%(-uz(0))"] < -20.0
-    assert abs(rows["L9"]["err%(-uz(0))"]) < 1.0 and abs(rows["L9"]["err%(-uz(1))"]) < 1.0
-    assert abs(rows["L9-PD"]["vs_pure%(0)"]) < 10.0
+        assert err_pct(rows[kin], "-u_z(A)") < -20.0
+    assert abs(err_pct(rows["L9"], "-u_z(A)")) < 1.0 and abs(err_pct(rows["L9"], "-u_z(B)")) < 1.0
+    assert abs(rows["L9-PD"]["vs_pure%(A)"]) < 10.0
     # the volume surface correction removes most of the skin's softening at A and C (measured at
     # dx = 2: +2.50 -> +0.18 % at A, +2.04 -> +0.38 % at C)
-    for key in ("vs_pure%(0)", "vs_pure%(C)"):
+    for key in ("vs_pure%(A)", "vs_pure%(C)"):
         assert abs(rows["L9-PD vol."][key]) < 0.5 * abs(rows["L9-PD"][key])
     # at B what is left is the blade's grid: the stringer zone alone at dx = 1 (measured
     # +5.11 -> +2.82 %; at full size, dx = 2/3 in that zone, +1.00 -> -0.13 %)
     assert rows["L9-PD vol. fine"]["stringer_dx"] == 1.0
-    assert abs(rows["L9-PD vol. fine"]["vs_pure%(1)"]) < 0.7 * abs(rows["L9-PD vol."]["vs_pure%(1)"])
+    assert abs(rows["L9-PD vol. fine"]["vs_pure%(B)"]) < 0.7 * abs(rows["L9-PD vol."]["vs_pure%(B)"])
     assert "TE3|L9|TE3" in rows and "TE1|L9|TE1" not in rows
     conv = res["syy_convergence"]
-    assert abs(conv[-1]["err%(syy(0))"]) < 1.0 < abs(conv[0]["err%(syy(0))"])
+    assert abs(err_pct(conv[-1], "sigma_yy(C)")) < 1.0 < abs(err_pct(conv[0], "sigma_yy(C)"))
     assert (tmp_path / "panel_deflection_B.png").stat().st_size > 0
 
 
@@ -109,10 +118,11 @@ def test_demo_variable_kinematics_quick(tmp_path):
     and L9 over the zones within 0.5 % at A and B and 0.6 % in the PD field, with under half
     of the FE dofs (measured 0.33 / 0.36 / 0.42 %, 42 %). Bending + torsion: the far kinematics
     set the twist, TE4 | L9 misses B by more than 10 % and TE8 | L9 by less (measured 16.8 and
-    7.7 %)."""
+    7.7 %).
+    """
     subprocess.run([sys.executable, str(DEMOS / "demo_variable_kinematics.py"), str(tmp_path), "--quick"],
                    check=True, timeout=900)
-    rows = {(r["load"], r["model"]): r for r in json.loads((tmp_path / "results.json").read_text())["rows"]}
+    rows = {(r["load"], r["label"]): r for r in json.loads((tmp_path / "results.json").read_text())["rows"]}
     c = rows["centre", "TE4|L9"]
     assert abs(c["vs_L9%(A)"]) < 0.5 and abs(c["vs_L9%(B)"]) < 0.5 and c["pd_dev%"] < 0.6
     assert c["fe_share%"] < 50.0

@@ -1,7 +1,7 @@
-"""Numerical soundness at the extreme ends of every knob (issue 7, "Numerical stability at
-the extremes"): TE order up to 20, slenderness 1 to 1000, nearly incompressible material,
-PD horizons 1.5 to 6 and very fine grids, PD/FE modulus ratios 1e-3 to 1e3, a PD zone one
-horizon thick, iterative solves, singular systems.
+"""Numerical soundness at the extreme ends of every knob
+(docs/results.md, "Numerical soundness at the extremes"): TE order up to 20, slenderness 1 to
+1000, nearly incompressible material, PD horizons 1.5 to 6 and very fine grids, PD/FE modulus
+ratios 1e-3 to 1e3, a PD zone one horizon thick, iterative solves, singular systems.
 
 Sources: uniaxial tension (Timoshenko & Goodier, Theory of Elasticity, 1970, sec. 1-5: the
 linear field u = (-nu x, y, -nu z) sigma / E is exact for every kinematics that contains the
@@ -9,7 +9,7 @@ linear in-plane terms); Euler-Bernoulli and Timoshenko cantilevers with k = 5/6 
 & Gere, Mechanics of Materials); exact Legendre integrals on a rectangle,
 int_{-1}^{1} P_a P_b = 2 delta_ab / (2 a + 1) (Abramowitz & Stegun 22.2.10); the
 rigid-body null space of bond-based PD (Silling 2000) and the multipliers as reactions
-(METHOD.md section 3: they balance the applied load).
+(docs/method/coupling.md: they balance the applied load).
 """
 
 from __future__ import annotations
@@ -43,8 +43,9 @@ def _rect(w: float, h: float, n: tuple[int, int], mat: pc.Material = MAT, elemen
 
 def _tension_error(sec: pc.CrossSection, kin, w: float, h: float, L: float = 100.0,
                    mat: pc.IsotropicMaterial = MAT) -> float:
-    """max |u - u_exact| / max |u_exact| of the bar in uniaxial tension sigma_yy = 1
-    (symmetry supports, traction on the end y = L), at three points spread over the bar."""
+    """The error max |u - u_exact| / max |u_exact| of the bar in uniaxial tension sigma_yy = 1
+    (symmetry supports, traction on the end y = L), at three points spread over the bar.
+    """
     b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, L, 2, "B2"))
     sup = [pc.FixDofs(0.0, components=(1,)), pc.Symmetry("x"), pc.Symmetry("z")]
     sol = pc.BeamModel([b], sup, [pc.SurfaceTraction(L, None, traction=(0, 1.0, 0))]).solve()
@@ -55,7 +56,8 @@ def _tension_error(sec: pc.CrossSection, kin, w: float, h: float, L: float = 100
 
 def _exact_legendre_integrals(ex: pc.TaylorExpansion, w: float, h: float) -> list[list[np.ndarray]]:
     """S[p][q] of the Legendre TE-N terms on a w x h rectangle centred at 0 by Gauss-Legendre
-    quadrature (N + 2 points per direction: exact for the degree 2N products)."""
+    quadrature (N + 2 points per direction: exact for the degree 2N products).
+    """
     N = ex.N
     g, wq = legendre.leggauss(N + 2)
     V = legendre.legvander(g, N)
@@ -109,7 +111,8 @@ def test_te20_section_mass_matrix_exact_and_well_conditioned(shape):
     """The Legendre TE terms are orthogonal on the bounding box: on a rectangle the section
     mass matrix is diagonal, w h / ((2a + 1)(2b + 1)), and its condition number for TE20 is
     exactly (2*10 + 1)^2 = 441 (a = b = 10 against a = b = 0), independent of the aspect
-    ratio. Measured: entries exact to 5e-14 relative, cond 441 to 1e-10."""
+    ratio. Measured: entries exact to 5e-14 relative, cond 441 to 1e-10.
+    """
     w, h, _ = shape
     ex = _taylor(shape, 20)
     M0 = ex.integrals(_all_cells(ex.section)).S[0][0]
@@ -125,7 +128,8 @@ def test_te20_section_mass_matrix_exact_and_well_conditioned(shape):
 def test_high_te_order_keeps_uniaxial_tension_exact(shape, N):
     """Uniaxial tension lies in TE1, so TE1, TE10 and TE20 must reproduce it to round-off:
     relative error below ROUND_OFF = 1e-9, the bound eps * cond(K) (measured: 1.2e-15 / 1.4e-15 /
-    6.1e-15 on the thin section, 5e-16 / 5e-16 / 1.2e-15 on the thick one)."""
+    6.1e-15 on the thin section, 5e-16 / 5e-16 / 1.2e-15 on the thick one).
+    """
     assert _te_tension_error(shape, N) < ROUND_OFF
 
 
@@ -134,7 +138,8 @@ def test_te20_section_integrals_match_exact_gauss_legendre(shape):
     """The package's TE20 section matrices (Gauss points on each mesh cell) against the exact
     tensor Gauss-Legendre integrals on the rectangle: every S[p][q] to 1e-12 of its largest
     entry (measured 2.2e-13 thin, 1.7e-13 thick). The earlier nodal interpolation into DG-20
-    left 3.5e-11 here and a tension error of 2e-7."""
+    left 3.5e-11 here and a tension error of 2e-7.
+    """
     w, h, _ = shape
     ex = _taylor(shape, 20)
     S = _exact_legendre_integrals(ex, w, h)
@@ -148,7 +153,8 @@ def test_te20_section_integrals_match_exact_gauss_legendre(shape):
 def test_te20_tension_given_exact_section_integrals(shape):
     """The beam assembly and the solve do not lose accuracy at TE20 (231 terms): with the
     section integrals computed exactly (Gauss-Legendre on the rectangle) the TE20 tension
-    solution is exact to 1e-12 relative (measured 4e-15), although cond(K) is 6e6 (thin)."""
+    solution is exact to 1e-12 relative (measured 4e-15), although cond(K) is 6e6 (thin).
+    """
     w, h, _ = shape
     ex = copy.copy(_taylor(shape, 20))  # shares the point evaluation, overrides the integrals
     S = _exact_legendre_integrals(ex, w, h)
@@ -174,8 +180,9 @@ def _tip(sec: pc.CrossSection, kin: str, L: float, n_el: int, element: str,
 
 @cache
 def _slenderness_table() -> dict[str, dict[int, float]]:
-    """w / w_Timoshenko of TE2 (Poisson-corrected, the Timoshenko-consistent CUF beam)
-    with 2 axial elements of each type, square 10 x 10, unit end load."""
+    """The ratio w / w_Timoshenko of TE2 (Poisson-corrected, the Timoshenko-consistent CUF beam)
+    with 2 axial elements of each type, square 10 x 10, unit end load.
+    """
     a = 10.0
     sec = _rect(a, a, (2, 2))
     return {el: {r: _tip(sec, "TE2", r * a, 2, el, poisson_correction=True) / _timoshenko_tip(r * a, a)
@@ -222,7 +229,8 @@ def test_slenderness_table_and_shear_locking():
 
 def test_slender_l9_cantilever_is_not_reported_singular():
     """A clamped L9 cantilever at L/h = 300 solves; it is within 2 % of Timoshenko (the
-    scipy solution of the same system: 0.9815, the 3D anticlastic effect of the full law)."""
+    scipy solution of the same system: 0.9815, the 3D anticlastic effect of the full law).
+    """
     a, L = 10.0, 3000.0
     sec = _rect(a, a, (2, 2), element="L9")
     assert _tip(sec, "L9", L, 2, "B4") / _timoshenko_tip(L, a) == pytest.approx(1.0, abs=0.02)
@@ -230,15 +238,16 @@ def test_slender_l9_cantilever_is_not_reported_singular():
 
 # ---------------------------------------------------------------------------- nearly incompressible
 def test_nearly_incompressible_tension_exact():
-    """nu = 0.499 (lambda / mu = 499): uniaxial tension stays exact for L9 to 1e-12 relative
-    (measured 5e-14): the linear field has no volumetric constraint to lock."""
+    """Poisson ratio nu = 0.499 (lambda / mu = 499): uniaxial tension stays exact for L9 to 1e-12 relative
+    (measured 5e-14): the linear field has no volumetric constraint to lock.
+    """
     mat = pc.IsotropicMaterial(E, 0.499)
     assert _tension_error(_rect(10.0, 10.0, (2, 2), mat, "L9"), "L9", 10.0, 10.0, mat=mat) < 1e-12
 
 
 @cache
 def _incompressible_tip_ratio(nu: float, n_section: int, n_el: int) -> float:
-    """w / w_Euler-Bernoulli of an L9 cantilever, L/h = 20, n_el B4 elements."""
+    """The ratio w / w_Euler-Bernoulli of an L9 cantilever, L/h = 20, n_el B4 elements."""
     a, L = 10.0, 200.0
     mat = pc.IsotropicMaterial(E, nu)
     sec = _rect(a, a, (n_section, n_section), mat, "L9")
@@ -246,8 +255,10 @@ def _incompressible_tip_ratio(nu: float, n_section: int, n_el: int) -> float:
 
 
 def test_nearly_incompressible_cantilever_locks_at_the_clamp():
-    """nu = 0.499, L9 cantilever L/h = 20 against Euler-Bernoulli (Saint-Venant: w does not
-    depend on nu). Measured w / w_EB:
+    """Poisson ratio nu = 0.499, L9 cantilever L/h = 20 against Euler-Bernoulli (Saint-Venant:
+    w does not depend on nu).
+
+    Measured w / w_EB:
 
     ============  ======  ======  ======  ======
     B4 elements   5       10      20      40
@@ -272,7 +283,7 @@ def test_nearly_incompressible_cantilever_locks_at_the_clamp():
 
 
 def test_incompressible_material_is_refused():
-    """nu = 0.5 has no displacement-based stiffness (lambda infinite): a clear InputError."""
+    """Poisson ratio nu = 0.5 has no displacement-based stiffness (lambda infinite): a clear InputError."""
     with pytest.raises(pc.InputError, match=r"nu = 0\.5.*open interval \(-1, 0\.5\)"):
         pc.IsotropicMaterial(E, 0.5)
 
@@ -287,7 +298,8 @@ def test_lattice_constants_exist_and_are_stable(m, rule):
     """The periodic-bulk constants exist for every horizon from 1.5 to 6 and describe a stable
     cubic crystal: C11 - C12 > 0, C11 + 2 C12 > 0, C44 > 0 (Born criteria), with the bond-based
     Cauchy relation C12 = C44 to round-off, and E > 0, 0 < nu < 0.5 along an axis. Measured
-    (units of E): C11 from 0.956 (m = 2, linear) to 1.822 (m = 1.5, none), nu 0.185 - 0.278."""
+    (units of E): C11 from 0.956 (m = 2, linear) to 1.822 (m = 1.5, none), nu 0.185 - 0.278.
+    """
     L = lattice_constants(m, rule)
     vals = np.array([L.C11, L.C12, L.C44, L.E, L.K])
     assert np.all(np.isfinite(vals)) and np.all(vals > 0)
@@ -300,7 +312,8 @@ def test_lattice_constants_exist_and_are_stable(m, rule):
 def test_large_horizon_approaches_the_continuum(rule):
     """At m = 6 the lattice sums approach the continuum PMB values C11 = 1.2 E, C12 = 0.4 E
     (Silling & Askari 2005, nu = 1/4): within 8 % (measured: none +0.8 % / +6.2 %, linear
-    -7.4 % / -4.7 %), against +52 % / +33 % (none) at m = 1.5."""
+    -7.4 % / -4.7 %), against +52 % / +33 % (none) at m = 1.5.
+    """
     L6, L15 = lattice_constants(6.0, rule), lattice_constants(1.5, rule)
     assert abs(L6.C11 / 1.2 - 1) < 0.08 and abs(L6.C12 / 0.4 - 1) < 0.08
     assert abs(L6.C11 / 1.2 - 1) < abs(L15.C11 / 1.2 - 1)
@@ -312,7 +325,8 @@ def test_pd_rigid_modes_in_null_space_at_extreme_horizons(m, rule):
     """A 5 x 6 x 7 block (210 particles; at m = 6 the horizon spans the whole block): K is
     symmetric, K R = 0 for the 6 rigid-body modes (1e-14 of |K| |R|, measured 8e-16) and
     there are exactly 6 zero eigenvalues: |lambda_1..6| < 1e-12 lambda_max (measured 2e-15),
-    lambda_7 > 1e-3 lambda_max (measured 9e-3 at m = 1.5, 8e-2 at m = 6)."""
+    lambda_7 > 1e-3 lambda_max (measured 9e-3 at m = 1.5, 8e-2 at m = 6).
+    """
     block = PDBlock(PDZone(Box((0.3, -1.0, 2.0), (5.3, 5.0, 9.0)), dx=1.0, E=E, m=m, partial_volume=rule))
     K = block.stiffness_scipy()
     scale = np.abs(K.data).max()
@@ -329,7 +343,8 @@ def test_very_fine_grid_assembles():
     """336,000 particles (60 x 70 x 80 cells, dx = 0.5, m = 2): K^PD assembles from the grid
     stencil in about 1 s (1.8 GB peak here), with exactly the bond count of the stencil on a
     box, sum over offsets o of prod_i (n_i - |o_i|) / 2 = 5,216,656, and translations in its
-    null space to 1e-14 (measured 1.4e-16)."""
+    null space to 1e-14 (measured 1.4e-16).
+    """
     n = np.array([60, 70, 80])
     block = PDBlock(PDZone(Box((0.0, 0.0, 0.0), tuple(0.5 * n)), dx=0.5, E=E, m=2.0))
     assert block.n_particles == 336_000
@@ -353,7 +368,8 @@ def _bar_scene(E_pd: float, dx: float = 2.0, y1: float = 60.0, ends: tuple[float
                layout: str = "node", interface: str = "layer", m: float = 3.0) -> pc.Scene:
     """S1 (dolfinx_pdcuf.scene.builtin.bar_scene) with the PD modulus as a free knob: bar 10 x 10 x 100,
     L9 (one element covering the section), B2 beams, PD core over 40 <= y <= y1, clamp at
-    y = 0, 100 N axial on y = 100."""
+    y = 0, 100 N axial on y = 100.
+    """
     sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L9", n=(1, 1),
                                     footprints={"bar_pd": pc.Rect(-5, 5, -5, 5)})
     zone = pc.PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, y1, 5.0), dx=dx, E=E_pd, m=m, layout=layout,
@@ -381,7 +397,9 @@ def _check_coupled(model, sol, eq_tol: float) -> None:
 
 def test_modulus_ratio_table():
     """PD/FE modulus ratio 1e-3 .. 1e3 (S1, dx = 2, m = 3, node layout, layer interface),
-    printed with pytest -s. Measured (KKT vs condensed; residuals of sol.hybrid.info):
+    printed with pytest -s.
+
+    Measured (KKT vs condensed; residuals of sol.hybrid.info):
 
     ======  ========  ==========  =======  ========  ========  =========  =======  ========
     ratio   |dU|/|U|  |dlam|/lam  eq KKT   eq cond.  BU/U KKT  BU/U cond  scale s  u_y tip
@@ -417,7 +435,8 @@ def test_modulus_ratio_kkt_and_condensed_agree(ratio):
     """Both routes solve the same well-posed system, each with backward error ~1e-16: U and
     lambda agree to 1e-8 relative (measured <= 7.3e-11, table above); the scaled KKT keeps the
     equilibrium residual below 1e-10 and |B U| / |U|_max below 1e-12 (measured <= 6.9e-12 and
-    2.7e-14) over six decades of contrast; both interfaces carry the 100 N (atol 1e-6 N)."""
+    2.7e-14) over six decades of contrast; both interfaces carry the 100 N (atol 1e-6 N).
+    """
     model, k, c = _bar_solutions(ratio)
     np.testing.assert_allclose(c.hybrid.U, k.hybrid.U, rtol=0, atol=1e-8 * np.abs(k.hybrid.U).max())
     np.testing.assert_allclose(c.hybrid.lam, k.hybrid.lam, rtol=0, atol=1e-8 * np.abs(k.hybrid.lam).max())
@@ -431,7 +450,8 @@ def test_stiff_pd_zone_holds_the_coarse_beam_element():
     the tied particles hold the whole 40 mm element: the tip moves 6.7e-4 (measured), far below
     the 8.0e-3 the two free 40 mm beams alone stretch (P L / (E A)). Giving the tied layers
     their own elements (ends at 34 and 66) leaves 68 mm of free beam: P 68 / (E A) = 6.8e-3,
-    measured 6.3e-3 (within 10 %). A discretisation effect to know, not a solver error."""
+    measured 6.3e-3 (within 10 %). A discretisation effect to know, not a solver error.
+    """
     _, coarse, _ = _bar_solutions(1e3)
     fine = pc.build(_bar_scene(1e3 * E, ends=(0.0, 34.0, 40.0, 60.0, 66.0, 100.0))).solve("kkt")
     u_coarse = coarse.fe.displacement([[0.0, 100.0, 0.0]])[0, 1]
@@ -459,7 +479,8 @@ def test_pd_zone_one_horizon_thick(layout, interface):
     """A PD zone only one horizon long (3 dx at m = 3, 40 <= y <= 43): every particle feels
     both interfaces. The three routes agree (direct: 1e-8, CG + GAMG at ksp_rtol 1e-12: 1e-8
     on U), the residuals stay at round-off (equilibrium < 1e-10, measured <= 2.6e-11 for GAMG,
-    8e-14 direct; |BU|/|U| < 1e-12, measured <= 1.1e-14) and both interfaces carry the 100 N."""
+    8e-14 direct; |BU|/|U| < 1e-12, measured <= 1.1e-14) and both interfaces carry the 100 N.
+    """
     model, sols = _thin_zone(layout, interface)
     k = sols["kkt"]
     for sol in sols.values():
@@ -470,7 +491,8 @@ def test_pd_zone_one_horizon_thick(layout, interface):
 def test_iterative_route_reports_iterations():
     """Route "condensed-gamg" (CG + GAMG with the rigid-body near null space) reports its
     iteration count: measured 26 on the one-horizon zone; asserted 1 < its < 200, while the
-    direct routes do one application of the factorisation."""
+    direct routes do one application of the factorisation.
+    """
     _, sols = _thin_zone("node", "layer")
     its = sols["condensed-gamg"].hybrid.info.solve.iterations
     print(f"\nCG + GAMG iterations: {its}")
@@ -496,7 +518,8 @@ def test_unsupported_beam_is_refused(kin):
 def test_axially_supported_beam_is_singular(kin):
     """Only u_y fixed at y = 0: translations in x and z and the twist are free. The supports are
     checked against the beam's rigid-body modes before any factorisation, and the error names
-    the free motions."""
+    the free motions.
+    """
     with pytest.raises(pc.SingularSystemError, match=r"leave 3 rigid-body motion\(s\) free \(translation along x, "
                        r"translation along z, rotation about y\)"):
         _free_beam(kin, [pc.FixDofs(0.0, components=(1,))]).solve()
@@ -505,7 +528,8 @@ def test_axially_supported_beam_is_singular(kin):
 @pytest.mark.parametrize("kin", ["TE3", "TE4"])
 def test_axially_supported_beam_lateral_load_is_singular(kin):
     """A load with a component along a free rigid motion makes the singular system
-    inconsistent: the residual check reports it (SingularSystemError)."""
+    inconsistent: the residual check reports it (SingularSystemError).
+    """
     with pytest.raises(pc.SingularSystemError, match="singular"):
         _free_beam(kin, [pc.FixDofs(0.0, components=(1,))], load=(0.0, 0.0, 1.0)).solve()
 
@@ -523,7 +547,8 @@ def test_axially_supported_taylor_beam_is_singular(kin):
 
 def test_floating_pd_zone_is_refused():
     """A PD zone tied to nothing floats (6 rigid modes of K^PD): HybridModel refuses it before
-    any assembly, naming the zone and the fix."""
+    any assembly, naming the zone and the fix.
+    """
     sec = pc.CrossSection.rectangle(10.0, 10.0, MAT, element="L4", n=(1, 1))
     bm = pc.BeamModel([pc.Beam(sec, "TE1", pc.AxialMesh((0.0, 40.0), "B2"))], [pc.Clamp(0.0)], [])
     block = PDBlock(PDZone(Box((-5, 40, -5), (5, 50, 5)), dx=1.0, E=E, m=3, name="z"))

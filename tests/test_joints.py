@@ -1,10 +1,10 @@
 """Variable kinematics along a beam: pieces of different CUF kinematics joined by a mortar
-projection (dolfinx_pdcuf.cuf.joints, issue 7 "model only what a scene requires").
+projection (dolfinx_pdcuf.cuf.joints: model only what a scene requires).
 
 Sources: uniaxial tension (Timoshenko & Goodier) as the patch test of the joint (every
 kinematics represents it, so the joined beam must reproduce it to round-off); rigid-body
 motions as the null space of the joined structure; equilibrium of the reactions; the KKT and
-condensed routes of the coupled model agreeing (METHOD.md section 3).
+condensed routes of the coupled model agreeing (docs/method/coupling.md).
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ def _pieces(sec, parts, element="B2"):
 @pytest.mark.parametrize("kins", [("TE1", "L9"), ("L9", "TE2"), ("TE2", "TE4"), ("TE1", "L9", "TE3")])
 def test_joint_passes_the_tension_patch_test(kins):
     """sigma_yy = 1 through joints: u = (-nu x, y, -nu z)/E to 1e-10 of L/E on both sides of
-    every joint (measured 5e-14 for TE1|L9, 1.5e-14 for L9|TE2)."""
+    every joint (measured 5e-14 for TE1|L9, 1.5e-14 for L9|TE2).
+    """
     sec = _section()
     n = len(kins)
     parts = [(L * k / n, L * (k + 1) / n, kin, 2) for k, kin in enumerate(kins)]
@@ -58,7 +59,8 @@ def test_joint_passes_the_tension_patch_test(kins):
 
 def test_joint_of_equal_kinematics_is_the_single_beam():
     """A joint between two TE3 pieces is the identity projection: the same cantilever tip as
-    one TE3 beam with the same elements, to 1e-10 relative."""
+    one TE3 beam with the same elements, to 1e-10 relative.
+    """
     sec = _section("L4")
     load = [pc.SurfaceTraction(L, None, total_force=(0.0, 0.0, -1.0))]
     one = pc.BeamModel([pc.Beam(sec, "TE3", pc.AxialMesh.uniform(0.0, L, 4, "B4"))], [pc.Clamp(0.0)], load)
@@ -71,7 +73,8 @@ def test_joint_of_equal_kinematics_is_the_single_beam():
 
 def test_joined_structure_has_exactly_six_rigid_modes():
     """Z^T K Z of a free TE2 | L9 | TE1 beam (joints eliminated) has a 6-dimensional null space:
-    the joints neither lose rigid motions nor add spurious ones (eigenvalue gap > 1e8)."""
+    the joints neither lose rigid motions nor add spurious ones (eigenvalue gap > 1e8).
+    """
     sec = _section()
     beams, joints = _pieces(sec, [(0.0, 30.0, "TE2", 1), (30.0, 60.0, "L9", 1), (60.0, 90.0, "TE1", 1)])
     m = pc.BeamModel(beams, joints=joints)
@@ -87,7 +90,8 @@ def test_joined_structure_has_exactly_six_rigid_modes():
 def test_mixed_cantilever_between_its_pure_models():
     """Bending through a TE2 | L9 joint: tip deflection within 0.3 % of both the pure TE2 and
     the pure L9 cantilevers (measured: L9 0.040048, TE2 0.039988, L9(0-20) | TE2 0.040018), and
-    the clamp reaction balances the load to 1e-9."""
+    the clamp reaction balances the load to 1e-9.
+    """
     sec = _section()
     load = [pc.SurfaceTraction(L, None, total_force=(0.0, 0.0, -1.0))]
 
@@ -105,7 +109,8 @@ def test_mixed_cantilever_between_its_pure_models():
 
 def test_supports_are_checked_over_the_joined_structure():
     """A clamp on the first piece holds the joined beam; without the joint the second piece
-    floats and the solve stops before factorising, naming it."""
+    floats and the solve stops before factorising, naming it.
+    """
     sec = _section()
     beams, joints = _pieces(sec, [(0.0, 50.0, "TE2", 2), (50.0, L, "L9", 2)])
     load = [pc.SurfaceTraction(L, None, total_force=(0.0, 0.0, -1.0))]
@@ -144,7 +149,8 @@ def _bar_scene(kinematics, near_zones=None, near_margin=0.0, m=2.0):
 def test_scene_near_zones_builds_pieces_and_joints():
     """near_zones="L9" with a margin of 15 reaches the next element ends (20 and 80): the bar
     split by its full-section zone becomes TE1 [0, 20] | L9 [20, 40] and L9 [60, 80] | TE1 [80, 100].
-    A margin of 0 gives the same: a joint never sits on a zone's face."""
+    A margin of 0 gives the same: a joint never sits on a zone's face.
+    """
     for margin in (0.0, 15.0):
         model = build(_bar_scene("TE1", near_zones="L9", near_margin=margin))
         assert [b.axial.y1 for b in model.beams] == [20.0, 40.0, 80.0, 100.0]
@@ -158,7 +164,8 @@ def test_scene_near_zones_builds_pieces_and_joints():
 def test_coupled_scene_with_variable_kinematics_kkt_equals_condensed():
     """PD bar tied to L9 pieces that are joined to TE1 pieces: the KKT and condensed routes give
     the same U to 1e-9 relative, B U = 0 to round-off, and the tie multipliers carry the
-    +-100 N of the bar to 1e-8 (the joint rows sit after the tie rows)."""
+    +-100 N of the bar to 1e-8 (the joint rows sit after the tie rows).
+    """
     model = build(_bar_scene("TE1", near_zones="L9", near_margin=15.0))
     kkt, cond = model.solve(route="kkt"), model.solve(route="condensed")
     Uk, Uc = kkt.hybrid.U, cond.hybrid.U

@@ -1,4 +1,4 @@
-"""Geometric multigrid for the condensed coupled system (dolfinx_pdcuf.coupling.multigrid, issue 5).
+"""Geometric multigrid for the condensed coupled system (dolfinx_pdcuf.coupling.multigrid).
 
 The GMG-preconditioned CG solve must give the KKT direct solution (MUMPS LU of the
 saddle-point system, an independent route) on a thin-wall scene, in few iterations; the
@@ -17,10 +17,10 @@ from dolfinx_pdcuf.coupling.multigrid import (
     galerkin_operators,
     grid_prolongation,
     hybrid_prolongations,
-    solve_condensed_gmg,
 )
+from dolfinx_pdcuf.coupling.routes import DIRECT_MAX_PD_DOFS, solve_condensed_gmg
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.scene.builder import DIRECT_MAX_PD_DOFS, build
+from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.builtin import bar_scene, ibeam_scene
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the coupled model is serial")

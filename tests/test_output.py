@@ -1,4 +1,4 @@
-"""Output files, plots and progress reporting (issue 6, the parts without the coupled scene).
+"""Output files, plots and progress reporting (the parts without the coupled scene).
 
 The beam files are read back with h5py (independently of dolfinx) and their nodal fields
 checked against :class:`BeamSolution` evaluated at the same node coordinates: the writer
@@ -40,7 +40,8 @@ def _shared(tmp_path):
 
 def _solve(case: str) -> pc.BeamSolution:
     """Small cantilevers (10 x 10 x 100, tip load): the kinematics under test (the beam
-    model is serial; under MPI every rank holds the same solution)."""
+    model is serial; under MPI every rank holds the same solution).
+    """
     segments = None
     if case == "L9":
         sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", n=(2, 2))
@@ -297,10 +298,13 @@ def test_section_samples_stay_in_their_cells(solutions):
 
 # --------------------------------------------------------------------- progress
 class FakeClock:
+    """A clock for :class:`progress.Progress` that reads ``t``, advanced by hand in the tests."""
+
     def __init__(self) -> None:
         self.t = 0.0
 
     def __call__(self) -> float:
+        """The current time t in seconds."""
         return self.t
 
 
@@ -332,7 +336,8 @@ def test_progress_lines_when_slow(caplog):
 @serial
 def test_progress_silent_by_default_and_enable_logging():
     """The package sets no level and adds only a NullHandler: with Python's default root
-    level (WARNING) a slow phase prints nothing; enable_logging() shows its lines."""
+    level (WARNING) a slow phase prints nothing; enable_logging() shows its lines.
+    """
     import io
 
     pkg = logging.getLogger("dolfinx_pdcuf")
@@ -435,7 +440,8 @@ def test_tables():
 def test_section_subdivision(element, tmp_path):
     """TE4 on a one-cell section: the output cuts the cell in-plane (TE4 / degree 2 -> 2 x 2)
     and still carries the beam field at every node; the subdivided mesh is conforming (the
-    volume of the extrusion is the section area times the length)."""
+    volume of the extrusion is the section area times the length).
+    """
     import ufl
     from dolfinx import fem
     from dolfinx.mesh import compute_midpoints, exterior_facet_indices
@@ -467,7 +473,8 @@ def test_section_subdivision(element, tmp_path):
 @serial
 def test_pd_strain_and_fields(tmp_path):
     """A homogeneous strain is recovered exactly at every particle, surface ones included
-    (the least-squares gradient is exact for affine fields)."""
+    (the least-squares gradient is exact for affine fields).
+    """
     block, _ = _pd_block()
     x = block.x
     G = np.array([[1.0, 2.0, 0.5], [-1.0, 3.0, 0.0], [0.25, 0.0, -2.0]]) * 1e-3
@@ -510,7 +517,8 @@ def _interior_error(sol, n_sub, section_sub=None, n=400, seed=0):
 def test_output_space_holds_the_kinematics(solutions):
     """Inside the cells, not only at the nodes: L4 x B2 lies in Q1 and L9 x B3 in Q2, so the
     written field is the beam field to round-off even with one layer per element; TE3 x B4
-    (cubic) is interpolated, with an error that falls with the layers (about h^3)."""
+    (cubic) is interpolated, with an error that falls with the layers (about h^3).
+    """
     assert _interior_error(solutions["L4-B2"], n_sub=1) < 1e-10
     assert _interior_error(solutions["L9"], n_sub=1) < 1e-10
     e1 = _interior_error(solutions["TE3"], n_sub=1, section_sub=1)
@@ -521,7 +529,8 @@ def test_output_space_holds_the_kinematics(solutions):
 @serial
 def test_two_beams_one_file_each(tmp_path):
     """A model with two beams (as either side of a PD zone) writes one file per beam, each
-    with its own beam's field (the beams are evaluated with their own operators)."""
+    with its own beam's field (the beams are evaluated with their own operators).
+    """
     sec = pc.CrossSection.rectangle(10, 10, MAT, element="L9", n=(2, 2))
     a = pc.Beam(sec, "L9", pc.AxialMesh.uniform(0, 40, 2, "B3"), name="left")
     b = pc.Beam(sec, "L9", pc.AxialMesh.uniform(60, 100, 2, "B3"), name="right")
@@ -544,7 +553,8 @@ def test_two_beams_one_file_each(tmp_path):
 def test_hybrid_folder(tmp_path):
     """A coupled bar (two L4 beams tied to a PD zone, the set-up of tests/test_coupling.py)
     written in one call: beams, particles, interface forces; the multipliers read back sum
-    to the applied axial load (equilibrium of the PD zone)."""
+    to the applied axial load (equilibrium of the PD zone).
+    """
     from dolfinx_pdcuf.coupling.hybrid import HybridModel
     from dolfinx_pdcuf.coupling.ties import Tie
 
@@ -576,7 +586,8 @@ def test_hybrid_folder(tmp_path):
 @serial
 def test_discontinuous_stress(solutions, tmp_path):
     """DG fields keep each cell's own stress: at a node shared by two axial elements the two
-    cells carry the two one-sided values of the beam (which differ: the CUF stress jumps)."""
+    cells carry the two one-sided values of the beam (which differ: the CUF stress jumps).
+    """
     from dolfinx import fem, io
 
     sol = solutions["L9"]

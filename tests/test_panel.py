@@ -1,5 +1,6 @@
 """S3 (stiffened panel) at reduced cost: what the coupled Taylor models measure, and the
-grid of one zone on its own (issue 5)."""
+grid of one zone on its own.
+"""
 
 from __future__ import annotations
 
@@ -10,17 +11,15 @@ from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf.scene.builtin import panel_scene
-from dolfinx_pdcuf.studies.rows import relative_change, scene_row
+from dolfinx_pdcuf.studies.rows import relative_change, run_row
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial scene objects")
 
-A, B, C = (150.0, 600.0, 2.0), (-150.0, 600.0, 2.0), (75.0, 100.0, 34.0)
-
-
 def _stringer_zone_only(kin: str, surface_correction: str):
-    """S3 with the stringer zone alone, at dx = 1 (the skin is FE)."""
-    sc = panel_scene(kin, dx=2.0, stringer_dx=1.0, surface_correction=surface_correction).scene
-    return dataclasses.replace(sc, zones=tuple(z for z in sc.zones if z.name == "stringer_pd"))
+    """S3 with the stringer zone alone, at dx = 1 (the skin is FE); the case with its points A, B, C."""
+    case = panel_scene(kin, dx=2.0, stringer_dx=1.0, surface_correction=surface_correction)
+    zones = tuple(z for z in case.scene.zones if z.name == "stringer_pd")
+    return dataclasses.replace(case, scene=dataclasses.replace(case.scene, zones=zones))
 
 
 def test_stringer_dx_sets_that_zone_only():
@@ -34,12 +33,13 @@ def test_te1_stringer_zone_needs_the_surface_correction():
     """TE1 bends the panel like a rigid section, so TE1-PD measures the PD stringer's axial
     stiffness: the 4 mm blade four particles thick (dx = 1, horizon 3) is 10 % soft with
     plain PD, and the volume surface correction brings it back to the FE stringer (measured:
-    +9.63 / +9.62 % at A / B plain, +0.24 / +0.13 % with the correction)."""
-    pure = scene_row("TE1", panel_scene("TE1", with_pd=False).scene, [A, B], [C])
+    +9.63 / +9.62 % at A / B plain, +0.24 / +0.13 % with the correction).
+    """
+    pure = run_row(panel_scene("TE1", with_pd=False), "TE1")["quantities"]
     dev = {}
     for corr in ("none", "volume"):
-        row = scene_row(corr, _stringer_zone_only("TE1", corr), [A, B], [C])
-        dev[corr] = [relative_change(row[f"-uz({k})"], pure[f"-uz({k})"]) for k in (0, 1)]
+        row = run_row(_stringer_zone_only("TE1", corr), corr)["quantities"]
+        dev[corr] = [relative_change(row[k], pure[k]) for k in ("-u_z(A)", "-u_z(B)")]
     assert min(dev["none"]) > 5.0
     assert max(abs(v) for v in dev["volume"]) < 0.5
 
@@ -52,14 +52,17 @@ def test_coupled_taylor_models_lie_between_pure_and_section_deformable(kin, corr
     (L9) over the zones' span 100 <= y <= 400, at A, B and C alike, and stays short of it.
     Measured with the stringer zone at dx = 1 (fraction of the way at A / B / C): TE3 plain
     0.38 / 0.06 / 0.42, TE3 volume-corrected 0.10 / 0.38 / 0.25 (TE5 volume-corrected
-    0.61 / 0.82 / 0.65, not run here for time)."""
-    keys = ("-uz(0)", "-uz(1)", "syy(0)")
-    pure = scene_row(kin, panel_scene(kin, with_pd=False).scene, [A, B], [C])
-    sc = panel_scene("L9", with_pd=False).scene
-    beam = dataclasses.replace(sc.beams[0], kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, 600.0, kin)))
-    relaxed = scene_row("relaxed", dataclasses.replace(sc, beams=(beam,)), [A, B], [C])
+    0.61 / 0.82 / 0.65, not run here for time).
+    """
+    keys = ("-u_z(A)", "-u_z(B)", "sigma_yy(C)")
+    pure = run_row(panel_scene(kin, with_pd=False), kin)["quantities"]
+    case = panel_scene("L9", with_pd=False)
+    beam = dataclasses.replace(case.scene.beams[0],
+                               kinematics=((0.0, 100.0, kin), (100.0, 400.0, "L9"), (400.0, 600.0, kin)))
+    relaxed = run_row(dataclasses.replace(case, scene=dataclasses.replace(case.scene, beams=(beam,))),
+                      "relaxed")["quantities"]
     for corr in corrections:
-        row = scene_row(corr, _stringer_zone_only(kin, corr), [A, B], [C])
+        row = run_row(_stringer_zone_only(kin, corr), corr)["quantities"]
         for k in keys:
             fraction = (row[k] - pure[k]) / (relaxed[k] - pure[k])
             assert 0.03 < fraction < 0.95, (corr, k, fraction)
@@ -70,7 +73,8 @@ def test_dependent_taylor_terms_are_named_when_the_solve_fails(monkeypatch):
     cannot tell apart: the coupled solve fails (measured: CG + GMG stops on negative
     curvature, MUMPS finds 53 null pivots in the KKT system), and the error names the beam,
     the span and the cure instead of only suspecting the supports. The failing solve takes
-    20 - 50 s, so here the solve is replaced by its failure."""
+    20 - 50 s, so here the solve is replaced by its failure.
+    """
     from dolfinx_pdcuf.scene.builder import build
 
     model = build(panel_scene("TE12", dx=2.0).scene)

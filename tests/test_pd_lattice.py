@@ -4,7 +4,7 @@ Sources: the Cauchy-Born energy of a Bravais lattice (exact for homogeneous stra
 particle is in equilibrium); the continuum PMB values C11 = 1.2 E, C12 = C44 = 0.4 E,
 K = 2E/3 of Silling & Askari (2005) for nu = 1/4; the uniaxial Poisson ratios 0.22 / 0.28
 (no partial volumes) and 0.245 / 0.269 (linear partial volumes) at m = 2 / 3 measured by an
-independent implementation (issue 3).
+independent implementation.
 """
 
 from __future__ import annotations
@@ -15,14 +15,14 @@ import pytest
 import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
 from dolfinx_pdcuf.peridynamics import Box, PDBlock, PDZone, lattice_constants
 
-# Measured by an independent implementation (issue 3), quoted to 2-3 digits: the tolerance
+# Measured by an independent implementation, quoted to 2-3 digits: the tolerance
 # is half a unit of the last quoted digit plus 1e-3.
 INDEPENDENT_NU = {(2, "none"): (0.22, 0.006), (3, "none"): (0.28, 0.006),
                   (2, "linear"): (0.245, 0.0015), (3, "linear"): (0.269, 0.0015)}
 
 # Bare discrete bulk modulus K / (2E/3) - 1 with c = 12 E / (pi delta^4) and the bond
 # tolerance |xi| <= delta (1 + 1e-9): the lattice sums of this package, pinned to 1e-4 so that
-# a change of cut-off or rule is caught ("several percent off", issue 3).
+# a change of cut-off or rule is caught ("several percent off").
 BARE_BULK_ERROR = {(2, "none"): -0.0286, (3, "none"): 0.1208, (4, "none"): -0.0568,
                    (2, "linear"): -0.2120, (3, "linear"): -0.0998, (4, "linear"): -0.1371}
 
@@ -67,7 +67,7 @@ def test_bulk_corrections_are_exact(m: float, rule: str) -> None:
 @pytest.mark.parametrize("m", [2, 3, 4])
 @pytest.mark.parametrize("rule", ["none", "linear"])
 def test_isotropic_calibration(m: int, rule: str) -> None:
-    # Issue 3: nu along a lattice axis 0.25 +- 0.005 and E within 1 %; the calibration solves
+    # The requirement: nu along a lattice axis 0.25 +- 0.005 and E within 1 %; the calibration solves
     # the two conditions exactly, so they hold to round-off, and the lattice is isotropic.
     L = lattice_constants(m, rule, isotropic_calibration=True, E=7.0)
     assert abs(L.nu - 0.25) < 0.005 and abs(L.nu - 0.25) < 1e-12

@@ -1,6 +1,6 @@
 """K^PD: structure, null space, patch tests, energy densities, PETSc and matrix-free views.
 
-Sources: METHOD.md section 1 (linearised PMB, K_ii = -sum_j K_ij); continuum linear
+Sources: docs/method/peridynamics.md (linearised PMB, K_ii = -sum_j K_ij); continuum linear
 elasticity with nu = 1/4 (lambda = mu = 0.4 E): isotropic stretch energy 9/2 K s^2 = 3 E s^2,
 uniaxial strain energy (lambda + 2 mu) eps^2 / 2 = 0.6 E eps^2, div sigma of u_x = a x^2 is
 (lambda + 2 mu) 2 a and of u_x = a y^2 is mu 2 a.
@@ -66,7 +66,7 @@ def test_stencil_assembly_equals_kdtree_reference(m: float, rule: str, surface: 
     """Block-CSR from the grid stencil equals a brute-force k-d tree + COO assembly.
 
     L-shaped union of boxes (the mask path). The reference implements the bond sum of
-    METHOD.md section 1 directly from coordinates; agreement to 1e-13 relative.
+    docs/method/peridynamics.md directly from coordinates; agreement to 1e-13 relative.
     """
     dx = 0.25
     region = BoxUnion((Box((0, 0, 0), (2.5, 1.0, 1.5)), Box((0, 0, 0), (1.0, 2.5, 1.5))))

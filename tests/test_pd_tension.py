@@ -3,7 +3,7 @@
 Source: Madenci & Oterkus, Peridynamic Theory and Its Applications (Springer 2014), the 3D
 bar benchmark; exact solution of linear elasticity u_x = sigma x / E = 1e-3 x for
 E = 200 GPa, sigma = 200 MPa. Here the bar is loaded symmetrically (traction -sigma / +sigma as
-a body force on the one-particle layers at x = 0 and x = 1, METHOD.md section 1) and left
+a body force on the one-particle layers at x = 0 and x = 1, docs/method/peridynamics.md) and left
 free (the solution orthogonal to the rigid-body modes), so no support disturbs it. Quantity:
 the elongation between the two end layers over the exact one, 1e-3 (x_R - x_L).
 
@@ -73,7 +73,7 @@ def elongation_ratio(rule: str, surface: str, modulus: str, unit: float = 1.0) -
 
 
 def test_energy_method_within_one_percent() -> None:
-    """Issue 3: with the surface correction on, within 1 % (the Madenci-Oterkus combination)."""
+    """With the surface correction on, within 1 % (the Madenci-Oterkus combination)."""
     r = elongation_ratio("none", "energy", "uniaxial_strain")
     assert abs(r - 0.9997) < 2e-3  # pinned measured value, solver tolerance 1e-9 leaves < 1e-4
     assert abs(r - 1.0) < 0.01

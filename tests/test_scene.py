@@ -1,5 +1,6 @@
-"""Declarative scenes (issue 4): automatic holes, interface detection on end and lateral faces,
-solver routes, bad input."""
+"""Declarative scenes: automatic holes, interface detection on end and lateral faces,
+solver routes, bad input.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ A, B = (0.0, 400.0, 0.0), (40.0, 400.0, 45.0)
 
 def _ibeam_scene(kin: str, zones: bool, dx: float = 2.0) -> Scene:
     """A short S2-like cantilever (L = 400) with two PD zones embedded in the walls over
-    y in [150, 250] (a cap in the loaded flange, a band of the web), at a coarse dx = 2."""
+    y in [150, 250] (a cap in the loaded flange, a band of the web), at a coarse dx = 2.
+    """
     fps = {"cap": pc.Rect(16, 40, 40, 50), "arm": pc.Rect(-5, 5, 0, 12), "load": PATCH}
     el = "L9" if kin == "L9" else "L4"
     sec = pc.CrossSection.i_section(100, 80, 10, 10, MAT, element=el, mesh_size=5.0 if el == "L9" else 10.0,
@@ -55,7 +57,8 @@ def test_embedded_zones_lateral_interfaces(kin):
     deflections at A and B stay within 2 % of the pure-FE model of the same kinematics.
     The paper reports 0.2 - 0.6 % at dx = 1; this coarse variant has dx = 2, so a 10 mm wall
     is 5 particles thick with a horizon of 6 mm and nearly every particle feels the free
-    surface (the PD skin effect softens the zones by about 1 %)."""
+    surface (the PD skin effect softens the zones by about 1 %).
+    """
     model, sol = _solved(kin, True)
     _, pure = _solved(kin, False)
     beam = model.beams[0]
@@ -81,7 +84,8 @@ def test_embedded_zones_lateral_interfaces(kin):
 
 def test_routes_agree():
     """KKT (MUMPS LU), condensed (MUMPS Cholesky) and condensed CG + GAMG give the same
-    deflections and multipliers (to the iterative tolerance for CG)."""
+    deflections and multipliers (to the iterative tolerance for CG).
+    """
     _, kkt = _solved("TE4", True, "kkt")
     _, cho = _solved("TE4", True, "condensed")
     _, amg = _solved("TE4", True, "condensed-gamg")
@@ -110,7 +114,8 @@ def _bar(zones, footprints={"z": pc.Rect(-5, 5, -5, 5)}, ends=(0, 40, 60, 100)):
 @pytest.mark.parametrize(
     "scene, match",
     [
-        (lambda: _bar((PDPart("z", (-5, 40, -5), (5, 60, 5), 1.0, 1e4), PDPart("w", (-5, 50, -5), (5, 70, 5), 1.0, 1e4))),
+        (lambda: _bar((PDPart("z", (-5, 40, -5), (5, 60, 5), 1.0, 1e4),
+                       PDPart("w", (-5, 50, -5), (5, 70, 5), 1.0, 1e4))),
          "overlap"),
         (lambda: _bar((PDPart("z", (-5, 140, -5), (5, 160, 5), 1.0, 1e4),)), "lies in no beam"),
         (lambda: _bar((PDPart("q", (-5, 40, -5), (5, 60, 5), 1.0, 1e4),)), "no footprint named 'q'"),

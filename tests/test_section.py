@@ -1,4 +1,4 @@
-"""Cross-sections from gmsh: user models, unions of components, footprints (issue 2)."""
+"""Cross-sections from gmsh: user models, unions of components, footprints."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ MAT = pc.IsotropicMaterial(1.0e4, 0.25)
 def test_user_gmsh_model_with_physical_groups():
     """A hollow circle built by the user in gmsh (OCC), components named by physical groups:
     the area is pi (R^2 - r^2) up to the polygonal approximation of the mesh (h = 0.5 on
-    R = 5: chord error < 0.2 %), and a beam on it is exact in uniaxial tension."""
+    R = 5: chord error < 0.2 %), and a beam on it is exact in uniaxial tension.
+    """
 
     def build(model):
         outer = model.occ.addDisk(0, 0, 0, 5.0, 5.0)
@@ -40,7 +41,8 @@ def test_components_share_nodes_composite_bending():
     """A T-section made of two components (flange, web) meshed separately but conforming:
     the slender cantilever deflects as Euler-Bernoulli with the composite moment of inertia
     (within 0.5 %, the shear and 3D effects at L/h = 50); with the components disconnected
-    it would be several times softer."""
+    it would be several times softer.
+    """
     comp = {"flange": pc.Rect(-20, 20, 20, 25), "web": pc.Rect(-2.5, 2.5, 0, 20)}
     sec = pc.CrossSection.from_shapes(comp, {"flange": MAT, "web": MAT}, element="L9", mesh_size=2.5)
     areas = {"flange": 200.0, "web": 100.0}
@@ -68,7 +70,8 @@ def test_missing_material_rejected():
 
 def test_panel_with_stringers_and_footprints():
     """The S3 section (skin + two blade stringers) with both PD footprints: quad mesh,
-    areas per component and with the footprints left out."""
+    areas per component and with the footprints left out.
+    """
     skin = pc.Rect(-150, 150, 0, 4)
     s1, s2 = pc.Rect(-77, -73, 4, 34), pc.Rect(73, 77, 4, 34)
     fps = {"skin_pd": pc.Rect(90, 140, 0, 4), "stringer_pd": pc.Rect(-77, -73, 4, 34)}

@@ -139,7 +139,7 @@ H_SQ, L_SQ, P_TIP = 10.0, 200.0, 1.0  # L/h = 20
 
 
 def _timoshenko_tip() -> float:
-    I, A, G = H_SQ**4 / 12.0, H_SQ**2, E / (2.0 * (1.0 + NU))
+    I, A, G = H_SQ**4 / 12.0, H_SQ**2, E / (2.0 * (1.0 + NU))  # noqa: E741 (I: second moment of area)
     k = 10.0 * (1.0 + NU) / (12.0 + 11.0 * NU)
     return P_TIP * L_SQ**3 / (3.0 * E * I) + P_TIP * L_SQ / (k * G * A)
 
@@ -270,7 +270,7 @@ def test_point_outside_body():
 # ------------------------------------------------------------------ benchmark references
 @pytest.mark.slow
 def test_s2_reference_mesh():
-    """BENCHMARKS.md S2 on the 146,955-dof mesh (section size 5, layers 20; ~20 s).
+    """Scene S2 on the 146,955-dof mesh (section size 5, layers 20; ~20 s).
 
     Reference: the finest meshes of the convergence study in the solid module docstring
     (583,455 and 526,311 dofs, extrapolated): -u_z(A) = 0.9319, -u_z(B) = 1.3529 mm.
@@ -288,7 +288,7 @@ def test_s2_reference_mesh():
 
 @pytest.mark.slow
 def test_s3_reference_mesh():
-    """BENCHMARKS.md S3 on the 203,643-dof mesh (section size 4, layers 10; ~15 s).
+    """Scene S3 on the 203,643-dof mesh (section size 4, layers 10; ~15 s).
 
     Reference: the 658,845-dof mesh of the convergence study (section size 2): -u_z(A) =
     31.393, -u_z(B) = -5.315 mm, sigma_yy(C) = 37.20 MPa. This mesh is 0.2 % / 0.5 % /
@@ -310,7 +310,8 @@ def test_s3_reference_mesh():
 @pytest.mark.parametrize("element", ["L4", "L3"])
 def test_extruded_cells_are_right_handed(element):
     """Every extruded hexahedron / tetrahedron has a positive Jacobian in (x, y, z) (ParaView
-    shows left-handed cells with negative volumes); the section is counter-clockwise in (x, z)."""
+    shows left-handed cells with negative volumes); the section is counter-clockwise in (x, z).
+    """
     from dolfinx_pdcuf.cuf.extrusion import extrude
 
     sec = CrossSection.i_section(100, 80, 10, 10, IsotropicMaterial(1e4, 0.25), element=element, mesh_size=10.0)

@@ -1,6 +1,6 @@
 """Trade-off sweeps (dolfinx_pdcuf.studies.sweep): rows, errors against the reference, Pareto front, failures, I/O.
 
-Scenes of BENCHMARKS.md: S1 (bar in tension, coupled, ``bar_scene``) and S2 (I-beam,
+Scenes of docs/scenes.md: S1 (bar in tension, coupled, ``bar_scene``) and S2 (I-beam,
 pure FE, ``ibeam_scene(with_pd=False)``). About 30 s in all.
 """
 
@@ -26,7 +26,7 @@ S2_KIN = ["TE1", "TE4", "TE8", "L9"]
 
 
 def _dominates(a: dict, b: dict, rtol: float = 1e-9) -> bool:
-    """a is at least as fast and as accurate as b, and strictly better in one (Pareto dominance).
+    """Whether a is at least as fast and as accurate as b, and strictly better in one (Pareto dominance).
 
     Errors within ``rtol`` of each other count as equal (TradeoffResult.pareto's default).
     """
@@ -266,7 +266,8 @@ def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
     """``--grid far_kinematics=none,TE1`` sweeps one kinematics against TE1 far from the zone
     and L9 over it (S1 with two B2 per beam piece): both rows solve, 'none' reaches the factory
     as None (one kinematics), TE1 | L9 has fewer FE dofs (144 against 162), and in tension the
-    joined model gives the same tip displacement to 1e-4 (measured 3.8e-5)."""
+    joined model gives the same tip displacement to 1e-4 (measured 3.8e-5).
+    """
     from dolfinx_pdcuf.cli import main
 
     rc = main(["tradeoff", "bar", "--grid", "far_kinematics=none,TE1", "--grid", "kinematics=L9",

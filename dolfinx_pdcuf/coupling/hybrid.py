@@ -1,6 +1,6 @@
 """The coupled PD / CUF model: K = diag(K^PD, K^FE), the coupling B, the KKT and condensed solves.
 
-METHOD.md section 3 (Pagani & Carrera, IJNME 2020, section 4). Global dof layout
+docs/method/coupling.md (Pagani & Carrera, IJNME 2020, section 4). Global dof layout
 ``[PD block 0 | PD block 1 | ... | FE (BeamModel layout)]``, interleaved with block size 3
 everywhere. The coupled equations are
 
@@ -11,7 +11,7 @@ with the beam supports eliminated (the supported FE dofs are removed from the sy
 Sign convention: with ``+I`` on the PD dofs in B, the PD equation of a tied particle reads
 ``(K^PD u)_k = f_k - lambda_k`` and the beam's ``K^FE U = F^FE + sum_k E(x_k)^T lambda_k``:
 ``lambda_k`` is the force that particle k exerts on the beam (minus the force of the beam on
-the particle). In the bar of BENCHMARKS.md S1 the multipliers of the interface at y = 40 sum
+the particle). In the bar of scene S1 the multipliers of the interface at y = 40 sum
 to +P e_y, those at y = 60 to -P e_y.
 
 Beam joints (pieces of different kinematics, :mod:`dolfinx_pdcuf.cuf.joints`) add rows
@@ -25,10 +25,11 @@ Two routes to the same U and lambda:
   direct LU (MUMPS; symmetric indefinite). B is scaled by a typical diagonal entry s of K
   (``[[K, s B^T], [s B, 0]]``, lambda = s mu) so that both blocks have similar magnitude.
 - :meth:`HybridModel.solve_condensed`: the tied PD dofs are eliminated, ``u_k = E(x_k) U^FE``
-  (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default; CG +
-  the geometric multigrid of :mod:`dolfinx_pdcuf.coupling.multigrid` with ``{"pc_type": "mg"}``, the
-  choice for large zones, thin walls included; or CG + GAMG through ``petsc_options``);
-  lambda is recovered as the reaction at the tied particles, ``lambda_k = f_k - (K U)_k``.
+  (u = Z v), leaving the SPD system ``Z^T K Z v = Z^T F`` (MUMPS Cholesky by default, or CG +
+  GAMG through ``petsc_options``; CG + the geometric multigrid of
+  :mod:`dolfinx_pdcuf.coupling.multigrid`, the choice for large zones, thin walls included, is
+  the route ``"condensed-gmg"`` of :mod:`dolfinx_pdcuf.coupling.routes`); lambda is recovered
+  as the reaction at the tied particles, ``lambda_k = f_k - (K U)_k``.
 
 Serial (scipy assembly, PETSc on ``MPI.COMM_SELF``).
 """
@@ -55,9 +56,10 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions
 from dolfinx_pdcuf.peridynamics import PDBlock
 from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
-from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
+from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
 
@@ -127,7 +129,7 @@ class _ResolvedTie:
 
 
 class HybridModel:
-    """PD blocks glued to CUF beams by Lagrange multipliers (METHOD.md section 3).
+    """PD blocks glued to CUF beams by Lagrange multipliers (docs/method/coupling.md).
 
     Args:
         beam_model: The beams with their supports and FE loads.
@@ -306,7 +308,8 @@ class HybridModel:
 
     def tied_dofs(self) -> npt.NDArray[np.int64]:
         """The slave dof of every row of B (its ``+1`` entry, in no other row), in row order:
-        the tied PD dofs, then the coarse-side FE dofs of the beam joints."""
+        the tied PD dofs, then the coarse-side FE dofs of the beam joints.
+        """
         return self._slaves
 
     def _tied_pd_dofs(self, B: sp.csr_array) -> npt.NDArray[np.int64]:
@@ -326,12 +329,7 @@ class HybridModel:
         c = np.mean(np.concatenate([b.x for b in self.blocks]), axis=0)
         R = np.zeros((6, self.num_dofs))
         for bi, b in enumerate(self.blocks):
-            X = b.x - c
-            Rb = np.zeros((6, b.n_particles, 3))
-            for a in range(3):
-                Rb[a, :, a] = 1.0
-                Rb[3 + a] = np.cross(np.eye(3)[a], X)
-            R[:, self.block_dofs(bi)] = Rb.reshape(6, -1)
+            R[:, self.block_dofs(bi)] = rigid_body_motions(b.x, c).reshape(6, -1)
         off = self.fe_offset + self.beam_model.offsets
         for i, beam in enumerate(self.beam_model.beams):
             Rf = beam_rigid_modes(beam, c)
@@ -409,7 +407,7 @@ class HybridModel:
     ) -> HybridSolution:
         """Solve the saddle-point system ``[[K, s B^T], [s B, 0]] [U, mu] = [F, 0]``, lambda = s mu.
 
-        METHOD.md section 3. One PETSc AIJ matrix (see :meth:`kkt_system`), factorised by
+        docs/method/coupling.md. One PETSc AIJ matrix (see :meth:`kkt_system`), factorised by
         MUMPS LU (:data:`KKT_OPTIONS`); residual check and refinement as in
         :func:`~dolfinx_pdcuf.solvers.solve_linear`.
 
@@ -462,38 +460,40 @@ class HybridModel:
         self,
         petsc_options: Mapping[str, Any] | None = None,
         petsc_options_prefix: str = "pdcuf_cond_",
-        multigrid: Mapping[str, Any] | None = None,
+        near_nullspace: bool | None = None,
     ) -> HybridSolution:
         """Eliminate the tied PD dofs and solve the SPD system ``Z^T K Z v = Z^T F``.
 
         The multipliers are the reactions at the tied particles, ``lambda = F_T - (K U)_T``,
         which is the PD row of ``K U + B^T lambda = F`` (same sign as :meth:`solve_kkt`).
-
-        With ``pc_type = "gamg"`` the rigid-body motions of the structure restricted to the
-        independent dofs (:meth:`rigid_body_modes`) are the near null space. With
-        ``pc_type = "mg"`` the preconditioner is the geometric multigrid on the particle grids
-        (:func:`dolfinx_pdcuf.coupling.multigrid.solve_condensed_gmg`; its
-        :data:`~dolfinx_pdcuf.coupling.multigrid.GMG_OPTIONS` fill in the options not given).
+        The routes of :mod:`dolfinx_pdcuf.coupling.routes` call it with their options
+        (``"condensed"``: MUMPS Cholesky, ``"condensed-gamg"``: CG + GAMG); the geometric
+        multigrid is the route ``"condensed-gmg"``.
 
         Args:
             petsc_options: Overrides of :data:`CONDENSED_OPTIONS`, e.g.
                 ``{"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}``.
             petsc_options_prefix: Options prefix of the KSP.
-            multigrid: With ``pc_type = "mg"``: the hierarchy's parameters (``max_levels``,
-                ``coarse_pd_dofs``, ``min_nodes``; :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`).
+            near_nullspace: Attach the rigid-body motions of the structure restricted to the
+                independent dofs (:meth:`rigid_body_modes`) as the near null space (what an
+                algebraic multigrid needs); default: when ``pc_type`` is ``"gamg"``.
 
         Returns:
             The solution.
-        """
-        if (petsc_options or {}).get("pc_type") == "mg":  # geometric multigrid (issue 5)
-            from dolfinx_pdcuf.coupling.multigrid import solve_condensed_gmg
 
-            return solve_condensed_gmg(self, petsc_options, petsc_options_prefix, multigrid)
+        Raises:
+            InputError: For ``pc_type = "mg"``: the geometric multigrid needs its hierarchy,
+                which the route ``"condensed-gmg"`` builds.
+        """
+        options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
+        if options.get("pc_type") == "mg":
+            raise InputError("solve_condensed: pc_type='mg' needs the multigrid hierarchy; use the route "
+                             "'condensed-gmg' (dolfinx_pdcuf.coupling.routes.solve(model, 'condensed-gmg') or "
+                             "SceneModel.solve(route='condensed-gmg')).")
         Z, indep, Kc, Fc, times = self.condensed_system()
         t2 = time.perf_counter()
-        options = {**CONDENSED_OPTIONS, **(petsc_options or {})}
         nns = None
-        if options.get("pc_type") == "gamg":
+        if near_nullspace or (near_nullspace is None and options.get("pc_type") == "gamg"):
             R = self.rigid_body_modes()
             nns = None if R is None else R[:, indep]
         times["near_nullspace"] = time.perf_counter() - t2
@@ -521,7 +521,8 @@ class HybridModel:
     def condensed_solution(self, Z: sp.csr_array, v: npt.NDArray[np.float64], info: SolveInfo,
                            times: dict[str, float]) -> HybridSolution:
         """The solution from the condensed unknowns v: ``U = Z v`` and the multipliers as the
-        reactions at the slave dofs, ``lambda = F_s - (K U)_s``."""
+        reactions at the slave dofs, ``lambda = F_s - (K U)_s``.
+        """
         t3 = time.perf_counter()
         K, F = self.stiffness(), self.load_vector()
         U = Z @ v

@@ -1,9 +1,10 @@
-"""Geometric multigrid for the condensed coupled system (issue 5).
+"""Geometric multigrid for the condensed coupled system (the route ``"condensed-gmg"``).
 
-The condensed system ``Kc v = Z^T K Z v = Z^T F`` of :meth:`HybridModel.solve_condensed`
-has as unknowns v the free PD particles (not tied) and the unsupported FE dofs. The PD
-particles sit on a regular Cartesian grid (:attr:`PDBlock.ijk`), so a hierarchy of grids
-of spacing ``2^l dx`` gives the prolongations of a geometric multigrid:
+The condensed system ``Kc v = Z^T K Z v = Z^T F`` of the coupled model
+(:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensed_system`) has as unknowns v the
+free PD particles (not tied) and the unsupported FE dofs. The PD particles sit on a regular
+Cartesian grid (:attr:`PDBlock.ijk`), so a hierarchy of grids of spacing ``2^l dx`` gives the
+prolongations of a geometric multigrid:
 
 * PD dofs: trilinear interpolation (per component, the ``3 i + c`` layout) from the grid
   of twice the spacing. A direction is coarsened only while it holds at least
@@ -36,21 +37,37 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.linalg import block_diag_csr
 from dolfinx_pdcuf.progress import logger as _log
-from dolfinx_pdcuf.solvers import block_diag_csr
 
-if TYPE_CHECKING:  # pragma: no cover
-    from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+
+class CondensedLayout(Protocol):
+    """What the hierarchy needs of a coupled model: its particle grids and dof layout.
+
+    :class:`~dolfinx_pdcuf.coupling.hybrid.HybridModel` satisfies it: ``blocks`` (each with
+    the integer grid indices ``ijk`` of its particles), ``block_dofs(b)`` (the slice of block
+    b's dofs in the global layout), ``fe_offset`` (the first FE dof) and ``condensation()``
+    (the map Z and the independent dofs).
+    """
+
+    blocks: Sequence[Any]
+    fe_offset: int
+
+    def block_dofs(self, b: int) -> slice:
+        """The slice of block b's dofs in the global dof layout."""
+
+    def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
+        """The map Z (``u = Z v``, num_dofs x n_indep) and the global indices of the independent dofs v."""
 
 __all__ = ["GMG_OPTIONS", "GridLevel", "condensed_mg_setup", "galerkin_operators", "grid_prolongation",
-           "hybrid_prolongations", "mg_setup", "solve_condensed_gmg"]
+           "hybrid_prolongations", "mg_setup", "CondensedLayout"]
 
 #: Options of the GMG-preconditioned condensed solve (names without the KSP prefix); the
 #: level count and the interpolations come from :func:`mg_setup`.
@@ -186,7 +203,7 @@ def _coarsen_level(level: GridLevel, min_nodes: int) -> tuple[sp.csr_array, Grid
     return P, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags))
 
 
-def hybrid_prolongations(model: HybridModel, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
+def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
                          min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None
                          ) -> tuple[list[sp.csr_array], list[GridLevel]]:
     """The GMG prolongations of the condensed system of a coupled model.
@@ -310,10 +327,10 @@ def mg_setup(prolongations: Sequence[sp.csr_array], operators: Sequence[sp.csr_a
     return setup
 
 
-def condensed_mg_setup(model: HybridModel, Kc: sp.csr_array, indep: npt.NDArray[np.int64],
+def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDArray[np.int64],
                        multigrid: Mapping[str, Any] | None = None
                        ) -> tuple[Callable[[Any], None], dict[str, float], list[GridLevel]]:
-    """Everything :meth:`HybridModel.solve_condensed` needs for ``pc_type = "mg"``.
+    """Everything the ``"condensed-gmg"`` route (:func:`~dolfinx_pdcuf.coupling.routes.solve_condensed_gmg`) needs.
 
     Args:
         model: The coupled model.
@@ -342,45 +359,3 @@ def condensed_mg_setup(model: HybridModel, Kc: sp.csr_array, indep: npt.NDArray[
     _log.info("geometric multigrid: %d levels, dofs %s (PD + FE), set up in %.1f s", len(levels),
               " > ".join(f"{lv.n_pd} + {lv.n_fe}" for lv in levels), t2 - t0)
     return mg_setup(Ps, As), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, levels
-
-
-def solve_condensed_gmg(
-    model: HybridModel,
-    petsc_options: Mapping[str, Any] | None = None,
-    petsc_options_prefix: str = "pdcuf_gmg_",
-    multigrid: Mapping[str, Any] | None = None,
-) -> HybridSolution:
-    """The condensed solve of :meth:`HybridModel.solve_condensed`, preconditioned by the GMG.
-
-    Same system ``Z^T K Z v = Z^T F`` and the same recovery of U and lambda; CG with the
-    geometric multigrid of this module (:data:`GMG_OPTIONS`). Measured on S2 at dx = 1 (TE4,
-    223,350 condensed dofs, benchmarks/bench_gmg.py): 8 CG iterations and 13 s for set-up and
-    iterations, where CG + GAMG took 143 iterations and 179 s.
-
-    Args:
-        model: The coupled model.
-        petsc_options: Overrides of :data:`GMG_OPTIONS` (names without the prefix).
-        petsc_options_prefix: Options prefix of the KSP.
-        multigrid: The hierarchy's parameters (``max_levels``, ``coarse_pd_dofs``,
-            ``min_nodes``; :func:`hybrid_prolongations`).
-
-    Returns:
-        The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
-        ``mg_hierarchy``, ``mg_galerkin``, ``petsc_setup``, ``factor_setup`` (PCMG set-up:
-        smoother eigenvalue estimates, coarse factorisation), ``solve`` (CG iterations),
-        ``recover``) and ``info.dofs`` the size of every level (``mg_level<l>``).
-
-    Raises:
-        SingularSystemError: If CG does not converge to the backward-error limit of
-            :func:`~dolfinx_pdcuf.solvers.solve_linear`.
-    """
-    from dolfinx_pdcuf.solvers import solve_linear
-
-    Z, indep, Kc, Fc, times = model.condensed_system()
-    setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
-    options = {**GMG_OPTIONS, **(petsc_options or {})}
-    v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm, block_size=3,
-                           what="condensed coupled system (GMG)", ksp_setup=setup)
-    sol = model.condensed_solution(Z, v, info, {**times, **t_mg})
-    sol.info.dofs.update({f"mg_level{i}": lv.size for i, lv in enumerate(levels)})
-    return sol

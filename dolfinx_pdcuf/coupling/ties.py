@@ -1,6 +1,6 @@
 """Coupling of PD zones to CUF beams: interface detection, tied particles, the matrix B.
 
-Lagrange-multiplier coupling of Pagani & Carrera (IJNME 2020), METHOD.md section 3. For
+Lagrange-multiplier coupling of Pagani & Carrera (IJNME 2020), docs/method/coupling.md. For
 every tied particle k
 
     Pi_k = lambda_k^T (u_k^PD - u^FE(x_k)),   u^FE(x_k) = F_tau(x_k, z_k) N_i(y_k) u_{tau i},
@@ -10,7 +10,7 @@ which assembles to the constraint ``B U = 0`` with, in the global layout
 
     B_k = [ ... +I_3 (on the dofs of particle k) ... | -E(x_k) (beam point operator) ].
 
-Interfaces handled here are the *end-face* interfaces of the bar benchmark (BENCHMARKS.md
+Interfaces handled here are the *end-face* interfaces of the bar benchmark (scene
 S1): a beam whose axial range ends inside (or on the boundary of) the y-range of a PD zone.
 The interface plane is that beam end y_I. The tied particles are the particles of the zone
 that lie on the beam side of y_I within ``thickness`` of it:
@@ -124,7 +124,8 @@ class Tie:
         if self.particles is not None:
             p = np.unique(np.asarray(self.particles, dtype=np.int64).ravel())
             if p.size == 0:
-                raise InputError(f"Tie of PD zone {self.block!r} to beam {self.beam!r}: the explicit particle set is empty.")
+                raise InputError(
+                    f"Tie of PD zone {self.block!r} to beam {self.beam!r}: the explicit particle set is empty.")
             if t is None:
                 raise InputError("Tie: with explicit particles give the layer's thickness (0 for a face layer).")
             object.__setattr__(self, "particles", p)
@@ -204,8 +205,8 @@ def find_interface(block: PDBlock, beam: Beam) -> Interface:
 def tied_particles(block: PDBlock, beam: Beam, thickness: float | None = None) -> npt.NDArray[np.int64]:
     """Particles of a PD zone tied to a beam: those on the beam side of the interface plane.
 
-    A particle k is tied if ``0 <= side * (y_k - y_I) <= thickness`` (METHOD.md section 3,
-    interface zone I), with a tolerance of ``1e-6 dx``. Every tied particle lies in the beam's
+    A particle k is tied if ``0 <= side * (y_k - y_I) <= thickness`` (the interface
+    zone I), with a tolerance of ``1e-6 dx``. Every tied particle lies in the beam's
     axial range, so the beam's point operator evaluates it without extrapolation.
 
     Args:
@@ -247,7 +248,7 @@ def material_particles(block: PDBlock, beam: Beam, core_lo: npt.ArrayLike, core_
                        rtol: float = PLANE_RTOL) -> npt.NDArray[np.int64]:
     """Particles of a PD zone that lie in the beam's material and not strictly inside the core.
 
-    The general interface rule (end faces and lateral faces alike, METHOD.md section 3):
+    The general interface rule (end faces and lateral faces alike, docs/method/coupling.md):
     the PD *core* is the box modelled by PD only (the footprint the beam's section leaves
     out over the core's y-range); the zone may reach beyond it into the surrounding beam
     material by an overlap. The particles that lie in beam material (its section cells at
@@ -258,7 +259,8 @@ def material_particles(block: PDBlock, beam: Beam, core_lo: npt.ArrayLike, core_
     Args:
         block: The PD block.
         beam: The beam.
-        core_lo, core_hi: Corners of the core box.
+        core_lo: Lower corner of the core box.
+        core_hi: Upper corner of the core box.
         rtol: Tolerance in units of dx for "strictly inside".
 
     Returns:
@@ -304,7 +306,7 @@ def coupling_matrix(
     fe_offsets: npt.ArrayLike,
     tied: Sequence[tuple[int, int, npt.NDArray[np.int64]]],
 ) -> tuple[sp.csr_array, list[slice]]:
-    """Assemble B (METHOD.md section 3): 3 rows per tied particle, ``+I`` on PD, ``-E`` on FE.
+    """Assemble B (docs/method/coupling.md): 3 rows per tied particle, ``+I`` on PD, ``-E`` on FE.
 
     Args:
         blocks: The PD blocks.

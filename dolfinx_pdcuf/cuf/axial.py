@@ -1,8 +1,8 @@
 """Axial (beam-axis, y) Lagrange elements B2, B3, B4 of the CUF beam.
 
 u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i}: N_i are the 1D Lagrange shape functions of
-degree p = 1, 2, 3 (B2, B3, B4) on equally spaced nodes in each element (METHOD.md
-section 2). The axial matrices ``A[p][q] = int N_j^{(p)} N_i^{(q)} dy`` (p, q in
+degree p = 1, 2, 3 (B2, B3, B4) on equally spaced nodes in each element
+(docs/method/cuf.md). The axial matrices ``A[p][q] = int N_j^{(p)} N_i^{(q)} dy`` (p, q in
 {0: value, 1: d/dy}) are assembled for any subset of elements, vectorised over elements.
 """
 
@@ -92,22 +92,27 @@ class AxialMesh:
 
     @property
     def degree(self) -> int:
+        """Polynomial degree p of the axial Lagrange element (1, 2, 3 for B2, B3, B4)."""
         return AXIAL_ELEMENTS[self.element]
 
     @property
     def num_elements(self) -> int:
+        """Number of axial elements ne."""
         return len(self.ends) - 1
 
     @property
     def num_nodes(self) -> int:
+        """Number of axial nodes nn (element ends and interior nodes)."""
         return int(self.nodes.size)
 
     @property
     def y0(self) -> float:
+        """Axial coordinate of the mesh's first end."""
         return self.ends[0]
 
     @property
     def y1(self) -> float:
+        """Axial coordinate of the mesh's last end."""
         return self.ends[-1]
 
     def elements_in(self, y0: float, y1: float) -> npt.NDArray[np.int64]:

@@ -1,7 +1,7 @@
 """Refined 1D CUF beams: stiffness by Kronecker products, point operators, dof layout.
 
 The stiffness of a CUF beam follows from the principle of virtual work with the full 3D
-constitutive law (METHOD.md section 2). Writing the engineering strains as
+constitutive law (docs/method/cuf.md). Writing the engineering strains as
 eps = D_x u,x + D_y u,y + D_z u,z with constant 6x3 operators D_d, and
 u = F_tau(x, z) N_i(y) u_{tau i}, the 3x3 fundamental nucleus of the pair (tau, s, i, j) is
 
@@ -31,9 +31,10 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.cuf.axial import AxialMesh
-from dolfinx_pdcuf.cuf.expansions import Expansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.cuf.expansions import Expansion, make_expansion, missing_members
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.linalg import rigid_body_motions
 
 __all__ = ["Beam", "BeamSegment", "beam_rigid_modes", "poisson_locking_corrected", "strain_operators"]
 
@@ -101,13 +102,15 @@ class Beam:
 
     Args:
         section: the meshed cross-section.
-        kinematics: an :class:`~dolfinx_pdcuf.cuf.expansions.Expansion` or a name ("TE2",
-            "TE14", "L9" for the section's own Lagrange mesh, ...).
+        kinematics: an :class:`~dolfinx_pdcuf.cuf.expansions.Expansion` or a registered name
+            ("TE2", "TE14", "L9" for the section's own Lagrange mesh, or any name added with
+            :func:`~dolfinx_pdcuf.cuf.expansions.register_expansion`).
         axial: the axial mesh (element ends and type B2/B3/B4).
         segments: axial ranges with their section cells; default one segment, whole
             section, whole length. Every element must belong to exactly one segment.
         poisson_correction: use the reduced law of :func:`poisson_locking_corrected`
-            (intended for TE1/TE2; the default keeps the full 3D law, as the paper does).
+            (for kinematics that admit it, ``Expansion.admits_poisson_correction``: TE1/TE2;
+            the default keeps the full 3D law, as the paper does).
         name: label used in messages.
     """
 
@@ -128,11 +131,17 @@ class Beam:
         self.section = section
         self.expansion: Expansion = (
             make_expansion(section, kinematics) if isinstance(kinematics, str) else kinematics)
+        missing = missing_members(self.expansion)
+        if missing:
+            raise InputError(
+                f"Beam {name!r}: kinematics is a {type(kinematics).__name__} without {', '.join(missing)}; give a "
+                "registered kinematics name (e.g. 'TE2', 'L9') or an object implementing the Expansion protocol "
+                "(subclass dolfinx_pdcuf.cuf.expansions.Expansion to inherit its optional members).")
         if self.expansion.section is not section:
             raise InputError(f"Beam {name!r}: the expansion was built on a different CrossSection.")
         self.axial = axial
         self.poisson_correction = bool(poisson_correction)
-        if self.poisson_correction and not (isinstance(self.expansion, TaylorExpansion) and self.expansion.N <= 2):
+        if self.poisson_correction and not self.expansion.admits_poisson_correction:
             raise InputError(
                 f"Beam {name!r}: poisson_correction is the remedy for TE1/TE2 only; with {self.expansion.name} "
                 "the reduced law leaves zero-energy modes (higher terms lose their in-plane normal stiffness). "
@@ -173,6 +182,7 @@ class Beam:
     # ------------------------------------------------------------------ layout
     @property
     def M(self) -> int:
+        """Number of section terms M of the expansion."""
         return self.expansion.M
 
     @property
@@ -182,6 +192,7 @@ class Beam:
 
     @property
     def kinematics(self) -> str:
+        """Name of the section kinematics (the expansion's, e.g. ``"TE4"``, ``"L9"``)."""
         return self.expansion.name
 
     def dof(self, node: npt.ArrayLike, term: npt.ArrayLike, comp: npt.ArrayLike) -> npt.NDArray[np.int64]:
@@ -205,26 +216,30 @@ class Beam:
 
     def term_conditioning(self) -> list[tuple[float, float, float]]:
         """Per segment (y0, y1, cond): the condition number of the Gram matrix int F_s F_tau
-        of a Taylor expansion over the segment's section material.
+        of a non-nodal (e.g. Taylor) expansion over the segment's section material.
 
         Near 1 / eps = 4.5e15 the terms are numerically dependent on that material: high
         Taylor orders on sections whose walls fill little of their bounding box (on S3's skin
         and one stringer: TE8 9e14, TE12 6e16). Lagrange expansions give [] (their Gram
-        matrix is a mass matrix, conditioned like the section mesh).
+        matrix is a mass matrix, conditioned like the section mesh), as does every
+        ``Expansion.nodal`` one.
         """
-        if not isinstance(self.expansion, TaylorExpansion):
+        if self.expansion.nodal:
             return []
         out = []
         for seg, cells in zip(self.segments, self._seg_cells):
-            G = np.asarray(self.expansion.integrals(cells).S[0][0])
+            G = self.expansion.integrals(cells).S[0][0]
+            G = G.toarray() if sp.issparse(G) else np.asarray(G)
             w = np.linalg.eigvalsh(0.5 * (G + G.T))
             out.append((seg.y0, seg.y1, float(w[-1] / w[0]) if w[0] > 0 else np.inf))
         return out
 
     def segment_cells(self, k: int) -> npt.NDArray[np.int32]:
+        """Section cells of segment k (its components, footprints excluded as the segment says)."""
         return self._seg_cells[k]
 
     def segment_elements(self, k: int) -> npt.NDArray[np.int64]:
+        """Axial elements of segment k."""
         return self._seg_elements[k]
 
     # ------------------------------------------------------------------ stiffness
@@ -235,6 +250,7 @@ class Beam:
         return self._K
 
     def material_law(self, name: str) -> npt.NDArray[np.float64]:
+        """6 x 6 constitutive matrix C of section material ``name`` as the beam uses it (Poisson-corrected if set)."""
         C = np.asarray(self.section.materials[name].C, dtype=float)
         return poisson_locking_corrected(C) if self.poisson_correction else C
 
@@ -255,7 +271,10 @@ class Beam:
                         continue
                     p, q = _AXIAL_FACTOR[d], _AXIAL_FACTOR[e]
                     Sde = S[_SECTION_FACTOR[d]][_SECTION_FACTOR[e]]
-                    term = np.kron(Sde, Q) if isinstance(Sde, np.ndarray) else sp.kron(sp.csr_array(Sde), Q, format="csr")
+                    if isinstance(Sde, np.ndarray):
+                        term = np.kron(Sde, Q)
+                    else:
+                        term = sp.kron(sp.csr_array(Sde), Q, format="csr")
                     G[p][q] = term if G[p][q] is None else G[p][q] + term
         return G
 
@@ -284,7 +303,7 @@ class Beam:
         npe = conn.shape[1]
         pairs = np.unique(np.column_stack([np.repeat(conn, npe, axis=1).ravel(),
                                            np.tile(conn, (1, npe)).ravel()]), axis=0)  # sorted by row
-        I, J = pairs[:, 0], pairs[:, 1]
+        rows, cols = pairs[:, 0], pairs[:, 1]
         m = 3 * self.M
         blocks = np.zeros((pairs.shape[0], m, m))
         for el, G in zip(self._seg_elements, kernels):
@@ -293,12 +312,12 @@ class Beam:
                 for q in range(2):
                     if G[p][q] is None:
                         continue
-                    coef = np.asarray(A[p][q][I, J]).ravel()
+                    coef = np.asarray(A[p][q][rows, cols]).ravel()
                     nz = np.flatnonzero(coef)
                     blocks[nz] += coef[nz, None, None] * np.asarray(G[p][q])[None, :, :]
         nn = self.axial.num_nodes
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(I, minlength=nn))])
-        K = sp.bsr_array((blocks, J, indptr), shape=(nn * m, nn * m)).tocsr()
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nn))])
+        K = sp.bsr_array((blocks, cols, indptr), shape=(nn * m, nn * m)).tocsr()
         if not self.used.all():
             K = K[self.used][:, self.used]
         K = sp.csr_array(K)
@@ -433,7 +452,8 @@ def _face_split(N: sp.csr_array, F: sp.csr_array, M: int) -> sp.csr_array:
 
 def _cell_sample_points(section: CrossSection, cells: npt.NDArray[np.int32], per_side: int) -> npt.NDArray[np.float64]:
     """Interior sample points (n, 2) of section cells: a per_side x per_side bilinear grid in each
-    quadrilateral, the interior points of the degree ``per_side + 2`` barycentric lattice in each triangle."""
+    quadrilateral, the interior points of the degree ``per_side + 2`` barycentric lattice in each triangle.
+    """
     v = section.cell_vertices()[cells]  # (nc, nv, 2), counter-clockwise
     if v.shape[1] == 4:
         s = (np.arange(per_side) + 0.5) / per_side
@@ -481,8 +501,8 @@ def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> n
             xz = _cell_sample_points(beam.section, cells, per_side)
             F = sp.csr_array(beam.expansion.evaluate(xz, cells=cells)[0])  # (n, M)
             lu = None
-            if M > 300:
-                # Large Lagrange expansions: F is sparse (a sample sees its cell's nodes only) and
+            if M > 300 and beam.expansion.nodal:
+                # Large Lagrange (nodal) expansions: F is sparse (a sample sees its cell's nodes only) and
                 # its normal matrix is a well-conditioned sampled mass matrix; dense least squares
                 # cost 30 s for 3,500 section nodes.
                 try:
@@ -495,11 +515,8 @@ def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> n
                 Fd = F.toarray()
                 fits[key] = (xz, F, lambda rhs, Fd=Fd: np.linalg.lstsq(Fd, rhs, rcond=None)[0])
         xz, F, fit = fits[key]
-        X = np.column_stack([xz[:, 0], np.full(xz.shape[0], ax.nodes[i]), xz[:, 1]]) - c
-        U = np.zeros((6, xz.shape[0], 3))
-        for a in range(3):
-            U[a, :, a] = 1.0
-            U[3 + a] = np.cross(np.eye(3)[a], X)
+        X = np.column_stack([xz[:, 0], np.full(xz.shape[0], ax.nodes[i]), xz[:, 1]])
+        U = rigid_body_motions(X, c)
         rhs = U.transpose(1, 0, 2).reshape(xz.shape[0], 18)
         A = fit(rhs)
         if np.linalg.norm(F @ A - rhs) > rtol * np.linalg.norm(rhs):

@@ -20,7 +20,6 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.cuf.beam import Beam, beam_rigid_modes
-from dolfinx_pdcuf.cuf.expansions import LagrangeExpansion, TaylorExpansion
 from dolfinx_pdcuf.cuf.joints import BeamJoint, joint_constraint, joint_map
 from dolfinx_pdcuf.cuf.loads import (
     BodyForce,
@@ -33,7 +32,8 @@ from dolfinx_pdcuf.cuf.loads import (
 )
 from dolfinx_pdcuf.cuf.quadrature import line_quadrature, patch_quadrature
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
-from dolfinx_pdcuf.solvers import SolveInfo, block_diag_csr, solve_linear
+from dolfinx_pdcuf.linalg import block_diag_csr
+from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["BeamModel", "BeamSolution"]
 
@@ -83,15 +83,18 @@ class BeamModel:
     # ------------------------------------------------------------------ layout
     @property
     def num_dofs(self) -> int:
+        """Number of generalised dofs of the model (all beams, in beam order)."""
         return int(self.offsets[-1])
 
     def beam(self, name: str) -> Beam:
+        """The beam named ``name`` (InputError if the model has none)."""
         for b in self.beams:
             if b.name == name:
                 return b
         raise InputError(f"no beam named {name!r}; the model has {[b.name for b in self.beams]}.")
 
     def beam_index(self, beam: Beam) -> int:
+        """Position of ``beam`` (the object itself) in the model's beam list."""
         return next(i for i, b in enumerate(self.beams) if b is beam)
 
     def beams_at(self, y: float, name: str | None = None) -> list[Beam]:
@@ -371,30 +374,16 @@ def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:
     if isinstance(s, Symmetry):
         axis = 0 if s.plane == "x" else 1
         normal = 0 if s.plane == "x" else 2
-        e = b.expansion
         nodes = np.arange(b.axial.num_nodes)
-        if isinstance(e, LagrangeExpansion):
-            xz = e.node_coordinates()
-            on = np.flatnonzero(np.abs(xz[:, axis] - s.value) <= 1e-9 * b.section.size)
-            if on.size == 0:
-                raise InputError(f"Symmetry plane {s.plane} = {s.value}: no section node lies on it.")
-            d = b.dof(nodes[:, None], on[None, :], normal).ravel()
-            return d[d >= 0]
-        if isinstance(e, TaylorExpansion):
-            if abs(e.center[axis] - s.value) > 1e-9 * b.section.size:
-                raise InputError(
-                    f"Symmetry plane {s.plane} = {s.value} does not pass through the centre of the Taylor "
-                    f"terms ({s.plane} = {e.center[axis]:g}, the section's bounding-box centre).")
-            power = e.exponents[:, axis]
-            fix = []
-            for c in range(3):
-                odd_component = c == normal
-                # u_normal must be odd: drop even terms; the other components even: drop odd ones.
-                terms = np.flatnonzero((power % 2 == 0) if odd_component else (power % 2 == 1))
-                fix.append(b.dof(nodes[:, None], terms[None, :], c).ravel())
-            d = np.concatenate(fix)
-            return d[d >= 0]
-        raise InputError(f"Symmetry is implemented for Lagrange and Taylor expansions, not {type(e).__name__}.")
+        # u_normal must be odd about the plane, the other components even: the expansion says
+        # which of its terms break that (LE: the nodes on the plane; TE: the wrong parities).
+        on_normal, on_in_plane = b.expansion.symmetry_terms(axis, s.value)
+        fix = []
+        for c in range(3):
+            terms = np.asarray(on_normal if c == normal else on_in_plane, dtype=np.int64)
+            fix.append(b.dof(nodes[:, None], terms[None, :], c).ravel())
+        d = np.concatenate(fix)
+        return d[d >= 0]
     raise InputError(f"unknown support {s!r}; expected Clamp, FixDofs or Symmetry.")
 
 
@@ -418,6 +407,7 @@ class BeamSolution:
         self.info = info
 
     def beam_dofs(self, beam: Beam) -> npt.NDArray[np.float64]:
+        """The solved generalised dofs of ``beam`` (its slice of U, reduced layout)."""
         i = self.model.beam_index(beam)
         return self.U[self.model.offsets[i]:self.model.offsets[i + 1]]
 

@@ -1,7 +1,7 @@
 """Cross-section expansions F_tau(x, z) of the Carrera Unified Formulation.
 
-u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i} (METHOD.md section 2). Both families implement
-the :class:`Expansion` protocol, so beam assembly never asks which one it has:
+u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i}. Both families implement the :class:`Expansion`
+protocol, so beam assembly, supports, joints, ties and output never ask which one they have:
 
 * :class:`LagrangeExpansion` (LE): F_tau is the nodal basis of a scalar dolfinx Lagrange
   space on the section mesh (L3/L6/L4/L9/L16); the unknowns are displacements of the
@@ -17,10 +17,20 @@ the :class:`Expansion` protocol, so beam assembly never asks which one it has:
 
 Section integrals are returned as ``S[p][q] = int F_s^{(p)} F_tau^{(q)} dOmega`` (rows s:
 test term, columns tau: trial term), p, q in {0: value, 1: d/dx, 2: d/dz}.
+
+Kinematics names (``"TE4"``, ``"L9"``, ``"LE"``) are looked up in one registry
+(:func:`register_expansion`, :func:`make_expansion`); beams, scenes, joints, the command line
+and sweeps take every registered name. A new expansion is one class implementing
+:class:`Expansion` (subclass it to inherit the defaults of its optional members) and one
+call::
+
+    register_expansion("HL", lambda section, order: HierarchicalLegendre(section, order),
+                       ordered=True)                      # "HL3", "HL5", ...
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -30,13 +40,20 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.registry import Registry
 
 __all__ = [
     "Expansion",
+    "ExpansionKind",
     "LagrangeExpansion",
     "SectionIntegrals",
     "TaylorExpansion",
+    "expansion_kind",
+    "expansion_names",
     "make_expansion",
+    "missing_members",
+    "register_expansion",
+    "unregister_expansion",
 ]
 
 
@@ -54,12 +71,20 @@ class SectionIntegrals:
 
 @runtime_checkable
 class Expansion(Protocol):
-    """What beam assembly needs of a cross-section expansion."""
+    """What beams, supports, joints, ties and output need of a cross-section expansion.
+
+    Any class with these members is an expansion. :attr:`nodal`,
+    :attr:`admits_poisson_correction` and :meth:`symmetry_terms` have defaults here (not
+    nodal, no Poisson correction, no symmetry support): a class that subclasses
+    ``Expansion`` explicitly inherits them and needs to write only the others.
+    """
 
     section: CrossSection
 
     @property
-    def name(self) -> str: ...
+    def name(self) -> str:
+        """Name of the kinematics (e.g. ``"TE4"``, ``"L9"``)."""
+        ...
 
     @property
     def M(self) -> int:
@@ -95,6 +120,53 @@ class Expansion(Protocol):
     def constant_coefficients(self) -> npt.NDArray[np.float64]:
         """(M,) coefficients a with sum_tau a_tau F_tau = 1 (a rigid translation)."""
         ...
+
+    @property
+    def nodal(self) -> bool:
+        """Whether the terms are the nodal basis of a Lagrange space on the section mesh.
+
+        True (LE): each term is a piecewise polynomial of :attr:`degree` on the section cells,
+        nonzero on the cells around one section node, and its coefficients are that node's
+        displacements; the Gram matrix int F_s F_tau is a mass matrix (conditioned like the
+        mesh) and point evaluations are sparse. False (TE; the default): every term is one
+        polynomial of :attr:`degree` over the whole section, so output must resolve that
+        degree across the section, and at high degree the terms can become numerically
+        dependent on thin walls (:meth:`~dolfinx_pdcuf.cuf.beam.Beam.term_conditioning`).
+        """
+        return False
+
+    @property
+    def admits_poisson_correction(self) -> bool:
+        """Whether the reduced, Poisson-locking-corrected material law suits these kinematics.
+
+        True only where the in-plane section strains are too poor for the full 3D law (TE1,
+        TE2: constant or linear in-plane strains lock in bending); the reduced law would leave
+        zero-energy modes in richer kinematics. Default False.
+        """
+        return False
+
+    def symmetry_terms(self, axis: int, value: float) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """Terms to fix for symmetry about the section line ``(x, z)[axis] = value``.
+
+        The displacement component normal to the plane must be odd about it, the two others
+        even (a frictionless roller).
+
+        Args:
+            axis: 0 for the plane x = value, 1 for the plane z = value.
+            value: the plane's position.
+
+        Returns:
+            ``(normal, in_plane)``: term indices whose coefficients are fixed to zero in the
+            normal component and in each of the two other components.
+
+        Raises:
+            InputError: If the expansion cannot impose this symmetry (the default: not
+                implemented; LE: no section node on the line; TE: a line off the centre of
+                the terms).
+        """
+        raise InputError(
+            f"Symmetry supports are not implemented for the {self.name} expansion ({type(self).__name__}); "
+            "give it a symmetry_terms(axis, value) method, or model the whole section with Clamp/FixDofs.")
 
 
 # --------------------------------------------------------------------------- forms
@@ -277,17 +349,21 @@ class LagrangeExpansion:
 
     @property
     def name(self) -> str:
+        """Name of the kinematics: the section element (L3, L6, L4, L9, L16)."""
         return self.section.element
 
     @property
     def M(self) -> int:
+        """Number of expansion terms M: the section mesh's Lagrange nodes."""
         return int(self.V.dofmap.index_map.size_local)
 
     @property
     def degree(self) -> int:
+        """Polynomial degree of the section element's shape functions."""
         return int(self.section.degree)
 
     def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
+        """Section matrices (sparse) over a subset of the section cells, cached per subset."""
         key = np.asarray(cells, dtype=np.int32).tobytes()
         if key not in self._cache:
             S = self._forms.matrices(cells)
@@ -295,20 +371,42 @@ class LagrangeExpansion:
         return self._cache[key]
 
     def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
+        """(M,) int F_tau dOmega over a subset of cells."""
         return self._forms.vector(cells)
 
     def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+        """(M,) which section nodes belong to the given cells (the terms nonzero there)."""
         mask = np.zeros(self.M, dtype=bool)
         mask[self.V.dofmap.list[cells].ravel()] = True
         return mask
 
     def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
                  cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
+        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
         p, found = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
         return _lagrange_eval(self.section, self.V, p, found, derivatives)
 
     def constant_coefficients(self) -> npt.NDArray[np.float64]:
+        """(M,) ones: the nodal shape functions sum to 1."""
         return np.ones(self.M)
+
+    @property
+    def nodal(self) -> bool:
+        """True: the terms are the section nodes' shape functions."""
+        return True
+
+    @property
+    def admits_poisson_correction(self) -> bool:
+        """False: Lagrange sections deform in their plane and do not lock."""
+        return False
+
+    def symmetry_terms(self, axis: int, value: float) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """The section nodes on the line (their normal component); nothing in-plane."""
+        xz = self.node_coordinates()
+        on = np.flatnonzero(np.abs(xz[:, axis] - value) <= 1e-9 * self.section.size).astype(np.int64)
+        if on.size == 0:
+            raise InputError(f"Symmetry plane {'xz'[axis]} = {value}: no section node lies on it.")
+        return on, np.zeros(0, dtype=np.int64)
 
     def node_coordinates(self) -> npt.NDArray[np.float64]:
         """(M, 2) (x, z) of the section nodes: the points whose displacements are the unknowns."""
@@ -360,14 +458,17 @@ class TaylorExpansion:
 
     @property
     def name(self) -> str:
+        """Name of the kinematics, ``"TE<N>"``."""
         return f"TE{self.N}"
 
     @property
     def M(self) -> int:
+        """Number of expansion terms M = (N + 1)(N + 2) / 2."""
         return int(self.exponents.shape[0])
 
     @property
     def degree(self) -> int:
+        """Polynomial degree of the terms: the order N."""
         return self.N
 
     def _terms(self, xz: npt.NDArray[np.float64], derivatives: bool) -> list[npt.NDArray[np.float64]]:
@@ -396,6 +497,7 @@ class TaylorExpansion:
         return out
 
     def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
+        """Section matrices (dense) over a subset of the section cells, cached per subset."""
         key = np.asarray(cells, dtype=np.int32).tobytes()
         if key not in self._cache:
             S = self._forms.matrices(np.asarray(cells))
@@ -403,20 +505,46 @@ class TaylorExpansion:
         return self._cache[key]
 
     def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
+        """(M,) int F_tau dOmega over a subset of cells."""
         return self._forms.vector(np.asarray(cells))
 
     def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+        """(M,) all terms where any cell is given (each term spans the whole section), else none."""
         return np.full(self.M, len(cells) > 0)
 
     def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
                  cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
+        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
         p, _ = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
         return [sp.csr_array(t) for t in self._terms(p, derivatives)]
 
     def constant_coefficients(self) -> npt.NDArray[np.float64]:
+        """(M,) the unit vector of the constant term (term 0)."""
         a = np.zeros(self.M)
         a[0] = 1.0  # P_0 = 1 (and xi^0 zeta^0 = 1)
         return a
+
+    @property
+    def nodal(self) -> bool:
+        """False: every term is a polynomial over the whole section."""
+        return False
+
+    @property
+    def admits_poisson_correction(self) -> bool:
+        """True for TE1 and TE2 (their constant / linear in-plane strains lock)."""
+        return self.N <= 2
+
+    def symmetry_terms(self, axis: int, value: float) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """The terms of the wrong parity: even powers of the normal coordinate in the normal
+        component, odd ones in the others (the plane must pass through the terms' centre).
+        """
+        if abs(self.center[axis] - value) > 1e-9 * self.section.size:
+            plane = "xz"[axis]
+            raise InputError(
+                f"Symmetry plane {plane} = {value} does not pass through the centre of the Taylor "
+                f"terms ({plane} = {self.center[axis]:g}, the section's bounding-box centre).")
+        power = self.exponents[:, axis]
+        return np.flatnonzero(power % 2 == 0).astype(np.int64), np.flatnonzero(power % 2 == 1).astype(np.int64)
 
     def __repr__(self) -> str:
         return f"TaylorExpansion(N={self.N}, M={self.M}, basis={self.basis!r})"
@@ -433,25 +561,175 @@ def _check_parallelograms(section: CrossSection) -> None:
             "element='L3' (triangles) or with from_shapes on axis-aligned rectangles.")
 
 
-def make_expansion(section: CrossSection, kinematics: str) -> Expansion:
-    """Expansion from a kinematics name: ``"TE<N>"`` (e.g. TE1, TE14) or ``"LE"``/the section's
-    own element name (L3, L6, L4, L9, L16) for the Lagrange expansion on that section.
+# --------------------------------------------------------------------------- registry
+#: ``factory(section)``, or ``factory(section, order)`` for an ordered family.
+ExpansionFactory = Callable[..., Expansion]
+
+
+@dataclass(frozen=True)
+class ExpansionKind:
+    """A registered kinematics name (see :func:`register_expansion`).
+
+    Attributes:
+        name: the name (upper case), or the family prefix of an ordered family ("TE").
+        factory: ``factory(section)``, or ``factory(section, order)`` when ``ordered``.
+        ordered: kinematics strings are ``name`` followed by an integer order ("TE4").
+        section_element: the Lagrange element the section must be meshed with ("L9"), or None
+            if any section mesh serves.
+        nodal: ``Expansion.nodal`` of what the factory builds: the terms live on the section
+            mesh, so its refinement is the kinematics' refinement (LE); False if the mesh only
+            integrates the terms and a coarse one will do (TE).
+        description: one line for listings.
+    """
+
+    name: str
+    factory: ExpansionFactory
+    ordered: bool = False
+    section_element: str | None = None
+    nodal: bool = False
+    description: str = ""
+
+    @property
+    def label(self) -> str:
+        """How the name is written in listings: ``"TE<N>"`` for an ordered family."""
+        return f"{self.name}<N>" if self.ordered else self.name
+
+
+_EXPANSIONS: Registry[ExpansionKind] = Registry(
+    "kinematics", "dolfinx_pdcuf.cuf.expansions.register_expansion", normalise=lambda k: k.strip().upper())
+
+
+def register_expansion(name: str, factory: ExpansionFactory, *, ordered: bool = False,
+                       section_element: str | None = None, nodal: bool = False, description: str = "",
+                       replace: bool = False) -> ExpansionKind:
+    """Make a section expansion available by name to beams, scenes, joints, output and sweeps.
+
+    Args:
+        name: the kinematics name (case-insensitive, e.g. ``"HL9"``), or with ``ordered`` the
+            family prefix (``"TE"``: the names are ``"TE1"``, ``"TE2"``, ...); a prefix must
+            not end with a digit.
+        factory: ``factory(section)`` returning an :class:`Expansion` built on that
+            :class:`~dolfinx_pdcuf.cuf.section.CrossSection`; with ``ordered``,
+            ``factory(section, order)`` with the integer that follows the prefix.
+        ordered: see ``name``.
+        section_element: the section element the expansion needs (e.g. ``"L9"``), or None if
+            any section mesh serves; the built-in scenes mesh their sections with it.
+        nodal: whether the expansions built are nodal (``Expansion.nodal``: the section mesh
+            is their refinement); the built-in scenes then mesh finely.
+        description: one line for listings.
+        replace: allow replacing a registered name (built-ins included).
+
+    Returns:
+        The registered :class:`ExpansionKind`.
+
+    Raises:
+        InputError: If the factory is not callable, the name is malformed or taken.
+
+    Exact names take precedence over ordered families: with ``"TE"`` ordered and ``"TEX"``
+    exact, ``"TEX"`` is the exact one. Names are looked up by :func:`expansion_kind`.
+    """
+    if not callable(factory):
+        raise InputError(f"register_expansion: factory {factory!r} for {name!r} is not callable; give a "
+                         "function of (section) or, for an ordered family, of (section, order).")
+    key = _EXPANSIONS.key(name)
+    if ordered and key[-1:].isdigit():
+        raise InputError(f"register_expansion: the family prefix {name!r} ends with a digit, so its names "
+                         f"({key}1, {key}2, ...) would be ambiguous; choose a prefix ending with a letter.")
+    if section_element is not None and not isinstance(section_element, str):
+        raise InputError(f"register_expansion: section_element={section_element!r} must be a section element "
+                         "name such as 'L9', or None.")
+    kind = ExpansionKind(key, factory, bool(ordered), section_element, bool(nodal), str(description))
+    return _EXPANSIONS.register(key, kind, replace=replace)
+
+
+def unregister_expansion(name: str) -> None:
+    """Remove a registered kinematics name or family prefix (built-ins included; no-op if absent)."""
+    _EXPANSIONS.unregister(name)
+
+
+def expansion_names() -> tuple[str, ...]:
+    """The registered kinematics, ordered families written ``"TE<N>"``, in registration order."""
+    return tuple(kind.label for _, kind in _EXPANSIONS.items())
+
+
+def expansion_kind(kinematics: str) -> tuple[ExpansionKind, int | None]:
+    """The registered kind of a kinematics name and its order (None unless the kind is ordered).
+
+    Raises:
+        InputError: If ``kinematics`` is not a string, is a family prefix without a valid
+            order, or matches no registered name (the message lists the registered ones).
     """
     if not isinstance(kinematics, str):
         raise InputError(f"kinematics must be a string such as 'TE2' or 'L9', got {kinematics!r}.")
     k = kinematics.strip().upper()
-    if k.startswith("TE"):
-        try:
-            N = int(k[2:])
-        except ValueError:
-            raise InputError(f"kinematics {kinematics!r}: expected TE followed by the order, e.g. 'TE4'.") from None
-        return TaylorExpansion(section, N)
-    if k in ("LE", section.element):
-        return LagrangeExpansion(section)
-    if k in ("L3", "L6", "L4", "L9", "L16"):
-        raise InputError(
-            f"kinematics {kinematics!r} needs a section meshed with element={k!r}, but this section "
-            f"is meshed with {section.element}; build the CrossSection with element={k!r}.")
+    if k in _EXPANSIONS and not _EXPANSIONS.get(k).ordered:
+        return _EXPANSIONS.get(k), None
+    families = sorted((kind for _, kind in _EXPANSIONS.items() if kind.ordered and k.startswith(kind.name)),
+                      key=lambda kind: -len(kind.name))
+    if families:
+        kind = families[0]
+        rest = k[len(kind.name):]
+        if not rest.lstrip("+-").isdigit():
+            raise InputError(f"kinematics {kinematics!r}: expected {kind.name} followed by the order, "
+                             f"e.g. '{kind.name}4'.")
+        return kind, int(rest)
     raise InputError(
-        f"unknown kinematics {kinematics!r}; expected 'TE<N>' (N >= 1) or a Lagrange element "
-        "name L3, L6, L4, L9, L16 matching the section mesh.")
+        f"unknown kinematics {kinematics!r}; registered: {', '.join(expansion_names())} (<N>: an integer "
+        "order; Lagrange names must match the section's element). Register a new expansion with "
+        "dolfinx_pdcuf.cuf.expansions.register_expansion.")
+
+
+def make_expansion(section: CrossSection, kinematics: str) -> Expansion:
+    """Expansion from a registered kinematics name: ``"TE<N>"`` (e.g. TE1, TE14), ``"LE"`` or the
+    section's own element name (L3, L6, L4, L9, L16) for the Lagrange expansion on that section,
+    or any name added with :func:`register_expansion`.
+
+    Raises:
+        InputError: If the name is unknown, or the factory rejects the section or order, or
+            returns something that is not an :class:`Expansion` on ``section``.
+    """
+    kind, order = expansion_kind(kinematics)
+    ex = kind.factory(section) if order is None else kind.factory(section, order)
+    missing = missing_members(ex)
+    if missing:
+        raise InputError(
+            f"kinematics {kinematics!r}: the factory registered as {kind.label!r} returned a "
+            f"{type(ex).__name__} without {', '.join(missing)}; an expansion must implement the Expansion "
+            "protocol (subclass dolfinx_pdcuf.cuf.expansions.Expansion to inherit its optional members).")
+    if ex.section is not section:
+        raise InputError(f"kinematics {kinematics!r}: the factory registered as {kind.label!r} built its "
+                         "expansion on another CrossSection than the one given.")
+    if bool(ex.nodal) != kind.nodal:
+        raise InputError(f"kinematics {kinematics!r}: registered with nodal={kind.nodal} but its expansion has "
+                         f"nodal={bool(ex.nodal)}; register it again with nodal={bool(ex.nodal)} (replace=True).")
+    return ex
+
+
+def missing_members(obj: object) -> list[str]:
+    """The :class:`Expansion` members that ``obj`` lacks (empty for an expansion)."""
+    names = ("section", "name", "M", "degree", "integrals", "term_integrals", "support", "evaluate",
+             "constant_coefficients", "nodal", "admits_poisson_correction", "symmetry_terms")
+    return [n for n in names if not hasattr(obj, n)]
+
+
+def _lagrange_factory(element: str) -> ExpansionFactory:
+    def factory(section: CrossSection) -> Expansion:
+        if section.element != element:
+            raise InputError(
+                f"kinematics {element!r} needs a section meshed with element={element!r}, but this section "
+                f"is meshed with {section.element}; build the CrossSection with element={element!r}.")
+        return LagrangeExpansion(section)
+    return factory
+
+
+def _register_builtins() -> None:
+    register_expansion("TE", lambda section, order: TaylorExpansion(section, order), ordered=True,
+                       description="Taylor expansion of order N (x^a z^b, a + b <= N), on any section mesh")
+    register_expansion("LE", LagrangeExpansion, nodal=True,
+                       description="Lagrange expansion on the section's own element")
+    for el in ("L3", "L6", "L4", "L9", "L16"):
+        register_expansion(el, _lagrange_factory(el), section_element=el, nodal=True,
+                           description=f"Lagrange expansion on a section meshed with {el}")
+
+
+_register_builtins()

@@ -158,6 +158,6 @@ def joint_map(n: int, slaves: npt.NDArray[np.int64], rows: sp.csr_array) -> sp.c
     """
     keep = np.ones(n, dtype=bool)
     keep[slaves] = False
-    I = sp.diags_array(keep.astype(float)).tocsr()
+    kept = sp.diags_array(keep.astype(float)).tocsr()
     P = sp.csr_array(sp.coo_array((np.ones(slaves.size), (slaves, np.arange(slaves.size))), shape=(n, slaves.size)))
-    return sp.csr_array(I + P @ rows)
+    return sp.csr_array(kept + P @ rows)

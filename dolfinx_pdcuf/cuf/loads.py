@@ -1,7 +1,7 @@
 """Plain descriptions of supports and loads of a scene (frozen dataclasses).
 
 They say *what* is applied; the model turns them into constrained dofs and consistent
-nodal load vectors (METHOD.md section 2: F_{tau i} = F_tau(x, z) N_i(y) P for a point load,
+nodal load vectors (docs/method/cuf.md: F_{tau i} = F_tau(x, z) N_i(y) P for a point load,
 int F_tau t dOmega for a traction, int int F_tau N_i b for a body force).
 """
 
@@ -149,7 +149,8 @@ class LateralTraction:
 @dataclass(frozen=True)
 class BodyForce:
     """Uniform body force ``b`` (force per volume) over the beams (or over one named beam),
-    on all section components or on the named ones."""
+    on all section components or on the named ones.
+    """
 
     b: tuple[float, float, float]
     beam: str | None = None

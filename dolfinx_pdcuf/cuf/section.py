@@ -1,6 +1,6 @@
 """Beam cross-sections: gmsh geometry in the (x, z) plane turned into a dolfinx mesh.
 
-A :class:`CrossSection` is the 2D domain of a CUF beam (METHOD.md section 2). It is meshed
+A :class:`CrossSection` is the 2D domain of a CUF beam (docs/method/cuf.md). It is meshed
 once, by gmsh, into the cell type that the Lagrange expansion asks for (L3/L6 triangles,
 L4/L9/L16 quadrilaterals) and converted to a serial dolfinx mesh on ``MPI.COMM_SELF``: the
 section is small (hundreds to thousands of cells) and every rank of a distributed run
@@ -117,7 +117,8 @@ class CrossSection:
         """Rectangular section [-w/2, w/2] x [-h/2, h/2] about ``center``.
 
         Args:
-            width, height: extent along x and z.
+            width: extent along x.
+            height: extent along z.
             material: the single component's material.
             element: section element family (L3, L6, L4, L9, L16).
             n: number of elements (nx, nz); alternative to ``mesh_size``.
@@ -156,7 +157,7 @@ class CrossSection:
     ) -> CrossSection:
         """Doubly symmetric I-section centred at the origin, web along z.
 
-        Components "web", "top_flange", "bottom_flange" (BENCHMARKS.md S2 is
+        Components "web", "top_flange", "bottom_flange" (scene S2 is
         ``i_section(100, 80, 10, 10, ...)``).
         """
         for key, val in dict(height=height, flange_width=flange_width, web_thickness=web_thickness,
@@ -323,15 +324,18 @@ class CrossSection:
     # ------------------------------------------------------------------ queries
     @property
     def num_cells(self) -> int:
+        """Number of section cells."""
         return int(self.cell_component.size)
 
     def component_id(self, name: str) -> int:
+        """Index of component ``name`` in :attr:`components` (InputError if absent)."""
         try:
             return self.components.index(name)
         except ValueError:
             raise InputError(f"no component {name!r} in this section; it has {list(self.components)}.") from None
 
     def footprint_id(self, name: str) -> int:
+        """Index of footprint ``name`` in :attr:`footprints` (InputError if absent)."""
         try:
             return self.footprints.index(name)
         except ValueError:
@@ -393,6 +397,7 @@ class CrossSection:
         return self._size
 
     def bounding_box(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Lower and upper corners (x, z) of the section mesh's bounding box."""
         x = self.mesh.geometry.x[:, :2]
         return x.min(axis=0), x.max(axis=0)
 
@@ -576,11 +581,11 @@ def _rect_grid_section(comp, materials, element, mesh_size, fps, divisions) -> C
             return store[key]
 
         for i, j in zip(*np.nonzero(owner >= 0)):
-            b = line((i, j), (i + 1, j), (i, j), hline)
-            r = line((i + 1, j), (i + 1, j + 1), (i + 1, j), vline)
-            t = line((i, j + 1), (i + 1, j + 1), (i, j + 1), hline)
-            l = line((i, j), (i, j + 1), (i, j), vline)
-            loop = geo.addCurveLoop([b, r, -t, -l])
+            bottom = line((i, j), (i + 1, j), (i, j), hline)
+            right = line((i + 1, j), (i + 1, j + 1), (i + 1, j), vline)
+            top = line((i, j + 1), (i + 1, j + 1), (i, j + 1), hline)
+            left = line((i, j), (i, j + 1), (i, j), vline)
+            loop = geo.addCurveLoop([bottom, right, -top, -left])
             s = geo.addPlaneSurface([loop])
             comp_of[s] = int(owner[i, j])
             if fp_owner[i, j]:

@@ -37,9 +37,11 @@ class Rect:
 
     @property
     def area(self) -> float:
+        """Area of the rectangle."""
         return (self.x1 - self.x0) * (self.z1 - self.z0)
 
     def vertices(self) -> npt.NDArray[np.float64]:
+        """(4, 2) corners (x, z), counter-clockwise from (x0, z0)."""
         return np.array([[self.x0, self.z0], [self.x1, self.z0], [self.x1, self.z1], [self.x0, self.z1]])
 
     def contains(self, xz: npt.ArrayLike, tol: float = 0.0) -> npt.NDArray[np.bool_]:
@@ -67,10 +69,12 @@ class Polygon:
             raise InputError("Polygon has zero area (collinear vertices).")
 
     def vertices(self) -> npt.NDArray[np.float64]:
+        """(n, 2) vertices (x, z) as given."""
         return np.asarray(self.vertices_xz, dtype=float)
 
     @property
     def area(self) -> float:
+        """Area of the polygon (shoelace formula, whatever the orientation)."""
         return abs(_shoelace(self.vertices()))
 
 

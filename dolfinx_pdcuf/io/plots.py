@@ -76,14 +76,17 @@ def plot_displacement_along_line(
         curves: label -> a solution with ``displacement(points)`` or a callable
             ``(n, 3) -> (n, 3)``; sampled at ``n`` points of the segment (e.g. pure FE vs
             coupled vs 3D solid).
-        p0, p1: ends of the line (x, y, z).
+        p0: first end of the line (x, y, z).
+        p1: second end of the line (x, y, z).
         component: "x", "y" or "z".
         n: samples per curve.
         abscissa: "x", "y" or "z" to plot against that coordinate (default: the one that
             varies most along the line).
         markers: label -> (points (m, 3), displacements (m, 3)) drawn as markers, e.g. PD
             particles near the line; plotted against the same abscissa.
-        title, ylabel: texts.
+        title: plot title (default none).
+        ylabel: y-axis label (default ``u_<component>``).
+        dpi: resolution of the PNG.
 
     Returns:
         The path.
@@ -190,6 +193,8 @@ def plot_section_stress(
         samples_per_cell: sample intervals per cell side.
         levels: number of contour levels.
         cmap: matplotlib colour map.
+        title: plot title (default names the component and y).
+        dpi: resolution of the PNG.
 
     Returns:
         The path.
@@ -272,7 +277,10 @@ def plot_deformed(
         n_axial: samples along each axial line.
         undeformed: also draw the undeformed outlines (grey).
         title: text (default says the scale).
-        elev, azim: view angles.
+        elev: elevation angle of the view (degrees).
+        azim: azimuth angle of the view (degrees).
+        particle_size: marker size of the PD particles.
+        dpi: resolution of the PNG.
 
     Returns:
         The path.
@@ -311,7 +319,8 @@ def plot_deformed(
     if particles is not None:
         X, U_p = np.asarray(particles[0], dtype=float), np.asarray(particles[1], dtype=float)
         if X.shape != U_p.shape or X.ndim != 2 or X.shape[1] != 3:
-            raise InputError(f"plot_deformed: particles must be (x, u) of equal shape (N, 3), got {X.shape}, {U_p.shape}.")
+            raise InputError(
+                f"plot_deformed: particles must be (x, u) of equal shape (N, 3), got {X.shape}, {U_p.shape}.")
     pts = [L for L in lines] + ([X] if X is not None else [])
     if not pts:
         raise InputError("plot_deformed: nothing to draw; give beam_solution and/or particles.")
@@ -356,7 +365,8 @@ def plot_deformed(
 # --------------------------------------------------------------------- trade-offs
 def pareto_front(cost: npt.ArrayLike, error: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Indices of the non-dominated points (no other point is both cheaper and more accurate),
-    sorted by cost."""
+    sorted by cost.
+    """
     c, e = np.asarray(cost, dtype=float), np.asarray(error, dtype=float)
     order = np.lexsort((e, c))
     best = np.inf
@@ -389,6 +399,10 @@ def plot_pareto(
         labels: (n,) text next to each point (e.g. "TE8 / dx=2").
         groups: (n,) series names; each series gets its colour and legend entry.
         front: draw the Pareto front (non-dominated points) as a line.
+        xlabel: x-axis label.
+        ylabel: y-axis label.
+        title: plot title (default none).
+        dpi: resolution of the PNG.
 
     Returns:
         The path.

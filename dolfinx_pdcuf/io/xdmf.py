@@ -65,7 +65,6 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.cuf.beam import Beam
 from dolfinx_pdcuf.cuf.beam_model import BeamSolution
-from dolfinx_pdcuf.cuf.expansions import TaylorExpansion
 from dolfinx_pdcuf.cuf.extrusion import Hole, axial_layers, extrude
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.solid import SolidSolution
@@ -130,17 +129,17 @@ def kinematics_degree(beam: Beam) -> int:
 def default_section_sub(beam: Beam, degree: int) -> int:
     """In-plane subdivisions per section cell that resolve the cross-section expansion.
 
-    Lagrange expansions live on the section cells: ceil(section degree / output degree)
-    (1 for L4/L9 with linear/quadratic output, 2 for L16 with quadratic). Taylor terms
-    of order N span the whole section, so the output cells across its larger side are
-    made at least N / output degree.
+    Nodal (Lagrange) expansions live on the section cells: ceil(section degree / output
+    degree) (1 for L4/L9 with linear/quadratic output, 2 for L16 with quadratic). The terms
+    of a non-nodal expansion (Taylor TE-N: degree N) span the whole section, so the output
+    cells across its larger side are made at least degree / output degree.
     """
     e = beam.expansion
     sec = beam.section
-    if isinstance(e, TaylorExpansion):
+    if not e.nodal:
         lo, hi = sec.bounding_box()
         across = float(np.max(hi - lo)) / float(np.sqrt(sec.cell_areas().mean()))
-        return max(1, int(np.ceil(e.N / degree / max(across, 1e-12) - 1e-9)))
+        return max(1, int(np.ceil(int(e.degree) / degree / max(across, 1e-12) - 1e-9)))
     in_plane = int(e.degree)
     return max(1, int(np.ceil(in_plane / degree - 1e-9)))
 

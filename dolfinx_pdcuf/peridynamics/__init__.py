@@ -2,7 +2,7 @@
 
 Data flow: zone (region, grid, corrections) -> particles -> stencil bonds -> lattice and
 corrections -> K^PD (block-CSR, PETSc) or matrix-free operator -> loads -> stand-alone solve.
-METHOD.md section 1; Silling & Askari, Comput. Struct. 83 (2005) 1526-1535 (PMB, c = 12 E / (pi delta^4)).
+docs/method/peridynamics.md; Silling & Askari, Comput. Struct. 83 (2005) 1526-1535 (PMB, c = 12 E / (pi delta^4)).
 
 Serial: the PD block lives on one process.
 """
@@ -20,6 +20,7 @@ from dolfinx_pdcuf.peridynamics.corrections import (
     BULK_CORRECTIONS,
     bond_factors,
     bulk_modulus_factor,
+    isotropic_shell_weights,
     offset_weights,
     surface_factors,
     uniaxial_strain_factor,
@@ -27,10 +28,22 @@ from dolfinx_pdcuf.peridynamics.corrections import (
 from dolfinx_pdcuf.peridynamics.lattice import (
     LatticeConstants,
     constants_from_weights,
-    isotropic_shell_weights,
     lattice_constants,
 )
 from dolfinx_pdcuf.peridynamics.loads import FACES, PrescribedDisplacement, dofs_of
+from dolfinx_pdcuf.peridynamics.material import (
+    DEFAULT_PD_MATERIAL,
+    BondBased,
+    PDAssembly,
+    PDMaterial,
+    PDOperator,
+    PDStencil,
+    continuum_moduli,
+    make_pd_material,
+    pd_material_names,
+    register_pd_material,
+    unregister_pd_material,
+)
 from dolfinx_pdcuf.peridynamics.operator import StencilOperator, shell_mat
 from dolfinx_pdcuf.peridynamics.solve import DEFAULT_PETSC_OPTIONS, solve_static
 from dolfinx_pdcuf.peridynamics.stiffness import (
@@ -48,18 +61,28 @@ from dolfinx_pdcuf.peridynamics.zone import (
     PredicateRegion,
     Region,
     generate_particles,
+    make_region,
+    region_names,
+    register_region,
+    unregister_region,
 )
 
 __all__ = [
     "BULK_CORRECTIONS",
+    "DEFAULT_PD_MATERIAL",
     "DEFAULT_PETSC_OPTIONS",
     "FACES",
+    "BondBased",
     "Box",
     "BoxUnion",
     "GmshVolume",
     "LatticeConstants",
     "Neighbours",
+    "PDAssembly",
     "PDBlock",
+    "PDMaterial",
+    "PDOperator",
+    "PDStencil",
     "PDZone",
     "ParticleGrid",
     "PredicateRegion",
@@ -71,18 +94,27 @@ __all__ = [
     "bsr_to_petsc",
     "bulk_modulus_factor",
     "constants_from_weights",
+    "continuum_moduli",
     "diagonal_blocks",
     "dofs_of",
     "find_neighbours",
     "generate_particles",
     "isotropic_shell_weights",
     "lattice_constants",
+    "make_pd_material",
+    "make_region",
     "offset_weights",
     "partial_volume_factor",
+    "pd_material_names",
+    "region_names",
+    "register_pd_material",
+    "register_region",
     "shell_mat",
     "solve_static",
     "stencil_blocks",
     "stencil_offsets",
     "surface_factors",
     "uniaxial_strain_factor",
+    "unregister_pd_material",
+    "unregister_region",
 ]

@@ -17,6 +17,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.linalg import near_nullspace, rigid_body_motions
 from dolfinx_pdcuf.peridynamics.bonds import (
     Neighbours,
     find_neighbours,
@@ -32,6 +33,7 @@ from dolfinx_pdcuf.peridynamics.loads import (
     face_layer,
     parse_face,
 )
+from dolfinx_pdcuf.peridynamics.material import PDAssembly, PDMaterial, PDOperator, PDStencil
 from dolfinx_pdcuf.peridynamics.operator import StencilOperator, shell_mat
 from dolfinx_pdcuf.peridynamics.stiffness import (
     assemble_bsr,
@@ -89,19 +91,32 @@ class PDBlock:
         self.beta = np.zeros(offsets.shape[0])
         nz = norm > 0
         self.beta[nz] = partial_volume_factor(norm[nz], zone.m, zone.partial_volume, zone.bond_rtol)
+        mat = self.material
         #: Lattice-level bond factor per offset (beta x shell weight x bulk factor).
         self.offset_weights = offset_weights(
             offsets, zone.m, zone.partial_volume, bulk_correction=zone.bulk_correction,
-            isotropic_calibration=zone.isotropic_calibration, rtol=zone.bond_rtol,
+            isotropic_calibration=zone.isotropic_calibration, rtol=zone.bond_rtol, material=mat,
         )
-        #: Bond stiffness block of every offset (n_off, 3, 3).
-        self.blocks = stencil_blocks(offsets, self.offset_weights, zone.E, zone.m, zone.dx)
+        #: Bond stiffness block of every offset (n_off, 3, 3), the material's pair kernel.
+        self.blocks = stencil_blocks(offsets, self.offset_weights, zone.E, zone.m, zone.dx, material=mat)
         #: Surface-correction particle factors (None, (N,) or (N, 3)).
-        self.surface = surface_factors(zone.surface_correction, self.neighbours, self.beta, self.offset_weights)
+        self.surface = surface_factors(zone.surface_correction, self.neighbours, self.beta, self.offset_weights,
+                                       material=mat)
+        #: The material's own operators (None: K^PD from the pair stencil, what bond-based does).
+        self.assembly: PDAssembly | None = mat.assembly(PDStencil(
+            x=self.grid.x, ijk=self.grid.ijk, volume=self.grid.volume, neighbours=self.neighbours,
+            beta=self.beta, weights=self.offset_weights, E=float(zone.E), m=float(zone.m), dx=float(zone.dx),
+            surface_method=zone.surface_correction, surface=self.surface,
+        ))
         t = time.perf_counter() - t0
         if t > _REPORT_AFTER:
             _progress_log.info("PD zone %r: %d particles, %d bonds built in %.1f s", zone.name, self.n_particles,
                                self.n_bonds, t)
+
+    @property
+    def material(self) -> PDMaterial:
+        """The zone's PD constitutive model."""
+        return self.zone.material  # type: ignore[return-value]  # an instance after PDZone.__post_init__
 
     # -- particles ------------------------------------------------------------------------
     @property
@@ -152,7 +167,8 @@ class PDBlock:
     @cached_property
     def lattice(self) -> LatticeConstants:
         """Effective cubic constants of the zone's bulk lattice (see :mod:`.lattice`)."""
-        return constants_from_weights(self.neighbours.offsets, self.offset_weights, self.zone.m, self.zone.E)
+        return constants_from_weights(self.neighbours.offsets, self.offset_weights, self.zone.m, self.zone.E,
+                                      self.material)
 
     @property
     def nu_bulk(self) -> float:
@@ -174,7 +190,8 @@ class PDBlock:
         if "_K" not in self.__dict__:
             t0 = time.perf_counter()
             _progress_log.debug("PD zone %r: assembling K^PD (%d dofs)", self.zone.name, self.n_dofs)
-            self._K = assemble_bsr(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
+            self._K = (assemble_bsr(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
+                       if self.assembly is None else self.assembly.stiffness())
             t = time.perf_counter() - t0
             if t > _REPORT_AFTER:
                 _progress_log.info("PD zone %r: K^PD assembled (%d dofs, %d nonzero 3x3 blocks) in %.1f s",
@@ -201,15 +218,24 @@ class PDBlock:
 
     @cached_property
     def diagonal_blocks(self) -> npt.NDArray[np.float64]:
-        """Diagonal 3x3 blocks of K^PD (N, 3, 3), computed without the matrix."""
+        """Diagonal 3x3 blocks of K^PD (N, 3, 3), computed without the matrix (pair stencil) or from it."""
+        if self.assembly is not None:
+            K = self.stiffness_scipy()
+            rows = np.repeat(np.arange(self.n_particles), np.diff(K.indptr))
+            d = np.zeros((self.n_particles, 3, 3))
+            on = K.indices == rows
+            d[rows[on]] = K.data[on]
+            return d
         return diagonal_blocks(self.neighbours, self.blocks, self.zone.surface_correction, self.surface)
 
-    def operator(self, path: str = "auto") -> StencilOperator:
-        """Matrix-free K^PD (numpy), see :mod:`.operator`.
+    def operator(self, path: str = "auto") -> StencilOperator | PDOperator:
+        """Matrix-free K^PD (numpy), see :mod:`.operator`; the material's own if it assembles itself.
 
         Args:
             path: ``"auto"``, ``"fft"`` or ``"gather"``.
         """
+        if self.assembly is not None:
+            return self.assembly.operator(path)
         return StencilOperator(
             self.ijk, self.neighbours, self.blocks, self.diagonal_blocks,
             self.zone.surface_correction, self.surface, path,
@@ -238,20 +264,13 @@ class PDBlock:
 
         They span the null space of K^PD of a connected zone (GAMG near null space).
         """
-        xc = self.x - self.x.mean(axis=0)
-        R = np.zeros((6, self.n_particles, 3))
-        R[0, :, 0] = R[1, :, 1] = R[2, :, 2] = 1.0
-        for a in range(3):  # rotation about axis a: e_a x (x - xc)
-            R[3 + a] = np.cross(np.eye(3)[a], xc)
-        return R.reshape(6, -1)
+        return rigid_body_motions(self.x).reshape(6, -1)
 
     def near_nullspace(self, comm: MPI.Comm = MPI.COMM_SELF) -> PETSc.NullSpace:
         """Orthonormalised rigid-body modes as a PETSc NullSpace (serial)."""
         if comm.size != 1:
             raise InputError(f"near_nullspace: communicator of size {comm.size}; the PD block is serial.")
-        Q, _ = np.linalg.qr(self.rigid_body_modes().T)
-        vecs = [PETSc.Vec().createWithArray(Q[:, k].copy(), comm=comm) for k in range(6)]
-        return PETSc.NullSpace().create(vectors=vecs, comm=comm)
+        return near_nullspace(self.rigid_body_modes(), comm)
 
     # -- energy ---------------------------------------------------------------------------
     def energy_density(self, u: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -264,8 +283,10 @@ class PDBlock:
             u: Interleaved displacement (3N,).
 
         Returns:
-            W (N,).
+            W (N,) (the material's own if it assembles itself).
         """
+        if self.assembly is not None:
+            return self.assembly.energy_density(np.asarray(u, dtype=np.float64).reshape(-1))
         K = self.stiffness_scipy()
         u3 = np.asarray(u, dtype=np.float64).reshape(self.n_particles, 3)
         rows = np.repeat(np.arange(self.n_particles), np.diff(K.indptr))
@@ -319,10 +340,10 @@ class PDBlock:
     ) -> npt.NDArray[np.float64]:
         """Force vector of a uniform traction t on a face, as a body force on the surface layer.
 
-        The resultant is ``t A``. A is ``area`` if given, else the face area of the region's
-        bounding box for box regions, else ``n_layer dx^3 / thickness`` (each layer particle
-        stands for dx^2 of the face). For the cell layout of a box all three agree and the
-        body force density is exactly ``t / thickness``.
+        The resultant is ``t A``. A is ``area`` if given, else the face area of the box for
+        regions that are one box (``Region.as_boxes``), else ``n_layer dx^3 / thickness``
+        (each layer particle stands for dx^2 of the face). For the cell layout of a box all
+        three agree and the body force density is exactly ``t / thickness``.
 
         Args:
             face: Face name (see :meth:`surface_layer`).
@@ -333,8 +354,6 @@ class PDBlock:
         Returns:
             Interleaved force vector (3N,).
         """
-        from dolfinx_pdcuf.peridynamics.zone import Box
-
         h = self.dx if thickness is None else float(thickness)
         idx = self.surface_layer(face, h)
         tt = np.asarray(t, dtype=np.float64).reshape(3)
@@ -342,8 +361,9 @@ class PDBlock:
             raise InputError(f"traction: t = {t!r} contains NaN or infinite values.")
         if area is None:
             axis, _ = parse_face(face)
-            if isinstance(self.zone.region, Box):
-                ext = np.subtract(self.zone.region.hi, self.zone.region.lo)
+            boxes = self.zone.region.as_boxes()
+            if boxes is not None and len(boxes) == 1:
+                ext = np.subtract(boxes[0].hi, boxes[0].lo)
                 area = float(np.prod(np.delete(ext, axis)))
             else:
                 area = float(self.volume[idx].sum() / h)

@@ -50,7 +50,7 @@ def partial_volume_factor(
     ``"none"``: beta = 1 for every bonded neighbour. ``"linear"``: the LAMMPS/Peridigm rule
     (Parks et al., LAMMPS PD user guide, SAND2011-8523; Peridigm "partial volume"),
     beta = 1 for |xi| <= delta - dx/2, beta = (delta + dx/2 - |xi|) / dx up to delta
-    (METHOD.md section 1), in grid units.
+    (docs/method/peridynamics.md), in grid units.
 
     Args:
         norm: |o| = |xi| / dx of the bonds (already within the horizon).

@@ -1,7 +1,10 @@
-"""Effective elastic constants of the periodic simple-cubic bond-based lattice.
+"""Effective elastic constants of the periodic simple-cubic PD lattice.
+
+The constants are the zone material's (:meth:`.material.PDMaterial.lattice_moduli`); for the
+bond-based PMB (the default) they are the following.
 
 Under a homogeneous strain ``eps`` every particle of the infinite (periodic) lattice is in
-equilibrium (the bonds come in +-xi pairs), so the Cauchy-Born energy density is exact:
+equilibrium (the bonds come in +-xi pairs), so the Cauchy-Born energy density is exact::
 
     W = 1/(4 V) sum_j c w_j (xi_j . eps . xi_j)**2 / |xi_j|**3 V**2
       = 1/2 C_abcd eps_ab eps_cd,
@@ -9,12 +12,13 @@ equilibrium (the bonds come in +-xi pairs), so the Cauchy-Born energy density is
 
 with w_j the lattice-level bond factor (partial volume beta, shell weights, bulk factor).
 This tensor has full index symmetry (Cauchy relations, C12 = C44) and, on the simple-cubic
-grid, cubic symmetry; in grid units (xi = o dx, V = dx**3, c = 12 E / (pi m**4 dx**4)):
+grid, cubic symmetry; in grid units (xi = o dx, V = dx**3, c = 12 E / (pi m**4 dx**4))::
 
     C11 = 6 E / (pi m**4) sum w o_x**4 / |o|**3,   C12 = C44 = 6 E / (pi m**4) sum w o_x**2 o_y**2 / |o|**3.
 
 It is isotropic only if C11 = 3 C12 (then lambda = mu, nu = 1/4). The continuum PMB values
-(integrals over the horizon sphere) are C11 = 1.2 E, C12 = C44 = 0.4 E, K = 2 E / 3.
+(integrals over the horizon sphere) are C11 = 1.2 E, C12 = C44 = 0.4 E, K = 2 E / 3
+(:func:`.material.continuum_moduli` with nu = 1/4).
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.bonds import stencil_offsets
+from dolfinx_pdcuf.peridynamics.corrections import offset_weights
+from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
 
 
 @dataclass(frozen=True)
@@ -92,87 +97,27 @@ class LatticeConstants:
         return C
 
 
-def _moments(offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64]) -> tuple[float, float]:
-    """sum w o_x^4/|o|^3 and sum w o_x^2 o_y^2/|o|^3 over the non-zero offsets."""
-    o = offsets.astype(np.float64)
-    n = np.linalg.norm(o, axis=1)
-    nz = n > 0
-    o, n, w = o[nz], n[nz], np.asarray(weights, dtype=np.float64)[nz]
-    return float(np.sum(w * o[:, 0] ** 4 / n**3)), float(np.sum(w * o[:, 0] ** 2 * o[:, 1] ** 2 / n**3))
-
-
 def constants_from_weights(
-    offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64], m: float, E: float = 1.0
+    offsets: npt.NDArray[np.int64],
+    weights: npt.NDArray[np.float64],
+    m: float,
+    E: float = 1.0,
+    material: PDMaterial | str = DEFAULT_PD_MATERIAL,
 ) -> LatticeConstants:
-    """Lattice constants for per-offset bond factors ``weights`` (module docstring formula).
+    """Lattice constants for per-offset bond factors ``weights`` (bond-based: module docstring formula).
 
     Args:
         offsets: Stencil offsets (n, 3) (the zero offset is ignored).
         weights: Lattice-level bond factor of each offset (beta times any calibration).
         m: Horizon in grid spacings.
         E: Continuum Young's modulus (scales all constants).
+        material: The PD material (instance or registered name).
 
     Returns:
         The cubic constants.
     """
-    A, B = _moments(offsets, weights)
-    scale = 6.0 * E / (np.pi * m**4)
-    return LatticeConstants(C11=scale * A, C12=scale * B, C44=scale * B, E_ref=E)
-
-
-def isotropic_shell_weights(
-    offsets: npt.NDArray[np.int64], beta: npt.NDArray[np.float64], m: float
-) -> npt.NDArray[np.float64]:
-    """Per-shell micro-modulus weights making the bulk lattice isotropic with the continuum E.
-
-    Shells are the sets of offsets with the same |o|**2. The weights w_s are the ones closest
-    to 1 (least squares, weighted by the shell populations) that satisfy the two linear
-    conditions ``C11 = 3 C12`` (isotropy; with the Cauchy relation C12 = C44 this gives
-    lambda = mu, nu = 1/4) and ``C11 = 1.2 E`` (the continuum lambda + 2 mu), so that
-    K = 2E/3, E and nu = 1/4 hold exactly in the bulk. This calibration is this package's own
-    (not from the literature); it needs at least two shells of opposite cubic anisotropy
-    (m >= sqrt 2).
-
-    Args:
-        offsets: Stencil offsets (n, 3).
-        beta: Partial-volume factor of each offset (0 for the zero offset).
-        m: Horizon in grid spacings.
-
-    Returns:
-        Weight of each offset (n,), 0 for the zero offset.
-
-    Raises:
-        InputError: If the horizon is too small for the calibration or a weight is not positive.
-    """
-    o = offsets.astype(np.float64)
-    n2 = np.einsum("ij,ij->i", offsets, offsets)
-    nz = n2 > 0
-    n = np.sqrt(n2[nz])
-    b = np.asarray(beta, dtype=np.float64)[nz]
-    a = b * o[nz, 0] ** 4 / n**3
-    bb = b * o[nz, 0] ** 2 * o[nz, 1] ** 2 / n**3
-    shells, inv = np.unique(n2[nz], return_inverse=True)
-    A = np.bincount(inv, a, minlength=shells.size)
-    B = np.bincount(inv, bb, minlength=shells.size)
-    cnt = np.bincount(inv, minlength=shells.size).astype(np.float64)
-    M = np.stack([A - 3.0 * B, A])
-    rhs = np.array([0.0, 0.2 * np.pi * m**4])  # C11 = 6E/(pi m^4) A = 1.2 E
-    G = (M / cnt) @ M.T
-    if shells.size < 2 or abs(np.linalg.det(G)) < 1e-12 * np.abs(G).max() ** 2:
-        raise InputError(
-            f"isotropic calibration: horizon m = {m} has shells {shells.tolist()} only; at least two shells "
-            "of opposite cubic anisotropy are needed (m >= sqrt(2))."
-        )
-    lam = np.linalg.solve(G, rhs - M @ np.ones(shells.size))
-    w_shell = 1.0 + (M.T @ lam) / cnt
-    if np.any(w_shell <= 0.0):
-        raise InputError(
-            f"isotropic calibration: horizon m = {m} gives non-positive shell weights {w_shell.round(3).tolist()}; "
-            "use a larger m."
-        )
-    w = np.zeros(offsets.shape[0])
-    w[nz] = w_shell[inv]
-    return w
+    C11, C12, C44 = make_pd_material(material).lattice_moduli(offsets, weights, E, m)
+    return LatticeConstants(C11=C11, C12=C12, C44=C44, E_ref=E)
 
 
 def lattice_constants(
@@ -183,6 +128,7 @@ def lattice_constants(
     isotropic_calibration: bool = False,
     E: float = 1.0,
     rtol: float = 1e-9,
+    material: PDMaterial | str = DEFAULT_PD_MATERIAL,
 ) -> LatticeConstants:
     """Effective cubic constants of the periodic bulk lattice for a horizon and rule.
 
@@ -191,18 +137,18 @@ def lattice_constants(
         partial_volume: ``"none"`` or ``"linear"``.
         bulk_correction: ``"none"``, ``"bulk_modulus"`` or ``"uniaxial_strain"`` (see
             :func:`dolfinx_pdcuf.peridynamics.corrections.offset_weights`).
-        isotropic_calibration: Apply :func:`isotropic_shell_weights`.
+        isotropic_calibration: Apply :func:`.corrections.isotropic_shell_weights`.
         E: Continuum Young's modulus.
         rtol: Bond tolerance at |xi| = delta.
+        material: The PD material (instance or registered name); default the bond-based PMB.
 
     Returns:
         The constants (C11, C12, C44 and derived E, nu, K along the lattice axes).
     """
-    from dolfinx_pdcuf.peridynamics.corrections import offset_weights
-
+    mat = make_pd_material(material)
     offsets = stencil_offsets(m, rtol)
     w = offset_weights(
         offsets, m, partial_volume, bulk_correction=bulk_correction,
-        isotropic_calibration=isotropic_calibration, rtol=rtol,
+        isotropic_calibration=isotropic_calibration, rtol=rtol, material=mat,
     )
-    return constants_from_weights(offsets, w, m, E)
+    return constants_from_weights(offsets, w, m, E, mat)

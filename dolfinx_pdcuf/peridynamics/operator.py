@@ -29,6 +29,7 @@ from petsc4py import PETSc
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
+from dolfinx_pdcuf.peridynamics.material import PDOperator
 
 _SYM = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
@@ -152,14 +153,15 @@ class _ShellContext:
 
 
 def shell_mat(
-    op: StencilOperator,
+    op: PDOperator,
     comm: MPI.Comm = MPI.COMM_SELF,
     petsc_options_prefix: str = "pd_shell_",
 ) -> PETSc.Mat:
     """PETSc shell (python) Mat applying K^PD matrix-free.
 
     Args:
-        op: The matrix-free operator.
+        op: The matrix-free operator (a :class:`StencilOperator`, or any
+            :class:`.material.PDOperator` of a material's own assembly).
         comm: Communicator; serial only (size 1).
         petsc_options_prefix: Options prefix of the Mat.
 

@@ -17,6 +17,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.linalg import orthonormalise
 from dolfinx_pdcuf.peridynamics.block import PDBlock
 from dolfinx_pdcuf.peridynamics.loads import PrescribedDisplacement
 
@@ -97,6 +98,6 @@ def solve_static(
     if reason <= 0:
         raise SingularSystemError(f"solve_static: KSP did not converge (reason {reason}).")
     if prescribed is None:
-        Q, _ = np.linalg.qr(block.rigid_body_modes().T)
-        u -= Q @ (Q.T @ u)
+        Q = orthonormalise(block.rigid_body_modes())
+        u -= Q.T @ (Q @ u)
     return u

@@ -1,6 +1,6 @@
 """The linearised bond-based stiffness K^PD as a block-sparse matrix with 3x3 blocks.
 
-Equilibrium of particle i (METHOD.md section 1, linearised PMB of Silling & Askari 2005):
+Equilibrium of particle i (docs/method/peridynamics.md, linearised PMB of Silling & Askari 2005):
 
     sum_j C(xi_ij) (u_j - u_i) V_i V_j w_ij G_ij + b_i V_i = 0,   C(xi) = c xi xi^T / |xi|^3,
 
@@ -29,17 +29,24 @@ from petsc4py import PETSc
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
+from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
 
 _CHUNK = 1 << 15
 
 
 def stencil_blocks(
-    offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64], E: float, m: float, dx: float
+    offsets: npt.NDArray[np.int64],
+    weights: npt.NDArray[np.float64],
+    E: float,
+    m: float,
+    dx: float,
+    material: PDMaterial | str = DEFAULT_PD_MATERIAL,
 ) -> npt.NDArray[np.float64]:
-    """Bond stiffness ``c w V^2 xi xi^T / |xi|^3`` of every offset (positive semidefinite).
+    """Bond stiffness of every offset (positive semidefinite): the material's pair kernel.
 
-    In grid units, xi = o dx, V = dx^3, c = 12 E / (pi m^4 dx^4):
-    ``12 E dx w / (pi m^4) o o^T / |o|^3``.
+    Bond-based PMB (the default): ``c w V^2 xi xi^T / |xi|^3``, in grid units (xi = o dx,
+    V = dx^3, c = 12 E / (pi m^4 dx^4)) ``12 E dx w / (pi m^4) o o^T / |o|^3``
+    (:meth:`.material.PDMaterial.pair_blocks`).
 
     Args:
         offsets: Stencil offsets (n, 3).
@@ -47,15 +54,12 @@ def stencil_blocks(
         E: Young's modulus.
         m: Horizon in grid spacings.
         dx: Grid spacing.
+        material: The PD material (instance or registered name).
 
     Returns:
         Blocks (n, 3, 3); the zero-offset block is 0.
     """
-    o = offsets.astype(np.float64)
-    n = np.linalg.norm(o, axis=1)
-    n[n == 0] = 1.0
-    k = 12.0 * E * dx * np.asarray(weights, dtype=np.float64) / (np.pi * m**4) / n**3
-    return k[:, None, None] * o[:, :, None] * o[:, None, :]
+    return make_pd_material(material).pair_blocks(offsets, weights, E, m, dx)
 
 
 def assemble_bsr(
@@ -184,7 +188,7 @@ def remove_bonds_among(K: sp.sparray | sp.spmatrix, particles: npt.ArrayLike) ->
     """Remove from a bond-based stiffness the bonds whose two ends are both in ``particles``.
 
     Bond-based PD is a sum over bonds of ``[[C, -C], [-C, C]]`` on the two particles'
-    dofs (METHOD.md section 1), so the off-diagonal 3x3 block is ``K_ij = -C_ij`` and
+    dofs (docs/method/peridynamics.md), so the off-diagonal 3x3 block is ``K_ij = -C_ij`` and
     removing the bond (i, j) means ``K_ij = K_ji = 0``, ``K_ii += K_ij``, ``K_jj += K_ji``.
     Rigid-body modes stay in the null space; symmetry is kept.
 

@@ -1,7 +1,8 @@
 """Peridynamic zones: the region, the grid and the particles on it.
 
-A zone is a region of space (a box, a union of boxes, a predicate or a gmsh volume) filled
-with particles on a uniform cubic grid of spacing ``dx`` (METHOD.md section 1). Particles are
+A zone is a region of space (a box, a union of boxes, a predicate, a gmsh volume, or any
+class implementing :class:`Region`, registered by name with :func:`register_region`) filled
+with particles on a uniform cubic grid of spacing ``dx`` (docs/method/peridynamics.md). Particles are
 stored with their integer grid indices ``ijk`` so that neighbour search and assembly can work
 on the regular-grid stencil (every particle of the grid sees the same neighbour offsets;
 missing particles are masked) instead of a geometric search.
@@ -21,14 +22,16 @@ Serial: particles are generated on one process.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
+from dolfinx_pdcuf.registry import Registry
 
 Layout = Literal["cell", "node"]
 PartialVolumeRule = Literal["none", "linear"]
@@ -54,7 +57,13 @@ def _as_point(value: Sequence[float], what: str) -> tuple[float, float, float]:
 
 @runtime_checkable
 class Region(Protocol):
-    """What a PD zone needs to know about its region of space."""
+    """What a PD zone (particle generation, loads) needs to know about its region of space.
+
+    Any class with these three methods is a region; :meth:`as_boxes` has a default here
+    (None: not a union of boxes), which a class subclassing ``Region`` explicitly inherits.
+    Register a region class by name with :func:`register_region` to build it from a
+    description (``PDZone(region={"shape": "sphere", ...})``, :func:`make_region`).
+    """
 
     def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Lower and upper corner of an axis-aligned bounding box, each shape (3,)."""
@@ -63,6 +72,20 @@ class Region(Protocol):
     def contains(self, points: npt.NDArray[np.float64], tol: float) -> npt.NDArray[np.bool_]:
         """Boolean mask of the points (n, 3) inside the region (faces within ``tol`` count)."""
         ...
+
+    def as_boxes(self) -> tuple[Box, ...] | None:
+        """The region as axis-aligned boxes when it is exactly their union, else None.
+
+        With boxes, the grid is checked to be commensurate with every box corner, so that the
+        cell-layout volumes tile the region exactly, and a region that is one box gives its
+        exact face areas to tractions. Default None (a general shape).
+        """
+        return None
+
+
+def region_missing_members(obj: object) -> list[str]:
+    """The :class:`Region` methods that ``obj`` lacks (empty for a region)."""
+    return [n for n in ("bounds", "contains", "as_boxes") if not callable(getattr(obj, n, None))]
 
 
 @dataclass(frozen=True)
@@ -80,7 +103,7 @@ class Box:
     def __post_init__(self) -> None:
         lo = _as_point(self.lo, "Box: lo")
         hi = _as_point(self.hi, "Box: hi")
-        if not all(h > l for l, h in zip(lo, hi)):
+        if not all(h > low for low, h in zip(lo, hi)):
             raise InputError(
                 f"Box: hi = {hi} must exceed lo = {lo} in every coordinate; swap or fix the corners."
             )
@@ -88,11 +111,17 @@ class Box:
         object.__setattr__(self, "hi", hi)
 
     def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Lower and upper corner of the box, each shape (3,)."""
         return np.array(self.lo), np.array(self.hi)
 
     def contains(self, points: npt.NDArray[np.float64], tol: float) -> npt.NDArray[np.bool_]:
+        """Boolean mask of the points (n, 3) in the closed box grown by ``tol``."""
         lo, hi = self.bounds()
         return np.all((points >= lo - tol) & (points <= hi + tol), axis=1)
+
+    def as_boxes(self) -> tuple[Box, ...]:
+        """The box itself."""
+        return (self,)
 
     @property
     def volume(self) -> float:
@@ -120,15 +149,21 @@ class BoxUnion:
         object.__setattr__(self, "boxes", boxes)
 
     def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Lower and upper corner of the boxes' common bounding box, each shape (3,)."""
         lo = np.min([b.lo for b in self.boxes], axis=0)
         hi = np.max([b.hi for b in self.boxes], axis=0)
         return lo, hi
 
     def contains(self, points: npt.NDArray[np.float64], tol: float) -> npt.NDArray[np.bool_]:
+        """Boolean mask of the points (n, 3) in any of the boxes (each grown by ``tol``)."""
         inside = np.zeros(points.shape[0], dtype=bool)
         for b in self.boxes:  # a loop over a handful of boxes, not over particles
             inside |= b.contains(points, tol)
         return inside
+
+    def as_boxes(self) -> tuple[Box, ...]:
+        """The boxes of the union."""
+        return self.boxes
 
 
 @dataclass(frozen=True)
@@ -153,9 +188,11 @@ class PredicateRegion:
         object.__setattr__(self, "hi", box.hi)
 
     def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Lower and upper corner of the given bounding box, each shape (3,)."""
         return np.array(self.lo), np.array(self.hi)
 
     def contains(self, points: npt.NDArray[np.float64], tol: float) -> npt.NDArray[np.bool_]:
+        """Boolean mask of the points (n, 3) where the predicate holds, within the bounding box grown by ``tol``."""
         mask = np.asarray(self.predicate(points))
         if mask.shape != (points.shape[0],):
             raise InputError(
@@ -163,6 +200,10 @@ class PredicateRegion:
                 "it must return one boolean per point (a vectorised function of an (n, 3) array)."
             )
         return mask.astype(bool) & Box(self.lo, self.hi).contains(points, tol)
+
+    def as_boxes(self) -> None:
+        """None: a general shape."""
+        return None
 
 
 @dataclass(frozen=True)
@@ -203,9 +244,11 @@ class GmshVolume:
         object.__setattr__(self, "hi", hi)
 
     def bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Lower and upper corner of the volumes' bounding box (read from gmsh), each shape (3,)."""
         return np.array(self.lo), np.array(self.hi)
 
     def contains(self, points: npt.NDArray[np.float64], tol: float) -> npt.NDArray[np.bool_]:
+        """Boolean mask of the points (n, 3) inside one of the volumes (``gmsh.model.isInside``)."""
         import gmsh
 
         inside = np.zeros(points.shape[0], dtype=bool)
@@ -225,16 +268,100 @@ class GmshVolume:
             inside[cand[res > 0]] = True
         return inside
 
+    def as_boxes(self) -> None:
+        """None: a general shape."""
+        return None
+
+
+# --------------------------------------------------------------------------- registry
+#: Region factories by shape name: ``factory(**params) -> Region``.
+_REGIONS: Registry[Callable[..., Region]] = Registry(
+    "region shape", "dolfinx_pdcuf.peridynamics.zone.register_region", normalise=lambda k: k.strip().lower())
+
+
+def register_region(name: str, factory: Callable[..., Region], replace: bool = False) -> Callable[..., Region]:
+    """Make a region shape available by name (case-insensitive) to :func:`make_region` and to
+    ``PDZone(region={"shape": name, **params})``.
+
+    Args:
+        name: the shape name, e.g. ``"sphere"``.
+        factory: ``factory(**params)`` returning a :class:`Region` (a region class itself will do).
+        replace: allow replacing a registered shape (built-ins included).
+
+    Returns:
+        The factory (so the function can decorate a class).
+
+    Raises:
+        InputError: If the factory is not callable, or the name is malformed or taken.
+    """
+    if not callable(factory):
+        raise InputError(f"register_region: factory {factory!r} for {name!r} is not callable; give a region "
+                         "class or a function of keyword parameters returning a Region.")
+    return _REGIONS.register(name, factory, replace=replace)
+
+
+def unregister_region(name: str) -> None:
+    """Remove a registered shape (built-ins included; no-op if absent)."""
+    _REGIONS.unregister(name)
+
+
+def region_names() -> tuple[str, ...]:
+    """The registered shape names, in registration order (the built-ins first)."""
+    return _REGIONS.names()
+
+
+def make_region(shape: str, **params: Any) -> Region:
+    """The region of a registered shape: ``make_region("box", lo=(0, 0, 0), hi=(1, 1, 1))``.
+
+    Raises:
+        InputError: If the shape is unknown (the message lists the registered ones), the
+            parameters do not fit the factory, or it returns something that is not a Region.
+    """
+    factory = _REGIONS.get(shape)
+    try:
+        region = factory(**params)
+    except TypeError as exc:
+        raise InputError(f"region shape {shape!r}: parameters {sorted(params)} do not fit its factory "
+                         f"{getattr(factory, '__name__', factory)!r} ({exc}).") from None
+    missing = region_missing_members(region)
+    if missing:
+        raise InputError(
+            f"region shape {shape!r}: its factory returned a {type(region).__name__} without {', '.join(missing)}; "
+            "a region needs bounds(), contains(points, tol) and as_boxes() (subclass "
+            "dolfinx_pdcuf.peridynamics.zone.Region to inherit as_boxes() -> None).")
+    return region
+
+
+def _box_union(boxes: Sequence[Box | Mapping[str, Any] | Sequence[Sequence[float]]]) -> BoxUnion:
+    """BoxUnion from Box objects, ``{"lo": ..., "hi": ...}`` mappings or ``(lo, hi)`` pairs."""
+    out = []
+    for b in boxes:
+        if isinstance(b, Mapping):
+            b = Box(**b)
+        elif not isinstance(b, Box):
+            b = Box(*b)
+        out.append(b)
+    return BoxUnion(tuple(out))
+
+
+register_region("box", Box)
+register_region("box_union", _box_union)
+register_region("predicate", PredicateRegion)
+register_region("gmsh", GmshVolume)
+
 
 @dataclass(frozen=True)
 class PDZone:
     """A peridynamic zone: region, grid, horizon, material and the corrections to apply.
 
-    Bond-based PD (linearised PMB, METHOD.md section 1): micro-modulus
-    ``c = 12 E / (pi delta**4)``, horizon ``delta = m dx``, Poisson ratio fixed at 1/4.
+    The constitutive model is ``material``; the default, bond-based PD (linearised PMB,
+    docs/method/peridynamics.md), has the micro-modulus ``c = 12 E / (pi delta**4)``, horizon
+    ``delta = m dx``, Poisson ratio fixed at 1/4.
 
     Args:
-        region: Box, BoxUnion, PredicateRegion, GmshVolume or any ``Region``.
+        region: Box, BoxUnion, PredicateRegion, GmshVolume or any ``Region``; or a
+            description ``{"shape": name, **params}`` of a registered shape
+            (:func:`make_region`), e.g. ``{"shape": "box", "lo": (0, 0, 0), "hi": (1, 1, 1)}``.
         dx: Grid spacing (> 0), in the user's length unit.
         E: Young's modulus (> 0), in the user's stress unit.
         m: Horizon in grid spacings, ``delta = m dx``; m >= 1, need not be an integer.
@@ -255,6 +382,12 @@ class PDZone:
         name: Label used in error messages.
         bond_rtol: Relative tolerance for a bond of length exactly delta (in grid units,
             hence independent of the length unit): ``|xi| <= delta (1 + bond_rtol)``.
+        material: The PD constitutive model: a registered name (``"bond-based"``, the
+            default, alias ``"pmb"``; see
+            :func:`~dolfinx_pdcuf.peridynamics.material.register_pd_material`), a description
+            ``{"model": name, **params}`` or a
+            :class:`~dolfinx_pdcuf.peridynamics.material.PDMaterial` instance; stored as the
+            instance.
     """
 
     region: Region
@@ -269,13 +402,23 @@ class PDZone:
     origin: tuple[float, float, float] | None = None
     name: str = "pd"
     bond_rtol: float = 1e-9
+    material: PDMaterial | str | Mapping[str, Any] = DEFAULT_PD_MATERIAL
 
     def __post_init__(self) -> None:
         z = f"PDZone {self.name!r}"
-        if not isinstance(self.region, Region):
+        if isinstance(self.region, Mapping):
+            spec = dict(self.region)
+            if "shape" not in spec:
+                raise InputError(f"{z}: region description {self.region!r} has no 'shape'; give "
+                                 f"{{'shape': name, ...}} with name among {region_names()}.")
+            object.__setattr__(self, "region", make_region(spec.pop("shape"), **spec))
+        missing = region_missing_members(self.region)
+        if missing:
             raise InputError(
-                f"{z}: region is a {type(self.region).__name__}; expected Box, BoxUnion, "
-                "PredicateRegion, GmshVolume or an object with bounds() and contains(points, tol)."
+                f"{z}: region is a {type(self.region).__name__} without {', '.join(missing)}; expected Box, BoxUnion, "
+                "PredicateRegion, GmshVolume, a description {'shape': name, ...} of a registered shape, or an "
+                "object with bounds(), contains(points, tol) and as_boxes() (subclass "
+                "dolfinx_pdcuf.peridynamics.zone.Region to inherit as_boxes() -> None)."
             )
         for key in ("dx", "E", "m", "bond_rtol"):
             val = getattr(self, key)
@@ -315,6 +458,10 @@ class PDZone:
             raise InputError(f"{z}: region bounds {lo} - {hi} contain NaN or infinite coordinates.")
         if self.origin is not None:
             object.__setattr__(self, "origin", _as_point(self.origin, f"{z}: origin"))
+        try:
+            object.__setattr__(self, "material", make_pd_material(self.material))
+        except InputError as exc:
+            raise InputError(f"{z}: material = {self.material!r}: {exc}") from None
 
     @property
     def delta(self) -> float:
@@ -323,8 +470,8 @@ class PDZone:
 
     @property
     def micromodulus(self) -> float:
-        """Bare PMB micro-modulus ``c = 12 E / (pi delta**4)`` (Silling & Askari 2005)."""
-        return 12.0 * self.E / (np.pi * self.delta**4)
+        """Bare micro-modulus of the material; PMB ``c = 12 E / (pi delta**4)`` (Silling & Askari 2005)."""
+        return self.material.micromodulus(self.E, self.delta)
 
 
 @dataclass(frozen=True)
@@ -352,12 +499,7 @@ class ParticleGrid:
 
 def _commensurability(zone: PDZone, origin: npt.NDArray[np.float64]) -> None:
     """Boxes must sit on grid lines, otherwise the cell volumes do not tile them."""
-    boxes: tuple[Box, ...] = ()
-    if isinstance(zone.region, Box):
-        boxes = (zone.region,)
-    elif isinstance(zone.region, BoxUnion):
-        boxes = zone.region.boxes
-    for b in boxes:
+    for b in zone.region.as_boxes() or ():
         for corner in (b.lo, b.hi):
             k = (np.asarray(corner) - origin) / zone.dx
             if np.any(np.abs(k - np.round(k)) > 1e-6):

@@ -1,4 +1,6 @@
-"""Declarative scenes: what the structure is (:mod:`.types`), the model it needs (:mod:`.builder`), the built-in scenes S1-S3 (:mod:`.builtin`)."""
+"""Declarative scenes: what the structure is (:mod:`.types`), the model it needs (:mod:`.builder`),
+the built-in scenes S1-S3 (:mod:`.builtin`).
+"""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ A :class:`Scene` says *what* the structure is; :func:`build` makes only what it 
   in beam material are tied to that beam by Lagrange multipliers
   (:func:`~dolfinx_pdcuf.coupling.ties.material_particles`), on end faces and lateral faces alike.
 
-Interface variants (issue 4, METHOD.md section 3):
+Interface variants (docs/method/coupling.md):
 
 * ``"face"`` (a), the paper's: particles on the core faces that touch beam material (grid
   nodes, so it needs ``layout="node"``) are tied; the zone does not overlap the beam.
@@ -38,37 +38,18 @@ import numpy as np
 import numpy.typing as npt
 from mpi4py import MPI
 
+from dolfinx_pdcuf.coupling import routes
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.coupling.routes import DIRECT_MAX_PD_DOFS  # noqa: F401  (re-exported: the 'auto' threshold)
 from dolfinx_pdcuf.coupling.ties import Tie, material_particles
 from dolfinx_pdcuf.cuf.axial import AxialMesh
 from dolfinx_pdcuf.cuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution
-from dolfinx_pdcuf.cuf.expansions import Expansion, TaylorExpansion, make_expansion
+from dolfinx_pdcuf.cuf.expansions import Expansion, make_expansion
 from dolfinx_pdcuf.cuf.joints import BeamJoint
 from dolfinx_pdcuf.errors import InputError, SingularSystemError
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
 from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
-
-#: ``route="auto"`` picks the KKT direct solve (MUMPS LU) or the condensed CG + geometric
-#: multigrid by the size of the PD zones. Measured on the 2-core, 24 GB machine
-#: (benchmarks/bench_coupled.py and the S2/S3 demos), KKT direct vs CG + GAMG:
-#:
-#: * compact bars (S1 type, 10 x 10 or 20 x 20 particles across): 7,800 PD dofs 1.5 s vs
-#:   0.37 s; 19,800: 4.9 s vs 1.6 s; 55,200: 40 s vs 10 s (GAMG 18 - 28 iterations);
-#: * thin walls: S3 at dx = 2 (a skin two particles thick, 41,244 PD dofs) 4.7 s vs 211 s;
-#:   S2 at dx = 1 (10-particle walls, 284,280 PD dofs) 135 s at 18.9 GB peak vs about 130 s
-#:   at 5 GB (GAMG 129 - 219 iterations).
-#:
-#: CG + the geometric multigrid on the particle grids (route "condensed-gmg",
-#: :mod:`dolfinx_pdcuf.coupling.multigrid`, benchmarks/bench_gmg.py) converges in 7 - 12 iterations on
-#: all of them, thin walls included: S2 at dx = 1 (TE4) 13 s for PC set-up and 8 iterations
-#: against 179 s for GAMG (143 iterations), 35 s against 205 s from the scene up, 5.5 GB
-#: peak for both; S3 at dx = 2 1.0 s (10 iterations) against 35 s for GAMG (1,407
-#: iterations); bars of 7,800 / 19,800 / 55,200 / 127,200 PD dofs 0.19 / 0.80 / 4.4 / 11.6 s
-#: (8 - 9 iterations; GAMG 0.52 / 1.5 / 5.2 / 13.4 s in the same run, KKT 1.0 / 3.6 s).
-#:
-#: So: direct for small systems (both are quick, direct is robust), CG + GMG above.
-DIRECT_MAX_PD_DOFS: int = 20_000
 
 
 @dataclass
@@ -87,11 +68,13 @@ class SceneSolution:
         return self.hybrid.pd_displacement(self.model.zone_index(zone)).reshape(-1, 3)
 
     def summary(self) -> dict[str, Any]:
+        """Dof counts, the coupled solve's method and residuals (with zones) and the phase times."""
         out: dict[str, Any] = {"fe_dofs": self.model.fe_dofs, "pd_dofs": self.model.pd_dofs}
         if self.hybrid is not None:
             info = self.hybrid.info
             out.update(method=info.method, residual_equilibrium=info.residual_equilibrium,
-                       residual_constraint=info.residual_constraint, multipliers=self.model.hybrid.num_multipliers)
+                       residual_constraint=info.residual_constraint,
+                       multipliers=self.model.hybrid.num_multipliers)
         out.update({f"time_{k}": v for k, v in self.times.items()})
         return out
 
@@ -128,13 +111,16 @@ class SceneModel:
 
     @property
     def fe_dofs(self) -> int:
+        """Number of FE (beam) dofs of the model."""
         return self.beam_model.num_dofs
 
     @property
     def pd_dofs(self) -> int:
+        """Number of PD dofs of the model (3 per particle, all zones)."""
         return int(sum(b.n_dofs for b in self.blocks))
 
     def zone_index(self, zone: int | str) -> int:
+        """Index of a PD zone given by its index or its name (InputError for an unknown name)."""
         if isinstance(zone, str):
             names = [z.name for z in self.scene.zones]
             if zone not in names:
@@ -146,11 +132,10 @@ class SceneModel:
         """Solve the scene.
 
         Args:
-            route: "auto" (pure FE: direct; coupled: KKT direct up to
-                :data:`DIRECT_MAX_PD_DOFS` PD dofs, condensed CG + GMG above), "kkt",
-                "condensed" (MUMPS Cholesky unless ``petsc_options`` say otherwise),
-                "condensed-gamg" or "condensed-gmg" (CG + geometric multigrid on the particle
-                grids, :mod:`dolfinx_pdcuf.coupling.multigrid`).
+            route: "auto" (pure FE: direct; coupled: the rule of
+                :func:`~dolfinx_pdcuf.coupling.routes.choose_route`) or a route registered in
+                :mod:`dolfinx_pdcuf.coupling.routes` ("kkt", "condensed", "condensed-gamg",
+                "condensed-gmg", or one of your own).
             petsc_options: PETSc options overriding the route's defaults.
         """
         try:
@@ -166,21 +151,7 @@ class SceneModel:
         if self.hybrid is None:
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
-        if route not in ("auto", "kkt", "condensed", "condensed-gamg", "condensed-gmg"):
-            raise InputError(f"route={route!r}; expected 'auto', 'kkt', 'condensed', 'condensed-gamg' or "
-                             "'condensed-gmg'.")
-        if route == "auto":
-            route = "kkt" if self.pd_dofs <= DIRECT_MAX_PD_DOFS else "condensed-gmg"
-        if route == "kkt":
-            hs = self.hybrid.solve_kkt(petsc_options=petsc_options)
-        elif route == "condensed":
-            hs = self.hybrid.solve_condensed(petsc_options=petsc_options)
-        elif route == "condensed-gmg":
-            hs = self.hybrid.solve_condensed(petsc_options={"pc_type": "mg", **(petsc_options or {})})
-        else:
-            opts = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
-            opts.update(petsc_options or {})
-            hs = self.hybrid.solve_condensed(petsc_options=opts)
+        hs = routes.solve(self.hybrid, route, petsc_options)
         return SceneSolution(self, hs.beam_solution(), hs, dict(self.times, solve=time.perf_counter() - t0))
 
 
@@ -191,7 +162,8 @@ DEPENDENT_TERMS_COND: float = 1e14
 def dependent_terms_hint(beams: Sequence[Beam]) -> str:
     """Why a supported structure can still be singular: Taylor terms that are numerically
     dependent on the section material of some segment (:meth:`Beam.term_conditioning`).
-    Returns "" when no segment's condition exceeds :data:`DEPENDENT_TERMS_COND`."""
+    Returns "" when no segment's condition exceeds :data:`DEPENDENT_TERMS_COND`.
+    """
     worst = None
     for b in beams:
         for y0, y1, cond in b.term_conditioning():
@@ -314,7 +286,8 @@ def _kinematic_ranges(part: BeamPart, zones: Sequence[PDPart]) -> list[tuple[flo
 
 def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> tuple[list[Beam], list[BeamJoint]]:
     """The beam(s) of a part and their joints: holed over the zones it holds, split where a zone
-    takes the whole section, and cut where the kinematics changes (joined there)."""
+    takes the whole section, and cut where the kinematics changes (joined there).
+    """
     ends = np.asarray(part.ends)
     y0, y1 = ends[0], ends[-1]
     here = [z for z in zones if min(z.hi[1], y1) - max(z.lo[1], y0) > 0]
@@ -365,7 +338,7 @@ def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> tuple[list[Beam], list
             if kin.upper() not in expansions:  # one expansion (and its section integrals) per kinematics
                 expansions[kin.upper()] = make_expansion(part.section, kin)
             ex_ = expansions[kin.upper()]
-            pc_ = part.poisson_correction and (len(kin_ranges) == 1 or (isinstance(ex_, TaylorExpansion) and ex_.N <= 2))
+            pc_ = part.poisson_correction and (len(kin_ranges) == 1 or ex_.admits_poisson_correction)
             beams.append(Beam(part.section, ex_, AxialMesh(tuple(e), part.element),
                               segments=[BeamSegment(s0, s1, exclude_footprints=ex) for s0, s1, ex in sub],
                               poisson_correction=pc_, name=name))
@@ -395,6 +368,4 @@ def _pd_zone(z: PDPart, beams: Sequence[Beam]) -> PDZone:
         return keep
 
     region = PredicateRegion(inside, tuple(lo), tuple(hi))
-    return PDZone(region, z.dx, z.E, m=z.m, layout=z.layout, partial_volume=z.partial_volume,
-                  surface_correction=z.surface_correction, bulk_correction=z.bulk_correction,
-                  isotropic_calibration=z.isotropic_calibration, origin=tuple(lo), name=z.name)
+    return replace(z.zone, region=region, origin=tuple(lo))

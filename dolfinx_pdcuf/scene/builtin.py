@@ -1,4 +1,4 @@
-"""The built-in scenes of BENCHMARKS.md (S1 bar, S2 I-beam, S3 stiffened panel).
+"""The built-in scenes S1 bar, S2 I-beam, S3 stiffened panel (docs/scenes.md).
 
 Each factory returns a :class:`~dolfinx_pdcuf.scene.builder.Scene` with its quantities of
 interest; the demos, the command line and the tests share them. Units N, mm, MPa.
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dolfinx_pdcuf.cuf.expansions import ExpansionKind, expansion_kind, expansion_names
 from dolfinx_pdcuf.cuf.loads import Clamp, FixDofs, SurfaceTraction
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.cuf.shapes import Rect
@@ -45,13 +46,36 @@ def _beam_part(name, sec, kinematics, ends, element, far_kinematics, near_margin
     return BeamPart(name, sec, far_kinematics, ends, element, near_zones=kinematics, near_margin=near_margin)
 
 
+#: Section elements the built-in scenes can mesh their (rectangle-based) sections with.
+_SCENE_ELEMENTS = ("L4", "L9", "L16")
+
+
+def _kind(kinematics: str) -> ExpansionKind:
+    """The registered kind of a kinematics name, with the built-in scenes' message if unknown."""
+    try:
+        return expansion_kind(kinematics)[0]
+    except InputError:
+        raise InputError(
+            f"kinematics {kinematics!r}: the built-in scenes take TE<N>, L4, L9 or L16, or another registered "
+            f"name whose section element is one of those or None (registered: {', '.join(expansion_names())}; "
+            "see dolfinx_pdcuf.cuf.expansions.register_expansion).") from None
+
+
 def _section_element(kinematics: str) -> str:
-    k = kinematics.upper()
-    if k.startswith("TE"):
-        return "L4"  # integration mesh of the Taylor terms (exact on rectangles)
-    if k in ("L4", "L9", "L16"):
-        return k
-    raise InputError(f"kinematics {kinematics!r}: the built-in scenes take TE<N>, L4, L9 or L16.")
+    el = _kind(kinematics).section_element
+    if el is None:
+        return "L4"  # any mesh serves: quadrilaterals (exact integrals on rectangles)
+    if el in _SCENE_ELEMENTS:
+        return el
+    raise InputError(f"kinematics {kinematics!r}: the built-in scenes take TE<N>, L4, L9 or L16; {kinematics} "
+                     f"needs sections meshed with {el}.")
+
+
+def _integration_mesh_only(kinematics: str, far_kinematics: str | None) -> bool:
+    """Whether no kinematics of the scene is nodal (the section mesh only integrates the terms,
+    a coarse one will do: TE).
+    """
+    return not any(_kind(k).nodal for k in (kinematics, far_kinematics) if k is not None)
 
 
 def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface: str = "layer",
@@ -62,11 +86,20 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
 
     Args:
         kinematics: TE<N>, L4 or L9 (one section element covering the section).
-        m, dx, interface, layout, partial_volume, isotropic_calibration: the PD zone.
+        m: PD horizon delta = m dx.
+        dx: PD grid spacing.
+        interface: PD/FE interface variant, "face", "layer" or "overlap" (see :class:`PDPart`).
+        layout: particle layout of the PD zone, "node" (on grid nodes) or "cell" (at cell centres).
+        partial_volume: partial-volume rule of the PD bonds, "none" or "linear".
+        isotropic_calibration: calibrate the PD micro-moduli so that the bulk lattice is
+            isotropic (see :class:`~dolfinx_pdcuf.peridynamics.PDZone`).
         rigid_section: fix the in-plane linear terms of the section (torsion-free here), the
             classical rigid-section beam as a restriction of TE1.
         with_pd: False gives the pure-FE bar.
-        far_kinematics, near_margin: variable kinematics as in :func:`ibeam_scene`.
+        far_kinematics: variable kinematics as in :func:`ibeam_scene`: ``kinematics`` near the
+            PD zone and this one elsewhere (None: one kinematics).
+        near_margin: widening of the PD zone's y-range that gets ``kinematics``, as in
+            :func:`ibeam_scene`.
         n_elements: B2 elements per 40 mm beam piece (the paper: 1).
     """
     mat = IsotropicMaterial(E_PAPER, 0.25)
@@ -82,8 +115,8 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
         raise InputError(f"bar_scene: n_elements={n_elements!r} must be an integer >= 1.")
     ends = tuple(np.concatenate([np.linspace(0.0, 40.0, n_elements + 1), [60.0],
                                  np.linspace(60.0, 100.0, n_elements + 1)[1:]]))
-    scene = Scene((_beam_part("bar", sec, kinematics, ends, "B2", far_kinematics, near_margin),), zones, tuple(supports),
-                  (SurfaceTraction(100.0, None, total_force=(0.0, 100.0, 0.0)),), name="S1")
+    scene = Scene((_beam_part("bar", sec, kinematics, ends, "B2", far_kinematics, near_margin),), zones,
+                  tuple(supports), (SurfaceTraction(100.0, None, total_force=(0.0, 100.0, 0.0)),), name="S1")
     return SceneCase(scene, {"tip": (0.0, 100.0, 0.0)}, {})
 
 
@@ -102,6 +135,17 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     With dx = 2 the cap's inner edge moves from x = 15 to 16 so that it lies on the grid.
 
     Args:
+        kinematics: section kinematics, TE<N>, L4, L9 or L16 (over the PD zones only when
+            ``far_kinematics`` is given).
+        dx: PD grid spacing.
+        m: PD horizon delta = m dx.
+        interface: PD/FE interface variant, "face", "layer" or "overlap" (see :class:`PDPart`).
+        n_elements: B4 elements along the beam; they must put element ends at y = 0.4 and
+            0.6 ``length``.
+        length: length of the cantilever (the PD zones span 0.4-0.6 of it, the load is at its tip).
+        with_pd: False gives the pure-FE beam.
+        le_mesh_size: section mesh size (a TE-only scene integrates on an L4 mesh of size 10).
+        near_margin: widening (length, >= 0) of the PD zones' y-range that gets ``kinematics``.
         far_kinematics: variable kinematics: ``kinematics`` over the PD zones (widened by
             ``near_margin``, out to element ends) and this one elsewhere (None: one kinematics).
         load: ``"corner"`` (the paper's: 100 N down on the flange tip 30 <= x <= 40, bending +
@@ -116,7 +160,7 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     patch = IBEAM_CORNER_PATCH if load == "corner" else Rect(-5.0, 5.0, 40.0, 50.0)
     fps = {"cap": Rect(x_cap, 40.0, 40.0, 50.0), "arm": Rect(-5.0, 5.0, 0.0, 12.0), "load": patch}
     el = _section_element(kinematics)
-    te_only = kinematics.upper().startswith("TE") and (far_kinematics is None or far_kinematics.upper().startswith("TE"))
+    te_only = _integration_mesh_only(kinematics, far_kinematics)
     sec = CrossSection.i_section(*IBEAM_DIMENSIONS, mat, element=el,
                                  mesh_size=10.0 if el == "L4" and te_only else le_mesh_size,
                                  footprints=fps)
@@ -128,8 +172,8 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
                     surface_correction=surface_correction),
              PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface,
                     surface_correction=surface_correction)) if with_pd else ()
-    scene = Scene((_beam_part("ibeam", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
-                  (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
+    scene = Scene((_beam_part("ibeam", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones,
+                  (Clamp(0.0),), (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
     return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
 
 
@@ -155,7 +199,7 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     patch = PANEL_PATCH
     fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
     el = _section_element(kinematics)
-    mesh = None if kinematics.upper().startswith("TE") and far_kinematics is None else le_mesh_size
+    mesh = None if _integration_mesh_only(kinematics, None) and far_kinematics is None else le_mesh_size
     sec = CrossSection.from_shapes(PANEL_COMPONENTS, {"skin": mat, "stringers": mat}, element=el, mesh_size=mesh,
                                    footprints=fps)
     L = 600.0
@@ -168,15 +212,16 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
              PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0),
                     dx if stringer_dx is None else stringer_dx, E_PAPER, m=m,
                     interface=interface, surface_correction=surface_correction)) if with_pd else ()
-    scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones, (Clamp(0.0),),
-                  (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
+    scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones,
+                  (Clamp(0.0),), (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
     return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})
 
 
 def solid_section(scene: str, mesh_size: float) -> CrossSection:
     """The whole section of S2 (``"ibeam"``) or S3 (``"panel"``) for the 3D solid reference:
     L4 quadrilaterals of size ``mesh_size``, the corner load patch as a footprint (so that the
-    traction has a face of its own), no PD footprints."""
+    traction has a face of its own), no PD footprints.
+    """
     mat = IsotropicMaterial(E_PAPER, 0.25)
     if scene == "ibeam":
         return CrossSection.i_section(*IBEAM_DIMENSIONS, mat, element="L4", mesh_size=mesh_size,

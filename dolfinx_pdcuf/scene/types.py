@@ -6,13 +6,16 @@ them into models.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from functools import partial
+from typing import Any, Literal
 
 import numpy as np
 
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics.zone import Box, PDZone
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
 
@@ -79,69 +82,102 @@ class BeamPart:
             raise InputError(f"BeamPart {self.name!r}: near_margin={self.near_margin!r} must be a length >= 0.")
 
 
-@dataclass(frozen=True)
+#: Fields of :class:`PDZone` that a :class:`PDPart` takes as keyword arguments: everything but
+#: the region and its placement, which the scene builder derives from the core box and the ties.
+ZONE_OPTIONS: tuple[str, ...] = tuple(f.name for f in fields(PDZone) if f.name not in ("region", "origin", "name"))
+
+
+@dataclass(frozen=True, init=False)
 class PDPart:
     """A PD zone of the scene: the core box modelled by peridynamics and how it is tied.
+
+    The zone's own parameters (grid, horizon, material, corrections) are those of a
+    :class:`~dolfinx_pdcuf.peridynamics.PDZone`, held in :attr:`zone` (on the core box) and
+    checked by it; they read as attributes of the part (``part.dx``, ``part.m``, ...). The
+    builder places that zone on the core plus the tied layer.
 
     Args:
         name: label; also the name of the section footprint it occupies.
         lo, hi: corners of the core box (x, y, z); whole multiples of dx from each other.
         dx: grid spacing.
-        E: Young's modulus of the PD material (bond-based: nu = 1/4).
+        E: Young's modulus of the PD material.
         m: horizon delta = m dx.
-        layout: "cell" (default: particles at cell centres, volumes summing exactly to the
-            zone) or "node" (on grid nodes, faces included: the paper's layout, needed by the
-            face interface; each particle carries dx^3, so a zone n cells thick weighs
-            (n + 1)/n too much: 10 % in a 10 mm wall at dx = 1, 50 % in a 4 mm skin at dx = 2).
-        partial_volume, surface_correction, bulk_correction, isotropic_calibration: see
-            :class:`~dolfinx_pdcuf.peridynamics.PDZone`.
-        interface: "face" (a), "layer" (b, default) or "overlap" (c); see the module notes.
+        interface: "face" (a), "layer" (b, default) or "overlap" (c); see
+            :mod:`dolfinx_pdcuf.scene.builder`.
         overlap: overlap length for "overlap" (default 2 horizons).
+        **zone_options: any other :class:`~dolfinx_pdcuf.peridynamics.PDZone` parameter
+            (:data:`ZONE_OPTIONS`: ``layout`` "cell" (default: particles at cell centres,
+            volumes summing exactly to the zone) or "node" (on grid nodes, faces included: the
+            paper's layout, needed by the face interface; each particle carries dx^3, so a zone
+            n cells thick weighs (n + 1)/n too much), ``partial_volume``,
+            ``surface_correction``, ``bulk_correction``, ``isotropic_calibration``, ...).
     """
 
     name: str
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
-    dx: float
-    E: float
-    m: float = 3.0
-    layout: str = "cell"
-    partial_volume: str = "none"
-    surface_correction: str = "none"
-    bulk_correction: bool | str = "none"
-    isotropic_calibration: bool = False
+    zone: PDZone
     interface: InterfaceVariant = "layer"
     overlap: float | None = None
 
-    def __post_init__(self) -> None:
-        lo, hi = np.asarray(self.lo, dtype=float), np.asarray(self.hi, dtype=float)
+    def __init__(self, name: str, lo: Sequence[float], hi: Sequence[float], dx: float | None = None,
+                 E: float | None = None, m: float | None = None, *, interface: InterfaceVariant = "layer",
+                 overlap: float | None = None, zone: PDZone | None = None, **zone_options: Any) -> None:
+        set_ = partial(object.__setattr__, self)
+        set_("name", name)
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise InputError(f"PDPart {self.name!r}: lo and hi must be finite (x, y, z) corners.")
+            raise InputError(f"PDPart {name!r}: lo and hi must be finite (x, y, z) corners.")
         if np.any(hi <= lo):
-            raise InputError(f"PDPart {self.name!r}: need hi > lo in every coordinate, got lo={tuple(lo)}, hi={tuple(hi)}.")
-        if isinstance(self.dx, bool) or not (isinstance(self.dx, (int, float, np.floating, np.integer))
-                                             and np.isfinite(self.dx) and self.dx > 0):
-            raise InputError(f"PDPart {self.name!r}: dx={self.dx!r} must be a finite positive grid spacing.")
-        cells = (hi - lo) / self.dx
+            raise InputError(f"PDPart {name!r}: need hi > lo in every coordinate, got lo={tuple(lo)}, hi={tuple(hi)}.")
+        unknown = sorted(set(zone_options) - set(ZONE_OPTIONS))
+        if unknown:
+            raise InputError(f"PDPart {name!r}: unknown option(s) {unknown}; a PD part takes interface, overlap "
+                             f"and the PDZone parameters {list(ZONE_OPTIONS)}.")
+        if zone is not None:  # dataclasses.replace(part, ...) passes the zone back in
+            if dx is not None or E is not None or m is not None or zone_options:
+                raise InputError(f"PDPart {name!r}: give either zone= or the zone's parameters, not both.")
+            dx = zone.dx
+        if isinstance(dx, bool) or not (isinstance(dx, (int, float, np.floating, np.integer))
+                                        and np.isfinite(dx) and dx > 0):
+            raise InputError(f"PDPart {name!r}: dx={dx!r} must be a finite positive grid spacing.")
+        cells = (hi - lo) / dx
         if np.any(np.abs(cells - np.round(cells)) > 1e-6 * np.maximum(1.0, cells)):
             fmt = lambda v: "(" + ", ".join(f"{float(c):g}" for c in v) + ")"  # noqa: E731
             raise InputError(
-                f"PDPart {self.name!r}: the core box {fmt(lo)} - {fmt(hi)} has sides {fmt(hi - lo)}, not whole "
-                f"multiples of dx={float(self.dx):g} ({fmt(np.round(cells, 3))} cells); choose a dx that divides "
+                f"PDPart {name!r}: the core box {fmt(lo)} - {fmt(hi)} has sides {fmt(hi - lo)}, not whole "
+                f"multiples of dx={float(dx):g} ({fmt(np.round(cells, 3))} cells); choose a dx that divides "
                 "every side, or move the box onto the grid.")
-        if self.interface not in ("face", "layer", "overlap"):
-            raise InputError(f"PDPart {self.name!r}: interface={self.interface!r}; expected 'face', 'layer' or 'overlap'.")
-        if self.interface == "face" and self.layout != "node":
+        if zone is None:
+            if E is None:
+                raise InputError(f"PDPart {name!r}: E (the PD material's Young's modulus) is required.")
+            kw = dict(zone_options)
+            if m is not None:
+                kw["m"] = m
+            zone = PDZone(Box(tuple(lo), tuple(hi)), dx, E, name=name, **kw)
+        if interface not in ("face", "layer", "overlap"):
+            raise InputError(f"PDPart {name!r}: interface={interface!r}; expected 'face', 'layer' or 'overlap'.")
+        if interface == "face" and zone.layout != "node":
             raise InputError(
-                f"PDPart {self.name!r}: the face interface ties the particles on the core's faces, which exist "
+                f"PDPart {name!r}: the face interface ties the particles on the core's faces, which exist "
                 "only in the grid-node layout; use layout='node' or interface='layer'.")
-        if self.overlap is not None and (not np.isfinite(self.overlap) or self.overlap <= 0):
-            raise InputError(f"PDPart {self.name!r}: overlap={self.overlap!r} must be a positive length.")
-        object.__setattr__(self, "lo", tuple(float(v) for v in lo))
-        object.__setattr__(self, "hi", tuple(float(v) for v in hi))
+        if overlap is not None and (not np.isfinite(overlap) or overlap <= 0):
+            raise InputError(f"PDPart {name!r}: overlap={overlap!r} must be a positive length.")
+        set_("lo", tuple(float(v) for v in lo))
+        set_("hi", tuple(float(v) for v in hi))
+        set_("zone", zone)
+        set_("interface", interface)
+        set_("overlap", overlap)
+
+    def __getattr__(self, key: str) -> Any:
+        # Only called when normal lookup fails: the zone's parameters read as the part's own.
+        if key in ZONE_OPTIONS and "zone" in self.__dict__:
+            return getattr(self.__dict__["zone"], key)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {key!r}")
 
     @property
     def delta(self) -> float:
+        """PD horizon delta = m dx."""
         return self.m * self.dx
 
     @property

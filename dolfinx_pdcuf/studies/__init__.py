@@ -1,1 +1,6 @@
-"""Studies on solved models: quantities of interest (:mod:`.measures`), rows and tables of model comparisons (:mod:`.rows`), speed/accuracy sweeps (:mod:`.sweep`)."""
+"""Studies on solved models: quantities, rows of model comparisons, sweeps, the demos' options.
+
+:mod:`.measures` (quantities of interest: the S1 Poisson ratio, the interface kink),
+:mod:`.rows` (one row engine and record schema for model comparisons), :mod:`.sweep`
+(speed/accuracy sweeps with Pareto fronts), :mod:`.demo` (the demos' command-line options).
+"""

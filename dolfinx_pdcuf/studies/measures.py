@@ -1,7 +1,7 @@
 """Quantities of interest of the benchmark scenes, measured on PD particle fields.
 
-BENCHMARKS.md S1: the Poisson ratio in the PD zone of the bar and the interface
-distortion ("kink", issue 4).
+Scene S1 (docs/scenes.md): the Poisson ratio in the PD zone of the bar and the interface
+distortion ("kink").
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ def layer_nearest(x: npt.NDArray[np.float64], y: float, tol: float = 1e-9) -> np
     return np.flatnonzero(np.abs(ys - y_near) <= tol * max(1.0, abs(y_near)))
 
 
-def layer_profile(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def layer_profile(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]
+                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Layer positions y_l and the section-averaged u_y of each particle layer."""
     ys = np.unique(np.round(x[:, 1], 9))
     inv = np.searchsorted(ys, np.round(x[:, 1], 9))
@@ -31,7 +32,7 @@ def layer_profile(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]) -> tup
 
 def measured_nu(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64],
                 y_a: float = 45.0, y_b: float = 55.0, y_mid: float = 50.0) -> float:
-    """nu = -eps_xx / eps_yy as BENCHMARKS.md S1 defines it.
+    """The Poisson ratio nu = -eps_xx / eps_yy as scene S1 (docs/scenes.md) defines it.
 
     eps_yy from the section-averaged u_y of the layers nearest y_a and y_b; eps_xx from the
     u_x of the outermost particles (x min, x max) of the layer nearest y_mid, averaged over z.
@@ -51,7 +52,8 @@ def kink(x: npt.NDArray[np.float64], u: npt.NDArray[np.float64], y_last_tied: fl
     """Axial strain between the last tied and the first free particle layer over the mid-zone strain.
 
     Args:
-        x, u: particle positions and displacements.
+        x: particle positions (N, 3).
+        u: particle displacements (N, 3).
         y_last_tied: y of the last tied layer.
         y_mid: y of the zone's middle (the reference strain).
         side: +1 if the free layers lie at larger y than the tied ones, -1 otherwise.

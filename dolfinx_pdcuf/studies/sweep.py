@@ -1,8 +1,9 @@
-"""Speed/accuracy trade-off studies: sweep a scene over its knobs, tabulate, find the Pareto front.
+r"""Speed/accuracy trade-off studies: sweep a scene over its knobs, tabulate, find the Pareto front.
 
-A sweep (issue 7, "The trade-off study") builds and solves one scene per combination of
-knob values (kinematics, dx, m, interface, axial element count, solver route, ...) and
-records per row: the dofs of each block, the wall time of each phase, the peak memory, the
+A sweep builds and solves one scene per combination of knob values (kinematics, dx, m,
+interface, axial element count, solver route, ...) and records per row
+(:func:`~dolfinx_pdcuf.studies.rows.run_row`, the :class:`~dolfinx_pdcuf.studies.rows.Row`
+schema): the dofs of each block, the wall time of each phase, the peak memory, the
 quantities of interest (QoI) and their error against a reference. The reference is the
 finest model of the sweep (most dofs), a dict of values, or any solution with
 ``displacement(points)`` / ``stress(points)`` such as a 3D
@@ -10,7 +11,7 @@ finest model of the sweep (most dofs), a dict of values, or any solution with
 
 The error of a row is the largest relative deviation over its QoI,
 
-$$ e = \\max_k \\frac{|q_k - q_k^{ref}|}{|q_k^{ref}|} , $$
+$$ e = \max_k \frac{|q_k - q_k^{ref}|}{|q_k^{ref}|} , $$
 
 and the Pareto-optimal rows are those no other row beats in both error and total wall time
 (scene set-up with its section meshes, build, solve)
@@ -43,12 +44,11 @@ Example::
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
 import os
-import time
-import traceback
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -58,7 +58,8 @@ from typing import Any
 import numpy as np
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.progress import peak_memory_mb
+from dolfinx_pdcuf.progress import format_table
+from dolfinx_pdcuf.studies.rows import Quantities, Row, add_errors, default_quantities, run_row
 
 __all__ = ["TradeoffResult", "default_quantities", "solid_reference", "sweep"]
 
@@ -72,44 +73,7 @@ COSTS = {"time_total": "wall time, scene + build + solve [s]", "time_solve": "wa
 SOLVE_KNOBS = ("route",)
 
 
-#: ``qoi(case, solution) -> {name: value}``: a scene case and its solved
-#: :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (or the reference solution of the sweep).
-Quantities = Callable[[Any, Any], dict[str, float]]
-
-
-# --------------------------------------------------------------------------- quantities
-def default_quantities(case: Any, solution: Any) -> dict[str, float]:
-    """The QoI of a scene case, evaluated on any solution with ``displacement`` / ``stress``.
-
-    The names are those of the command line: ``u_y(<point>)`` for the bar in tension
-    (scene "S1"), ``-u_z(<point>)`` otherwise, and ``sigma_yy(<point>)`` at the stress points.
-
-    Args:
-        case: a :class:`~dolfinx_pdcuf.scene.builtin.SceneCase` (``scene``, ``points``, ``stress_points``).
-        solution: a :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (its beams are evaluated), a
-            :class:`~dolfinx_pdcuf.cuf.beam_model.BeamSolution`, a
-            :class:`~dolfinx_pdcuf.solid.SolidSolution` or anything with
-            ``displacement(points (n, 3)) -> (n, 3)`` and ``stress(points) -> (n, 6)``.
-    """
-    fe = getattr(solution, "fe", solution)
-    q: dict[str, float] = {}
-    tension = getattr(case.scene, "name", "") == "S1"
-    if case.points:
-        names = list(case.points)
-        U = np.asarray(fe.displacement(np.array([case.points[n] for n in names], dtype=float)))
-        for n, u in zip(names, U):
-            if tension:
-                q[f"u_y({n})"] = float(u[1])
-            else:
-                q[f"-u_z({n})"] = float(-u[2])
-    if case.stress_points:
-        names = list(case.stress_points)
-        S = np.asarray(fe.stress(np.array([case.stress_points[n] for n in names], dtype=float)))
-        for n, s in zip(names, S):
-            q[f"sigma_yy({n})"] = float(s[1])
-    return q
-
-
+# --------------------------------------------------------------------------- reference
 def solid_reference(case: Any, section: Any = None, axial_size: float | None = None, **solid_kwargs: Any):
     """3D solid (:class:`~dolfinx_pdcuf.solid.SolidModel`) of a scene case, solved: a sweep reference.
 
@@ -145,59 +109,24 @@ def _label(knobs: Mapping[str, Any]) -> str:
     return ", ".join(str(v) if isinstance(v, str) else f"{k}={v}" for k, v in knobs.items())
 
 
-def _run_row(factory: Callable[..., Any], knobs: dict[str, Any], route: str,
-             qoi: Quantities, petsc_options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Build and solve one knob combination; never raises (failures go into the record)."""
-    from dolfinx_pdcuf.scene.builder import build
-
+def _run(factory: Callable[..., Any], knobs: dict[str, Any], label: str, route: str,
+         qoi: Quantities, petsc_options: Mapping[str, Any] | None) -> Row:
+    """The row of one knob combination (:func:`~dolfinx_pdcuf.studies.rows.run_row`); never raises."""
     scene_knobs = {k: v for k, v in knobs.items() if k not in SOLVE_KNOBS}
-    route = knobs.get("route", route)
-    rec: dict[str, Any] = {"label": _label(knobs), "knobs": dict(knobs), "status": "ok", "failure": None,
-                           "phase": None}
-    phase = "factory"
-    t0 = time.perf_counter()
-    try:
-        case = factory(**scene_knobs)
-        phase = "build"
-        t1 = time.perf_counter()
-        rec["time_scene"] = t1 - t0  # the section meshes (gmsh) and the scene description
-        model = build(case.scene)
-        t2 = time.perf_counter()
-        rec.update(fe_dofs=int(model.fe_dofs), pd_dofs=int(model.pd_dofs),
-                   dofs=int(model.fe_dofs) + int(model.pd_dofs))
-        rec.update({f"time_{k}": float(v) for k, v in model.times.items()})
-        rec["time_build"] = t2 - t1
-        phase = "solve"
-        sol = model.solve(route=route, petsc_options=petsc_options)
-        t3 = time.perf_counter()
-        rec["time_solve"] = float(sol.times.get("solve", t3 - t2))
-        rec["time_total"] = rec["time_scene"] + rec["time_build"] + rec["time_solve"]
-        if sol.hybrid is not None:
-            info = sol.hybrid.info
-            rec["route"] = info.method
-            rec["iterations"] = int(info.solve.iterations) if info.solve is not None else 0
-            rec["multipliers"] = int(model.hybrid.num_multipliers)
-        else:
-            rec["route"] = "fe"
-        phase = "quantities"
-        rec["quantities"] = {k: float(v) for k, v in qoi(case, sol).items()}
-    except Exception as e:  # noqa: BLE001 - every failure is the row's result
-        rec.update(status="failed", failure=f"{type(e).__name__}: {e}", phase=phase,
-                   traceback=traceback.format_exc(limit=8))
-    rec["peak_rss_mb"] = peak_memory_mb()
-    return rec
+    return run_row(functools.partial(factory, **scene_knobs), label=label, knobs=knobs, qoi=qoi,
+                   route=knobs.get("route", route), petsc_options=petsc_options, capture=True)
 
 
-def _run_isolated(factory, knobs, route, qoi, petsc_options) -> dict[str, Any]:
+def _run_isolated(factory, knobs, label, route, qoi, petsc_options) -> Row:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = multiprocessing.get_context("spawn")
     try:
         with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as ex:
-            return ex.submit(_run_row, factory, knobs, route, qoi, petsc_options).result()
+            return ex.submit(_run, factory, knobs, label, route, qoi, petsc_options).result()
     except Exception as e:  # noqa: BLE001 - a dead worker (e.g. out of memory) or an unpicklable factory
-        return {"label": _label(knobs), "knobs": dict(knobs), "status": "failed",
+        return {"label": label, "knobs": dict(knobs), "status": "failed",
                 "failure": f"{type(e).__name__}: {e}", "phase": "subprocess"}
 
 
@@ -207,21 +136,19 @@ class TradeoffResult:
     """The rows of a sweep.
 
     Attributes:
-        records: one dict per knob combination, in grid order: ``label``, ``knobs``,
-            ``status`` ("ok" / "failed"), ``failure`` (message or None), ``phase``,
-            ``fe_dofs``, ``pd_dofs``, ``dofs``, ``time_build_fe``, ``time_build_pd``,
-            ``time_coupling``, ``time_scene`` (the factory: section meshing), ``time_build``,
-            ``time_solve``, ``time_total`` (their sum; s),
-            ``peak_rss_mb``, ``route``, ``quantities`` (name -> value), ``errors``
-            (name -> relative error, signed), ``error`` (max of their magnitudes),
-            ``reference`` (True for the row used as reference).
+        records: one :class:`~dolfinx_pdcuf.studies.rows.Row` per knob combination, in grid
+            order: ``label``, ``knobs``, ``status`` ("ok" / "failed"), ``failure``, ``phase``,
+            the dofs per block, the times per phase (``time_scene`` is the factory: section
+            meshing; ``time_total`` the sum of scene, build and solve), ``peak_rss_mb``,
+            ``route``, ``quantities``, ``errors`` (signed, relative), ``error`` (the largest
+            magnitude), ``reference`` (True for the row used as reference) and ``index``.
         knob_names: the grid's knobs, in order.
         reference: the reference values (QoI name -> value).
         reference_label: where the reference came from.
         memory: "process" (peak of the sweep's process so far, monotone) or "row" (isolated rows).
     """
 
-    records: list[dict[str, Any]]
+    records: list[Row]
     knob_names: list[str]
     reference: dict[str, float] = field(default_factory=dict)
     reference_label: str = ""
@@ -229,6 +156,7 @@ class TradeoffResult:
 
     @property
     def quantity_names(self) -> list[str]:
+        """The quantities of interest of the solved rows, in first-seen order."""
         names: dict[str, None] = {}
         for r in self.records:
             names.update(dict.fromkeys(r.get("quantities") or {}))
@@ -267,32 +195,38 @@ class TradeoffResult:
         return float(self.records[i][cost])
 
     def table(self) -> str:
-        """Aligned text table: knobs, dofs, times, memory, QoI, signed error % of each QoI (when
-        there are several), the row's error %, the Pareto mark (``*``, by total time), failures."""
+        """Aligned text table (:func:`~dolfinx_pdcuf.progress.format_table`) of the rows.
+
+        Columns: knobs, dofs, times, memory, QoI, signed error % of each QoI (when there are
+        several), the row's error %, the Pareto mark (``*``, by total time; ``(ref)`` marks the
+        reference row); below the table the reference and the failures.
+        """
         front = set(self.pareto())
         qn = self.quantity_names
         en = [k for k in qn if any(k in (r.get("errors") or {}) for r in self.records)] if len(qn) > 1 else []
-        head = [*self.knob_names, "FE dofs", "PD dofs", "scene s", "build s", "solve s", "peak MB",
-                *qn, *[f"err {k} %" for k in en], "error %", "pareto"]
-        rows = [head]
+        view: list[dict[str, Any]] = []
         notes = []
         for i, r in enumerate(self.records):
-            line = [str(r["knobs"].get(k, "")) for k in self.knob_names]
             if r["status"] != "ok":
-                line += ["-"] * (len(head) - len(line) - 1) + ["failed"]
+                view.append({"knobs": r["knobs"], "pareto": "failed"})
                 notes.append(f"  row {i} ({r['label']}) failed in {r['phase']}: {r['failure']}")
             else:
-                q = r.get("quantities", {})
-                err = r.get("error")
-                line += [str(r["fe_dofs"]), str(r["pd_dofs"]), f"{r.get('time_scene', math.nan):.3g}", f"{r['time_build']:.3g}",
-                         f"{r['time_solve']:.3g}", f"{r['peak_rss_mb']:.0f}",
-                         *[f"{q[k]:.6g}" if k in q else "-" for k in qn],
-                         *[f"{100 * r['errors'][k]:+.3g}" if k in (r.get("errors") or {}) else "-" for k in en],
-                         "-" if err is None else ("0 (ref)" if r.get("reference") else f"{100 * err:.3g}"),
-                         "*" if i in front else ""]
-            rows.append(line)
-        widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
-        text = "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows)
+                mark = " ".join(m for m, on in (("*", i in front), ("(ref)", r.get("reference"))) if on)
+                view.append({**r, "pareto": mark})
+
+        def percent(v: float) -> str:
+            return f"{100 * v:.3g}"
+
+        def signed_percent(v: float) -> str:
+            return f"{100 * v:+.3g}"
+
+        columns = [*[(f"knobs.{k}", k) for k in self.knob_names], ("fe_dofs", "FE dofs", "d"),
+                   ("pd_dofs", "PD dofs", "d"), ("time_scene", "scene s", ".3g"), ("time_build", "build s", ".3g"),
+                   ("time_solve", "solve s", ".3g"), ("peak_rss_mb", "peak MB", ".0f"),
+                   *[(f"quantities.{k}", k, ".6g") for k in qn],
+                   *[(f"errors.{k}", f"err {k} %", signed_percent) for k in en],
+                   ("error", "error %", percent), ("pareto", "pareto")]
+        text = format_table(view, columns)
         mem = ("peak MB: peak RSS of the sweep's process so far (monotone along the sweep)"
                if self.memory == "process" else "peak MB: peak RSS of the row's own process")
         text += f"\nreference: {self.reference_label}; error: max relative deviation over the QoI; {mem}"
@@ -374,21 +308,6 @@ def _json_default(o: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- sweep
-def _errors(rows: Sequence[dict[str, Any]], ref: Mapping[str, float]) -> None:
-    scale = max((abs(v) for v in ref.values()), default=0.0)
-    for r in rows:
-        if r["status"] != "ok":
-            continue
-        q = r["quantities"]
-        errs = {}
-        for k, v in ref.items():
-            if k in q:
-                d = abs(v) if abs(v) > 1e-14 * scale else scale  # a zero reference: relative to the largest QoI
-                errs[k] = (q[k] - v) / d if d > 0 else math.nan
-        r["errors"] = errs
-        r["error"] = max((abs(x) for x in errs.values()), default=None) if errs else None
-
-
 def sweep(
     factory: Callable[..., Any],
     grid: Mapping[str, Sequence[Any]],
@@ -412,7 +331,7 @@ def sweep(
             successful row's case; or a callable ``reference(case) -> dict | solution``.
         qoi: ``qoi(case, solution) -> dict[name, value]`` with the row's
             :class:`~dolfinx_pdcuf.scene.builder.SceneSolution` (PD fields included; a solution
-            ``reference`` is passed the same way), default :func:`default_quantities`; or a
+            ``reference`` is passed the same way), default :func:`~dolfinx_pdcuf.studies.rows.default_quantities`; or a
             list of names to keep from the default ones.
         route: solver route of every row (see :meth:`~dolfinx_pdcuf.scene.builder.SceneModel.solve`).
         petsc_options: PETSc options of every solve.
@@ -446,10 +365,10 @@ def sweep(
     varying = [k for k in names if len(grid[k]) > 1]  # labels name only what changes
     records: list[dict[str, Any]] = []
     for i, knobs in enumerate(combos):
-        run = _run_isolated if isolate else _run_row
-        rec = run(factory, knobs, route, qfun, petsc_options)
+        run = _run_isolated if isolate else _run
+        rec = run(factory, knobs, _label({k: v for k, v in knobs.items() if k in varying} or knobs), route, qfun,
+                  petsc_options)
         rec["index"] = i
-        rec["label"] = _label({k: v for k, v in knobs.items() if k in varying} or knobs)
         records.append(rec)
         if progress is not None:
             progress(i, len(combos), rec)
@@ -486,7 +405,7 @@ def sweep(
         else:
             raise InputError(f"sweep: reference of type {type(src).__name__}; expected None, 'finest', a dict, "
                              "a solution with displacement(points) or a callable returning one.")
-    _errors(records, ref_values)
+    add_errors(records, ref_values)
     solved = [r for r in records if r["status"] == "ok"]
     if solved and not any(r.get("errors") for r in solved):
         warnings.warn(f"sweep: the reference names {sorted(ref_values)} share no quantity of interest with the "

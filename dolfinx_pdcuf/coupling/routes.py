@@ -1,0 +1,249 @@
+"""Solver routes of the coupled system, registered by name.
+
+A route turns an assembled :class:`~dolfinx_pdcuf.coupling.hybrid.HybridModel` into a
+:class:`~dolfinx_pdcuf.coupling.hybrid.HybridSolution`. Every route solves the same
+equations (``K U + B^T lambda = F``, ``B U = 0``) and returns the same U and lambda; they
+differ in cost and memory:
+
+========================  ===========================================================
+``"kkt"``                 the saddle-point matrix ``[[K, s B^T], [s B, 0]]``, MUMPS LU
+``"condensed"``           ``Z^T K Z v = Z^T F`` (tied PD dofs eliminated), MUMPS Cholesky
+``"condensed-gamg"``      the same SPD system by CG + smoothed-aggregation AMG (GAMG) with
+                          the rigid-body near null space
+``"condensed-gmg"``       the same by CG + the geometric multigrid on the particle grids
+                          (:mod:`dolfinx_pdcuf.coupling.multigrid`)
+========================  ===========================================================
+
+``"auto"`` is not a route but a rule (:func:`choose_route`): the direct KKT solve up to
+:data:`DIRECT_MAX_PD_DOFS` PD dofs, CG + geometric multigrid above.
+
+A new route is one class with a ``name``, a one-line ``description`` and
+``solve(model, petsc_options, **options)``, registered with :func:`register_route`; the
+scene's ``solve(route=...)``, the command line's ``--solver`` and the trade-off sweep's
+``route`` knob take every registered name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS, condensed_mg_setup
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.solvers import solve_linear
+
+__all__ = [
+    "DIRECT_MAX_PD_DOFS",
+    "GAMG_OPTIONS",
+    "SolverRoute",
+    "choose_route",
+    "get_route",
+    "register_route",
+    "route_names",
+    "solve",
+    "solve_condensed_gmg",
+    "unregister_route",
+]
+
+#: ``"auto"`` takes the KKT direct solve (MUMPS LU) up to this many PD dofs and the
+#: condensed CG + geometric multigrid above. Measured on the 2-core, 24 GB machine
+#: (benchmarks/bench_coupled.py, benchmarks/bench_gmg.py and the S2/S3 demos):
+#:
+#: * KKT direct against CG + GAMG, compact bars (S1 type, 10 x 10 or 20 x 20 particles
+#:   across): 7,800 PD dofs 1.5 s vs 0.37 s; 19,800: 4.9 s vs 1.6 s; 55,200: 40 s vs 10 s
+#:   (GAMG 18 - 28 iterations); thin walls: S3 at dx = 2 (a skin two particles thick, 41,244
+#:   PD dofs) 4.7 s vs 211 s; S2 at dx = 1 (284,280 PD dofs) 135 s at 18.9 GB peak vs about
+#:   130 s at 5 GB (GAMG 129 - 219 iterations).
+#: * CG + the geometric multigrid converges in 7 - 12 iterations on all of them, thin walls
+#:   included: S2 at dx = 1 (TE4) 13 s for PC set-up and 8 iterations against 179 s for GAMG
+#:   (143 iterations); S3 at dx = 2 1.0 s (10 iterations) against 35 s for GAMG (1,407
+#:   iterations); bars of 7,800 / 19,800 / 55,200 / 127,200 PD dofs 0.19 / 0.80 / 4.4 / 11.6 s.
+#:
+#: So: direct for small systems (both are quick, direct is robust), CG + GMG above.
+DIRECT_MAX_PD_DOFS: int = 20_000
+
+#: Options of the condensed CG + GAMG route (names without the KSP prefix).
+GAMG_OPTIONS: dict[str, Any] = {"ksp_type": "cg", "pc_type": "gamg", "pc_gamg_threshold": 0.01, "ksp_rtol": 1e-12}
+
+
+@runtime_checkable
+class SolverRoute(Protocol):
+    """A way to solve a coupled model; see the module notes."""
+
+    name: str
+    description: str
+
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
+              **options: Any) -> HybridSolution:
+        """Solve ``model``; ``petsc_options`` override the route's defaults."""
+        ...
+
+
+_ROUTES: dict[str, SolverRoute] = {}
+
+
+def register_route(route: SolverRoute, replace: bool = False) -> SolverRoute:
+    """Make ``route`` available under ``route.name`` (to scenes, the CLI and sweeps).
+
+    Args:
+        route: An object with ``name``, ``description`` and ``solve(model, petsc_options, **options)``.
+        replace: Allow replacing a route of the same name.
+
+    Returns:
+        The route (so the function can decorate an instance factory).
+
+    Raises:
+        InputError: If the object is not a route, its name is "auto" or empty, or the name is
+            taken and ``replace`` is false.
+    """
+    if not isinstance(route, SolverRoute) or not isinstance(getattr(route, "name", None), str):
+        raise InputError(f"register_route: {route!r} is not a solver route; it needs a str 'name', a "
+                         "'description' and a method solve(model, petsc_options, **options).")
+    if not route.name or route.name == "auto":
+        raise InputError(f"register_route: name {route.name!r} is reserved or empty; choose another name.")
+    if route.name in _ROUTES and not replace:
+        raise InputError(f"register_route: a route {route.name!r} exists already; pass replace=True to replace it.")
+    _ROUTES[route.name] = route
+    return route
+
+
+def unregister_route(name: str) -> None:
+    """Remove a registered route (the built-in ones included)."""
+    _ROUTES.pop(name, None)
+
+
+def route_names() -> tuple[str, ...]:
+    """The registered route names, in registration order (the built-ins first)."""
+    return tuple(_ROUTES)
+
+
+def get_route(name: str) -> SolverRoute:
+    """The route registered as ``name``.
+
+    Raises:
+        InputError: If no route has that name (the message lists the registered ones).
+    """
+    try:
+        return _ROUTES[name]
+    except (KeyError, TypeError):
+        raise InputError(f"route={name!r}; expected 'auto' or one of {list(_ROUTES)} "
+                         "(register a new one with dolfinx_pdcuf.coupling.routes.register_route).") from None
+
+
+def choose_route(model: HybridModel) -> str:
+    """The rule behind ``route="auto"``: KKT direct up to :data:`DIRECT_MAX_PD_DOFS` PD dofs, CG + GMG above."""
+    pd_dofs = sum(b.n_dofs for b in model.blocks)
+    return "kkt" if pd_dofs <= DIRECT_MAX_PD_DOFS else "condensed-gmg"
+
+
+def solve(model: HybridModel, route: str = "auto", petsc_options: Mapping[str, Any] | None = None,
+          **options: Any) -> HybridSolution:
+    """Solve a coupled model by the named route (or the ``"auto"`` rule, :func:`choose_route`).
+
+    Args:
+        model: The coupled model.
+        route: A registered route name or ``"auto"``.
+        petsc_options: PETSc options overriding the route's defaults (names without prefix).
+        **options: Route-specific options (e.g. ``multigrid={...}`` for ``"condensed-gmg"``).
+
+    Returns:
+        The solution.
+    """
+    name = choose_route(model) if route == "auto" else route
+    return get_route(name).solve(model, petsc_options, **options)
+
+
+# ----------------------------------------------------------------------------- built-ins
+@dataclass(frozen=True)
+class KKTDirect:
+    """The saddle-point system by MUMPS LU (:meth:`HybridModel.solve_kkt`)."""
+
+    name: str = "kkt"
+    description: str = "KKT matrix [[K, s B^T], [s B, 0]], MUMPS LU"
+
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
+              scale: float | None = None) -> HybridSolution:
+        return model.solve_kkt(petsc_options=petsc_options, scale=scale)
+
+
+@dataclass(frozen=True)
+class CondensedDirect:
+    """The condensed SPD system by MUMPS Cholesky (:meth:`HybridModel.solve_condensed`)."""
+
+    name: str = "condensed"
+    description: str = "condensed Z^T K Z, MUMPS Cholesky"
+
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None) -> HybridSolution:
+        return model.solve_condensed(petsc_options=petsc_options)
+
+
+@dataclass(frozen=True)
+class CondensedGAMG:
+    """The condensed SPD system by CG + GAMG with the rigid-body near null space."""
+
+    name: str = "condensed-gamg"
+    description: str = "condensed Z^T K Z, CG + GAMG (rigid-body near null space)"
+
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None) -> HybridSolution:
+        return model.solve_condensed(petsc_options={**GAMG_OPTIONS, **(petsc_options or {})},
+                                     near_nullspace=True)
+
+
+@dataclass(frozen=True)
+class CondensedGMG:
+    """The condensed SPD system by CG + the geometric multigrid on the particle grids."""
+
+    name: str = "condensed-gmg"
+    description: str = "condensed Z^T K Z, CG + geometric multigrid on the particle grids"
+
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
+              multigrid: Mapping[str, Any] | None = None) -> HybridSolution:
+        return solve_condensed_gmg(model, petsc_options, multigrid=multigrid)
+
+
+def solve_condensed_gmg(
+    model: HybridModel,
+    petsc_options: Mapping[str, Any] | None = None,
+    petsc_options_prefix: str = "pdcuf_gmg_",
+    multigrid: Mapping[str, Any] | None = None,
+) -> HybridSolution:
+    """The condensed solve preconditioned by the geometric multigrid (route ``"condensed-gmg"``).
+
+    Same system ``Z^T K Z v = Z^T F`` and the same recovery of U and lambda as
+    :meth:`HybridModel.solve_condensed`; CG with the geometric multigrid of
+    :mod:`dolfinx_pdcuf.coupling.multigrid` (:data:`~dolfinx_pdcuf.coupling.multigrid.GMG_OPTIONS`).
+    Measured on S2 at dx = 1 (TE4, 223,350 condensed dofs, benchmarks/bench_gmg.py): 8 CG
+    iterations and 13 s for set-up and iterations, where CG + GAMG took 143 iterations and 179 s.
+
+    Args:
+        model: The coupled model.
+        petsc_options: Overrides of ``GMG_OPTIONS`` (names without the prefix).
+        petsc_options_prefix: Options prefix of the KSP.
+        multigrid: The hierarchy's parameters (``max_levels``, ``coarse_pd_dofs``,
+            ``min_nodes``; :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`).
+
+    Returns:
+        The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
+        ``mg_hierarchy``, ``mg_galerkin``, ``petsc_setup``, ``factor_setup`` (PCMG set-up:
+        smoother eigenvalue estimates, coarse factorisation), ``solve`` (CG iterations),
+        ``recover``) and ``info.dofs`` the size of every level (``mg_level<l>``).
+
+    Raises:
+        SingularSystemError: If CG does not converge to the backward-error limit of
+            :func:`~dolfinx_pdcuf.solvers.solve_linear`.
+    """
+    Z, indep, Kc, Fc, times = model.condensed_system()
+    setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
+    options = {**GMG_OPTIONS, **(petsc_options or {})}
+    v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm, block_size=3,
+                           what="condensed coupled system (GMG)", ksp_setup=setup)
+    sol = model.condensed_solution(Z, v, info, {**times, **t_mg})
+    sol.info.dofs.update({f"mg_level{i}": lv.size for i, lv in enumerate(levels)})
+    return sol
+
+
+for _route in (KKTDirect(), CondensedDirect(), CondensedGAMG(), CondensedGMG()):
+    register_route(_route)
+del _route

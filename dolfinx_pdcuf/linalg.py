@@ -1,0 +1,126 @@
+"""Small linear-algebra helpers shared by every stage: rigid-body motions, orthonormalisation, block diagonals.
+
+* :func:`rigid_body_motions`: the six rigid-body displacement fields (three translations,
+  three rotations ``e_a x (x - c)``) at a set of points. They span the null space of an
+  unsupported elastic body (PD block, 3D solid) and, fitted into a beam's expansion, of a
+  free beam; algebraic multigrid takes them as its near null space.
+* :func:`orthonormalise`: modified Gram-Schmidt on rows, with the dot products summed over
+  the ranks of a communicator when the rows are distributed; nearly dependent rows are
+  dropped.
+* :func:`near_nullspace`: a PETSc near null space (``MatSetNearNullSpace``) from such rows.
+* :func:`block_diag_csr`: ``diag(A_0, A_1, ...)`` in CSR by concatenating the parts' arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from mpi4py import MPI
+
+__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions"]
+
+
+def rigid_body_motions(x: npt.ArrayLike, centre: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """The six rigid-body displacement fields at the points ``x``.
+
+    Args:
+        x: Points (n, 3).
+        centre: Centre of the rotations (3,); default the mean of ``x``.
+
+    Returns:
+        (6, n, 3): ``u_a = e_a`` (a = 0, 1, 2: translations along x, y, z) and
+        ``u_{3+a} = e_a x (x - centre)`` (rotations about x, y, z).
+    """
+    X = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    c = X.mean(axis=0) if centre is None else np.asarray(centre, dtype=np.float64)
+    R = np.zeros((6, X.shape[0], 3))
+    d = X - c
+    for a in range(3):
+        R[a, :, a] = 1.0
+        R[3 + a] = np.cross(np.eye(3)[a], d)
+    return R
+
+
+def orthonormalise(rows: npt.ArrayLike, comm: MPI.Comm | None = None, rtol: float = 1e-10
+                   ) -> npt.NDArray[np.float64]:
+    """Orthonormal rows spanning the rows of ``rows`` (modified Gram-Schmidt, in order).
+
+    Args:
+        rows: (k, n) vectors, or each rank's part (k, n_local) of distributed vectors.
+        comm: The communicator over which the columns are distributed (dot products are
+            summed over it); None for local vectors.
+        rtol: A row whose norm after projection is below ``rtol`` times its norm before is
+            dropped as dependent.
+
+    Returns:
+        (k', n) orthonormal rows, k' <= k.
+    """
+    V = np.array(rows, dtype=np.float64, ndmin=2, copy=True)
+
+    def dot(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
+        d = float(a @ b)
+        return comm.allreduce(d, op=MPI.SUM) if comm is not None and comm.size > 1 else d
+
+    out: list[npt.NDArray[np.float64]] = []
+    for v in V:
+        n0 = np.sqrt(dot(v, v))
+        for u in out:
+            v -= dot(v, u) * u
+        n = np.sqrt(dot(v, v))
+        if n0 > 0 and n > rtol * n0:
+            out.append(v / n)
+    return np.array(out).reshape(len(out), V.shape[1])
+
+
+def near_nullspace(rows: npt.ArrayLike, comm: MPI.Comm = MPI.COMM_SELF, template=None):
+    """A PETSc near null space (orthonormal basis) from vectors given as rows.
+
+    Args:
+        rows: (k, n_local) vectors: each rank's owned entries in the matrix's row layout.
+        comm: The matrix's communicator.
+        template: A PETSc Mat whose ``createVecLeft()`` gives the layout; default plain
+            vectors of ``n_local`` entries per rank.
+
+    Returns:
+        The ``PETSc.NullSpace`` (its vectors are owned by it).
+    """
+    from petsc4py import PETSc
+
+    Q = orthonormalise(rows, comm)
+    vecs = []
+    for q in Q:
+        if template is not None:
+            v = template.createVecLeft()
+        else:
+            v = PETSc.Vec().createMPI((q.size, PETSc.DECIDE), comm=comm)
+        v.array[:] = q
+        vecs.append(v)
+    ns = PETSc.NullSpace().create(vectors=vecs, comm=comm)
+    for v in vecs:
+        v.destroy()
+    return ns
+
+
+def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
+    """``diag(parts[0], parts[1], ...)`` as CSR, by concatenating the parts' CSR arrays.
+
+    scipy's ``block_diag`` goes through COO and a sort of all entries; on the full S2 system
+    (105 M nonzeros) that took 8 s, this takes a copy of the arrays.
+    """
+    csr = [p if isinstance(p, sp.csr_array) else sp.csr_array(p) for p in parts]
+    for k, p in enumerate(csr):
+        if not p.has_canonical_format:  # sorted, no duplicates; on a copy, not on the caller's
+            csr[k] = p = p.copy()
+            p.sum_duplicates()
+    nr = np.cumsum([0] + [p.shape[0] for p in csr])
+    nc = np.cumsum([0] + [p.shape[1] for p in csr])
+    nz = np.cumsum([0] + [p.nnz for p in csr])
+    idx = np.int32 if max(nc[-1], nz[-1]) < np.iinfo(np.int32).max else np.int64
+    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, p in enumerate(csr)]
+                            + [np.array([nz[-1]], idx)])
+    indices = np.concatenate([p.indices.astype(idx) + idx(nc[k]) for k, p in enumerate(csr)])
+    data = np.concatenate([p.data for p in csr])
+    return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
