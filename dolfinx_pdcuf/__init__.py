@@ -36,15 +36,21 @@ from dolfinx_pdcuf.cuf.loads import (
     FixDofs,
     LateralTraction,
     PointForce,
+    ResultantLoad,
+    RigidEnd,
     SurfaceTraction,
     Symmetry,
+    VaryingTraction,
 )
+from dolfinx_pdcuf.cuf.properties import SectionProperties, section_properties
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.cuf.shapes import Polygon, Rect
 from dolfinx_pdcuf.errors import (
+    ConvergenceError,
     InputError,
     OutsideDomainError,
     PDCUFError,
+    ResourceError,
     SingularSystemError,
 )
 from dolfinx_pdcuf.io.xdmf import (
@@ -90,6 +96,7 @@ __all__ = [
     "Box",
     "BoxUnion",
     "Clamp",
+    "ConvergenceError",
     "CrossSection",
     "Expansion",
     "FixDofs",
@@ -112,9 +119,13 @@ __all__ = [
     "Progress",
     "Rect",
     "Region",
+    "ResourceError",
+    "ResultantLoad",
+    "RigidEnd",
     "Scene",
     "SceneModel",
     "SceneSolution",
+    "SectionProperties",
     "SingularSystemError",
     "SolidModel",
     "SolidSolution",
@@ -124,6 +135,7 @@ __all__ = [
     "TaylorExpansion",
     "Tie",
     "TradeoffResult",
+    "VaryingTraction",
     "build",
     "expansion_names",
     "make_expansion",
@@ -132,6 +144,7 @@ __all__ = [
     "region_names",
     "register_expansion",
     "register_region",
+    "section_properties",
     "sweep",
     "unregister_expansion",
     "unregister_region",

@@ -23,7 +23,11 @@ knobs instead (:func:`tradeoff_main`: trade-off table, ``results.json``,
 ``pareto.png``).
 
 Exit status: 0 on success, 2 for invalid options (the message says which and what is
-expected), 1 when the solve fails (:class:`~dolfinx_pdcuf.errors.SingularSystemError`).
+expected; an ``--output`` that is a file or cannot be created is one, checked before the
+solve), 1 when the solve fails (:class:`~dolfinx_pdcuf.errors.SingularSystemError` and its
+subclasses :class:`~dolfinx_pdcuf.errors.ResourceError`,
+:class:`~dolfinx_pdcuf.errors.ConvergenceError`) or writing the results fails (the results
+table is printed first).
 
 Serial (the coupled model is serial).
 """
@@ -35,12 +39,13 @@ import inspect
 import json
 import logging
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCENE_NAMES", "build_parser", "main", "run", "tradeoff_main", "tradeoff_parser"]
+__all__ = ["SCENE_NAMES", "build_parser", "check_output_folder", "main", "run", "tradeoff_main", "tradeoff_parser"]
 
 #: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scene.builtin.SCENES`).
 SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
@@ -152,17 +157,51 @@ def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[
     return q, points, interfaces
 
 
+def check_output_folder(folder: Path) -> Path:
+    """Make sure ``folder`` can take the output before anything is solved.
+
+    A missing folder (and its missing parents) is created; a path that is a file, lies under a
+    file or cannot be written is refused.
+
+    Raises:
+        InputError: naming the path and the problem.
+    """
+    from dolfinx_pdcuf.errors import InputError
+
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--output {str(folder)!r} is a file, expected a folder; give a folder name "
+                         "(it is created if missing).")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"--output {str(folder)!r}: cannot create the folder ({e.strerror or e}); give a folder "
+                         "under a writable, existing location.") from None
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        raise InputError(f"--output {str(folder)!r} is not writable ({e.strerror or e}); give a folder you can "
+                         "write to.") from None
+    return folder
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Build, solve and (with ``args.output``) write the scene; returns the results record.
 
+    The output folder is checked before the solve (:func:`check_output_folder`); a failure
+    while writing is kept in ``record["_write_error"]`` (the solved results stay available).
+
     Raises:
-        InputError: a parameter the scene rejects (e.g. unknown kinematics).
+        InputError: a parameter the scene rejects (e.g. unknown kinematics), a bad ``--output``.
         SingularSystemError: the solve failed.
     """
     from dolfinx_pdcuf.progress import SolveSummary
     from dolfinx_pdcuf.scene.builder import build
     from dolfinx_pdcuf.scene.builtin import SCENES
 
+    if args.output is not None:
+        check_output_folder(args.output)
     t0 = time.perf_counter()
     case = SCENES[args.scene](**_scene_kwargs(args))
     t_scene = time.perf_counter() - t0
@@ -195,13 +234,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     extra.update(q)
 
     files: dict[str, list[str]] = {}
+    write_error: str | None = None
     if args.output is not None:
-        from dolfinx_pdcuf.io.xdmf import write_scene
+        from dolfinx_pdcuf.errors import PDCUFError
+        from dolfinx_pdcuf.io import xdmf
 
         t1 = time.perf_counter()
         log.info("%s: writing %s", args.scene, args.output)
-        written = write_scene(solution, args.output)
-        files = {k: [str(p) for p in v] for k, v in written.items()}
+        try:
+            written = xdmf.write_scene(solution, args.output)
+            files = {k: [str(p) for p in v] for k, v in written.items()}
+        except (OSError, PDCUFError) as e:
+            write_error = f"could not write the XDMF files to {str(args.output)!r}: {e}"
         times["write"] = time.perf_counter() - t1
     used = _used_parameters(SCENES[args.scene], args)
     title = f"{case.scene.name} {args.scene}, {used['kinematics']}, {'FE' if solution.hybrid is None else 'FE + PD'}"
@@ -214,10 +258,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     record["_table"] = summary.table()
     if args.output is not None:
         out = Path(args.output)
-        out.mkdir(parents=True, exist_ok=True)
-        record["files"]["results"] = [str(out / "results.json")]
-        rec = {k: v for k, v in record.items() if not k.startswith("_")}
-        (out / "results.json").write_text(json.dumps(rec, indent=1))
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            record["files"]["results"] = [str(out / "results.json")]
+            rec = {k: v for k, v in record.items() if not k.startswith("_")}
+            (out / "results.json").write_text(json.dumps(rec, indent=1))
+        except OSError as e:
+            record["files"].pop("results", None)
+            write_error = "; ".join(filter(None, [write_error, f"could not write {str(out / 'results.json')!r}: {e}"]))
+    record["_write_error"] = write_error
     return record
 
 
@@ -347,6 +396,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{parser.prog}: solve failed: {e}", file=sys.stderr)
         return 1
     print(record["_table"])
+    if record.get("_write_error"):
+        print(f"{parser.prog}: {record['_write_error']}", file=sys.stderr)
+        return 1
     if args.output is not None:
         n = sum(len(v) for v in record["files"].values())
         print(f"wrote {n} files to {args.output} (XDMF + HDF5 per beam, PD zone and interface; results.json)")

@@ -20,4 +20,23 @@ class OutsideDomainError(InputError):
 
 
 class SingularSystemError(PDCUFError, RuntimeError):
-    """The assembled system is singular (e.g. an unsupported structure) or the solve failed."""
+    """The assembled system is singular (e.g. an unsupported structure) or the solve failed.
+
+    The subclasses :class:`ResourceError` and :class:`ConvergenceError` name the other causes.
+    """
+
+
+class ResourceError(SingularSystemError):
+    """The solve ran out of memory or workspace (not a singular system): free memory or use an iterative solve.
+
+    A subclass of :class:`SingularSystemError` so that callers catching a failed solve catch it too.
+    """
+
+
+class ConvergenceError(SingularSystemError):
+    """The solver stopped without an answer for another reason than singularity or resources.
+
+    E.g. an iterative solve reaching its iteration limit (``KSP_DIVERGED_ITS``) or an
+    indefinite preconditioner under CG; a subclass of :class:`SingularSystemError` so that
+    callers catching a failed solve catch it too.
+    """

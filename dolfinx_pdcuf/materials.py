@@ -6,6 +6,7 @@ Voigt order used throughout the package (beam axis y, section plane (x, z)):
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -15,6 +16,26 @@ import numpy.typing as npt
 from dolfinx_pdcuf.errors import InputError
 
 VOIGT = ("xx", "yy", "zz", "yz", "xz", "xy")
+
+
+def real_number(value: object, what: str) -> float:
+    """``value`` as a finite Python float, or an :class:`InputError` naming ``what``.
+
+    Accepts Python and numpy real scalars (and 0-d arrays); refuses strings, None, booleans,
+    complex numbers, arrays of several values, NaN and infinities with a message that says
+    what was given and what is expected.
+    """
+    bad = isinstance(value, (str, bytes, bool, np.bool_)) or value is None
+    if not bad and not isinstance(value, numbers.Real):  # Real: int, float, Fraction, numpy scalars
+        arr = np.asarray(value)
+        bad = arr.ndim != 0 or arr.dtype.kind not in "iuf"
+    if bad:
+        raise InputError(f"{what} = {value!r} ({type(value).__name__}): expected a real number "
+                         "(int or float); convert strings with float(...).")
+    v = float(value) if isinstance(value, numbers.Real) else float(np.asarray(value))
+    if not np.isfinite(v):
+        raise InputError(f"{what} = {v!r}: expected a finite real number.")
+    return v
 
 
 @runtime_checkable
@@ -42,6 +63,10 @@ class IsotropicMaterial:
     name: str = ""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "E", real_number(self.E, "IsotropicMaterial: E"))
+        object.__setattr__(self, "nu", real_number(self.nu, "IsotropicMaterial: nu"))
+        if not isinstance(self.name, str):
+            raise InputError(f"IsotropicMaterial: name = {self.name!r} must be a string.")
         if not np.isfinite(self.E) or self.E <= 0.0:
             raise InputError(f"IsotropicMaterial: E = {self.E!r} must be a finite positive number.")
         if not np.isfinite(self.nu) or not (-1.0 < self.nu < 0.5):
@@ -85,7 +110,11 @@ class AnisotropicMaterial:
     name: str = ""
 
     def __post_init__(self) -> None:
-        C = np.array(self.C, dtype=np.float64)
+        try:
+            C = np.array(self.C, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"AnisotropicMaterial: C = {self.C!r} is not a 6x6 array of real numbers; give the "
+                             "stiffness as a 6x6 float array in Voigt order [xx, yy, zz, yz, xz, xy].") from None
         if C.shape != (6, 6):
             raise InputError(f"AnisotropicMaterial: C has shape {C.shape}, expected (6, 6).")
         if not np.all(np.isfinite(C)):
@@ -126,8 +155,11 @@ def orthotropic(
     Returns:
         The material, whose compliance is the standard orthotropic one.
     """
+    E1, E2, E3, G12, G13, G23 = (real_number(v, f"orthotropic: {k}") for k, v in
+                                  dict(E1=E1, E2=E2, E3=E3, G12=G12, G13=G13, G23=G23).items())
+    nu12, nu13, nu23 = (real_number(v, f"orthotropic: {k}") for k, v in dict(nu12=nu12, nu13=nu13, nu23=nu23).items())
     for key, val in dict(E1=E1, E2=E2, E3=E3, G12=G12, G13=G13, G23=G23).items():
-        if not np.isfinite(val) or val <= 0.0:
+        if val <= 0.0:
             raise InputError(f"orthotropic: {key} = {val!r} must be a finite positive number.")
     S = np.zeros((6, 6))
     S[0, 0], S[1, 1], S[2, 2] = 1 / E1, 1 / E2, 1 / E3

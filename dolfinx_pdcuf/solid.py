@@ -21,12 +21,15 @@ $$ \int_\Omega \boldsymbol\varepsilon(\mathbf v)^T \mathbf C\, \boldsymbol\varep
 
 $$ \boldsymbol\varepsilon = [u_{x,x},\ u_{y,y},\ u_{z,z},\ u_{y,z}+u_{z,y},\ u_{x,z}+u_{z,x},\ u_{x,y}+u_{y,x}]^T . $$
 
-Supports are Dirichlet conditions (:class:`Clamp`, :class:`Symmetry`); loads are uniform
-tractions over rectangular patches of an end face (:class:`SurfaceTraction`) and body forces
-(:class:`BodyForce`). A point force is deliberately not offered: in 3D elasticity its
-displacement is infinite at the point of application (Kelvin/Boussinesq solutions), so a
-mesh-converged value does not exist; spread it over a small patch with
-:class:`SurfaceTraction` instead.
+Supports are Dirichlet conditions (:class:`Clamp`, :class:`Symmetry`, a fixed
+:class:`RigidEnd`) and free rigid faces (:class:`RigidEnd` with ``fixed=False``, an RBE2: the
+face's dofs follow the six rigid dofs of a reference point, eliminated master-slave with
+PETSc, see :meth:`SolidModel._rigid_prolongation`); loads are uniform tractions over rectangular patches of an end face
+(:class:`SurfaceTraction`), resultant end loads (:class:`ResultantLoad`, the beams' traction
+field), varying tractions (:class:`VaryingTraction`) and body forces (:class:`BodyForce`).
+A point force is deliberately not offered: in 3D elasticity its displacement is infinite
+at the point of application (Kelvin/Boussinesq solutions), so a mesh-converged value does
+not exist; spread it over a small patch with :class:`SurfaceTraction` instead.
 
 Typical use (scene S2, docs/scenes.md)::
 
@@ -62,7 +65,16 @@ import numpy.typing as npt
 from mpi4py import MPI
 
 from dolfinx_pdcuf.cuf.extrusion import Hole, axial_layers, extrude
-from dolfinx_pdcuf.cuf.loads import BodyForce, Clamp, SurfaceTraction, Symmetry
+from dolfinx_pdcuf.cuf.loads import (
+    BodyForce,
+    Clamp,
+    ResultantLoad,
+    RigidEnd,
+    SurfaceTraction,
+    Symmetry,
+    VaryingTraction,
+    rigid_traction,
+)
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.linalg import near_nullspace, rigid_body_motions
@@ -114,10 +126,11 @@ class NodeSupport:
         object.__setattr__(self, "point", tuple(float(c) for c in p))
 
 
-Support = Clamp | Symmetry | NodeSupport
+Support = Clamp | Symmetry | NodeSupport | RigidEnd
 
 
-Load = SurfaceTraction | BodyForce
+Load = SurfaceTraction | BodyForce | ResultantLoad | VaryingTraction
+_FACE_LOADS = (SurfaceTraction, ResultantLoad, VaryingTraction)
 
 
 def default_petsc_options(num_dofs: int, max_direct_dofs: int = DIRECT_SOLVER_MAX_DOFS) -> dict:
@@ -264,8 +277,17 @@ class SolidModel:
         """Assemble and solve the 3D elasticity problem.
 
         Args:
-            supports: :class:`Clamp` and :class:`Symmetry` conditions (at least one).
-            loads: :class:`SurfaceTraction` and :class:`BodyForce` loads.
+            supports: :class:`Clamp`, :class:`Symmetry`, :class:`NodeSupport` conditions (at least
+                one) and :class:`RigidEnd` faces: fixed (Dirichlet: the same as a Clamp) or free (the
+                face moves rigidly with the six dofs of its reference point; solved as
+                P^T A P v = P^T b, u = P v, with the solver options chosen on the full dof count;
+                ``solver_info["rigid_ends"]`` reports each end's master load (F, M about the point)
+                and its solved translation t and rotation theta). Face loads on a free rigid face
+                act on it through their work F . t + M . theta.
+            loads: :class:`SurfaceTraction`, :class:`BodyForce`, :class:`ResultantLoad` (the
+                beam's traction field: the rigid rule's coefficients from this mesh's end-face
+                facets, so the resultant is exact here too) and :class:`VaryingTraction`
+                (interpolated in the displacement space, exact up to its degree).
             petsc_options: KSP/PC options; replace the defaults of
                 :func:`default_petsc_options` (MUMPS Cholesky up to ``max_direct_dofs`` dofs,
                 CG + GAMG beyond) when given.
@@ -292,17 +314,19 @@ class SolidModel:
                 "SolidModel.solve: no supports given; the body has six rigid-body modes. "
                 "Add e.g. Clamp(y0) or enough Symmetry planes.")
         for s in supports:
-            if not isinstance(s, (Clamp, Symmetry, NodeSupport)):
+            if not isinstance(s, (Clamp, Symmetry, NodeSupport, RigidEnd)):
                 raise InputError(
-                    f"SolidModel.solve: unknown support {s!r}; expected Clamp, Symmetry or NodeSupport.")
+                    f"SolidModel.solve: unknown support {s!r}; expected Clamp, Symmetry, NodeSupport or RigidEnd.")
         for f in loads:
-            if not isinstance(f, (SurfaceTraction, BodyForce)):
+            if not isinstance(f, (*_FACE_LOADS, BodyForce)):
                 raise InputError(
-                    f"SolidModel.solve: unknown load {f!r}; expected SurfaceTraction or BodyForce "
+                    f"SolidModel.solve: unknown load {f!r}; expected SurfaceTraction, ResultantLoad, "
+                    "VaryingTraction or BodyForce "
                     "(a point force has no finite 3D solution: use a small SurfaceTraction patch).")
         t0 = time.perf_counter()
         msh, V = self.mesh, self.V
-        bcs = [bc for s in supports for bc in self._dirichlet(s)]
+        rigid = [s for s in supports if isinstance(s, RigidEnd) and not s.fixed]
+        bcs = [bc for s in supports if s not in rigid for bc in self._dirichlet(s)]
 
         u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
         md = {"quadrature_degree": 2 * self.degree}
@@ -315,9 +339,17 @@ class SolidModel:
 
         zero = fem.Constant(msh, np.zeros(3, dtype=PETSc.ScalarType))
         L = ufl.dot(zero, v) * dx
-        tractions = [f for f in loads if isinstance(f, SurfaceTraction)]
+        tractions = [f for f in loads if isinstance(f, _FACE_LOADS)]
         ds, areas = self._traction_measure(tractions)
         for i, f in enumerate(tractions):
+            if isinstance(f, ResultantLoad):
+                L = L + ufl.dot(self._resultant_traction(f, ds(i + 1)), v) * ds(i + 1)
+                continue
+            if isinstance(f, VaryingTraction):
+                tf = fem.Function(V)
+                tf.interpolate(lambda x, f=f: f.values(np.column_stack([x[0], x[2]])).T)
+                L = L + ufl.dot(tf, v) * ds(i + 1)
+                continue
             vec = np.asarray(f.total_force if f.total_force is not None else f.traction, dtype=float)
             t = vec / areas[i] if f.total_force is not None else vec
             L = L + ufl.dot(fem.Constant(msh, t.astype(PETSc.ScalarType)), v) * ds(i + 1)
@@ -330,6 +362,11 @@ class SolidModel:
 
         opts = dict(petsc_options) if petsc_options is not None else default_petsc_options(
             self.num_dofs, max_direct_dofs)
+        if rigid:
+            u_out, info, t1, t2 = self._solve_rigid(a, L, bcs, rigid, opts, petsc_options_prefix)
+            self._check_solve(info, info["reason"] > 0 and np.isfinite(info["residual"])
+                              and info["residual"] <= residual_rtol * max(info["rhs_norm"], 1e-300))
+            return SolidSolution(self, u_out, dict(self.timings, setup=t1 - t0, solve=t2 - t1), info, areas)
         problem = LinearProblem(a, L, bcs=bcs, petsc_options_prefix=petsc_options_prefix,
                                 petsc_options=opts)
         nns = self._rigid_body_modes(problem.A)
@@ -348,13 +385,7 @@ class SolidModel:
         ok = reason > 0 and np.isfinite(rnorm) and rnorm <= residual_rtol * max(bnorm, 1e-300)
         info = {"ksp_type": ksp.getType(), "pc_type": ksp.getPC().getType(), "reason": int(reason),
                 "iterations": int(its), "residual": float(rnorm), "rhs_norm": float(bnorm)}
-        if not ok:
-            raise SingularSystemError(
-                f"SolidModel.solve: the linear solve failed (KSP {info['ksp_type']}/{info['pc_type']}, "
-                f"converged reason {reason}, {its} iterations, ||b - A u|| = {rnorm:.3e} vs ||b|| = "
-                f"{bnorm:.3e}). Check that the supports remove all six rigid-body modes; for an "
-                "iterative solve raise ksp_max_it or use the direct solver (petsc_options=None "
-                "with a larger max_direct_dofs).")
+        self._check_solve(info, ok)
         u_out = fem.Function(V, name="u")
         u_out.x.array[:] = uh.x.array
         del problem
@@ -362,6 +393,183 @@ class SolidModel:
         return SolidSolution(self, u_out, timings, info, areas)
 
     # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _check_solve(info: dict, ok: bool) -> None:
+        if not ok:
+            raise SingularSystemError(
+                f"SolidModel.solve: the linear solve failed (KSP {info['ksp_type']}/{info['pc_type']}, "
+                f"converged reason {info['reason']}, {info['iterations']} iterations, ||b - A u|| = "
+                f"{info['residual']:.3e} vs ||b|| = {info['rhs_norm']:.3e}). Check that the supports remove "
+                "all six rigid-body modes; for an iterative solve raise ksp_max_it or use the direct solver "
+                "(petsc_options=None with a larger max_direct_dofs).")
+
+    def _rigid_prolongation(self, rigid: Sequence[RigidEnd], bcs: Sequence):
+        r"""Prolongation P (n_full x n_reduced, PETSc MPIAIJ) of the free rigid ends, u = P v.
+
+        Master-slave elimination of an RBE2 face: every displacement dof on the plane y = y_e
+        follows the rigid motion of the reference point p = (x_p, y_e, z_p),
+
+        $$ \mathbf u(\mathbf x) = \mathbf t + \boldsymbol\theta \times (\mathbf x - \mathbf p), $$
+
+        i.e. (u_x, u_y, u_z) = (t_x + theta_y r_z, t_y + theta_z r_x - theta_x r_z, t_z - theta_y r_x)
+        with r = x - p (r_y = 0 on the face): the same rigid fields as the rigid rule of
+        :class:`~dolfinx_pdcuf.cuf.loads.ResultantLoad`, so a face traction does the work
+        F . t + M . theta (M about p) on the masters. P is the identity on the other dofs; the six
+        masters (t, theta) of each rigid end are new columns owned by rank 0 (after its own dofs).
+
+        Returns:
+            P, the reduced global indices of the masters (6 per rigid end, in order), the local
+            unrolled slave mask and the reference points (3,) per end.
+
+        Raises:
+            InputError: a rigid face not on an axial layer, carrying no node, overlapping another
+                rigid face or a Dirichlet support (Clamp / Symmetry / NodeSupport on its dofs).
+        """
+        from dolfinx import fem
+        from petsc4py import PETSc
+
+        V, tol, comm = self.V, self._tol, self.comm
+        bs = V.dofmap.index_map_bs
+        nown = V.dofmap.index_map.size_local
+        n = bs * nown
+        X = V.tabulate_dof_coordinates()[:nown]
+        owner = np.full(nown, -1, dtype=np.int64)
+        points = []
+        for k, s in enumerate(rigid):
+            self._on_layer(s.y, "RigidEnd")
+            blocks = fem.locate_dofs_geometrical(V, lambda x, y=s.y: np.abs(x[1] - y) <= tol)
+            self._check_found(blocks, repr(s), "an axial layer of the body")
+            blocks = blocks[blocks < nown]
+            other = comm.allreduce(int(owner[blocks].max()) if blocks.size else -1, op=MPI.MAX)
+            if other >= 0:  # collective, so every rank raises
+                raise InputError(f"SolidModel.solve: {s!r} shares its face with {rigid[other]!r}; "
+                                 "give each rigid face once.")
+            owner[blocks] = k
+            px, pz = self.section.centroid if s.point is None else s.point
+            points.append(np.array([px, s.y, pz], dtype=float))
+        slave = np.repeat(owner >= 0, bs)
+        for bc in bcs:
+            dofs, first_ghost = bc.dof_indices()
+            hit = comm.allreduce(int(np.count_nonzero(slave[np.asarray(dofs[:first_ghost])])), op=MPI.SUM)
+            if hit:
+                raise InputError(
+                    f"SolidModel.solve: a Clamp / Symmetry / NodeSupport fixes {hit} dof(s) on the face of a free "
+                    f"RigidEnd ({', '.join(repr(s) for s in rigid)}): the face's dofs follow the rigid motion "
+                    "only. Use RigidEnd(..., fixed=True) for a clamped face, or move the support off the face.")
+        nfree = n - int(np.count_nonzero(slave))
+        nm = 6 * len(rigid)
+        nred = nfree + (nm if comm.rank == 0 else 0)
+        start = comm.exscan(nred) or 0
+        masters = np.arange(nm, dtype=np.int64) + nfree + start  # valid on rank 0
+        masters = comm.bcast(masters, root=0)
+        # identity rows
+        free = np.flatnonzero(~slave)
+        rows = [free]
+        cols = [start + np.arange(nfree, dtype=np.int64)]
+        vals = [np.ones(nfree)]
+        # rigid rows: (component, master k, coefficient function of r)
+        sb = np.flatnonzero(owner >= 0)
+        r = X[sb] - np.asarray(points)[owner[sb]] if sb.size else np.zeros((0, 3))
+        base = masters[6 * owner[sb]] if sb.size else np.zeros(0, dtype=np.int64)
+        one = np.ones(sb.size)
+        for comp, m, coef in ((0, 0, one), (0, 4, r[:, 2]), (1, 1, one), (1, 3, -r[:, 2]), (1, 5, r[:, 0]),
+                              (2, 2, one), (2, 4, -r[:, 0])):
+            rows.append(bs * sb + comp)
+            cols.append(base + m)
+            vals.append(coef)
+        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        order = np.lexsort((cols, rows))
+        rows, cols, vals = rows[order], cols[order], vals[order]
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))]).astype(PETSc.IntType)
+        P = PETSc.Mat().createAIJ(size=((n, PETSc.DETERMINE), (nred, PETSc.DETERMINE)),
+                                  csr=(indptr, cols.astype(PETSc.IntType), vals.astype(PETSc.ScalarType)), comm=comm)
+        P.assemble()
+        return P, masters, slave, points, nfree, start
+
+    def _solve_rigid(self, a, L, bcs: Sequence, rigid: Sequence[RigidEnd], opts: Mapping[str, object],
+                     prefix: str):
+        r"""Solve with free rigid ends by master-slave elimination: P^T A P v = P^T b, u = P v.
+
+        A and b are assembled by dolfinx with the Dirichlet conditions (unit diagonal, zero
+        rows/columns and rhs on the fixed dofs), P is :meth:`_rigid_prolongation`, and the
+        Galerkin product P^T A P is PETSc's ``Mat.PtAP`` (MPIAIJ, any number of ranks). The KSP
+        uses ``opts`` (the size rule of :func:`default_petsc_options` on the full dof count);
+        for GAMG the near null space is rebuilt in the reduced space: a global rigid mode
+        (a, omega) about c has the values a + omega x (p - c) and omega on the masters of a
+        rigid end at p and is unchanged on the other dofs.
+
+        Returns:
+            The displacement Function, the solver info (``info["rigid_ends"]``: per end its y,
+            reference point, master load P^T b = (F, M about p) and solved (t, theta)), and the
+            setup / solve end times.
+        """
+        from dolfinx import fem
+        from dolfinx.fem import petsc as fpetsc
+        from petsc4py import PETSc
+
+        comm, V = self.comm, self.V
+        a_f, L_f = fem.form(a), fem.form(L)
+        A = fpetsc.assemble_matrix(a_f, bcs=list(bcs))
+        A.assemble()
+        b = fpetsc.assemble_vector(L_f)
+        fpetsc.apply_lifting(b, [a_f], bcs=[list(bcs)])
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fpetsc.set_bc(b, list(bcs))
+        P, masters, slave, points, nfree, start = self._rigid_prolongation(rigid, bcs)
+        Ar = A.PtAP(P)
+        br = Ar.createVecLeft()
+        P.multTranspose(b, br)
+        vr = Ar.createVecRight()
+        # near null space of the reduced operator (used by GAMG, harmless otherwise)
+        nown = V.dofmap.index_map.size_local
+        X = V.tabulate_dof_coordinates()[:nown]
+        c = comm.allreduce(X.sum(axis=0), op=MPI.SUM) / max(comm.allreduce(nown, op=MPI.SUM), 1)
+        modes = rigid_body_motions(X, c).reshape(6, -1)[:, ~slave]
+        if comm.rank == 0:
+            extra = np.zeros((6, 6 * len(rigid)))
+            for k, p in enumerate(points):
+                for m in range(3):
+                    extra[m, 6 * k + m] = 1.0
+                    e = np.eye(3)[m]
+                    extra[3 + m, 6 * k:6 * k + 3] = np.cross(e, p - c)
+                    extra[3 + m, 6 * k + 3 + m] = 1.0
+            modes = np.hstack([modes, extra])
+        nns = near_nullspace(modes, comm, template=Ar)
+        Ar.setNearNullSpace(nns)
+        ksp = PETSc.KSP().create(comm)
+        ksp.setOperators(Ar)
+        ksp.setOptionsPrefix(prefix)
+        db = PETSc.Options()
+        for k, v in opts.items():
+            db[f"{prefix}{k}"] = v
+        ksp.setFromOptions()
+        for k in opts:
+            del db[f"{prefix}{k}"]
+        t1 = time.perf_counter()
+        ksp.solve(br, vr)
+        t2 = time.perf_counter()
+        reason, its = ksp.getConvergedReason(), ksp.getIterationNumber()
+        res = br.duplicate()
+        Ar.mult(vr, res)
+        res.axpy(-1.0, br)
+        bnorm, rnorm = br.norm(), res.norm()
+        # the masters' load and solution, gathered to every rank
+        loc = (masters - start) if comm.rank == 0 else np.zeros(0, dtype=np.int64)
+        mload = comm.bcast(br.array_r[loc].copy() if comm.rank == 0 else None, root=0)
+        mval = comm.bcast(vr.array_r[loc].copy() if comm.rank == 0 else None, root=0)
+        u_out = fem.Function(V, name="u")
+        P.mult(vr, u_out.x.petsc_vec)
+        u_out.x.scatter_forward()
+        info = {"ksp_type": ksp.getType(), "pc_type": ksp.getPC().getType(), "reason": int(reason),
+                "iterations": int(its), "residual": float(rnorm), "rhs_norm": float(bnorm),
+                "reduced_dofs": int(Ar.getSize()[0]),
+                "rigid_ends": [{"y": float(s.y), "point": tuple(points[k][[0, 2]]),
+                                "load": mload[6 * k:6 * k + 6], "t": mval[6 * k:6 * k + 3],
+                                "theta": mval[6 * k + 3:6 * k + 6]} for k, s in enumerate(rigid)]}
+        for obj in (res, vr, br, nns, Ar, P, b, A, ksp):
+            obj.destroy()
+        return u_out, info, t1, t2
+
     def _material_groups(self) -> list[tuple[npt.NDArray[np.float64], tuple[int, ...]]]:
         """Components grouped by identical 6x6 law: one integral per distinct material."""
         groups: list[tuple[npt.NDArray[np.float64], list[int]]] = []
@@ -389,8 +597,8 @@ class SolidModel:
         from petsc4py import PETSc
 
         V, tol = self.V, self._tol
-        if isinstance(s, Clamp):
-            self._on_layer(s.y, "Clamp")
+        if isinstance(s, (Clamp, RigidEnd)):  # a fixed rigid end is a clamped face
+            self._on_layer(s.y, type(s).__name__)
             dofs = fem.locate_dofs_geometrical(V, lambda x: np.abs(x[1] - s.y) <= tol)
             self._check_found(dofs, f"Clamp(y={s.y})", "a face of the body or an axial layer")
             return [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), dofs, V)]
@@ -415,7 +623,7 @@ class SolidModel:
         if self.comm.allreduce(int(np.asarray(dofs).size), op=MPI.SUM) == 0:
             raise InputError(f"{what}: no mesh node lies there; place it on {where}.")
 
-    def _traction_measure(self, tractions: Sequence[SurfaceTraction]):
+    def _traction_measure(self, tractions: Sequence[SurfaceTraction | ResultantLoad | VaryingTraction]):
         """Facet measure with tag i+1 on the facets of traction i, and the loaded areas."""
         import ufl
         from dolfinx import fem
@@ -428,7 +636,7 @@ class SolidModel:
             y = self.y1 if f.y is None else float(f.y)
             if min(abs(y - self.y0), abs(y - self.y1)) > tol:
                 raise InputError(
-                    f"SurfaceTraction: y = {f.y} is not an end face of the model (y0 = {self.y0}, y1 = {self.y1}).")
+                    f"{type(f).__name__}: y = {f.y} is not an end face of the model (y0 = {self.y0}, y1 = {self.y1}).")
             patch = f.patch
 
             def marker(x, y=y, patch=patch):
@@ -444,7 +652,9 @@ class SolidModel:
             facets = np.concatenate(all_f)
             values = np.concatenate(all_v)
             if np.unique(facets).size != facets.size:
-                raise InputError("SurfaceTraction: two traction patches overlap; merge them into one load.")
+                names = sorted({type(f).__name__ for f in tractions})
+                raise InputError(f"{' / '.join(names)}: two face loads' patches overlap ({len(tractions)} face loads "
+                                 "given); merge them into one load or make their patches disjoint.")
             order = np.argsort(facets)
             ft = dmesh.meshtags(msh, fdim, facets[order].astype(np.int32), values[order])
         else:
@@ -456,11 +666,62 @@ class SolidModel:
             area = self.comm.allreduce(fem.assemble_scalar(fem.form(one * ds(i + 1))), op=MPI.SUM)
             if area <= 0.0:
                 raise InputError(
-                    f"SurfaceTraction: the patch {f.patch} covers no whole facet of the end face; make the "
+                    f"{type(f).__name__}: the patch {f.patch} covers no whole facet of the end face; make the "
                     "section mesh conform to it (footprints={'load': patch} in the section builder) "
                     "or enlarge it.")
             areas.append(float(area))
         return ds, areas
+
+    def _resultant_traction(self, f: ResultantLoad, ds_i):
+        """UFL traction of a :class:`ResultantLoad` on its facets ``ds_i``.
+
+        The raw area moments of the loaded facets give the coefficients of
+        :func:`~dolfinx_pdcuf.cuf.loads.rigid_traction`, t = (l0 + l4 dz, l1 - l3 dz + l5 dx, l2 - l4 dx).
+        Rule "saint-venant": the Saint-Venant shear part (interpolated in V on the cells at the
+        face) plus the rigid rule for the remainder of the resultant, computed on these facets.
+        """
+        import ufl
+        from dolfinx import fem
+        from petsc4py import PETSc
+
+        msh = self.mesh
+        X = ufl.SpatialCoordinate(msh)
+        c = fem.Constant(msh, np.zeros(6, dtype=PETSc.ScalarType))
+        form = fem.form((c[0] + c[1] * X[0] + c[2] * X[2] + c[3] * X[0] ** 2 + c[4] * X[0] * X[2]
+                         + c[5] * X[2] ** 2) * ds_i)
+        moments = np.zeros(6)
+        for k in range(6):
+            c.value[:] = 0.0
+            c.value[k] = 1.0
+            moments[k] = self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+        field = f.shear_field(self.section)
+        force, moment = np.asarray(f.force), np.asarray(f.moment)
+        px, pz = (moments[1] / moments[0], moments[2] / moments[0]) if f.point is None else f.point
+        base = None
+        if field is not None:
+            if f.point is None:
+                px, pz = self.section.centroid
+            y = self.y1 if f.y is None else float(f.y)
+            cells = _cells_at(self.mesh, y, self._tol)
+            base = fem.Function(self.V)
+            base.interpolate(lambda x: field(np.column_stack([x[0], x[2]])).T, cells0=cells)
+            pp = fem.Constant(msh, np.array([px, pz], dtype=PETSc.ScalarType))
+            r = ufl.as_vector([X[0] - pp[0], 0.0, X[2] - pp[1]])
+            e = fem.Constant(msh, np.zeros(6, dtype=PETSc.ScalarType))
+            rform = fem.form((ufl.dot(ufl.as_vector([e[0], e[1], e[2]]), base)
+                              + ufl.dot(ufl.as_vector([e[3], e[4], e[5]]), ufl.cross(r, base))) * ds_i)
+            res = np.zeros(6)
+            for k in range(6):
+                e.value[:] = 0.0
+                e.value[k] = 1.0
+                res[k] = self.comm.allreduce(fem.assemble_scalar(rform), op=MPI.SUM)
+            force, moment = force - res[:3], moment - res[3:]
+        lam, (px, pz) = rigid_traction(moments, force, moment, (px, pz))
+        lc = fem.Constant(msh, lam.astype(PETSc.ScalarType))
+        pc_ = fem.Constant(msh, np.array([px, pz], dtype=PETSc.ScalarType))
+        dx, dz = X[0] - pc_[0], X[2] - pc_[1]
+        t = ufl.as_vector([lc[0] + lc[4] * dz, lc[1] - lc[3] * dz + lc[5] * dx, lc[2] - lc[4] * dx])
+        return t if base is None else t + base
 
     def _rigid_body_modes(self, A):
         """The six rigid-body modes (orthonormalised) as a PETSc near null space of A."""
@@ -469,6 +730,17 @@ class SolidModel:
         X = V.tabulate_dof_coordinates()[:n]
         c = self.comm.allreduce(X.sum(axis=0), op=MPI.SUM) / max(self.comm.allreduce(n, op=MPI.SUM), 1)
         return near_nullspace(rigid_body_motions(X, c).reshape(6, -1), self.comm, template=A)
+
+
+def _cells_at(msh, y: float, tol: float) -> npt.NDArray[np.int32]:
+    """Local 3D cells (ghosts included) with a vertex on the plane y (the cells at an end face)."""
+    from dolfinx import mesh as dmesh
+
+    verts = dmesh.locate_entities(msh, 0, lambda x: np.abs(x[1] - y) <= tol)
+    msh.topology.create_connectivity(0, 3)
+    v2c = msh.topology.connectivity(0, 3)
+    cells = [v2c.links(v) for v in verts]
+    return (np.unique(np.concatenate(cells)) if cells else np.zeros(0)).astype(np.int32)
 
 
 # --------------------------------------------------------------------- solution

@@ -15,6 +15,7 @@ rigid-body null space of bond-based PD (Silling 2000) and the multipliers as rea
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import replace
 from functools import cache
 
@@ -374,7 +375,9 @@ def _bar_scene(E_pd: float, dx: float = 2.0, y1: float = 60.0, ends: tuple[float
                                     footprints={"bar_pd": pc.Rect(-5, 5, -5, 5)})
     zone = pc.PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, y1, 5.0), dx=dx, E=E_pd, m=m, layout=layout,
                      interface=interface)
-    return pc.Scene((pc.BeamPart("bar", sec, "L9", ends or (0.0, 40.0, y1, 100.0), "B2"),), (zone,),
+    # tie_element_ends=False: the beam mesh as given (the default adds the tied layers' ends for stiff zones)
+    return pc.Scene((pc.BeamPart("bar", sec, "L9", ends or (0.0, 40.0, y1, 100.0), "B2", tie_element_ends=False),),
+                    (zone,),
                     (pc.Clamp(0.0),), (pc.SurfaceTraction(100.0, None, total_force=(0.0, P_BAR, 0.0)),),
                     name="S1")
 
@@ -557,3 +560,32 @@ def test_floating_pd_zone_is_refused():
     unsupported = pc.BeamModel([pc.Beam(sec, "TE1", pc.AxialMesh((0.0, 40.0), "B2"))], [], [])
     with pytest.raises(pc.InputError, match="no supports"):
         pc.HybridModel(unsupported, [block], [pc.Tie(block=0, beam=unsupported.beams[0].name, thickness=3.0)])
+
+
+@pytest.mark.parametrize("r", [3, 10, 100])
+def test_b2_locking_warning_estimates_the_measured_ratio(r):
+    """A transversely loaded B2 mesh warns, and its estimate 1 / (1 + 0.4 (Le/h)^2) is the measured ratio.
+
+    Source: the slenderness table above (TE2 + Poisson correction, two elements, square 10 x 10)
+    against Timoshenko, with B4 at the same L/h dividing out the 3D effect; tolerance 3 %.
+    """
+    a = 10.0
+    sec = _rect(a, a, (2, 2))
+    with pytest.warns(UserWarning, match=r"B2 elements .* lock in shear.*B3 or B4") as rec:
+        w2 = _tip(sec, "TE2", r * a, 2, "B2", poisson_correction=True)
+    estimate = float(re.search(r"about ([0-9.e-]+) of the converged", str(rec[0].message)).group(1))
+    w4 = _tip(sec, "TE2", r * a, 2, "B4", poisson_correction=True)
+    assert estimate == pytest.approx(w2 / w4, rel=0.03)
+
+
+def test_b2_in_tension_and_b4_do_not_warn():
+    """Axial load (the S1 bar's case) does not lock B2; B4 never warns."""
+    import warnings
+
+    a = 10.0
+    sec = _rect(a, a, (2, 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        b = pc.Beam(sec, "TE1", pc.AxialMesh.uniform(0.0, 1000.0, 2, "B2"))
+        pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(1000.0, None, total_force=(0.0, 1.0, 0.0))])
+        _tip(sec, "TE2", 1000.0, 2, "B4", poisson_correction=True)

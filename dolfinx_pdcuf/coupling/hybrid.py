@@ -61,7 +61,8 @@ from dolfinx_pdcuf.peridynamics import PDBlock
 from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
-__all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS"]
+__all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS", "PDSymmetry",
+           "mirror_pd_block"]
 
 #: KKT default: MUMPS LU of the symmetric indefinite saddle-point matrix, null-pivot detection.
 #: The zero multiplier block needs off-diagonal pivots. With MUMPS's default pivot threshold
@@ -107,6 +108,8 @@ class HybridSolveInfo:
             ``factor_setup``, ``solve``) and ``recover`` (U, lambda, residuals).
         solve: The inner solve's :class:`~dolfinx_pdcuf.solvers.SolveInfo`.
         scale: The scale s of B in the KKT matrix (1 for the condensed route).
+        route: The registered solver route that produced it (set by
+            :func:`dolfinx_pdcuf.coupling.routes.solve`; None for a direct method call).
     """
 
     method: str
@@ -117,6 +120,94 @@ class HybridSolveInfo:
     times: dict[str, float] = field(default_factory=dict)
     solve: SolveInfo | None = None
     scale: float = 1.0
+    route: str | None = None
+
+
+@dataclass(frozen=True)
+class PDSymmetry:
+    """A PD block that is the half of a mirror-symmetric zone (a symmetry plane on one of its faces).
+
+    The mirrored-ghost treatment: the whole zone (the block and its mirror image, ``full``) is
+    assembled, and the block's displacements are extended to it by symmetry, ``u_full = T u``
+    (a particle's mirror image moves as ``R u``, R the reflection, ``R = diag(-1, 1, 1)`` for
+    the plane x = value). The block's stiffness is half the whole zone's energy on symmetric
+    fields, ``K = T^T K_full T / 2`` (the half beam carries half the load), so every particle
+    near the plane keeps the bonds it has across it in the whole zone. Particles on the plane
+    (the node layout) get their normal component fixed, as symmetry demands.
+
+    Attributes:
+        axis: Normal of the plane (0: x, 2: z).
+        value: The plane's position.
+        full: The whole (mirrored) zone's block.
+        T: Extension map (3 N_full, 3 N_half), CSR.
+        full_of: Full-block index of every half particle (N_half,).
+        mirror_of: Full-block index of every half particle's mirror image (N_half,; the same
+            particle for those on the plane).
+        fixed: Local dofs fixed by the symmetry (the normal component on the plane).
+    """
+
+    axis: int
+    value: float
+    full: PDBlock
+    T: sp.csr_array
+    full_of: npt.NDArray[np.int64]
+    mirror_of: npt.NDArray[np.int64]
+    fixed: npt.NDArray[np.int64]
+
+
+def mirror_pd_block(half: PDBlock, full: PDBlock, axis: int, value: float) -> PDSymmetry:
+    """The symmetry map between a half block and the block of the whole mirrored zone.
+
+    Args:
+        half: The block on one side of the plane (its particles on the plane included).
+        full: The block of the half zone and its mirror image, on a grid symmetric about the plane.
+        axis: The plane's normal (0, 1 or 2).
+        value: The plane's position.
+
+    Raises:
+        InputError: If the two particle sets are not mirror images of each other on one grid
+            (the half is not one side of the whole, or the grids are offset).
+    """
+    dx = half.dx
+    tol = 1e-6 * dx
+    base = full.x.min(axis=0)
+
+    def keys(x: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+        k = np.round((x - base) / (0.5 * dx)).astype(np.int64)
+        return (k[:, 0] * (1 << 21) + k[:, 1]) * (1 << 21) + k[:, 2]
+
+    kf = keys(full.x)
+    order = np.argsort(kf)
+
+    def find(x: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+        k = keys(x)
+        pos = np.clip(np.searchsorted(kf[order], k), 0, kf.size - 1)
+        idx = order[pos]
+        if np.any(kf[idx] != k) or np.any(np.abs(full.x[idx] - x) > tol):
+            raise InputError(
+                f"PD zone {half.zone.name!r}: the particles of the half zone and their mirror images about "
+                f"{'xyz'[axis]} = {value:g} are not particles of the whole zone; the symmetry plane must lie on a "
+                "grid plane of the zone (a face of its core box).")
+        return idx
+
+    xm = half.x.copy()
+    xm[:, axis] = 2.0 * value - xm[:, axis]
+    full_of, mirror_of = find(half.x), find(xm)
+    n_h, n_f = half.n_particles, full.n_particles
+    if np.unique(np.concatenate([full_of, mirror_of])).size != n_f:
+        raise InputError(f"PD zone {half.zone.name!r}: the whole zone about {'xyz'[axis]} = {value:g} has particles "
+                         "that mirror no particle of the half zone; the zone must be symmetric about the plane.")
+    sign = np.ones(3)
+    sign[axis] = -1.0
+    c = np.arange(3)
+    on_plane = np.abs(half.x[:, axis] - value) <= tol
+    rows = [(3 * full_of[:, None] + c).ravel(), (3 * mirror_of[~on_plane][:, None] + c).ravel()]
+    cols = [(3 * np.arange(n_h)[:, None] + c).ravel(), (3 * np.flatnonzero(~on_plane)[:, None] + c).ravel()]
+    vals = [np.ones(3 * n_h), np.tile(sign, int((~on_plane).sum()))]
+    T = sp.csr_array(sp.coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                  shape=(3 * n_f, 3 * n_h)))
+    fixed = (3 * np.flatnonzero(on_plane) + axis).astype(np.int64)
+    return PDSymmetry(axis, float(value), full, T, full_of.astype(np.int64), mirror_of.astype(np.int64), fixed)
 
 
 @dataclass(frozen=True)
@@ -137,6 +228,8 @@ class HybridModel:
         ties: One :class:`~dolfinx_pdcuf.coupling.ties.Tie` per (zone, beam) interface.
         pd_loads: Optional force vector (3 N_b,) per PD block (None: unloaded).
         comm: Communicator of the solve (serial: size 1).
+        pd_symmetry: Optional :class:`PDSymmetry` per PD block (None: none): the block is the
+            half of a zone cut by a symmetry plane of the (half) beams.
 
     Raises:
         InputError: Before any assembly or factorisation, if a PD zone is tied to no beam (it
@@ -153,6 +246,7 @@ class HybridModel:
         ties: Sequence[Tie],
         pd_loads: Sequence[npt.ArrayLike | None] | None = None,
         comm: MPI.Comm = MPI.COMM_SELF,
+        pd_symmetry: Sequence[PDSymmetry | None] | None = None,
     ) -> None:
         if not isinstance(beam_model, BeamModel):
             raise InputError(f"HybridModel: beam_model is a {type(beam_model).__name__}, expected a BeamModel.")
@@ -200,7 +294,21 @@ class HybridModel:
                     f"HybridModel: the load of PD zone {b.zone.name!r} has shape {v.shape} (or non-finite values); "
                     f"expected ({b.n_dofs},) finite values, interleaved 3 i + c.")
             self.pd_loads.append(v)
+        self.pd_symmetry = list(pd_symmetry) if pd_symmetry is not None else [None] * len(self.blocks)
+        if len(self.pd_symmetry) != len(self.blocks) or not all(
+                s is None or (isinstance(s, PDSymmetry) and s.T.shape[1] == b.n_dofs)
+                for s, b in zip(self.pd_symmetry, self.blocks)):
+            raise InputError(f"HybridModel: pd_symmetry must hold one PDSymmetry (of the block's size) or None per PD "
+                             f"block ({len(self.blocks)}), got {pd_symmetry!r}.")
         self.pd_offsets = np.concatenate([[0], np.cumsum([b.n_dofs for b in self.blocks])]).astype(np.int64)
+        # normal dofs on symmetry planes, but those of tied particles (the tie makes them follow the
+        # beam, which has the same symmetry: fixing them too would leave an empty row in B)
+        self._pd_fixed = np.zeros(0, dtype=np.int64)
+        for bi, sym in enumerate(self.pd_symmetry):
+            if sym is not None:
+                tied = [3 * r.particles[:, None] + np.arange(3) for r in self.ties if r.block == bi]
+                keep = np.setdiff1d(sym.fixed, np.concatenate([t.ravel() for t in tied]) if tied else [])
+                self._pd_fixed = np.concatenate([self._pd_fixed, self.pd_offsets[bi] + keep]).astype(np.int64)
         self.fe_offset = int(self.pd_offsets[-1])
         self.num_dofs = self.fe_offset + beam_model.num_dofs
         self.times: dict[str, float] = {}
@@ -303,8 +411,8 @@ class HybridModel:
         return out
 
     def constrained_dofs(self) -> npt.NDArray[np.int64]:
-        """Global dofs fixed by the beam supports."""
-        return self.fe_offset + self.beam_model.constrained_dofs()
+        """Global dofs fixed by the beam supports and by the symmetry planes of PD blocks."""
+        return np.concatenate([self._pd_fixed, self.fe_offset + self.beam_model.constrained_dofs()]).astype(np.int64)
 
     def tied_dofs(self) -> npt.NDArray[np.int64]:
         """The slave dof of every row of B (its ``+1`` entry, in no other row), in row order:
@@ -341,11 +449,16 @@ class HybridModel:
     # ------------------------------------------------------------------ operators
     def pd_stiffness(self, b: int) -> sp.csr_array:
         """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
-        K = self.blocks[b].stiffness_scipy()  # BSR 3x3; the bonds are removed on it, one conversion at the end
+        sym = self.pd_symmetry[b]
         drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
+        if sym is not None:  # the bonds are dropped in the whole zone (mirror images of tied particles are tied)
+            drop = [np.unique(np.concatenate([sym.full_of[p], sym.mirror_of[p]])) for p in drop]
+        K = (self.blocks[b] if sym is None else sym.full).stiffness_scipy()  # BSR 3x3; one conversion at the end
         for p in drop:
             K = remove_bonds_among(K, p)
-        return sp.csr_array(K)
+        if sym is None:
+            return sp.csr_array(K)
+        return sp.csr_array(0.5 * (sym.T.T @ (sp.csr_array(K) @ sym.T)))
 
     def stiffness(self) -> sp.csr_array:
         """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout (cached)."""
@@ -428,7 +541,8 @@ class HybridModel:
         A, rhs, free, s = self.kkt_system(scale)
         t2 = time.perf_counter()
         options = {**KKT_OPTIONS, **(petsc_options or {})}
-        x, info = solve_linear(A, rhs, options, petsc_options_prefix, self.comm, block_size=3,
+        # block size 3 unless supports fixed single components (symmetry planes)
+        x, info = solve_linear(A, rhs, options, petsc_options_prefix, self.comm, block_size=_block_size(A.shape[0]),
                                what="coupled KKT system")
         t3 = time.perf_counter()
         U = np.zeros(self.num_dofs)
@@ -497,7 +611,7 @@ class HybridModel:
             R = self.rigid_body_modes()
             nns = None if R is None else R[:, indep]
         times["near_nullspace"] = time.perf_counter() - t2
-        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=3,
+        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=_block_size(Kc.shape[0]),
                                near_nullspace=nns, what="condensed coupled system")
         return self.condensed_solution(Z, v, info, times)
 
@@ -549,6 +663,11 @@ class HybridModel:
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
         return HybridSolution(self, U, lam, hinfo)
+
+
+def _block_size(n: int) -> int:
+    """PETSc block size of an n-dof system: 3 (displacement triples) when 3 divides n, else 1."""
+    return 3 if n % 3 == 0 else 1
 
 
 class HybridSolution:

@@ -152,7 +152,9 @@ def solve(model: HybridModel, route: str = "auto", petsc_options: Mapping[str, A
         The solution.
     """
     name = choose_route(model) if route == "auto" else route
-    return get_route(name).solve(model, petsc_options, **options)
+    sol = get_route(name).solve(model, petsc_options, **options)
+    sol.info.route = name
+    return sol
 
 
 # ----------------------------------------------------------------------------- built-ins
@@ -237,7 +239,8 @@ def solve_condensed_gmg(
     Z, indep, Kc, Fc, times = model.condensed_system()
     setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
     options = {**GMG_OPTIONS, **(petsc_options or {})}
-    v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm, block_size=3,
+    v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm,
+                           block_size=3 if Kc.shape[0] % 3 == 0 else 1,  # 1: symmetry planes fix single components
                            what="condensed coupled system (GMG)", ksp_setup=setup)
     sol = model.condensed_solution(Z, v, info, {**times, **t_mg})
     sol.info.dofs.update({f"mg_level{i}": lv.size for i, lv in enumerate(levels)})

@@ -15,11 +15,21 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.materials import real_number
 
 __all__ = ["AXIAL_ELEMENTS", "AxialMesh"]
 
 #: Axial element names -> polynomial degree.
 AXIAL_ELEMENTS: dict[str, int] = {"B2": 1, "B3": 2, "B4": 3}
+
+#: Shortest element accepted, relative to the beam length. Measured on a clamped TE2 cantilever
+#: (10 B4 elements, one of them cut off as a sliver of length g L): tip deflection error 8e-8 at
+#: g = 1e-6, 2e-6 at 1e-7, 4e-5 at 1e-8, +0.1 % at 1e-10 and -21 % at 1e-12 (stiffness terms
+#: 1/h^3 swamp the others in round-off), while the solver's residual stayed at 1e-17.
+MIN_RELATIVE_LENGTH = 1e-6
+
+#: Most axial elements accepted (a refined beam needs tens; 1e5 already costs seconds).
+MAX_AXIAL_ELEMENTS = 100_000
 
 
 def _lagrange_1d(deg: int, s: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
@@ -57,9 +67,16 @@ class AxialMesh:
     connectivity: npt.NDArray[np.int64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.element not in AXIAL_ELEMENTS:
+        if not isinstance(self.element, str) or self.element not in AXIAL_ELEMENTS:
             raise InputError(f"unknown axial element {self.element!r}; expected one of {list(AXIAL_ELEMENTS)}.")
-        y = np.asarray(self.ends, dtype=float)
+        try:
+            y = np.asarray(self.ends, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"AxialMesh: ends = {self.ends!r} must be a sequence of real numbers (element end "
+                             "coordinates y_0 < y_1 < ...).") from None
+        if y.ndim == 1 and y.size - 1 > MAX_AXIAL_ELEMENTS:
+            raise InputError(f"AxialMesh: {y.size - 1:,} elements, more than {MAX_AXIAL_ELEMENTS:,}; refined CUF "
+                             "beams converge with tens of elements: use fewer (B4) elements.")
         if y.ndim != 1 or y.size < 2:
             raise InputError(f"AxialMesh: ends must list at least 2 coordinates (one element), got {self.ends!r}.")
         if not np.all(np.isfinite(y)):
@@ -70,6 +87,14 @@ class AxialMesh:
             raise InputError(
                 f"AxialMesh: element ends must increase strictly; element {k} runs from {y[k]} to {y[k + 1]} "
                 "(zero or negative length).")
+        length = y[-1] - y[0]
+        if h.min() < MIN_RELATIVE_LENGTH * length:
+            k = int(np.argmin(h))
+            raise InputError(
+                f"AxialMesh: element {k} [{y[k]!r}, {y[k + 1]!r}] has length {h[k]:.3g}, {h[k] / length:.2g} of the "
+                f"beam length {length:g} (at least {MIN_RELATIVE_LENGTH:g} expected): so short an element "
+                "makes the stiffness lose digits and gives wrong deflections without a solver warning. "
+                "Merge its two ends into one.")
         p = self.degree
         ne = y.size - 1
         conn = np.arange(ne)[:, None] * p + np.arange(p + 1)[None, :]
@@ -84,8 +109,13 @@ class AxialMesh:
     @classmethod
     def uniform(cls, y0: float, y1: float, n: int, element: str = "B4") -> AxialMesh:
         """``n`` equal elements on [y0, y1]."""
-        if int(n) != n or n < 1:
-            raise InputError(f"AxialMesh.uniform: n={n} must be a positive integer.")
+        y0, y1 = real_number(y0, "AxialMesh.uniform: y0"), real_number(y1, "AxialMesh.uniform: y1")
+        if isinstance(n, (bool, str)) or not isinstance(n, (int, float, np.integer, np.floating)) \
+                or int(n) != n or n < 1:
+            raise InputError(f"AxialMesh.uniform: n={n!r} must be a positive integer.")
+        if n > MAX_AXIAL_ELEMENTS:
+            raise InputError(f"AxialMesh.uniform: n={int(n):,} elements, more than {MAX_AXIAL_ELEMENTS:,}; refined "
+                             "CUF beams converge with tens of elements: use fewer (B4) elements.")
         if not y1 > y0:
             raise InputError(f"AxialMesh.uniform: need y1 > y0, got [{y0}, {y1}] (zero or negative length).")
         return cls(tuple(np.linspace(y0, y1, int(n) + 1)), element)
@@ -131,7 +161,7 @@ class AxialMesh:
         """Index of the node at y (raises if none is there)."""
         d = np.abs(self.nodes - y)
         k = int(np.argmin(d))
-        if d[k] > 1e-10 * max(1.0, abs(self.y1 - self.y0)):
+        if d[k] > 1e-10 * abs(self.y1 - self.y0):
             raise InputError(
                 f"no axial node at y = {y}; the nodes are at {np.round(self.nodes, 10).tolist()}. "
                 "Supports go on nodes: make y an element end.")

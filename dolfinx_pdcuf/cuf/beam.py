@@ -31,7 +31,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.cuf.axial import AxialMesh
-from dolfinx_pdcuf.cuf.expansions import Expansion, make_expansion, missing_members
+from dolfinx_pdcuf.cuf.expansions import Expansion, make_expansion, missing_members, require_memory
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
 from dolfinx_pdcuf.linalg import rigid_body_motions
@@ -70,6 +70,36 @@ def poisson_locking_corrected(C: npt.NDArray[np.float64]) -> npt.NDArray[np.floa
     Cr = np.zeros((6, 6))
     Cr[np.ix_(keep, keep)] = np.linalg.inv(S[np.ix_(keep, keep)])
     return Cr
+
+
+#: Bending over-stiffness of TE1 with the full law, C_yy / E_y, above which Beam warns. Measured
+#: on a clamped 1 x 1 x 10 cantilever (10 B4 elements, tip deflection over Euler-Bernoulli):
+#: TE1 0.749 at nu = 0.3, 0.271 at 0.45, 0.066 at 0.49, 0.013 at 0.499 (factor 1.35, 3.7, 15, 74),
+#: while TE2 stays within 0.2 % of TE3 at every nu (0.964 and 0.965 at 0.499: no locking) and
+#: TE1 with the correction within 0.8 %. Uniaxial tension is exact either way.
+POISSON_LOCKING_WARN = 2.0
+
+
+def _warn_poisson_locking(section: CrossSection, name: str, kinematics: str) -> None:
+    """Warn when the full 3D law makes a TE1 beam of ``section``'s materials lock in bending.
+
+    The locking factor of a material is C_yy / E_y with E_y = 1 / S_yy the axial modulus
+    (isotropic: (1 - nu) / ((1 + nu)(1 - 2 nu)), Carrera, Giunta & Petrolo 2011, sec. 3.3).
+    """
+    import warnings
+
+    worst, comp = 1.0, None
+    for cname in section.components:
+        C = np.asarray(section.materials[cname].C, dtype=float)
+        factor = float(C[1, 1] * np.linalg.inv(C)[1, 1])
+        if factor > worst:
+            worst, comp = factor, cname
+    if worst > POISSON_LOCKING_WARN:
+        warnings.warn(
+            f"Beam {name!r}: {kinematics} with the full 3D law locks in bending for the material of component "
+            f"{comp!r}: its bending stiffness comes out {worst:.3g} times too high (Poisson locking; uniaxial "
+            "tension is unaffected). Pass poisson_correction=True, or use TE2 or richer kinematics.",
+            UserWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)
@@ -146,6 +176,17 @@ class Beam:
                 f"Beam {name!r}: poisson_correction is the remedy for TE1/TE2 only; with {self.expansion.name} "
                 "the reduced law leaves zero-energy modes (higher terms lose their in-plane normal stiffness). "
                 "Higher orders do not lock: use the full law (poisson_correction=False).")
+        if not self.poisson_correction and self.expansion.admits_poisson_correction and self.expansion.degree == 1:
+            _warn_poisson_locking(section, name, self.expansion.name)
+        if not self.expansion.nodal:  # dense 3M x 3M blocks per pair of coupled axial nodes, ~3 copies
+            npe = axial.connectivity.shape[1]
+            pairs = axial.num_elements * npe ** 2 - (axial.num_elements - 1)
+            m3 = 3 * self.expansion.M
+            require_memory(3.0 * pairs * m3 ** 2 * 8.0,
+                           f"the stiffness of beam {name!r} ({self.expansion.name}, M = {self.expansion.M}, "
+                           f"{axial.num_elements} {axial.element} elements)",
+                           "use a lower order, fewer axial elements, or variable kinematics (the high order only "
+                           "where it is needed, BeamJoint)")
         segs = list(segments) if segments else [BeamSegment(axial.y0, axial.y1)]
         owner = np.full(axial.num_elements, -1)
         self._seg_elements: list[npt.NDArray[np.int64]] = []

@@ -27,8 +27,11 @@ from dolfinx_pdcuf.cuf.loads import (
     FixDofs,
     LateralTraction,
     PointForce,
+    ResultantLoad,
+    RigidEnd,
     SurfaceTraction,
     Symmetry,
+    VaryingTraction,
 )
 from dolfinx_pdcuf.cuf.quadrature import line_quadrature, patch_quadrature
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
@@ -37,8 +40,8 @@ from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["BeamModel", "BeamSolution"]
 
-Support = Clamp | FixDofs | Symmetry
-Load = PointForce | SurfaceTraction | LateralTraction | BodyForce
+Support = Clamp | FixDofs | Symmetry | RigidEnd
+Load = PointForce | SurfaceTraction | LateralTraction | BodyForce | ResultantLoad | VaryingTraction
 
 
 class BeamModel:
@@ -46,9 +49,9 @@ class BeamModel:
 
     Args:
         beams: the beams (distinct names).
-        supports: :class:`Clamp`, :class:`FixDofs`, :class:`Symmetry`.
+        supports: :class:`Clamp`, :class:`FixDofs`, :class:`Symmetry`, :class:`RigidEnd`.
         loads: :class:`PointForce`, :class:`SurfaceTraction`, :class:`LateralTraction`,
-            :class:`BodyForce`.
+            :class:`BodyForce`, :class:`ResultantLoad`, :class:`VaryingTraction`.
         joints: :class:`~dolfinx_pdcuf.cuf.joints.BeamJoint` between beams that meet end to end
             (variable kinematics along the axis).
         comm: communicator of the solve (serial for now: ``MPI.COMM_SELF``).
@@ -79,6 +82,7 @@ class BeamModel:
                 raise InputError(f"BeamModel: joints holds a {type(j).__name__}, expected BeamJoint instances.")
             self.beam(j.a), self.beam(j.b)  # unknown names raise here
         self._joint_rows: tuple[npt.NDArray[np.int64], sp.csr_array] | None = None
+        warn_b2_locking(self.beams, self.loads)
 
     # ------------------------------------------------------------------ layout
     @property
@@ -101,7 +105,8 @@ class BeamModel:
         """Beams whose axial range holds y (the named one only, if given)."""
         if name is not None:
             b = self.beam(name)
-            if not (b.axial.y0 - 1e-9 * abs(b.axial.y1) <= y <= b.axial.y1 + 1e-9 * abs(b.axial.y1)):
+            tol = 1e-9 * (b.axial.y1 - b.axial.y0)  # relative to the beam's length, not to |y1|
+            if not (b.axial.y0 - tol <= y <= b.axial.y1 + tol):
                 raise InputError(f"y = {y} is outside beam {name!r} [{b.axial.y0}, {b.axial.y1}].")
             return [b]
         tol = 1e-10 * max(abs(b.axial.y1 - b.axial.y0) for b in self.beams)
@@ -136,7 +141,11 @@ class BeamModel:
         return np.unique(np.concatenate(out)).astype(np.int64)
 
     def joint_constraints(self) -> tuple[npt.NDArray[np.int64], sp.csr_array]:
-        """The joints as ``u[slaves] = G @ u`` (global FE layout; G is zero on slave columns).
+        """The joints and the free rigid ends as ``u[slaves] = G @ u`` (global FE layout; G is zero on
+        slave columns).
+
+        A free :class:`RigidEnd` adds the rows of :func:`rigid_end_constraint` (its section's dofs
+        in the span of the six rigid motions), eliminated like the joints' slaves.
 
         A supported slave dof stays supported (u = 0) and its joint row is dropped: supports
         win. With a Symmetry plane or a Clamp through the joint the two agree anyway (the
@@ -162,6 +171,18 @@ class BeamModel:
                 cols.append(of + cc.ravel())
                 vals.append(jc.T.ravel())
                 r0 += jc.slaves.size
+            for s_ in self.supports:
+                if not isinstance(s_, RigidEnd) or s_.fixed:
+                    continue
+                for b in self.beams_at(s_.y, s_.beam):
+                    off = self.offsets[self.beam_index(b)]
+                    sl, ms, T = rigid_end_constraint(b, s_)
+                    slaves.append(off + sl)
+                    rr, cc = np.meshgrid(np.arange(sl.size), ms, indexing="ij")
+                    rows.append(r0 + rr.ravel())
+                    cols.append(off + cc.ravel())
+                    vals.append(T.ravel())
+                    r0 += sl.size
             s = np.concatenate(slaves) if slaves else np.zeros(0, dtype=np.int64)
             G = sp.csr_array(sp.coo_array(
                 (np.concatenate(vals) if vals else np.zeros(0),
@@ -174,7 +195,8 @@ class BeamModel:
             if np.unique(s).size != s.size or np.isin(G.indices, s).any():
                 raise InputError(
                     "BeamModel: a beam end takes part in two joints (or a joint's coarse side is the fine side "
-                    "of another joint at the same section); join at most two beams per section.")
+                    "of another joint at the same section, or a RigidEnd sits on a joint); join at most two "
+                    "beams per section and put a RigidEnd on a section that is no joint.")
             self._joint_rows = (s.astype(np.int64), G)
         return self._joint_rows
 
@@ -220,6 +242,25 @@ class BeamModel:
             P = np.column_stack([pts[:, 0], np.full(len(w), y), pts[:, 1]])
             E = b.point_operator(P)
             return [(self.beam_index(b), E.T @ np.kron(w, t))]
+        if isinstance(load, (ResultantLoad, VaryingTraction)):
+            y = max(b.axial.y1 for b in self.beams) if load.y is None else load.y
+            b = self.beams_at(y)[0]
+            k = b.segment_at(y)
+            extra = 1 if isinstance(load, ResultantLoad) else int(load.degree)
+            deg = max(2 * b.expansion.degree + 2, b.expansion.degree + extra)
+            pts, w = patch_quadrature(b.section, load.patch, b.segment_cells(k), degree=deg)
+            if not w.sum() > 0:
+                raise InputError(f"{type(load).__name__} at y = {y}: the patch {load.patch} does not overlap the "
+                                 "section; give a patch that covers material of the face.")
+            if isinstance(load, ResultantLoad) and load.rule == "saint-venant" and \
+                    b.segment_cells(k).size != b.section.num_cells:
+                raise InputError(
+                    f"ResultantLoad(rule='saint-venant') at y = {y}: beam {b.name!r} there has only part of its "
+                    "section (components or footprints left out), while the Saint-Venant stresses belong to the "
+                    "whole section; use rule='rigid'.")
+            t = load.traction_at(pts, w, b.section) if isinstance(load, ResultantLoad) else load.values(pts)
+            E = b.point_operator(np.column_stack([pts[:, 0], np.full(len(w), y), pts[:, 1]]))
+            return [(self.beam_index(b), E.T @ (w[:, None] * t).ravel())]
         if isinstance(load, LateralTraction):
             parts = []
             for b in self.beams:
@@ -256,7 +297,8 @@ class BeamModel:
                     full += np.kron(np.kron(a, s), np.asarray(load.b))
                 parts.append((self.beam_index(b), full[b.used]))
             return parts
-        raise InputError(f"unknown load {load!r}; expected PointForce, SurfaceTraction, LateralTraction or BodyForce.")
+        raise InputError(f"unknown load {load!r}; expected PointForce, SurfaceTraction, LateralTraction, BodyForce, "
+                         "ResultantLoad or VaryingTraction.")
 
     # ------------------------------------------------------------------ solve
     def check_supports(self, fixed: npt.NDArray[np.int64] | None = None) -> None:
@@ -342,21 +384,37 @@ _MODE_NAMES = ("translation along x", "translation along y", "translation along 
                "rotation about x", "rotation about y", "rotation about z")
 
 
-def _free_motions(R: npt.NDArray[np.float64], fixed: npt.NDArray[np.int64], rtol: float = 1e-8) -> list[str]:
-    """Rigid motions (rows of R, 6 x n) that the fixed dofs leave free, named by their main part."""
-    Rf = R[:, fixed] if fixed.size else np.zeros((6, 0))
-    scale = np.abs(R).max()
-    if Rf.shape[1] == 0:
+def _free_motions(R: npt.NDArray[np.float64], fixed: npt.NDArray[np.int64], rtol: float = 1e-9) -> list[str]:
+    """Rigid motions (rows of R, 6 x n) that the fixed dofs leave free, named by their main part.
+
+    Unit-independent: the rows of R (translations ~1, rotations ~ the model's length) are
+    first replaced by an orthonormal basis Q of their span, so every combination of rigid
+    motions has norm 1 over the whole model; a combination whose restriction to the fixed
+    dofs has norm <= ``rtol`` (the singular values of Q[:, fixed]) is free. Scaling all
+    lengths (mm -> m -> um) or stretching the beam changes nothing but that fraction, which
+    for a supported motion is at least ~ (section size / length) / sqrt(nodes).
+    """
+    if fixed.size == 0:
         return list(_MODE_NAMES)
-    U, sv, _ = np.linalg.svd(Rf, full_matrices=True)
-    sv = np.concatenate([sv, np.zeros(6 - sv.size)])
-    free = U[:, sv <= rtol * scale * np.sqrt(max(1, Rf.shape[1]))]
-    names = sorted({int(np.argmax(np.abs(v))) for v in free.T})
-    return [_MODE_NAMES[k] for k in names] if len(names) == free.shape[1] else \
-        [f"{free.shape[1]} combinations of " + ", ".join(_MODE_NAMES[k] for k in names)]
+    U0, s0, Vt = np.linalg.svd(R, full_matrices=False)
+    rank = int(np.sum(s0 > 1e-12 * s0[0]))
+    Q = Vt[:rank]  # orthonormal rows spanning the rigid motions
+    U, sv, _ = np.linalg.svd(Q[:, fixed], full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(rank - sv.size)])
+    # combinations free at the supports, back in terms of the named motions (rows of R)
+    free_q = U[:, sv <= rtol]
+    if free_q.shape[1] == 0:
+        return []
+    coef = (U0[:, :rank] / s0[:rank]) @ free_q  # R-coefficients: free = coef^T R
+    coef *= np.linalg.norm(R, axis=1)[:, None]  # weigh each motion by its size, to name the main part
+    names = sorted({int(np.argmax(np.abs(v))) for v in coef.T})
+    return [_MODE_NAMES[k] for k in names] if len(names) == free_q.shape[1] else \
+        [f"{free_q.shape[1]} combinations of " + ", ".join(_MODE_NAMES[k] for k in names)]
 
 
 def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:
+    if isinstance(s, RigidEnd):  # fixed: the whole section (a clamp); free: constraints, no support
+        return b.node_dofs(b.axial.node_at(s.y)) if s.fixed else np.zeros(0, dtype=np.int64)
     if isinstance(s, Clamp):
         return b.node_dofs(b.axial.node_at(s.y))
     if isinstance(s, FixDofs):
@@ -384,7 +442,39 @@ def _support_dofs(b: Beam, s: Support) -> npt.NDArray[np.int64]:
             fix.append(b.dof(nodes[:, None], terms[None, :], c).ravel())
         d = np.concatenate(fix)
         return d[d >= 0]
-    raise InputError(f"unknown support {s!r}; expected Clamp, FixDofs or Symmetry.")
+    raise InputError(f"unknown support {s!r}; expected Clamp, FixDofs, Symmetry or RigidEnd.")
+
+
+def rigid_end_constraint(b: Beam, s: RigidEnd) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                                                        npt.NDArray[np.float64]]:
+    """A rigid section (RBE2) as ``u[slaves] = T @ u[masters]`` in the beam's dof layout.
+
+    The dofs u_n of the axial node at ``s.y`` must be a rigid motion, u_n = R_n^T q with R_n
+    (6, n) the coefficients of the six rigid motions at that node
+    (:func:`~dolfinx_pdcuf.cuf.beam.beam_rigid_modes`). Six dofs m where R_n[:, m] is best
+    conditioned (QR with column pivoting) are the masters, q = R_n[:, m]^-T u_m, and every other
+    dof of the node is a slave, u_s = R_n[:, s]^T R_n[:, m]^-T u_m: TE terms of order >= 2 (and
+    the non-rigid linear combinations) vanish, LE section nodes follow the reference point.
+
+    Raises:
+        InputError: the expansion cannot represent the rigid motions.
+    """
+    import scipy.linalg as sla
+
+    node = b.axial.node_at(s.y)
+    px, pz = b.section.centroid if s.point is None else s.point
+    R = beam_rigid_modes(b, (px, b.axial.nodes[node], pz))
+    if R is None:
+        raise InputError(f"RigidEnd at y = {s.y}: the {b.kinematics} expansion of beam {b.name!r} cannot represent "
+                         "the rigid-body motions (use TE1 or richer, or a Lagrange expansion).")
+    dofs = b.node_dofs(node)
+    Rn = R[:, dofs]
+    _, _, piv = sla.qr(Rn, mode="economic", pivoting=True)
+    m = np.sort(piv[:6])
+    rest = np.setdiff1d(np.arange(dofs.size), m)
+    T = np.linalg.solve(Rn[:, m], Rn[:, rest]).T  # (slaves, 6)
+    T[np.abs(T) < 1e-14 * max(1.0, np.abs(T).max())] = 0.0
+    return dofs[rest].astype(np.int64), dofs[m].astype(np.int64), T
 
 
 class BeamSolution:
@@ -497,3 +587,79 @@ class BeamSolution:
             "iterations": self.info.iterations,
             **{f"time_{k}": v for k, v in self.info.times.items()},
         }
+
+
+#: Shear locking of B2 elements in bending, measured on a square TE2 cantilever with the
+#: Poisson correction against Timoshenko (tests/test_extremes.py, L/h = 1 .. 1000 with two
+#: elements): ``w / w_exact = 1 / (1 + B2_LOCKING * (Le / h)^2)`` to 1 % over the whole range
+#: (0.909 / 0.526 / 0.0909 / 0.0110 at Le/h = 0.5 / 1.5 / 5 / 15, measured 0.909 / 0.526 /
+#: 0.0909 / 0.0110 after dividing out the 3D effect that B4 shows at the same L/h).
+B2_LOCKING: float = 0.4
+
+#: A B2 mesh whose estimated bending stiffening exceeds this fraction gets a warning.
+B2_LOCKING_TOLERANCE: float = 0.05
+
+
+def _bending_depths(beam: Beam, loads: Sequence[Load]) -> list[float]:
+    """Section depths (x or z extent) in the directions of the transverse loads and bending moments."""
+    lo, hi = beam.section.bounding_box()
+    depth = {"x": float(hi[0] - lo[0]), "z": float(hi[1] - lo[1])}
+    dirs: set[str] = set()
+    for load in loads:
+        vecs = []
+        if isinstance(load, PointForce):
+            vecs.append(load.force)
+        elif isinstance(load, SurfaceTraction):
+            vecs.append(load.traction if load.traction is not None else load.total_force)
+        elif isinstance(load, (LateralTraction,)):
+            vecs.append(load.traction)
+        elif isinstance(load, BodyForce):
+            vecs.append(load.b)
+        elif isinstance(load, ResultantLoad):
+            vecs.append(load.force)
+            mx, _, mz = load.moment
+            if mx:
+                dirs.add("z")  # a moment about x bends in the y-z plane
+            if mz:
+                dirs.add("x")
+        elif isinstance(load, VaryingTraction):
+            dirs.update(("x", "z"))  # a callable: assume it may act transversely
+        for v in vecs:
+            if v is not None:
+                if v[0]:
+                    dirs.add("x")
+                if v[2]:
+                    dirs.add("z")
+    return [depth[d] for d in sorted(dirs)]
+
+
+def warn_b2_locking(beams: Sequence[Beam], loads: Sequence[Load]) -> None:
+    """Warn when B2 elements will lock in shear under the model's transverse loads.
+
+    Linear (B2) elements with full integration cannot bend without shear strain: the
+    deflection comes out ``1 / (1 + 0.4 (Le/h)^2)`` of the exact one (:data:`B2_LOCKING`,
+    measured), with Le the element length and h the section depth in the bending plane. The
+    warning names the estimate and the cure (B3/B4 elements, or enough B2 elements). Axial
+    loading alone (tension, the S1 bar) does not lock and gives no warning.
+    """
+    import warnings
+
+    for b in beams:
+        if b.axial.element != "B2":
+            continue
+        depths = [h for h in _bending_depths(b, loads) if h > 0]
+        if not depths:
+            continue
+        h = min(depths)
+        ends = np.asarray(b.axial.ends, dtype=float)
+        le = float(np.diff(ends).max())
+        ratio = 1.0 / (1.0 + B2_LOCKING * (le / h) ** 2)
+        if 1.0 - ratio > B2_LOCKING_TOLERANCE:
+            need = int(np.ceil((ends[-1] - ends[0]) / (h * np.sqrt(B2_LOCKING_TOLERANCE / (1 - B2_LOCKING_TOLERANCE)
+                                                                      / B2_LOCKING))))
+            warnings.warn(
+                f"beam {b.name!r}: its B2 elements are up to {le:g} long against a section depth of {h:g} in the "
+                f"bending plane (Le/h = {le / h:.3g}). Linear elements lock in shear under transverse load: the "
+                f"deflection comes out about {ratio:.2g} of the converged one (1 / (1 + 0.4 (Le/h)^2), measured). "
+                f"Use B3 or B4 elements (B4 is within 0.1 % of Timoshenko from L/h = 10 with two elements) or at "
+                f"least {need} B2 elements.", UserWarning, stacklevel=3)

@@ -39,7 +39,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.cuf.section import CrossSection
-from dolfinx_pdcuf.errors import InputError, OutsideDomainError
+from dolfinx_pdcuf.errors import InputError, OutsideDomainError, ResourceError
 from dolfinx_pdcuf.registry import Registry
 
 __all__ = [
@@ -169,6 +169,44 @@ class Expansion(Protocol):
             "give it a symmetry_terms(axis, value) method, or model the whole section with Clamp/FixDofs.")
 
 
+# --------------------------------------------------------------------------- memory
+def available_memory() -> float:
+    """Bytes of memory available to this process now.
+
+    ``MemAvailable`` of /proc/meminfo on Linux, else the physical memory; infinity when
+    neither can be read.
+    """
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        import os
+
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return float("inf")
+
+
+def require_memory(nbytes: float, what: str, fix: str) -> None:
+    """Raise :class:`~dolfinx_pdcuf.errors.ResourceError` before allocating ``nbytes`` that the
+    machine does not have (more than 90 % of :func:`available_memory`), with the estimate.
+
+    Args:
+        nbytes: estimated bytes of the allocation.
+        what: what would be allocated (for the message).
+        fix: how to make it smaller.
+    """
+    avail = available_memory()
+    if nbytes > 0.9 * avail:
+        raise ResourceError(
+            f"{what} needs about {nbytes / 2**30:.3g} GB, but {avail / 2**30:.3g} GB of memory are available; "
+            f"{fix}.")
+
+
 # --------------------------------------------------------------------------- forms
 class _SectionForms:
     """Compiled dolfinx forms for the section integrals of a scalar Lagrange space.
@@ -241,6 +279,11 @@ class _CellwiseIntegrals:
     def __init__(self, section: CrossSection, N: int, terms) -> None:
         from dolfinx_pdcuf.cuf.quadrature import cell_quadrature
 
+        M = (N + 1) * (N + 2) // 2
+        require_memory(6.0 * section.num_cells * M * M * 8.0 + self.CHUNK_BYTES,
+                       f"the TE{N} section integrals ({section.num_cells} cells x 6 matrices of {M} x {M})",
+                       "use a lower order, or mesh the section more coarsely (a Taylor expansion only needs the "
+                       "section mesh to integrate its terms: a few cells per wall)")
         pts, w = cell_quadrature(section, 2 * N)
         nc, nq = w.shape
         M = terms(pts[0, :1], True)[0].shape[1]
@@ -342,6 +385,8 @@ class LagrangeExpansion:
     """
 
     def __init__(self, section: CrossSection) -> None:
+        if not isinstance(section, CrossSection):
+            raise InputError(f"LagrangeExpansion: section must be a CrossSection, got {type(section).__name__}.")
         self.section = section
         self._forms = _SectionForms(section, section.degree)
         self.V = self._forms.V
@@ -444,6 +489,8 @@ class TaylorExpansion:
             raise InputError(f"TaylorExpansion: order N={N} must be >= 1 (TE1 is the lowest CUF beam).")
         if basis not in ("legendre", "monomial"):
             raise InputError(f"TaylorExpansion: basis={basis!r}; expected 'legendre' or 'monomial'.")
+        if not isinstance(section, CrossSection):
+            raise InputError(f"TaylorExpansion: section must be a CrossSection, got {type(section).__name__}.")
         if section.cell_type == "quadrilateral":
             _check_parallelograms(section)
         self.section = section

@@ -410,6 +410,30 @@ def _beam_dg_functions(solution: BeamSolution, out: BeamOutputMesh) -> list:
     return [fe, fs, fv]
 
 
+def _path(path, func: str, what: str = "path") -> Path:
+    """``path`` as a Path; InputError for anything that is not a path."""
+    if not isinstance(path, (str, os.PathLike)) or (isinstance(path, str) and not path.strip()):
+        raise InputError(f"{func}: {what} = {path!r} ({type(path).__name__}); expected a path (str or "
+                         "pathlib.Path).")
+    return Path(path)
+
+
+def _output_folder(folder, func: str, comm: MPI.Comm = MPI.COMM_SELF) -> Path:
+    """The output folder, created (with its parents); InputError if it is a file or cannot be created."""
+    folder = _path(folder, func, "folder")
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{func}: folder {str(folder)!r} is a file, expected a folder; give a folder name "
+                         "(it is created if missing).")
+    if comm.rank == 0:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise InputError(f"{func}: cannot create the folder {str(folder)!r} ({e.strerror or e}); give a "
+                             "folder under a writable, existing location.") from None
+    comm.barrier()
+    return folder
+
+
 def write_beam_xdmf(
     solution: BeamSolution,
     folder: str | os.PathLike,
@@ -448,20 +472,21 @@ def write_beam_xdmf(
 
     if not isinstance(solution, BeamSolution):
         raise InputError(
-            f"write_beam_xdmf: expected a BeamSolution, got {type(solution).__name__} (for a coupled "
-            "solution pass its beam_solution()).")
-    fmts = tuple(formats)
+            f"write_beam_xdmf: expected a BeamSolution, got {type(solution).__name__}"
+            + ("; an unsolved model: pass its solve()" if hasattr(solution, "solve") else "")
+            + " (for a coupled solution pass its beam_solution()).")
+    fmts = (formats,) if isinstance(formats, str) else tuple(formats)
     bad = [f for f in fmts if f not in BEAM_FORMATS]
     if bad or not fmts:
         raise InputError(f"write_beam_xdmf: formats = {formats!r}; choose from {BEAM_FORMATS}.")
     if any(f.startswith("vtx") for f in fmts) and not io.has_adios2:
         raise InputError("write_beam_xdmf: this dolfinx was built without ADIOS2, so VTX is unavailable; "
                          "use formats=('xdmf',).")
-    names = [b.name for b in solution.model.beams] if beams is None else list(beams)
-    folder = Path(folder)
-    if comm.rank == 0:
-        folder.mkdir(parents=True, exist_ok=True)
-    comm.barrier()
+    names = [b.name for b in solution.model.beams] if beams is None else \
+        ([beams] if isinstance(beams, str) else list(beams))
+    for name in names:  # unknown names before anything is written
+        solution.model.beam(name)
+    folder = _output_folder(folder, "write_beam_xdmf", comm)
     written: dict[str, list[Path]] = {}
     for name in names:
         b = solution.model.beam(name)
@@ -497,7 +522,15 @@ def write_beam_xdmf(
 
 def write_solid_xdmf(solution: SolidSolution, path: str | os.PathLike) -> Path:
     """Write a :class:`~dolfinx_pdcuf.solid.SolidSolution` (mesh + vertex displacement) to XDMF."""
-    p = Path(path)
+    if not isinstance(solution, SolidSolution):
+        raise InputError(f"write_solid_xdmf: expected a SolidSolution (SolidModel(...).solve()), got "
+                         f"{type(solution).__name__}.")
+    p = _path(path, "write_solid_xdmf")
+    if p.suffix != ".xdmf":
+        raise InputError(f"write_solid_xdmf: path {str(p)!r} must end in .xdmf.")
+    if p.is_dir():
+        raise InputError(f"write_solid_xdmf: path {str(p)!r} is a folder; give a file name ending in .xdmf.")
+    _output_folder(p.parent, "write_solid_xdmf")
     solution.write_xdmf(str(p))
     return p
 
@@ -523,8 +556,14 @@ def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm:
     Returns:
         {file stem: [written paths]}.
     """
+    from dolfinx_pdcuf.coupling.hybrid import HybridSolution
+
+    if not isinstance(solution, HybridSolution):
+        raise InputError(f"write_hybrid_xdmf: expected a HybridSolution (a solved HybridModel), got "
+                         f"{type(solution).__name__}; for a BeamSolution use write_beam_xdmf, for a SceneSolution "
+                         "write_scene.")
     model = solution.model
-    folder = Path(folder)
+    folder = _output_folder(folder, "write_hybrid_xdmf", comm)
     written = write_beam_xdmf(solution.beam_solution(), folder, comm=comm, **beam_options)
     if comm.rank == 0:
         for bi, block in enumerate(model.blocks):
@@ -625,10 +664,12 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
         raise InputError(f"write_particles_xdmf: x must be finite with shape (n, 3), got shape {X.shape}.")
     n = X.shape[0]
-    path = Path(path)
+    path = _path(path, "write_particles_xdmf")
     if path.suffix != ".xdmf":
         raise InputError(f"write_particles_xdmf: path {str(path)!r} must end in .xdmf.")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise InputError(f"write_particles_xdmf: path {str(path)!r} is a folder; give a file name ending in .xdmf.")
+    _output_folder(path.parent, "write_particles_xdmf")
     h5 = path.with_suffix(".h5")
     attrs = []
     with h5py.File(h5, "w") as f:

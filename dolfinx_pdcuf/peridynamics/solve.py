@@ -16,10 +16,18 @@ import numpy.typing as npt
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import orthonormalise
 from dolfinx_pdcuf.peridynamics.block import PDBlock
 from dolfinx_pdcuf.peridynamics.loads import PrescribedDisplacement
+from dolfinx_pdcuf.solvers import (
+    _clear_options,
+    _set_options,
+    check_unused_options,
+    diagnose_divergence,
+    diagnose_petsc_error,
+    validate_petsc_options,
+)
 
 DEFAULT_PETSC_OPTIONS: dict[str, Any] = {
     "ksp_type": "cg",
@@ -52,7 +60,8 @@ def solve_static(
         U (3N,).
 
     Raises:
-        SingularSystemError: If the solver does not converge.
+        InputError: bad options (a misspelt name, an unknown type, a non-numeric value).
+        ConvergenceError: the KSP stopped (its reason named, e.g. ``KSP_DIVERGED_ITS``).
     """
     F = np.asarray(F, dtype=np.float64).reshape(-1)
     if F.shape != (block.n_dofs,):
@@ -78,25 +87,42 @@ def solve_static(
             )
         A.setNullSpace(ns)
         ns.remove(b)
-    opts = PETSc.Options()
-    options = {**DEFAULT_PETSC_OPTIONS, **(petsc_options or {})}
-    for k, v in options.items():
-        opts[f"{petsc_options_prefix}{k}"] = v
+    options = {**DEFAULT_PETSC_OPTIONS, **validate_petsc_options(petsc_options, "solve_static")}
+    # the load scaled to unit maximum (U scales back): PETSc's absolute tolerance ksp_atol
+    # then acts relative to the load, whatever the units
+    scale = float(np.abs(b.array).max(initial=0.0)) or 1.0
+    b.array[:] /= scale
+    x.array[:] /= scale
+    _set_options(petsc_options_prefix, options)
     ksp = PETSc.KSP().create(comm)
-    ksp.setOptionsPrefix(petsc_options_prefix)
-    ksp.setOperators(A)
-    ksp.setFromOptions()
-    ksp.solve(b, x)  # initial guess: 0, or the prescribed values on their dofs
-    reason = ksp.getConvergedReason()
-    u = x.array.copy()
-    for k in options:
-        del opts[f"{petsc_options_prefix}{k}"]
-    ksp.destroy()
-    A.destroy()
-    b.destroy()
-    x.destroy()
-    if reason <= 0:
-        raise SingularSystemError(f"solve_static: KSP did not converge (reason {reason}).")
+    stage = "options"
+    try:
+        ksp.setOptionsPrefix(petsc_options_prefix)
+        ksp.setOperators(A)
+        ksp.setFromOptions()
+        stage = "setup"
+        ksp.setUp()
+        stage = "solving"
+        ksp.solve(b, x)  # initial guess: 0, or the prescribed values on their dofs
+        reason = ksp.getConvergedReason()
+        u = x.array.copy() * scale
+        check_unused_options(petsc_options_prefix, options, "solve_static")
+        if reason < 0:
+            r = b.duplicate()
+            A.mult(x, r)
+            r.axpy(-1.0, b)
+            rel = r.norm() / (b.norm() or 1.0)
+            r.destroy()
+            diagnose_divergence(reason, ksp, "PD system", block.n_dofs, options, rel)
+    except PETSc.Error as exc:
+        diagnose_petsc_error(exc, ksp, stage, "PD system", block.n_dofs, options)
+        raise  # pragma: no cover - diagnose_petsc_error always raises
+    finally:
+        _clear_options(petsc_options_prefix, options)
+        ksp.destroy()
+        A.destroy()
+        b.destroy()
+        x.destroy()
     if prescribed is None:
         Q = orthonormalise(block.rigid_body_modes())
         u -= Q.T @ (Q @ u)

@@ -11,6 +11,19 @@ A :class:`Scene` says *what* the structure is; :func:`build` makes only what it 
   in beam material are tied to that beam by Lagrange multipliers
   (:func:`~dolfinx_pdcuf.coupling.ties.material_particles`), on end faces and lateral faces alike.
 
+Supports and loads act on the beams; where that would miss PD particles the builder does it for
+them or refuses (tests/test_bad_input_scenes.py):
+
+* a ``Symmetry("x"/"z")`` plane on a face of a zone's core box mirrors the zone (the half model
+  of a symmetric zone: :class:`~dolfinx_pdcuf.coupling.hybrid.PDSymmetry`, mirrored ghosts,
+  the normal component fixed on the plane); S1 cut at x = 0 matches the whole bar to 1e-13
+  (the beam-only symmetry was 2.3 % off, node layout, and 1.6 %, cell layout); planes through
+  a zone elsewhere, and supports inside a zone's y-range, are refused;
+* a ``BodyForce`` over all beams loads the zones' core particles too (``b w_i dx^3``, the
+  weights summing to the core volume); point, section-plane and lateral loads on a zone are refused;
+* a zone much stiffer than the beam gets the tied layers' element ends by default
+  (``BeamPart.tie_element_ends``), and a warning while the tied layers' elements are longer than dx.
+
 Interface variants (docs/method/coupling.md):
 
 * ``"face"`` (a), the paper's: particles on the core faces that touch beam material (grid
@@ -30,6 +43,7 @@ it to 1.06 for both, at the cost of one horizon of extra particles per interface
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -39,7 +53,7 @@ import numpy.typing as npt
 from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling import routes
-from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
+from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution, PDSymmetry, mirror_pd_block
 from dolfinx_pdcuf.coupling.routes import DIRECT_MAX_PD_DOFS  # noqa: F401  (re-exported: the 'auto' threshold)
 from dolfinx_pdcuf.coupling.ties import Tie, material_particles
 from dolfinx_pdcuf.cuf.axial import AxialMesh
@@ -47,9 +61,11 @@ from dolfinx_pdcuf.cuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution
 from dolfinx_pdcuf.cuf.expansions import Expansion, make_expansion
 from dolfinx_pdcuf.cuf.joints import BeamJoint
-from dolfinx_pdcuf.errors import InputError, SingularSystemError
+from dolfinx_pdcuf.cuf.loads import BodyForce, LateralTraction, PointForce, Symmetry
+from dolfinx_pdcuf.cuf.section import CrossSection
+from dolfinx_pdcuf.errors import ConvergenceError, InputError, ResourceError, SingularSystemError
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
-from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
+from dolfinx_pdcuf.scene.types import STIFF_ZONE_RATIO, BeamPart, PDPart, Scene
 
 
 @dataclass
@@ -87,25 +103,36 @@ class SceneModel:
         self.scene = scene
         self.comm = comm
         _check_zones(scene)
+        _check_supports_and_loads(scene)
         self.beams: list[Beam] = []
         self.joints: list[BeamJoint] = []
         for part in scene.beams:
-            beams, joints = _beams_of(_with_tie_ends(part, scene.zones), scene.zones)
+            part = _with_tie_ends(part, scene.zones)
+            _warn_material_mismatch(part, scene.zones)
+            beams, joints = _beams_of(part, scene.zones)
             self.beams += beams
             self.joints += joints
         self.beam_model = BeamModel(self.beams, scene.supports, scene.loads, comm=comm, joints=self.joints)
         t1 = time.perf_counter()
         self.blocks: list[PDBlock] = []
         self.ties: list[Tie] = []
+        self.pd_symmetry: list[PDSymmetry | None] = []
         for zi, z in enumerate(scene.zones):
-            block = PDBlock(_pd_zone(z, self.beams))
+            zone = _pd_zone(z, self.beams)
+            block = PDBlock(zone)
+            plane = _symmetry_plane(scene, z)
+            self.pd_symmetry.append(None if plane is None else
+                                    mirror_pd_block(block, PDBlock(_mirrored(zone, *plane)), *plane))
             for b in self.beams:
                 p = material_particles(block, b, z.lo, z.hi)
                 if p.size:
                     self.ties.append(Tie(block=zi, beam=b.name, thickness=z.tie_depth, particles=p))
             self.blocks.append(block)
         t2 = time.perf_counter()
-        self.hybrid = (HybridModel(self.beam_model, self.blocks, self.ties, comm=comm)
+        body = [ld for ld in scene.loads if isinstance(ld, BodyForce)]
+        pd_loads = [_pd_body_load(b, z, body) for b, z in zip(self.blocks, scene.zones)]
+        self.hybrid = (HybridModel(self.beam_model, self.blocks, self.ties, pd_loads=pd_loads, comm=comm,
+                                   pd_symmetry=self.pd_symmetry)
                        if self.blocks else None)
         self.times = {"build_fe": t1 - t0, "build_pd": t2 - t1, "coupling": time.perf_counter() - t2}
 
@@ -120,12 +147,16 @@ class SceneModel:
         return int(sum(b.n_dofs for b in self.blocks))
 
     def zone_index(self, zone: int | str) -> int:
-        """Index of a PD zone given by its index or its name (InputError for an unknown name)."""
+        """Index of a PD zone given by its index or its name (InputError for an unknown name or index)."""
+        names = [z.name for z in self.scene.zones]
         if isinstance(zone, str):
-            names = [z.name for z in self.scene.zones]
             if zone not in names:
                 raise InputError(f"no PD zone {zone!r}; the scene has {names}.")
             return names.index(zone)
+        if isinstance(zone, (bool, np.bool_)) or not isinstance(zone, (int, np.integer)) \
+                or not 0 <= zone < len(names):
+            raise InputError(f"PD zone {zone!r}: expected a zone name or an index 0 <= i < {len(names)}; the scene "
+                             f"has {len(names)} zone(s) {names}.")
         return int(zone)
 
     def solve(self, route: str = "auto", petsc_options: Mapping[str, Any] | None = None) -> SceneSolution:
@@ -141,7 +172,7 @@ class SceneModel:
         try:
             return self._solve(route, petsc_options)
         except SingularSystemError as exc:
-            hint = "" if "out of memory" in str(exc) else dependent_terms_hint(self.beams)
+            hint = "" if isinstance(exc, (ResourceError, ConvergenceError)) else dependent_terms_hint(self.beams)
             if hint:
                 raise SingularSystemError(f"{exc} {hint}") from exc
             raise
@@ -149,6 +180,12 @@ class SceneModel:
     def _solve(self, route: str, petsc_options: Mapping[str, Any] | None) -> SceneSolution:
         t0 = time.perf_counter()
         if self.hybrid is None:
+            if route != "auto":
+                names = routes.route_names()
+                if route not in names:
+                    raise InputError(f"route={route!r}; expected 'auto' or one of {list(names)}.")
+                warnings.warn(f"route={route!r} is ignored: scene {self.scene.name!r} has no PD zone, so it is solved "
+                              "as a pure-FE beam model (direct solve); leave route='auto'.", UserWarning, stacklevel=3)
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
         hs = routes.solve(self.hybrid, route, petsc_options)
@@ -199,12 +236,13 @@ def _check_zones(scene: Scene) -> None:
                 raise InputError(
                     f"Scene {scene.name!r}: PD zones {a.name!r} and {b.name!r} overlap; PD zones must be disjoint "
                     "(merge them into one zone or move them apart).")
-        centre = 0.5 * (np.asarray(a.lo) + np.asarray(a.hi))
         inside = False
         for part in scene.beams:
-            if part.ends[0] <= centre[1] <= part.ends[-1]:
+            tol = 1e-9 * (part.ends[-1] - part.ends[0])
+            if part.ends[0] - tol <= a.lo[1] and a.hi[1] <= part.ends[-1] + tol:
                 lo, hi = part.section.bounding_box()
-                if np.all(np.asarray(a.lo)[[0, 2]] >= lo - 1e-9) and np.all(np.asarray(a.hi)[[0, 2]] <= hi + 1e-9):
+                xtol = 1e-9 * part.section.size
+                if np.all(np.asarray(a.lo)[[0, 2]] >= lo - xtol) and np.all(np.asarray(a.hi)[[0, 2]] <= hi + xtol):
                     inside = True
         if not inside:
             raise InputError(
@@ -212,10 +250,41 @@ def _check_zones(scene: Scene) -> None:
                 "must fall in a beam's range and its (x, z) extent within that beam's section.")
 
 
+def _footprint_cells(section: CrossSection, name: str) -> npt.NDArray[np.int32]:
+    """Section cells inside the footprint ``name`` (the material a PD zone there replaces)."""
+    return np.flatnonzero(section.cell_footprint & (1 << section.footprint_id(name))).astype(np.int32)
+
+
+def _replaced_materials(part: BeamPart, z: PDPart) -> list[Any]:
+    """Materials of the section cells that the zone's footprint covers (empty: the zone is not in this part)."""
+    sec = part.section
+    if z.name not in sec.footprints:
+        return []
+    comps = np.unique(sec.cell_component[_footprint_cells(sec, z.name)])
+    return [sec.materials[sec.components[int(c)]] for c in comps]
+
+
+def _stiffness_ratio(part: BeamPart, z: PDPart) -> float:
+    """E of the PD zone over the largest Young's modulus of the section material it replaces (0 if unknown)."""
+    Es = [float(m.E) for m in _replaced_materials(part, z) if isinstance(getattr(m, "E", None), (int, float))]
+    return float(z.E) / max(Es) if Es else 0.0
+
+
+def _zones_in(part: BeamPart, zones: Sequence[PDPart]) -> list[PDPart]:
+    y0, y1 = part.ends[0], part.ends[-1]
+    return [z for z in zones if min(z.hi[1], y1) - max(z.lo[1], y0) > 0 and z.name in part.section.footprints]
+
+
 def _with_tie_ends(part: BeamPart, zones: Sequence[PDPart]) -> BeamPart:
-    """The part with element ends added at the depth of the zones' tied layers (if it asks for them)."""
-    if not part.tie_element_ends:
+    """The part with element ends added at the depth of the zones' tied layers: for every zone
+    when it asks for them (``tie_element_ends=True``), for the zones at least
+    :data:`~dolfinx_pdcuf.scene.types.STIFF_ZONE_RATIO` times stiffer than the material they
+    replace by default (None).
+    """
+    if part.tie_element_ends is False:
         return part
+    if part.tie_element_ends is None:
+        zones = [z for z in _zones_in(part, zones) if _stiffness_ratio(part, z) >= STIFF_ZONE_RATIO]
     ends = np.asarray(part.ends)
     y0, y1 = ends[0], ends[-1]
     tol = 1e-9 * (y1 - y0)
@@ -224,6 +293,160 @@ def _with_tie_ends(part: BeamPart, zones: Sequence[PDPart]) -> BeamPart:
     if not new:
         return part
     return replace(part, ends=tuple(np.unique(np.concatenate([ends, new]))))
+
+
+def _warn_material_mismatch(part: BeamPart, zones: Sequence[PDPart]) -> None:
+    """Warn where a PD zone is not the material it replaces in a way that the model gets wrong.
+
+    * Poisson ratio: a PD material of fixed nu (bond-based: 1/4) in a beam of another nu.
+    * Stiffness: a zone at least :data:`~dolfinx_pdcuf.scene.types.STIFF_ZONE_RATIO` times
+      stiffer than the beam while an element of the (final) beam mesh in its tied layer is
+      longer than dx: the stiff bonds into the tied layer hold that element's strain (S1, one
+      B2 per beam, tip against 2 mm elements: -4.8 % at ratio 10, -8.4 % at 100, -15 % at 1e8
+      with the tied layers' ends; -11 %, -51 % and -100 % without).
+    """
+    ends = np.asarray(part.ends)
+    for z in _zones_in(part, zones):
+        nu_pd = float(z.zone.material.poisson_ratio)
+        nus = sorted({float(m.nu) for m in _replaced_materials(part, z) if hasattr(m, "nu")})
+        if any(abs(nu - nu_pd) > 1e-6 for nu in nus):
+            warnings.warn(
+                f"PD zone {z.name!r}: its material {z.zone.material.name!r} has Poisson ratio {nu_pd:g}, the "
+                f"material of beam {part.name!r} it replaces {', '.join(f'{v:g}' for v in nus)}: the zone is a "
+                "different material from its surroundings (lateral strains jump at the interfaces). Use nu = "
+                f"{nu_pd:g} for the beam or a PD material of that Poisson ratio.", UserWarning, stacklevel=4)
+        ratio = _stiffness_ratio(part, z)
+        if ratio < STIFF_ZONE_RATIO:
+            continue
+        t = z.tie_depth
+        h = 0.0
+        for a, b in ((z.lo[1] - t, z.lo[1]), (z.hi[1], z.hi[1] + t)):
+            el = [(e0, e1) for e0, e1 in zip(ends[:-1], ends[1:]) if min(e1, b) - max(e0, a) > 1e-9 * z.dx]
+            h = max([h] + [e1 - e0 for e0, e1 in el])
+        if h > z.dx * (1 + 1e-9):
+            warnings.warn(
+                f"PD zone {z.name!r} is {ratio:.3g} times stiffer than beam {part.name!r}, and the beam's elements "
+                f"in its tied layers (y in [{z.lo[1] - t:g}, {z.lo[1]:g}] and [{z.hi[1]:g}, {z.hi[1] + t:g}]) are up "
+                f"to {h:g} long against dx = {z.dx:g}: the stiff bonds into the tied layer hold those elements' "
+                "strain and the beam comes out too stiff (S1 bar, one B2 per beam: the tip 4.8 % low at ratio 10, "
+                "8.4 % at 100, 15 % at 1e8 with the tied layers' element ends, tie_element_ends=True, the default "
+                "for stiff zones; 11 %, 51 %, 100 % low without). Add element ends every dx through the tied "
+                "layers.", UserWarning, stacklevel=4)
+
+
+def _check_supports_and_loads(scene: Scene) -> None:
+    """Supports and loads act on the beams only: refuse those that would miss a PD zone's particles.
+
+    Raises:
+        InputError: A Clamp / FixDofs / Symmetry("y") / RigidEnd section strictly inside a zone's
+            y-range, a Symmetry plane cutting or touching a zone (with its tied layer) elsewhere than
+            on an x or z face of its core box (the half model: :func:`_symmetry_plane`), a PointForce
+            in a zone's core, a section-plane load (SurfaceTraction, ...) through a zone, or a
+            BodyForce restricted to a beam or to components in a scene with zones.
+    """
+    for z in scene.zones:
+        lo, hi, t = np.asarray(z.lo), np.asarray(z.hi), z.tie_depth
+        tol = 1e-6 * z.dx
+        span = {a: f"{c} in [{lo[i]:g}, {hi[i]:g}]" for i, (a, c) in enumerate(zip("xyz", "xyz"))}
+        for s in scene.supports:
+            if isinstance(s, Symmetry):
+                i = "xyz".index(s.plane)
+                on_face = s.plane != "y" and min(abs(s.value - lo[i]), abs(s.value - hi[i])) <= tol
+                if not on_face and lo[i] - t - tol <= s.value <= hi[i] + t + tol:
+                    raise InputError(
+                        f"Scene {scene.name!r}: {s!r} cuts or touches PD zone {z.name!r} ({span[s.plane]}, tied layer "
+                        f"{t:g} deep): the PD zone can be mirrored about a plane x or z on a face of its core box "
+                        "only (the half model of a symmetric zone). Put the plane on the zone's face (cut the "
+                        "zone at the plane), model the whole structure, or move the plane away from the zone.")
+                continue
+            y = getattr(s, "y", None)
+            if y is not None and lo[1] + tol < y < hi[1] - tol:
+                raise InputError(
+                    f"Scene {scene.name!r}: {s!r} lies inside PD zone {z.name!r} ({span['y']}): supports act on the "
+                    "beam's sections, and the PD particles at that y would stay free. Put the support outside the "
+                    "zone's y-range (e.g. on the beam's end) or move the zone.")
+        for ld in scene.loads:
+            if isinstance(ld, PointForce):
+                p = np.asarray(ld.point)
+                if np.all(p[[0, 2]] >= lo[[0, 2]] - tol) and np.all(p[[0, 2]] <= hi[[0, 2]] + tol) \
+                        and lo[1] + tol < p[1] < hi[1] - tol:
+                    raise InputError(
+                        f"Scene {scene.name!r}: the PointForce at {ld.point} lies in PD zone {z.name!r} (core "
+                        f"{tuple(lo)} - {tuple(hi)}): loads act on the beams, and the beam has no material there. "
+                        "Apply it to beam material outside the zone.")
+            elif hasattr(ld, "patch") and getattr(ld, "y", None) is not None \
+                    and lo[1] + tol < ld.y < hi[1] - tol:  # SurfaceTraction, ResultantLoad, VaryingTraction
+                q = ld.patch
+                if q is None or (min(q.x1, hi[0]) > max(q.x0, lo[0]) and min(q.z1, hi[2]) > max(q.z0, lo[2])):
+                    raise InputError(
+                        f"Scene {scene.name!r}: the {type(ld).__name__} at y = {ld.y:g} (patch {q}) acts on a section "
+                        f"plane through PD zone {z.name!r} ({span['y']}): it would miss the PD particles. Load the "
+                        "beam's end faces, or a patch beside the zone's footprint.")
+            elif isinstance(ld, LateralTraction) and min(ld.y1, hi[1]) - max(ld.y0, lo[1]) > tol:
+                p0, p1 = np.asarray(ld.p0, dtype=float), np.asarray(ld.p1, dtype=float)
+                if min(p0[0], p1[0]) <= hi[0] + tol and max(p0[0], p1[0]) >= lo[0] - tol \
+                        and min(p0[1], p1[1]) <= hi[2] + tol and max(p0[1], p1[1]) >= lo[2] - tol:
+                    raise InputError(
+                        f"Scene {scene.name!r}: the LateralTraction on {tuple(ld.p0)} - {tuple(ld.p1)} over y in "
+                        f"[{ld.y0:g}, {ld.y1:g}] meets PD zone {z.name!r} ({span['y']}, x in [{lo[0]:g}, {hi[0]:g}], "
+                        f"z in [{lo[2]:g}, {hi[2]:g}]): lateral loads act on the beams, which leave the zone out, so "
+                        f"its share would be lost. Leave the zone's y-range out of the traction (split it at "
+                        f"y = {lo[1]:g} and {hi[1]:g}), or load a face away from the zone.")
+            elif isinstance(ld, BodyForce) and (ld.beam is not None or ld.components is not None):
+                raise InputError(
+                    f"Scene {scene.name!r}: BodyForce with beam={ld.beam!r}, components={ld.components!r} in a scene "
+                    f"with PD zone {z.name!r}: a body force restricted to beams or components does not reach the PD "
+                    "particles. Give BodyForce(b) without beam/components (the PD zones then carry it too).")
+
+
+def _symmetry_plane(scene: Scene, z: PDPart) -> tuple[int, float] | None:
+    """The symmetry plane (axis, value) on a face of the zone's core box, if any (at most one)."""
+    tol = 1e-6 * z.dx
+    planes = [("xyz".index(s.plane), float(s.value)) for s in scene.supports
+              if isinstance(s, Symmetry) and s.plane in ("x", "z")
+              and min(abs(s.value - z.lo["xyz".index(s.plane)]), abs(s.value - z.hi["xyz".index(s.plane)])) <= tol]
+    if len(planes) > 1:
+        raise InputError(f"Scene {scene.name!r}: PD zone {z.name!r} lies on {len(planes)} symmetry planes "
+                         f"{planes}; a zone is mirrored about one plane so far. Model the half structure instead "
+                         "of the quarter.")
+    return planes[0] if planes else None
+
+
+def _mirrored(zone: PDZone, axis: int, value: float) -> PDZone:
+    """The zone and its mirror image about the plane ``x_axis = value``, on the same grid."""
+    lo, hi = zone.region.bounds()
+    mlo, mhi = lo.copy(), hi.copy()
+    mlo[axis], mhi[axis] = 2.0 * value - hi[axis], 2.0 * value - lo[axis]
+    flo, fhi = np.minimum(lo, mlo), np.maximum(hi, mhi)
+    tol = 1e-9 * zone.dx
+    region = zone.region
+
+    def inside(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+        m = points.copy()
+        m[:, axis] = 2.0 * value - m[:, axis]
+        return region.contains(points, tol) | region.contains(m, tol)
+
+    return replace(zone, region=PredicateRegion(inside, tuple(flo), tuple(fhi)), origin=tuple(flo))
+
+
+def _pd_body_load(block: PDBlock, z: PDPart, loads: Sequence[BodyForce]) -> npt.NDArray[np.float64] | None:
+    """PD force vector of uniform body forces b over a zone's core: f_i = b w_i dx^3.
+
+    The weight w_i is the particle's share of the core box, the product over x, y, z of 1
+    (strictly inside), 1/2 (on a core face: the node layout) or 0 (in the tied overlap, whose
+    material the beam loads), so that sum_i w_i dx^3 is the core volume in both layouts. The
+    beams leave the zone's footprint out over its y-range: the total is b times the body's volume.
+    """
+    if not loads:
+        return None
+    lo, hi = np.asarray(z.lo), np.asarray(z.hi)
+    tol = 1e-6 * z.dx
+    x = block.x
+    on = (np.abs(x - lo) <= tol) | (np.abs(x - hi) <= tol)
+    inside = (x > lo + tol) & (x < hi - tol)
+    w = np.prod(np.where(inside, 1.0, np.where(on, 0.5, 0.0)), axis=1) * z.dx ** 3
+    b = np.sum([ld.b for ld in loads], axis=0)
+    return (w[:, None] * b[None, :]).ravel()
 
 
 def _kinematic_ranges(part: BeamPart, zones: Sequence[PDPart]) -> list[tuple[float, float, str]]:
@@ -299,8 +522,17 @@ def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> tuple[list[Beam], list
                 f"{z.name!r} (it has {list(part.section.footprints)}); build the section with "
                 f"footprints={{{z.name!r}: Rect({z.lo[0]}, {z.hi[0]}, {z.lo[2]}, {z.hi[2]})}} so that the mesh "
                 "conforms to the zone and the beam can leave it out.")
-        shapes = part.section.footprint_shapes.get(z.name, [])
+        sec = part.section
+        shapes = sec.footprint_shapes.get(z.name, [])
         want = (z.lo[0], z.hi[0], z.lo[2], z.hi[2])
+        box_area = (z.hi[0] - z.lo[0]) * (z.hi[2] - z.lo[2])
+        material = sec.area(_footprint_cells(sec, z.name))
+        if material < (1.0 - 1e-6) * box_area:
+            raise InputError(
+                f"beam {part.name!r}: PD zone {z.name!r} spans Rect{want} in (x, z), area {box_area:g}, but only "
+                f"{material:g} of it is section material: the box reaches beyond the section's material (into the "
+                "void), where PD particles would add material that does not exist. Shrink the box to the material "
+                "(e.g. to the web or flange it sits in), or split it into zones that each lie in material.")
         if len(shapes) == 1 and hasattr(shapes[0], "x0"):
             got = (shapes[0].x0, shapes[0].x1, shapes[0].z0, shapes[0].z1)
             if not np.allclose(got, want, rtol=0, atol=1e-9 * part.section.size):

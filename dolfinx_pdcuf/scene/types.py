@@ -6,18 +6,23 @@ them into models.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
 from functools import partial
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
+from dolfinx_pdcuf.cuf.beam_model import Load, Support
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.zone import Box, PDZone
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
+
+#: PD/beam modulus ratio from which ``BeamPart(tie_element_ends=None)`` adds the tied layers'
+#: element ends (S1, one B2 per beam: ratio 10 moves the tip by -11 % without them).
+STIFF_ZONE_RATIO: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,12 @@ class BeamPart:
             PD zone is much stiffer than the beam and the beam elements are long: a stiff tied
             layer inside a long element holds that element's strain (tests/test_extremes.py:
             S1 at modulus ratio 1e3, tip 6.7e-4 with one B2 per beam, 6.3e-3 with these ends).
+            None (default): on for the zones at least :data:`STIFF_ZONE_RATIO` times stiffer
+            than the section material they replace, off otherwise. Measured on S1 (dx = 2,
+            one B2 per 40 mm beam), tip against 2 mm elements: ratio 10 -11 % without these
+            ends, -4.8 % with them; 100: -51 % / -8.4 %; 1e8: -1 + 1e-6 / -15 %
+            (tests/test_bad_input_scenes.py). The rest is the tied layer's own element: the
+            builder warns while an element in the tied layer of such a zone is longer than dx.
 
     The pieces are joined by :class:`~dolfinx_pdcuf.cuf.joints.BeamJoint` (mortar projection of
     the finer section field onto the coarser one; :mod:`dolfinx_pdcuf.cuf.joints`).
@@ -60,10 +71,13 @@ class BeamPart:
     poisson_correction: bool = False
     near_zones: str | None = None
     near_margin: float = 0.0
-    tie_element_ends: bool = False
+    tie_element_ends: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ends", tuple(float(v) for v in self.ends))
+        if self.tie_element_ends is not None and not isinstance(self.tie_element_ends, (bool, np.bool_)):
+            raise InputError(f"BeamPart {self.name!r}: tie_element_ends={self.tie_element_ends!r}; expected True, "
+                             "False or None (automatic: on for PD zones much stiffer than the beam).")
         if isinstance(self.kinematics, str):
             pass
         else:
@@ -124,8 +138,15 @@ class PDPart:
                  E: float | None = None, m: float | None = None, *, interface: InterfaceVariant = "layer",
                  overlap: float | None = None, zone: PDZone | None = None, **zone_options: Any) -> None:
         set_ = partial(object.__setattr__, self)
+        if not isinstance(name, str) or not name:
+            raise InputError(f"PDPart: name={name!r} must be a non-empty string (it also names the section "
+                             "footprint the zone occupies).")
         set_("name", name)
-        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        try:
+            lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"PDPart {name!r}: lo={lo!r}, hi={hi!r}; lo and hi must be finite (x, y, z) corners "
+                             "(three numbers each).") from None
         if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise InputError(f"PDPart {name!r}: lo and hi must be finite (x, y, z) corners.")
         if np.any(hi <= lo):
@@ -161,8 +182,12 @@ class PDPart:
             raise InputError(
                 f"PDPart {name!r}: the face interface ties the particles on the core's faces, which exist "
                 "only in the grid-node layout; use layout='node' or interface='layer'.")
-        if overlap is not None and (not np.isfinite(overlap) or overlap <= 0):
+        if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, float, np.number))
+                                    or not np.isfinite(overlap) or overlap <= 0):
             raise InputError(f"PDPart {name!r}: overlap={overlap!r} must be a positive length.")
+        if overlap is not None and interface != "overlap":
+            raise InputError(f"PDPart {name!r}: overlap={overlap!r} is used by interface='overlap' only, but "
+                             f"interface={interface!r}; give interface='overlap' or drop overlap.")
         set_("lo", tuple(float(v) for v in lo))
         set_("hi", tuple(float(v) for v in hi))
         set_("zone", zone)
@@ -200,7 +225,22 @@ class Scene:
     name: str = "scene"
 
     def __post_init__(self) -> None:
-        for k in ("beams", "zones", "supports", "loads"):
-            object.__setattr__(self, k, tuple(getattr(self, k)))
+        if not isinstance(self.name, str):
+            raise InputError(f"Scene: name={self.name!r} must be a string.")
+        kinds = {"beams": (BeamPart,), "zones": (PDPart,), "supports": get_args(Support), "loads": get_args(Load)}
+        for k, types in kinds.items():
+            items = getattr(self, k)
+            if isinstance(items, types):  # one item given bare
+                items = (items,)
+            if isinstance(items, str) or not isinstance(items, Iterable):
+                raise InputError(f"Scene {self.name!r}: {k}={items!r}; expected a sequence of "
+                                 f"{' or '.join(t.__name__ for t in types)}.")
+            object.__setattr__(self, k, tuple(items))
+            for item in getattr(self, k):
+                if not isinstance(item, types):
+                    raise InputError(
+                        f"Scene {self.name!r}: {k} holds a {type(item).__name__}, expected "
+                        f"{' or '.join(t.__name__ for t in types)} ({item!r}); put supports in supports=, loads "
+                        "in loads=.")
         if not self.beams:
             raise InputError(f"Scene {self.name!r}: no beams.")

@@ -197,13 +197,14 @@ def run_row(
         row.update({f"time_{k}": float(v) for k, v in model.times.items()})  # type: ignore[typeddict-item]
         row["time_build"] = t2 - t1
         phase = "solve"
-        sol = model.solve(route=route, petsc_options=petsc_options)
+        # A sweep's route applies to its coupled rows; a pure-FE row has one solve (no warning).
+        sol = model.solve(route=route if model.hybrid is not None else "auto", petsc_options=petsc_options)
         t3 = time.perf_counter()
         row["time_solve"] = float(sol.times.get("solve", t3 - t2))
         row["time_total"] = row.get("time_scene", 0.0) + row["time_build"] + row["time_solve"]
         if sol.hybrid is not None:
             info = sol.hybrid.info
-            row["route"] = info.method
+            row["route"] = info.route or info.method
             row["multipliers"] = int(model.hybrid.num_multipliers)
             if "system" in info.dofs:
                 row["system_dofs"] = int(info.dofs["system"])
