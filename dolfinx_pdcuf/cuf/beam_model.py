@@ -33,7 +33,7 @@ from dolfinx_pdcuf.cuf.loads import (
     Symmetry,
     VaryingTraction,
 )
-from dolfinx_pdcuf.cuf.quadrature import line_quadrature, patch_quadrature
+from dolfinx_pdcuf.cuf.quadrature import cell_quadrature, line_quadrature, patch_quadrature
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.linalg import block_diag_csr
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
@@ -525,6 +525,59 @@ class BeamSolution:
         for b, idx in self._dispatch(P):
             u[idx] = (b.point_operator(P[idx]) @ self.beam_dofs(b)).reshape(-1, 3)
         return u
+
+    def twist(self, y: float, centre: npt.ArrayLike | str = "shear_centre",
+              beam: str | None = None) -> dict[str, float]:
+        """The section's rigid in-plane motion at y: the twist and the motion of a centre.
+
+        The least-squares fit (area-weighted, over the section material of the beam at y, on
+        Gauss points of its cells) of ``u_x = t_x + theta (z - z_c)``,
+        ``u_z = t_z - theta (x - x_c)`` to the beam's in-plane displacement: theta is the
+        rotation about +y, (t_x, t_z) the displacement of the centre c. A section that also
+        deforms in its plane (Lagrange kinematics, high Taylor orders) is fitted by its mean
+        rigid motion. For thin-walled sections the twist about the shear centre is what Vlasov's
+        theory predicts and what a load through the shear centre leaves at zero.
+
+        Args:
+            y: axial position.
+            centre: ``"shear_centre"`` (default: Trefftz's, from
+                :func:`~dolfinx_pdcuf.cuf.properties.section_properties` of the beam's section),
+                ``"centroid"``, or a point (x, z).
+            beam: the beam's name where several beams hold y.
+
+        Returns:
+            ``{"twist": theta, "u_x": t_x, "u_z": t_z, "x": x_c, "z": z_c}``.
+
+        Raises:
+            OutsideDomainError: if no beam holds y.
+        """
+        from dolfinx_pdcuf.cuf.properties import section_properties
+
+        bs = self.model.beams_at(float(y), beam)
+        if not bs:
+            raise OutsideDomainError(f"twist: y = {y} lies in no beam's axial range.")
+        b = bs[0]
+        if isinstance(centre, str):
+            if centre not in ("shear_centre", "centroid"):
+                raise InputError(f"twist: centre={centre!r}; expected 'shear_centre', 'centroid' or a point (x, z).")
+            props = section_properties(b.section)
+            c = np.asarray(props.shear_centre if centre == "shear_centre" else props.centroid, dtype=float)
+        else:
+            c = np.asarray(centre, dtype=float).ravel()
+            if c.shape != (2,) or not np.all(np.isfinite(c)):
+                raise InputError(f"twist: centre={centre!r}; expected 'shear_centre', 'centroid' or finite (x, z).")
+        pts, w = cell_quadrature(b.section, 2 * b.expansion.degree + 2, b.segment_cells(b.segment_at(float(y))))
+        pts, w = pts.reshape(-1, 2), w.ravel()
+        u = self.displacement(np.column_stack([pts[:, 0], np.full(len(pts), float(y)), pts[:, 1]]))
+        dx, dz = pts[:, 0] - c[0], pts[:, 1] - c[1]
+        # rows: u_x = t_x + theta dz, u_z = t_z - theta dx
+        n = len(pts)
+        A = np.zeros((2 * n, 3))
+        A[:n, 0], A[:n, 2] = 1.0, dz
+        A[n:, 1], A[n:, 2] = 1.0, -dx
+        sw = np.sqrt(np.concatenate([w, w]))
+        sol = np.linalg.lstsq(A * sw[:, None], np.concatenate([u[:, 0], u[:, 2]]) * sw, rcond=None)[0]
+        return {"twist": float(sol[2]), "u_x": float(sol[0]), "u_z": float(sol[1]), "x": float(c[0]), "z": float(c[1])}
 
     def strain(self, points: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """(n, 6) engineering strains [xx, yy, zz, yz, xz, xy] at 3D points."""
