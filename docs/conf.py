@@ -76,7 +76,9 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 # api.md summarises dolfinx_pdcuf.* after documenting dolfinx_pdcuf itself: full names there
 # are meant (autosummary then imports them without the current-module prefix).
-suppress_warnings = ["autosummary.import_cycle"]
+# "ref.python": a type variable named T in signatures (progress, registry) matches the
+# attributes named T of two dataclasses (PDSymmetry.T, JointConstraint.T): ambiguous, not broken.
+suppress_warnings = ["autosummary.import_cycle", "ref.python"]
 
 # --- HTML -------------------------------------------------------------------------------------
 html_theme = "furo"
