@@ -589,3 +589,68 @@ def test_b2_in_tension_and_b4_do_not_warn():
         b = pc.Beam(sec, "TE1", pc.AxialMesh.uniform(0.0, 1000.0, 2, "B2"))
         pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(1000.0, None, total_force=(0.0, 1.0, 0.0))])
         _tip(sec, "TE2", 1000.0, 2, "B4", poisson_correction=True)
+
+
+@cache
+def _mitc_ratio(r: int, n: int, element: str, mitc: bool) -> float:
+    a = 10.0
+    sec = _rect(a, a, (2, 2))
+    b = pc.Beam(sec, "TE2", pc.AxialMesh.uniform(0.0, r * a, n, element, mitc=mitc), poisson_correction=True)
+    m = pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(r * a, None, total_force=(0.0, 0.0, -1.0))])
+    return float(-m.solve().displacement([[0.0, r * a, 0.0]])[0, 2]) / _timoshenko_tip(r * a, a)
+
+
+@pytest.mark.parametrize("r", [10, 100, 1000])
+@pytest.mark.parametrize("n", [2, 4, 10])
+def test_mitc_b2_does_not_lock(r, n):
+    """Tied shear strains (MITC): B2 gives the linear Timoshenko element's 1 - 1/(4 n^2) of the
+    exact tip deflection at every slenderness (measured 0.93750 / 0.98437 / 0.99750 at L/h = 1000
+    for n = 2 / 4 / 10; untied: 1e-5 / 4e-5 / 2.5e-4). Tolerance: 1e-3 for L/h >= 100, 5e-3 at
+    L/h = 10 (the 3D effect B4 shows there, 0.9988); within 1 % from L/h = 10 with 10 elements.
+    """
+    ratio = _mitc_ratio(r, n, "B2", True)
+    assert ratio == pytest.approx(1.0 - 1.0 / (4 * n * n), abs=1e-3 if r >= 100 else 5e-3)
+    if n == 10:
+        assert ratio > 0.99
+    if r >= 100:  # the same mesh untied is locked: below 3 % of the deflection
+        assert _mitc_ratio(r, n, "B2", False) < 0.03
+
+
+@pytest.mark.parametrize("r", [10, 100])
+def test_mitc_b3_reaches_b4_and_b4_is_unchanged(r):
+    """B3 with tying matches B4 to 1e-5 with two elements (untied it settles at 15/16); tying
+    leaves B4, which does not lock, unchanged to 1e-6.
+    """
+    b4 = _mitc_ratio(r, 2, "B4", False)
+    assert _mitc_ratio(r, 2, "B3", True) == pytest.approx(b4, abs=1e-5)
+    assert _mitc_ratio(r, 2, "B4", True) == pytest.approx(b4, abs=1e-6)
+
+
+@pytest.mark.parametrize("element", ["B2", "B3", "B4"])
+def test_mitc_patch_tension_and_rigid_modes(element):
+    """Tying keeps the patch tests: uniaxial tension exact (1e-10) and the six rigid-body modes in
+    the null space of K (|K R| <= 1e-10 |K| |R|).
+    """
+    sec = _rect(10.0, 10.0, (2, 2))
+    for kin in ("TE2", "L3"):
+        b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, 100.0, 3, element, mitc=True))
+        R = pc.cuf.beam.beam_rigid_modes(b, (0.0, 0.0, 0.0))
+        K = b.stiffness()
+        assert np.abs(K @ R.T).max() <= 1e-10 * abs(K).max() * np.abs(R).max()
+        sup = [pc.FixDofs(0.0, components=(1,)), pc.Symmetry("x"), pc.Symmetry("z")]
+        sol = pc.BeamModel([b], sup, [pc.SurfaceTraction(100.0, None, traction=(0, 1.0, 0))]).solve()
+        u = sol.displacement([[3.0, 100.0, 2.0], [-4.0, 40.0, -1.0]])
+        exact = np.array([[-MAT.nu * 3.0, 100.0, -MAT.nu * 2.0], [MAT.nu * 4.0, 40.0, MAT.nu * 1.0]]) / MAT.E
+        assert np.abs(u - exact).max() <= 1e-10 * np.abs(exact).max()
+
+
+def test_mitc_mesh_does_not_warn():
+    import warnings
+
+    sec = _rect(10.0, 10.0, (2, 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        b = pc.Beam(sec, "TE2", pc.AxialMesh.uniform(0.0, 1000.0, 2, "B2", mitc=True), poisson_correction=True)
+        pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(1000.0, None, total_force=(0.0, 0.0, -1.0))])
+    with pytest.raises(pc.InputError, match="mitc"):
+        pc.AxialMesh((0.0, 1.0), "B2", mitc="yes")

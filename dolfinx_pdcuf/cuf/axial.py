@@ -48,6 +48,25 @@ def _lagrange_1d(deg: int, s: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.f
     return N, dN
 
 
+def _tied_1d(deg: int, s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The tied (MITC) shape functions of degree ``deg``: N-bar_i(s) = sum_m L_m(s) N_i(s_m).
+
+    s_m are the ``deg`` Gauss-Legendre points of [0, 1] (the tying points) and L_m the
+    Lagrange polynomials of degree ``deg - 1`` through them: N-bar is N interpolated one
+    degree lower, from the points where the element's transverse shear strain is exact.
+    """
+    g, _ = np.polynomial.legendre.leggauss(deg)
+    sm = 0.5 * (g + 1.0)
+    Nm, _ = _lagrange_1d(deg, sm)  # (deg, deg + 1): N_i(s_m)
+    s = np.asarray(s, dtype=float)
+    L = np.ones((s.size, deg))
+    for m in range(deg):
+        for k in range(deg):
+            if k != m:
+                L[:, m] *= (s - sm[k]) / (sm[m] - sm[k])
+    return L @ Nm  # (n, deg + 1)
+
+
 @dataclass(frozen=True)
 class AxialMesh:
     """1D mesh of B2/B3/B4 elements along the beam axis.
@@ -55,6 +74,10 @@ class AxialMesh:
     Args:
         ends: element end coordinates y_0 < y_1 < ... < y_ne (strictly increasing).
         element: "B2", "B3" or "B4".
+        mitc: tie the transverse shear strains gamma_xy, gamma_yz (MITC-type): their parts
+            with the axial shape functions N (not N,y) use N interpolated from the element's
+            p Gauss points (the tying points), which removes shear locking; the parts with N,y
+            are unchanged (already exact at those points). See :func:`_tied_1d`.
 
     Attributes:
         nodes: (nn,) node coordinates (element ends and equispaced interior nodes).
@@ -63,12 +86,15 @@ class AxialMesh:
 
     ends: tuple[float, ...]
     element: str = "B4"
+    mitc: bool = False
     nodes: npt.NDArray[np.float64] = field(init=False, repr=False)
     connectivity: npt.NDArray[np.int64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.element, str) or self.element not in AXIAL_ELEMENTS:
             raise InputError(f"unknown axial element {self.element!r}; expected one of {list(AXIAL_ELEMENTS)}.")
+        if not isinstance(self.mitc, (bool, np.bool_)):
+            raise InputError(f"AxialMesh: mitc={self.mitc!r} must be True or False.")
         try:
             y = np.asarray(self.ends, dtype=float)
         except (TypeError, ValueError):
@@ -107,8 +133,8 @@ class AxialMesh:
         object.__setattr__(self, "connectivity", conn)
 
     @classmethod
-    def uniform(cls, y0: float, y1: float, n: int, element: str = "B4") -> AxialMesh:
-        """``n`` equal elements on [y0, y1]."""
+    def uniform(cls, y0: float, y1: float, n: int, element: str = "B4", mitc: bool = False) -> AxialMesh:
+        """``n`` equal elements on [y0, y1] (``mitc``: tied shear strains, see the class)."""
         y0, y1 = real_number(y0, "AxialMesh.uniform: y0"), real_number(y1, "AxialMesh.uniform: y1")
         if isinstance(n, (bool, str)) or not isinstance(n, (int, float, np.integer, np.floating)) \
                 or int(n) != n or n < 1:
@@ -118,7 +144,7 @@ class AxialMesh:
                              "CUF beams converge with tens of elements: use fewer (B4) elements.")
         if not y1 > y0:
             raise InputError(f"AxialMesh.uniform: need y1 > y0, got [{y0}, {y1}] (zero or negative length).")
-        return cls(tuple(np.linspace(y0, y1, int(n) + 1)), element)
+        return cls(tuple(np.linspace(y0, y1, int(n) + 1)), element, mitc)
 
     @property
     def degree(self) -> int:
@@ -168,8 +194,9 @@ class AxialMesh:
         return k
 
     def matrices(self, elements: npt.NDArray[np.int64] | None = None) -> list[list[sp.csr_array]]:
-        """Axial matrices ``A[p][q][j, i] = int N_j^{(p)} N_i^{(q)} dy`` over the given elements.
+        """Axial matrices ``A[p][q][j, i] = int B_j^{(p)} B_i^{(q)} dy`` over the given elements.
 
+        B^(0) = N, B^(1) = N,y, B^(2) = the tied N-bar (MITC; N itself when ``mitc`` is off).
         Gauss-Legendre quadrature with p + 1 points is exact for the products of degree 2p.
         """
         el = np.arange(self.num_elements) if elements is None else np.asarray(elements, dtype=np.int64)
@@ -178,14 +205,16 @@ class AxialMesh:
         s, w = 0.5 * (xq + 1.0), 0.5 * wq
         N, dN = _lagrange_1d(p, s)  # (nq, p+1)
         h = np.diff(np.asarray(self.ends))[el]  # (ne,)
-        basis = [N[None, :, :] * np.ones((el.size, 1, 1)), dN[None, :, :] / h[:, None, None]]
+        Nt = _tied_1d(p, s) if self.mitc else N
+        ones = np.ones((el.size, 1, 1))
+        basis = [N[None, :, :] * ones, dN[None, :, :] / h[:, None, None], Nt[None, :, :] * ones]
         conn = self.connectivity[el]
         rows = np.repeat(conn, p + 1, axis=1).ravel()
         cols = np.tile(conn, (1, p + 1)).ravel()
-        out: list[list[sp.csr_array]] = [[None, None], [None, None]]  # type: ignore[list-item]
+        out: list[list[sp.csr_array]] = [[None] * 3 for _ in range(3)]  # type: ignore[list-item]
         nn = self.num_nodes
-        for a in range(2):
-            for b in range(2):
+        for a in range(3):
+            for b in range(3):
                 # ke[e, j, i] = sum_q w_q h_e B_a[e, q, j] B_b[e, q, i]
                 ke = np.einsum("q,e,eqj,eqi->eji", w, h, basis[a], basis[b])
                 out[a][b] = sp.csr_array(sp.coo_array((ke.ravel(), (rows, cols)), shape=(nn, nn)))
@@ -198,13 +227,14 @@ class AxialMesh:
         return m
 
     def evaluate(self, y: npt.ArrayLike, derivatives: bool = False,
-                 elements: npt.NDArray[np.int64] | None = None) -> list[sp.csr_array]:
+                 elements: npt.NDArray[np.int64] | None = None, tied: bool = False) -> list[sp.csr_array]:
         """N_i(y) (and dN_i/dy) at points: sparse (n, nn) matrices.
 
         Args:
             y: axial coordinates, inside [y0, y1] (round-off tolerated).
             derivatives: also return the y-derivatives.
             elements: restrict to these elements (the point must lie in one of them).
+            tied: give the tied N-bar (MITC) instead of N (N itself when ``mitc`` is off).
         """
         yv = np.atleast_1d(np.asarray(y, dtype=float)).ravel()
         if not np.all(np.isfinite(yv)):
@@ -229,6 +259,8 @@ class AxialMesh:
         h = e[k + 1] - e[k]
         s = np.clip((yv - e[k]) / h, 0.0, 1.0)
         N, dN = _lagrange_1d(self.degree, s)
+        if tied and self.mitc:
+            N = _tied_1d(self.degree, s)
         conn = self.connectivity[k]
         rows = np.repeat(np.arange(yv.size), self.degree + 1)
         res = [sp.csr_array((N.ravel(), (rows, conn.ravel())), shape=(yv.size, self.num_nodes))]

@@ -53,6 +53,28 @@ def strain_operators() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]
 
 _AXIAL_FACTOR = (0, 1, 0)  # x, y, z -> N, N,y, N
 _SECTION_FACTOR = (1, 0, 2)  # x, y, z -> F,x, F, F,z
+#: Rows of D_x and D_z that are transverse shear strains (gamma_xy = u_y,x + ..., gamma_yz =
+#: u_y,z + ...): with MITC tying their axial factor is the tied N-bar (factor 2) instead of N.
+_SHEAR_ROWS = {0: (5,), 2: (3,)}
+
+
+def _strain_parts(mitc: bool) -> list[tuple[npt.NDArray[np.float64], int, int]]:
+    """(D, axial factor, section factor) terms with eps = sum D B^(axial) F^(section) u.
+
+    Without tying: D_x (N, F,x), D_y (N,y, F), D_z (N, F,z). With tying, the shear rows of
+    D_x and D_z move to the tied axial factor 2.
+    """
+    D = strain_operators()
+    parts = []
+    for d in range(3):
+        if mitc and d in _SHEAR_ROWS:
+            shear = np.zeros_like(D[d])
+            rows = list(_SHEAR_ROWS[d])
+            shear[rows] = D[d][rows]
+            parts += [(D[d] - shear, _AXIAL_FACTOR[d], _SECTION_FACTOR[d]), (shear, 2, _SECTION_FACTOR[d])]
+        else:
+            parts.append((D[d], _AXIAL_FACTOR[d], _SECTION_FACTOR[d]))
+    return [(Dm, a, s) for Dm, a, s in parts if np.any(Dm)]
 
 
 def poisson_locking_corrected(C: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -297,21 +319,20 @@ class Beam:
 
     def _section_kernels(self, cells: npt.NDArray[np.int32]) -> list[list[object]]:
         """G^{pq} (3M x 3M) of one segment: sum over materials of S^{s(d)s(e)} (x) D_d^T C D_e."""
-        D = strain_operators()
-        G: list[list[object]] = [[None, None], [None, None]]
+        parts = _strain_parts(self.axial.mitc)
+        G: list[list[object]] = [[None] * 3 for _ in range(3)]
         for ci, cname in enumerate(self.section.components):
             cc = cells[self.section.cell_component[cells] == ci]
             if cc.size == 0:
                 continue
             S = self.expansion.integrals(cc).S
             C = self.material_law(cname)
-            for d in range(3):
-                for e in range(3):
-                    Q = D[d].T @ C @ D[e]
+            for Dd, p, sd in parts:
+                for De, q, se in parts:
+                    Q = Dd.T @ C @ De
                     if not np.any(Q):
                         continue
-                    p, q = _AXIAL_FACTOR[d], _AXIAL_FACTOR[e]
-                    Sde = S[_SECTION_FACTOR[d]][_SECTION_FACTOR[e]]
+                    Sde = S[sd][se]
                     if isinstance(Sde, np.ndarray):
                         term = np.kron(Sde, Q)
                     else:
@@ -328,8 +349,8 @@ class Beam:
         K = sp.csr_array((nfull, nfull))
         for el, G in zip(self._seg_elements, kernels):
             A = self.axial.matrices(el)
-            for p in range(2):
-                for q in range(2):
+            for p in range(3):
+                for q in range(3):
                     if G[p][q] is not None:
                         K = K + sp.kron(A[p][q], G[p][q], format="csr")
         K = sp.csr_array(K[self.used][:, self.used])
@@ -349,8 +370,8 @@ class Beam:
         blocks = np.zeros((pairs.shape[0], m, m))
         for el, G in zip(self._seg_elements, kernels):
             A = self.axial.matrices(el)
-            for p in range(2):
-                for q in range(2):
+            for p in range(3):
+                for q in range(3):
                     if G[p][q] is None:
                         continue
                     coef = np.asarray(A[p][q][rows, cols]).ravel()
@@ -409,11 +430,13 @@ class Beam:
         """Which 3D points lie in the beam's material (holes excluded, boundaries included)."""
         return self.locate_segments(points) >= 0
 
-    def point_operator(self, points: npt.ArrayLike, derivative: str | None = None) -> sp.csr_array:
+    def point_operator(self, points: npt.ArrayLike, derivative: str | None = None,
+                       tied: bool = False) -> sp.csr_array:
         """Sparse (3n, ndofs) map from beam dofs to u (or a derivative of u) at 3D points.
 
         Row 3 p + c is component c of u at point p: u_c(x_p) = F_tau(x_p, z_p) N_i(y_p)
-        u_{tau i c}. With ``derivative`` in {"x", "y", "z"} the rows give u_{c,d}.
+        u_{tau i c}. With ``derivative`` in {"x", "y", "z"} the rows give u_{c,d}; ``tied``
+        uses the tied axial functions N-bar of an MITC mesh (for its shear strains).
         Points are located in the section cells of the segment that holds their y (a
         point in a hole raises :class:`OutsideDomainError`).
         """
@@ -436,7 +459,8 @@ class Beam:
             idx = np.flatnonzero(seg == k)
             Fs = self.expansion.evaluate(P[idx][:, [0, 2]], derivatives=derivative in ("x", "z"),
                                          cells=self._seg_cells[k])
-            Ns = self.axial.evaluate(P[idx, 1], derivatives=derivative == "y", elements=self._seg_elements[k])
+            Ns = self.axial.evaluate(P[idx, 1], derivatives=derivative == "y", elements=self._seg_elements[k],
+                                     tied=tied)
             F = {None: Fs[0], "y": Fs[0], "x": Fs[1] if len(Fs) > 1 else None,
                  "z": Fs[2] if len(Fs) > 1 else None}[derivative]
             N = Ns[1] if derivative == "y" else Ns[0]
@@ -457,11 +481,11 @@ class Beam:
     def strain_operator(self, points: npt.ArrayLike) -> sp.csr_array:
         """Sparse (6n, ndofs) map from beam dofs to the engineering strains at points (Voigt)."""
         P = np.atleast_2d(np.asarray(points, dtype=float))
-        Dx, Dy, Dz = strain_operators()
         n = P.shape[0]
         E = None
-        for D, d in ((Dx, "x"), (Dy, "y"), (Dz, "z")):
-            G = self.point_operator(P, derivative=d)  # (3n, ndof), rows 3p + c = u_{c,d}
+        for D, a, s in _strain_parts(self.axial.mitc):
+            d = "xyz"[[1, 0, 2].index(s)]  # the section factor names the derivative (F,x F F,z)
+            G = self.point_operator(P, derivative=d, tied=a == 2)  # (3n, ndof), rows 3p + c = u_{c,d}
             term = sp.kron(sp.eye_array(n), D, format="csr") @ G
             E = term if E is None else E + term
         return sp.csr_array(E)

@@ -692,13 +692,14 @@ def warn_b2_locking(beams: Sequence[Beam], loads: Sequence[Load]) -> None:
     Linear (B2) elements with full integration cannot bend without shear strain: the
     deflection comes out ``1 / (1 + 0.4 (Le/h)^2)`` of the exact one (:data:`B2_LOCKING`,
     measured), with Le the element length and h the section depth in the bending plane. The
-    warning names the estimate and the cure (B3/B4 elements, or enough B2 elements). Axial
-    loading alone (tension, the S1 bar) does not lock and gives no warning.
+    warning names the estimate and the cures (MITC tying, B3/B4 elements, or enough B2
+    elements). Axial loading alone (tension, the S1 bar) does not lock and gives no warning,
+    and neither does a tied (``mitc=True``) mesh.
     """
     import warnings
 
     for b in beams:
-        if b.axial.element != "B2":
+        if b.axial.element != "B2" or b.axial.mitc:
             continue
         depths = [h for h in _bending_depths(b, loads) if h > 0]
         if not depths:
@@ -714,5 +715,6 @@ def warn_b2_locking(beams: Sequence[Beam], loads: Sequence[Load]) -> None:
                 f"beam {b.name!r}: its B2 elements are up to {le:g} long against a section depth of {h:g} in the "
                 f"bending plane (Le/h = {le / h:.3g}). Linear elements lock in shear under transverse load: the "
                 f"deflection comes out about {ratio:.2g} of the converged one (1 / (1 + 0.4 (Le/h)^2), measured). "
-                f"Use B3 or B4 elements (B4 is within 0.1 % of Timoshenko from L/h = 10 with two elements) or at "
-                f"least {need} B2 elements.", UserWarning, stacklevel=3)
+                f"Tie the shear strains (AxialMesh(..., mitc=True): B2 then gives 1 - 1/(4 n^2) of Timoshenko "
+                f"with n elements at any L/h), use B3 or B4 elements (B4 is within 0.1 % of Timoshenko from "
+                f"L/h = 10 with two elements), or at least {need} B2 elements.", UserWarning, stacklevel=3)
