@@ -551,7 +551,7 @@ class BeamSolution:
         Raises:
             OutsideDomainError: if no beam holds y.
         """
-        from dolfinx_pdcuf.cuf.properties import section_properties
+        from dolfinx_pdcuf.cuf.properties import of_section
 
         bs = self.model.beams_at(float(y), beam)
         if not bs:
@@ -560,7 +560,7 @@ class BeamSolution:
         if isinstance(centre, str):
             if centre not in ("shear_centre", "centroid"):
                 raise InputError(f"twist: centre={centre!r}; expected 'shear_centre', 'centroid' or a point (x, z).")
-            props = section_properties(b.section)
+            props = of_section(b.section)  # cached per section: twist is called per position
             c = np.asarray(props.shear_centre if centre == "shear_centre" else props.centroid, dtype=float)
         else:
             c = np.asarray(centre, dtype=float).ravel()

@@ -7,7 +7,6 @@ int F_tau t dOmega for a traction, int int F_tau N_i b for a body force).
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -192,16 +191,11 @@ def _y_or_none(v, what: str) -> None:
 #: Rules that spread a :class:`ResultantLoad` over its face.
 RESULTANT_RULES = ("rigid", "saint-venant")
 
-#: Saint-Venant stress fields per section (built once: a few small FE solves on the section).
-_SV_FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 def _saint_venant(section):
-    if section not in _SV_FIELDS:
-        from dolfinx_pdcuf.cuf.properties import saint_venant_stresses
+    """The section's St-Venant stress fields (built once per section)."""
+    from dolfinx_pdcuf.cuf.properties import of_section
 
-        _SV_FIELDS[section] = saint_venant_stresses(section)
-    return _SV_FIELDS[section]
+    return of_section(section, "saint-venant")
 
 
 @dataclass(frozen=True)

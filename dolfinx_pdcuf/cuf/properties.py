@@ -24,6 +24,7 @@ isotropic and for orthotropic materials aligned with the beam axes).
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -35,7 +36,7 @@ from scipy.sparse.csgraph import connected_components
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
 from dolfinx_pdcuf.solvers import solve_linear
 
-__all__ = ["SaintVenantStresses", "SectionProperties", "saint_venant_stresses", "section_properties"]
+__all__ = ["SaintVenantStresses", "SectionProperties", "of_section", "saint_venant_stresses", "section_properties"]
 
 
 @dataclass(frozen=True)
@@ -502,3 +503,24 @@ def section_properties(section, component: str | Sequence[str] | None = None, de
         GA_sx=GA_sx, GA_sz=GA_sz,
         homogeneous=fe.homogeneous, degree=fe.degree,
     )
+
+
+#: Default-argument results per section, built once (a few small FE solves each); weak keys, so
+#: a section that goes away takes its entries with it.
+_PER_SECTION: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def of_section(section, what: str = "properties"):
+    """The section's :func:`section_properties` (``"properties"``) or :func:`saint_venant_stresses`
+    (``"saint-venant"``) with the default arguments, computed once per section and cached.
+
+    Loads (the St-Venant rule of ``ResultantLoad``) and results (``BeamSolution.twist``) call it
+    for every use; the section mesh does not change once built.
+    """
+    build = {"properties": section_properties, "saint-venant": saint_venant_stresses}
+    if what not in build:
+        raise InputError(f"of_section: what={what!r}; expected 'properties' or 'saint-venant'.")
+    cache = _PER_SECTION.setdefault(section, {})
+    if what not in cache:
+        cache[what] = build[what](section)
+    return cache[what]

@@ -434,6 +434,17 @@ def _output_folder(folder, func: str, comm: MPI.Comm = MPI.COMM_SELF) -> Path:
     return folder
 
 
+def _xdmf_file(path, func: str) -> Path:
+    """An output file path ending in .xdmf, its folder created; InputError otherwise."""
+    p = _path(path, func)
+    if p.suffix != ".xdmf":
+        raise InputError(f"{func}: path {str(p)!r} must end in .xdmf.")
+    if p.is_dir():
+        raise InputError(f"{func}: path {str(p)!r} is a folder; give a file name ending in .xdmf.")
+    _output_folder(p.parent, func)
+    return p
+
+
 def write_beam_xdmf(
     solution: BeamSolution,
     folder: str | os.PathLike,
@@ -525,12 +536,7 @@ def write_solid_xdmf(solution: SolidSolution, path: str | os.PathLike) -> Path:
     if not isinstance(solution, SolidSolution):
         raise InputError(f"write_solid_xdmf: expected a SolidSolution (SolidModel(...).solve()), got "
                          f"{type(solution).__name__}.")
-    p = _path(path, "write_solid_xdmf")
-    if p.suffix != ".xdmf":
-        raise InputError(f"write_solid_xdmf: path {str(p)!r} must end in .xdmf.")
-    if p.is_dir():
-        raise InputError(f"write_solid_xdmf: path {str(p)!r} is a folder; give a file name ending in .xdmf.")
-    _output_folder(p.parent, "write_solid_xdmf")
+    p = _xdmf_file(path, "write_solid_xdmf")
     solution.write_xdmf(str(p))
     return p
 
@@ -664,12 +670,7 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
         raise InputError(f"write_particles_xdmf: x must be finite with shape (n, 3), got shape {X.shape}.")
     n = X.shape[0]
-    path = _path(path, "write_particles_xdmf")
-    if path.suffix != ".xdmf":
-        raise InputError(f"write_particles_xdmf: path {str(path)!r} must end in .xdmf.")
-    if path.is_dir():
-        raise InputError(f"write_particles_xdmf: path {str(path)!r} is a folder; give a file name ending in .xdmf.")
-    _output_folder(path.parent, "write_particles_xdmf")
+    path = _xdmf_file(path, "write_particles_xdmf")
     h5 = path.with_suffix(".h5")
     attrs = []
     with h5py.File(h5, "w") as f:
