@@ -110,6 +110,48 @@ class Neighbours:
         """Number of (unordered) bonds."""
         return int(self.n_bonds_per_particle().sum() // 2)
 
+    @property
+    def reverse(self) -> npt.NDArray[np.int64]:
+        """Index of the offset ``-o`` for every offset ``o`` (n_off,).
+
+        The stencil is symmetric and sorted lexicographically, so negation reverses it:
+        ``reverse[k] = n_off - 1 - k``; checked here, because the bond removal relies on it.
+        """
+        rev = np.arange(self.n_offsets - 1, -1, -1, dtype=np.int64)
+        if not np.array_equal(self.offsets[rev], -self.offsets):
+            raise InputError("Neighbours: the stencil offsets are not symmetric and lexicographically sorted; "
+                             "build them with stencil_offsets.")
+        return rev
+
+    def without_bonds(self, cut: npt.ArrayLike) -> Neighbours:
+        """The table with the bonds marked in ``cut`` removed, from both of their ends.
+
+        A bond (i, k) to ``j = table[i, k]`` is also stored as (j, reverse[k]); both entries
+        become -1 when either is marked, so the result stays symmetric whatever ``cut`` holds.
+        Everything built from the table (K^PD, the operators, the bond counts) then sees the
+        cut lattice.
+
+        Args:
+            cut: (N, n_off) bool, True for a bond to remove (entries of missing bonds and of the
+                zero offset are ignored).
+
+        Returns:
+            A new table (this one is not modified).
+
+        Raises:
+            InputError: If ``cut`` does not have the shape of the table.
+        """
+        cut = np.asarray(cut, dtype=bool)
+        if cut.shape != self.table.shape:
+            raise InputError(f"Neighbours.without_bonds: cut has shape {cut.shape}, expected the table's "
+                             f"{self.table.shape} (particles x offsets).")
+        cut = cut & self.bond_mask
+        i, k = np.nonzero(cut)
+        table = self.table.copy()
+        table[i, k] = -1
+        table[self.table[i, k], self.reverse[k]] = -1
+        return Neighbours(offsets=self.offsets, zero=self.zero, table=table)
+
 
 def find_neighbours(ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64]) -> Neighbours:
     """Neighbour table from the grid stencil (no geometric search).
