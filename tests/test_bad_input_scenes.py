@@ -373,19 +373,20 @@ def test_pd_displacement_of_a_pure_fe_scene():
 
 # ---------------------------------------------------------------------------- stiff and mismatched zones
 #: S1 with dx = 2: tip u_y with the default ends (0, 40, 60, 100), with the tied layers' ends
-#: (34, 66) and with 2 mm elements (the converged reference), measured (both routes alike):
+#: (34, 66) and with 2 mm elements (the converged reference), measured (both routes alike; B2
+#: with its default shear tying):
 #:
 #: ======  ==========  ===========  ==========
 #: ratio   default     tie ends     2 mm
 #: ======  ==========  ===========  ==========
-#: 1       0.00940915  0.00944446   0.00964077
-#: 10      0.00685952  0.00735734   0.00772362
-#: 100     0.0035436   0.00668088   0.00729592
-#: 1e3     0.00067345  0.00631582   0.00716622
-#: 1e8     8.91e-09    0.00605782   0.00714432
+#: 1       0.00933622  0.00944037   0.00964115
+#: 10      0.00686635  0.00735163   0.00772375
+#: 100     0.00354497  0.00667905   0.00729617
+#: 1e3     0.00067809  0.00631604   0.00716639
+#: 1e8     8.91e-09    0.00605417   0.00714447
 #: ======  ==========  ===========  ==========
 FINE = tuple(np.concatenate([np.linspace(0, 40, 21), np.linspace(60, 100, 21)]))
-TIP_FINE = {10.0: 0.00772362, 100.0: 0.00729592, 1e8: 0.00714432}
+TIP_FINE = {10.0: 0.00772375, 100.0: 0.00729617, 1e8: 0.00714447}
 
 
 @pytest.mark.parametrize("ratio, rel", [(10.0, 0.05), (100.0, 0.09), (1e8, 0.16)])
@@ -411,10 +412,10 @@ def test_stiff_zone_fine_beam_is_right_and_silent():
 
 
 def test_equal_moduli_keep_the_given_ends():
-    """Modulus ratio 1 (S1): the default adds no ends (the existing results stay): tip 0.00940915."""
+    """Modulus ratio 1 (S1): the default adds no ends (the existing results stay): tip 0.00933622."""
     model = pc.build(_bar())
     assert [b.axial.ends for b in model.beams] == [(0.0, 40.0), (60.0, 100.0)]
-    assert model.solve("kkt").fe.displacement(TIP)[0, 1] == pytest.approx(0.00940915, rel=1e-6)
+    assert model.solve("kkt").fe.displacement(TIP)[0, 1] == pytest.approx(0.00933622, rel=1e-6)
 
 
 def test_explicit_false_keeps_coarse_ends_and_warns():

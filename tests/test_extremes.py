@@ -173,8 +173,9 @@ def _timoshenko_tip(L: float, a: float, mat: pc.IsotropicMaterial = MAT) -> floa
 
 
 def _tip(sec: pc.CrossSection, kin: str, L: float, n_el: int, element: str,
-         poisson_correction: bool = False) -> float:
-    b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, L, n_el, element), poisson_correction=poisson_correction)
+         poisson_correction: bool = False, mitc: bool | None = None) -> float:
+    b = pc.Beam(sec, kin, pc.AxialMesh.uniform(0.0, L, n_el, element, mitc=mitc),
+                poisson_correction=poisson_correction)
     m = pc.BeamModel([b], [pc.Clamp(0.0)], [pc.SurfaceTraction(L, None, total_force=(0.0, 0.0, -1.0))])
     return float(-m.solve().displacement([[0.0, L, 0.0]])[0, 2])
 
@@ -186,12 +187,12 @@ def _slenderness_table() -> dict[str, dict[int, float]]:
     """
     a = 10.0
     sec = _rect(a, a, (2, 2))
-    return {el: {r: _tip(sec, "TE2", r * a, 2, el, poisson_correction=True) / _timoshenko_tip(r * a, a)
+    return {el: {r: _tip(sec, "TE2", r * a, 2, el, poisson_correction=True, mitc=False) / _timoshenko_tip(r * a, a)
                  for r in SLENDERNESS} for el in ("B2", "B3", "B4")}
 
 
 def test_slenderness_table_and_shear_locking():
-    """Square cantilever, L/h = 1 .. 1000, TE2 with the Poisson correction, 2 elements.
+    """Square cantilever, L/h = 1 .. 1000, TE2 with the Poisson correction, 2 untied elements.
 
     Measured (w / w_Timoshenko):
 
@@ -564,7 +565,7 @@ def test_floating_pd_zone_is_refused():
 
 @pytest.mark.parametrize("r", [3, 10, 100])
 def test_b2_locking_warning_estimates_the_measured_ratio(r):
-    """A transversely loaded B2 mesh warns, and its estimate 1 / (1 + 0.4 (Le/h)^2) is the measured ratio.
+    """A transversely loaded untied B2 mesh warns, and its estimate 1 / (1 + 0.4 (Le/h)^2) is the measured ratio.
 
     Source: the slenderness table above (TE2 + Poisson correction, two elements, square 10 x 10)
     against Timoshenko, with B4 at the same L/h dividing out the 3D effect; tolerance 3 %.
@@ -572,7 +573,7 @@ def test_b2_locking_warning_estimates_the_measured_ratio(r):
     a = 10.0
     sec = _rect(a, a, (2, 2))
     with pytest.warns(UserWarning, match=r"B2 elements .* lock in shear.*B3 or B4") as rec:
-        w2 = _tip(sec, "TE2", r * a, 2, "B2", poisson_correction=True)
+        w2 = _tip(sec, "TE2", r * a, 2, "B2", poisson_correction=True, mitc=False)
     estimate = float(re.search(r"about ([0-9.e-]+) of the converged", str(rec[0].message)).group(1))
     w4 = _tip(sec, "TE2", r * a, 2, "B4", poisson_correction=True)
     assert estimate == pytest.approx(w2 / w4, rel=0.03)
@@ -642,6 +643,24 @@ def test_mitc_patch_tension_and_rigid_modes(element):
         u = sol.displacement([[3.0, 100.0, 2.0], [-4.0, 40.0, -1.0]])
         exact = np.array([[-MAT.nu * 3.0, 100.0, -MAT.nu * 2.0], [MAT.nu * 4.0, 40.0, MAT.nu * 1.0]]) / MAT.E
         assert np.abs(u - exact).max() <= 1e-10 * np.abs(exact).max()
+
+
+def test_mitc_default_ties_b2_and_b3_only():
+    """``mitc=None`` (the default) ties B2 and B3 (they lock or lag untied) and leaves B4 untied."""
+    assert [pc.AxialMesh((0.0, 1.0), el).mitc for el in ("B2", "B3", "B4")] == [True, True, False]
+    assert pc.AxialMesh.uniform(0.0, 1.0, 2, "B2", mitc=False).mitc is False
+    assert pc.AxialMesh((0.0, 1.0), "B4", mitc=True).mitc is True
+
+
+def test_default_b2_does_not_lock():
+    """The default B2 mesh is tied: 10 elements at L/h = 100 within 1 % of Timoshenko, no warning."""
+    import warnings
+
+    a = 10.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        w = _tip(_rect(a, a, (2, 2)), "TE2", 100 * a, 10, "B2", poisson_correction=True)
+    assert w / _timoshenko_tip(100 * a, a) == pytest.approx(1.0, abs=0.01)
 
 
 def test_mitc_mesh_does_not_warn():

@@ -266,7 +266,8 @@ def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
     """``--grid far_kinematics=none,TE1`` sweeps one kinematics against TE1 far from the zone
     and L9 over it (S1 with two B2 per beam piece): both rows solve, 'none' reaches the factory
     as None (one kinematics), TE1 | L9 has fewer FE dofs (144 against 162), and in tension the
-    joined model gives the same tip displacement to 1e-4 (measured 3.8e-5).
+    joined model gives the same tip displacement to 5e-3 (measured 2.9e-3 with the default tied
+    B2, 3.8e-5 untied: the shear tying changes the L9 pieces next to the zone, not TE1).
     """
     from dolfinx_pdcuf.cli import main
 
@@ -277,7 +278,7 @@ def test_cli_tradeoff_variable_kinematics_knob(tmp_path, capsys):
     assert [r["status"] for r in recs] == ["ok", "ok"]
     assert recs[0]["knobs"]["far_kinematics"] is None and recs[1]["knobs"]["far_kinematics"] == "TE1"
     assert recs[1]["fe_dofs"] < recs[0]["fe_dofs"]
-    assert recs[1]["error"] < 1e-4
+    assert recs[1]["error"] < 5e-3
 
 
 def test_grid_values_from_the_command_line():

@@ -17,10 +17,17 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError
 from dolfinx_pdcuf.materials import real_number
 
-__all__ = ["AXIAL_ELEMENTS", "AxialMesh"]
+__all__ = ["AXIAL_ELEMENTS", "MITC_DEFAULT", "AxialMesh"]
 
 #: Axial element names -> polynomial degree.
 AXIAL_ELEMENTS: dict[str, int] = {"B2": 1, "B3": 2, "B4": 3}
+
+#: Whether an element ties its transverse shear strains when ``AxialMesh(mitc=None)``. Measured
+#: (docs/results.md, shear locking): untied B2 gives 0.39 of Euler-Bernoulli with five elements
+#: on the standard cantilever and B3 stays at 15/16 of B4 on a slender one; tied, B2 gives
+#: 0.95 and B3 matches B4 to 1e-5. B4 moves by less than 0.03 % and stays untied, as every
+#: B4 result of the package was measured.
+MITC_DEFAULT: dict[str, bool] = {"B2": True, "B3": True, "B4": False}
 
 #: Shortest element accepted, relative to the beam length. Measured on a clamped TE2 cantilever
 #: (10 B4 elements, one of them cut off as a sliver of length g L): tip deflection error 8e-8 at
@@ -77,7 +84,10 @@ class AxialMesh:
         mitc: tie the transverse shear strains gamma_xy, gamma_yz (MITC-type): their parts
             with the axial shape functions N (not N,y) use N interpolated from the element's
             p Gauss points (the tying points), which removes shear locking; the parts with N,y
-            are unchanged (already exact at those points). See :func:`_tied_1d`.
+            are unchanged (already exact at those points). See :func:`_tied_1d`. None (the
+            default) ties B2 and B3 and leaves B4 untied (:data:`MITC_DEFAULT`): untied, B2
+            locks (1e-3 of Timoshenko with two elements at L/h = 100) and B3 stays at 15/16 of
+            B4, while tying moves B4 by less than 0.03 % on the standard cantilever.
 
     Attributes:
         nodes: (nn,) node coordinates (element ends and equispaced interior nodes).
@@ -86,15 +96,19 @@ class AxialMesh:
 
     ends: tuple[float, ...]
     element: str = "B4"
-    mitc: bool = False
+    mitc: bool | None = None
     nodes: npt.NDArray[np.float64] = field(init=False, repr=False)
     connectivity: npt.NDArray[np.int64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.element, str) or self.element not in AXIAL_ELEMENTS:
             raise InputError(f"unknown axial element {self.element!r}; expected one of {list(AXIAL_ELEMENTS)}.")
+        if self.mitc is None:
+            object.__setattr__(self, "mitc", MITC_DEFAULT[self.element])
         if not isinstance(self.mitc, (bool, np.bool_)):
-            raise InputError(f"AxialMesh: mitc={self.mitc!r} must be True or False.")
+            raise InputError(f"AxialMesh: mitc={self.mitc!r} must be True, False or None (the element's default, "
+                             f"{MITC_DEFAULT}).")
+        object.__setattr__(self, "mitc", bool(self.mitc))
         try:
             y = np.asarray(self.ends, dtype=float)
         except (TypeError, ValueError):
@@ -133,7 +147,7 @@ class AxialMesh:
         object.__setattr__(self, "connectivity", conn)
 
     @classmethod
-    def uniform(cls, y0: float, y1: float, n: int, element: str = "B4", mitc: bool = False) -> AxialMesh:
+    def uniform(cls, y0: float, y1: float, n: int, element: str = "B4", mitc: bool | None = None) -> AxialMesh:
         """``n`` equal elements on [y0, y1] (``mitc``: tied shear strains, see the class)."""
         y0, y1 = real_number(y0, "AxialMesh.uniform: y0"), real_number(y1, "AxialMesh.uniform: y1")
         if isinstance(n, (bool, str)) or not isinstance(n, (int, float, np.integer, np.floating)) \

@@ -694,7 +694,7 @@ def warn_b2_locking(beams: Sequence[Beam], loads: Sequence[Load]) -> None:
     measured), with Le the element length and h the section depth in the bending plane. The
     warning names the estimate and the cures (MITC tying, B3/B4 elements, or enough B2
     elements). Axial loading alone (tension, the S1 bar) does not lock and gives no warning,
-    and neither does a tied (``mitc=True``) mesh.
+    and neither does a tied mesh (the default for B2; only ``mitc=False`` meshes are checked).
     """
     import warnings
 
@@ -715,6 +715,7 @@ def warn_b2_locking(beams: Sequence[Beam], loads: Sequence[Load]) -> None:
                 f"beam {b.name!r}: its B2 elements are up to {le:g} long against a section depth of {h:g} in the "
                 f"bending plane (Le/h = {le / h:.3g}). Linear elements lock in shear under transverse load: the "
                 f"deflection comes out about {ratio:.2g} of the converged one (1 / (1 + 0.4 (Le/h)^2), measured). "
-                f"Tie the shear strains (AxialMesh(..., mitc=True): B2 then gives 1 - 1/(4 n^2) of Timoshenko "
-                f"with n elements at any L/h), use B3 or B4 elements (B4 is within 0.1 % of Timoshenko from "
-                f"L/h = 10 with two elements), or at least {need} B2 elements.", UserWarning, stacklevel=3)
+                f"Tie the shear strains (AxialMesh(..., mitc=True), the default for B2: it then gives "
+                f"1 - 1/(4 n^2) of Timoshenko with n elements at any L/h), use B3 or B4 elements (B4 is within "
+                f"0.1 % of Timoshenko from L/h = 10 with two elements), or at least {need} B2 elements.", UserWarning,
+                stacklevel=3)
