@@ -4,6 +4,7 @@ solver routes, bad input.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from mpi4py import MPI
 
 import dolfinx_pdcuf as pc
+from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 
@@ -131,3 +133,16 @@ def _bar(zones, footprints={"z": pc.Rect(-5, 5, -5, 5)}, ends=(0, 40, 60, 100)):
 def test_bad_scenes(scene, match):
     with pytest.raises(pc.InputError, match=match):
         build(scene())
+
+
+def test_beam_part_mitc_reaches_the_axial_mesh():
+    """``BeamPart(mitc=...)`` is the axial mesh's: None gives the element's default (B2 tied)."""
+    from dolfinx_pdcuf.scene.builtin import bar_scene
+
+    scene = bar_scene("TE1", dx=2.0).scene
+    for mitc, want in ((None, True), (False, False)):
+        part = replace(scene.beams[0], mitc=mitc)
+        model = build(replace(scene, beams=(part,)))
+        assert {b.axial.mitc for b in model.beams} == {want}
+    with pytest.raises(InputError, match="mitc='yes'"):
+        replace(scene.beams[0], mitc="yes")

@@ -571,7 +571,7 @@ def _beams_of(part: BeamPart, zones: Sequence[PDPart]) -> tuple[list[Beam], list
                 expansions[kin.upper()] = make_expansion(part.section, kin)
             ex_ = expansions[kin.upper()]
             pc_ = part.poisson_correction and (len(kin_ranges) == 1 or ex_.admits_poisson_correction)
-            beams.append(Beam(part.section, ex_, AxialMesh(tuple(e), part.element),
+            beams.append(Beam(part.section, ex_, AxialMesh(tuple(e), part.element, part.mitc),
                               segments=[BeamSegment(s0, s1, exclude_footprints=ex) for s0, s1, ex in sub],
                               poisson_correction=pc_, name=name))
             if j:

@@ -58,6 +58,9 @@ class BeamPart:
             ends, -4.8 % with them; 100: -51 % / -8.4 %; 1e8: -1 + 1e-6 / -15 %
             (tests/test_bad_input_scenes.py). The rest is the tied layer's own element: the
             builder warns while an element in the tied layer of such a zone is longer than dx.
+        mitc: tie the transverse shear strains of the axial elements
+            (:class:`~dolfinx_pdcuf.cuf.axial.AxialMesh`); None (default): B2 and B3 tied, B4
+            not (:data:`~dolfinx_pdcuf.cuf.axial.MITC_DEFAULT`).
 
     The pieces are joined by :class:`~dolfinx_pdcuf.cuf.joints.BeamJoint` (mortar projection of
     the finer section field onto the coarser one; :mod:`dolfinx_pdcuf.cuf.joints`).
@@ -72,9 +75,13 @@ class BeamPart:
     near_zones: str | None = None
     near_margin: float = 0.0
     tie_element_ends: bool | None = None
+    mitc: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ends", tuple(float(v) for v in self.ends))
+        if self.mitc is not None and not isinstance(self.mitc, (bool, np.bool_)):
+            raise InputError(f"BeamPart {self.name!r}: mitc={self.mitc!r}; expected True, False or None (the "
+                             "axial element's default: B2 and B3 tied, B4 untied).")
         if self.tie_element_ends is not None and not isinstance(self.tie_element_ends, (bool, np.bool_)):
             raise InputError(f"BeamPart {self.name!r}: tie_element_ends={self.tie_element_ends!r}; expected True, "
                              "False or None (automatic: on for PD zones much stiffer than the beam).")
