@@ -333,8 +333,8 @@ def test_registry(toys) -> None:
     assert isinstance(make_pd_material("scaled-pmb", s=8.0), PDMaterial)
     inst = InverseLength()
     assert make_pd_material(inst) is inst
-    with pytest.raises(InputError, match="unknown PD material 'lps'; registered: 'bond-based', 'pmb'"):
-        PDZone(Box((0, 0, 0), (1, 1, 1)), dx=0.25, E=E, material="lps")
+    with pytest.raises(InputError, match="unknown PD material 'no-such-model'; registered: 'bond-based', 'pmb'"):
+        PDZone(Box((0, 0, 0), (1, 1, 1)), dx=0.25, E=E, material="no-such-model")
     with pytest.raises(InputError, match="registered already"):
         register_pd_material("scaled-pmb", ScaledPMB)
     with pytest.raises(InputError, match="not callable"):

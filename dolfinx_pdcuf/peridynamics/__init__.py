@@ -31,6 +31,7 @@ from dolfinx_pdcuf.peridynamics.lattice import (
     lattice_constants,
 )
 from dolfinx_pdcuf.peridynamics.loads import FACES, PrescribedDisplacement, dofs_of
+from dolfinx_pdcuf.peridynamics.lps import LPS_CALIBRATIONS, LPS_SURFACES, LinearLPS, LPSAssembly, LPSOperator
 from dolfinx_pdcuf.peridynamics.material import (
     DEFAULT_PD_MATERIAL,
     BondBased,
@@ -72,11 +73,16 @@ __all__ = [
     "DEFAULT_PD_MATERIAL",
     "DEFAULT_PETSC_OPTIONS",
     "FACES",
+    "LPS_CALIBRATIONS",
+    "LPS_SURFACES",
     "BondBased",
     "Box",
     "BoxUnion",
     "GmshVolume",
+    "LPSAssembly",
+    "LPSOperator",
     "LatticeConstants",
+    "LinearLPS",
     "Neighbours",
     "PDAssembly",
     "PDBlock",

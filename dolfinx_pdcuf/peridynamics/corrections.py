@@ -62,6 +62,20 @@ def normalise_bulk_correction(value: bool | str) -> str:
     return str(value)
 
 
+def _require_linear(mat: PDMaterial, offsets: npt.NDArray[np.int64], weights: npt.NDArray[np.float64], m: float,
+                    what: str) -> None:
+    """Refuse a material whose lattice moduli are not proportional to the bond factors (the calibrations scale them)."""
+    w = np.asarray(weights, dtype=np.float64)
+    one = np.array(mat.lattice_moduli(offsets, w, 1.0, m))
+    two = np.array(mat.lattice_moduli(offsets, 2.0 * w, 1.0, m))
+    if not np.allclose(two, 2.0 * one, rtol=1e-9, atol=1e-12 * np.abs(one).max()):
+        raise InputError(
+            f"{what}: the lattice moduli of the PD material {mat.name!r} are not proportional to the bond factors "
+            "(a state-based model normalised by its weighted volume is invariant to their scale), so this "
+            "calibration cannot act on it. Use bulk_correction='none' and isotropic_calibration=False; the "
+            "material calibrates itself (e.g. LinearLPS(calibration='isotropic')).")
+
+
 def uniaxial_strain_factor(
     offsets: npt.NDArray[np.int64],
     weights: npt.NDArray[np.float64],
@@ -85,6 +99,7 @@ def uniaxial_strain_factor(
         kappa = C11 (continuum) / C11 (lattice); bond-based: 0.2 pi m^4 / sum_o w_o o_x^4 / |o|^3.
     """
     mat = make_pd_material(material)
+    _require_linear(mat, offsets, weights, m, "bulk_correction 'uniaxial_strain'")
     return continuum_moduli(1.0, mat.poisson_ratio)[0] / mat.lattice_moduli(offsets, weights, 1.0, m)[0]
 
 
@@ -112,6 +127,7 @@ def bulk_modulus_factor(
         kappa = K (continuum) / K (lattice); bond-based: pi m^4 / sum_o w_o |o|.
     """
     mat = make_pd_material(material)
+    _require_linear(mat, offsets, weights, m, "bulk_correction 'bulk_modulus'")
     C11, C12, _ = continuum_moduli(1.0, mat.poisson_ratio)
     L11, L12, _ = mat.lattice_moduli(offsets, weights, 1.0, m)
     return (C11 + 2.0 * C12) / (L11 + 2.0 * L12)
@@ -145,9 +161,11 @@ def isotropic_shell_weights(
 
     Raises:
         InputError: If the horizon is too small for the calibration, a weight is not positive,
-            or the material's lattice breaks the Cauchy relation C12 = C44.
+            or the material's lattice breaks the Cauchy relation C12 = C44 or is not proportional
+            to the weights (a state-based model such as LPS).
     """
     mat = make_pd_material(material)
+    _require_linear(mat, offsets, beta, m, "isotropic_calibration")
     n2 = np.einsum("ij,ij->i", offsets, offsets)
     nz = n2 > 0
     b = np.asarray(beta, dtype=np.float64)

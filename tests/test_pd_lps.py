@@ -1,0 +1,330 @@
+"""The linearised state-based PD material (LPS, dolfinx_pdcuf.peridynamics.lps).
+
+Sources: Silling, Epton, Weckner, Xu & Askari, J. Elasticity 88 (2007) 151-184 (the linear
+peridynamic solid: weighted volume m, dilatation theta, energy density
+``W = K theta^2 / 2 + 15 mu / (2 m) sum w (e - theta |xi| / 3)^2 V``), evaluated here
+independently from the particle coordinates (k-d tree pairs, the unexpanded energy); the
+closed forms of isotropic elasticity for the patch tests (``div sigma`` of a quadratic field)
+and the Cauchy-Born constants of the periodic lattice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics import (
+    BondBased,
+    Box,
+    LinearLPS,
+    PDBlock,
+    PDStencil,
+    PDZone,
+    assemble_bsr,
+    lattice_constants,
+    make_pd_material,
+    partial_volume_factor,
+    pd_material_names,
+    solve_static,
+)
+from dolfinx_pdcuf.peridynamics.lps import lame
+
+E = 5.0
+
+
+def lps_block(nu: float = 0.3, m: float = 3.0, rule: str = "none", zone_surface: str = "none",
+              n: tuple[int, int, int] = (7, 6, 5), dx: float = 0.5, **mat: object) -> PDBlock:
+    """A small LPS block; ``mat`` are LinearLPS parameters, ``zone_surface`` the zone's surface_correction."""
+    lo = np.array([0.3, -1.0, 2.0])
+    return PDBlock(PDZone(Box(tuple(lo), tuple(lo + np.array(n) * dx)), dx=dx, E=E, m=m, partial_volume=rule,
+                          surface_correction=zone_surface, material={"model": "lps", "nu": nu, **mat}))
+
+
+def assert_symmetric_with_rigid_null_space(block: PDBlock) -> None:
+    K = block.stiffness_scipy()
+    scale = np.abs(K.data).max()
+    assert K.blocksize == (3, 3)
+    assert abs(K - K.T).max() <= 1e-14 * scale
+    R = block.rigid_body_modes()
+    assert np.abs(K @ R[:3].T).max() <= 1e-13 * scale
+    assert np.abs(K @ R.T).max() <= 1e-13 * scale * np.abs(block.x).max()
+
+
+# --------------------------------------------------------------------------- registry, input
+def test_registry_and_descriptions() -> None:
+    assert {"lps", "state-based"} <= set(pd_material_names())
+    assert make_pd_material("lps", nu=0.3) == LinearLPS(0.3)
+    assert make_pd_material({"model": "State-Based", "nu": 0.33, "influence": "inverse"}) == LinearLPS(0.33, "inverse")
+    zone = PDZone(Box((0, 0, 0), (1, 1, 1)), dx=0.25, E=E, material={"model": "lps", "nu": 0.33})
+    assert zone.material == LinearLPS(0.33) and zone.material.poisson_ratio == 0.33
+    assert LinearLPS(0.2, influence=lambda r: 1.0 - r * r / 2).omega(np.array([1.0])) == pytest.approx([0.5])
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"nu": 0.5}, "incompressible"),
+    ({"nu": 0.7}, "incompressible"),
+    ({"nu": -1.0}, "needs nu > -1"),
+    ({"nu": "0.3"}, "must be a finite real Poisson ratio"),
+    ({"nu": float("nan")}, "must be a finite real Poisson ratio"),
+    ({"nu": 0.3, "influence": "cubic"}, "influence = 'cubic'; expected one of"),
+    ({"nu": 0.3, "influence": lambda r: -r}, "finite positive value"),
+    ({"nu": 0.3, "influence": lambda r: 1.0}, "finite positive value"),
+    ({"nu": 0.3, "calibration": "shells"}, "calibration = 'shells'; expected one of"),
+    ({"nu": 0.3, "surface": "energy"}, "surface = 'energy'; expected one of"),
+])
+def test_bad_parameters(kwargs: dict, match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        make_pd_material("lps", **kwargs)
+
+
+def test_lps_refuses_the_scalar_calibrations_and_a_too_small_horizon() -> None:
+    """The bulk calibrations scale the bond factors; LPS is invariant to that scale (m_i normalises it)."""
+    box = Box((0, 0, 0), (2, 2, 2))
+    for kw in ({"bulk_correction": "bulk_modulus"}, {"bulk_correction": "uniaxial_strain"},
+               {"isotropic_calibration": True}):
+        with pytest.raises(InputError, match="not proportional to the bond factors"):
+            PDBlock(PDZone(box, dx=0.25, E=E, material={"model": "lps", "nu": 0.3}, **kw))
+    with pytest.raises(InputError, match="no opposite cubic anisotropies"):
+        lattice_constants(1.0, material=LinearLPS(0.3))
+    with pytest.raises(InputError, match="no shear stiffness"):
+        lattice_constants(1.0, material=LinearLPS(0.3, calibration="none"))
+    with pytest.raises(InputError, match="path = 'dense'"):
+        lps_block().assembly.operator("dense")
+
+
+# --------------------------------------------------------------------------- the operators
+@pytest.mark.parametrize("nu,rule,surface,influence", [
+    (0.3, "none", "none", "constant"), (0.1, "linear", "none", "gaussian"), (0.45, "linear", "volume", "inverse"),
+    (0.33, "none", "energy", "constant"), (-0.2, "none", "none", "inverse"),
+])
+def test_symmetry_rigid_modes_energy_and_operator(nu: float, rule: str, surface: str, influence: str) -> None:
+    block = lps_block(nu, 3.015, rule, surface, influence=influence)
+    assert_symmetric_with_rigid_null_space(block)
+    K = block.stiffness_scipy()
+    u = np.sin(0.37 * np.arange(block.n_dofs)) + 0.2 * np.cos(0.05 * np.arange(block.n_dofs))
+    W = block.energy_density(u)
+    assert np.sum(W * block.volume) == pytest.approx(u @ (K @ u) / 2, rel=1e-12)
+    assert np.all(W >= -1e-12 * np.abs(W).max())
+    op = block.operator()
+    np.testing.assert_allclose(op.apply(u), K @ u, rtol=0, atol=1e-12 * np.abs(K @ u).max())
+    np.testing.assert_allclose(op.diagonal(), K.diagonal(), rtol=0, atol=1e-13 * np.abs(K.data).max())
+    np.testing.assert_allclose(block.diagonal_blocks[:, 0, 0], K.diagonal()[0::3], rtol=1e-14)
+    M = block.shell_operator(petsc_options_prefix="t_lps_")
+    x, y = M.createVecs()
+    x.array[:] = u
+    M.mult(x, y)
+    np.testing.assert_allclose(y.array, K @ u, rtol=0, atol=1e-12 * np.abs(K @ u).max())
+    for obj in (M, x, y):
+        obj.destroy()
+
+
+def _independent_lps(block: PDBlock, nu: float, u: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray]:
+    """Dilatation and energy density of the raw LPS (constant influence) from k-d tree pairs (Silling et al. 2007)."""
+    x, dx, m = block.x, block.dx, block.zone.m
+    V = block.volume
+    pairs = cKDTree(x).query_pairs(m * dx * (1 + 1e-9), output_type="ndarray")
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    xi = x[j] - x[i]
+    r = np.linalg.norm(xi, axis=1)
+    w = partial_volume_factor(r / dx, m, rule)
+    u3 = u.reshape(-1, 3)
+    e = np.einsum("ka,ka->k", xi / r[:, None], u3[j] - u3[i])
+    n = x.shape[0]
+    mw = np.bincount(i, w * r**2 * V[j], minlength=n)
+    theta = 3.0 / mw * np.bincount(i, w * r * e * V[j], minlength=n)
+    lam, mu = lame(E, nu)
+    K = lam + 2 * mu / 3
+    dev = np.bincount(i, w * (e - theta[i] * r / 3) ** 2 * V[j], minlength=n)
+    return theta, K * theta**2 / 2 + 15 * mu / (2 * mw) * dev
+
+
+@pytest.mark.parametrize("nu,rule", [(0.3, "none"), (0.12, "linear"), (0.45, "none")])
+def test_energy_and_dilatation_against_the_unexpanded_formulas(nu: float, rule: str) -> None:
+    """W_i and theta_i equal the Silling et al. (2007) formulas evaluated from the coordinates."""
+    block = lps_block(nu, 3.015, rule, calibration="none", surface="weighted-volume")
+    u = np.cos(0.21 * np.arange(block.n_dofs)) * np.linspace(0.5, 2.0, block.n_dofs)
+    theta, W = _independent_lps(block, nu, u, rule)
+    np.testing.assert_allclose(block.assembly.dilatation(u), theta, rtol=0, atol=1e-12 * np.abs(theta).max())
+    np.testing.assert_allclose(block.energy_density(u), W, rtol=1e-11, atol=1e-13 * W.max())
+    K = block.stiffness_scipy()
+    assert u @ (K @ u) / 2 == pytest.approx(np.sum(W * block.volume), rel=1e-12)
+
+
+@pytest.mark.parametrize("nu,cal,rule", [(0.3, "isotropic", "none"), (0.1, "isotropic", "linear"),
+                                         (0.45, "moments", "none")])
+def test_position_aware_surface_is_exact_for_homogeneous_strains(nu: float, cal: str, rule: str) -> None:
+    """Default surface treatment: at every particle except those on the box edges (where no
+    non-negative weights have the full-family moments: their family lies in a quarter space),
+    theta_i = tr eps and W_i = eps : C : eps / 2 with the bulk lattice's C, for any homogeneous
+    strain; the plain weighted-volume model is off by tens of per cent in the skin.
+    """
+    block = lps_block(nu, 3.015, rule, n=(9, 8, 7), calibration=cal)
+    plain = lps_block(nu, 3.015, rule, n=(9, 8, 7), calibration=cal, surface="weighted-volume")
+    kept = block.assembly.nominal_weights
+    lo, hi = block.ijk.min(axis=0), block.ijk.max(axis=0)
+    on_face = ((block.ijk == lo) | (block.ijk == hi)).sum(axis=1)
+    assert np.array_equal(kept, on_face >= 2)  # the edges (and corners) of the box, nothing else
+    C = block.lattice.voigt()
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        g = rng.standard_normal((3, 3)) * 1e-3
+        eps = 0.5 * (g + g.T)
+        u = (block.x @ g.T).reshape(-1)  # a rotation part too: it must not matter
+        ev = np.array([eps[0, 0], eps[1, 1], eps[2, 2], 2 * eps[1, 2], 2 * eps[0, 2], 2 * eps[0, 1]])
+        W_exact = 0.5 * ev @ C @ ev
+        W, theta = block.energy_density(u), block.assembly.dilatation(u)
+        np.testing.assert_allclose(W[~kept], W_exact, rtol=1e-9)
+        np.testing.assert_allclose(theta[~kept], np.trace(eps), rtol=1e-9, atol=1e-12)
+        Wp = plain.energy_density(u)
+        assert np.abs(Wp[~kept] / W_exact - 1).max() > 0.1
+    assert_symmetric_with_rigid_null_space(block)
+
+
+def test_quarter_poisson_ratio_is_a_pair_model() -> None:
+    """At nu = 1/4 (lambda = mu) LPS is bond-based: K = sum_bonds 15 mu V^2 w (1/m_i + 1/m_j) n n^T,
+    i.e. the stencil assembly of its bulk pair blocks (2 p w / m_bulk n n^T V^2) with the bond factor
+    G_ij = (m_bulk/m_i + m_bulk/m_j) / 2 (the volume-method form with lambda_i = m_bulk / m_i).
+    With the inverse influence those blocks are the PMB's with the exact bulk modulus
+    (bulk_correction="bulk_modulus"): c = 30 mu delta / m_bulk against 12 E / (pi delta^4).
+    """
+    for influence in ("constant", "inverse"):
+        block = lps_block(0.25, 3.015, "linear", calibration="none", influence=influence, surface="weighted-volume")
+        mat, st = block.material, block.assembly
+        m_bulk = st.coefficients.m_bulk * block.dx**5  # grid units -> length^5
+        lam_i = m_bulk / st.weighted_volume
+        ref = assemble_bsr(block.neighbours, block.blocks, "volume", lam_i)
+        K = block.stiffness_scipy()
+        assert abs(sp.csr_array(K) - sp.csr_array(ref)).max() <= 1e-13 * np.abs(ref.data).max()
+        assert K.indices.size == ref.indices.size  # no dilatation rows at nu = 1/4: the bond-based sparsity
+        assert lam_i.min() >= 1.0 - 1e-12 and lam_i.max() > 3.0  # m_i <= m_bulk; the corners miss most of it
+        if influence == "inverse":
+            pmb = PDBlock(PDZone(block.zone.region, dx=block.dx, E=E, m=3.015, partial_volume="linear",
+                                 bulk_correction="bulk_modulus"))
+            np.testing.assert_allclose(block.blocks, pmb.blocks, rtol=0, atol=1e-13 * np.abs(pmb.blocks).max())
+            assert mat.micromodulus(E, 1.7) == pytest.approx(BondBased().micromodulus(E, 1.7), rel=1e-14)
+
+
+def test_micromodulus_of_the_continuum_pair_part() -> None:
+    """Pair constant c = 30 mu delta / m, m = 4 pi delta^5 int omega r^4 dr: 75 mu / (2 pi delta^4) for omega = 1."""
+    _, mu = lame(E, 0.3)
+    assert LinearLPS(0.3).micromodulus(E, 2.0) == pytest.approx(75 * mu / (2 * np.pi * 16), rel=1e-13)
+    assert LinearLPS(0.3, "inverse").micromodulus(E, 2.0) == pytest.approx(30 * mu / (np.pi * 16), rel=1e-13)
+
+
+# --------------------------------------------------------------------------- bulk patch tests
+def stencil_of(block: PDBlock) -> PDStencil:
+    """The stencil data a block hands its material (to try several LPS materials on one grid)."""
+    z = block.zone
+    return PDStencil(x=block.x, ijk=block.ijk, volume=block.volume, neighbours=block.neighbours, beta=block.beta,
+                     weights=block.offset_weights, E=float(z.E), m=float(z.m), dx=float(z.dx),
+                     surface_method=z.surface_correction, surface=block.surface)
+
+
+@pytest.mark.parametrize("m", [2, 3, 4])
+def test_bulk_patch_tests(m: int) -> None:
+    """Quadratic patch tests at the centre of a box 4 m + 1 particles wide.
+
+    The centre is two horizons from every face (the dilatation of every neighbour sees a full
+    family). A linear field gives no force; the quadratic fields give the force density of
+    isotropic elasticity, -div sigma (per volume):
+
+        u_x = a x^2:  f_x = -(lambda + 2 mu) 2 a;   u_x = a y^2:  f_x = -mu 2 a;   u_x = a x y:  f_y = -(lambda + mu) a
+
+    with the default isotropic shell calibration exactly (round-off), for every nu. With the
+    other calibrations the forces are those of the cubic Cauchy-Born constants of the lattice
+    (C11, C44, C12 + C44, :meth:`LinearLPS.lattice_moduli`), to round-off as well: "moments"
+    keeps mu (C44) and K exact, "none" K only.
+    """
+    n, dx, a = 4 * m + 1, 0.5, 1e-3
+    lo = np.array([0.3, -1.0, 2.0])
+    block = PDBlock(PDZone(Box(tuple(lo), tuple(lo + n * dx)), dx=dx, E=E, m=m))
+    st = stencil_of(block)
+    centre = np.flatnonzero(np.all(block.ijk == 2 * m, axis=1))
+    assert centre.size == 1
+    x = block.x
+    lin = x @ (a * np.array([[1.0, 2.0, 3.0], [-0.5, 0.7, 0.2], [0.1, -0.3, 0.4]])).T + a
+    fields = {k: np.zeros_like(x) for k in ("xx", "yy", "xy")}
+    fields["xx"][:, 0] = a * x[:, 0] ** 2
+    fields["yy"][:, 0] = a * x[:, 1] ** 2
+    fields["xy"][:, 0] = a * x[:, 0] * x[:, 1]
+    cases = [(nu, "isotropic") for nu in (0.0, 0.25, 0.3, 0.33, 0.45)] + [(0.3, "moments"), (0.3, "none")]
+    for nu, cal in cases:
+        mat = LinearLPS(nu, calibration=cal, surface="weighted-volume")  # the centre's families are full anyway
+        op = mat.assembly(st).operator()
+        f = {k: op.apply(v.reshape(-1)).reshape(-1, 3)[centre[0]] / block.volume[centre[0]]
+             for k, v in (*fields.items(), ("lin", lin))}
+        lam, mu = lame(E, nu)
+        C11, C12, C44 = mat.lattice_moduli(block.neighbours.offsets, block.offset_weights, E, m)
+        assert np.abs(f["lin"]).max() <= 1e-12 * a * E
+        got = (f["xx"][0], f["yy"][0], f["xy"][1])
+        np.testing.assert_allclose(got, (-2 * a * C11, -2 * a * C44, -a * (C12 + C44)), rtol=1e-11)
+        if cal == "isotropic":
+            np.testing.assert_allclose(got, (-2 * a * (lam + 2 * mu), -2 * a * mu, -a * (lam + mu)), rtol=1e-11)
+        else:
+            assert abs(f["xx"][0] / (-2 * a * (lam + 2 * mu)) - 1) > 1e-3  # the cubic anisotropy stays
+            three_K = got[0] / (-2 * a) + 2 * (got[2] / -a - got[1] / (-2 * a))  # C11 + 2 C12
+            assert three_K == pytest.approx(3 * lam + 2 * mu, rel=1e-11)
+            if cal == "moments":
+                assert got[1] == pytest.approx(-2 * a * mu, rel=1e-11)
+
+
+@pytest.mark.parametrize("m,nu,cal,E_axis,nu_axis", [
+    (2, 0.3, "none", 1.1307, 0.2739), (3, 0.3, "none", 0.8536, 0.3293), (4, 0.45, "none", 0.9723, 0.4514),
+    (2, 0.33, "moments", 1.2454, 0.2883), (3, 0.1, "moments", 0.8052, 0.1779), (4, 0.25, "moments", 0.9607, 0.2598),
+    (3, 0.4, "isotropic", 1.0, 0.4),
+])
+def test_periodic_bulk_constants_table(m: int, nu: float, cal: str, E_axis: float, nu_axis: float) -> None:
+    """Entries of the table in docs/results.md (benchmarks/bench_lps.py constants), and its two laws:
+    K exact for every calibration, the Zener ratio 2 C44 / (C11 - C12) = 2 B / (A - B) of the fourth
+    moments alone (0.7778, 1.3299, 1.0491 for m = 2, 3, 4 whatever nu), 1 with the isotropic weights.
+    """
+    L = lattice_constants(m, material=LinearLPS(nu, calibration=cal), E=E)
+    assert L.E / E == pytest.approx(E_axis, abs=1e-4) and L.nu == pytest.approx(nu_axis, abs=1e-4)
+    lam, mu = lame(E, nu)
+    assert L.K == pytest.approx(lam + 2 * mu / 3, rel=1e-12)
+    zener = {2: 0.7778, 3: 1.3299, 4: 1.0491}[m] if cal != "isotropic" else 1.0
+    assert L.anisotropy == pytest.approx(zener, abs=1e-4)
+
+
+# --------------------------------------------------------------------------- a solve
+def _free_bar(material: dict) -> tuple[float, float]:
+    """Free bar 2 x 0.5 x 0.5 (20 x 5 x 5 particles, delta = 3.015 dx) pulled by opposite tractions:
+    elongation between the end layers over sigma L / E, and the Poisson ratio of the middle half.
+    """
+    block = PDBlock(PDZone(Box((0, 0, 0), (2.0, 0.5, 0.5)), dx=0.1, E=E, m=3.015, material=material, name="bar"))
+    s = 1e-3
+    F = block.traction("x+", (s, 0, 0)) + block.traction("x-", (-s, 0, 0))
+    u = solve_static(block, F, petsc_options={"ksp_rtol": 1e-12}, petsc_options_prefix="t_lps_bar_").reshape(-1, 3)
+    x = block.x
+    left, right = block.surface_layer("x-"), block.surface_layer("x+")
+    ratio = (u[right, 0].mean() - u[left, 0].mean()) / (s / E * (x[right, 0].mean() - x[left, 0].mean()))
+    mid = np.flatnonzero(np.abs(x[:, 0] - 1.0) <= 0.5 + 1e-9)
+    exx, eyy, ezz = (np.polyfit(x[mid, d], u[mid, d], 1)[0] for d in range(3))
+    return float(ratio), float(-(eyy + ezz) / (2 * exx))
+
+
+def test_position_aware_surface_in_a_thin_bar() -> None:
+    """A section 5 particles wide is all skin: the plain model's elongation is 24 % short, the
+    position-aware default's 7.6 % (the 4 edge particles of every section keep the nominal
+    weights); pinned values (benchmarks/bench_lps.py has the 10 x 10 section bar: 1.2 %).
+    """
+    r_pa, nu_pa = _free_bar({"model": "lps", "nu": 0.25})
+    r_wv, nu_wv = _free_bar({"model": "lps", "nu": 0.25, "surface": "weighted-volume"})
+    assert r_pa == pytest.approx(0.9236, abs=2e-3) and nu_pa == pytest.approx(0.2535, abs=2e-3)
+    assert r_wv == pytest.approx(0.7611, abs=2e-3) and nu_wv == pytest.approx(0.2877, abs=2e-3)
+
+
+def test_standalone_solve() -> None:
+    """solve_static with an LPS block: residual of the PETSc solve and the symmetric elongation."""
+    block = lps_block(0.3, 3.015, n=(12, 5, 5), dx=0.5)
+    F = block.traction("x+", (1e-3, 0, 0)) + block.traction("x-", (-1e-3, 0, 0))
+    u = solve_static(block, F, petsc_options={"ksp_rtol": 1e-12}, petsc_options_prefix="t_lps_bar_")
+    K = block.stiffness_scipy()
+    assert np.linalg.norm(K @ u - F) <= 1e-8 * np.linalg.norm(F)
+    u3 = u.reshape(-1, 3)
+    assert u3[block.surface_layer("x+"), 0].mean() > 0 > u3[block.surface_layer("x-"), 0].mean()
