@@ -22,7 +22,9 @@ from dolfinx_pdcuf.cuf.beam import Beam, BeamSegment
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution
 from dolfinx_pdcuf.cuf.expansions import (
     Expansion,
+    HierarchicalLegendreExpansion,
     LagrangeExpansion,
+    LagrangePExpansion,
     TaylorExpansion,
     expansion_names,
     make_expansion,
@@ -101,11 +103,13 @@ __all__ = [
     "Expansion",
     "FixDofs",
     "GmshVolume",
+    "HierarchicalLegendreExpansion",
     "HybridModel",
     "HybridSolution",
     "InputError",
     "IsotropicMaterial",
     "LagrangeExpansion",
+    "LagrangePExpansion",
     "LateralTraction",
     "Material",
     "OutsideDomainError",

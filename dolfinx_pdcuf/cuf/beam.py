@@ -200,15 +200,6 @@ class Beam:
                 "Higher orders do not lock: use the full law (poisson_correction=False).")
         if not self.poisson_correction and self.expansion.admits_poisson_correction and self.expansion.degree == 1:
             _warn_poisson_locking(section, name, self.expansion.name)
-        if not self.expansion.nodal:  # dense 3M x 3M blocks per pair of coupled axial nodes, ~3 copies
-            npe = axial.connectivity.shape[1]
-            pairs = axial.num_elements * npe ** 2 - (axial.num_elements - 1)
-            m3 = 3 * self.expansion.M
-            require_memory(3.0 * pairs * m3 ** 2 * 8.0,
-                           f"the stiffness of beam {name!r} ({self.expansion.name}, M = {self.expansion.M}, "
-                           f"{axial.num_elements} {axial.element} elements)",
-                           "use a lower order, fewer axial elements, or variable kinematics (the high order only "
-                           "where it is needed, BeamJoint)")
         segs = list(segments) if segments else [BeamSegment(axial.y0, axial.y1)]
         owner = np.full(axial.num_elements, -1)
         self._seg_elements: list[npt.NDArray[np.int64]] = []
@@ -232,6 +223,17 @@ class Beam:
                 "segment; segments must cover the beam.")
         self.segments = tuple(segs)
         self._element_segment = owner
+        if not self.expansion.nodal and not sp.issparse(self.expansion.integrals(self._seg_cells[0]).S[0][0]):
+            # dense 3M x 3M blocks per pair of coupled axial nodes, ~3 copies (TE; a non-nodal expansion
+            # with sparse section integrals, e.g. HL, is assembled sparse like LE)
+            npe = axial.connectivity.shape[1]
+            pairs = axial.num_elements * npe ** 2 - (axial.num_elements - 1)
+            m3 = 3 * self.expansion.M
+            require_memory(3.0 * pairs * m3 ** 2 * 8.0,
+                           f"the stiffness of beam {name!r} ({self.expansion.name}, M = {self.expansion.M}, "
+                           f"{axial.num_elements} {axial.element} elements)",
+                           "use a lower order, fewer axial elements, or variable kinematics (the high order only "
+                           "where it is needed, BeamJoint)")
         M = self.expansion.M
         used_nt = np.zeros((axial.num_nodes, M), dtype=bool)
         for el, cells in zip(self._seg_elements, self._seg_cells):
@@ -566,10 +568,10 @@ def beam_rigid_modes(beam: Beam, centre: npt.ArrayLike, rtol: float = 1e-8) -> n
             xz = _cell_sample_points(beam.section, cells, per_side)
             F = sp.csr_array(beam.expansion.evaluate(xz, cells=cells)[0])  # (n, M)
             lu = None
-            if M > 300 and beam.expansion.nodal:
-                # Large Lagrange (nodal) expansions: F is sparse (a sample sees its cell's nodes only) and
-                # its normal matrix is a well-conditioned sampled mass matrix; dense least squares
-                # cost 30 s for 3,500 section nodes.
+            if M > 300 and (beam.expansion.nodal or F.nnz <= 0.1 * F.shape[0] * M):
+                # Large Lagrange (nodal) or other cell-local expansions (HL): F is sparse (a sample sees
+                # its cell's terms only) and its normal matrix is a well-conditioned sampled mass matrix;
+                # dense least squares cost 30 s for 3,500 section nodes (HL4 on S2: 43 s of a 53 s solve).
                 try:
                     lu = spla.splu(sp.csc_matrix(F.T @ F))
                 except RuntimeError:  # singular normal matrix: fall back to dense least squares

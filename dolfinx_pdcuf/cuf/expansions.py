@@ -1,11 +1,16 @@
 """Cross-section expansions F_tau(x, z) of the Carrera Unified Formulation.
 
-u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i}. Both families implement the :class:`Expansion`
+u(x, y, z) = F_tau(x, z) N_i(y) u_{tau i}. All families implement the :class:`Expansion`
 protocol, so beam assembly, supports, joints, ties and output never ask which one they have:
 
 * :class:`LagrangeExpansion` (LE): F_tau is the nodal basis of a scalar dolfinx Lagrange
   space on the section mesh (L3/L6/L4/L9/L16); the unknowns are displacements of the
   section nodes.
+* :class:`LagrangePExpansion` (LP-p): the same on the section mesh as it is, with the degree p
+  free (p-refinement; GLL-warped nodes).
+* :class:`HierarchicalLegendreExpansion` (HL-p): the trunk (serendipity) space of the
+  hierarchical Legendre expansions on a quadrilateral section mesh; local to the cells but
+  not nodal.
 * :class:`TaylorExpansion` (TE-N): the span of the monomials x^a z^b, a + b <= N,
   M = (N+1)(N+2)/2. Its section integrals are Gauss quadratures on the cells of the same
   dolfinx section mesh, mapped by the mesh's coordinate element and exact for the degree 2N
@@ -24,8 +29,8 @@ and sweeps take every registered name. A new expansion is one class implementing
 :class:`Expansion` (subclass it to inherit the defaults of its optional members) and one
 call::
 
-    register_expansion("HL", lambda section, order: HierarchicalLegendre(section, order),
-                       ordered=True)                      # "HL3", "HL5", ...
+    register_expansion("MYX", lambda section, order: MyExpansion(section, order),
+                       ordered=True)                      # "MYX3", "MYX5", ...
 """
 
 from __future__ import annotations
@@ -45,7 +50,9 @@ from dolfinx_pdcuf.registry import Registry
 __all__ = [
     "Expansion",
     "ExpansionKind",
+    "HierarchicalLegendreExpansion",
     "LagrangeExpansion",
+    "LagrangePExpansion",
     "SectionIntegrals",
     "TaylorExpansion",
     "expansion_kind",
@@ -215,19 +222,22 @@ class _SectionForms:
     (beam segments, materials).
     """
 
-    def __init__(self, section: CrossSection, degree: int) -> None:
+    def __init__(self, section: CrossSection, degree: int, element=None,
+                 quadrature_degree: int | None = None) -> None:
         import ufl
         from dolfinx import fem
 
         msh = section.mesh
-        self.V = fem.functionspace(msh, ("Lagrange", degree))
+        # ``element``: a basix.ufl element (LP, HL); default the equispaced Lagrange element of ``degree``.
+        self.V = fem.functionspace(msh, ("Lagrange", degree) if element is None else element)
         Q = fem.functionspace(msh, ("DG", 0))
         self.chi = fem.Function(Q)
         u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
         d = [lambda w: w, lambda w: w.dx(0), lambda w: w.dx(1)]
+        dx = ufl.dx if quadrature_degree is None else ufl.dx(metadata={"quadrature_degree": int(quadrature_degree)})
         self._pairs = [(p, q) for p in range(3) for q in range(p, 3)]
-        self._bilinear = fem.form([self.chi * d[q](u) * d[p](v) * ufl.dx for p, q in self._pairs])
-        self._linear = fem.form(self.chi * v * ufl.dx)
+        self._bilinear = fem.form([self.chi * d[q](u) * d[p](v) * dx for p, q in self._pairs])
+        self._linear = fem.form(self.chi * v * dx)
         self._ncells = msh.topology.index_map(2).size_local
 
     def set_cells(self, cells: npt.NDArray[np.int32]) -> None:
@@ -346,6 +356,8 @@ def _lagrange_eval(section: CrossSection, V, xz: npt.NDArray[np.float64], cells_
     X, Jinv = _pull_back(section, cells_found, xz)
     elt = V.element.basix_element
     tab = elt.tabulate(1 if derivatives else 0, X)[..., 0]  # (nd, n, ndofs_cell)
+    if V.element.needs_dof_transformations:
+        tab = _to_physical_basis(section, V, cells_found, tab)
     dofs = V.dofmap.list[cells_found]  # (n, ndofs_cell)
     n, nd = dofs.shape
     rows = np.repeat(np.arange(n), nd)
@@ -356,6 +368,29 @@ def _lagrange_eval(section: CrossSection, V, xz: npt.NDArray[np.float64], cells_
         gX = tab[1:3]  # (2, n, ndofs)
         gx = np.einsum("nde,dnk->enk", Jinv, gX)
         out += [sp.csr_array((gx[c].ravel(), (rows, dofs.ravel())), shape=(n, M)) for c in range(2)]
+    return out
+
+
+def _to_physical_basis(section: CrossSection, V, cells: npt.NDArray[np.int32],
+                       tab: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Reference basis values (nd, n, ndofs) turned into the cells' physical basis.
+
+    Elements whose dofs are not point values at shared positions (the Legendre moments of
+    the serendipity element on edges) carry a per-cell transformation phi = T_c phi_ref that
+    depends on the orientation of the cell's edges (dolfinx's cell permutation info; the
+    forms apply it inside their kernels). T_c is built once per distinct orientation code by
+    ``FiniteElement.T_apply`` on the identity and applied to the points of those cells.
+    """
+    topo = section.mesh.topology
+    topo.create_entity_permutations()
+    info = topo.get_cell_permutation_info()[cells]
+    nd = tab.shape[2]
+    out = np.empty_like(tab)
+    for code in np.unique(info):
+        T = np.eye(nd).ravel()
+        V.element.T_apply(T, np.array([code], dtype=np.uint32), nd)
+        sel = info == code
+        out[:, sel] = tab[:, sel] @ T.reshape(nd, nd).T
     return out
 
 
@@ -459,6 +494,209 @@ class LagrangeExpansion:
 
     def __repr__(self) -> str:
         return f"LagrangeExpansion({self.name}, M={self.M})"
+
+
+# --------------------------------------------------------------------------- p-refinement
+def _order(order: object, who: str) -> int:
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
+        raise InputError(f"{who}: degree p={order!r} must be an integer >= 1.")
+    if order < 1:
+        raise InputError(f"{who}: degree p={order} must be >= 1 (p = 1 is the bilinear/linear section element).")
+    return int(order)
+
+
+def _exact_quadrature_degree(section: CrossSection, p: int) -> int | None:
+    """Quadrature degree of the section integrals of degree-p terms: 2p on affine cells.
+
+    The products F_s F_tau have degree 2p (Q_2p on parallelograms: Gauss with p + 1 points
+    per direction is exact), the derivative products less. dolfinx's own estimate adds 2 on
+    quadrilaterals (it cannot know that the cells are parallelograms); on curved geometry
+    (a section meshed with L9/L16 or L6 keeps its degree-2/3 coordinate element) the
+    estimate is kept.
+    """
+    return 2 * p if section.mesh.geometry.cmaps[0].degree == 1 else None
+
+
+class LagrangePExpansion(LagrangeExpansion):
+    """Lagrange expansion of any degree p on the section mesh as it is (``"LP<p>"``).
+
+    F_tau is the nodal basis of the scalar degree-p Lagrange space on the section's cells
+    (quadrilaterals: Q_p, (p + 1)^2 nodes per cell; triangles: P_p), whatever element the
+    section was meshed with (its cells and coordinate element are kept): p-refinement of the
+    Lagrange expansion on a fixed, coarse section mesh, where L4/L9/L16 are p = 1, 2, 3 with
+    the mesh refined alongside. The nodes are basix's GLL-warped points
+    (``basix.LagrangeVariant.gll_warped``): equispaced nodes make the basis ill conditioned
+    as p grows (Runge), the warped Gauss-Lobatto-Legendre points keep the section mass
+    matrix conditioned like a low-order one (tests/test_section_p.py: p = 8 on one square
+    cell, cond 2.8e2 against 4.8e4 equispaced; p = 12: 5.3e2 against 2.3e8). Everything nodal works as for L9: supports,
+    symmetry (section nodes on the plane), joints, PD ties, output.
+
+    Args:
+        section: the meshed section (any element; only its cells are used).
+        p: the degree, >= 1.
+        variant: a ``basix.LagrangeVariant`` name, ``"gll_warped"`` (default) or
+            ``"equispaced"`` (the L4/L9/L16 points; for comparison).
+    """
+
+    _VARIANTS = ("gll_warped", "equispaced")
+
+    def __init__(self, section: CrossSection, p: int, variant: str = "gll_warped") -> None:
+        import basix
+        import basix.ufl
+
+        if not isinstance(section, CrossSection):
+            raise InputError(f"LagrangePExpansion: section must be a CrossSection, got {type(section).__name__}.")
+        self.p = _order(p, "LagrangePExpansion")
+        if variant not in self._VARIANTS:
+            raise InputError(f"LagrangePExpansion: variant={variant!r}; expected one of {self._VARIANTS}.")
+        self.variant = variant
+        self.section = section
+        el = basix.ufl.element("Lagrange", section.cell_type, self.p,
+                               lagrange_variant=getattr(basix.LagrangeVariant, variant))
+        self._forms = _SectionForms(section, self.p, el, _exact_quadrature_degree(section, self.p))
+        self.V = self._forms.V
+        self._cache: dict[bytes, SectionIntegrals] = {}
+
+    @property
+    def name(self) -> str:
+        """Name of the kinematics, ``"LP<p>"``."""
+        return f"LP{self.p}"
+
+    @property
+    def degree(self) -> int:
+        """Polynomial degree p of the terms on each section cell."""
+        return self.p
+
+    def __repr__(self) -> str:
+        return f"LagrangePExpansion(p={self.p}, M={self.M}, variant={self.variant!r})"
+
+
+class HierarchicalLegendreExpansion(Expansion):
+    """Hierarchical Legendre expansion (HLE) of degree p on a quadrilateral section mesh (``"HL<p>"``).
+
+    The span of the hierarchical Legendre expansions of the CUF literature (Carrera, de
+    Miguel, Pagani, Int. J. Mech. Sci. 2017; Pagani, de Miguel, Petrolo, Carrera, Compos.
+    Struct. 2016): on each cell the trunk (serendipity) space of Szabo and Babuska,
+    P_p + span{xi^p eta, xi eta^p} in the cell's reference coordinates -- four vertex
+    (bilinear) modes, p - 1 Legendre edge modes per edge, and (p - 2)(p - 3) / 2 face modes for
+    p >= 4 -- continuous across the cells, 4 + 4(p - 1) + (p - 2)(p - 3) / 2 terms per cell (p >= 2)
+    instead of Q_p's (p + 1)^2. It is basix's serendipity element with Legendre variants
+    (``basix.ElementFamily.serendipity``, ``LagrangeVariant.legendre``,
+    ``DPCVariant.legendre``) through dolfinx: its vertex dofs are point values, its edge and
+    face dofs are moments against orthonormal Legendre polynomials (the hierarchical
+    modes, in a basis dual to those moments), and dolfinx supplies the sign flips of the edge
+    modes on cells whose edges are oriented against the reference ones.
+
+    Not nodal (``nodal`` False): most coefficients are modal amplitudes, not displacements of
+    points. What that means where the other parts of the package meet the terms:
+
+    * supports: :class:`~dolfinx_pdcuf.cuf.loads.Clamp`, ``RigidEnd`` and ``FixDofs`` act on
+      the coefficients of a whole section (any expansion); a
+      :class:`~dolfinx_pdcuf.cuf.loads.Symmetry` plane x or z cannot be imposed by fixing
+      terms (:meth:`symmetry_terms` raises): model the whole section, or use ``LP<p>``;
+    * joints (mortar L2 projection), PD ties (point evaluations), reactions
+      (:meth:`constant_coefficients`, the interpolant of 1) and output work as for any
+      expansion;
+    * the section mesh is the expansion's support (the terms are local to the cells), so the
+      section integrals are sparse and the beam is assembled sparse, as for LE.
+
+    Serendipity spaces lose their polynomial reproduction on general (non-parallelogram)
+    quadrilaterals (Arnold, Boffi, Falk 2002); the sections built from rectangles have
+    rectangular cells.
+
+    Args:
+        section: a section meshed with quadrilaterals (L4, L9, L16; the cells are used, their
+            coordinate element is kept).
+        p: the degree, >= 1 (HL1 spans the same space as L4).
+    """
+
+    def __init__(self, section: CrossSection, p: int) -> None:
+        import basix
+        import basix.ufl
+        from dolfinx import fem
+
+        if not isinstance(section, CrossSection):
+            raise InputError(f"HierarchicalLegendreExpansion: section must be a CrossSection, got "
+                             f"{type(section).__name__}.")
+        self.p = _order(p, "HierarchicalLegendreExpansion")
+        if section.cell_type != "quadrilateral":
+            raise InputError(
+                f"HL{self.p} needs a section meshed with quadrilaterals (L4, L9 or L16), this one is meshed with "
+                f"{section.element} triangles; on triangles the trunk space is the full P_p, use LP{self.p}.")
+        self.section = section
+        el = basix.ufl.element("S", "quadrilateral", self.p, lagrange_variant=basix.LagrangeVariant.legendre,
+                               dpc_variant=basix.DPCVariant.legendre)
+        self._forms = _SectionForms(section, self.p, el, _exact_quadrature_degree(section, self.p))
+        self.V = self._forms.V
+        one = fem.Function(self.V)
+        one.interpolate(lambda x: np.ones(x.shape[1]))
+        a = np.array(one.x.array[: self.M])
+        a[np.abs(a) < 1e-12] = 0.0
+        self._one = a
+        self._cache: dict[bytes, SectionIntegrals] = {}
+
+    @property
+    def name(self) -> str:
+        """Name of the kinematics, ``"HL<p>"``."""
+        return f"HL{self.p}"
+
+    @property
+    def M(self) -> int:
+        """Number of terms: vertex, edge and face modes of the section mesh."""
+        return int(self.V.dofmap.index_map.size_local)
+
+    @property
+    def degree(self) -> int:
+        """Polynomial degree p of the terms (superlinear: xi^p eta, xi eta^p) on each cell."""
+        return self.p
+
+    def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
+        """Section matrices (sparse) over a subset of the section cells, cached per subset."""
+        key = np.asarray(cells, dtype=np.int32).tobytes()
+        if key not in self._cache:
+            S = self._forms.matrices(cells)
+            self._cache[key] = SectionIntegrals(tuple(tuple(r) for r in S))
+        return self._cache[key]
+
+    def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
+        """(M,) int F_tau dOmega over a subset of cells."""
+        return self._forms.vector(cells)
+
+    def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+        """(M,) the modes of the given cells (their vertices, edges and faces)."""
+        mask = np.zeros(self.M, dtype=bool)
+        mask[self.V.dofmap.list[cells].ravel()] = True
+        return mask
+
+    def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
+                 cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
+        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
+        p, found = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
+        return _lagrange_eval(self.section, self.V, p, found, derivatives)
+
+    def constant_coefficients(self) -> npt.NDArray[np.float64]:
+        """(M,) the interpolant of 1: ones on the vertex modes, zero on the edge and face modes."""
+        return self._one.copy()
+
+    @property
+    def nodal(self) -> bool:
+        """False: edge and face coefficients are Legendre moments, not point displacements."""
+        return False
+
+    def symmetry_terms(self, axis: int, value: float) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """Not available: raises :class:`~dolfinx_pdcuf.errors.InputError`.
+
+        The normal displacement on the plane is a combination of vertex, edge and face modes
+        of the cells beside it; no subset of terms set to zero makes it vanish on the line
+        and nothing else (that would need a constraint, not fixed terms).
+        """
+        raise InputError(
+            f"Symmetry plane {'xz'[axis]} = {value}: the {self.name} expansion's terms are hierarchical Legendre "
+            "modes (not nodal), so symmetry cannot be imposed by fixing terms; model the whole section (Clamp, "
+            f"FixDofs), or use the nodal LP{self.p} (or TE<N>) where the symmetry plane is.")
+
+    def __repr__(self) -> str:
+        return f"HierarchicalLegendreExpansion(p={self.p}, M={self.M})"
 
 
 # --------------------------------------------------------------------------- Taylor
@@ -652,7 +890,7 @@ def register_expansion(name: str, factory: ExpansionFactory, *, ordered: bool = 
     """Make a section expansion available by name to beams, scenes, joints, output and sweeps.
 
     Args:
-        name: the kinematics name (case-insensitive, e.g. ``"HL9"``), or with ``ordered`` the
+        name: the kinematics name (case-insensitive, e.g. ``"MYX"``), or with ``ordered`` the
             family prefix (``"TE"``: the names are ``"TE1"``, ``"TE2"``, ...); a prefix must
             not end with a digit.
         factory: ``factory(section)`` returning an :class:`Expansion` built on that
@@ -777,6 +1015,11 @@ def _register_builtins() -> None:
     for el in ("L3", "L6", "L4", "L9", "L16"):
         register_expansion(el, _lagrange_factory(el), section_element=el, nodal=True,
                            description=f"Lagrange expansion on a section meshed with {el}")
+    register_expansion("LP", lambda section, order: LagrangePExpansion(section, order), ordered=True, nodal=True,
+                       description="Lagrange expansion of degree p (GLL-warped nodes) on any section mesh")
+    register_expansion("HL", lambda section, order: HierarchicalLegendreExpansion(section, order), ordered=True,
+                       description="hierarchical Legendre (trunk/serendipity) expansion of degree p on a "
+                       "quadrilateral section mesh")
 
 
 _register_builtins()
