@@ -15,6 +15,7 @@ from __future__ import annotations
 # mpi4py must initialise MPI before dolfinx/petsc4py load libmpi (the wheel's requirement).
 from mpi4py import MPI  # noqa: F401  (import order matters)
 
+from dolfinx_pdcuf.coupling.growth import GrowthResult, grow
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
 from dolfinx_pdcuf.coupling.ties import Tie
 from dolfinx_pdcuf.cuf.axial import AxialMesh
@@ -57,6 +58,7 @@ from dolfinx_pdcuf.errors import (
 )
 from dolfinx_pdcuf.io.xdmf import (
     write_beam_xdmf,
+    write_cracks_xdmf,
     write_hybrid_xdmf,
     write_particles_xdmf,
 )
@@ -72,8 +74,10 @@ from dolfinx_pdcuf.peridynamics import (
     GmshVolume,
     PDBlock,
     PDZone,
+    PlanarCrack,
     PredicateRegion,
     Region,
+    TriangulatedCrack,
     make_region,
     region_names,
     register_region,
@@ -83,9 +87,12 @@ from dolfinx_pdcuf.progress import Progress, SolveSummary
 from dolfinx_pdcuf.scene.builder import SceneModel, SceneSolution, build
 from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 from dolfinx_pdcuf.solid import SolidModel, SolidSolution
+from dolfinx_pdcuf.studies.adapt import AdaptResult, AdaptStep, adapt_kinematics
 from dolfinx_pdcuf.studies.sweep import TradeoffResult, sweep
 
 __all__ = [
+    "AdaptResult",
+    "AdaptStep",
     "AnisotropicMaterial",
     "AxialMesh",
     "Beam",
@@ -103,6 +110,7 @@ __all__ = [
     "Expansion",
     "FixDofs",
     "GmshVolume",
+    "GrowthResult",
     "HierarchicalLegendreExpansion",
     "HybridModel",
     "HybridSolution",
@@ -117,6 +125,7 @@ __all__ = [
     "PDCUFError",
     "PDPart",
     "PDZone",
+    "PlanarCrack",
     "PointForce",
     "Polygon",
     "PredicateRegion",
@@ -139,9 +148,12 @@ __all__ = [
     "TaylorExpansion",
     "Tie",
     "TradeoffResult",
+    "TriangulatedCrack",
     "VaryingTraction",
+    "adapt_kinematics",
     "build",
     "expansion_names",
+    "grow",
     "make_expansion",
     "make_region",
     "orthotropic",
@@ -153,6 +165,7 @@ __all__ = [
     "unregister_expansion",
     "unregister_region",
     "write_beam_xdmf",
+    "write_cracks_xdmf",
     "write_hybrid_xdmf",
     "write_particles_xdmf",
 ]

@@ -11,6 +11,7 @@ Examples::
     python -m dolfinx_pdcuf bar --kinematics TE1 --horizon 2 --output out/bar
     python -m dolfinx_pdcuf ibeam --kinematics TE4 --dx 2 --no-pd
     python -m dolfinx_pdcuf panel --solver condensed-gamg --petsc-option ksp_rtol=1e-10 -v
+    python -m dolfinx_pdcuf ibeam --no-pd --tolerance 0.01      # adaptive kinematics along the beam
 
 Quantities of interest (the names the table prints and ``results.json`` holds): at the
 scene's points ``u_y(<point>)`` for the bar in tension (S1), ``-u_z(<point>)`` for the
@@ -20,7 +21,11 @@ PD zone exerts on the beam there; in S1 +100 N at y = 40 and -100 N at y = 60).
 
 ``python -m dolfinx_pdcuf tradeoff SCENE --grid KNOB=V1,V2 ...`` sweeps a scene over its
 knobs instead (:func:`tradeoff_main`: trade-off table, ``results.json``,
-``pareto.png``).
+``pareto.png``; ``--tolerance TOL`` adds the adaptive model as a row).
+
+``SCENE --tolerance TOL [--ladder TE2,TE4,L9]`` runs the adaptive-kinematics loop
+(:func:`run_adaptive`, :func:`~dolfinx_pdcuf.studies.adapt.adapt_kinematics`) instead of one
+solve and prints its history; ``--output`` then writes ``adapt.json``.
 
 Exit status: 0 on success, 2 for invalid options (the message says which and what is
 expected; an ``--output`` that is a file or cannot be created is one, checked before the
@@ -45,7 +50,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCENE_NAMES", "build_parser", "check_output_folder", "main", "run", "tradeoff_main", "tradeoff_parser"]
+__all__ = ["SCENE_NAMES", "build_parser", "check_output_folder", "main", "run", "run_adaptive", "tradeoff_main",
+           "tradeoff_parser"]
 
 #: The scenes the command line runs (keys of :data:`dolfinx_pdcuf.scene.builtin.SCENES`).
 SCENE_NAMES: tuple[str, ...] = ("bar", "ibeam", "panel")
@@ -97,6 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PD horizon as a multiple of dx (delta = M dx)")
     p.add_argument("--interface", choices=INTERFACES, help="PD/FE interface variant (default: layer)")
     p.add_argument("--no-pd", action="store_true", help="pure FE model (no PD zones)")
+    p.add_argument("--nu", type=float, metavar="NU", help="Poisson ratio of the beam material (default 0.25)")
+    p.add_argument("--pd-material", metavar="MODEL",
+                   help="PD material of the zones: bond-based (default; nu = 0.25 only) or lps (state-based, "
+                   "any nu: it takes the beam's), or a name added with register_pd_material")
+    p.add_argument("--allow-poisson-mismatch", action="store_true",
+                   help="build PD zones whose material has another Poisson ratio than the beam's (e.g. bond-based "
+                   "with --nu 0.33) instead of refusing them; the mismatch is recorded in the results")
     p.add_argument("--solver", choices=_solver_choices(), default="auto",
                    help="coupled solve route (default auto: KKT + MUMPS up to 20,000 PD dofs, "
                    "CG + geometric multigrid above)")
@@ -104,9 +117,77 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write XDMF files of the solved scene and results.json into FOLDER")
     p.add_argument("--petsc-option", metavar="KEY=VALUE", type=_petsc_option, action="append", default=[],
                    help="PETSc option overriding the solver's defaults (repeatable), e.g. ksp_rtol=1e-10")
+    p.add_argument("--tolerance", type=_fraction, metavar="TOL",
+                   help="adaptive kinematics: pick the kinematics of every axial element from --ladder until the "
+                   "estimated relative error of the quantities is within TOL (e.g. 0.01); prints the history "
+                   "(dolfinx_pdcuf.studies.adapt)")
+    p.add_argument("--ladder", type=_names, metavar="K1,K2,...",
+                   help="the kinematics of --tolerance, cheapest first (default: bar TE1,TE2,L9; ibeam "
+                   "TE2,TE4,TE8,TE14,L9; panel TE2,TE4,L9)")
     p.add_argument("-v", "--verbose", action="count", default=0,
                    help="log progress (INFO); -vv also debug lines")
     return p
+
+
+#: Default ladders of ``--tolerance`` per scene (S3's open section: TE above 5 is numerically
+#: dependent, docs/results.md; S1: the kinematics hardly matter).
+ADAPT_LADDERS: dict[str, tuple[str, ...]] = {"bar": ("TE1", "TE2", "L9"), "ibeam": ("TE2", "TE4", "TE8", "TE14", "L9"),
+                                             "panel": ("TE2", "TE4", "L9")}
+
+
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a relative tolerance must lie in (0, 1), e.g. 0.01 for 1 %")
+    return v
+
+
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in text.split(",") if v.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected kinematics names separated by commas, e.g. TE2,TE4,L9")
+    return names
+
+
+def run_adaptive(args: argparse.Namespace) -> dict[str, Any]:
+    """``SCENE --tolerance TOL``: the adaptive-kinematics loop on the scene; returns its record.
+
+    The record holds the history (:meth:`~dolfinx_pdcuf.studies.adapt.AdaptResult.as_dict`) and,
+    under ``"_table"``, the printed table; with ``args.output`` it is written as ``adapt.json``.
+
+    Raises:
+        InputError: ``--kinematics`` given too (the loop picks them), a ladder the scene cannot
+            carry, a bad ``--output``.
+    """
+    import functools
+
+    from dolfinx_pdcuf.errors import InputError
+    from dolfinx_pdcuf.scene.builtin import SCENES
+    from dolfinx_pdcuf.studies.adapt import adapt_kinematics
+
+    if args.kinematics is not None:
+        raise InputError(f"--kinematics {args.kinematics} with --tolerance: the adaptive loop picks the kinematics; "
+                         "give the candidates with --ladder instead.")
+    if args.output is not None:
+        check_output_folder(args.output)
+    factory = functools.partial(SCENES[args.scene], **_scene_kwargs(args))
+    ladder = args.ladder or ADAPT_LADDERS[args.scene]
+
+    def progress(step) -> None:
+        est = "-" if step.estimate is None else f"{100 * step.estimate:.3g} %"
+        log.info("%s: iteration %d, %s, %d FE dofs, estimate %s", args.scene, step.iteration, step.kinematics,
+                 step.fe_dofs, est)
+
+    res = adapt_kinematics(factory, args.tolerance, ladder=ladder, route=args.solver,
+                           progress=progress)
+    record = {"scene": args.scene, "adapt": res.as_dict(), "_table": res.table()}
+    if args.output is not None:
+        res.to_json(Path(args.output) / "adapt.json")
+        record["files"] = {"adapt": [str(Path(args.output) / "adapt.json")]}
+    return record
 
 
 def _scene_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -119,16 +200,25 @@ def _scene_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         kw["m"] = args.horizon
     if args.interface is not None:
         kw["interface"] = args.interface
+    if getattr(args, "nu", None) is not None:
+        kw["nu"] = args.nu
+    if getattr(args, "pd_material", None) is not None:
+        kw["pd_material"] = args.pd_material
+    if getattr(args, "allow_poisson_mismatch", False):
+        kw["poisson_mismatch"] = "allow"
     return kw
 
 
 def _used_parameters(factory, args: argparse.Namespace) -> dict[str, Any]:
-    """Kinematics, dx, horizon (m) and interface of the run: the options given, else the scene's defaults."""
+    """Kinematics, dx, horizon (m), interface and materials of the run: the options given, else the scene's defaults."""
     defaults = {k: v.default for k, v in inspect.signature(factory).parameters.items()}
     given = _scene_kwargs(args)
     return {"kinematics": given.get("kinematics", defaults.get("kinematics")),
             "dx": given.get("dx", defaults.get("dx")), "horizon": given.get("m", defaults.get("m")),
-            "interface": given.get("interface", defaults.get("interface"))}
+            "interface": given.get("interface", defaults.get("interface")),
+            "nu": given.get("nu", defaults.get("nu")),
+            "pd_material": given.get("pd_material", defaults.get("pd_material")),
+            "poisson_mismatch": given.get("poisson_mismatch", defaults.get("poisson_mismatch"))}
 
 
 def _quantities(case, solution) -> tuple[dict[str, float], dict[str, Any], list[dict[str, Any]]]:
@@ -231,6 +321,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if inner is not None:
         extra["ksp/pc"] = f"{inner.options.get('ksp_type', '?')}/{inner.options.get('pc_type', '?')}"
         extra["iterations"] = int(inner.iterations)
+    if model.poisson_mismatches:
+        extra["poisson_mismatch"] = model.poisson_mismatch_text()
     extra.update(q)
 
     files: dict[str, list[str]] = {}
@@ -331,6 +423,11 @@ def tradeoff_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", default="auto", choices=_solver_choices(),
                    help="solve route of every row (or sweep it with --grid route=kkt,condensed)")
     p.add_argument("--isolate", action="store_true", help="run each row in its own process (its own peak memory)")
+    p.add_argument("--tolerance", type=_fraction, metavar="TOL", action="append", default=[],
+                   help="add the adaptive-kinematics model of this tolerance as a row (repeatable; one row per "
+                   "combination of the other knobs; its kinematics column is the chosen layout)")
+    p.add_argument("--ladder", type=_names, metavar="K1,K2,...",
+                   help="the ladder of the --tolerance rows (default: the scene's, as for SCENE --tolerance)")
     p.add_argument("--output", metavar="FOLDER", type=Path, help="write results.json and pareto.png into FOLDER")
     return p
 
@@ -352,15 +449,18 @@ def tradeoff_main(argv: Sequence[str] | None = None) -> int:
         if k not in allowed:
             parser.error(f"--grid {k}=...: {args.scene} has no knob {k!r}; knobs: {', '.join(sorted(allowed))}")
         grid[k] = vals
+    if not grid and not args.tolerance:
+        parser.error("give at least one --grid KNOB=V1,V2,... (or --tolerance)")
     if not grid:
-        parser.error("give at least one --grid KNOB=V1,V2,...")
+        grid = {"kinematics": [(args.ladder or ADAPT_LADDERS[args.scene])[-1]]}  # the richest uniform model beside
     reference = dict(args.reference_value) or None
 
     def progress(i: int, n: int, rec: dict[str, Any]) -> None:
         tail = f"{rec['time_total']:.2f} s" if rec["status"] == "ok" else f"failed: {rec['failure']}"
         print(f"[{i + 1}/{n}] {rec['label']}: {tail}", file=sys.stderr, flush=True)
 
-    res = sweep(factory, grid, reference=reference, route=args.solver, isolate=args.isolate, progress=progress)
+    res = sweep(factory, grid, reference=reference, route=args.solver, isolate=args.isolate, progress=progress,
+                tolerances=args.tolerance, ladder=args.ladder or ADAPT_LADDERS[args.scene])
     print(res.table())
     if args.output is not None:
         out = Path(args.output)
@@ -389,13 +489,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.verbose:
         enable_logging(logging.DEBUG if args.verbose > 1 else logging.INFO)
     try:
-        record = run(args)
+        record = run_adaptive(args) if args.tolerance is not None else run(args)
     except InputError as e:
         parser.error(str(e))  # exits with status 2
     except SingularSystemError as e:
         print(f"{parser.prog}: solve failed: {e}", file=sys.stderr)
         return 1
     print(record["_table"])
+    if args.tolerance is not None:
+        if args.output is not None:
+            print(f"wrote {record['files']['adapt'][0]}")
+        return 0
     if record.get("_write_error"):
         print(f"{parser.prog}: {record['_write_error']}", file=sys.stderr)
         return 1

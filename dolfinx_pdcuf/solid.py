@@ -76,6 +76,7 @@ from dolfinx_pdcuf.cuf.loads import (
     rigid_traction,
 )
 from dolfinx_pdcuf.cuf.section import CrossSection
+from dolfinx_pdcuf.cuf.shapes import Rect
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
 from dolfinx_pdcuf.linalg import near_nullspace, rigid_body_motions
 
@@ -83,6 +84,7 @@ __all__ = [
     "DIRECT_SOLVER_MAX_DOFS",
     "Hole",
     "NodeSupport",
+    "Slit",
     "SolidModel",
     "SolidSolution",
     "default_petsc_options",
@@ -124,6 +126,90 @@ class NodeSupport:
         if not self.axes or any(a not in _AXES for a in self.axes) or len(set(self.axes)) != len(self.axes):
             raise InputError(f"NodeSupport: axes = {self.axes!r}, expected a non-empty combination of 'x', 'y', 'z'.")
         object.__setattr__(self, "point", tuple(float(c) for c in p))
+
+
+@dataclass(frozen=True)
+class Slit:
+    """A zero-width planar crack on an axial mesh layer (normal y): the reference of a PD crack.
+
+    The nodes of the layer ``y`` that belong only to section cells inside ``rect`` are
+    duplicated for the cells above the layer (y > ``y``), so the two crack faces move
+    independently; nodes shared with a section cell outside ``rect`` (the crack front) stay
+    shared, nodes on the section's free boundary inside ``rect`` are duplicated (a crack open to
+    a free surface). The mesh must conform to ``rect`` (make it a footprint of the section) and
+    ``y`` must be a break point of the model.
+
+    Args:
+        y: Axial position of the crack plane (a break point of :class:`SolidModel`).
+        rect: The crack's extent in the section, a :class:`~dolfinx_pdcuf.cuf.shapes.Rect`
+            (x0, x1, z0, z1) inside the section.
+    """
+
+    y: float
+    rect: Rect
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rect, Rect):
+            raise InputError(f"Slit: rect = {self.rect!r}; expected a Rect(x0, x1, z0, z1) of the section plane.")
+        if not np.isfinite(self.y):
+            raise InputError(f"Slit: y = {self.y!r} must be a finite axial position.")
+        object.__setattr__(self, "y", float(self.y))
+
+    def section_cells(self, section: CrossSection) -> npt.NDArray[np.int64]:
+        """Section cells of the crack (centroid inside ``rect``); checked to tile ``rect``.
+
+        Raises:
+            InputError: If the cells do not cover ``rect`` (the mesh does not conform to it or it
+                leaves the section).
+        """
+        g = section.mesh.geometry
+        nv = 4 if section.cell_type == "quadrilateral" else 3
+        dm = np.asarray(g.dofmaps[0], dtype=np.int64)[:, :nv]
+        c = g.x[dm, :2].mean(axis=1)
+        r = self.rect
+        cells = np.flatnonzero((c[:, 0] > r.x0) & (c[:, 0] < r.x1) & (c[:, 1] > r.z0) & (c[:, 1] < r.z1))
+        want = (r.x1 - r.x0) * (r.z1 - r.z0)
+        got = section.area(cells.astype(np.int32)) if cells.size else 0.0
+        if abs(got - want) > 1e-6 * want:
+            raise InputError(
+                f"Slit at y = {self.y:g}: the section cells inside {r} cover {got:.6g} of its area {want:.6g}; the "
+                "section mesh must conform to the crack (give the Rect as a footprint of the section) and the "
+                "Rect must lie inside the section.")
+        return cells
+
+
+def cut_slits(cells: npt.NDArray[np.int64], x: npt.NDArray[np.float64], sec_cell: npt.NDArray[np.int64],
+              slits: Sequence[tuple[float, npt.NDArray[np.int64]]], tol: float
+              ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Duplicate the crack-face nodes of slits in an extruded mesh (see :class:`Slit`).
+
+    Args:
+        cells: 3D cells (n, nodes per cell), node indices.
+        x: Node coordinates (n_nodes, 3).
+        sec_cell: Section cell of every 3D cell.
+        slits: (y, section cells) of every crack.
+        tol: Geometric tolerance on y.
+
+    Returns:
+        The cells with the upper faces' nodes renumbered, and the coordinates with the copies
+        appended.
+    """
+    cells = cells.copy()
+    for y, sc in slits:  # a few slits
+        on = np.abs(x[:, 1] - y) <= tol
+        touch = on[cells].any(axis=1)
+        cracked = np.isin(sec_cell, sc)
+        face_nodes = lambda sel: np.unique(cells[sel][on[cells[sel]]])  # noqa: E731
+        dup = np.setdiff1d(face_nodes(touch & cracked), face_nodes(touch & ~cracked))
+        above = touch & cracked & (x[cells].mean(axis=1)[:, 1] > y)
+        new = np.full(x.shape[0], -1, dtype=np.int64)
+        new[dup] = x.shape[0] + np.arange(dup.size)
+        sub = cells[above]
+        m = new[sub] >= 0
+        sub[m] = new[sub[m]]
+        cells[above] = sub
+        x = np.concatenate([x, x[dup]])
+    return cells, x
 
 
 Support = Clamp | Symmetry | NodeSupport | RigidEnd
@@ -181,6 +267,7 @@ class SolidModel:
         degree: Lagrange degree of the displacement (2: P2 tetrahedra / Q2 hexahedra).
         holes: section cells to leave out over axial ranges.
         comm: MPI communicator the 3D mesh is distributed over.
+        slits: zero-width cracks on axial layers (:class:`Slit`; each y must be a break point).
 
     Attributes:
         mesh: the dolfinx 3D mesh.
@@ -198,6 +285,7 @@ class SolidModel:
         degree: int = 2,
         holes: Sequence[Hole] = (),
         comm: MPI.Comm = MPI.COMM_WORLD,
+        slits: Sequence[Slit] = (),
     ) -> None:
         import basix.ufl
         from dolfinx import fem
@@ -218,12 +306,24 @@ class SolidModel:
             if max(h.cells) >= section.num_cells or min(h.cells) < 0:
                 raise InputError(
                     f"Hole: cell indices must lie in [0, {section.num_cells}), got {min(h.cells)}..{max(h.cells)}.")
+        self.slits = tuple(slits)
+        for sl in self.slits:
+            if not isinstance(sl, Slit):
+                raise InputError(f"SolidModel: slits must be Slit objects, got {sl!r}.")
         self.y_layers = axial_layers(section, y, n_layers, axial_size, self.holes)
         self.y0, self.y1 = float(self.y_layers[0]), float(self.y_layers[-1])
         self.length = self.y1 - self.y0
         self._tol = 1e-8 * max(self.length, 2.0 * section.size)
 
         cells, x, sec_cell = extrude(section, self.y_layers, self.holes)
+        if self.slits:
+            for sl in self.slits:
+                self._on_layer(sl.y, "Slit")
+                if not (self.y0 + self._tol < sl.y < self.y1 - self._tol):
+                    raise InputError(f"SolidModel: {sl!r} lies on an end face of the body; a crack needs material "
+                                     "on both sides.")
+            cells, x = cut_slits(cells, x, sec_cell, [(sl.y, sl.section_cells(section)) for sl in self.slits],
+                                 self._tol)
         self._cell_component_input = section.cell_component[sec_cell]
         cell3 = "hexahedron" if section.cell_type == "quadrilateral" else "tetrahedron"
         self.cell_type = cell3

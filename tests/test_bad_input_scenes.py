@@ -69,7 +69,6 @@ PDPART_ERRORS = {
     "dx bool": (dict(dx=True), "dx=True must be a finite positive"),
     "dx string": (dict(dx="2"), "dx='2' must be a finite positive"),
     "dx not dividing": (dict(dx=3.0), "not whole multiples of dx=3"),
-    "E missing": (dict(E=None), "E .* is required"),
     "E negative": (dict(E=-1.0), "E = -1.0 must be a finite positive"),
     "E string": (dict(E="1e4"), "E = '1e4' must be a real number"),
     "m below 1": (dict(m=0.5), "Use m >= 1"),
@@ -425,9 +424,12 @@ def test_explicit_false_keeps_coarse_ends_and_warns():
     assert [b.axial.ends for b in model.beams] == [(0.0, 40.0), (60.0, 100.0)]
 
 
-def test_poisson_mismatch_warns():
-    """Bond-based PD has nu = 1/4; a beam of nu = 0.3 around it is a different material."""
-    with pytest.warns(UserWarning, match="Poisson ratio 0.25, .*beam 'bar' it replaces 0.3"):
+def test_poisson_mismatch_is_refused():
+    """Bond-based PD has nu = 1/4; a beam of nu = 0.3 around it is a different material: the build
+    refuses it and names both cures (tests/test_scene_materials.py: the cures).
+    """
+    with pytest.raises(InputError, match=r"Poisson ratio 0.25, the material of beam 'bar' it replaces nu = 0.3"
+                       r".*material='lps'.*poisson_mismatch='allow'"):
         pc.build(_bar(nu=0.3))
 
 

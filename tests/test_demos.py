@@ -130,3 +130,28 @@ def test_demo_variable_kinematics_quick(tmp_path):
     assert c["pieces"] == "TE4 | L9 | TE4"
     assert abs(rows["corner", "TE4|L9"]["vs_L9%(B)"]) > 10.0
     assert abs(rows["corner", "TE8|L9"]["vs_L9%(B)"]) < abs(rows["corner", "TE4|L9"]["vs_L9%(B)"])
+
+
+def test_demo_dcb_quick(tmp_path):
+    """DCB (demos/demo_dcb.py, quick: dx = 0.75, arms 4 particles thick, delta = 0.75 h) against
+    corrected beam theory (Williams 1989): the coupled model's elastic compliance within 3 % of
+    8 (a0 + chi h)^3 / (E b h^3) (measured +1.9 %); the crack grows along the mid-plane from a0 = 22
+    to beyond 28 and the load over the grown length is within 12 % of P_c = b sqrt(G_c E h^3 / 12) /
+    (a + chi h) (measured up to +10.6 % on this coarse grid; docs/results.md has dx = 0.5); CG with
+    the kept Cholesky factor gives the fresh direct solve's displacements to 1e-6; the particle time
+    series and the curve are written.
+    """
+    subprocess.run([sys.executable, str(DEMOS / "demo_dcb.py"), str(tmp_path), "--quick"], check=True, timeout=900)
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert abs(res["chi"] - 0.6544) < 1e-3
+    r = res["results"][0]
+    assert r["label"] == "coupled" and r["stopped"] in ("done", "interface")
+    assert abs(r["initial_compliance"] / r["compliance_cbt_a0"] - 1.0) < 0.03
+    grown = [q for q in r["rows"] if q["a"] > 22.0 + 2 * 2.25]
+    assert grown and grown[-1]["a"] >= 28.0
+    assert max(abs(q["err_pct"]) for q in grown) < 12.0
+    broken = [q["broken"] for q in r["rows"]]
+    assert sum(broken) == r["bonds_broken"] > 0
+    assert r["reuse_max_difference"] < 1e-6
+    assert (tmp_path / "coupled_particles.xdmf").stat().st_size > 0
+    assert (tmp_path / "dcb_curve.png").stat().st_size > 0

@@ -32,6 +32,7 @@ from dolfinx_pdcuf.peridynamics import (
     solve_static,
 )
 from dolfinx_pdcuf.peridynamics.lps import lame
+from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
 
 E = 5.0
 
@@ -328,3 +329,53 @@ def test_standalone_solve() -> None:
     assert np.linalg.norm(K @ u - F) <= 1e-8 * np.linalg.norm(F)
     u3 = u.reshape(-1, 3)
     assert u3[block.surface_layer("x+"), 0].mean() > 0 > u3[block.surface_layer("x-"), 0].mean()
+
+
+# --------------------------------------------------------------------------- the layer tie
+@pytest.mark.parametrize("nu", [0.45, 0.1])
+def test_stiffness_without_the_tied_layer(nu: float) -> None:
+    """K^PD without the tied layer's energy (LPSAssembly.stiffness_without, the layer tie).
+
+    Sources: the energy as a sum of family energies ``sum_i V_i W_i`` (Silling et al. 2007), each
+    ``>= K theta_i^2 / 2 >= 0`` and zero for rigid motions. "families" is exactly the free
+    particles' energy ``sum_{i free} V_i W_i`` (1e-12); both modes are symmetric positive
+    semidefinite with the rigid modes in the null space (dense spectrum, 1e-12 of lambda_max),
+    where taking the pair blocks out of the assembled K (the bond-based rule) gives eigenvalues
+    below -1 % of lambda_max at nu = 0.45 and 0.1 (measured -13 % / -4 %).
+    """
+    block = lps_block(nu, 3.015, n=(5, 9, 5))
+    x, a = block.x, block.assembly
+    tied = np.flatnonzero(x[:, 1] < x[:, 1].min() + 1.2)  # three particle layers, the horizon 1.5
+    assert 0 < tied.size < block.n_particles // 2
+    R = block.rigid_body_modes()
+    u = np.sin(0.37 * np.arange(block.n_dofs)) + 0.2 * np.cos(0.05 * np.arange(block.n_dofs))
+    free = np.ones(block.n_particles, dtype=bool)
+    free[tied] = False
+    for mode in ("bonds", "families"):
+        Kt = a.stiffness_without(tied, mode)
+        scale = np.abs(Kt.data).max()
+        assert Kt.blocksize == (3, 3) and abs(Kt - Kt.T).max() <= 1e-14 * scale
+        assert np.abs(Kt @ R.T).max() <= 1e-13 * scale * np.abs(x).max()
+        ev = np.linalg.eigvalsh(Kt.toarray())
+        assert ev[0] >= -1e-12 * ev[-1]
+        if mode == "families":
+            W = block.energy_density(u)
+            assert u @ (Kt @ u) / 2 == pytest.approx(np.sum((W * block.volume)[free]), rel=1e-12)
+    old = remove_bonds_among(block.stiffness_scipy(), tied).toarray()
+    ev = np.linalg.eigvalsh(old)
+    assert ev[0] < -0.01 * ev[-1]
+    with pytest.raises(InputError, match="mode = 'all'"):
+        a.stiffness_without(tied, "all")
+    with pytest.raises(InputError, match="must lie in"):
+        a.stiffness_without([block.n_particles])
+
+
+def test_stiffness_without_at_a_quarter_is_the_bond_based_rule() -> None:
+    """At nu = 1/4 (kd = 0) LPS is a pair model, and mode "bonds" equals the removal of the tied-tied
+    pair blocks from the assembled K (stiffness.remove_bonds_among), to 1e-13.
+    """
+    block = lps_block(0.25, 3.015, "linear", n=(5, 9, 5))
+    tied = np.flatnonzero(block.x[:, 1] < block.x[:, 1].min() + 1.2)
+    ref = sp.csr_array(remove_bonds_among(block.stiffness_scipy(), tied))
+    Kt = sp.csr_array(block.assembly.stiffness_without(tied))
+    assert abs(Kt - ref).max() <= 1e-13 * np.abs(ref.data).max()

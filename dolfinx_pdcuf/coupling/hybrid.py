@@ -448,14 +448,26 @@ class HybridModel:
 
     # ------------------------------------------------------------------ operators
     def pd_stiffness(self, b: int) -> sp.csr_array:
-        """K^PD of block b, without the bonds among tied particles where a tie asks for it."""
+        """K^PD of block b, without the bonds among tied particles where a tie asks for it.
+
+        A pair-stencil K loses the blocks of the bonds with both ends tied
+        (:func:`~dolfinx_pdcuf.peridynamics.stiffness.remove_bonds_among`); a material with its
+        own assembly that defines ``stiffness_without`` (LPS: the energy of the tied particles'
+        families, :meth:`~dolfinx_pdcuf.peridynamics.lps.LPSAssembly.stiffness_without`) gives
+        the reduced K itself.
+        """
         sym = self.pd_symmetry[b]
         drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
         if sym is not None:  # the bonds are dropped in the whole zone (mirror images of tied particles are tied)
             drop = [np.unique(np.concatenate([sym.full_of[p], sym.mirror_of[p]])) for p in drop]
-        K = (self.blocks[b] if sym is None else sym.full).stiffness_scipy()  # BSR 3x3; one conversion at the end
-        for p in drop:
-            K = remove_bonds_among(K, p)
+        blk = self.blocks[b] if sym is None else sym.full
+        without = getattr(blk.assembly, "stiffness_without", None)  # a material's own rule (LPS), else pair blocks
+        if drop and without is not None:
+            K = without(np.unique(np.concatenate(drop)))
+        else:
+            K = blk.stiffness_scipy()  # BSR 3x3; one conversion at the end
+            for p in drop:
+                K = remove_bonds_among(K, p)
         if sym is None:
             return sp.csr_array(K)
         return sp.csr_array(0.5 * (sym.T.T @ (sp.csr_array(K) @ sym.T)))

@@ -30,7 +30,10 @@ already carries the material. ``tied_bonds="drop"`` removes these bonds from K^P
 layer becomes a pure PD volume boundary condition: a fictitious layer whose mutual bonds are
 irrelevant to the free particles); the bonds from tied to free particles are the load path
 and are always kept. ``tied_bonds="keep"`` keeps K^PD as it is (the paper's model for the
-face layer). Default ``"auto"``: drop for a volume layer, keep for the face layer.
+face layer). Default ``"auto"``: drop for a volume layer, keep for the face layer. A material
+with its own assembly drops the tied layer's energy by its own rule when it has one
+(``stiffness_without``; LPS: the tied-tied pair terms and the tied particles' dilatation energy,
+:meth:`~dolfinx_pdcuf.peridynamics.lps.LPSAssembly.stiffness_without`).
 
 Measured on S1 (TE1, delta = 3, node layout; tests/test_coupling.py), axial displacement of
 the end y = 40 of the clamped beam [0, 40] against the same beam alone under the same load:

@@ -42,7 +42,8 @@ fields of "vtx-dg" keep both sides.
 Particles. :func:`write_particles_xdmf` writes a point cloud (XDMF ``Polyvertex``
 topology, HDF5 via h5py) with any per-particle fields (scalars, vectors,
 3x3 tensors, integer ids and flags; :func:`pd_particle_fields` makes the standard set of a
-PD block: displacement, strain energy density, nonlocal strain, zone id, tied flag); :func:`write_vectors` writes
+PD block: displacement, strain energy density, nonlocal strain, zone id, tied flag, and the
+dilatation theta of a state-based zone); :func:`write_vectors` writes
 force vectors on points (interface multipliers: ParaView "Glyph" filter, "Arrow", scale by
 the vector). Both take plain arrays so any solution object can call them.
 
@@ -75,6 +76,7 @@ if TYPE_CHECKING:
     from dolfinx_pdcuf.coupling.hybrid import HybridSolution
     from dolfinx_pdcuf.scene.builder import SceneSolution
 from dolfinx_pdcuf.materials import voigt_to_tensor, von_mises
+from dolfinx_pdcuf.peridynamics.cracks import Crack
 from dolfinx_pdcuf.peridynamics.fields import pd_particle_fields
 
 __all__ = [
@@ -84,7 +86,9 @@ __all__ = [
     "default_section_sub",
     "kinematics_degree",
     "write_beam_xdmf",
+    "write_cracks_xdmf",
     "write_hybrid_xdmf",
+    "write_particles_series",
     "write_particles_xdmf",
     "write_scene",
     "write_solid_xdmf",
@@ -548,7 +552,9 @@ def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm:
 
     Files: ``<beam>.xdmf`` per beam (:func:`write_beam_xdmf`), ``pd_<zone>.xdmf`` per PD
     block (:func:`pd_particle_fields`: displacement, strain energy density, nonlocal
-    strain, zone id = block index, tied flag) and ``interface_<k>.xdmf`` per tie (the
+    strain, zone id = block index, tied flag, the dilatation of a state-based zone, the damage
+    ``1 - bonds / bonds of the uncut lattice``), ``cracks_<zone>.xdmf`` per zone with
+    cracks (:func:`write_cracks_xdmf`) and ``interface_<k>.xdmf`` per tie (the
     multipliers as forces at the tied particles: the force each particle exerts on the
     beam, :meth:`HybridSolution.multipliers`).
 
@@ -576,9 +582,14 @@ def write_hybrid_xdmf(solution: HybridSolution, folder: str | os.PathLike, comm:
             tied = [solution.tied_particles(t) for t, r in enumerate(model.ties) if r.block == bi]
             tied_idx = np.concatenate(tied) if tied else np.zeros(0, dtype=np.int64)
             fields = pd_particle_fields(block, solution.pd_displacement(bi).ravel(), tied=tied_idx, zone=bi)
+            fields.setdefault("damage", block.damage)
             stem = f"pd_{block.zone.name}"
             p = write_particles_xdmf(folder / f"{stem}.xdmf", block.x, fields, name=stem)
             written[stem] = [p, p.with_suffix(".h5")]
+            if block.zone.cracks:
+                stem = f"cracks_{block.zone.name}"
+                p = write_cracks_xdmf(folder / f"{stem}.xdmf", block.zone.cracks, name=stem)
+                written[stem] = [p, p.with_suffix(".h5")]
         for t, r in enumerate(model.ties):
             x = model.blocks[r.block].x[solution.tied_particles(t)]
             stem = f"interface_{t}"
@@ -645,7 +656,8 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     """Write points with per-point data as an XDMF point cloud (``Polyvertex``, HDF5 heavy data).
 
     Typical fields of a PD block: ``u`` (n, 3) displacement, ``energy_density`` (n,),
-    ``zone`` (n,) int id, ``tied`` (n,) bool flag. Shapes: (n,) scalar, (n, 3) vector,
+    ``dilatation`` (n,) (state-based zones), ``zone`` (n,) int id, ``tied`` (n,) bool flag.
+    Shapes: (n,) scalar, (n, 3) vector,
     (n, 3, 3) or (n, 9) tensor (XDMF ``Tensor``, row-major), any other (n, k) as a plain
     k-component array (XDMF ``Matrix``; e.g. the package's 6-component Voigt vectors, which
     are written as they are: XDMF's ``Tensor6`` means another component order, so use
@@ -709,6 +721,62 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     return path
 
 
+def write_cracks_xdmf(path: str | os.PathLike, cracks: Sequence[Crack], name: str = "cracks") -> Path:
+    """Write crack surfaces (:mod:`dolfinx_pdcuf.peridynamics.cracks`) as XDMF triangles (HDF5 heavy data).
+
+    One cell field ``crack`` (int32) numbers the cracks in the order given, so that ParaView
+    can colour or threshold them; open it beside the particle file of the zone (whose
+    ``damage`` field shows the cut bonds).
+
+    Args:
+        path: the ``.xdmf`` file; the data go to the same name with ``.h5``.
+        cracks: the cracks (e.g. ``block.zone.cracks``).
+        name: grid name.
+
+    Returns:
+        The xdmf path.
+    """
+    import h5py
+
+    from dolfinx_pdcuf.peridynamics.cracks import crack_triangles
+
+    cracks = tuple(cracks)
+    if not cracks:
+        raise InputError("write_cracks_xdmf: no cracks given.")
+    tri = crack_triangles(cracks)
+    ids = np.concatenate([np.full(np.asarray(c.triangles()).reshape(-1, 3, 3).shape[0], k, dtype=np.int32)
+                          for k, c in enumerate(cracks)])
+    nt = tri.shape[0]
+    path = _xdmf_file(path, "write_cracks_xdmf")
+    h5 = path.with_suffix(".h5")
+    with h5py.File(h5, "w") as f:
+        f.create_dataset("geometry", data=tri.reshape(-1, 3))
+        f.create_dataset("topology", data=np.arange(3 * nt, dtype=np.int64).reshape(nt, 3))
+        f.create_dataset("fields/crack", data=ids)
+    xml = (
+        '<?xml version="1.0"?>\n'
+        '<Xdmf Version="3.0">\n'
+        '  <Domain>\n'
+        f'    <Grid Name="{name}" GridType="Uniform">\n'
+        f'      <Topology TopologyType="Triangle" NumberOfElements="{nt}" NodesPerElement="3">\n'
+        f'        <DataItem Dimensions="{nt} 3" NumberType="Int" Precision="8" Format="HDF">'
+        f'{h5.name}:/topology</DataItem>\n'
+        '      </Topology>\n'
+        '      <Geometry GeometryType="XYZ">\n'
+        f'        <DataItem Dimensions="{3 * nt} 3" NumberType="Float" Precision="8" Format="HDF">'
+        f'{h5.name}:/geometry</DataItem>\n'
+        '      </Geometry>\n'
+        '      <Attribute Name="crack" AttributeType="Scalar" Center="Cell">\n'
+        f'        <DataItem Dimensions="{nt}" NumberType="Int" Precision="4" Format="HDF">'
+        f'{h5.name}:/fields/crack</DataItem>\n'
+        '      </Attribute>\n'
+        '    </Grid>\n'
+        '  </Domain>\n'
+        '</Xdmf>\n')
+    path.write_text(xml)
+    return path
+
+
 def write_vectors(path: str | os.PathLike, points: npt.ArrayLike, vectors: npt.ArrayLike,
                   name: str = "force", fields: Mapping[str, npt.ArrayLike] | None = None) -> Path:
     """Write vectors on points (e.g. interface multipliers as forces on the tied particles).
@@ -728,3 +796,73 @@ def write_vectors(path: str | os.PathLike, points: npt.ArrayLike, vectors: npt.A
     data = {name: V, "magnitude": np.linalg.norm(V, axis=1)}
     data.update(fields or {})
     return write_particles_xdmf(path, points, data, name=name)
+
+
+def write_particles_series(path: str | os.PathLike, x: npt.ArrayLike,
+                           frames: Sequence[Mapping[str, npt.ArrayLike]], times: Sequence[float],
+                           name: str = "particles") -> Path:
+    """Write a time series of per-point fields on fixed points (an XDMF temporal collection).
+
+    One HDF5 file holds the points once and every frame's fields (``/frames/<k>/<field>``);
+    ParaView shows the frames as time steps (e.g. the load steps of a crack growth, with the
+    fields ``u`` and ``damage``). Field shapes as in :func:`write_particles_xdmf`.
+
+    Args:
+        path: the ``.xdmf`` file; the data go to the same name with ``.h5``.
+        x: (n, 3) point coordinates.
+        frames: one mapping name -> array (one row per point) per time step.
+        times: the time value of every frame (e.g. the load step or the load factor).
+        name: grid name.
+
+    Returns:
+        The xdmf path.
+    """
+    import h5py
+
+    X = np.asarray(x, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
+        raise InputError(f"write_particles_series: x must be finite with shape (n, 3), got shape {X.shape}.")
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if t.size != len(frames) or not np.all(np.isfinite(t)):
+        raise InputError(f"write_particles_series: {len(frames)} frames and {t.size} times; give one finite time "
+                         "per frame.")
+    n = X.shape[0]
+    path = _xdmf_file(path, "write_particles_series")
+    h5 = path.with_suffix(".h5")
+    grids = []
+    with h5py.File(h5, "w") as f:
+        f.create_dataset("geometry", data=X)
+        f.create_dataset("topology", data=np.arange(n, dtype=np.int64).reshape(n, 1))
+        for k, (tk, fields) in enumerate(zip(t, frames)):
+            attrs = []
+            for key, val in fields.items():
+                if "/" in key or not key:
+                    raise InputError(f"write_particles_series: field name {key!r} must be non-empty without '/'.")
+                a, kind = _attribute(key, np.asarray(val), n)
+                f.create_dataset(f"frames/{k}/{key}", data=a)
+                nt, prec = _number_type(a)
+                dims = " ".join(str(s) for s in a.shape)
+                attrs.append(
+                    f'        <Attribute Name="{key}" AttributeType="{kind}" Center="Node">\n'
+                    f'          <DataItem Dimensions="{dims}" NumberType="{nt}" Precision="{prec}" '
+                    f'Format="HDF">{h5.name}:/frames/{k}/{key}</DataItem>\n'
+                    f'        </Attribute>\n')
+            grids.append(
+                f'      <Grid Name="{name}_{k}" GridType="Uniform">\n'
+                f'        <Time Value="{tk:.17g}"/>\n'
+                f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">\n'
+                f'          <DataItem Dimensions="{n} 1" NumberType="Int" Precision="8" Format="HDF">'
+                f'{h5.name}:/topology</DataItem>\n'
+                '        </Topology>\n'
+                '        <Geometry GeometryType="XYZ">\n'
+                f'          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">'
+                f'{h5.name}:/geometry</DataItem>\n'
+                '        </Geometry>\n'
+                + "".join(attrs)
+                + '      </Grid>\n')
+    path.write_text(
+        '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n'
+        f'    <Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+        + "".join(grids)
+        + '    </Grid>\n  </Domain>\n</Xdmf>\n')
+    return path

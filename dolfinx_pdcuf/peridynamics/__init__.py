@@ -25,6 +25,26 @@ from dolfinx_pdcuf.peridynamics.corrections import (
     surface_factors,
     uniaxial_strain_factor,
 )
+from dolfinx_pdcuf.peridynamics.cracks import (
+    CRACK_RTOL,
+    Crack,
+    PlanarCrack,
+    TriangulatedCrack,
+    crack_triangles,
+    cut_bonds,
+    damage,
+)
+from dolfinx_pdcuf.peridynamics.fracture import (
+    BondBreak,
+    bond_stretch,
+    break_bonds,
+    calibrated_critical_stretch,
+    critical_stretch,
+    first_failure_factor,
+    plane_fracture_energy,
+    with_neighbours,
+    zone_critical_stretch,
+)
 from dolfinx_pdcuf.peridynamics.lattice import (
     LatticeConstants,
     constants_from_weights,
@@ -45,7 +65,7 @@ from dolfinx_pdcuf.peridynamics.material import (
     register_pd_material,
     unregister_pd_material,
 )
-from dolfinx_pdcuf.peridynamics.operator import StencilOperator, shell_mat
+from dolfinx_pdcuf.peridynamics.operator import StencilOperator, lattice_is_complete, shell_mat
 from dolfinx_pdcuf.peridynamics.solve import DEFAULT_PETSC_OPTIONS, solve_static
 from dolfinx_pdcuf.peridynamics.stiffness import (
     assemble_bsr,
@@ -70,6 +90,7 @@ from dolfinx_pdcuf.peridynamics.zone import (
 
 __all__ = [
     "BULK_CORRECTIONS",
+    "CRACK_RTOL",
     "DEFAULT_PD_MATERIAL",
     "DEFAULT_PETSC_OPTIONS",
     "FACES",
@@ -78,6 +99,8 @@ __all__ = [
     "BondBased",
     "Box",
     "BoxUnion",
+    "BondBreak",
+    "Crack",
     "GmshVolume",
     "LPSAssembly",
     "LPSOperator",
@@ -91,27 +114,39 @@ __all__ = [
     "PDStencil",
     "PDZone",
     "ParticleGrid",
+    "PlanarCrack",
     "PredicateRegion",
     "PrescribedDisplacement",
     "Region",
     "StencilOperator",
+    "TriangulatedCrack",
     "assemble_bsr",
     "bond_factors",
+    "bond_stretch",
+    "break_bonds",
     "bsr_to_petsc",
     "bulk_modulus_factor",
+    "calibrated_critical_stretch",
     "constants_from_weights",
     "continuum_moduli",
+    "critical_stretch",
+    "crack_triangles",
+    "cut_bonds",
+    "damage",
     "diagonal_blocks",
     "dofs_of",
     "find_neighbours",
+    "first_failure_factor",
     "generate_particles",
     "isotropic_shell_weights",
+    "lattice_is_complete",
     "lattice_constants",
     "make_pd_material",
     "make_region",
     "offset_weights",
     "partial_volume_factor",
     "pd_material_names",
+    "plane_fracture_energy",
     "region_names",
     "register_pd_material",
     "register_region",
@@ -123,4 +158,6 @@ __all__ = [
     "uniaxial_strain_factor",
     "unregister_pd_material",
     "unregister_region",
+    "with_neighbours",
+    "zone_critical_stretch",
 ]

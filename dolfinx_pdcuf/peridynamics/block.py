@@ -25,6 +25,7 @@ from dolfinx_pdcuf.peridynamics.bonds import (
     stencil_offsets,
 )
 from dolfinx_pdcuf.peridynamics.corrections import offset_weights, surface_factors
+from dolfinx_pdcuf.peridynamics.cracks import cut_bonds, damage
 from dolfinx_pdcuf.peridynamics.lattice import LatticeConstants, constants_from_weights
 from dolfinx_pdcuf.peridynamics.loads import (
     PrescribedDisplacement,
@@ -87,6 +88,10 @@ class PDBlock:
                 f"(first at {tuple(self.grid.x[lonely[0]])}); K^PD would be singular. Increase m, decrease dx "
                 "or remove the isolated parts of the region."
             )
+        #: Neighbour table of the uncut lattice (``neighbours`` itself when the zone has no crack).
+        self.intact_neighbours: Neighbours = self.neighbours
+        if zone.cracks:
+            self._cut_cracks(zone, z)
         norm = np.linalg.norm(offsets.astype(np.float64), axis=1)
         self.beta = np.zeros(offsets.shape[0])
         nz = norm > 0
@@ -99,9 +104,10 @@ class PDBlock:
         )
         #: Bond stiffness block of every offset (n_off, 3, 3), the material's pair kernel.
         self.blocks = stencil_blocks(offsets, self.offset_weights, zone.E, zone.m, zone.dx, material=mat)
-        #: Surface-correction particle factors (None, (N,) or (N, 3)).
-        self.surface = surface_factors(zone.surface_correction, self.neighbours, self.beta, self.offset_weights,
-                                       material=mat)
+        #: Surface-correction particle factors (None, (N,) or (N, 3)), from the uncut lattice: the
+        #: crack faces are not "corrected" stiffer (the usual choice in PD fracture).
+        self.surface = surface_factors(zone.surface_correction, self.intact_neighbours, self.beta,
+                                       self.offset_weights, material=mat)
         #: The material's own operators (None: K^PD from the pair stencil, what bond-based does).
         self.assembly: PDAssembly | None = mat.assembly(PDStencil(
             x=self.grid.x, ijk=self.grid.ijk, volume=self.grid.volume, neighbours=self.neighbours,
@@ -112,6 +118,32 @@ class PDBlock:
         if t > _REPORT_AFTER:
             _progress_log.info("PD zone %r: %d particles, %d bonds built in %.1f s", zone.name, self.n_particles,
                                self.n_bonds, t)
+
+    def _cut_cracks(self, zone: PDZone, z: str) -> None:
+        """Remove the bonds crossing the zone's cracks from ``neighbours`` (:mod:`.cracks`)."""
+        pt = lambda p: tuple(round(float(v), 6) for v in p)  # noqa: E731
+        cut = np.zeros(self.intact_neighbours.table.shape, dtype=bool)
+        for c in zone.cracks:  # a few cracks; each must cut something
+            ci = cut_bonds(self.grid.x, self.intact_neighbours, zone.dx, (c,))
+            if not ci.any():
+                raise InputError(
+                    f"{z}: crack {c.name!r} cuts no bond of the zone (its surface lies outside the zone's "
+                    f"particles, bounding box {pt(self.grid.x.min(axis=0))} - {pt(self.grid.x.max(axis=0))}); "
+                    "move it into the zone or drop it.")
+            cut |= ci
+        self.neighbours = self.intact_neighbours.without_bonds(cut)
+        nb = self.neighbours.n_bonds_per_particle()
+        lonely = np.flatnonzero(nb == 0)
+        if lonely.size:
+            raise InputError(
+                f"{z}: the cracks cut every bond of {lonely.size} particles (first at "
+                f"{pt(self.grid.x[lonely[0]])}); K^PD would be singular. Keep cracks at least one grid "
+                "spacing apart and away from thin parts of the zone.")
+
+    @property
+    def damage(self) -> npt.NDArray[np.float64]:
+        """Damage per particle, ``1 - bonds / bonds of the uncut lattice`` (N,) (:func:`.cracks.damage`)."""
+        return damage(self.neighbours, self.intact_neighbours)
 
     @property
     def material(self) -> PDMaterial:
@@ -239,6 +271,7 @@ class PDBlock:
         return StencilOperator(
             self.ijk, self.neighbours, self.blocks, self.diagonal_blocks,
             self.zone.surface_correction, self.surface, path,
+            complete=True if self.neighbours is self.intact_neighbours else None,
         )
 
     def shell_operator(

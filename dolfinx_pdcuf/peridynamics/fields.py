@@ -74,7 +74,10 @@ def pd_particle_fields(block, u: npt.ArrayLike, tied: npt.ArrayLike | None = Non
 
     Returns:
         {"u" (N, 3), "energy_density" (N,) (:meth:`PDBlock.energy_density`), "strain"
-        (N, 3, 3) (:func:`pd_strain`, tensorial shears), "zone" (N,), "tied" (N,)}.
+        (N, 3, 3) (:func:`pd_strain`, tensorial shears), "zone" (N,), "tied" (N,)}, and for a
+        state-based zone, whose material's assembly has ``dilatation(u)``, "dilatation" (N,):
+        the nonlocal volume change theta_i (LPS: ``theta_i = 3/m_i sum_j w V_j |xi| e``, Silling
+        et al. 2007; tr(eps) for a uniform strain in the bulk).
     """
     n = block.n_particles
     U = np.asarray(u, dtype=float).reshape(-1)
@@ -89,10 +92,14 @@ def pd_particle_fields(block, u: npt.ArrayLike, tied: npt.ArrayLike | None = Non
             flag = t.copy()
         else:
             flag[t.astype(np.int64)] = True
-    return {
+    out = {
         "u": U.reshape(n, 3),
         "energy_density": block.energy_density(U),
         "strain": voigt_to_tensor(pd_strain(block, U), engineering_shear=True),
         "zone": np.full(n, int(zone), dtype=np.int32),
         "tied": flag,
     }
+    dilatation = getattr(getattr(block, "assembly", None), "dilatation", None)
+    if callable(dilatation):
+        out["dilatation"] = np.asarray(dilatation(U), dtype=np.float64).reshape(n)
+    return out

@@ -519,10 +519,13 @@ class LPSAssembly:
     # -- PDAssembly -------------------------------------------------------------------------
     @cached_property
     def _stiffness(self) -> sp.bsr_matrix:
+        return self._product(self._c)
+
+    def _product(self, c: npt.NDArray[np.float64]) -> sp.bsr_matrix:
         """``g^T diag(c) g`` by chunks of block rows into preallocated arrays (no full-size temporary)."""
         g, gt, n = self._g, self._gt, self.n
         rows_of = np.repeat(np.arange(g.shape[0]), np.diff(g.indptr))
-        cg = sp.bsr_matrix((g.data * self._c[rows_of][:, None, None], g.indices, g.indptr), shape=g.shape)
+        cg = sp.bsr_matrix((g.data * c[rows_of][:, None, None], g.indices, g.indptr), shape=g.shape)
         del rows_of
         # the block pattern (positive counts: no cancellation, nothing dropped), for the row pointer
         pat = sp.csr_matrix((np.ones(g.indices.size, dtype=np.float32), g.indices, g.indptr), shape=(g.shape[0], n))
@@ -554,6 +557,65 @@ class LPSAssembly:
     def stiffness(self) -> sp.bsr_matrix:
         """K^PD = g^T diag(c) g, symmetric (to round-off), 3x3 blocks, dofs ``3 i + c``; cached."""
         return self._stiffness
+
+    def stiffness_without(self, tied: npt.ArrayLike, mode: str = "bonds") -> sp.bsr_matrix:
+        r"""K^PD without the energy of the tied layer (the layer tie), the optional PDAssembly member.
+
+        See :class:`~dolfinx_pdcuf.peridynamics.material.PDAssembly`. The tied particles move
+        with the beam, which already carries the material where they are, so the PD energy
+        among them is not counted again. With the rows of g (a pair row
+        per bond, stiffness ``c = 2 V_i V_j (h_i / m_i + h_j / m_j)``, ``h = p w G / 2``: the
+        halves of the two families; a dilatation row per particle, ``c = kd V_i``):
+
+        * ``mode="bonds"`` (default) drops the pair rows of the bonds with both ends tied and
+          the dilatation rows of the tied particles: the bond-based rule
+          (:func:`~dolfinx_pdcuf.peridynamics.stiffness.remove_bonds_among`; identical at
+          nu = 1/4) plus the tied dilatation energies ``kd V_i theta_i^2 / 2``;
+        * ``mode="families"`` keeps the families of the free particles only,
+          ``u^T K_T u / 2 = sum_{i free} V_i W_i``: a pair row keeps the half of each free end,
+          ``c = 2 V_i V_j (h_i [i free] / m_i + h_j [j free] / m_j)``, and ``c = kd V_i [i free]``.
+          Its energy is that of the free volume exactly for a homogeneous strain, but the free
+          particles next to the tied layer lose the tied families' forces on them: on S1 the
+          interface kink is 2.5 (``"bonds"``: 1.1).
+
+        Every kept row is that of the intact family: m_i, theta_i and the (position-aware)
+        weights are those of the full neighbour table, so the cut makes no free surface. Both
+        modes keep each free family whole and the non-negative pair halves of the tied ones,
+        so K_T is a sum of family energies ``W_i >= K theta_i^2 / 2 >= 0`` (or their pair parts)
+        that vanish for rigid motions: symmetric positive semidefinite for every nu, the rigid
+        modes in the null space. Taking the pair blocks out of the assembled K (the bond-based
+        rule applied to the LPS K) is not: it also cuts the dilatation coupling of a free
+        particle's two tied neighbours, which made the coupled S1 matrix indefinite for nu > 1/4.
+
+        Args:
+            tied: Particle indices of the tied layer (all ties of the block together).
+            mode: ``"bonds"`` or ``"families"``.
+
+        Returns:
+            The reduced K^PD (BSR, 3x3 blocks; a new matrix, the cached K is untouched).
+
+        Raises:
+            InputError: If ``mode`` is unknown or an index is outside the block.
+        """
+        if mode not in ("bonds", "families"):
+            raise InputError(f"LPS stiffness_without: mode = {mode!r}; expected 'bonds' or 'families'.")
+        p = np.asarray(tied, dtype=np.int64).ravel()
+        if p.size and (p.min() < 0 or p.max() >= self.n):
+            raise InputError(f"LPS stiffness_without: tied particle indices must lie in [0, {self.n}); "
+                             f"got the range [{p.min()}, {p.max()}].")
+        free = np.ones(self.n, dtype=bool)
+        free[p] = False
+        bi, bj, _, h_i, h_j = self._pair
+        c = self._c.copy()
+        nb = bi.size
+        if mode == "families":
+            m_i, V = self.weighted_volume, self.volume
+            c[:nb] = 2.0 * V[bi] * V[bj] * (h_i * free[bi] / m_i[bi] + h_j * free[bj] / m_i[bj])
+        else:
+            c[:nb] *= free[bi] | free[bj]
+        if c.size > nb:  # the dilatation rows (kd != 0)
+            c[nb:] *= free
+        return self._product(c)
 
     @cached_property
     def _gt(self) -> sp.bsr_matrix:

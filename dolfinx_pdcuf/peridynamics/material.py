@@ -114,7 +114,17 @@ class PDOperator(Protocol):
 
 @runtime_checkable
 class PDAssembly(Protocol):
-    """The operators of one PD block, built by a material that does not use the pair stencil."""
+    """The operators of one PD block, built by a material that does not use the pair stencil.
+
+    Optional member: ``stiffness_without(tied) -> sp.bsr_matrix``, K^PD without the energy of
+    the tied layer of a layer tie (``tied``: the particle indices; symmetric positive
+    semidefinite, the rigid-body modes in its null space). The coupling uses it where a tie
+    drops the bonds among tied particles
+    (:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.pd_stiffness`); without it the pair
+    blocks of those bonds are taken out of :meth:`stiffness`
+    (:func:`~dolfinx_pdcuf.peridynamics.stiffness.remove_bonds_among`), which is right for a
+    sum of bond blocks only. LPS: :meth:`~dolfinx_pdcuf.peridynamics.lps.LPSAssembly.stiffness_without`.
+    """
 
     def stiffness(self) -> sp.bsr_matrix:
         """K^PD, symmetric, 3x3 blocks, interleaved dofs ``3 i + c``; rigid-body modes in its null space."""

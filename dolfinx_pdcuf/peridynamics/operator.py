@@ -13,6 +13,11 @@ Two evaluation paths, both vectorised and storing no matrix:
 - ``"gather"``: any surface factor (energy method): a loop over the stencil offsets (not
   over particles), each a vectorised gather from the neighbour table.
 
+The convolution sums over every occupied grid position within the stencil, i.e. it assumes
+the uncut lattice. A table with bonds removed (cracks, :mod:`.cracks`; broken bonds) is
+detected (:func:`lattice_is_complete`): ``"auto"`` then takes the gather path and ``"fft"``
+is refused.
+
 Serial.
 """
 
@@ -34,6 +39,27 @@ from dolfinx_pdcuf.peridynamics.material import PDOperator
 _SYM = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
+def lattice_is_complete(ijk: npt.NDArray[np.int64], nbrs: Neighbours) -> bool:
+    """Whether the table holds every bond of the grid stencil among the particles (no bond removed).
+
+    Counts, in chunks of particles, the occupied stencil positions of the grid (an index map, as
+    :func:`.bonds.find_neighbours`) against the valid table entries; no second table is stored.
+    """
+    ijk = np.asarray(ijk, dtype=np.int64)
+    r = int(np.abs(nbrs.offsets).max())
+    shape = ijk.max(axis=0) + 1 + 2 * r
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    lin = (ijk + r) @ strides
+    occupied = np.zeros(int(np.prod(shape)), dtype=bool)
+    occupied[lin] = True
+    shifts = nbrs.offsets @ strides
+    chunk = 1 << 16
+    for s in range(0, lin.size, chunk):  # chunks of particles, vectorised inside
+        if occupied[lin[s: s + chunk, None] + shifts[None, :]].sum() != (nbrs.table[s: s + chunk] >= 0).sum():
+            return False
+    return True
+
+
 class StencilOperator:
     """Matrix-free K^PD (numpy), built from the stencil data of a PD block.
 
@@ -45,6 +71,8 @@ class StencilOperator:
         surface_method: ``"none"``, ``"volume"`` or ``"energy"``.
         surface: Particle surface factors (see :func:`.corrections.surface_factors`).
         path: ``"auto"`` (FFT when separable, else gather), ``"fft"`` or ``"gather"``.
+        complete: True if the caller knows the table holds every stencil bond (no bond removed),
+            which skips the check :func:`lattice_is_complete` of the FFT path; None: check.
     """
 
     def __init__(
@@ -56,6 +84,7 @@ class StencilOperator:
         surface_method: str = "none",
         surface: npt.NDArray[np.float64] | None = None,
         path: str = "auto",
+        complete: bool | None = None,
     ) -> None:
         if path not in ("auto", "fft", "gather"):
             raise InputError(f"StencilOperator: path = {path!r}; expected 'auto', 'fft' or 'gather'.")
@@ -65,6 +94,12 @@ class StencilOperator:
                 f"StencilOperator: the FFT path needs a separable surface factor, got {surface_method!r}; "
                 "use path='gather' or 'auto'."
             )
+        if path in ("auto", "fft") and separable and not (complete or lattice_is_complete(ijk, nbrs)):
+            if path == "fft":
+                raise InputError(
+                    "StencilOperator: the FFT path convolves over the uncut lattice, but the neighbour table has "
+                    "bonds removed (cracks or broken bonds); use path='gather' or 'auto'.")
+            separable = False
         self.path = ("fft" if separable else "gather") if path == "auto" else path
         self.n = int(ijk.shape[0])
         self._nbrs, self._blocks, self._diag = nbrs, blocks, diag

@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.peridynamics.cracks import Crack, as_cracks
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
 from dolfinx_pdcuf.registry import Registry
 
@@ -388,6 +389,11 @@ class PDZone:
             ``{"model": name, **params}`` or a
             :class:`~dolfinx_pdcuf.peridynamics.material.PDMaterial` instance; stored as the
             instance.
+        cracks: Pre-existing cracks (:mod:`dolfinx_pdcuf.peridynamics.cracks`): a
+            :class:`~dolfinx_pdcuf.peridynamics.cracks.PlanarCrack`, a
+            :class:`~dolfinx_pdcuf.peridynamics.cracks.TriangulatedCrack` or a sequence of
+            them (a polygon may be given as its vertex list); the bonds crossing them are
+            removed. Stored as a tuple.
     """
 
     region: Region
@@ -403,6 +409,7 @@ class PDZone:
     name: str = "pd"
     bond_rtol: float = 1e-9
     material: PDMaterial | str | Mapping[str, Any] = DEFAULT_PD_MATERIAL
+    cracks: tuple[Crack, ...] = ()
 
     def __post_init__(self) -> None:
         z = f"PDZone {self.name!r}"
@@ -462,6 +469,7 @@ class PDZone:
             object.__setattr__(self, "material", make_pd_material(self.material))
         except InputError as exc:
             raise InputError(f"{z}: material = {self.material!r}: {exc}") from None
+        object.__setattr__(self, "cracks", as_cracks(self.cracks, f"{z}: cracks"))
 
     @property
     def delta(self) -> float:

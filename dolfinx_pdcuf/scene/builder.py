@@ -24,6 +24,13 @@ them or refuses (tests/test_bad_input_scenes.py):
 * a zone much stiffer than the beam gets the tied layers' element ends by default
   (``BeamPart.tie_element_ends``), and a warning while the tied layers' elements are longer than dx.
 
+The zones take their material from the beams (:func:`resolve_zone_materials`): ``PDPart(E=None)``
+the Young's modulus of the section material it replaces, a PD material of adjustable Poisson
+ratio named without it (``material="lps"``) that material's nu; a PD material of another Poisson
+ratio than the beam's (bond-based PD: 1/4) is refused unless ``PDPart(poisson_mismatch="allow")``,
+which builds it and records the mismatch (:attr:`SceneModel.poisson_mismatches`,
+``SceneSolution.summary()["poisson_mismatch"]``).
+
 Interface variants (docs/method/coupling.md):
 
 * ``"face"`` (a), the paper's: particles on the core faces that touch beam material (grid
@@ -65,7 +72,8 @@ from dolfinx_pdcuf.cuf.loads import BodyForce, LateralTraction, PointForce, Symm
 from dolfinx_pdcuf.cuf.section import CrossSection
 from dolfinx_pdcuf.errors import ConvergenceError, InputError, ResourceError, SingularSystemError
 from dolfinx_pdcuf.peridynamics import PDBlock, PDZone, PredicateRegion
-from dolfinx_pdcuf.scene.types import STIFF_ZONE_RATIO, BeamPart, PDPart, Scene
+from dolfinx_pdcuf.peridynamics.cracks import sample_surface
+from dolfinx_pdcuf.scene.types import STIFF_ZONE_RATIO, BeamPart, PDPart, Scene, _has_nu_field
 
 
 @dataclass
@@ -84,8 +92,12 @@ class SceneSolution:
         return self.hybrid.pd_displacement(self.model.zone_index(zone)).reshape(-1, 3)
 
     def summary(self) -> dict[str, Any]:
-        """Dof counts, the coupled solve's method and residuals (with zones) and the phase times."""
+        """Dof counts, the coupled solve's method and residuals (with zones) and the phase times;
+        ``poisson_mismatch`` where zones were built with another Poisson ratio than their beam's.
+        """
         out: dict[str, Any] = {"fe_dofs": self.model.fe_dofs, "pd_dofs": self.model.pd_dofs}
+        if self.model.poisson_mismatches:
+            out["poisson_mismatch"] = self.model.poisson_mismatch_text()
         if self.hybrid is not None:
             info = self.hybrid.info
             out.update(method=info.method, residual_equilibrium=info.residual_equilibrium,
@@ -100,9 +112,11 @@ class SceneModel:
 
     def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_SELF) -> None:
         t0 = time.perf_counter()
-        self.scene = scene
         self.comm = comm
         _check_zones(scene)
+        scene, self.poisson_mismatches = resolve_zone_materials(scene)
+        #: The scene as built: its zones with the E and nu they took from the beams.
+        self.scene = scene
         _check_supports_and_loads(scene)
         self.beams: list[Beam] = []
         self.joints: list[BeamJoint] = []
@@ -118,11 +132,19 @@ class SceneModel:
         self.ties: list[Tie] = []
         self.pd_symmetry: list[PDSymmetry | None] = []
         for zi, z in enumerate(scene.zones):
+            _check_cracks(scene, z, self.beams)
             zone = _pd_zone(z, self.beams)
             block = PDBlock(zone)
             plane = _symmetry_plane(scene, z)
+            if plane is not None and z.zone.cracks:
+                raise InputError(
+                    f"Scene {scene.name!r}: PD zone {z.name!r} has cracks and lies on the symmetry plane "
+                    f"{'xyz'[plane[0]]} = {plane[1]:g}; a mirrored zone does not mirror its cracks yet. Model the "
+                    "whole zone (drop the Symmetry support).")
             self.pd_symmetry.append(None if plane is None else
                                     mirror_pd_block(block, PDBlock(_mirrored(zone, *plane)), *plane))
+            # The energy of the tied layer is dropped from K^PD (HybridModel.pd_stiffness: the bonds
+            # among tied particles for a pair stencil, the tied particles' families for LPS).
             for b in self.beams:
                 p = material_particles(block, b, z.lo, z.hi)
                 if p.size:
@@ -135,6 +157,15 @@ class SceneModel:
                                    pd_symmetry=self.pd_symmetry)
                        if self.blocks else None)
         self.times = {"build_fe": t1 - t0, "build_pd": t2 - t1, "coupling": time.perf_counter() - t2}
+
+    #: Zones built with a PD material of another Poisson ratio than the beam material they
+    #: replace (``PDPart(poisson_mismatch="allow")``): ``{"zone", "beam", "nu_pd", "nu_beam"}`` each.
+    poisson_mismatches: list[dict[str, Any]]
+
+    def poisson_mismatch_text(self) -> str:
+        """The mismatches in one line, e.g. ``"bar_pd: PD nu 0.25, beam 'bar' nu 0.33"`` ("" for none)."""
+        return "; ".join(f"{d['zone']}: PD nu {d['nu_pd']:g}, beam {d['beam']!r} nu "
+                         f"{', '.join(f'{v:g}' for v in d['nu_beam'])}" for d in self.poisson_mismatches)
 
     @property
     def fe_dofs(self) -> int:
@@ -250,6 +281,41 @@ def _check_zones(scene: Scene) -> None:
                 "must fall in a beam's range and its (x, z) extent within that beam's section.")
 
 
+def _check_cracks(scene: Scene, z: PDPart, beams: Sequence[Beam]) -> None:
+    """Refuse a crack of a zone that runs out of the core box into beam material.
+
+    There (and in the zone's tied layer, which lies in beam material) the beam's kinematics
+    hold the material together, so the crack would not open. Points on the crack surface
+    (spacing dx / 4) outside the core are located in the beams; the message gives, per axis
+    and side, how far the core must grow (whole grid spacings) to hold the crack.
+    """
+    if not z.zone.cracks:
+        return
+    pts = sample_surface(z.zone.cracks, 0.25 * z.dx)
+    lo, hi = np.asarray(z.lo), np.asarray(z.hi)
+    tol = 1e-6 * z.dx
+    out = np.flatnonzero(np.any((pts < lo - tol) | (pts > hi + tol), axis=1))
+    hit = np.zeros(out.size, dtype=bool)
+    for b in beams:  # a few beams
+        if out.size:
+            hit |= b.contains(pts[out])
+    if not hit.any():
+        return
+    bad = pts[out[hit]]
+    grow = []
+    for d in range(3):
+        for side, amount in (("-", lo[d] - bad[:, d].min()), ("+", bad[:, d].max() - hi[d])):
+            if amount > tol:
+                n = np.ceil(amount / z.dx - 1e-9) * z.dx
+                grow.append(f"{'xyz'[d]}{side} by {n:g} (to {'xyz'[d]} = {lo[d] - n if side == '-' else hi[d] + n:g})")
+    first = tuple(float(v) for v in np.round(bad[0], 6))
+    raise InputError(
+        f"Scene {scene.name!r}: a crack of PD zone {z.name!r} leaves the core box lo={z.lo}, hi={z.hi} into beam "
+        f"material (first at {first}), where the beam's kinematics hold it closed. Grow the "
+        f"core along {', '.join(grow)}, or shorten the crack (the tied layer, {z.tie_depth:g} deep, lies outside "
+        "the grown core).")
+
+
 def _footprint_cells(section: CrossSection, name: str) -> npt.NDArray[np.int32]:
     """Section cells inside the footprint ``name`` (the material a PD zone there replaces)."""
     return np.flatnonzero(section.cell_footprint & (1 << section.footprint_id(name))).astype(np.int32)
@@ -295,26 +361,95 @@ def _with_tie_ends(part: BeamPart, zones: Sequence[PDPart]) -> BeamPart:
     return replace(part, ends=tuple(np.unique(np.concatenate([ends, new]))))
 
 
-def _warn_material_mismatch(part: BeamPart, zones: Sequence[PDPart]) -> None:
-    """Warn where a PD zone is not the material it replaces in a way that the model gets wrong.
+#: |nu_PD - nu_beam| above which a zone's Poisson ratio is not the beam's.
+POISSON_RTOL: float = 1e-6
 
-    * Poisson ratio: a PD material of fixed nu (bond-based: 1/4) in a beam of another nu.
-    * Stiffness: a zone at least :data:`~dolfinx_pdcuf.scene.types.STIFF_ZONE_RATIO` times
-      stiffer than the beam while an element of the (final) beam mesh in its tied layer is
-      longer than dx: the stiff bonds into the tied layer hold that element's strain (S1, one
-      B2 per beam, tip against 2 mm elements: -4.8 % at ratio 10, -8.4 % at 100, -15 % at 1e8
-      with the tied layers' ends; -11 %, -51 % and -100 % without).
+
+def resolve_zone_materials(scene: Scene) -> tuple[Scene, list[dict[str, Any]]]:
+    """The scene with every zone's material taken from, and checked against, the beams it sits in.
+
+    For every zone, the section materials its footprint covers (in every beam it sits in):
+
+    * ``PDPart(E=None)`` (``"E"`` in ``from_beam``) takes their Young's modulus, which must be one;
+    * a PD material of adjustable Poisson ratio named without one (``"nu"`` in ``from_beam``,
+      e.g. ``material="lps"``) takes their Poisson ratio, which must be one;
+    * then the PD material's ``poisson_ratio`` must equal every covered material's nu (to
+      :data:`POISSON_RTOL`), or the zone is a different material from its surroundings: the
+      lateral strains jump at the interfaces and the beam around a bond-based zone (nu = 1/4)
+      of nu = 0.33 is measurably off (docs/results.md, "PD zones for any Poisson ratio").
+
+    Materials without E or nu (an anisotropic section) are not compared; a zone that must
+    take E or nu from them is refused.
+
+    Returns:
+        The scene with the resolved zones (``from_beam`` emptied) and the list of the allowed
+        mismatches (``PDPart(poisson_mismatch="allow")``): ``{"zone", "beam", "nu_pd", "nu_beam"}``.
+
+    Raises:
+        InputError: A zone to take E or nu from materials of several values (or none), or a
+            mismatch of Poisson ratios without ``poisson_mismatch="allow"``; the message names
+            the zone, the beam, both values and the cures.
+    """
+    zones: list[PDPart] = []
+    mismatches: list[dict[str, Any]] = []
+    for z in scene.zones:
+        covered = [(part.name, m) for part in scene.beams if _zones_in(part, (z,))
+                   for m in _replaced_materials(part, z)]
+        beams = sorted({b for b, _ in covered})
+        if not beams:  # in no beam's footprint: _beams_of names the missing footprint
+            zones.append(z)
+            continue
+        zone = z.zone
+        for key in z.from_beam:
+            vals = sorted({float(getattr(m, key)) for _, m in covered
+                           if isinstance(getattr(m, key, None), (int, float, np.floating))})
+            what = "Young's modulus" if key == "E" else "Poisson ratio"
+            if len(vals) != 1:
+                found = (f"materials of {len(vals)} different values {', '.join(f'{v:g}' for v in vals)}" if vals
+                         else "no material with that constant")
+                raise InputError(
+                    f"PD zone {z.name!r}: it takes its {what} {key} from the section material it replaces (beam(s) "
+                    f"{beams}), but covers {found}; give it explicitly, PDPart(..., {key}=...)"
+                    + (", material={'model': ..., 'nu': ...}" if key == "nu" else "") + ".")
+            if key == "E":
+                zone = replace(zone, E=vals[0])
+            elif not _has_nu_field(zone.material):
+                raise InputError(f"PD zone {z.name!r}: from_beam names 'nu', but its PD material "
+                                 f"{zone.material.name!r} has no parameter nu (its Poisson ratio is "
+                                 f"{zone.material.poisson_ratio:g}); drop 'nu' from from_beam.")
+            else:
+                zone = replace(zone, material=replace(zone.material, nu=vals[0]))
+        nu_pd = float(zone.material.poisson_ratio)
+        for b in beams:
+            nus = sorted({float(m.nu) for name, m in covered if name == b
+                          and isinstance(getattr(m, "nu", None), (int, float, np.floating))})
+            if not any(abs(nu - nu_pd) > POISSON_RTOL for nu in nus):
+                continue
+            if z.poisson_mismatch != "allow":
+                raise InputError(
+                    f"PD zone {z.name!r}: its PD material {zone.material.name!r} has Poisson ratio {nu_pd:g}, the "
+                    f"material of beam {b!r} it replaces nu = {', '.join(f'{v:g}' for v in nus)}: the zone would be "
+                    "a different material from its surroundings (lateral strains jump at the interfaces). Use a "
+                    "state-based PD material of any Poisson ratio, PDPart(..., material='lps') (it takes the beam's "
+                    "nu), or build the mismatch anyway with PDPart(..., poisson_mismatch='allow') (recorded in the "
+                    "results as poisson_mismatch).")
+            mismatches.append({"zone": z.name, "beam": b, "nu_pd": nu_pd, "nu_beam": nus})
+        zones.append(replace(z, zone=zone, from_beam=()) if zone is not z.zone or z.from_beam else z)
+    return replace(scene, zones=tuple(zones)), mismatches
+
+
+def _warn_material_mismatch(part: BeamPart, zones: Sequence[PDPart]) -> None:
+    """Warn where a PD zone is much stiffer than the material it replaces in a way that the model gets wrong.
+
+    A zone at least :data:`~dolfinx_pdcuf.scene.types.STIFF_ZONE_RATIO` times stiffer than the
+    beam while an element of the (final) beam mesh in its tied layer is longer than dx: the
+    stiff bonds into the tied layer hold that element's strain (S1, one B2 per beam, tip
+    against 2 mm elements: -4.8 % at ratio 10, -8.4 % at 100, -15 % at 1e8 with the tied
+    layers' ends; -11 %, -51 % and -100 % without). (A mismatch of Poisson ratios is an error
+    or recorded: :func:`resolve_zone_materials`.)
     """
     ends = np.asarray(part.ends)
     for z in _zones_in(part, zones):
-        nu_pd = float(z.zone.material.poisson_ratio)
-        nus = sorted({float(m.nu) for m in _replaced_materials(part, z) if hasattr(m, "nu")})
-        if any(abs(nu - nu_pd) > 1e-6 for nu in nus):
-            warnings.warn(
-                f"PD zone {z.name!r}: its material {z.zone.material.name!r} has Poisson ratio {nu_pd:g}, the "
-                f"material of beam {part.name!r} it replaces {', '.join(f'{v:g}' for v in nus)}: the zone is a "
-                "different material from its surroundings (lateral strains jump at the interfaces). Use nu = "
-                f"{nu_pd:g} for the beam or a PD material of that Poisson ratio.", UserWarning, stacklevel=4)
         ratio = _stiffness_ratio(part, z)
         if ratio < STIFF_ZONE_RATIO:
             continue

@@ -7,6 +7,7 @@ interest; the demos, the command line and the tests share them. Units N, mm, MPa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,8 @@ def _integration_mesh_only(kinematics: str, far_kinematics: str | None) -> bool:
 def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface: str = "layer",
               layout: str = "node", partial_volume: str = "none", isotropic_calibration: bool = False,
               rigid_section: bool = False, with_pd: bool = True, far_kinematics: str | None = None,
-              near_margin: float = 0.0, n_elements: int = 1) -> SceneCase:
+              near_margin: float = 0.0, n_elements: int = 1, nu: float = 0.25, pd_material: Any = "bond-based",
+              poisson_mismatch: str = "error") -> SceneCase:
     """S1: bar 10 x 10 x 100 in tension, PD over 40 <= y <= 60, one B2 element per beam.
 
     Args:
@@ -101,16 +103,23 @@ def bar_scene(kinematics: str = "L9", m: float = 3.0, dx: float = 1.0, interface
         near_margin: widening of the PD zone's y-range that gets ``kinematics``, as in
             :func:`ibeam_scene`.
         n_elements: B2 elements per 40 mm beam piece (the paper: 1).
+        nu: Poisson ratio of the beam material (default 1/4, the paper's; the PD zones take
+            it with a PD material of adjustable nu).
+        pd_material: the PD zones' material (:class:`~dolfinx_pdcuf.peridynamics.PDZone`):
+            "bond-based" (default; nu = 1/4 only) or "lps" (state-based, any nu), or a
+            description ``{"model": ..., ...}``.
+        poisson_mismatch: ``PDPart(poisson_mismatch=...)``: "error" (default) or "allow" (build
+            a bond-based zone in a beam of nu != 1/4 anyway, the mismatch recorded).
     """
-    mat = IsotropicMaterial(E_PAPER, 0.25)
+    mat = IsotropicMaterial(E_PAPER, nu)
     sec = CrossSection.rectangle(10.0, 10.0, mat, element=_section_element(kinematics), n=(1, 1),
                                  footprints={"bar_pd": Rect(-5, 5, -5, 5)})
     supports: list = [Clamp(0.0)]
     if rigid_section:
         supports += [FixDofs(y, terms=(1, 2), components=(0, 2)) for y in (0.0, 40.0, 60.0, 100.0)]
-    zones = (PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, 60.0, 5.0), dx=dx, E=E_PAPER, m=m, layout=layout,
+    zones = (PDPart("bar_pd", (-5.0, 40.0, -5.0), (5.0, 60.0, 5.0), dx=dx, m=m, layout=layout,
                     partial_volume=partial_volume, isotropic_calibration=isotropic_calibration,
-                    interface=interface),) if with_pd else ()
+                    interface=interface, material=pd_material, poisson_mismatch=poisson_mismatch),) if with_pd else ()
     if isinstance(n_elements, bool) or not isinstance(n_elements, (int, np.integer)) or n_elements < 1:
         raise InputError(f"bar_scene: n_elements={n_elements!r} must be an integer >= 1.")
     ends = tuple(np.concatenate([np.linspace(0.0, 40.0, n_elements + 1), [60.0],
@@ -129,7 +138,8 @@ IBEAM_CORNER_PATCH = Rect(30.0, 40.0, 40.0, 50.0)
 def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 10, length: float = 1000.0, with_pd: bool = True,
                 le_mesh_size: float = 5.0, far_kinematics: str | None = None, near_margin: float = 0.0,
-                load: str = "corner", surface_correction: str = "none") -> SceneCase:
+                load: str = "corner", surface_correction: str = "none", nu: float = 0.25,
+                pd_material: Any = "bond-based", poisson_mismatch: str = "error") -> SceneCase:
     """S2: I-section cantilever, bending + torsion, PD "cap" and "arm" over 400 <= y <= 600.
 
     With dx = 2 the cap's inner edge moves from x = 15 to 16 so that it lies on the grid.
@@ -152,8 +162,15 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
             torsion) or ``"centre"`` (the same force over -5 <= x <= 5 above the web: bending only).
         surface_correction: of the PD zones (:class:`~dolfinx_pdcuf.peridynamics.PDZone`):
             "none" (plain PD, the paper's), "volume" or "energy".
+        nu: Poisson ratio of the beam material (default 1/4, the paper's; the PD zones take
+            it with a PD material of adjustable nu).
+        pd_material: the PD zones' material (:class:`~dolfinx_pdcuf.peridynamics.PDZone`):
+            "bond-based" (default; nu = 1/4 only) or "lps" (state-based, any nu), or a
+            description ``{"model": ..., ...}``.
+        poisson_mismatch: ``PDPart(poisson_mismatch=...)``: "error" (default) or "allow" (build
+            a bond-based zone in a beam of nu != 1/4 anyway, the mismatch recorded).
     """
-    mat = IsotropicMaterial(E_PAPER, 0.25)
+    mat = IsotropicMaterial(E_PAPER, nu)
     x_cap = 15.0 if abs(25.0 / dx - round(25.0 / dx)) < 1e-9 else 16.0
     if load not in ("corner", "centre"):
         raise InputError(f"ibeam_scene: load={load!r}; expected 'corner' (bending + torsion) or 'centre' (bending).")
@@ -168,10 +185,10 @@ def ibeam_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     ends = tuple(np.linspace(0.0, length, n_elements + 1))
     if min(abs(np.asarray(ends) - y0)) > 1e-9 or min(abs(np.asarray(ends) - y1)) > 1e-9:
         raise InputError(f"ibeam_scene: n_elements={n_elements} must put element ends at y = {y0:g} and {y1:g}.")
-    zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, E_PAPER, m=m, interface=interface,
-                    surface_correction=surface_correction),
-             PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, E_PAPER, m=m, interface=interface,
-                    surface_correction=surface_correction)) if with_pd else ()
+    pd = dict(m=m, interface=interface, surface_correction=surface_correction, material=pd_material,
+              poisson_mismatch=poisson_mismatch)
+    zones = (PDPart("cap", (x_cap, y0, 40.0), (40.0, y1, 50.0), dx, **pd),
+             PDPart("arm", (-5.0, y0, 0.0), (5.0, y1, 12.0), dx, **pd)) if with_pd else ()
     scene = Scene((_beam_part("ibeam", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones,
                   (Clamp(0.0),), (SurfaceTraction(length, patch, total_force=(0.0, 0.0, -100.0)),), name="S2")
     return SceneCase(scene, {"A": (0.0, length, 0.0), "B": (40.0, length, 45.0)}, {})
@@ -186,7 +203,8 @@ PANEL_PATCH = Rect(140.0, 150.0, 0.0, 4.0)
 def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interface: str = "layer",
                 n_elements: int = 6, with_pd: bool = True, le_mesh_size: float = 4.0,
                 far_kinematics: str | None = None, near_margin: float = 0.0,
-                surface_correction: str = "none", stringer_dx: float | None = None) -> SceneCase:
+                surface_correction: str = "none", stringer_dx: float | None = None, nu: float = 0.25,
+                pd_material: Any = "bond-based", poisson_mismatch: str = "error") -> SceneCase:
     """S3: skin with two blade stringers, PD "skin_pd" (200 <= y <= 400) and "stringer_pd" (100 <= y <= 400).
 
     ``far_kinematics``, ``near_margin``, ``surface_correction``: as in :func:`ibeam_scene`.
@@ -194,8 +212,9 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     scales with it). The 4 mm blade is four particles thick at dx = 1 and six at 2/3: with the
     volume correction, the stringer zone alone moves L9 at B by +1.13 % at dx = 1 and by
     -0.01 % at 2/3. It must divide 4, 30 and 300 (e.g. 2, 1, 2/3, 1/2).
+    ``nu``, ``pd_material``, ``poisson_mismatch``: as in :func:`bar_scene`.
     """
-    mat = IsotropicMaterial(E_PAPER, 0.25)
+    mat = IsotropicMaterial(E_PAPER, nu)
     patch = PANEL_PATCH
     fps = {"skin_pd": Rect(90, 140, 0, 4), "stringer_pd": Rect(-77, -73, 4, 34), "load": patch}
     el = _section_element(kinematics)
@@ -207,22 +226,22 @@ def panel_scene(kinematics: str = "L9", dx: float = 1.0, m: float = 3.0, interfa
     for v in (100.0, 200.0, 400.0):
         if min(abs(np.asarray(ends) - v)) > 1e-9:
             raise InputError(f"panel_scene: n_elements={n_elements} must put element ends at y = 100, 200, 400.")
-    zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, E_PAPER, m=m, interface=interface,
-                    surface_correction=surface_correction),
+    pd = dict(m=m, interface=interface, surface_correction=surface_correction, material=pd_material,
+              poisson_mismatch=poisson_mismatch)
+    zones = (PDPart("skin_pd", (90.0, 200.0, 0.0), (140.0, 400.0, 4.0), dx, **pd),
              PDPart("stringer_pd", (-77.0, 100.0, 4.0), (-73.0, 400.0, 34.0),
-                    dx if stringer_dx is None else stringer_dx, E_PAPER, m=m,
-                    interface=interface, surface_correction=surface_correction)) if with_pd else ()
+                    dx if stringer_dx is None else stringer_dx, **pd)) if with_pd else ()
     scene = Scene((_beam_part("panel", sec, kinematics, ends, "B4", far_kinematics, near_margin),), zones,
                   (Clamp(0.0),), (SurfaceTraction(L, patch, total_force=(0.0, 0.0, -100.0)),), name="S3")
     return SceneCase(scene, {"A": (150.0, L, 2.0), "B": (-150.0, L, 2.0)}, {"C": (75.0, 100.0, 34.0)})
 
 
-def solid_section(scene: str, mesh_size: float) -> CrossSection:
+def solid_section(scene: str, mesh_size: float, nu: float = 0.25) -> CrossSection:
     """The whole section of S2 (``"ibeam"``) or S3 (``"panel"``) for the 3D solid reference:
     L4 quadrilaterals of size ``mesh_size``, the corner load patch as a footprint (so that the
-    traction has a face of its own), no PD footprints.
+    traction has a face of its own), no PD footprints; material E = :data:`E_PAPER` and ``nu``.
     """
-    mat = IsotropicMaterial(E_PAPER, 0.25)
+    mat = IsotropicMaterial(E_PAPER, nu)
     if scene == "ibeam":
         return CrossSection.i_section(*IBEAM_DIMENSIONS, mat, element="L4", mesh_size=mesh_size,
                                       footprints={"load": IBEAM_CORNER_PATCH})

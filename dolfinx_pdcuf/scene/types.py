@@ -6,8 +6,8 @@ them into models.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields, is_dataclass
 from functools import partial
 from typing import Any, Literal, get_args
 
@@ -19,6 +19,17 @@ from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.zone import Box, PDZone
 
 InterfaceVariant = Literal["face", "layer", "overlap"]
+PoissonMismatch = Literal["error", "allow"]
+
+#: What ``PDPart(poisson_mismatch=...)`` takes: "error" (default: the build refuses a PD material
+#: whose Poisson ratio is not that of the beam material it replaces) or "allow" (build anyway and
+#: record the mismatch in the results: ``SceneSolution.summary()["poisson_mismatch"]``, the
+#: ``poisson_mismatch`` of a study's row).
+POISSON_MISMATCH_CHOICES: tuple[str, ...] = ("error", "allow")
+
+#: Placeholder modulus of a zone whose E the builder takes from the beam (``PDPart(E=None)``);
+#: never used for a stiffness: :func:`~dolfinx_pdcuf.scene.builder.build` replaces it first.
+_E_FROM_BEAM: float = 1.0
 
 #: PD/beam modulus ratio from which ``BeamPart(tie_element_ends=None)`` adds the tied layers'
 #: element ends (S1, one B2 per beam: ratio 10 moves the tip by -11 % without them).
@@ -121,17 +132,32 @@ class PDPart:
         name: label; also the name of the section footprint it occupies.
         lo, hi: corners of the core box (x, y, z); whole multiples of dx from each other.
         dx: grid spacing.
-        E: Young's modulus of the PD material.
+        E: Young's modulus of the PD material; None (default): that of the beam material the
+            zone replaces (the build refuses a zone over section materials of different E:
+            name E then).
         m: horizon delta = m dx.
         interface: "face" (a), "layer" (b, default) or "overlap" (c); see
             :mod:`dolfinx_pdcuf.scene.builder`.
         overlap: overlap length for "overlap" (default 2 horizons).
+        poisson_mismatch: "error" (default) or "allow". The PD material's Poisson ratio
+            (``material.poisson_ratio``: 1/4 for the bond-based default) must be that of the
+            beam material it replaces, or the zone is a different material from its
+            surroundings; the build raises an InputError otherwise. The cures: a state-based
+            material of any nu, ``material="lps"`` (it takes the beam's nu when given none),
+            or "allow", which builds anyway and records the mismatch in the results
+            (``SceneSolution.summary()["poisson_mismatch"]``, a study row's
+            ``poisson_mismatch``).
+        from_beam: the zone parameters the builder takes from the beam material ("E", "nu");
+            set by the constructor (E=None; a PD material of adjustable ``nu`` named without
+            it), passed back by ``dataclasses.replace``.
         **zone_options: any other :class:`~dolfinx_pdcuf.peridynamics.PDZone` parameter
             (:data:`ZONE_OPTIONS`: ``layout`` "cell" (default: particles at cell centres,
             volumes summing exactly to the zone) or "node" (on grid nodes, faces included: the
             paper's layout, needed by the face interface; each particle carries dx^3, so a zone
             n cells thick weighs (n + 1)/n too much), ``partial_volume``,
-            ``surface_correction``, ``bulk_correction``, ``isotropic_calibration``, ...).
+            ``surface_correction``, ``bulk_correction``, ``isotropic_calibration``, ``cracks`` (pre-existing
+            cracks, :mod:`dolfinx_pdcuf.peridynamics.cracks`; they must stay inside the core box where
+            beam material surrounds it), ...).
     """
 
     name: str
@@ -140,10 +166,14 @@ class PDPart:
     zone: PDZone
     interface: InterfaceVariant = "layer"
     overlap: float | None = None
+    poisson_mismatch: PoissonMismatch = "error"
+    from_beam: tuple[str, ...] = ()
 
     def __init__(self, name: str, lo: Sequence[float], hi: Sequence[float], dx: float | None = None,
                  E: float | None = None, m: float | None = None, *, interface: InterfaceVariant = "layer",
-                 overlap: float | None = None, zone: PDZone | None = None, **zone_options: Any) -> None:
+                 overlap: float | None = None, zone: PDZone | None = None,
+                 poisson_mismatch: PoissonMismatch = "error", from_beam: Sequence[str] | None = None,
+                 **zone_options: Any) -> None:
         set_ = partial(object.__setattr__, self)
         if not isinstance(name, str) or not name:
             raise InputError(f"PDPart: name={name!r} must be a non-empty string (it also names the section "
@@ -176,13 +206,25 @@ class PDPart:
                 f"PDPart {name!r}: the core box {fmt(lo)} - {fmt(hi)} has sides {fmt(hi - lo)}, not whole "
                 f"multiples of dx={float(dx):g} ({fmt(np.round(cells, 3))} cells); choose a dx that divides "
                 "every side, or move the box onto the grid.")
+        if poisson_mismatch not in POISSON_MISMATCH_CHOICES:
+            raise InputError(f"PDPart {name!r}: poisson_mismatch={poisson_mismatch!r}; expected 'error' (refuse a PD "
+                             "material of another Poisson ratio than the beam's) or 'allow' (build anyway, the "
+                             "mismatch recorded in the results).")
+        inherit: list[str] = []
         if zone is None:
-            if E is None:
-                raise InputError(f"PDPart {name!r}: E (the PD material's Young's modulus) is required.")
             kw = dict(zone_options)
             if m is not None:
                 kw["m"] = m
-            zone = PDZone(Box(tuple(lo), tuple(hi)), dx, E, name=name, **kw)
+            if E is None:
+                inherit.append("E")
+            zone, nu_from_beam = _zone_of(name, Box(tuple(lo), tuple(hi)), float(dx),
+                                          _E_FROM_BEAM if E is None else E, kw)
+            if nu_from_beam:
+                inherit.append("nu")
+        if from_beam is not None:
+            inherit = [str(k) for k in from_beam]
+        if not set(inherit) <= {"E", "nu"}:
+            raise InputError(f"PDPart {name!r}: from_beam={tuple(inherit)!r}; expected names among ('E', 'nu').")
         if interface not in ("face", "layer", "overlap"):
             raise InputError(f"PDPart {name!r}: interface={interface!r}; expected 'face', 'layer' or 'overlap'.")
         if interface == "face" and zone.layout != "node":
@@ -200,9 +242,14 @@ class PDPart:
         set_("zone", zone)
         set_("interface", interface)
         set_("overlap", overlap)
+        set_("poisson_mismatch", poisson_mismatch)
+        set_("from_beam", tuple(inherit))
 
     def __getattr__(self, key: str) -> Any:
-        # Only called when normal lookup fails: the zone's parameters read as the part's own.
+        # Only called when normal lookup fails: the zone's parameters read as the part's own
+        # (E is None while the builder is to take it from the beam).
+        if key == "E" and "E" in self.__dict__.get("from_beam", ()):
+            return None
         if key in ZONE_OPTIONS and "zone" in self.__dict__:
             return getattr(self.__dict__["zone"], key)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {key!r}")
@@ -219,6 +266,33 @@ class PDPart:
             return 0.0
         t = self.delta if self.interface == "layer" else (self.overlap or 2 * self.delta)
         return float(np.ceil(t / self.dx - 1e-9) * self.dx)
+
+
+def _has_nu_field(material: Any) -> bool:
+    """Whether a PD material's Poisson ratio is a parameter ``nu`` (a dataclass field) the builder can set."""
+    return is_dataclass(material) and any(f.name == "nu" for f in fields(material))
+
+
+def _zone_of(name: str, box: Box, dx: float, E: float, kw: dict[str, Any]) -> tuple[PDZone, bool]:
+    """The part's zone on its core box, and whether its material's nu is to come from the beam.
+
+    A PD material named without ``nu`` (``"lps"``, ``{"model": "lps"}``) whose Poisson ratio is
+    a parameter ``nu`` takes the beam's: the zone gets the factory's default (or 1/4 where the
+    factory has none) until :func:`~dolfinx_pdcuf.scene.builder.build` sets it.
+    """
+    spec = kw.get("material")
+    named = isinstance(spec, str) or (isinstance(spec, Mapping) and "nu" not in spec)
+    try:
+        zone = PDZone(box, dx, E, name=name, **kw)
+    except InputError as first:
+        if not named:
+            raise
+        spec_nu = {"model": spec, "nu": 0.25} if isinstance(spec, str) else {**spec, "nu": 0.25}
+        try:  # a factory that needs nu: the placeholder, replaced by the beam's
+            zone = PDZone(box, dx, E, name=name, **{**kw, "material": spec_nu})
+        except InputError:
+            raise first from None
+    return zone, named and _has_nu_field(zone.material)
 
 
 @dataclass(frozen=True)

@@ -77,6 +77,9 @@ class Row(TypedDict, total=False):
         error: the largest ``|errors|``, None without a common quantity.
         reference: True for the row a sweep took as its reference.
         index: the row's position in a sweep.
+        poisson_mismatch: the PD zones built with another Poisson ratio than the beam's
+            (``PDPart(poisson_mismatch="allow")``), e.g. ``"bar_pd: PD nu 0.25, beam 'bar' nu 0.33"``;
+            absent without one (:attr:`~dolfinx_pdcuf.scene.builder.SceneModel.poisson_mismatches`).
 
     A row made with ``keep=True`` also holds the solution under ``"_solution"`` (for plots;
     keys starting with ``_`` are not serialisable and stay out of ``results.json``).
@@ -108,6 +111,7 @@ class Row(TypedDict, total=False):
     error: float | None
     reference: bool
     index: int
+    poisson_mismatch: str
 
 
 # --------------------------------------------------------------------------- quantities
@@ -196,6 +200,8 @@ def run_row(
         row.update(fe_dofs=int(model.fe_dofs), pd_dofs=int(model.pd_dofs), dofs=int(model.fe_dofs) + int(model.pd_dofs))
         row.update({f"time_{k}": float(v) for k, v in model.times.items()})  # type: ignore[typeddict-item]
         row["time_build"] = t2 - t1
+        if model.poisson_mismatches:
+            row["poisson_mismatch"] = model.poisson_mismatch_text()
         phase = "solve"
         # A sweep's route applies to its coupled rows; a pure-FE row has one solve (no warning).
         sol = model.solve(route=route if model.hybrid is not None else "auto", petsc_options=petsc_options)

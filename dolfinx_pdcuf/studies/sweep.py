@@ -226,6 +226,8 @@ class TradeoffResult:
                    *[(f"quantities.{k}", k, ".6g") for k in qn],
                    *[(f"errors.{k}", f"err {k} %", signed_percent) for k in en],
                    ("error", "error %", percent), ("pareto", "pareto")]
+        if any(r.get("poisson_mismatch") for r in self.records):  # PDPart(poisson_mismatch="allow") rows
+            columns.insert(-2, ("poisson_mismatch", "Poisson mismatch"))
         text = format_table(view, columns)
         mem = ("peak MB: peak RSS of the sweep's process so far (monotone along the sweep)"
                if self.memory == "process" else "peak MB: peak RSS of the row's own process")
@@ -317,6 +319,8 @@ def sweep(
     petsc_options: Mapping[str, Any] | None = None,
     isolate: bool = False,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    tolerances: Sequence[float] = (),
+    ladder: Sequence[str] | None = None,
 ) -> TradeoffResult:
     """Build and solve ``factory(**knobs)`` for every combination of the grid; tabulate the trade-off.
 
@@ -337,12 +341,20 @@ def sweep(
         petsc_options: PETSc options of every solve.
         isolate: run each row in a fresh subprocess (its own peak memory; see the module notes).
         progress: called as ``progress(i, n, record)`` after each row.
+        tolerances: for each tolerance, and each combination of the grid's knobs other than the
+            kinematics ones (``kinematics``, ``far_kinematics``, ``near_margin``), one more row:
+            the model that :func:`~dolfinx_pdcuf.studies.adapt.adapt_kinematics` picks
+            (:func:`~dolfinx_pdcuf.studies.adapt.adapt_row`: its ``kinematics`` knob is the chosen
+            layout, ``time_total`` the whole loop's; in this process even with ``isolate``).
+        ladder: the adaptive rows' ladder (default
+            :data:`~dolfinx_pdcuf.studies.adapt.DEFAULT_LADDER`).
 
     Returns:
         The :class:`TradeoffResult`.
 
     Raises:
-        InputError: an empty grid or a knob without values, or an invalid ``reference``.
+        InputError: an empty grid or a knob without values, an invalid ``reference``, a
+            tolerance outside (0, 1).
     """
     if not isinstance(grid, Mapping) or not grid:
         raise InputError(f"sweep: grid must be a non-empty dict knob -> list of values, got {grid!r}.")
@@ -352,6 +364,9 @@ def sweep(
     if isinstance(reference, str) and reference != "finest":
         raise InputError(f"sweep: reference = {reference!r}; expected None, 'finest', a dict of values, "
                          "a solution with displacement/stress or a callable.")
+    bad = [t for t in tolerances if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 < t < 1]
+    if bad:
+        raise InputError(f"sweep: tolerances {bad}; each must be a relative tolerance 0 < tol < 1 (e.g. 0.01).")
     if qoi is None:
         qfun: Quantities = default_quantities
     elif callable(qoi):
@@ -372,6 +387,8 @@ def sweep(
         records.append(rec)
         if progress is not None:
             progress(i, len(combos), rec)
+    if tolerances:
+        records += _adaptive_rows(factory, combos, tolerances, ladder, route, qoi, len(records), progress)
 
     ok = [r for r in records if r["status"] == "ok"]
     ref_values: dict[str, float] = {}
@@ -411,6 +428,41 @@ def sweep(
         warnings.warn(f"sweep: the reference names {sorted(ref_values)} share no quantity of interest with the "
                       f"rows ({sorted(solved[0]['quantities'])}); no row has an error.", stacklevel=2)
     return TradeoffResult(records, names, ref_values, label, "row" if isolate else "process")
+
+
+#: Knobs the adaptive rows choose themselves.
+_KINEMATICS_KNOBS = ("kinematics", "far_kinematics", "near_margin")
+
+
+def _adaptive_rows(factory: Callable[..., Any], combos: Sequence[dict[str, Any]], tolerances: Sequence[float],
+                   ladder: Sequence[str] | None, route: str, qoi: Any, start: int,
+                   progress: Callable[[int, int, dict[str, Any]], None] | None) -> list[Row]:
+    """One adaptive row per tolerance and combination of the non-kinematics knobs (failures captured)."""
+    from dolfinx_pdcuf.studies.adapt import DEFAULT_LADDER, adapt_kinematics, adapt_row
+
+    others: list[dict[str, Any]] = []
+    for knobs in combos:
+        k = {n: v for n, v in knobs.items() if n not in _KINEMATICS_KNOBS}
+        if k not in others:
+            others.append(k)
+    names = list(qoi) if qoi is not None and not callable(qoi) else None
+    jobs = [(k, t) for k in others for t in tolerances]
+    rows: list[Row] = []
+    for j, (knobs, tol) in enumerate(jobs):
+        label = f"adaptive {100 * float(tol):g} %" + (f", {_label(knobs)}" if knobs else "")
+        scene_knobs = {n: v for n, v in knobs.items() if n not in SOLVE_KNOBS}
+        try:
+            res = adapt_kinematics(functools.partial(factory, **scene_knobs), tol, quantities=names,
+                                   ladder=ladder or DEFAULT_LADDER, route=knobs.get("route", route))
+            rec = adapt_row(res, knobs, label)
+        except Exception as e:  # noqa: BLE001 - a failed row is the row's result, as for the grid's rows
+            rec = {"label": label, "knobs": {**knobs, "kinematics": f"adaptive {tol:g}"}, "status": "failed",
+                   "failure": f"{type(e).__name__}: {e}", "phase": "adapt"}
+        rec["index"] = start + j
+        rows.append(rec)
+        if progress is not None:
+            progress(start + j, start + len(jobs), rec)
+    return rows
 
 
 @dataclass(frozen=True)
