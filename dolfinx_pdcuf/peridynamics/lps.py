@@ -6,12 +6,16 @@ displacements as in Peridigm's "Linear LPS" material. For particle i with bonds
 ``xi = x_j - x_i`` of bond factor ``w_ij`` (influence function x partial volume x shell
 weight) and the linearised extension ``e_ij = (xi / |xi|) . (u_j - u_i)``:
 
-$$ m_i = \sum_j w_{ij} |\xi|^2 V_j, \qquad
-   \theta_i = \frac{3}{m_i} \sum_j w_{ij} |\xi|\, e_{ij} V_j, $$
+.. math::
 
-$$ W_i = \frac{K}{2}\theta_i^2 + \frac{15\mu}{2 m_i} \sum_j w_{ij}
+   m_i = \sum_j w_{ij} |\xi|^2 V_j, \qquad
+   \theta_i = \frac{3}{m_i} \sum_j w_{ij} |\xi|\, e_{ij} V_j,
+
+.. math::
+
+   W_i = \frac{K}{2}\theta_i^2 + \frac{15\mu}{2 m_i} \sum_j w_{ij}
          \Big(e_{ij} - \frac{\theta_i |\xi|}{3}\Big)^2 V_j
-       = \frac{\lambda - \mu}{2}\theta_i^2 + \frac{15\mu}{2 m_i} \sum_j w_{ij} e_{ij}^2 V_j . $$
+       = \frac{\lambda - \mu}{2}\theta_i^2 + \frac{15\mu}{2 m_i} \sum_j w_{ij} e_{ij}^2 V_j .
 
 The second form (the cross term is ``-theta_i^2 m_i / 9``) splits the stiffness into a pair
 part, bond-based blocks ``p V_i V_j w_ij (1/m_i + 1/m_j) n n^T`` (``p = 15 mu``, ``n`` the bond
