@@ -364,3 +364,21 @@ def test_registry(toys) -> None:
     with pytest.raises(InputError, match="unknown PD material 'scaled-pmb'"):
         make_pd_material("scaled-pmb")
     register_pd_material("scaled-pmb", ScaledPMB)  # the fixture's teardown removes it again
+
+
+def test_tied_layer_of_a_self_assembled_material_needs_its_rule(toys) -> None:
+    """The layer tie drops the tied particles' energy; a material with its own assembly and no
+    ``stiffness_without`` gets an error naming the cures (removing pair blocks from its matrix
+    would be wrong for a state-based K), not a silently wrong K.
+    """
+    from dataclasses import replace
+
+    from dolfinx_pdcuf.scene.builder import build
+    from dolfinx_pdcuf.scene.builtin import bar_scene
+    from dolfinx_pdcuf.scene.types import PDPart
+
+    scene = bar_scene("TE1", dx=2.0).scene
+    z = scene.zones[0]
+    own = PDPart(z.name, z.lo, z.hi, z.dx, m=z.m, material=SelfAssembled())
+    with pytest.raises(InputError, match=r"stiffness_without.*tied_bonds='keep'"):
+        build(replace(scene, zones=(own,))).solve("kkt")

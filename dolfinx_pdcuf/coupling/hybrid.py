@@ -462,6 +462,14 @@ class HybridModel:
             drop = [np.unique(np.concatenate([sym.full_of[p], sym.mirror_of[p]])) for p in drop]
         blk = self.blocks[b] if sym is None else sym.full
         without = getattr(blk.assembly, "stiffness_without", None)  # a material's own rule (LPS), else pair blocks
+        if drop and blk.assembly is not None and without is None:
+            # remove_bonds_among is right for a sum of bond blocks only (on an LPS K it made the
+            # coupled system indefinite): a material with its own assembly must say how.
+            raise InputError(
+                f"PD zone {blk.zone.name!r}: its material {blk.material.name!r} assembles K^PD itself, and its "
+                "assembly has no stiffness_without(tied) to drop the energy of the tied particles that the beam "
+                "already carries. Implement it (see peridynamics.material.PDAssembly), or keep the tied bonds "
+                "with Tie(..., tied_bonds='keep') (the overlap's stiffness is then counted twice).")
         if drop and without is not None:
             K = without(np.unique(np.concatenate(drop)))
         else:
