@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
                "Trade-off sweeps: dolfinx-pdcuf tradeoff SCENE --grid KNOB=V1,V2 ... (see tradeoff -h).")
     p.add_argument("scene", choices=SCENE_NAMES, help="bar (S1, tension), ibeam (S2), panel (S3)")
     p.add_argument("--kinematics", metavar="KIN",
-                   help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16, or a name added with "
+                   help="cross-section kinematics: TE<N> (e.g. TE1, TE4), L4, L9, L16, LP<p> (Lagrange of degree p), "
+                   "HL<p> (hierarchical Legendre), or a name added with "
                    "dolfinx_pdcuf.cuf.expansions.register_expansion")
     p.add_argument("--dx", type=_positive_float, help="PD grid spacing (mm)")
     p.add_argument("--horizon", type=_positive_float, metavar="M",
