@@ -21,7 +21,14 @@ Parts (all measured in one run; docs/results.md, "PD zones for any Poisson ratio
   (8 x 8 x 8 particles, dx = 1, m = 3, dense): lambda_max / lambda_7 (the first six are the
   rigid-body modes).
 
-Run: .venv/bin/python benchmarks/bench_poisson.py [--parts s1,s2,s3,nearly] [--dx 2] [--solid quick|full]
+* ``s3zones`` (not in the default run): S3 with one PD zone at a time (skin only, stringer
+  only, both) against pure L9: which zone carries the error at B.
+* ``plate`` (not in the default run): a free PD plate of the S3 skin's thickness (4 mm, dx =
+  2, 1, 1/2: 2, 4, 8 particle layers): the energy of the exact stretch, pure-bending and twist
+  fields over the continuum's, away from the plate's edges.
+
+Run: .venv/bin/python benchmarks/bench_poisson.py [--parts s1,s2,s3,s3zones,plate,nearly] [--dx 2]
+[--rows lps,lps-wv,bond-based] [--solid quick|full]
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import resource
 import time
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -105,13 +113,19 @@ def part_s1() -> None:
 
 
 # --------------------------------------------------------------------------- S2, S3
-def part_beam(name: str, nu: float, dx: float, solid: str) -> None:
+#: The PD rows of S2 and S3 (``--rows``) and their labels.
+ROW_LABELS = {"lps": "L9-PD LPS", "lps-wv": "L9-PD LPS-wv", "bond-based": "L9-PD bond-based"}
+
+
+def part_beam(name: str, nu: float, dx: float, solid: str,
+              pd_rows: tuple[str, ...] = ("lps", "lps-wv", "bond-based")) -> None:
     """Pure L9, L9 + LPS zones, L9 + bond-based zones (mismatch allowed), the 3D solid; one table."""
     factory = {"ibeam": ibeam_scene, "panel": panel_scene}[name]
-    rows = [run_row(partial(factory, "L9", nu=nu, with_pd=False), label="L9"),
-            run_row(partial(factory, "L9", dx=dx, nu=nu, pd_material="lps"), label="L9-PD LPS"),
-            run_row(partial(factory, "L9", dx=dx, nu=nu, pd_material=MATERIALS["lps-wv"]), label="L9-PD LPS-wv"),
-            run_row(partial(factory, "L9", dx=dx, nu=nu, poisson_mismatch="allow"), label="L9-PD bond-based")]
+    rows = [run_row(partial(factory, "L9", nu=nu, with_pd=False), label="L9")]
+    for key in pd_rows:  # one PD model at a time: at dx = 1 the LPS K of S3 alone is 2.6 GB (BSR)
+        kw = {"poisson_mismatch": "allow"} if key == "bond-based" else {"pd_material": MATERIALS[key]}
+        rows.append(run_row(partial(factory, "L9", dx=dx, nu=nu, **kw), label=ROW_LABELS[key]))
+        print(f"  {ROW_LABELS[key]}: peak RSS so far {_peak_gb():.2f} GB", flush=True)
     case = factory("L9", nu=nu, with_pd=False)
     h, ax = SOLID[name][solid]
     t = time.perf_counter()
@@ -133,6 +147,65 @@ def part_beam(name: str, nu: float, dx: float, solid: str) -> None:
                          f"{relative_change(r['quantities'][q], pure[q]):+7.2f}" for q in qn)
         print(f"{r['label']:>17} {r.get('fe_dofs', 0):8d} {r.get('pd_dofs', 0):8d} {cells} "
               f"{r.get('time_total', float('nan')):7.1f}  {r.get('poisson_mismatch', '')}", flush=True)
+
+
+def part_s3_zones(nu: float, dx: float, pd_rows: tuple[str, ...]) -> None:
+    """S3 with one PD zone at a time (skin only, stringer only, both): each zone's share of the error."""
+    print(f"\nS3 with nu = {nu}, PD dx = {dx}, m = 3: one zone at a time, against pure L9 (the other zone's "
+          "footprint stays beam)")
+    pure = run_row(partial(panel_scene, "L9", nu=nu, with_pd=False), label="L9")["quantities"]
+    qn = list(pure)
+    print(f"{'zones':>21} {'material':>10} {'PD dofs':>8} " + " ".join(f"{q + ' vs L9 %':>20}" for q in qn)
+          + f" {'time s':>7}")
+    for key in pd_rows:
+        kw = {"poisson_mismatch": "allow"} if key == "bond-based" else {"pd_material": MATERIALS[key]}
+        for keep in (("skin_pd",), ("stringer_pd",), ("skin_pd", "stringer_pd")):
+            case = panel_scene("L9", dx=dx, nu=nu, **kw)
+            scene = replace(case.scene, zones=tuple(z for z in case.scene.zones if z.name in keep))
+            r = run_row(replace(case, scene=scene), label=key)
+            q = r["quantities"]
+            print(f"{' + '.join(keep):>21} {key:>10} {r['pd_dofs']:8d} "
+                  + " ".join(f"{relative_change(q[n], pure[n]):+20.2f}" for n in qn)
+                  + f" {r['time_total']:7.1f}", flush=True)
+
+
+def plate_fields(x: np.ndarray, nu: float, t: float) -> dict[str, tuple[np.ndarray, float]]:
+    """Exact homogeneous-material fields of a plate 0 <= z <= t (zeta = z - t / 2), unit amplitude.
+
+    Each is (u (N, 3), mean energy density over the thickness / E): stretch (uniaxial stress
+    along y) eps_yy = 1 (W = E / 2); pure bending (uniaxial stress E zeta) eps_yy = zeta, u = (-nu x zeta, y zeta,
+    -(y^2 + nu zeta^2 - nu x^2) / 2) (W = E zeta^2 / 2, mean E t^2 / 24); the plate's twist
+    eps_xy = -zeta, u = (-y zeta, -x zeta, x y) (W = 2 G zeta^2, mean G t^2 / 6, G = E / (2 (1 + nu))).
+    """
+    X, Y, z = x[:, 0], x[:, 1], x[:, 2] - 0.5 * t
+    stretch = np.stack([-nu * X, Y, -nu * z], axis=1)
+    bend = np.stack([-nu * X * z, Y * z, -0.5 * (Y**2 + nu * z**2 - nu * X**2)], axis=1)
+    twist = np.stack([-Y * z, -X * z, X * Y], axis=1)
+    return {"stretch": (stretch, 0.5), "bending": (bend, t**2 / 24.0), "twist": (twist, t**2 / (12.0 * (1.0 + nu)))}
+
+
+def part_plate(nu: float) -> None:
+    """A free PD plate of the skin's thickness (4 mm): energy of exact stretch / bending / twist fields."""
+    t = 4.0
+    print(f"\nFree PD plate 0 <= z <= {t:g} (the S3 skin's thickness), cell layout, m = 3: energy of the "
+          "particles more than a horizon from the plate's edges over the continuum's, for the exact fields")
+    print(f"{'dx':>5} {'layers':>6} {'material':>10} {'nu':>5} {'stretch':>8} {'bending':>8} {'twist':>8}")
+    for dx in (2.0, 1.0, 0.5):
+        delta = 3.0 * dx
+        L = max(24.0, 8.0 * delta)
+        for key in ("lps", "lps-wv", "bond-based"):
+            mnu = 0.25 if key == "bond-based" else nu
+            mat = {"lps": {"model": "lps", "nu": nu}, "lps-wv": {**MATERIALS["lps-wv"], "nu": nu}}.get(key, key)
+            blk = PDBlock(PDZone(Box((0.0, 0.0, 0.0), (L, L, t)), dx=dx, E=E_PAPER, m=3.0, material=mat))
+            x = blk.x
+            mid = np.all(np.abs(x[:, :2] - 0.5 * L) <= 0.5 * L - delta - 1e-9, axis=1)
+            V = blk.volume[mid]
+            ratios = []
+            for u, w_mean in plate_fields(x - [0.5 * L, 0.5 * L, 0.0], mnu, t).values():
+                W = blk.energy_density(u.reshape(-1))[mid]
+                ratios.append(float((W * V).sum() / (V.sum() * E_PAPER * w_mean)))
+            print(f"{dx:5.2f} {round(t / dx):6d} {key:>10} {mnu:5.2f} " + " ".join(f"{r:8.4f}" for r in ratios),
+                  flush=True)
 
 
 # --------------------------------------------------------------------------- near incompressibility
@@ -180,22 +253,31 @@ def part_nearly() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--parts", default="s1,s2,s3,nearly", help="comma-separated: s1, s2, s3, nearly")
+    ap.add_argument("--parts", default="s1,s2,s3,nearly", help="comma-separated: s1, s2, s3, s3zones, plate, nearly")
     ap.add_argument("--dx", type=float, default=2.0, help="PD grid spacing of S2 and S3 (the trade-off's 2)")
     ap.add_argument("--nu", type=float, default=0.33, help="Poisson ratio of S2 and S3")
     ap.add_argument("--solid", choices=("quick", "full"), default="quick", help="3D solid mesh of S2 and S3")
+    ap.add_argument("--rows", default="lps,lps-wv,bond-based",
+                    help="comma-separated PD rows of S2, S3 and s3zones: lps, lps-wv, bond-based")
     args = ap.parse_args()
+    rows = tuple(r.strip() for r in args.rows.split(",") if r.strip())
+    if not rows or set(rows) - set(ROW_LABELS):
+        raise SystemExit(f"--rows {args.rows!r}: expected a comma-separated subset of {list(ROW_LABELS)}")
     t0 = time.perf_counter()
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
     for p in parts:
         if p == "s1":
             part_s1()
         elif p in ("s2", "s3"):
-            part_beam("ibeam" if p == "s2" else "panel", args.nu, args.dx, args.solid)
+            part_beam("ibeam" if p == "s2" else "panel", args.nu, args.dx, args.solid, rows)
+        elif p == "plate":
+            part_plate(args.nu)
+        elif p == "s3zones":
+            part_s3_zones(args.nu, args.dx, rows)
         elif p == "nearly":
             part_nearly()
         else:
-            raise SystemExit(f"unknown part {p!r}; expected s1, s2, s3, nearly")
+            raise SystemExit(f"unknown part {p!r}; expected s1, s2, s3, s3zones, plate, nearly")
     print(f"\ntotal {time.perf_counter() - t0:.0f} s, peak RSS {_peak_gb():.2f} GB")
 
 
