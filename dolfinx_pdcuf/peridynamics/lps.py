@@ -63,7 +63,7 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
-from dolfinx_pdcuf.peridynamics.material import PDMaterial, PDStencil, register_pd_material
+from dolfinx_pdcuf.peridynamics.material import PDMaterial, PDStencil, _norms, register_pd_material
 
 #: Named influence functions omega(r) of the normalised bond length r = |xi| / delta in (0, 1].
 INFLUENCES: dict[str, Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]]] = {
@@ -115,13 +115,6 @@ class LPSCoefficients:
         """Cubic constants ``C11 = kd + p A / m``, ``C12 = kd + p B / m``, ``C44 = p B / m`` (Cauchy-Born)."""
         return (self.kd + self.p * self.A / self.m_bulk, self.kd + self.p * self.B / self.m_bulk,
                 self.p * self.B / self.m_bulk)
-
-
-def _norms(offsets: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    o = offsets.astype(np.float64)
-    n = np.linalg.norm(o, axis=1)
-    n[n == 0] = 1.0
-    return o, n
 
 
 @dataclass(frozen=True)
