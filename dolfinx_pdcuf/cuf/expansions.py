@@ -412,7 +412,47 @@ def _locate_or_raise(section: CrossSection, xz: npt.ArrayLike, cells, who: str):
 
 
 # --------------------------------------------------------------------------- Lagrange
-class LagrangeExpansion:
+class _SpaceExpansion(Expansion):
+    """What every expansion whose terms are the basis of a scalar dolfinx space on the section shares.
+
+    A subclass sets ``section``, ``_forms`` (its :class:`_SectionForms`), ``V`` (the space) and
+    ``_cache`` (an empty dict) in its constructor; the terms are the space's dofs, local to the
+    cells, so the section integrals are sparse.
+    """
+
+    section: CrossSection
+
+    @property
+    def M(self) -> int:
+        """Number of expansion terms M: the dofs of the section space."""
+        return int(self.V.dofmap.index_map.size_local)
+
+    def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
+        """Section matrices (sparse) over a subset of the section cells, cached per subset."""
+        key = np.asarray(cells, dtype=np.int32).tobytes()
+        if key not in self._cache:
+            S = self._forms.matrices(cells)
+            self._cache[key] = SectionIntegrals(tuple(tuple(r) for r in S))
+        return self._cache[key]
+
+    def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
+        """(M,) int F_tau dOmega over a subset of cells."""
+        return self._forms.vector(cells)
+
+    def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+        """(M,) which terms belong to the given cells (nonzero there: their nodes, or vertex, edge and face modes)."""
+        mask = np.zeros(self.M, dtype=bool)
+        mask[self.V.dofmap.list[cells].ravel()] = True
+        return mask
+
+    def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
+                 cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
+        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
+        p, found = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
+        return _lagrange_eval(self.section, self.V, p, found, derivatives)
+
+
+class LagrangeExpansion(_SpaceExpansion):
     """Lagrange expansion (LE): F_tau = nodal basis of the section mesh's Lagrange space.
 
     Args:
@@ -433,38 +473,9 @@ class LagrangeExpansion:
         return self.section.element
 
     @property
-    def M(self) -> int:
-        """Number of expansion terms M: the section mesh's Lagrange nodes."""
-        return int(self.V.dofmap.index_map.size_local)
-
-    @property
     def degree(self) -> int:
         """Polynomial degree of the section element's shape functions."""
         return int(self.section.degree)
-
-    def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
-        """Section matrices (sparse) over a subset of the section cells, cached per subset."""
-        key = np.asarray(cells, dtype=np.int32).tobytes()
-        if key not in self._cache:
-            S = self._forms.matrices(cells)
-            self._cache[key] = SectionIntegrals(tuple(tuple(r) for r in S))
-        return self._cache[key]
-
-    def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
-        """(M,) int F_tau dOmega over a subset of cells."""
-        return self._forms.vector(cells)
-
-    def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
-        """(M,) which section nodes belong to the given cells (the terms nonzero there)."""
-        mask = np.zeros(self.M, dtype=bool)
-        mask[self.V.dofmap.list[cells].ravel()] = True
-        return mask
-
-    def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
-                 cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
-        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
-        p, found = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
-        return _lagrange_eval(self.section, self.V, p, found, derivatives)
 
     def constant_coefficients(self) -> npt.NDArray[np.float64]:
         """(M,) ones: the nodal shape functions sum to 1."""
@@ -571,7 +582,7 @@ class LagrangePExpansion(LagrangeExpansion):
         return f"LagrangePExpansion(p={self.p}, M={self.M}, variant={self.variant!r})"
 
 
-class HierarchicalLegendreExpansion(Expansion):
+class HierarchicalLegendreExpansion(_SpaceExpansion):
     """Hierarchical Legendre expansion (HLE) of degree p on a quadrilateral section mesh (``"HL<p>"``).
 
     The span of the hierarchical Legendre expansions of the CUF literature (Carrera, de
@@ -641,38 +652,9 @@ class HierarchicalLegendreExpansion(Expansion):
         return f"HL{self.p}"
 
     @property
-    def M(self) -> int:
-        """Number of terms: vertex, edge and face modes of the section mesh."""
-        return int(self.V.dofmap.index_map.size_local)
-
-    @property
     def degree(self) -> int:
         """Polynomial degree p of the terms (superlinear: xi^p eta, xi eta^p) on each cell."""
         return self.p
-
-    def integrals(self, cells: npt.NDArray[np.int32]) -> SectionIntegrals:
-        """Section matrices (sparse) over a subset of the section cells, cached per subset."""
-        key = np.asarray(cells, dtype=np.int32).tobytes()
-        if key not in self._cache:
-            S = self._forms.matrices(cells)
-            self._cache[key] = SectionIntegrals(tuple(tuple(r) for r in S))
-        return self._cache[key]
-
-    def term_integrals(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.float64]:
-        """(M,) int F_tau dOmega over a subset of cells."""
-        return self._forms.vector(cells)
-
-    def support(self, cells: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
-        """(M,) the modes of the given cells (their vertices, edges and faces)."""
-        mask = np.zeros(self.M, dtype=bool)
-        mask[self.V.dofmap.list[cells].ravel()] = True
-        return mask
-
-    def evaluate(self, xz: npt.ArrayLike, derivatives: bool = False,
-                 cells: npt.NDArray[np.int32] | None = None) -> list[sp.csr_array]:
-        """F_tau (and d/dx, d/dz) at points: 1 or 3 sparse (n, M) matrices, see :meth:`Expansion.evaluate`."""
-        p, found = _locate_or_raise(self.section, xz, cells, f"{self.name} expansion")
-        return _lagrange_eval(self.section, self.V, p, found, derivatives)
 
     def constant_coefficients(self) -> npt.NDArray[np.float64]:
         """(M,) the interpolant of 1: ones on the vertex modes, zero on the edge and face modes."""
