@@ -651,6 +651,48 @@ def _number_type(a: npt.NDArray) -> tuple[str, int]:
     raise InputError(f"cannot store an array of dtype {a.dtype} in XDMF; use numbers or booleans.")
 
 
+def _point_fields(f, h5name: str, group: str, fields: Mapping[str, npt.ArrayLike], n: int, who: str,
+                  pad: str) -> list[str]:
+    """Store per-point fields under ``group/`` of an open HDF5 file; their XDMF ``Attribute`` elements.
+
+    Args:
+        f: the open h5py file.
+        h5name: the HDF5 file's name as the XDMF file refers to it.
+        group: the HDF5 group of the fields (``fields``, ``frames/<k>``).
+        fields: name -> array with one row per point (shapes: :func:`write_particles_xdmf`).
+        n: number of points.
+        who: the writer's name in error messages.
+        pad: indentation of the ``Attribute`` elements.
+    """
+    attrs = []
+    for key, val in fields.items():
+        if "/" in key or not key:
+            raise InputError(f"{who}: field name {key!r} must be non-empty without '/'.")
+        a, kind = _attribute(key, np.asarray(val), n)
+        f.create_dataset(f"{group}/{key}", data=a)
+        nt, prec = _number_type(a)
+        dims = " ".join(str(s) for s in a.shape)
+        attrs.append(
+            f'{pad}<Attribute Name="{key}" AttributeType="{kind}" Center="Node">\n'
+            f'{pad}  <DataItem Dimensions="{dims}" NumberType="{nt}" Precision="{prec}" '
+            f'Format="HDF">{h5name}:/{group}/{key}</DataItem>\n'
+            f'{pad}</Attribute>\n')
+    return attrs
+
+
+def _polyvertex(h5name: str, n: int, pad: str) -> str:
+    """XDMF ``Topology`` (one vertex per point) and ``Geometry`` of ``n`` points stored at /topology, /geometry."""
+    return (
+        f'{pad}<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">\n'
+        f'{pad}  <DataItem Dimensions="{n} 1" NumberType="Int" Precision="8" Format="HDF">'
+        f'{h5name}:/topology</DataItem>\n'
+        f'{pad}</Topology>\n'
+        f'{pad}<Geometry GeometryType="XYZ">\n'
+        f'{pad}  <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">'
+        f'{h5name}:/geometry</DataItem>\n'
+        f'{pad}</Geometry>\n')
+
+
 def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
                          fields: Mapping[str, npt.ArrayLike] | None = None, name: str = "particles") -> Path:
     """Write points with per-point data as an XDMF point cloud (``Polyvertex``, HDF5 heavy data).
@@ -684,35 +726,16 @@ def write_particles_xdmf(path: str | os.PathLike, x: npt.ArrayLike,
     n = X.shape[0]
     path = _xdmf_file(path, "write_particles_xdmf")
     h5 = path.with_suffix(".h5")
-    attrs = []
     with h5py.File(h5, "w") as f:
         f.create_dataset("geometry", data=X)
         f.create_dataset("topology", data=np.arange(n, dtype=np.int64).reshape(n, 1))
-        for key, val in (fields or {}).items():
-            if "/" in key or not key:
-                raise InputError(f"write_particles_xdmf: field name {key!r} must be non-empty without '/'.")
-            a, kind = _attribute(key, np.asarray(val), n)
-            f.create_dataset(f"fields/{key}", data=a)
-            nt, prec = _number_type(a)
-            dims = " ".join(str(s) for s in a.shape)
-            attrs.append(
-                f'      <Attribute Name="{key}" AttributeType="{kind}" Center="Node">\n'
-                f'        <DataItem Dimensions="{dims}" NumberType="{nt}" Precision="{prec}" '
-                f'Format="HDF">{h5.name}:/fields/{key}</DataItem>\n'
-                f'      </Attribute>\n')
+        attrs = _point_fields(f, h5.name, "fields", fields or {}, n, "write_particles_xdmf", " " * 6)
     xml = (
         '<?xml version="1.0"?>\n'
         '<Xdmf Version="3.0">\n'
         '  <Domain>\n'
         f'    <Grid Name="{name}" GridType="Uniform">\n'
-        f'      <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">\n'
-        f'        <DataItem Dimensions="{n} 1" NumberType="Int" Precision="8" Format="HDF">'
-        f'{h5.name}:/topology</DataItem>\n'
-        '      </Topology>\n'
-        '      <Geometry GeometryType="XYZ">\n'
-        f'        <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">'
-        f'{h5.name}:/geometry</DataItem>\n'
-        '      </Geometry>\n'
+        + _polyvertex(h5.name, n, " " * 6)
         + "".join(attrs)
         + '    </Grid>\n'
         '  </Domain>\n'
@@ -834,30 +857,11 @@ def write_particles_series(path: str | os.PathLike, x: npt.ArrayLike,
         f.create_dataset("geometry", data=X)
         f.create_dataset("topology", data=np.arange(n, dtype=np.int64).reshape(n, 1))
         for k, (tk, fields) in enumerate(zip(t, frames)):
-            attrs = []
-            for key, val in fields.items():
-                if "/" in key or not key:
-                    raise InputError(f"write_particles_series: field name {key!r} must be non-empty without '/'.")
-                a, kind = _attribute(key, np.asarray(val), n)
-                f.create_dataset(f"frames/{k}/{key}", data=a)
-                nt, prec = _number_type(a)
-                dims = " ".join(str(s) for s in a.shape)
-                attrs.append(
-                    f'        <Attribute Name="{key}" AttributeType="{kind}" Center="Node">\n'
-                    f'          <DataItem Dimensions="{dims}" NumberType="{nt}" Precision="{prec}" '
-                    f'Format="HDF">{h5.name}:/frames/{k}/{key}</DataItem>\n'
-                    f'        </Attribute>\n')
+            attrs = _point_fields(f, h5.name, f"frames/{k}", fields, n, "write_particles_series", " " * 8)
             grids.append(
                 f'      <Grid Name="{name}_{k}" GridType="Uniform">\n'
                 f'        <Time Value="{tk:.17g}"/>\n'
-                f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">\n'
-                f'          <DataItem Dimensions="{n} 1" NumberType="Int" Precision="8" Format="HDF">'
-                f'{h5.name}:/topology</DataItem>\n'
-                '        </Topology>\n'
-                '        <Geometry GeometryType="XYZ">\n'
-                f'          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">'
-                f'{h5.name}:/geometry</DataItem>\n'
-                '        </Geometry>\n'
+                + _polyvertex(h5.name, n, " " * 8)
                 + "".join(attrs)
                 + '      </Grid>\n')
     path.write_text(
