@@ -6,6 +6,7 @@ Serial: everything lives on one process; the PETSc objects take a communicator a
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from functools import cached_property
@@ -109,11 +110,7 @@ class PDBlock:
         self.surface = surface_factors(zone.surface_correction, self.intact_neighbours, self.beta,
                                        self.offset_weights, material=mat)
         #: The material's own operators (None: K^PD from the pair stencil, what bond-based does).
-        self.assembly: PDAssembly | None = mat.assembly(PDStencil(
-            x=self.grid.x, ijk=self.grid.ijk, volume=self.grid.volume, neighbours=self.neighbours,
-            beta=self.beta, weights=self.offset_weights, E=float(zone.E), m=float(zone.m), dx=float(zone.dx),
-            surface_method=zone.surface_correction, surface=self.surface,
-        ))
+        self.assembly: PDAssembly | None = self._material_assembly(self.neighbours)
         t = time.perf_counter() - t0
         if t > _REPORT_AFTER:
             _progress_log.info("PD zone %r: %d particles, %d bonds built in %.1f s", zone.name, self.n_particles,
@@ -144,6 +141,38 @@ class PDBlock:
     def damage(self) -> npt.NDArray[np.float64]:
         """Damage per particle, ``1 - bonds / bonds of the uncut lattice`` (N,) (:func:`.cracks.damage`)."""
         return damage(self.neighbours, self.intact_neighbours)
+
+    def _material_assembly(self, neighbours: Neighbours) -> PDAssembly | None:
+        """The material's own operators on a neighbour table of this block's particles (None: the pair stencil)."""
+        zone = self.zone
+        return self.material.assembly(PDStencil(
+            x=self.grid.x, ijk=self.grid.ijk, volume=self.grid.volume, neighbours=neighbours,
+            beta=self.beta, weights=self.offset_weights, E=float(zone.E), m=float(zone.m), dx=float(zone.dx),
+            surface_method=zone.surface_correction, surface=self.surface,
+        ))
+
+    def with_neighbours(self, neighbours: Neighbours) -> PDBlock:
+        """A copy of the block on another neighbour table of the same particles (e.g. with bonds broken).
+
+        The stiffness and the diagonal blocks are recomputed from the new table on first use; a
+        material with operators of its own (state-based) rebuilds them; the particles, the
+        surface factors, the bulk lattice constants and the uncut table (:attr:`intact_neighbours`,
+        hence :attr:`damage`) are those of this block.
+
+        Raises:
+            InputError: If the table does not belong to the block's particles and stencil.
+        """
+        if neighbours.table.shape != self.neighbours.table.shape or not np.array_equal(neighbours.offsets,
+                                                                                        self.neighbours.offsets):
+            raise InputError(f"with_neighbours: a table of shape {neighbours.table.shape} for PD zone "
+                             f"{self.zone.name!r}, expected {self.neighbours.table.shape} on the block's stencil.")
+        new = copy.copy(self)
+        new.__dict__.pop("_K", None)
+        new.__dict__.pop("diagonal_blocks", None)
+        new.neighbours = neighbours
+        if self.assembly is not None:
+            new.assembly = self._material_assembly(neighbours)
+        return new
 
     @property
     def material(self) -> PDMaterial:

@@ -37,7 +37,6 @@ Serial.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 
 import numpy as np
@@ -46,7 +45,7 @@ import numpy.typing as npt
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics.block import PDBlock
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
-from dolfinx_pdcuf.peridynamics.material import BondBased, PDMaterial, PDStencil
+from dolfinx_pdcuf.peridynamics.material import BondBased, PDMaterial
 
 __all__ = [
     "BondBreak",
@@ -207,28 +206,14 @@ def first_failure_factor(block: PDBlock, u: npt.ArrayLike, s0: float) -> float:
 def with_neighbours(block: PDBlock, neighbours: Neighbours) -> PDBlock:
     """A copy of the block on another neighbour table of the same particles (e.g. with bonds broken).
 
-    The stiffness and the diagonal blocks are recomputed from the new table on first use; a
+    :meth:`.block.PDBlock.with_neighbours`: the stiffness is recomputed from the new table, a
     material with operators of its own (state-based) rebuilds them; the surface factors and
     the bulk lattice constants are those of the original block (module notes).
 
     Raises:
         InputError: If the table does not belong to the block's particles and stencil.
     """
-    if neighbours.table.shape != block.neighbours.table.shape or not np.array_equal(neighbours.offsets,
-                                                                                     block.neighbours.offsets):
-        raise InputError(f"with_neighbours: a table of shape {neighbours.table.shape} for PD zone "
-                         f"{block.zone.name!r}, expected {block.neighbours.table.shape} on the block's stencil.")
-    new = copy.copy(block)
-    new.__dict__.pop("_K", None)
-    new.__dict__.pop("diagonal_blocks", None)
-    new.neighbours = neighbours
-    if block.assembly is not None:
-        new.assembly = block.material.assembly(PDStencil(
-            x=block.x, ijk=block.ijk, volume=block.volume, neighbours=neighbours, beta=block.beta,
-            weights=block.offset_weights, E=float(block.zone.E), m=float(block.zone.m), dx=float(block.zone.dx),
-            surface_method=block.zone.surface_correction, surface=block.surface,
-        ))
-    return new
+    return block.with_neighbours(neighbours)
 
 
 class BondBreak:
