@@ -59,6 +59,7 @@ import json
 import time
 
 import numpy as np
+from mpi4py import MPI
 
 from dolfinx_pdcuf.io.xdmf import write_scene
 from dolfinx_pdcuf.scene.builder import build
@@ -74,6 +75,10 @@ from dolfinx_pdcuf.studies.measures import (
 args = demo_options("demo_bar_tension", "S1: a PD bar between two CUF beams",
                     "fewer rows (used by the tests)")
 out = args.out
+# Under mpiexec every rank builds the scenes and the coupled systems are distributed over them;
+# the results are the same on every rank, and rank 0 prints and writes them.
+comm = MPI.COMM_WORLD
+say = print if comm.rank == 0 else (lambda *a, **k: None)
 
 E = 1.0e4  # the paper's material for FE and PD (dolfinx_pdcuf.scene.builtin.E_PAPER)
 PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.250,
@@ -93,7 +98,7 @@ PAPER = {("TE1", 2): 0.223, ("TE1", 3): 0.261, ("L4", 2): 0.243, ("L4", 3): 0.25
 # +
 def run(label: str, kin: str, m: float, interface: str, **kw) -> dict:
     t0 = time.perf_counter()
-    model = build(bar_scene(kin, m, interface=interface, **kw).scene)
+    model = build(bar_scene(kin, m, interface=interface, **kw).scene, comm)
     sol = model.solve()
     block = model.blocks[0]
     x, u = block.x, sol.pd_displacement(0)
@@ -130,12 +135,12 @@ for m in (2.0, 3.0):
 
 
 def show(title: str, rs: list[dict]) -> None:
-    print(f"\n{title}")
-    print(f"{'model':>22} {'delta':>5} {'itf':>5} {'layout':>6} {'rule':>6} {'FE dofs':>7} {'PD dofs':>7} "
+    say(f"\n{title}")
+    say(f"{'model':>22} {'delta':>5} {'itf':>5} {'layout':>6} {'rule':>6} {'FE dofs':>7} {'PD dofs':>7} "
           f"{'nu':>7} {'err %':>6} {'paper':>6} {'nu_bulk':>7} {'kink':>5} {'uy dev':>6} {'tip/an':>6} {'s':>5}")
     for r in rs:
         paper = f"{r['paper_nu']:.3f}" if r["paper_nu"] is not None else "-"
-        print(f"{r['model']:>22} {r['delta']:5.0f} {r['interface']:>5} {r['layout']:>6} {r['rule']:>6} "
+        say(f"{r['model']:>22} {r['delta']:5.0f} {r['interface']:>5} {r['layout']:>6} {r['rule']:>6} "
               f"{r['fe_dofs']:7d} {r['pd_dofs']:7d} {r['nu']:7.4f} {r['err_pct']:6.1f} {paper:>6} "
               f"{r['nu_bulk']:7.4f} {r['kink']:5.2f} {r['uy_dev']:6.4f} {r['u_tip'] / r['u_tip_analytic']:6.3f} "
               f"{r['time_s']:5.2f}")
@@ -205,11 +210,14 @@ try:
     ax2.set_title("interface distortion in the PD zone")
     ax2.legend()
     fig.tight_layout()
-    fig.savefig(out / "bar_uy.png", dpi=120)
+    if comm.rank == 0:
+        fig.savefig(out / "bar_uy.png", dpi=120)
 except ImportError:
-    print("matplotlib not installed: no PNG written")
-write_scene(next(q for q in more if q["kinematics"] == "TE1" and q["delta"] == 2.0)["_sol"], out / "TE1-PD_layer")
-(out / "results.json").write_text(json.dumps(records, indent=1))
-print(f"\nwrote {out / 'results.json'}, {out / 'bar_uy.png'} and {out / 'TE1-PD_layer'}/*.xdmf")
+    say("matplotlib not installed: no PNG written")
+write_scene(next(q for q in more if q["kinematics"] == "TE1" and q["delta"] == 2.0)["_sol"], out / "TE1-PD_layer",
+            comm=comm)
+if comm.rank == 0:
+    (out / "results.json").write_text(json.dumps(records, indent=1))
+say(f"\nwrote {out / 'results.json'}, {out / 'bar_uy.png'} and {out / 'TE1-PD_layer'}/*.xdmf")
 show_figures(out / "bar_uy.png")  # in a notebook only (the docs)
 # -

@@ -297,7 +297,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     case = SCENES[args.scene](**_scene_kwargs(args))
     t_scene = time.perf_counter() - t0
     log.info("%s (%s): building the model", args.scene, case.scene.name)
-    model = build(case.scene)
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD  # under mpiexec the coupled system is distributed over the ranks
+    model = build(case.scene, comm)
     log.info("%s: %d FE dofs, %d PD dofs; solving (%s)", args.scene, model.fe_dofs, model.pd_dofs, args.solver)
     petsc_options = dict(args.petsc_option) or None
     solution = model.solve(route=args.solver, petsc_options=petsc_options)
@@ -335,7 +338,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         t1 = time.perf_counter()
         log.info("%s: writing %s", args.scene, args.output)
         try:
-            written = xdmf.write_scene(solution, args.output)
+            written = xdmf.write_scene(solution, args.output, comm=comm)
             files = {k: [str(p) for p in v] for k, v in written.items()}
         except (OSError, PDCUFError) as e:
             write_error = f"could not write the XDMF files to {str(args.output)!r}: {e}"
@@ -355,7 +358,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             out.mkdir(parents=True, exist_ok=True)
             record["files"]["results"] = [str(out / "results.json")]
             rec = {k: v for k, v in record.items() if not k.startswith("_")}
-            (out / "results.json").write_text(json.dumps(rec, indent=1))
+            if comm.rank == 0:
+                (out / "results.json").write_text(json.dumps(rec, indent=1))
         except OSError as e:
             record["files"].pop("results", None)
             write_error = "; ".join(filter(None, [write_error, f"could not write {str(out / 'results.json')!r}: {e}"]))
@@ -496,6 +500,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SingularSystemError as e:
         print(f"{parser.prog}: solve failed: {e}", file=sys.stderr)
         return 1
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.rank != 0:  # under mpiexec: rank 0 reports
+        return 1 if record.get("_write_error") else 0
     print(record["_table"])
     if args.tolerance is not None:
         if args.output is not None:

@@ -14,13 +14,16 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions"]
+from dolfinx_pdcuf.errors import InputError
+
+__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions", "same_on_all_ranks"]
 
 
 def rigid_body_motions(x: npt.ArrayLike, centre: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
@@ -124,3 +127,24 @@ def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
     indices = np.concatenate([p.indices.astype(idx) + idx(nc[k]) for k, p in enumerate(csr)])
     data = np.concatenate([p.data for p in csr])
     return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
+
+
+def same_on_all_ranks(comm: MPI.Comm, value: Any, what: str) -> None:
+    """Check, collectively, that every rank holds the same ``value`` (a picklable description).
+
+    A model or an option that differs between the ranks would make them take different
+    paths through collective operations and hang; this turns it into the same error on
+    every rank, before the first collective of the solve.
+
+    Raises:
+        InputError: On every rank, naming the ranks whose value differs from rank 0's.
+    """
+    if comm.size == 1:
+        return
+    values = comm.allgather(value)
+    differ = [r for r, v in enumerate(values) if v != values[0]]
+    if differ:
+        raise InputError(
+            f"{what} differs between the MPI ranks: rank(s) {differ} hold {values[differ[0]]!r}, rank 0 holds "
+            f"{values[0]!r}. Every rank must build the same model with the same options (give each rank the "
+            "same input; do not make it depend on the rank).")

@@ -32,12 +32,13 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import ConvergenceError, InputError, ResourceError, SingularSystemError
 from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
+from dolfinx_pdcuf.linalg import same_on_all_ranks
 from dolfinx_pdcuf.progress import Progress
 from dolfinx_pdcuf.progress import logger as progress_logger
 
 __all__ = ["DEFAULT_DIRECT", "KNOWN_OPTIONS", "SolveInfo", "check_unused_options", "diagnose_divergence",
            "diagnose_petsc_error", "petsc_matrix", "reason_name",
-           "solve_linear", "validate_petsc_options"]
+           "solve_linear", "solve_petsc", "validate_petsc_options"]
 
 #: Sparse direct solve (MUMPS LU; the default for beam systems).
 DEFAULT_DIRECT: dict[str, Any] = {
@@ -611,59 +612,139 @@ def solve_linear(
     options = _merged_options(petsc_options, f"solve_linear ({what})")
     if n == 0:
         return np.zeros(0), SolveInfo(0, 0.0, 0, 0, {}, options, 0)
-    scale = float(np.abs(b).max(initial=0.0)) or 1.0
+    t0 = time.perf_counter()
+    Ap = petsc_matrix(A, comm, block_size=block_size)
+    nns = None
+    if near_nullspace is not None:
+        # GAMG wants an orthonormal basis
+        nns = linalg_near_nullspace(near_nullspace, comm, template=Ap)
+    bp = Ap.createVecLeft()
+    bp.array[:] = b
+    t_convert = time.perf_counter() - t0
+    try:
+        xp, info = _solve_checked(Ap, bp, options, petsc_options_prefix, rtol_check, max_refinements, nns, what,
+                                  ksp_setup)
+        x = xp.array.copy()
+        xp.destroy()
+    finally:
+        Ap.destroy()
+        bp.destroy()
+    info.times["petsc_setup"] += t_convert
+    return x, info
+
+
+def solve_petsc(
+    A,
+    b,
+    petsc_options: Mapping[str, Any] | None = None,
+    petsc_options_prefix: str = "pdcuf_",
+    rtol_check: float = 1e-10,
+    max_refinements: int = 3,
+    near_nullspace=None,
+    what: str = "system",
+    ksp_setup: Callable[[Any], None] | None = None,
+):
+    """:func:`solve_linear` for a system already held by PETSc (any communicator, distributed or not).
+
+    The same options, checks, MUMPS workspace retries, refinement and diagnosis; the
+    backward error and the refinement use the PETSc matrix (``MatMult``, ``MatNorm``), so a
+    distributed system is never gathered.
+
+    Args:
+        A: The assembled PETSc matrix (AIJ or BAIJ; its block size as the caller wants it).
+        b: The right-hand side (a PETSc Vec of A's row layout); not modified.
+        petsc_options: Overrides of :data:`DEFAULT_DIRECT` (names without prefix).
+        petsc_options_prefix: Options prefix of the KSP.
+        rtol_check: Backward-error limit (see :func:`solve_linear`).
+        max_refinements: Refinement steps reusing the factorisation.
+        near_nullspace: A ``PETSc.NullSpace`` to attach as the near null space (GAMG), or None.
+        what: Name used in messages.
+        ksp_setup: ``ksp_setup(ksp)`` before ``setFromOptions`` (e.g. a multigrid hierarchy).
+
+    Returns:
+        The solution (a new PETSc Vec of A's column layout, the caller owns it) and a :class:`SolveInfo`.
+    """
+    comm = A.getComm().tompi4py()
+    if comm.size > 1:  # before anything can raise on one rank only
+        same_on_all_ranks(comm, repr(sorted((str(k), repr(v)) for k, v in dict(petsc_options or {}).items())),
+                          f"the PETSc options of the {what}")
+    options = _merged_options(petsc_options, f"solve_linear ({what})")
+    return _solve_checked(A, b, options, petsc_options_prefix, rtol_check, max_refinements, near_nullspace, what,
+                          ksp_setup)
+
+
+def _solve_checked(A, b, options: dict[str, Any], prefix: str, rtol_check: float, max_refinements: int,
+                   near_nullspace, what: str, ksp_setup: Callable[[Any], None] | None):
+    """The MUMPS-workspace retries around :func:`_solve_once` (PETSc objects in and out)."""
+    from petsc4py import PETSc
+
+    n = A.getSize()[0]
+    scale = b.norm(PETSc.NormType.INFINITY) or 1.0
+    bs = b.copy()
+    bs.scale(1.0 / scale)
+    if near_nullspace is not None:
+        A.setNearNullSpace(near_nullspace)
     retries = 0
-    while True:
-        try:
-            x, info = _solve_once(A, b / scale, options, petsc_options_prefix, comm, rtol_check, max_refinements,
-                                  near_nullspace, block_size, what, ksp_setup)
-            break
-        except _MumpsWorkspace as w:
-            if retries >= MUMPS_RETRIES:
-                raise ResourceError(
-                    f"the {what} ({n} dofs): the MUMPS factorisation ran out of workspace "
-                    f"({_mumps_text(w.infog1, w.infog2)}) "
-                    f"even with ICNTL(14) = {options.get('mat_mumps_icntl_14')} after {retries} retries; free memory, "
-                    "raise mat_mumps_icntl_14 further or use an iterative solve (petsc_options {'ksp_type': 'cg', "
-                    "'pc_type': 'gamg'}; route='condensed-gamg' for coupled scenes).") from None
-            old = options.get("mat_mumps_icntl_14")
+    try:
+        while True:
             try:
-                new = max(MUMPS_RETRY_ICNTL14, 2 * int(float(old))) if old is not None else MUMPS_RETRY_ICNTL14
-            except ValueError:
-                new = MUMPS_RETRY_ICNTL14
-            options["mat_mumps_icntl_14"] = new
-            retries += 1
-            progress_logger.info("%s: MUMPS workspace too small (%s); retrying with ICNTL(14) = %d",
-                                 what, _mumps_text(w.infog1, w.infog2), new)
-    x *= scale
+                x, info = _solve_once(A, bs, options, prefix, rtol_check, max_refinements, what, ksp_setup)
+                break
+            except _MumpsWorkspace as w:
+                if retries >= MUMPS_RETRIES:
+                    raise ResourceError(
+                        f"the {what} ({n} dofs): the MUMPS factorisation ran out of workspace "
+                        f"({_mumps_text(w.infog1, w.infog2)}) "
+                        f"even with ICNTL(14) = {options.get('mat_mumps_icntl_14')} after {retries} retries; free "
+                        "memory, raise mat_mumps_icntl_14 further or use an iterative solve (petsc_options "
+                        "{'ksp_type': 'cg', 'pc_type': 'gamg'}; route='condensed-gamg' for coupled scenes).") from None
+                old = options.get("mat_mumps_icntl_14")
+                try:
+                    new = max(MUMPS_RETRY_ICNTL14, 2 * int(float(old))) if old is not None else MUMPS_RETRY_ICNTL14
+                except ValueError:
+                    new = MUMPS_RETRY_ICNTL14
+                options["mat_mumps_icntl_14"] = new
+                retries += 1
+                progress_logger.info("%s: MUMPS workspace too small (%s); retrying with ICNTL(14) = %d",
+                                     what, _mumps_text(w.infog1, w.infog2), new)
+    finally:
+        bs.destroy()
+    x.scale(scale)
     info.retries = retries
     return x, info
 
 
-def _solve_once(A: sp.csr_array, b: npt.NDArray[np.float64], options: dict[str, Any], prefix: str, comm: MPI.Comm,
-                rtol_check: float, max_refinements: int, near_nullspace, block_size: int, what: str,
-                ksp_setup: Callable[[Any], None] | None) -> tuple[npt.NDArray[np.float64], SolveInfo]:
-    """One KSP set-up and solve of :func:`solve_linear` (the retries wrap it)."""
+def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, max_refinements: int, what: str,
+                ksp_setup: Callable[[Any], None] | None):
+    """One KSP set-up and solve of :func:`solve_linear` (the retries wrap it); PETSc objects in and out."""
     from petsc4py import PETSc
 
-    n = A.shape[0]
-    t0 = time.perf_counter()
-    Ap = petsc_matrix(A, comm, block_size=block_size)
-    if near_nullspace is not None:
-        # GAMG wants an orthonormal basis
-        Ap.setNearNullSpace(linalg_near_nullspace(near_nullspace, comm, template=Ap))
+    n = A.getSize()[0]
+    comm = A.getComm()
     t1 = time.perf_counter()
     ksp = PETSc.KSP().create(comm)
-    ksp.setOperators(Ap)
+    ksp.setOperators(A)
     ksp.setOptionsPrefix(prefix)
     _set_options(prefix, options)
     stage = "options"
+    xp, r = A.createVecRight(), A.createVecLeft()
+    normA = A.norm(PETSc.NormType.INFINITY)
+    normb = b.norm(PETSc.NormType.INFINITY)
+
+    def backward_error() -> float:
+        """|b - A x|_inf / (|A|_inf |x|_inf + |b|_inf), the residual left in r."""
+        A.mult(xp, r)
+        r.aypx(-1.0, b)
+        xn = xp.norm(PETSc.NormType.INFINITY)
+        if not np.isfinite(xn):
+            return float("inf")
+        den = normA * xn + normb
+        return float(r.norm(PETSc.NormType.INFINITY)) / (den if den > 0 else 1.0)
+
     try:
         if ksp_setup is not None:
             ksp_setup(ksp)
         ksp.setFromOptions()
-        bp, xp = Ap.createVecRight(), Ap.createVecLeft()
-        bp.array[:] = b
         stage = "setup"
         ksp.setUp()
         null_pivots = _mumps_null_pivots(ksp)
@@ -675,26 +756,26 @@ def _solve_once(A: sp.csr_array, b: npt.NDArray[np.float64], options: dict[str, 
                                  ksp.getPC().getType(), n, t2 - t1)
         progress = _ksp_progress(ksp, what, n, options)
         stage = "solving"
-        ksp.solve(bp, xp)
+        ksp.solve(b, xp)
         reason = ksp.getConvergedReason()
         its = ksp.getIterationNumber()
-        x = xp.array.copy()
-        res = _backward_error(A, x, b)
+        res = backward_error()
         # Iterative refinement with the same factorisation: slender beams and stiff/soft
         # contrasts give condition numbers where one LU solve leaves ~1e-9.
         refinements = 0
-        while reason >= 0 and res > rtol_check and refinements < max_refinements and np.all(np.isfinite(x)):
-            bp.array[:] = b - A @ x
-            ksp.solve(bp, xp)
-            x += xp.array
-            res = _backward_error(A, x, b)
+        dx = A.createVecRight()
+        while reason >= 0 and res > rtol_check and refinements < max_refinements and np.isfinite(res):
+            ksp.solve(r, dx)
+            xp.axpy(1.0, dx)
+            res = backward_error()
             refinements += 1
+        dx.destroy()
         t3 = time.perf_counter()
         if progress is not None:
             progress.close()
         check_unused_options(prefix, options, f"solve_linear ({what})")
-        nb = float(np.linalg.norm(b))
-        rel = float(np.linalg.norm(b - A @ x)) / (nb if nb > 0 else 1.0) if np.all(np.isfinite(x)) else np.inf
+        nb = b.norm()
+        rel = float(r.norm()) / (nb if nb > 0 else 1.0) if np.isfinite(res) else np.inf
         if null_pivots > 0:
             raise SingularSystemError(
                 f"the {what} ({n} dofs) is singular: the factorisation found {null_pivots} null pivot(s), i.e. that "
@@ -703,12 +784,16 @@ def _solve_once(A: sp.csr_array, b: npt.NDArray[np.float64], options: dict[str, 
         if reason < 0:
             diagnose_divergence(reason, ksp, what, n, options, rel, retry=True)
     except PETSc.Error as exc:
+        xp.destroy()
         diagnose_petsc_error(exc, ksp, stage, what, n, options, retry=True)
         raise  # pragma: no cover - diagnose_petsc_error always raises
+    except BaseException:
+        xp.destroy()
+        raise
     finally:
         _clear_options(prefix, options)
         ksp.destroy()
-        Ap.destroy()
+        r.destroy()
     direct = str(options.get("ksp_type", "")).lower() == "preonly"
     limit = rtol_check
     if not direct:
@@ -720,6 +805,7 @@ def _solve_once(A: sp.csr_array, b: npt.NDArray[np.float64], options: dict[str, 
     # solve gets |b - A x| / |b| small; singular systems are caught before (supports checked
     # against the rigid-body modes) and by MUMPS's null-pivot detection.
     if res > limit:
+        xp.destroy()
         if direct:
             raise SingularSystemError(
                 f"the {what} ({n} dofs) could not be solved to the backward-error limit: {res:.3g} (limit {limit:g}) "
@@ -730,9 +816,9 @@ def _solve_once(A: sp.csr_array, b: npt.NDArray[np.float64], options: dict[str, 
             f"{reason_name(reason)} after {its} iteration(s), but the backward error is {res:.3g} (limit {limit:g}): "
             "PETSc's convergence test measured another residual norm; tighten ksp_rtol, set ksp_norm_type "
             "unpreconditioned, or use the direct default.")
-    info = SolveInfo(n, res, its, reason, {"petsc_setup": t1 - t0, "factor_setup": t2 - t1, "solve": t3 - t2},
+    info = SolveInfo(n, res, its, reason, {"petsc_setup": 0.0, "factor_setup": t2 - t1, "solve": t3 - t2},
                      dict(options), refinements)
-    return x, info
+    return xp, info
 
 
 #: Seconds a phase must last before it is reported (progress lines, set-up times).
@@ -773,13 +859,3 @@ def _mumps_info(ksp, k: int) -> int:
 def _mumps_null_pivots(ksp) -> int:
     """Number of null pivots MUMPS found (INFOG(28)); 0 when MUMPS is not the factoriser."""
     return _mumps_info(ksp, 28)
-
-
-def _backward_error(A: sp.csr_array, x: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
-    """Normwise backward error |b - A x|_inf / (|A|_inf |x|_inf + |b|_inf)."""
-    if not np.all(np.isfinite(x)):
-        return float("inf")
-    r = b - A @ x
-    normA = float(abs(A).sum(axis=1).max()) if A.nnz else 0.0
-    den = normA * float(np.abs(x).max(initial=0.0)) + float(np.abs(b).max(initial=0.0))
-    return float(np.abs(r).max(initial=0.0)) / (den if den > 0 else 1.0)

@@ -256,9 +256,9 @@ def test_floating_zone_is_refused_before_factorisation(monkeypatch: pytest.Monke
     import dolfinx_pdcuf.coupling.hybrid as hybrid
 
     def no_solve(*args: object, **kwargs: object) -> None:
-        raise AssertionError("solve_linear must not be reached")
+        raise AssertionError("solve_petsc must not be reached")
 
-    monkeypatch.setattr(hybrid, "solve_linear", no_solve)
+    monkeypatch.setattr(hybrid, "solve_petsc", no_solve)
     a, b = PDBlock(_zone(2)), PDBlock(PDZone(Box((-5, 40, 20), (5, 60, 30)), dx=1.0, E=E, m=2,
                                                 layout="node", name="loose"))
     with pytest.raises(InputError, match="'loose'.*tied to no beam"):

@@ -14,6 +14,7 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling.multigrid import (
+    FE_COARSE_SPACES,
     galerkin_operators,
     grid_prolongation,
     hybrid_prolongations,
@@ -62,7 +63,7 @@ def test_hybrid_prolongations_rows_and_levels(thin_model):
     _, model = thin_model
     h = model.hybrid
     Z, indep = h.condensation()
-    Ps, levels = hybrid_prolongations(h, coarse_pd_dofs=1000)
+    Ps, levels = hybrid_prolongations(h, coarse_pd_dofs=1000)  # a Taylor beam keeps its FE dofs (fe_coarse)
     assert len(levels) == len(Ps) + 1 >= 3
     assert levels[0].size == indep.size
     n_fe = int(np.count_nonzero(indep >= h.fe_offset))
@@ -129,3 +130,122 @@ def test_gmg_bar_variants(kinematics, m, interface, partial_volume):
     assert sol.info.solve.iterations <= 15
     assert np.linalg.norm(sol.U - ref.U) <= 1e-8 * np.linalg.norm(ref.U)
     assert np.linalg.norm(sol.lam - ref.lam) <= 1e-8 * np.linalg.norm(ref.lam)
+
+
+@pytest.fixture(scope="module")
+def bar_l9():
+    """S1 bar with L9 near the PD zone and TE1 beyond (joints: FE slave dofs), 3 B2 elements per piece."""
+    case = bar_scene("L9", m=3.0, interface="layer", far_kinematics="TE1", n_elements=3, near_margin=10.0)
+    return case, build(case.scene)
+
+
+def _fe_rows(h, fine):
+    """Per fine FE row of level 0: (beam, axial node, section node, component) from the beams' dof layout."""
+    _, indep = h.condensation()
+    fe = indep[indep >= h.fe_offset] - h.fe_offset
+    bm = h.beam_model
+    beam_of = np.searchsorted(bm.offsets, fe, side="right") - 1
+    out = np.empty((fe.size, 4), dtype=np.int64)
+    for b, beam in enumerate(bm.beams):
+        sel = beam_of == b
+        full = np.flatnonzero(beam.used)[fe[sel] - bm.offsets[b]]  # full index (node * M + term) * 3 + comp
+        out[sel] = np.column_stack([np.full(full.size, b), full // (3 * beam.M), (full // 3) % beam.M, full % 3])
+    assert out.shape[0] == fine.n_fe
+    return out
+
+
+@pytest.mark.parametrize(("space", "exact", "not_exact"), [
+    ("TE2", [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)], [(2, 1), (1, 2)]),
+    ("TE1", [(0, 0), (1, 0), (0, 1)], [(1, 1), (2, 0)]),
+    ("LP1", [(0, 0), (1, 0), (0, 1), (1, 1)], [(2, 0), (0, 2)]),
+])
+def test_fe_coarse_space_reproduces_its_fields(bar_l9, space, exact, not_exact):
+    """The FE block of P_0 holds exactly the fields of its coarse space at the L9 section nodes.
+
+    A field ``u_c = sum a_{i c p} x^p1 z^p2`` (coefficients random per axial node i and
+    component c) sampled at the L9 nodes is in the range of P_0's FE block (least-squares
+    residual at round-off) for the monomials of the coarse space (TE2: degree 2; LP1: the
+    bilinear ones on the one-cell section), and is not for a monomial outside it. The TE1
+    beams keep their dofs (identity block).
+    """
+    _, model = bar_l9
+    h = model.hybrid
+    Ps, levels = hybrid_prolongations(h, fe_coarse=space, fe_coarse_step=0)
+    fine, coarse = levels[0], levels[1]
+    assert coarse.n_fe < fine.n_fe and fine.fe_spaces == ("TE1", "L9", "L9", "TE1")
+    expected = "TE1" if space == "TE1" else space
+    assert coarse.fe_spaces == ("TE1", expected, expected, "TE1")
+    Pfe = sp.csr_array(Ps[0][fine.n_pd:, coarse.n_pd:])
+    assert Ps[0][fine.n_pd:, : coarse.n_pd].nnz == 0 and Ps[0][: fine.n_pd, coarse.n_pd:].nnz == 0
+    rows = _fe_rows(h, fine)
+    beams = h.beam_model.beams
+    lagrange = np.isin(rows[:, 0], [i for i, b in enumerate(beams) if b.kinematics == "L9"])
+    # the TE1 beams' rows: identity onto their own coarse dofs
+    taylor = Pfe[np.flatnonzero(~lagrange)]
+    assert taylor.nnz == taylor.shape[0] and np.all(taylor.data == 1.0)
+    rng = np.random.default_rng(7)
+
+    def residual(powers):
+        u = np.zeros(fine.n_fe)
+        for b in np.unique(rows[lagrange, 0]):
+            sel = np.flatnonzero(rows[:, 0] == b)
+            xz = beams[b].expansion.node_coordinates()[rows[sel, 2]]
+            a = rng.standard_normal((beams[b].axial.num_nodes, 3, len(powers)))
+            mono = np.column_stack([xz[:, 0] ** p * xz[:, 1] ** q for p, q in powers])  # (n, terms)
+            u[sel] = np.einsum("nt,nt->n", a[rows[sel, 1], rows[sel, 3]], mono)
+        c = np.linalg.lstsq(Pfe.toarray(), u, rcond=None)[0]
+        return np.linalg.norm(Pfe @ c - u) / np.linalg.norm(u)
+
+    assert residual(exact) < 1e-10
+    for p in not_exact:
+        assert residual([p]) > 1e-3
+
+
+@pytest.mark.parametrize(("space", "step"), [("TE2", 0), ("LP1", 0), ("LP1", -1), ("LP1", None), ("LP1", 9)])
+def test_gmg_fe_coarse_matches_kkt(bar_l9, space, step):
+    """CG + GMG with an FE coarse space (at the first, the last or an extra step) = the KKT direct solve.
+
+    Measured: 9 - 10 CG iterations (8 with every FE dof kept), U within 2e-12 of the KKT solve.
+    """
+    case, model = bar_l9
+    h = model.hybrid
+    ref = h.solve_kkt()
+    sol = solve_condensed_gmg(h, multigrid={"fe_coarse": space, "fe_coarse_step": step})
+    levels = [v for k, v in sol.info.dofs.items() if k.startswith("mg_level")]
+    full = solve_condensed_gmg(h, multigrid={"fe_coarse": None})
+    full_levels = [v for k, v in full.info.dofs.items() if k.startswith("mg_level")]
+    assert levels[-1] < full_levels[-1]  # the FE block was coarsened
+    assert len(levels) == len(full_levels) + (step is None or step == 9)
+    print(f"GMG with {space} at step {step}: {sol.info.solve.iterations} CG iterations, levels {levels}, "
+          f"|dU|/|U| = {np.linalg.norm(sol.U - ref.U) / np.linalg.norm(ref.U):.1e}")
+    assert 0 < sol.info.solve.iterations <= 15
+    assert np.linalg.norm(sol.U - ref.U) <= 1e-8 * np.linalg.norm(ref.U)
+    assert np.linalg.norm(sol.lam - ref.lam) <= 1e-8 * np.linalg.norm(ref.lam)
+    pts = [case.points[k] for k in case.points][:2]
+    u_ref = ref.beam_solution().displacement(pts)
+    # components that vanish (1e-14, round-off) are compared against the displacement's size
+    np.testing.assert_allclose(sol.beam_solution().displacement(pts), u_ref, rtol=1e-8, atol=1e-8 * np.abs(u_ref).max())
+
+
+def test_fe_coarse_rejects_bad_options(bar_l9):
+    _, model = bar_l9
+    h = model.hybrid
+    assert set(FE_COARSE_SPACES) == {"TE1", "TE2", "LP1"}
+    with pytest.raises(InputError, match="fe_coarse='TE3'"):
+        hybrid_prolongations(h, fe_coarse="TE3")
+    with pytest.raises(InputError, match="fe_coarse_step"):
+        hybrid_prolongations(h, fe_coarse="LP1", fe_coarse_step="last")
+    with pytest.raises(InputError, match="fe_coarse"):
+        solve_condensed_gmg(h, multigrid={"fe_coarse": "L4"})
+
+
+def test_fe_coarse_default_at_last_pd_step(bar_l9):
+    """By default the L9 beams take LP1 at the last PD coarsening step only; the levels above keep every FE dof."""
+    _, model = bar_l9
+    Ps, levels = hybrid_prolongations(model.hybrid, coarse_pd_dofs=500)
+    assert len(levels) >= 3
+    for P, fine, coarse in zip(Ps[:-1], levels[:-2], levels[1:-1]):
+        assert coarse.fe_spaces == fine.fe_spaces == ("TE1", "L9", "L9", "TE1") and coarse.n_fe == fine.n_fe
+        assert (P[fine.n_pd:, coarse.n_pd:] != sp.identity(fine.n_fe)).nnz == 0
+    assert levels[-1].fe_spaces == ("TE1", "LP1", "LP1", "TE1") and levels[-1].n_fe < levels[-2].n_fe
+    assert levels[-1].n_pd < levels[-2].n_pd

@@ -17,6 +17,8 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
+import dolfinx_pdcuf.peridynamics.stiffness as stiffness
+from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.peridynamics import (
     Box,
     BoxUnion,
@@ -24,6 +26,7 @@ from dolfinx_pdcuf.peridynamics import (
     PDZone,
     partial_volume_factor,
 )
+from dolfinx_pdcuf.peridynamics.stiffness import assemble_bsr, assemble_csr_rows, remove_bonds_among
 
 E = 5.0
 
@@ -199,3 +202,149 @@ def test_matrix_free_operator_equals_spmv(surface: str, path: str, rule: str) ->
     M.getDiagonal(d)
     assert np.allclose(d.array, block.stiffness_scipy().diagonal(), rtol=1e-14)
     M.destroy()
+
+
+# -- scalar CSR rows straight from the stencil ------------------------------------------------
+def l_block(surface: str = "none", m: float = 3.015) -> PDBlock:
+    """L-shaped union of boxes: missing neighbours, and j - i varies between the legs."""
+    region = BoxUnion((Box((0, 0, 0), (3.0, 1.5, 2.0)), Box((0, 0, 0), (1.25, 3.0, 2.0))))
+    return PDBlock(PDZone(region, dx=0.25, E=E, m=m, partial_volume="linear", surface_correction=surface))
+
+
+def dof_rows(rows: np.ndarray) -> np.ndarray:
+    return (3 * rows[:, None] + np.arange(3)).reshape(-1)
+
+
+def old_path(block: PDBlock, dropped: np.ndarray | None) -> sp.csr_array:
+    K = assemble_bsr(block.neighbours, block.blocks, block.zone.surface_correction, block.surface)
+    return sp.csr_array(K if dropped is None else remove_bonds_among(K, dropped))
+
+
+def assert_same_csr(K: sp.csr_array, ref: sp.csr_array) -> None:
+    """Same shape and stored pattern (no extra zeros), values to 1e-14 relative."""
+    assert K.shape == ref.shape
+    assert K.data.dtype == np.float64 and K.indices.dtype == np.int32 and K.indptr.dtype == np.int32
+    assert np.array_equal(K.indptr, ref.indptr) and np.array_equal(K.indices, ref.indices)
+    assert np.abs(K.data - ref.data).max() <= 1e-14 * np.abs(ref.data).max()
+
+
+@pytest.mark.parametrize("surface", ["none", "volume", "energy"])
+@pytest.mark.parametrize("subset", ["all", "random", "upper half"])
+@pytest.mark.parametrize("drop", [False, True])
+def test_csr_rows_equal_bsr_path(surface: str, subset: str, drop: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """assemble_csr_rows = csr(remove_bonds_among(assemble_bsr)) restricted to the rows, in small chunks."""
+    monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 20 * 9 * 123)  # ~20 particle rows per chunk
+    block = l_block(surface)
+    n = block.n_particles
+    dropped = np.flatnonzero(block.x[:, 1] < 1.0) if drop else None  # a slab across both legs
+    rows = {"all": None, "random": np.sort(np.random.default_rng(5).choice(n, n // 3, replace=False)),
+            "upper half": np.arange(n // 2, n)}[subset]
+    ref = old_path(block, dropped)
+    if rows is not None:
+        ref = ref[dof_rows(rows)]
+    K = assemble_csr_rows(block.neighbours, block.blocks, rows, surface, block.surface, dropped)
+    assert_same_csr(K, ref)
+    inner = np.ones(K.nnz - 1, dtype=bool)  # consecutive entries of one row
+    inner[K.indptr[1:-1] - 1] = False
+    assert K.has_sorted_indices and np.all(np.diff(K.indices)[inner] > 0)  # strictly increasing columns
+
+
+def test_csr_rows_equal_kdtree_reference_without_tied_bonds() -> None:
+    """Against a brute-force k-d tree + COO sum over the bonds, the bonds among the dropped set left out.
+
+    Independent of assemble_bsr and remove_bonds_among: values to 1e-13, the stored entries are
+    exactly 9 per particle and 18 per kept bond, translations are in the null space and K is symmetric.
+    """
+    block = l_block("none", m=3.015)
+    x, z = block.x, block.zone
+    dropped = np.flatnonzero(x[:, 0] < 0.6)
+    pairs = cKDTree(x).query_pairs(z.m * z.dx * (1 + 1e-9), output_type="ndarray")
+    mark = np.zeros(block.n_particles, dtype=bool)
+    mark[dropped] = True
+    pairs = pairs[~(mark[pairs[:, 0]] & mark[pairs[:, 1]])]
+    xi = x[pairs[:, 1]] - x[pairs[:, 0]]
+    r = np.linalg.norm(xi, axis=1)
+    k = 12 * E / (np.pi * (z.m * z.dx) ** 4) * partial_volume_factor(r / z.dx, z.m, "linear") * z.dx**6 / r**3
+    blocks = k[:, None, None] * xi[:, :, None] * xi[:, None, :]
+    ii, jj = pairs[:, 0], pairs[:, 1]
+    a, b = np.divmod(np.arange(9), 3)
+    rows = np.concatenate([3 * ii[:, None] + a, 3 * jj[:, None] + a, 3 * ii[:, None] + a, 3 * jj[:, None] + a])
+    cols = np.concatenate([3 * jj[:, None] + b, 3 * ii[:, None] + b, 3 * ii[:, None] + b, 3 * jj[:, None] + b])
+    vals = np.concatenate([-blocks, -blocks, blocks, blocks]).reshape(-1, 9)
+    nd = block.n_dofs
+    ref = sp.coo_array((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(nd, nd)).tocsr()
+    K = assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped)
+    assert K.nnz == 9 * (block.n_particles + 2 * pairs.shape[0])
+    scale = np.abs(ref.data).max()
+    assert abs(K - ref).max() <= 1e-13 * scale
+    assert abs(K - K.T).max() <= 1e-14 * scale
+    assert np.abs(K @ block.rigid_body_modes()[:3].T).max() <= 1e-13 * scale
+
+
+def test_csr_rows_template_fallbacks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rows the row templates cannot serve (pattern cap reached, hash collisions) give the same matrix."""
+    block = l_block("none")
+    dropped = np.flatnonzero(block.x[:, 2] > 1.4)
+    ref = old_path(block, dropped)
+    monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 30 * 9 * 123)
+    monkeypatch.setattr(stiffness, "_PATTERN_CHUNK", 50)
+    served: list[np.ndarray] = []
+    ids = stiffness._RowTemplates.ids
+
+    def spy(self, *args):  # noqa: ANN001, ANN202
+        out = ids(self, *args)
+        served.append(out >= 0)
+        return out
+
+    def fraction_served() -> float:
+        f = float(np.concatenate(served).mean())
+        served.clear()
+        return f
+
+    monkeypatch.setattr(stiffness._RowTemplates, "ids", spy)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
+    assert fraction_served() == 1.0  # every row from a template
+    monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 40)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
+    assert 0.0 < fraction_served() < 1.0  # mixed: templates, then the full-stencil selection
+    init = stiffness._RowTemplates.__init__
+
+    def colliding(self, *args):  # noqa: ANN001, ANN202
+        init(self, *args)
+        self.mult[:] = 0  # every pattern gets the same key
+
+    monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 1024)
+    monkeypatch.setattr(stiffness._RowTemplates, "__init__", colliding)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
+    assert 0.0 < fraction_served() < 0.5  # only the rows of the first pattern met pass the full comparison
+    monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 0)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
+    assert fraction_served() == 0.0
+
+
+def test_csr_rows_input_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    block = small_block(2, n=(4, 4, 4))
+    nb, B = block.neighbours, block.blocks
+    with pytest.raises(InputError, match="strictly increasing"):
+        assemble_csr_rows(nb, B, rows=[3, 1])
+    with pytest.raises(InputError, match="strictly increasing"):
+        assemble_csr_rows(nb, B, rows=[1, 1])
+    with pytest.raises(InputError, match="outside"):
+        assemble_csr_rows(nb, B, rows=[0, block.n_particles])
+    with pytest.raises(InputError, match="integer"):
+        assemble_csr_rows(nb, B, rows=[0.0, 1.0])
+    with pytest.raises(InputError, match="dropped"):
+        assemble_csr_rows(nb, B, dropped=[-1, 2])
+    with pytest.raises(InputError, match="blocks of shape"):
+        assemble_csr_rows(nb, B[:-1])
+    with pytest.raises(InputError, match="surface_method"):
+        assemble_csr_rows(nb, B, surface_method="Volume")
+    K = assemble_csr_rows(nb, B, rows=np.zeros(0, dtype=np.int64))
+    assert K.shape == (0, block.n_dofs) and K.nnz == 0
+    monkeypatch.setattr(stiffness, "_INDEX_MAX", 9 * 10 * nb.n_offsets)  # columns fit, nonzeros do not
+    with pytest.raises(InputError, match="nonzeros exceed the int32"):
+        assemble_csr_rows(nb, B)
+    assert assemble_csr_rows(nb, B, rows=np.arange(5)).shape == (15, block.n_dofs)  # fewer rows fit
+    monkeypatch.setattr(stiffness, "_INDEX_MAX", 3 * block.n_particles - 1)
+    with pytest.raises(InputError, match="columns exceed the int32"):
+        assemble_csr_rows(nb, B, rows=np.arange(1))

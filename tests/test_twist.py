@@ -42,7 +42,7 @@ def test_ibeam_torque_twist_against_vlasov(ibeam):
     # the rotation does not depend on the centre; the centre's translation does
     other = sol.twist(L, centre=(20.0, 10.0))
     assert other["twist"] == pytest.approx(tw["twist"], rel=1e-12)
-    assert other["u_x"] == pytest.approx(tw["twist"] * 10.0, rel=1e-9)
+    assert other["u_x"] == pytest.approx(tw["u_x"] + tw["twist"] * 10.0, rel=1e-12)
 
 
 def test_load_through_the_shear_centre_does_not_twist():

@@ -148,6 +148,7 @@ def with_blocks(model: HybridModel, blocks: Sequence[Any]) -> HybridModel:
     m = copy.copy(model)
     m.blocks = list(blocks)
     m._K = None
+    m._system = None  # the assembled system is the old bonds'
     m.times = dict(model.times)
     return m
 

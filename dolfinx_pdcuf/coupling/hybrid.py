@@ -31,7 +31,10 @@ Two routes to the same U and lambda:
   the route ``"condensed-gmg"`` of :mod:`dolfinx_pdcuf.coupling.routes`); lambda is recovered
   as the reaction at the tied particles, ``lambda_k = f_k - (K U)_k``.
 
-Serial (scipy assembly, PETSc on ``MPI.COMM_SELF``).
+Distributed: the model (geometry, beams, B) is built on every rank of ``comm``; the solves
+assemble and solve the system distributed by rows (:meth:`HybridModel.system`,
+:mod:`dolfinx_pdcuf.coupling.system`), and the solution is gathered on every rank. On one
+rank it is the serial computation.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
+from dolfinx_pdcuf.coupling.system import CoupledSystem, petsc_from_rows
 from dolfinx_pdcuf.coupling.ties import (
     Interface,
     Tie,
@@ -56,10 +60,11 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions
+from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks
+from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.peridynamics import PDBlock
-from dolfinx_pdcuf.peridynamics.stiffness import remove_bonds_among
-from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
+from dolfinx_pdcuf.peridynamics.stiffness import assemble_csr_rows, remove_bonds_among
+from dolfinx_pdcuf.solvers import SolveInfo, solve_petsc
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS", "PDSymmetry",
            "mirror_pd_block"]
@@ -257,8 +262,6 @@ class HybridModel:
         for b in self.blocks:
             if not isinstance(b, PDBlock):
                 raise InputError(f"HybridModel: pd_blocks holds a {type(b).__name__}, expected PDBlock instances.")
-        if comm.size != 1:
-            raise InputError(f"HybridModel: communicator of size {comm.size}; the coupled model is serial so far.")
         self.comm = comm
         if not beam_model.supports:
             raise InputError(
@@ -333,6 +336,16 @@ class HybridModel:
         self.times["coupling"] = time.perf_counter() - t0
         self._K: sp.csr_array | None = None
         self._F: npt.NDArray[np.float64] | None = None
+        self._system: CoupledSystem | None = None
+
+    def system(self) -> CoupledSystem:
+        """The assembled problem distributed over ``comm`` (cached).
+
+        See :class:`~dolfinx_pdcuf.coupling.system.CoupledSystem`.
+        """
+        if self._system is None:
+            self._system = CoupledSystem(self)
+        return self._system
 
     def _check_supported(self) -> None:
         """Every connected part (beams and PD zones joined by ties) must hold a supported beam.
@@ -457,7 +470,7 @@ class HybridModel:
         the reduced K itself.
         """
         sym = self.pd_symmetry[b]
-        drop = [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
+        drop = self._drop_sets(b)
         if sym is not None:  # the bonds are dropped in the whole zone (mirror images of tied particles are tied)
             drop = [np.unique(np.concatenate([sym.full_of[p], sym.mirror_of[p]])) for p in drop]
         blk = self.blocks[b] if sym is None else sym.full
@@ -470,6 +483,9 @@ class HybridModel:
                 "assembly has no stiffness_without(tied) to drop the energy of the tied particles that the beam "
                 "already carries. Implement it (see peridynamics.material.PDAssembly), or keep the tied bonds "
                 "with Tie(..., tied_bonds='keep') (the overlap's stiffness is then counted twice).")
+        if sym is None and blk.assembly is None and len(drop) <= 1:
+            # the pair stencil straight into scalar CSR, the tied bonds never stored
+            return self.pd_stiffness_rows(b, np.arange(blk.n_dofs))
         if drop and without is not None:
             K = without(np.unique(np.concatenate(drop)))
         else:
@@ -480,8 +496,41 @@ class HybridModel:
             return sp.csr_array(K)
         return sp.csr_array(0.5 * (sym.T.T @ (sp.csr_array(K) @ sym.T)))
 
+    def _drop_sets(self, b: int) -> list[npt.NDArray[np.int64]]:
+        """The tied particles of block b whose mutual bonds :meth:`pd_stiffness` drops, one set per tie."""
+        return [r.particles for r in self.ties if r.block == b and r.tie.drops_tied_bonds(r.interface)]
+
+    def pd_stiffness_rows(self, b: int, dofs: npt.NDArray[np.int64]) -> sp.csr_array:
+        """The rows ``dofs`` (block-local, ascending) of :meth:`pd_stiffness`, CSR (len(dofs), block dofs).
+
+        What one rank of a distributed model assembles of block b: for a pair-stencil zone
+        (bond-based, no symmetry plane, at most one tie dropping bonds) the rows of the
+        rank's particles straight from the stencil
+        (:func:`~dolfinx_pdcuf.peridynamics.stiffness.assemble_csr_rows`, 4.5 SpMV-equivalents
+        for the whole S2 zones against 35 for the BSR path); otherwise the rows of the whole
+        block's matrix.
+
+        Raises:
+            InputError: If ``dofs`` does not hold whole particles (3 i, 3 i + 1, 3 i + 2).
+        """
+        dofs = np.asarray(dofs, dtype=np.int64)
+        blk = self.blocks[b]
+        drop = self._drop_sets(b)
+        if self.pd_symmetry[b] is None and blk.assembly is None and len(drop) <= 1:
+            parts = dofs[::3] // 3
+            if dofs.size % 3 or not np.array_equal(dofs, (3 * parts[:, None] + np.arange(3)).ravel()):
+                raise InputError(f"pd_stiffness_rows: the rows of PD zone {blk.zone.name!r} must be whole particles "
+                                 "(3 i, 3 i + 1, 3 i + 2 for each particle i, ascending).")
+            return assemble_csr_rows(blk.neighbours, blk.blocks, parts, blk.zone.surface_correction, blk.surface,
+                                     dropped=drop[0] if drop else None)
+        return sp.csr_array(sp.csr_array(self.pd_stiffness(b))[dofs])
+
     def stiffness(self) -> sp.csr_array:
-        """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout (cached)."""
+        """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout, whole on this rank (cached).
+
+        The solves use :meth:`system` (each rank its rows); this is the whole matrix for
+        inspection (on N ranks every rank assembles all of it).
+        """
         if self._K is None:
             t0 = time.perf_counter()
             parts = [self.pd_stiffness(b) for b in range(len(self.blocks))]
@@ -555,21 +604,26 @@ class HybridModel:
         Raises:
             SingularSystemError: If the factorisation finds null pivots or fails.
         """
+        same_on_all_ranks(self.comm, _options_key(petsc_options, scale), "the options of solve_kkt")
         t0 = time.perf_counter()
-        self.stiffness()
+        system = self.system()
         t1 = time.perf_counter()
-        A, rhs, free, s = self.kkt_system(scale)
+        A, rhs, lay, free, s = system.kkt(scale)
         t2 = time.perf_counter()
         options = {**KKT_OPTIONS, **(petsc_options or {})}
-        # block size 3 unless supports fixed single components (symmetry planes)
-        x, info = solve_linear(A, rhs, options, petsc_options_prefix, self.comm, block_size=_block_size(A.shape[0]),
-                               what="coupled KKT system")
+        try:
+            xv, info = solve_petsc(A, rhs, options, petsc_options_prefix, what="coupled KKT system")
+        finally:
+            A.destroy()
+            rhs.destroy()
+        x = lay.gather(xv)
+        xv.destroy()
         t3 = time.perf_counter()
         U = np.zeros(self.num_dofs)
         U[free] = x[: free.size]
         lam = s * x[free.size:]
-        times = {**self.times, "assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
-        return self._solution("kkt", U, lam, info, times, A.shape[0], s, t3)
+        times = {**self.times, **system.times, "assemble": t1 - t0, "system": t2 - t1, **info.times, "recover": 0.0}
+        return self._solution("kkt", U, lam, info, times, lay.n, s, t3)
 
     def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
         """The map u = Z v from the independent dofs v to all dofs (supported ones included, as 0).
@@ -624,16 +678,70 @@ class HybridModel:
             raise InputError("solve_condensed: pc_type='mg' needs the multigrid hierarchy; use the route "
                              "'condensed-gmg' (dolfinx_pdcuf.coupling.routes.solve(model, 'condensed-gmg') or "
                              "SceneModel.solve(route='condensed-gmg')).")
-        Z, indep, Kc, Fc, times = self.condensed_system()
+        return self.solve_condensed_system(options, petsc_options_prefix, near_nullspace=near_nullspace)
+
+    def solve_condensed_system(
+        self,
+        options: Mapping[str, Any],
+        petsc_options_prefix: str = "pdcuf_cond_",
+        near_nullspace: bool | None = None,
+        ksp_setup: Any = None,
+        method: str = "condensed",
+    ) -> HybridSolution:
+        """The condensed solve on :meth:`system` (every route that condenses comes here).
+
+        Args:
+            options: The PETSc options (complete: no defaults are added).
+            petsc_options_prefix: Options prefix of the KSP.
+            near_nullspace: As in :meth:`solve_condensed`.
+            ksp_setup: None, or ``ksp_setup(system, Kc_rows, indep, layout, Kc)`` returning
+                ``(callback, times, extra_dofs)``: the callback is called on the KSP before
+                ``setFromOptions`` (the multigrid hierarchy), ``times`` are added to the
+                solution's, ``extra_dofs`` to its ``info.dofs``.
+            method: The ``info.method`` of the solution.
+
+        Returns:
+            The solution.
+        """
+        # before the first collective operation: options that differ between the ranks would
+        # send them down different paths (e.g. a near null space built on some only)
+        same_on_all_ranks(self.comm, _options_key(options, near_nullspace, method),
+                          "the options of the condensed solve")
+        t0 = time.perf_counter()
+        system = self.system()
+        t1 = time.perf_counter()
+        Z, indep, lay, Kc_rows, Fc = system.condensed()
+        bs = _block_size(indep.size)
+        Kc = petsc_from_rows(Kc_rows, lay, lay, block_size=bs)
+        Kc.setOption(Kc.Option.SYMMETRIC, True)
         t2 = time.perf_counter()
+        times = {**self.times, **system.times, "assemble": t1 - t0, "system": t2 - t1}
         nns = None
         if near_nullspace or (near_nullspace is None and options.get("pc_type") == "gamg"):
             R = self.rigid_body_modes()
-            nns = None if R is None else R[:, indep]
+            nns = None if R is None else linalg_near_nullspace(R[:, indep][:, lay.owned], self.comm, template=Kc)
         times["near_nullspace"] = time.perf_counter() - t2
-        v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, self.comm, block_size=_block_size(Kc.shape[0]),
-                               near_nullspace=nns, what="condensed coupled system")
-        return self.condensed_solution(Z, v, info, times)
+        callback, extra = None, {}
+        if ksp_setup is not None:
+            callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay, Kc)
+            times.update(t_mg)
+        del Kc_rows
+        b = lay.vec(Fc)
+        try:
+            vv, info = solve_petsc(Kc, b, options, petsc_options_prefix, near_nullspace=nns,
+                                   what="condensed coupled system" + (" (GMG)" if ksp_setup is not None else ""),
+                                   ksp_setup=callback)
+        finally:
+            Kc.destroy()
+            b.destroy()
+            if nns is not None:
+                nns.destroy()
+        v = lay.gather(vv)
+        vv.destroy()
+        sol = self.condensed_solution(Z, v, info, times)
+        sol.info.method = method
+        sol.info.dofs.update(extra)
+        return sol
 
     def condensed_system(self) -> tuple[sp.csr_array, npt.NDArray[np.int64], sp.csr_array,
                                          npt.NDArray[np.float64], dict[str, float]]:
@@ -658,19 +766,19 @@ class HybridModel:
         reactions at the slave dofs, ``lambda = F_s - (K U)_s``.
         """
         t3 = time.perf_counter()
-        K, F = self.stiffness(), self.load_vector()
+        F = self.load_vector()
         U = Z @ v
         tied = self.tied_dofs()
-        lam = F[tied] - (K @ U)[tied]
+        lam = F[tied] - self.system().K_times(U)[tied]
         times = {**times, **info.times, "recover": 0.0}
         return self._solution("condensed", U, lam, info, times, Z.shape[1], 1.0, t3)
 
     def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
                   info: SolveInfo, times: dict[str, float], n_system: int, scale: float,
                   t_recover: float) -> HybridSolution:
-        K, F = self.stiffness(), self.load_vector()
+        F = self.load_vector()
         free = self._free()
-        r = (K @ U + self.B.T @ lam - F)[free]
+        r = (self.system().K_times(U) + self.B.T @ lam - F)[free]
         nF = float(np.linalg.norm(F[free]))
         BU = float(np.linalg.norm(self.B @ U))
         umax = float(np.abs(U).max(initial=0.0))
@@ -683,6 +791,11 @@ class HybridModel:
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
         return HybridSolution(self, U, lam, hinfo)
+
+
+def _options_key(options: Mapping[str, Any] | None, *extra: Any) -> str:
+    """A rank-independent text of a solve's options, for :func:`~dolfinx_pdcuf.coupling.layout.same_on_all_ranks`."""
+    return repr((sorted((str(k), repr(v)) for k, v in dict(options or {}).items()), *map(repr, extra)))
 
 
 def _block_size(n: int) -> int:

@@ -21,19 +21,35 @@ prolongations of a geometric multigrid:
   alternative of keeping only the coarse nodes that sit on a free particle (rows
   renormalised): 7 against 15 CG iterations on S2 (dx = 2, TE4), 8 against 84 on S3
   (dx = 2, L9).
-* FE dofs: the identity on every level (the CUF dofs are few next to the PD ones: 1,395
-  for TE4 and 44,910 for L9 on S2), so the coarsest level carries the whole beam and the
-  coarse PD fields, solved by MUMPS Cholesky.
+* FE dofs (``fe_coarse``, ``fe_coarse_step`` of :func:`hybrid_prolongations`): the dofs of a
+  beam with a nodal (Lagrange) expansion are mapped, per axial node and component (the
+  axial nodes are kept), from a coarse section space at one coarsening step. The default is
+  ``"LP1"``, the linear / bilinear Lagrange space of the same section mesh (nested in L9,
+  L16: the fine nodes get its interpolant), at the last step of the PD hierarchy; Taylor
+  beams keep their dofs (TE4 on S2 has 1,395). Measured on S2 at dx = 1 (L9, 43,425
+  unsupported FE dofs; benchmarks/bench_gmg_coarse.py, two runs): the coarsest level drops
+  from 50,769 to 20,529 dofs, PC set-up + CG from 13.4 / 19.0 s to 10.4 / 12.7 s, with 12
+  CG iterations instead of 8. LP1 at the first step took 16 iterations (10.6 / 13.5 s); on
+  one more level below the PD ones 10 (9.9 / 18.7 s: that level's smoother set-up and
+  sweeps). The Taylor terms TE2 / TE1 at the section nodes, nested as well, are far too
+  small a coarse space for the thin walls: more than 80 iterations on S2 at dx = 1, 370
+  (TE2) and more than 500 (TE1) at dx = 2, more than 500 for both on S3 at dx = 2, where
+  every FE dof kept takes 8.
+  ``fe_coarse=None`` keeps every FE dof on every level.
 
 The coarse operators are the Galerkin products ``P^T A P``, computed with scipy
 (:func:`galerkin_operators`; PETSc's default PtAP is ten times slower on this stencil);
 smoother Chebyshev + Jacobi, two sweeps; CG outside (:data:`GMG_OPTIONS`).
 
-Serial (scipy matrices, PETSc on ``MPI.COMM_SELF``).
+The prolongations are grid arithmetic on replicated data (every rank builds them); on N
+ranks :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid` distributes them and the
+Galerkin products by rows. :func:`mg_setup` and :func:`condensed_mg_setup` are the serial
+(scipy) path, used by crack growth.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -41,8 +57,11 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg
 import scipy.sparse as sp
+import scipy.sparse.linalg
 
+from dolfinx_pdcuf.cuf.expansions import taylor_exponents
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import block_diag_csr
 from dolfinx_pdcuf.progress import logger as _log
@@ -54,7 +73,9 @@ class CondensedLayout(Protocol):
     :class:`~dolfinx_pdcuf.coupling.hybrid.HybridModel` satisfies it: ``blocks`` (each with
     the integer grid indices ``ijk`` of its particles), ``block_dofs(b)`` (the slice of block
     b's dofs in the global layout), ``fe_offset`` (the first FE dof) and ``condensation()``
-    (the map Z and the independent dofs).
+    (the map Z and the independent dofs); for an FE coarse space also ``beam_model`` (the
+    :class:`~dolfinx_pdcuf.cuf.beam_model.BeamModel`: its beams' expansions, dof layouts and
+    sections).
     """
 
     blocks: Sequence[Any]
@@ -66,8 +87,9 @@ class CondensedLayout(Protocol):
     def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
         """The map Z (``u = Z v``, num_dofs x n_indep) and the global indices of the independent dofs v."""
 
-__all__ = ["GMG_OPTIONS", "GridLevel", "condensed_mg_setup", "galerkin_operators", "grid_prolongation",
-           "hybrid_prolongations", "mg_setup", "CondensedLayout"]
+__all__ = ["FE_COARSE_DEFAULT", "FE_COARSE_SPACES", "FE_COARSE_STEP_DEFAULT", "GMG_OPTIONS", "GridLevel",
+           "condensed_mg_setup", "galerkin_operators", "grid_prolongation", "hybrid_prolongations", "mg_setup",
+           "CondensedLayout"]
 
 #: Options of the GMG-preconditioned condensed solve (names without the KSP prefix); the
 #: level count and the interpolations come from :func:`mg_setup`.
@@ -155,14 +177,18 @@ class GridLevel:
     Attributes:
         pd_nodes: Per PD block, the grid indices (n_b, 3) of the level's nodes.
         pd_dofs: Per PD block, the level's dofs ``3 node + component`` among those nodes.
-        n_fe: Number of FE dofs (the same on every level, placed last).
+        n_fe: Number of FE dofs (placed last; fewer on the levels below an FE coarsening).
         coarsened: Per PD block, the directions coarsened to reach this level (fine: none).
+        fe_spaces: Per beam, the section space of the level's FE dofs: the beam's own
+            kinematics (e.g. ``"L9"``) until an FE coarsening replaces it (``"TE2"``,
+            ``"LP1"``); empty if the hierarchy was built without the beams.
     """
 
     pd_nodes: tuple[npt.NDArray[np.int64], ...]
     pd_dofs: tuple[npt.NDArray[np.int64], ...]
     n_fe: int
     coarsened: tuple[tuple[bool, bool, bool], ...]
+    fe_spaces: tuple[str, ...] = ()
 
     @property
     def n_pd(self) -> int:
@@ -175,8 +201,143 @@ class GridLevel:
         return self.n_pd + self.n_fe
 
 
-def _coarsen_level(level: GridLevel, min_nodes: int) -> tuple[sp.csr_array, GridLevel]:
-    """The prolongation from the next coarser level to ``level`` and that coarser level."""
+#: The FE coarse spaces of :func:`hybrid_prolongations` (``fe_coarse``), for beams whose
+#: section expansion is nodal (Lagrange: L4, L9, L16, LP<p>): ``"TE1"`` / ``"TE2"`` the Taylor
+#: terms (1, x, z / and x^2, xz, z^2) interpolated at the section nodes (nested in the
+#: Lagrange space: it holds every polynomial of its degree; the order is lowered to the
+#: space's degree, TE2 on L4 is TE1), ``"LP1"`` the linear / bilinear Lagrange space on the
+#: same section mesh (nested on straight-sided cells). Taylor and other non-nodal beams keep
+#: their dofs.
+FE_COARSE_SPACES: tuple[str, ...] = ("TE1", "TE2", "LP1")
+#: The defaults of ``fe_coarse`` and ``fe_coarse_step`` of :func:`hybrid_prolongations`: LP1
+#: at the last PD coarsening step (the measurements in the module notes).
+FE_COARSE_DEFAULT: str | None = "LP1"
+FE_COARSE_STEP_DEFAULT: int | None = -1
+
+
+@dataclass(frozen=True)
+class _FESpace:
+    """A beam's FE dofs on one level: the section space and the level's dofs in it.
+
+    Attributes:
+        name: The section space (``"L9"``, ``"TE2"``, ...).
+        M: Its number of terms per axial node.
+        degree: Its polynomial degree.
+        nodes: (M, 2) section points whose displacements are the coefficients (a nodal
+            space), or None (modal: Taylor terms).
+        keys: The level's dofs ``(axial node * M + term) * 3 + component``, ascending.
+        V: The scalar dolfinx space on the section mesh whose dofs are the terms (nodal
+            Lagrange spaces), or None.
+    """
+
+    name: str
+    M: int
+    degree: int
+    nodes: npt.NDArray[np.float64] | None
+    keys: npt.NDArray[np.int64]
+    V: Any = None
+
+
+def _fe_fine_spaces(beam_model: Any, fe_indep: npt.NDArray[np.int64]) -> list[_FESpace]:
+    """Per beam, its own expansion and the independent FE dofs (BeamModel layout) it holds."""
+    out = []
+    off = beam_model.offsets
+    for b, beam in enumerate(beam_model.beams):
+        g = fe_indep[(fe_indep >= off[b]) & (fe_indep < off[b + 1])] - off[b]
+        ex = beam.expansion
+        nodal = ex.nodal and hasattr(ex, "node_coordinates")
+        nodes = ex.node_coordinates() if nodal else None
+        keys = np.flatnonzero(beam.used)[g].astype(np.int64)  # reduced index -> (node, term, comp) index
+        out.append(_FESpace(beam.kinematics, int(beam.M), int(ex.degree), nodes, keys,
+                            getattr(ex, "V", None) if nodal else None))
+    return out
+
+
+def _section_prolongation(section: Any, space: _FESpace, kind: str
+                          ) -> tuple[sp.csr_array, str, int, int, npt.NDArray[np.float64] | None, Any] | None:
+    """The section map E (space.M, Mc) from the coarse space ``kind`` to ``space``'s terms.
+
+    Returns None where ``space`` keeps its dofs (not nodal, or ``kind`` is not smaller).
+    Otherwise E, and the coarse space's name, number of terms, degree, nodes (or None) and
+    dolfinx space (or None).
+    """
+    if space.nodes is None:
+        return None
+    if kind.startswith("TE"):
+        N = min(int(kind[2:]), space.degree)
+        exps = taylor_exponents(N)
+        if exps.shape[0] >= space.M:
+            return None
+        lo, hi = section.bounding_box()
+        s = (space.nodes - 0.5 * (lo + hi)) / np.maximum(0.5 * (hi - lo), 1e-300)  # scaled to [-1, 1]^2
+        E = s[:, 0][:, None] ** exps[:, 0] * s[:, 1][:, None] ** exps[:, 1]
+        return sp.csr_array(E), f"TE{N}", int(exps.shape[0]), N, None, None
+    # "LP1": the degree-1 Lagrange basis of the same section mesh interpolated into the space
+    if space.degree <= 1 or space.V is None:
+        return None
+    from dolfinx import fem
+
+    V1 = fem.functionspace(section.mesh, ("Lagrange", 1))
+    E = sp.csr_array(fem.interpolation_matrix(V1, space.V).to_scipy(), copy=True)
+    E.data[np.abs(E.data) < 1e-12] = 0.0
+    E.eliminate_zeros()
+    return E, "LP1", int(E.shape[1]), 1, V1.tabulate_dof_coordinates()[:, :2], V1
+
+
+def _coarsen_fe(section: Any, space: _FESpace, kind: str | None) -> tuple[sp.csr_array, _FESpace]:
+    """The prolongation of one beam's FE dofs from the coarse space ``kind`` and that coarse space.
+
+    Along the axis the coarse dofs keep the axial nodes (identity); per axial node and
+    component the fine coefficients are E times the coarse ones. The rows are the level's
+    dofs only (supported, tied and joint-slave dofs have none); coarse dofs left without rows
+    are dropped, and so are coarse dofs that become linearly dependent on those rows (per
+    axial node and component, column-pivoted QR), so the coarse operator stays SPD.
+    """
+    n = space.keys.size
+    res = None if kind is None else _section_prolongation(section, space, kind)
+    if res is None:
+        return sp.csr_array(sp.identity(n, format="csr")), space
+    E, name, Mc, degree, nodes, V = res
+    f = space.keys
+    node, term, comp = f // (3 * space.M), (f // 3) % space.M, f % 3
+    cnt = np.diff(E.indptr)[term]
+    at = np.repeat(E.indptr[term] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+    rows = np.repeat(np.arange(n), cnt)
+    ckey = (np.repeat(node, cnt) * Mc + E.indices[at]) * 3 + np.repeat(comp, cnt)
+    ukey, cols = np.unique(ckey, return_inverse=True)
+    P = sp.csr_array(sp.coo_array((E.data[at], (rows, cols.ravel())), shape=(n, ukey.size)))
+    # P is block diagonal over (axial node, component): keep a column basis of every block
+    rgroup = node * 3 + comp
+    cgroup = (ukey // (3 * Mc)) * 3 + ukey % 3
+    keep = []
+    Pc = P.tocsc()
+    # a group whose columns kept all their rows is E's columns: independent (E is injective)
+    complete = np.diff(Pc.indptr) == np.diff(sp.csc_array(E).indptr)[(ukey // 3) % Mc]
+    for g in np.unique(cgroup):
+        c = np.flatnonzero(cgroup == g)
+        if complete[c].all():
+            keep.append(c)
+            continue
+        A = sp.csc_array(Pc[:, c][np.flatnonzero(rgroup == g)])
+        G = sp.csc_array(A.T @ A)
+        try:  # full column rank: the Gram matrix factorises without pivoting, with sound pivots
+            lu = scipy.sparse.linalg.splu(G, permc_spec="NATURAL", diag_pivot_thresh=0.0)
+            if np.abs(lu.U.diagonal()).min() > 1e-12 * np.abs(G.diagonal()).max():
+                keep.append(c)
+                continue
+        except RuntimeError:  # exactly singular
+            pass
+        R, piv = scipy.linalg.qr(A.toarray(), mode="r", pivoting=True)
+        d = np.abs(np.diag(R))
+        keep.append(c[piv[: int(np.count_nonzero(d > 1e-10 * d[0]))]])
+    kept = np.sort(np.concatenate(keep)) if keep else np.zeros(0, dtype=np.int64)
+    return sp.csr_array(Pc[:, kept].tocsr()), _FESpace(name, Mc, degree, nodes, ukey[kept], V)
+
+
+def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], GridLevel]:
+    """The PD blocks of the prolongation from the next coarser level to ``level``, and that
+    coarser level (with the FE dofs of ``level``).
+    """
     blocks: list[sp.csr_array] = []
     nodes: list[npt.NDArray[np.int64]] = []
     dofs: list[npt.NDArray[np.int64]] = []
@@ -198,37 +359,57 @@ def _coarsen_level(level: GridLevel, min_nodes: int) -> tuple[sp.csr_array, Grid
         # the dofs of the coarse level, renumbered on the kept coarse nodes
         dofs.append(3 * np.searchsorted(cn, used // 3) + used % 3)
         flags.append(fl)
-    blocks.append(sp.csr_array(sp.identity(level.n_fe, format="csr")))
-    P = block_diag_csr(blocks)
-    return P, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags))
+    return blocks, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags), level.fe_spaces)
 
 
 def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
-                         min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None
+                         min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None,
+                         fe_coarse: str | None = FE_COARSE_DEFAULT,
+                         fe_coarse_step: int | None = FE_COARSE_STEP_DEFAULT,
                          ) -> tuple[list[sp.csr_array], list[GridLevel]]:
     """The GMG prolongations of the condensed system of a coupled model.
 
     Level 0 is the condensed system's own dof set, in the order of
     :meth:`HybridModel.condensation` (free PD dofs block by block, then the unsupported FE
-    dofs). Coarsening stops when the PD part has at most ``coarse_pd_dofs`` dofs, no
-    direction can be coarsened any more, or ``max_levels`` levels are reached.
+    dofs). The PD part is coarsened until it has at most ``coarse_pd_dofs`` dofs, no
+    direction can be coarsened any more, or ``max_levels`` levels are reached. The FE dofs
+    are kept at every coarsening step but one, ``fe_coarse_step``, which maps them from the
+    FE coarse space ``fe_coarse`` (:data:`FE_COARSE_SPACES`); the levels below it hold the
+    coarse FE dofs.
 
     Args:
-        model: The coupled model.
+        model: The coupled model (with ``beam_model``, the beams, unless ``fe_coarse`` is None).
         max_levels: Most levels (fine one included).
         coarse_pd_dofs: Coarsening stops once a level has at most this many PD dofs.
         min_nodes: Fewest grid lines along a direction for it to be coarsened.
         indep: The independent dofs of :meth:`HybridModel.condensation` if already at hand.
+        fe_coarse: The FE coarse space, ``"LP1"``, ``"TE2"`` or ``"TE1"``; None keeps every FE
+            dof on every level.
+        fe_coarse_step: The coarsening step that takes it: 0 the first (level 0 -> 1), -1 the
+            last step of the PD hierarchy (into its coarsest level); None, or a step at or past
+            the number of PD steps, adds one more level below the PD hierarchy with its
+            coarsest PD dofs and the FE coarse space (if ``max_levels`` leaves room, else the
+            last step takes it).
 
     Returns:
         The prolongations ``P_l`` (fine to coarse order: ``P_0`` maps level 1 to level 0) and
         the levels (fine first).
 
     Raises:
-        InputError: If ``max_levels < 2``.
+        InputError: If ``max_levels < 2``, ``fe_coarse`` names an unknown space,
+            ``fe_coarse_step`` is not an integer, or the model has no ``beam_model`` for
+            ``fe_coarse``.
     """
     if max_levels < 2:
         raise InputError(f"hybrid_prolongations: max_levels = {max_levels}; a multigrid needs at least 2 levels.")
+    kind = fe_coarse.strip().upper() if isinstance(fe_coarse, str) else fe_coarse
+    if kind is not None and kind not in FE_COARSE_SPACES:
+        raise InputError(f"hybrid_prolongations: fe_coarse={fe_coarse!r}; expected None or one of "
+                         f"{list(FE_COARSE_SPACES)}.")
+    if fe_coarse_step is not None and (isinstance(fe_coarse_step, bool)
+                                       or not isinstance(fe_coarse_step, (int, np.integer))):
+        raise InputError(f"hybrid_prolongations: fe_coarse_step={fe_coarse_step!r}; expected an integer (0: the "
+                         "first coarsening step, -1: the last one) or None (one more level below the PD ones).")
     if indep is None:
         _, indep = model.condensation()
     indep = np.asarray(indep, dtype=np.int64)
@@ -238,21 +419,53 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
         d = indep[(indep >= sl.start) & (indep < sl.stop)] - sl.start
         nodes.append(np.asarray(block.ijk, dtype=np.int64))
         dofs.append(d.astype(np.int64))
-    n_fe = int(np.count_nonzero(indep >= model.fe_offset))
-    level = GridLevel(tuple(nodes), tuple(dofs), n_fe, tuple((False, False, False) for _ in nodes))
+    fe_indep = indep[indep >= model.fe_offset] - model.fe_offset
+    beam_model = getattr(model, "beam_model", None)
+    spaces: list[_FESpace] | None = None
+    if kind is not None:
+        if beam_model is None:
+            raise InputError(f"hybrid_prolongations: fe_coarse={fe_coarse!r} needs the model's beams "
+                             "(model.beam_model); pass fe_coarse=None for a layout without them.")
+        spaces = _fe_fine_spaces(beam_model, fe_indep)
+    names = tuple(c.name for c in spaces) if spaces is not None else ()
+    level = GridLevel(tuple(nodes), tuple(dofs), int(fe_indep.size), tuple((False, False, False) for _ in nodes),
+                      names)
+    # the PD hierarchy, the FE dofs kept
     levels = [level]
-    Ps: list[sp.csr_array] = []
+    pd_blocks: list[list[sp.csr_array]] = []
     while len(levels) < max_levels and level.n_pd > coarse_pd_dofs:
-        P, coarse = _coarsen_level(level, min_nodes)
+        blocks, coarse = _coarsen_pd(level, min_nodes)
         if coarse.size >= level.size:  # nothing left to coarsen
             break
-        Ps.append(P)
+        pd_blocks.append(blocks)
         levels.append(coarse)
         level = coarse
-    if not Ps:
-        P, coarse = _coarsen_level(level, min_nodes)
-        Ps.append(P)
+    if not pd_blocks:
+        blocks, coarse = _coarsen_pd(level, min_nodes)
+        pd_blocks.append(blocks)
         levels.append(coarse)
+    # the FE coarse space at one step
+    fe_blocks: list[sp.csr_array | None] = [None] * len(pd_blocks)
+    if spaces is not None:
+        n = len(pd_blocks)
+        k = n if fe_coarse_step is None else int(fe_coarse_step)
+        k = max(k + n, 0) if k < 0 else min(k, n if len(levels) < max_levels else n - 1)
+        parts = [_coarsen_fe(beam.section, c, kind) for beam, c in zip(beam_model.beams, spaces)]
+        n_fe = int(sum(c.keys.size for _, c in parts))
+        if n_fe < levels[k].n_fe:  # else no beam has a smaller coarse space: FE dofs kept
+            if k == n:  # one more level: the coarsest PD dofs and the FE coarse space
+                last = levels[-1]
+                pd_blocks.append([sp.csr_array(sp.identity(d.size, format="csr")) for d in last.pd_dofs])
+                fe_blocks.append(None)
+                levels.append(dataclasses.replace(last, coarsened=tuple((False, False, False) for _ in last.pd_dofs)))
+            fe_blocks[k] = block_diag_csr([P for P, _ in parts])
+            coarse_names = tuple(c.name for _, c in parts)
+            for lvl in range(k + 1, len(levels)):
+                levels[lvl] = dataclasses.replace(levels[lvl], n_fe=n_fe, fe_spaces=coarse_names)
+    Ps = []
+    for lvl, (blocks, fe) in enumerate(zip(pd_blocks, fe_blocks)):
+        fe = sp.csr_array(sp.identity(levels[lvl].n_fe, format="csr")) if fe is None else fe
+        Ps.append(block_diag_csr([*blocks, fe]))
     return Ps, levels
 
 
@@ -337,7 +550,7 @@ def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDAr
         Kc: Its condensed matrix ``Z^T K Z``.
         indep: The independent dofs (:meth:`HybridModel.condensation`).
         multigrid: Keyword arguments of :func:`hybrid_prolongations` (``max_levels``,
-            ``coarse_pd_dofs``, ``min_nodes``).
+            ``coarse_pd_dofs``, ``min_nodes``, ``fe_coarse``, ``fe_coarse_step``).
 
     Returns:
         The KSP callback (:func:`mg_setup`), the times of its phases (``mg_hierarchy``:
@@ -347,10 +560,10 @@ def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDAr
         InputError: If ``multigrid`` holds an unknown key.
     """
     kw = dict(multigrid or {})
-    unknown = set(kw) - {"max_levels", "coarse_pd_dofs", "min_nodes"}
+    unknown = set(kw) - {"max_levels", "coarse_pd_dofs", "min_nodes", "fe_coarse", "fe_coarse_step"}
     if unknown:
         raise InputError(f"multigrid options {sorted(unknown)} unknown; expected max_levels, coarse_pd_dofs, "
-                         "min_nodes.")
+                         "min_nodes, fe_coarse, fe_coarse_step.")
     t0 = time.perf_counter()
     Ps, levels = hybrid_prolongations(model, indep=indep, **kw)
     t1 = time.perf_counter()

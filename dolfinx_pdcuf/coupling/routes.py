@@ -30,9 +30,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
-from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS, condensed_mg_setup
+from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS
+from dolfinx_pdcuf.coupling.system import CoupledSystem
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.solvers import solve_linear
+from dolfinx_pdcuf.linalg import same_on_all_ranks
 
 __all__ = [
     "DIRECT_MAX_PD_DOFS",
@@ -236,15 +237,15 @@ def solve_condensed_gmg(
         SingularSystemError: If CG does not converge to the backward-error limit of
             :func:`~dolfinx_pdcuf.solvers.solve_linear`.
     """
-    Z, indep, Kc, Fc, times = model.condensed_system()
-    setup, t_mg, levels = condensed_mg_setup(model, Kc, indep, multigrid)
     options = {**GMG_OPTIONS, **(petsc_options or {})}
-    v, info = solve_linear(Kc, Fc, options, petsc_options_prefix, model.comm,
-                           block_size=3 if Kc.shape[0] % 3 == 0 else 1,  # 1: symmetry planes fix single components
-                           what="condensed coupled system (GMG)", ksp_setup=setup)
-    sol = model.condensed_solution(Z, v, info, {**times, **t_mg})
-    sol.info.dofs.update({f"mg_level{i}": lv.size for i, lv in enumerate(levels)})
-    return sol
+    same_on_all_ranks(model.comm, repr(sorted((str(k), repr(v)) for k, v in dict(multigrid or {}).items())),
+                      "the multigrid options")
+    CoupledSystem.check_multigrid_options(multigrid)  # before any assembly
+
+    def hierarchy(system, Kc_rows, indep, layout, Kc):
+        return system.multigrid(Kc_rows, indep, layout, multigrid)
+
+    return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False, ksp_setup=hierarchy)
 
 
 for _route in (KKTDirect(), CondensedDirect(), CondensedGAMG(), CondensedGMG()):

@@ -15,6 +15,10 @@ straight from the neighbour table (whose valid entries are already sorted per ro
 list, no sort, no duplicate summation. Memory: the final matrix (9 values + one int32 index
 per block) plus one int16/int32 per block of temporaries.
 
+:func:`assemble_csr_rows` writes the scalar CSR matrix (what the coupled system and PETSc AIJ
+take) of any subset of particle rows the same way, without the BSR matrix and its conversion,
+with the bonds among a set of particles (the tied ones) left out.
+
 Serial: the matrices are built on one process (PETSc objects on ``MPI.COMM_SELF``).
 """
 
@@ -32,6 +36,13 @@ from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
 
 _CHUNK = 1 << 15
+_CSR_ENTRIES = 1 << 19  # scalar entries per chunk of rows in assemble_csr_rows (temporaries ~ 6 MB)
+_INDEX_MAX = int(np.iinfo(np.int32).max)  # largest int32 index (CSR indptr and columns)
+_PATTERN_CHUNK = 1 << 12  # rows per chunk of the pattern lookup (temporaries ~ 12 bytes per table entry)
+_MAX_TEMPLATES = 1024  # neighbour patterns kept as row templates by assemble_csr_rows (~13 kB each at m = 3)
+_MISSING = np.iinfo(np.int32).min  # marks a missing or dropped neighbour in a template key
+_V3F = np.dtype((np.void, 24))  # 3 float64 values of a scalar row (one neighbour) as one item
+_V3I = np.dtype((np.void, 12))  # their 3 int32 column indices
 
 
 def stencil_blocks(
@@ -110,6 +121,247 @@ def assemble_bsr(
     dpos = indptr[:-1] + present[:, : nbrs.zero].sum(axis=1)
     data[dpos] = diag
     return sp.bsr_matrix((data.reshape(-1, 3, 3), indices, indptr), shape=(3 * n, 3 * n), copy=False)
+
+
+def _row_selection(rows: npt.ArrayLike | None, n: int) -> npt.NDArray[np.int64] | None:
+    """Check a subset of particle rows (1-D integers, strictly increasing, in [0, n)); None = all."""
+    if rows is None:
+        return None
+    sel = np.asarray(rows)
+    if sel.ndim != 1 or (sel.size and not np.issubdtype(sel.dtype, np.integer)):
+        raise InputError(f"assemble_csr_rows: rows must be a 1-D array of integer particle indices, got shape "
+                         f"{sel.shape} and dtype {sel.dtype}; pass e.g. np.arange(lo, hi) or None for all rows.")
+    sel = sel.astype(np.int64, copy=False)
+    if sel.size and np.any(np.diff(sel) <= 0):
+        raise InputError("assemble_csr_rows: rows must be strictly increasing particle indices; sort them and "
+                         "drop duplicates (np.unique).")
+    if sel.size and (sel[0] < 0 or sel[-1] >= n):
+        raise InputError(f"assemble_csr_rows: rows from {sel[0]} to {sel[-1]} fall outside the {n} particles "
+                         f"[0, {n}) of the neighbour table.")
+    return sel
+
+
+class _RowTemplates:
+    """The 3 scalar rows of K^PD (no surface factors) of every neighbour pattern met, for :func:`assemble_csr_rows`.
+
+    A pattern is a particle's row of the neighbour table relative to the particle: the kept
+    offsets and ``j - i``. Its template holds the values of the 3 rows (the diagonal block
+    ``sum_k B_k`` over its kept bonds included) and their column indices ``3 (j - i) + d``.
+    Patterns are looked up by a hash of the relative row and then compared in full; at most
+    ``_MAX_TEMPLATES`` are kept. :meth:`ids` gives -1 for a row it cannot serve (too many
+    patterns, or a hash collision); a chunk with such a row is assembled on the full stencil.
+    """
+
+    def __init__(self, blocks: npt.NDArray[np.float64], zero: int) -> None:
+        n_off = blocks.shape[0]
+        self.neg = -blocks.transpose(1, 0, 2)  # (row c, offset k, column d) = -B_k[c, d]
+        self.pos9 = blocks.reshape(n_off, 9)
+        self.zero = zero
+        self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
+        self.lookup: dict[int, int] = {}
+        self.values: list[npt.NDArray[np.float64]] = []
+        self.columns: list[npt.NDArray[np.int32]] = []
+        self.rel_list: list[npt.NDArray[np.int32]] = []
+        self.rel = np.zeros((0, n_off), dtype=np.int32)
+        self.kept = np.zeros(0, dtype=np.int64)  # kept entries per template
+
+    def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
+            i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
+        """Template of every row of a chunk, new patterns added; -1 for a row it cannot serve."""
+        rel = np.where(keep, tbl - i32[:, None], _MISSING)
+        keys = (rel @ self.mult).tolist()  # int32 arithmetic, wrapping: a hash, checked below
+        get = self.lookup.get
+        ids = [get(k, -1) for k in keys]
+        if min(ids) < 0:
+            for r, t in enumerate(ids):
+                if t < 0:
+                    t = get(keys[r], -1)
+                    if t < 0 and len(self.values) < _MAX_TEMPLATES:
+                        t = self._add(keys[r], rel[r], keep[r])
+                    ids[r] = t
+            if self.rel_list:
+                self.rel = np.stack(self.rel_list)
+                self.kept = np.array([v.size // 9 for v in self.values], dtype=np.int64)
+        out = np.asarray(ids, dtype=np.int64)
+        if not self.values:
+            return out
+        ok = out >= 0
+        ok &= (self.rel[out] == rel).all(axis=1)  # False at a hash collision (and at -1, whatever rel[-1] holds)
+        out[~ok] = -1
+        return out
+
+    def _add(self, key: int, rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> int:
+        k = np.flatnonzero(keep)
+        rows = np.ascontiguousarray(self.neg[:, k, :])  # (3, kept, 3)
+        bonds = k[k != self.zero]
+        rows[:, np.searchsorted(k, self.zero), :] = self.pos9[bonds].sum(axis=0).reshape(3, 3)  # K_ii
+        self.values.append(rows.reshape(-1))
+        col = (3 * rel[k][:, None] + np.arange(3, dtype=np.int32)).reshape(-1)
+        self.columns.append(np.tile(col, 3))
+        self.rel_list.append(rel.copy())
+        self.lookup[key] = len(self.values) - 1
+        return len(self.values) - 1
+
+
+def assemble_csr_rows(
+    nbrs: Neighbours,
+    blocks: npt.NDArray[np.float64],
+    rows: npt.ArrayLike | None = None,
+    surface_method: str = "none",
+    surface: npt.NDArray[np.float64] | None = None,
+    dropped: npt.ArrayLike | None = None,
+) -> sp.csr_array:
+    """The scalar-CSR rows of K^PD of a subset of particles, written straight from the stencil.
+
+    Equal (to round-off, with the same sparsity pattern) to
+    ``sp.csr_array(remove_bonds_among(assemble_bsr(nbrs, blocks, surface_method, surface), dropped))``
+    restricted to the dof rows ``3 i + c`` of the particles ``i`` in ``rows``, but without the
+    BSR matrix, the conversion, a COO list or a sort: for particle i the three scalar rows
+    ``3 i + c`` hold the three columns ``3 j + d`` of every kept neighbour j in the (sorted) order
+    of the neighbour table, so the CSR arrays are filled chunk by chunk of rows from the table
+    and ``blocks`` (vectorised inside a chunk). The bonds between two particles of ``dropped``
+    are not stored at all, and the diagonal blocks ``K_ii = sum_j G_ij B_ij`` run over the kept
+    bonds only.
+
+    Without surface factors the 3 rows of a particle depend only on its neighbour pattern (kept
+    offsets and ``j - i``; a box has 7^3 of them at m = 3), so they are copied from one template
+    per pattern; with surface factors, or when a zone has too many patterns, a chunk's entries
+    are formed on the full stencil and the kept ones selected. Memory: the output plus
+    temporaries of a chunk of rows, O(rows) counts and at most ``_MAX_TEMPLATES`` templates.
+
+    What one MPI rank needs of a row-distributed K^PD: its own particle rows, all columns.
+
+    Args:
+        nbrs: Neighbour table (rows sorted, diagonal included).
+        blocks: Bond stiffness per offset (n_off, 3, 3), from :func:`stencil_blocks`.
+        rows: Particle indices of the rows (1-D, strictly increasing); None for all particles.
+        surface_method: ``"none"``, ``"volume"`` or ``"energy"``.
+        surface: Particle surface factors from :func:`.corrections.surface_factors`.
+        dropped: Particle indices whose mutual bonds are removed (None for none).
+
+    Returns:
+        The matrix (3 len(rows) x 3 N), float64 values, int32 indices, sorted column indices.
+
+    Raises:
+        InputError: On blocks of the wrong shape, an unknown surface method, bad ``rows`` or
+            ``dropped`` indices, or more entries or columns than int32 indices can address.
+    """
+    table = nbrs.table
+    n, n_off = table.shape
+    z = nbrs.zero
+    blocks = np.asarray(blocks, dtype=np.float64)
+    if blocks.shape != (n_off, 3, 3):
+        raise InputError(f"assemble_csr_rows: blocks of shape {blocks.shape}, expected ({n_off}, 3, 3), one 3x3 "
+                         "block per stencil offset (stencil_blocks).")
+    if surface_method not in ("none", "volume", "energy"):
+        raise InputError(f"assemble_csr_rows: surface_method = {surface_method!r}; expected 'none', 'volume' or "
+                         "'energy'.")
+    if 3 * n > _INDEX_MAX:
+        raise InputError(f"assemble_csr_rows: {3 * n} columns exceed the int32 index range; split the PD zone.")
+    sel = _row_selection(rows, n)
+    n_rows = n if sel is None else int(sel.size)
+    first = 0  # rows first, first + 1, ... when sel is None (a contiguous range is read as slices)
+    if sel is not None and (sel.size == 0 or sel[-1] - sel[0] == sel.size - 1):
+        first, sel = (int(sel[0]) if sel.size else 0), None
+    mark = None  # mark[n] stays False, so mark[table] is False at the missing neighbours (-1)
+    if dropped is not None:
+        d = np.asarray(dropped)
+        if d.size and (d.ndim != 1 or not np.issubdtype(d.dtype, np.integer) or d.min() < 0 or d.max() >= n):
+            raise InputError(f"assemble_csr_rows: dropped must be a 1-D array of particle indices in [0, {n}), got "
+                             f"shape {d.shape}, dtype {d.dtype}.")
+        if d.size:
+            mark = np.zeros(n + 1, dtype=bool)
+            mark[d] = True
+
+    def chunk_rows(s: int, e: int) -> slice | npt.NDArray[np.int64]:
+        return slice(first + s, first + e) if sel is None else sel[s:e]
+
+    def particles(s: int, e: int) -> npt.NDArray[np.int32]:
+        return np.arange(first + s, first + e, dtype=np.int32) if sel is None else sel[s:e].astype(np.int32)
+
+    def kept(idx: slice | npt.NDArray[np.int64], tbl: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+        keep = tbl >= 0
+        if mark is not None:
+            mi = np.flatnonzero(mark[idx])  # rows of dropped particles: lose their bonds to dropped ones
+            if mi.size:
+                cut = mark[tbl[mi]]
+                cut[:, z] = False
+                keep[mi] &= ~cut
+        return keep
+
+    # pass 1: kept entries per particle row -> indptr; the row template of every row (see pass 2)
+    templates = _RowTemplates(blocks, z) if surface_method == "none" or surface is None else None
+    tid = np.full(n_rows, -1, dtype=np.int64)
+    cnt = np.empty(n_rows, dtype=np.int64)
+    step1 = _CHUNK if templates is None else _PATTERN_CHUNK
+    for s in range(0, n_rows, step1):  # chunks of rows, vectorised inside
+        e = min(s + step1, n_rows)
+        idx = chunk_rows(s, e)
+        tbl = table[idx]
+        keep = kept(idx, tbl)
+        if templates is None:
+            cnt[s:e] = np.count_nonzero(keep, axis=1)
+            continue
+        t = tid[s:e] = templates.ids(tbl, keep, particles(s, e))
+        cnt[s:e] = templates.kept[t] if t.min() >= 0 else np.count_nonzero(keep, axis=1)
+    start = np.zeros(n_rows + 1, dtype=np.int64)
+    np.cumsum(cnt, out=start[1:])
+    nnz = 9 * int(start[-1])
+    if nnz > _INDEX_MAX:
+        raise InputError(f"assemble_csr_rows: {nnz} nonzeros exceed the int32 index range; assemble fewer rows "
+                         "at a time (rows=...) or distribute the zone over more MPI ranks.")
+    indptr = np.empty(3 * n_rows + 1, dtype=np.int32)
+    indptr[:-1].reshape(n_rows, 3)[...] = 9 * start[:-1, None] + np.arange(0, 9, 3) * cnt[:, None]
+    indptr[-1] = nnz
+
+    # pass 2: values and column indices, chunk by chunk of rows (a chunk's rows are one contiguous
+    # piece of data/indices). Without surface factors the 3 rows of particle i, its diagonal block
+    # included, depend only on its neighbour pattern, the kept offsets and j - i (one pattern for
+    # all bulk particles of a box): they are copied from one template per pattern (columns
+    # relative to 3 i, then shifted). With surface factors (or too many patterns) the
+    # chunk's entries are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the kept
+    # (row, neighbour) entries selected.
+    data = np.empty(nnz, dtype=np.float64)
+    indices = np.empty(nnz, dtype=np.int32)
+    pos9 = blocks.reshape(n_off, 9)
+    neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
+    d3 = np.tile(np.arange(3, dtype=np.int32), n_off)
+    step = max(1, _CSR_ENTRIES // (9 * n_off))
+    tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
+    itmp = np.empty(tmp.shape, dtype=np.int32)  # their column indices
+    for s in range(0, n_rows, step):  # chunks of rows, vectorised inside
+        e = min(s + step, n_rows)
+        c = e - s
+        lo, hi = 9 * int(start[s]), 9 * int(start[e])
+        if templates is not None and tid[s:e].min() >= 0:
+            ids = tid[s:e].tolist()
+            np.concatenate([templates.values[t] for t in ids], out=data[lo:hi])
+            np.concatenate([templates.columns[t] for t in ids], out=indices[lo:hi])
+            np.add(indices[lo:hi], np.repeat(3 * particles(s, e), 9 * cnt[s:e]), out=indices[lo:hi])  # + 3 i
+            continue
+        idx = chunk_rows(s, e)
+        tbl = table[idx]
+        keep = kept(idx, tbl)
+        bond = keep.copy()
+        bond[:, z] = False
+        G = bond_factors(surface_method, surface, nbrs, idx)  # type: ignore[arg-type]  # an index array works
+        w = bond.astype(np.float64) if G is None else np.where(bond, G, 0.0)
+        diag = w @ pos9  # K_ii = sum_j G_ij B_ij over the kept bonds
+        v = tmp[:c]
+        iv = itmp[:c]
+        if G is None:
+            v[...] = neg
+        else:
+            np.multiply(neg, np.repeat(w, 3, axis=1)[:, None, :], out=v)
+        v[:, :, 3 * z: 3 * z + 3] = diag.reshape(c, 3, 3)
+        np.add(np.repeat(3 * tbl, 3, axis=1), d3, out=iv[:, 0])  # column 3 j + d, the same in the 3 rows
+        iv[:, 1:] = iv[:, :1]
+        m3 = np.repeat(keep, 3, axis=0)  # the kept (row, neighbour) entries, 3 columns each: one 24 / 12 byte item
+        data[lo:hi].view(_V3F)[...] = v.reshape(3 * c, 3 * n_off).view(_V3F)[m3]
+        indices[lo:hi].view(_V3I)[...] = iv.reshape(3 * c, 3 * n_off).view(_V3I)[m3]
+    K = sp.csr_array((data, indices, indptr), shape=(3 * n_rows, 3 * n), copy=False)
+    K.has_sorted_indices = True
+    return K
 
 
 def bsr_to_petsc(

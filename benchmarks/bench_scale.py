@@ -1,0 +1,415 @@
+"""Scaling of the distributed coupled model: 1 against 2 MPI ranks, growth with the PD zone, a projection.
+
+Three parts, each run in child processes so that every run's peak memory
+(:func:`dolfinx_pdcuf.progress.peak_memory_mb`, build included) is its own:
+
+1. S2 L9-PD (:func:`dolfinx_pdcuf.scene.builtin.ibeam_scene`, dx = 1; ``--quick``: dx = 2) end to
+   end, from the build to -u_z at A and B, by the route ``"condensed-gmg"`` on 1 and on 2 ranks
+   (``mpiexec -n N``, ``build(scene, MPI.COMM_WORLD)``: the system distributed by rows, the
+   solution gathered). Prints every phase (the slowest rank's time) on 1 and 2 ranks, the
+   speed-up, and each phase in SpMV-equivalents on 1 rank. The SpMV is measured in the same
+   child after the solve: the median of 20 MatMult of K (``system().K_local`` rows as a PETSc
+   AIJ, :func:`~dolfinx_pdcuf.coupling.system.petsc_from_rows`). Also: CG iterations, time of a
+   CG iteration in SpMV-equivalents, peak memory per rank, the ghost particles per rank (the
+   columns of a rank's rows of K^PD it does not own), the relative difference at A/B between
+   1 and 2 ranks, and the load average of the machine before and after.
+2. Growth: the quick S2 (dx = 2) and the same scene with both PD zones 2x and 4x longer along
+   y (the zones centred on y = 500; the beam's element ends, every 100 mm, sit on the zone
+   ends), 1 rank: time and peak memory of each phase group per PD dof, relative to the base
+   (1.00 everywhere for O(N) growth).
+3. A projection on paper (no run): from the per-particle costs measured on 1 rank (the
+   marginal costs of part 2, which leave the fixed FE share out, when part 2 ran; else the
+   averages of part 1) and the ghost layer of a slab partition (one horizon, delta = 3 dx, deep on each cut face), the
+   time of a 10-million-particle cube-like zone (m = 3) on 16, 64 and 256 ranks, the ghost/owned
+   ratio per rank, and the rank count above which a slab has more than half as many ghosts as
+   owned particles. It uses parts 1 (the iteration count) and 2 when they ran in the same
+   invocation; alone it needs ``--costs FILE`` (the JSON a previous run saved with
+   ``--save FILE``).
+
+Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
+[--save results.json] (measured: the full S2 peaks at 4.4 GB on 1 rank and 3.0 GB per rank on 2,
+about 2 min for the three parts; run nothing else heavy beside it). mpiexec is taken from the
+folder of ``sys.executable``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: Phases printed in part 1, in order: (label, keys summed; keys of model.times or info.times).
+#: "assemble" (the system(): layout + K rows) is shown through its parts.
+PHASES = [
+    ("build: section, FE model", ("build_fe",)),
+    ("build: PD blocks, ties", ("build_pd",)),
+    ("build: coupling (B, Z)", ("coupling",)),
+    ("layout (owners)", ("layout",)),
+    ("assemble K^PD rows", ("assemble_pd",)),
+    ("assemble K^FE rows", ("assemble_fe",)),
+    ("condensation Z^T K Z", ("system",)),
+    ("near nullspace", ("near_nullspace",)),
+    ("MG prolongations", ("mg_hierarchy",)),
+    ("MG Galerkin P^T A P", ("mg_galerkin",)),
+    ("PETSc set-up", ("petsc_setup",)),
+    ("PCMG set-up (coarse LU, Cheb.)", ("factor_setup",)),
+    ("CG iterations", ("solve",)),
+    ("recover U, lambda", ("recover",)),
+    ("evaluate u at A, B", ("evaluate",)),
+]
+#: Phase groups of part 2: (label, keys summed).
+GROUPS = [
+    ("build (FE, PD, coupling)", ("build_fe", "build_pd", "coupling")),
+    ("assemble K (layout, rows)", ("assemble",)),
+    ("condensation Z^T K Z", ("system",)),
+    ("MG + PC set-up", ("near_nullspace", "mg_hierarchy", "mg_galerkin", "petsc_setup", "factor_setup")),
+    ("CG iterations", ("solve",)),
+    ("recover U, lambda", ("recover",)),
+    ("total (wall, build to A/B)", ("wall",)),
+]
+#: Particles of the projected zone (part 3), its horizon in grid spacings and the rank counts.
+PROJ_PARTICLES = 10_000_000
+PROJ_M = 3
+PROJ_RANKS = (16, 64, 256)
+
+
+# ---------------------------------------------------------------------------------------- children
+def _scene(dx: float, stretch: float = 1.0):
+    """S2 L9-PD at ``dx``; ``stretch`` > 1: both PD zones that many times longer along y, centred on
+    the same y (the beam's element ends, every 100 mm, must fall on the new zone ends).
+    """
+    from dolfinx_pdcuf.scene.builtin import ibeam_scene
+    from dolfinx_pdcuf.scene.types import PDPart
+
+    case = ibeam_scene("L9", dx=dx)
+    if stretch == 1.0:
+        return case
+    zones = []
+    for z in case.scene.zones:
+        yc, half = 0.5 * (z.lo[1] + z.hi[1]), 0.5 * stretch * (z.hi[1] - z.lo[1])
+        lo, hi = (z.lo[0], yc - half, z.lo[2]), (z.hi[0], yc + half, z.hi[2])
+        ends = case.scene.beams[0].ends
+        if min(abs(e - lo[1]) for e in ends) > 1e-9 or min(abs(e - hi[1]) for e in ends) > 1e-9 or lo[1] <= 0:
+            raise SystemExit(f"stretch {stretch:g}: zone {z.name!r} y = {lo[1]:g} .. {hi[1]:g} does not end on "
+                             "element ends inside the beam; use 2 or 4.")
+        # the same parameters as ibeam_scene's zones, on the longer core box
+        zones.append(PDPart(z.name, lo, hi, z.dx, m=z.m, interface=z.interface,
+                            surface_correction=z.surface_correction, material=z.material,
+                            poisson_mismatch=z.poisson_mismatch))
+    return dataclasses.replace(case, scene=dataclasses.replace(case.scene, zones=tuple(zones)))
+
+
+def _spmv_median(system, n: int = 20) -> tuple[float, int]:
+    """Median time of ``n`` MatMult of K (distributed rows) and its nonzeros."""
+    from dolfinx_pdcuf.coupling.system import petsc_from_rows
+
+    K = petsc_from_rows(system.K_local, system.layout, system.layout)
+    x, y = K.createVecs()
+    x.setRandom()
+    K.mult(x, y)  # warm-up
+    ts = []
+    for _ in range(n):
+        system.comm.Barrier()
+        t0 = time.perf_counter()
+        K.mult(x, y)
+        ts.append(time.perf_counter() - t0)
+    # the collective's time is that of its slowest rank
+    t = system.comm.allreduce(float(np.median(ts)), op=_max())
+    nnz = int(K.getInfo()["nz_used"])
+    for o in (K, x, y):
+        o.destroy()
+    return t, nnz
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
+    """Build and solve S2 on MPI.COMM_WORLD; the result (rank 0) or None (other ranks)."""
+    from mpi4py import MPI
+
+    from dolfinx_pdcuf.progress import peak_memory_mb
+    from dolfinx_pdcuf.scene.builder import build
+
+    comm = MPI.COMM_WORLD
+    comm.Barrier()
+    t0 = time.perf_counter()
+    case = _scene(dx, stretch)
+    model = build(case.scene, comm)
+    sol = model.solve(route="condensed-gmg")
+    t1 = time.perf_counter()
+    uAB = sol.fe.displacement(np.array([case.points["A"], case.points["B"]]))
+    t2 = time.perf_counter()
+    info = sol.hybrid.info
+    times = {**{k: float(v) for k, v in info.times.items()}, **{k: float(v) for k, v in model.times.items()},
+             "evaluate": t2 - t1, "wall": t2 - t0}
+    peak = peak_memory_mb()
+    system = model.hybrid.system()
+    # ghost dofs of this rank: columns of its rows of K^PD (PD dofs only) it does not own
+    n_pd = model.hybrid.fe_offset
+    seen = np.zeros(system.layout.n, dtype=bool)
+    seen[system.K_local.indices] = True
+    seen[system.layout.owned] = False
+    ghosts = int(seen[:n_pd].sum()) // 3
+    owned_pd = int((system.layout.owned < n_pd).sum()) // 3
+    del seen
+    t_spmv, nnz = _spmv_median(system) if spmv else (float("nan"), 0)
+    per_rank = comm.gather({"times": times, "peak_mb": peak, "ghost_particles": ghosts,
+                            "owned_particles": owned_pd}, root=0)
+    if comm.rank != 0:
+        return None
+    return {"ranks": comm.size, "dx": dx, "stretch": stretch, "per_rank": per_rank,
+            "times": {k: max(r["times"].get(k, 0.0) for r in per_rank) for k in times},
+            "iterations": int(info.solve.iterations), "dofs": {k: int(v) for k, v in info.dofs.items()},
+            "pd_dofs": int(model.pd_dofs), "fe_dofs": int(model.fe_dofs),
+            "particles": int(sum(b.n_particles for b in model.blocks)),
+            "u_AB": np.asarray(uAB).tolist(), "spmv": t_spmv, "spmv_nnz": nnz,
+            "residual": float(info.residual_equilibrium)}
+
+
+def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True) -> dict:
+    """One child run (``mpiexec -n ranks``); its JSON result."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    cmd = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--child", "--dx", str(dx),
+           "--stretch", str(stretch)] + ([] if spmv else ["--no-spmv"])
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        sys.stderr.write(p.stdout[-4000:] + p.stderr[-8000:])
+        raise SystemExit(f"child {' '.join(cmd[1:])} failed (exit {p.returncode})")
+    return json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("RESULT "))[7:])
+
+
+# ---------------------------------------------------------------------------------------- parts
+def part1(dx: float, ranks: list[int]) -> dict[int, dict]:
+    """S2 end to end on each rank count; prints the phase table."""
+    load0 = os.getloadavg()
+    res = {}
+    for n in ranks:
+        res[n] = launch(n, dx)
+        print(f"part 1: {n} rank(s) done ({res[n]['times']['wall']:.1f} s)", flush=True)
+    load1 = os.getloadavg()
+    r1 = res[ranks[0]]
+    print(f"\n## Part 1: S2 L9-PD, dx = {dx:g}, route condensed-gmg, end to end")
+    lv = " > ".join(str(v) for k, v in r1["dofs"].items() if k.startswith("mg_level"))
+    print(f"PD dofs {r1['pd_dofs']} ({r1['particles']} particles), FE dofs {r1['fe_dofs']}, condensed "
+          f"{r1['dofs']['system']} (GMG levels {lv}); nonzeros of K {r1['spmv_nnz']}")
+    cols = [f"{n} rank{'s' if n > 1 else ''} s" for n in ranks]
+    head = f"| phase | {' | '.join(cols)} |" + (" speed-up |" if len(ranks) > 1 else "") + " SpMV-eq (1st) |"
+    print("\n" + head)
+    print("|" + "---|" * (head.count("|") - 1))
+    spmv = r1["spmv"]
+    every = tuple(k for _, keys in PHASES for k in keys)
+    for label, keys in PHASES + [("other (wall - the phases)", ()), ("total (wall, build to A/B)", ("wall",))]:
+        v = [sum(res[n]["times"].get(k, 0.0) for k in keys) for n in ranks]
+        if not keys:
+            v = [res[n]["times"]["wall"] - sum(res[n]["times"].get(k, 0.0) for k in every) for n in ranks]
+        row = f"| {label} | " + " | ".join(f"{x:.2f}" for x in v) + " |"
+        if len(ranks) > 1:
+            row += f" {v[0] / v[-1]:.2f} |" if v[-1] > 0 else " - |"
+        row += f" {v[0] / spmv:.0f} |"
+        print(row)
+    extra = [
+        ("CG iterations", [str(res[n]["iterations"]) for n in ranks]),
+        ("CG iteration, s", [f"{res[n]['times']['solve'] / res[n]['iterations']:.3f}" for n in ranks]),
+        ("CG iteration, SpMV-eq (own SpMV)",
+         [f"{res[n]['times']['solve'] / res[n]['iterations'] / res[n]['spmv']:.1f}" for n in ranks]),
+        ("SpMV of K (median of 20), ms", [f"{1e3 * res[n]['spmv']:.1f}" for n in ranks]),
+        ("peak memory per rank, GB",
+         [" / ".join(f"{r['peak_mb'] / 1024:.2f}" for r in res[n]["per_rank"]) for n in ranks]),
+        ("peak memory, sum of ranks, GB", [f"{sum(r['peak_mb'] for r in res[n]['per_rank']) / 1024:.2f}"
+                                           for n in ranks]),
+        ("owned / ghost particles per rank",
+         [", ".join(f"{r['owned_particles']} / {r['ghost_particles']}" for r in res[n]["per_rank"]) for n in ranks]),
+    ]
+    pad = " |" * (head.count("|") - 2 - len(ranks))
+    for label, cells in extra:
+        print(f"| {label} | " + " | ".join(cells) + " |" + pad)
+    print()
+    for n in ranks:
+        uA, uB = -res[n]["u_AB"][0][2], -res[n]["u_AB"][1][2]
+        print(f"{n} rank(s): -u_z(A) = {uA:.6f}, -u_z(B) = {uB:.6f}, residual {res[n]['residual']:.1e}")
+    if len(ranks) > 1:
+        a, b = np.asarray(r1["u_AB"]), np.asarray(res[ranks[-1]]["u_AB"])
+        print(f"A/B agreement {ranks[0]} vs {ranks[-1]} ranks: max |du| / max |u| = "
+              f"{float(np.abs(a - b).max() / np.abs(a).max()):.1e}")
+    print(f"Times: the slowest rank's per phase; 'total' is the wall time of the child from the build to A/B, "
+          "'other' what the phases do not cover (load vector, gathers, checks). "
+          f"SpMV-eq = phase time / the median time of one MatMult "
+          f"of K on {ranks[0]} rank(s) ({1e3 * spmv:.1f} ms). Load average (1, 5, 15 min) before "
+          f"{load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}, after {load1[0]:.2f} / {load1[1]:.2f} / "
+          f"{load1[2]:.2f} on {os.cpu_count()} cores: other jobs shared the machine when these exceed the ranks run.")
+    return res
+
+
+def part2() -> list[dict]:
+    """The quick S2 with the PD zones 1x, 2x and 4x as long, 1 rank; per-PD-dof cost relative to the base."""
+    load0 = os.getloadavg()
+    res = []
+    for s in (1.0, 2.0, 4.0):
+        res.append(launch(1, 2.0, s, spmv=False))
+        print(f"part 2: zones x{s:g} done ({res[-1]['times']['wall']:.1f} s)", flush=True)
+    load1 = os.getloadavg()
+    base = res[0]
+    print("\n## Part 2: growth with the PD zone (quick S2, dx = 2, zones 1x, 2x, 4x as long along y, 1 rank)")
+    print("| | " + " | ".join(f"x{r['stretch']:g}" for r in res) + " |")
+    print("|---|" + "---|" * len(res))
+    print("| PD dofs | " + " | ".join(str(r["pd_dofs"]) for r in res) + " |")
+    print("| FE dofs | " + " | ".join(str(r["fe_dofs"]) for r in res) + " |")
+    print("| condensed dofs | " + " | ".join(str(r["dofs"]["system"]) for r in res) + " |")
+    print("| CG iterations | " + " | ".join(str(r["iterations"]) for r in res) + " |")
+    for label, keys in GROUPS:
+        v = [sum(r["times"].get(k, 0.0) for k in keys) for r in res]
+        per = [x / r["pd_dofs"] / (v[0] / base["pd_dofs"]) for x, r in zip(v, res)]
+        print(f"| {label}: s (per PD dof vs x1) | " + " | ".join(f"{x:.2f} ({p:.2f})" for x, p in zip(v, per)) + " |")
+    pk = [r["per_rank"][0]["peak_mb"] for r in res]
+    print("| peak memory: GB (per PD dof vs x1) | " + " | ".join(
+        f"{m / 1024:.2f} ({m / r['pd_dofs'] / (pk[0] / base['pd_dofs']):.2f})" for m, r in zip(pk, res)) + " |")
+    print("Per PD dof vs x1: (time / PD dofs) / (the same of x1); 1.00 is linear growth. The FE model is the same "
+          "in all three but for the sections the longer zones replace (the FE dofs above), so phases with an FE "
+          f"part (assembly of K^FE, the coarse level) grow less than linearly in PD dofs. "
+          f"Load average before {load0[0]:.2f}, after {load1[0]:.2f} (1 min).")
+    return res
+
+
+def part3(costs: dict) -> None:
+    """The projection of a 10-million-particle zone on 16, 64, 256 ranks (printed; no run)."""
+    N, m = PROJ_PARTICLES, PROJ_M
+    n = N ** (1.0 / 3.0)
+    pre = "m_" if "m_assemble" in costs else "c_"
+    c_asm, c_it, c_cond, c_mg = (costs[pre + k] for k in ("assemble", "cg_iteration", "condense", "mg_setup"))
+    its = costs["iterations"]
+    print(f"\n## Part 3: projection (not a measurement) of a {N:,} particle cube-like zone, m = {m}")
+    print("| cost per particle, 1 rank, us | assembly of K^PD | condensation | MG + PC set-up | one CG iteration |")
+    print("|---|---|---|---|---|")
+    print(f"| part 1, S2 dx = {costs['dx']:g} ({costs['particles']} particles): phase / all particles | "
+          + " | ".join(f"{1e6 * costs['c_' + k]:.3f}" for k in ("assemble", "condense", "mg_setup", "cg_iteration"))
+          + " |")
+    if pre == "m_":
+        print("| part 2, marginal: growth 1x to 4x / particles added | "
+              + " | ".join(f"{1e6 * costs['m_' + k]:.3f}" for k in ("assemble", "condense", "mg_setup",
+                                                                    "cg_iteration")) + " |")
+    print(f"Used: {costs['source']}. GMG iterations {its} ({costs['iterations_note']}).")
+    print(f"Formula: cube of n = N^(1/3) = {n:.0f} grid planes; P slabs of n/P planes across one axis; an inner "
+          f"slab reads a ghost layer of m = {m} planes on each of its two cut faces, g = 2 m n^2 particles; "
+          "owned o = N/P. Per rank: T_asm = c_asm (o + g), T_cond = c_cond (o + g), T_mg = c_mg (o + g), "
+          "T_CG = its c_it (o + g) (ghost rows priced like owned ones: the work near a cut is done twice or "
+          "waits on messages; latency and the replicated parts are not in it). Ghost fraction g/o = 2 m P / n.")
+    alt = "c_" if pre == "m_" else None
+    print("| ranks P | planes per slab | owned o | ghost g | g/o | T_asm s | T_cond s | T_mg s | T_CG s | "
+          "total s |" + (" total s, part-1 averages |" if alt else "") + " 3D blocks: g/o |")
+    print("|---|---|---|---|---|---|---|---|---|---|" + ("---|" if alt else "") + "---|")
+    for P in PROJ_RANKS:
+        o, planes = N / P, n / P
+        g = 2 * m * n * n
+        tot = o + g
+        s = n / P ** (1.0 / 3.0)
+        blocks = ((s + 2 * m) ** 3 - s ** 3) / s ** 3
+        t = [c_asm * tot, c_cond * tot, c_mg * tot, its * c_it * tot]
+        note = "" if planes >= m else " (< m planes: ghosts reach past the next slab)"
+        other = ""
+        if alt:
+            other = (f" {(costs['c_assemble'] + costs['c_condense'] + costs['c_mg_setup']
+                         + its * costs['c_cg_iteration']) * tot:.1f} |")
+        print(f"| {P} | {planes:.1f}{note} | {o:,.0f} | {g:,.0f} | {g / o:.2f} | " + " | ".join(f"{x:.1f}" for x in t)
+              + f" | {sum(t):.1f} |{other} {blocks:.2f} |")
+    p_half = 0.5 * n / (2 * m)
+    p_blocks = (n / (2 * m / (1.5 ** (1.0 / 3.0) - 1.0))) ** 3  # s + 2m = 1.5^(1/3) s
+    print(f"The slab partition stops scaling where g/o > 0.5: P > n / (4 m) = {p_half:.0f} ranks; at P > n / m = "
+          f"{n / m:.0f} a slab is thinner than the horizon. Beyond, a 3D block partition (cubes of side "
+          "s = n / P^(1/3), g/o = ((s + 2m)^3 - s^3) / s^3, last column) reaches g/o = 0.5 only at "
+          f"P = {p_blocks:.0f}. On 1 rank the same formula gives "
+          f"{(c_asm + c_cond + c_mg + its * c_it) * N:.0f} s. What the projection leaves out: the present code "
+          "builds the scene (positions, neighbour tables), B, Z, the prolongations and K^FE whole on every rank "
+          "(O(N) time and memory per rank, about the 1-rank build time and memory scaled to N), and the "
+          "coarse-level factorisation, whose size the hierarchy sets.")
+
+
+#: The per-particle costs of part 3: (name, keys of the solve's times summed, per CG iteration).
+COSTS = [("assemble", ("assemble_pd",), False), ("condense", ("system",), False),
+         ("mg_setup", ("mg_hierarchy", "mg_galerkin", "petsc_setup", "factor_setup"), False),
+         ("cg_iteration", ("solve",), True)]
+
+
+def _cost(r: dict, keys: tuple[str, ...], per_iteration: bool) -> float:
+    t = sum(r["times"].get(k, 0.0) for k in keys)
+    return t / r["iterations"] if per_iteration else t
+
+
+def costs_from(res1: dict[int, dict], res2: list[dict] | None) -> dict:
+    """The per-particle costs of part 3.
+
+    From the 1-rank run of part 1: each phase over all particles (the FE part and the coarse
+    level included, so an upper bound). From part 2 when it ran: the marginal cost, the phase's
+    growth from 1x to 4x the zones over the particles added (the FE model is the same in all,
+    so its share drops out); the projection uses these.
+    """
+    r = res1[min(res1)]
+    N = r["particles"]
+    out = {"dx": r["dx"], "particles": N, "iterations": r["iterations"],
+           "iterations_note": "assumed constant in N, as measured on S2", "source": "part 1, averages"}
+    for name, keys, per_it in COSTS:
+        out[f"c_{name}"] = _cost(r, keys, per_it) / N
+    if res2:
+        a, b = res2[0], res2[-1]
+        dN = b["particles"] - a["particles"]
+        for name, keys, per_it in COSTS:
+            out[f"m_{name}"] = (_cost(b, keys, per_it) - _cost(a, keys, per_it)) / dN
+        its = [x["iterations"] for x in res2]
+        out["iterations_note"] = f"assumed constant in N: {' / '.join(map(str, its))} at 1x / 2x / 4x the zones"
+        out["source"] = (f"part 2, marginal: (phase at 4x - at 1x) / ({b['particles']} - {a['particles']}) "
+                         "particles, dx = 2")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="part 1 at dx = 2 instead of dx = 1")
+    ap.add_argument("--parts", default="1,2,3", help="comma-separated subset of 1,2,3")
+    ap.add_argument("--ranks", default="1,2", help="rank counts of part 1 (the first is the reference)")
+    ap.add_argument("--save", help="write the measured results to this JSON file")
+    ap.add_argument("--costs", help="part 3 alone: the JSON file a previous run wrote with --save")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--dx", type=float, default=1.0, help=argparse.SUPPRESS)
+    ap.add_argument("--stretch", type=float, default=1.0, help=argparse.SUPPRESS)
+    ap.add_argument("--no-spmv", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        out = run_child(args.dx, args.stretch, not args.no_spmv)
+        if out is not None:
+            print("RESULT " + json.dumps(out), flush=True)
+        return
+    parts = set(args.parts.split(","))
+    if parts - {"1", "2", "3"}:
+        raise SystemExit(f"--parts {args.parts!r}: expected a comma-separated subset of 1,2,3")
+    ranks = [int(v) for v in args.ranks.split(",")]
+    res1 = part1(2.0 if args.quick else 1.0, ranks) if "1" in parts else None
+    res2 = part2() if "2" in parts else None
+    saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2}
+    if "3" in parts:
+        if res1 is not None:
+            costs = costs_from(res1, res2)
+        elif args.costs:
+            d = json.loads(Path(args.costs).read_text())
+            if not d.get("part1"):
+                raise SystemExit(f"--costs {args.costs}: no part-1 results in it; run part 1 with --save first")
+            costs = costs_from({int(k): v for k, v in d["part1"].items()}, res2 or d.get("part2"))
+        else:
+            raise SystemExit("part 3 needs part 1 in the same run or --costs FILE (from --save)")
+        saved["costs"] = costs
+        part3(costs)
+    if args.save:
+        Path(args.save).write_text(json.dumps(saved, indent=1))
+
+
+if __name__ == "__main__":
+    main()

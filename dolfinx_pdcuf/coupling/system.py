@@ -1,0 +1,564 @@
+"""The assembled coupled problem as data, distributed over the ranks of the model's communicator.
+
+A :class:`CoupledSystem` holds what the solver routes consume: the dof layout (which rank owns
+which particle, FE dof and multiplier, :mod:`~dolfinx_pdcuf.coupling.layout`), each rank's
+rows of ``K = diag(K^PD_0, ..., K^FE)`` (assembled on the rank that owns them: the stencil
+rows of its particles, the rows of its FE dofs), the coupling rows B (ties and beam joints),
+the load F and the particle grids of the geometric multigrid. From these it builds the
+PETSc matrix a route solves, distributed by rows (MPIAIJ):
+
+* :meth:`CoupledSystem.kkt`: the scaled saddle-point matrix ``[[K_ff, s B_f^T], [s B_f, 0]]``;
+  a multiplier row lives with the rank of its tied particle (its slave dof).
+* :meth:`CoupledSystem.condensed`: ``Kc = Z^T K Z`` computed as ``sum_r Z_r^T (K_r Z)`` over
+  the ranks' rows r; the products are local (scipy), and PETSc sums the few rows that land on
+  another rank (the FE rows that tied particles contribute to) by its COO assembly.
+* :meth:`CoupledSystem.galerkin`: the same for a multigrid level, ``P^T A P``.
+
+What is replicated on every rank (small next to the matrices): the scene's geometry (section
+meshes, particle positions, neighbour tables), the beam model (K^FE is assembled whole on
+every rank and each keeps its rows), B and the condensation map Z, the load vector, and the
+solution (gathered by a PETSc scatter so that output and evaluation work as in serial). Zones
+with a symmetry plane and materials with their own assembly (LPS) are assembled whole on
+every rank, and each keeps its rows.
+
+On one rank the layout is the identity and every product is the serial one, so the
+numbers are those of the serial code to round-off.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
+from dolfinx_pdcuf.linalg import same_on_all_ranks
+
+__all__ = ["CoupledSystem", "petsc_from_rows"]
+
+
+def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLayout, block_size: int = 1):
+    """A distributed PETSc AIJ matrix from each rank's owned rows.
+
+    Args:
+        rows: This rank's rows (``row_layout.n_local``, ``col_layout.n``), in the order of
+            ``row_layout.owned``, columns in the natural numbering of ``col_layout``.
+        row_layout: The row layout.
+        col_layout: The column layout.
+        block_size: PETSc block size (used when every rank's local sizes are multiples of it).
+
+    Returns:
+        The assembled Mat (the caller owns it).
+    """
+    from petsc4py import PETSc
+
+    comm = row_layout.comm
+    A = sp.csr_array(rows)
+    if comm.size > 1:
+        # a new matrix (the caller's arrays are not touched): columns renumbered, then sorted
+        A = sp.csr_array((A.data.copy(), col_layout.petsc[A.indices], A.indptr), shape=A.shape)
+        A.has_sorted_indices = False
+        A.sort_indices()
+    elif not A.has_sorted_indices:
+        A = A.copy()
+        A.sort_indices()
+    ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
+    bs = block_size if comm.allreduce(ok, op=_land()) else 1
+    it = PETSc.IntType
+    M = PETSc.Mat().createAIJ(size=(row_layout.sizes, col_layout.sizes), bsize=bs,
+                              csr=(A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data),
+                              comm=comm)
+    M.assemble()
+    return M
+
+
+def _land():
+    from mpi4py import MPI
+
+    return MPI.LAND
+
+
+def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
+    """Each rank's contributions C (rows and columns natural, any rows) summed into the rows each rank owns.
+
+    Rows this rank owns are taken as they are; the others are sent to their owners by a
+    PETSc COO assembly (``MatSetValuesCOO`` with ADD) and added there. Collective.
+
+    Args:
+        C: This rank's contributions (layout.n, n_cols), CSR.
+        layout: The row layout.
+
+    Returns:
+        The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural columns.
+    """
+    comm = layout.comm
+    if comm.size == 1:
+        return sp.csr_array(C)
+    from petsc4py import PETSc
+
+    C = sp.csr_array(C)
+    n_cols = C.shape[1]
+    local = sp.csr_array(C[layout.owned])
+    remote = np.ones(layout.n, dtype=bool)
+    remote[layout.owned] = False
+    rr = np.flatnonzero(remote & (np.diff(C.indptr) > 0))
+    R = sp.csr_array(C[rr]).tocoo()
+    # the column layout only has to be consistent: columns keep their natural number here
+    col_lo = (n_cols * comm.rank) // comm.size
+    col_hi = (n_cols * (comm.rank + 1)) // comm.size
+    M = PETSc.Mat().create(comm=comm)
+    M.setSizes(((layout.n_local, layout.n), (col_hi - col_lo, n_cols)))
+    M.setType("aij")
+    it = PETSc.IntType
+    M.setPreallocationCOO(layout.petsc[rr[R.row]].astype(it), R.col.astype(it))
+    M.setValuesCOO(R.data, addv=PETSc.InsertMode.ADD_VALUES)
+    M.assemble()
+    ai, aj, av = M.getValuesCSR()
+    M.destroy()
+    got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
+    return sp.csr_array(local + got)
+
+
+class CoupledSystem:
+    """The assembled coupled problem of a :class:`~dolfinx_pdcuf.coupling.hybrid.HybridModel` (module notes).
+
+    Args:
+        model: The coupled model; its communicator distributes the system.
+
+    Attributes:
+        model: The model.
+        comm: The communicator.
+        layout: Owners of the model's dofs (natural order ``[PD 0 | ... | FE]``).
+        K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns.
+        B: The coupling rows (ties, then beam joints), replicated, CSR.
+        F: The load vector, replicated.
+        grids: Grid indices of every PD block's particles (what the multigrid coarsens).
+        times: Assembly times: ``assemble_pd``, ``assemble_fe``, ``layout``.
+    """
+
+    def __init__(self, model: Any) -> None:
+        t0 = time.perf_counter()
+        self.model = model
+        self.comm = model.comm
+        same_on_all_ranks(self.comm, _fingerprint(model), "the coupled model")
+        self.grids = [np.asarray(b.ijk) for b in model.blocks]
+        self.layout = DofLayout(self.comm, model_owners(self.grids, model.beam_model.num_dofs, self.comm))
+        t1 = time.perf_counter()
+        self.B = model.B
+        self.F = model.load_vector()
+        if self.comm.size == 1:
+            self.K_local = model.stiffness()
+            self.times = {"layout": t1 - t0, "assemble_pd": model.times["assemble_pd"],
+                          "assemble_fe": model.times["assemble_fe"]}
+            return
+        owned = self.layout.owned
+        parts = []
+        for b in range(len(model.blocks)):
+            sl = model.block_dofs(b)
+            d = owned[(owned >= sl.start) & (owned < sl.stop)] - sl.start
+            parts.append((model.pd_stiffness_rows(b, d), sl.start))
+        t2 = time.perf_counter()
+        fe = owned[owned >= model.fe_offset] - model.fe_offset
+        parts.append((sp.csr_array(model.beam_model.stiffness())[fe], model.fe_offset))
+        self.K_local = _stack_rows(parts, model.num_dofs)
+        self.times = {"layout": t1 - t0, "assemble_pd": t2 - t1, "assemble_fe": time.perf_counter() - t2}
+
+    # ------------------------------------------------------------------ products
+    def K_times(self, U: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """``K U`` for a replicated natural-order U, replicated (the ranks' rows gathered)."""
+        y = self.K_local @ U
+        if self.comm.size == 1:
+            return y
+        v = self.layout.vec()
+        v.array[:] = y
+        out = self.layout.gather(v)
+        v.destroy()
+        return out
+
+    def diagonal(self) -> npt.NDArray[np.float64]:
+        """The diagonal of K, replicated."""
+        d = self.K_local[np.arange(self.layout.n_local), self.layout.owned]
+        if self.comm.size == 1:
+            return np.asarray(d, dtype=np.float64).ravel()
+        v = self.layout.vec()
+        v.array[:] = np.asarray(d).ravel()
+        out = self.layout.gather(v)
+        v.destroy()
+        return out
+
+    # ------------------------------------------------------------------ KKT
+    def kkt(self, scale: float | None = None) -> tuple[Any, Any, DofLayout, npt.NDArray[np.int64], float]:
+        """The distributed saddle-point matrix ``[[K_ff, s B_f^T], [s B_f, 0]]`` and its right-hand side.
+
+        The natural numbering of the system is ``[free dofs | multipliers]``; the multiplier
+        block is an explicit zero diagonal (PETSc's own factorisations need it).
+
+        Args:
+            scale: The scale s of B (default: the median of |diag K_ff|).
+
+        Returns:
+            The PETSc matrix, the right-hand side Vec, the system's layout, the free dofs and s.
+        """
+        from dolfinx_pdcuf.errors import InputError
+
+        m = self.model
+        free = m._free()
+        n_f, nm = free.size, self.B.shape[0]
+        s = float(np.median(np.abs(self.diagonal()[free]))) if scale is None else float(scale)
+        if not (np.isfinite(s) and s > 0):
+            raise InputError(f"solve_kkt: scale = {scale!r} must be a finite positive number.")
+        slaves = m.tied_dofs()
+        lay = DofLayout(self.comm, np.concatenate([self.layout.owner[free], self.layout.owner[slaves]]))
+        fmap = np.full(m.num_dofs, -1, dtype=np.int64)
+        fmap[free] = np.arange(n_f)
+        Bf = sp.csr_array(self.B[:, free])
+        own = lay.owned
+        own_f, own_m = own[own < n_f], own[own >= n_f] - n_f
+        # this rank's rows of K_ff: the rows of its free dofs, the columns of the free dofs
+        Kr = sp.csr_array(self.K_local[np.searchsorted(self.layout.owned, free[own_f])]).tocoo()
+        keep = fmap[Kr.col] >= 0
+        Kff = sp.csr_array((Kr.data[keep], (Kr.row[keep], fmap[Kr.col[keep]])), shape=(own_f.size, n_f))
+        BT = sp.csr_array(sp.csr_array(Bf.T)[own_f])
+        zero = sp.csr_array((np.zeros(own_m.size), (np.arange(own_m.size), own_m)), shape=(own_m.size, nm))
+        local = sp.csr_array(sp.bmat([[Kff, s * BT], [s * sp.csr_array(Bf[own_m]), zero]], format="csr"))
+        A = petsc_from_rows(local, lay, lay, block_size=3)
+        rhs = lay.vec(np.concatenate([self.F[free], np.zeros(nm)]))
+        return A, rhs, lay, free, s
+
+    # ------------------------------------------------------------------ condensed
+    def condensed(self) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout, sp.csr_array,
+                                 npt.NDArray[np.float64]]:
+        """The condensed system ``Z^T K Z v = Z^T F``, rows distributed.
+
+        Z: :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`.
+
+        Kc is formed from the structure of Z (:func:`_condensed_rows`): Z is the identity on
+        the independent dofs, so only the rows and columns of the tied dofs take a product;
+        the rest of Kc is K's entries in the rows and columns of the independent dofs.
+
+        Returns:
+            Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
+            natural columns, sorted, no stored zeros) and ``Fc = Z^T F`` (replicated).
+        """
+        Z, indep = self.model.condensation()
+        lay = self.layout.subset(indep)
+        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay)
+        return Z, indep, lay, Kc, Z.T @ self.F
+
+    def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout
+                 ) -> tuple[sp.csr_array, DofLayout]:
+        """The coarse operator ``P^T A P`` of a multigrid level, rows distributed.
+
+        A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
+
+        Args:
+            A_rows: This rank's rows of the fine operator (natural columns).
+            P: The prolongation (replicated, fine x coarse, natural numbering).
+            fine: The fine level's layout.
+
+        Returns:
+            This rank's rows of the coarse operator and the coarse layout.
+        """
+        Pc = sp.csc_array(P)
+        Pc.sort_indices()
+        coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
+        if self.comm.size == 1:
+            return sp.csr_array(sp.csr_array(P.T) @ (A_rows @ P)), coarse
+        Po = sp.csr_array(P[fine.owned])
+        C = sp.csr_array(sp.csr_array(Po.T) @ (A_rows @ P))
+        return owned_rows_summed(C, coarse), coarse
+
+    @staticmethod
+    def check_multigrid_options(multigrid: dict[str, Any] | None) -> dict[str, Any]:
+        """The multigrid options as keyword arguments of ``hybrid_prolongations``.
+
+        Raises:
+            InputError: For a key that is not one of its parameters.
+        """
+        import inspect
+
+        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+        from dolfinx_pdcuf.errors import InputError
+
+        kw = dict(multigrid or {})
+        known = sorted(set(inspect.signature(hybrid_prolongations).parameters) - {"model", "indep"})
+        unknown = set(kw) - set(known)
+        if unknown:
+            raise InputError(f"multigrid options {sorted(unknown)} unknown; expected {', '.join(known)}.")
+        return kw
+
+    def multigrid(self, Kc_rows: sp.csr_array, indep: npt.NDArray[np.int64], layout: DofLayout,
+                  multigrid: dict[str, Any] | None = None) -> tuple[Any, dict[str, float], dict[str, int]]:
+        """The geometric multigrid of the condensed system, distributed (the route ``"condensed-gmg"``).
+
+        The prolongations of :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`
+        (built on every rank: grid arithmetic), each rank's rows of them and of the Galerkin
+        operators (:meth:`galerkin`) as distributed PETSc matrices.
+
+        Args:
+            Kc_rows: This rank's rows of the condensed matrix.
+            indep: The independent dofs.
+            layout: Their layout.
+            multigrid: Keyword arguments of ``hybrid_prolongations``.
+
+        Returns:
+            ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
+            (``mg_hierarchy``, ``mg_galerkin``) and the size of every level (``mg_level<l>``).
+        """
+        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+        from dolfinx_pdcuf.progress import logger
+
+        kw = self.check_multigrid_options(multigrid)
+        t0 = time.perf_counter()
+        Ps, levels = hybrid_prolongations(self.model, indep=indep, **kw)
+        t1 = time.perf_counter()
+        P_mats, A_mats = [], []
+        A_rows, fine = Kc_rows, layout
+        for P in Ps:
+            A_rows, coarse = self.galerkin(A_rows, P, fine)
+            P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
+            A = petsc_from_rows(A_rows, coarse, coarse, block_size=3)
+            A.setOption(A.Option.SYMMETRIC, True)
+            A_mats.append(A)
+            fine = coarse
+        del A_rows
+        t2 = time.perf_counter()
+        logger.info("geometric multigrid: %d levels, dofs %s (PD + FE), set up in %.1f s", len(levels),
+                    " > ".join(f"{lv.n_pd} + {lv.n_fe}" for lv in levels), t2 - t0)
+
+        def setup(ksp: Any) -> None:
+            pc = ksp.getPC()
+            pc.setType("mg")
+            n = len(P_mats) + 1
+            pc.setMGLevels(n)
+            # PETSc numbers the levels coarse (0) to fine (n - 1); P_l maps level l + 1 onto l here
+            for lvl, (P, A) in enumerate(zip(P_mats, A_mats)):
+                pc.setMGInterpolation(n - 1 - lvl, P)
+                smoother = pc.getMGCoarseSolve() if lvl == n - 2 else pc.getMGSmoother(n - 2 - lvl)
+                smoother.setOperators(A, A)
+            for M in P_mats + A_mats:
+                M.destroy()  # the PC holds its own references
+
+        return setup, {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, {
+            f"mg_level{i}": lv.size for i, lv in enumerate(levels)}
+
+    def rows_of(self, M: sp.csr_array, layout: DofLayout) -> sp.csr_array:
+        """This rank's rows (``layout.owned``) of a replicated matrix."""
+        return sp.csr_array(M) if self.comm.size == 1 else sp.csr_array(M[layout.owned])
+
+
+def _fingerprint(model: Any) -> tuple[Any, ...]:
+    """What must agree between the ranks for the distributed solve to be one solve."""
+    F = model.load_vector()
+    return (model.num_dofs, tuple(b.n_particles for b in model.blocks), int(model.B.nnz),
+            int(model.constrained_dofs().size), float(np.round(np.abs(F).sum(), 9)),
+            float(np.round(np.abs(model.B.data).sum(), 9)))
+
+
+def _stack_rows(parts: list[tuple[sp.csr_array, int]], n_cols: int) -> sp.csr_array:
+    """Row blocks stacked, each with its columns shifted by its offset (CSR arrays concatenated)."""
+    csr = [(sp.csr_array(p), off) for p, off in parts]
+    nz = np.cumsum([0] + [p.nnz for p, _ in csr])
+    idx = np.int32 if max(n_cols, nz[-1]) < np.iinfo(np.int32).max else np.int64
+    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, (p, _) in enumerate(csr)]
+                            + [np.array([nz[-1]], idx)])
+    indices = np.concatenate([p.indices.astype(idx) + idx(off) for p, off in csr])
+    data = np.concatenate([p.data for p, _ in csr])
+    return sp.csr_array((data, indices, indptr), shape=(sum(p.shape[0] for p, _ in csr), n_cols))
+
+
+_CHUNK_NNZ = 1 << 22
+"""Stored entries of K that :func:`_condensed_rows` reads per step (the size of its temporaries)."""
+
+
+def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
+                    indep: npt.NDArray[np.int64], layout: DofLayout) -> sp.csr_array:
+    """This rank's rows of ``Kc = Z^T K Z`` from its rows of K, using the structure of Z.
+
+    Z (:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`) is the identity on
+    the independent dofs (``Z[indep[k]] = e_k``); its other nonzero rows, those of the
+    dependent (tied) dofs D, hold the coupling ``Z_D``. With ``K_r`` this rank's rows of K
+    and ``Z_r`` the same rows of Z,
+
+        ``K_r Z = K_r[:, indep] + K_r[:, D] Z_D``,
+        ``Z_r^T (K_r Z) = (K_r Z)[indep rows] + Z_D[D rows of r]^T (K_r Z)[D rows]``.
+
+    Only the columns and rows of D take a product. The dependent rows give the second term
+    (it lands in the rows of FE dofs, possibly another rank's: summed by
+    :func:`owned_rows_summed`); the independent rows give ``K_r[indep rows, D] Z_D`` and
+    ``K_r[indep rows, indep]``, which is read from the CSR arrays through a column map and
+    written into the result in steps of :data:`_CHUNK_NNZ` entries of K, with the product
+    terms put in place (no temporary has the size of K). Zero values are not stored (as in
+    a sparse product).
+
+    Args:
+        K_rows: This rank's rows of K (in the order of ``owned``), natural columns.
+        owned: The natural dofs of those rows.
+        Z: The condensation map (num_dofs, n_indep).
+        indep: The independent dofs (ascending).
+        layout: The layout of the independent dofs (``layout.owned``: the rows of the result).
+
+    Returns:
+        The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs).
+
+    Raises:
+        RuntimeError: If Z is not the identity on the independent dofs (internal inconsistency).
+    """
+    K, Z = sp.csr_array(K_rows), sp.csr_array(Z)
+    n, ni = Z.shape
+    z_len = np.diff(Z.indptr)
+    head = Z.indptr[indep]
+    if not (np.all(z_len[indep] == 1) and np.array_equal(Z.indices[head], np.arange(ni))
+            and np.all(Z.data[head] == 1.0)):
+        raise RuntimeError("condensation: Z is not the identity on the independent dofs (internal inconsistency)")
+    is_dep = z_len > 0
+    is_dep[indep] = False
+    dep = np.flatnonzero(is_dep)
+    ZD = sp.csr_array(Z[dep])
+    # column code of a dof: k >= 0 for the independent dof k, -2 - j for the dependent dof dep[j], -1 for neither
+    code = np.full(n, -1, dtype=np.int32 if 2 * n < np.iinfo(np.int32).max else np.int64)
+    code[indep] = np.arange(ni)
+    code[dep] = -2 - np.arange(dep.size)
+    row_code = code[owned]
+    ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
+
+    # the dependent rows: Z_D^T (K Z)[D rows], summed into the rows' owners
+    row, col, val = _coded_entries(sp.csr_array(K[rd]), code)
+    i, d = col >= 0, col <= -2
+    KZd = (sp.csr_array((val[i], (row[i], col[i])), shape=(rd.size, ni))
+           + sp.csr_array((val[d], (row[d], -2 - col[d])), shape=(rd.size, dep.size)) @ ZD)
+    T2 = sp.csr_array(sp.csr_array(sp.csr_array(ZD[-2 - row_code[rd]]).T) @ KZd)
+    del row, col, val, i, d, KZd
+    T2 = owned_rows_summed(T2, layout)
+
+    # the independent rows: K[:, D] Z_D (its entries found in steps)
+    ptr, rowlen = K.indptr, np.diff(K.indptr)
+    steps = _row_steps(rowlen[ri])
+    dep_col = code <= -2
+    pos = np.concatenate([np.zeros(0, dtype=np.int64)] + [
+        ptr[ri[a]] + np.flatnonzero(dep_col[K.indices[ptr[ri[a]]:ptr[ri[b - 1] + 1]]]) for a, b in steps])
+    out_row = np.full(K.shape[0], -1, dtype=np.int64)
+    out_row[ri] = np.arange(ri.size)
+    r = out_row[np.searchsorted(ptr, pos, side="right") - 1]
+    pos, r = pos[r >= 0], r[r >= 0]
+    KiD = sp.csr_array((K.data[pos], (r, -2 - code[K.indices[pos]])), shape=(ri.size, dep.size))
+    del pos, r
+    T1 = sp.csr_array(KiD @ ZD)
+    del KiD
+    T1.sort_indices()
+    T2.sort_indices()
+    add = sp.csr_array(T1 + T2)
+    del T1, T2
+    add.sort_indices()
+
+    # rows where the product terms fall between K's columns (not after them): merged here,
+    # and the main pass takes nothing from K for them
+    b_len = np.diff(add.indptr)
+    rows = np.flatnonzero(b_len > 0)
+    if K.has_sorted_indices and K.nnz:
+        last = K.indices[np.maximum(ptr[ri[rows] + 1] - 1, 0)]  # K's last column in the row
+        mixed = rows[(rowlen[ri[rows]] > 0) & (indep[add.indices[add.indptr[rows]]] <= last)]
+    else:
+        mixed = rows
+    selected = np.zeros(K.shape[0], dtype=bool)
+    selected[ri] = True
+    is_mixed = np.zeros(ri.size, dtype=bool)
+    if mixed.size:
+        Km = sp.csr_array(K[ri[mixed]])
+        c = code[Km.indices]
+        keep = (c >= 0) & (Km.data != 0.0)
+        Am = sp.csr_array((Km.data[keep], c[keep], np.concatenate([[0], np.cumsum(_segment_counts(keep, Km.indptr))])),
+                          shape=(mixed.size, ni))
+        del Km, c, keep
+        add = _replace_rows(add, mixed, sp.csr_array(Am + add[mixed]))
+        del Am
+        add.sort_indices()
+        b_len = np.diff(add.indptr)
+        is_mixed[mixed] = True
+        selected[ri[mixed]] = False
+
+    # K[indep rows, indep] step by step, with the rows of `add` appended to their rows
+    bound = int(rowlen[ri].sum()) + add.nnz
+    it = np.int32 if max(ni, bound) < np.iinfo(np.int32).max else np.int64
+    data, indices = np.empty(bound), np.empty(bound, dtype=it)
+    counts = np.zeros(ri.size, dtype=np.int64)
+    q = 0
+    for a, b in steps:
+        r0, r1 = ri[a], ri[b - 1] + 1
+        p0, p1 = ptr[r0], ptr[r1]
+        c = code[K.indices[p0:p1]]
+        v = K.data[p0:p1]
+        keep = c >= 0
+        keep &= v != 0.0
+        if b - a < r1 - r0 or is_mixed[a:b].any():  # rows of dependent or constrained dofs, or merged ones
+            keep &= np.repeat(selected[r0:r1], rowlen[r0:r1])
+        cnt = _segment_counts(keep, ptr[r0:r1 + 1] - p0)[ri[a:b] - r0]
+        b0, b1 = add.indptr[a], add.indptr[b]
+        m = int(cnt.sum()) + int(b1 - b0)
+        out_d, out_i = data[q:q + m], indices[q:q + m]
+        if b1 == b0:
+            np.compress(keep, v, out=out_d)
+            np.compress(keep, c, out=out_i)
+        else:
+            bl = b_len[a:b]
+            start = np.cumsum(cnt + bl) - bl  # where each row's appended entries begin
+            rb = np.repeat(np.arange(b - a), bl)
+            at_b = np.zeros(m, dtype=bool)
+            at_b[start[rb] + np.arange(b1 - b0) - (add.indptr[a:b][rb] - b0)] = True
+            out_d[at_b] = add.data[b0:b1]
+            out_i[at_b] = add.indices[b0:b1]
+            at_b = ~at_b
+            out_d[at_b] = v[keep]
+            out_i[at_b] = c[keep]
+        counts[a:b] = cnt + b_len[a:b]
+        q += m
+    indptr = np.zeros(ri.size + 1, dtype=it)
+    np.cumsum(counts, out=indptr[1:])
+    # the unused tail of the bound was never written (not resident)
+    return sp.csr_array((data[:q], indices[:q], indptr), shape=(ri.size, ni))
+
+
+def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
+    """A with its rows ``rows`` (ascending) replaced by the rows of R."""
+    is_r = np.zeros(A.shape[0], dtype=bool)
+    is_r[rows] = True
+    length = np.diff(A.indptr)
+    old = np.repeat(~is_r, length)
+    length[rows] = np.diff(R.indptr)
+    indptr = np.concatenate([[0], np.cumsum(length)])
+    at_r = np.repeat(is_r, length)
+    data, indices = np.empty(int(indptr[-1])), np.empty(int(indptr[-1]), dtype=np.result_type(A.indices, R.indices))
+    data[at_r], indices[at_r] = R.data, R.indices
+    at_r = ~at_r
+    data[at_r], indices[at_r] = A.data[old], A.indices[old]
+    return sp.csr_array((data, indices, indptr), shape=A.shape)
+
+
+def _coded_entries(A: sp.csr_array, code: npt.NDArray[np.integer]
+                   ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.integer], npt.NDArray[np.float64]]:
+    """The entries of A as ``(row, code[column], value)``."""
+    C = A.tocoo()
+    return C.row, code[C.col], C.data
+
+
+def _row_steps(row_nnz: npt.NDArray[np.int64]) -> list[tuple[int, int]]:
+    """Consecutive row ranges ``[a, b)`` of about :data:`_CHUNK_NNZ` stored entries each (at least one row)."""
+    if row_nnz.size == 0:
+        return []
+    cum = np.cumsum(row_nnz)
+    cuts = np.searchsorted(cum, np.arange(_CHUNK_NNZ, int(cum[-1]), _CHUNK_NNZ), side="left") + 1
+    edges = np.unique(np.concatenate([[0], np.minimum(cuts, row_nnz.size), [row_nnz.size]]))
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _segment_counts(mask: npt.NDArray[np.bool_], ptr: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]:
+    """The number of True entries of ``mask`` in each segment ``ptr[s]:ptr[s + 1]`` (``ptr[0] = 0``)."""
+    out = np.zeros(ptr.size - 1, dtype=np.int64)
+    nonempty = np.flatnonzero(ptr[1:] > ptr[:-1])
+    if nonempty.size:
+        # consecutive nonempty segments are adjacent: reduceat sums exactly each one
+        out[nonempty] = np.add.reduceat(mask, ptr[nonempty], dtype=np.int64)
+    return out

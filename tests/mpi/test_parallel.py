@@ -1,0 +1,181 @@
+"""The coupled model on several MPI ranks against the same model on one (run: mpiexec -n 2 python -m pytest tests/mpi).
+
+Every test builds the scene twice on each rank: on ``MPI.COMM_SELF`` (the serial computation)
+and on ``MPI.COMM_WORLD`` (the system distributed over the ranks), solves both by the same
+route and compares displacements, multipliers and the scene's reported quantities.
+
+Tolerances: 1e-10 relative (2-norms) for S1 on every route. The thin-walled quick S2 and
+S3 are compared at 1e-9: their direct solves have a forward-error floor of a few 1e-10
+(cond(K) times the round-off of a factorisation whose pivot order depends on the number of
+ranks); on one rank the KKT and the condensed route differ from each other by 3.7e-10 on S2
+(measured), so closer agreement between rank counts cannot be expected of double precision.
+"""
+
+from __future__ import annotations
+
+import os
+import runpy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfinx_pdcuf.coupling.layout import DofLayout, grid_slabs
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.builtin import bar_scene, ibeam_scene, panel_scene
+
+WORLD = MPI.COMM_WORLD
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    n = float(np.linalg.norm(b))
+    return float(np.linalg.norm(a - b)) / (n if n > 0 else 1.0)
+
+
+def _compare(case, route: str, tol: float, **solve_kw) -> dict[str, float]:
+    ref = build(case.scene, MPI.COMM_SELF).solve(route=route, **solve_kw)
+    model = build(case.scene, WORLD)
+    sol = model.solve(route=route, **solve_kw)
+    pts = np.array(list(case.points.values()))
+    out = {"U": _rel(sol.hybrid.U, ref.hybrid.U), "lambda": _rel(sol.hybrid.lam, ref.hybrid.lam),
+           "points": _rel(sol.fe.displacement(pts), ref.fe.displacement(pts))}
+    assert sol.hybrid.info.route == route
+    assert max(out.values()) <= tol, (route, out)
+    # the solution is the same on every rank (gathered)
+    assert WORLD.allreduce(float(np.abs(sol.hybrid.U - WORLD.bcast(sol.hybrid.U)).max()), op=MPI.MAX) == 0.0
+    return out
+
+
+@pytest.mark.parametrize("route", ["kkt", "condensed", "condensed-gamg", "condensed-gmg"])
+def test_s1_every_route_matches_serial(route: str) -> None:
+    _compare(bar_scene("L9"), route, 1e-10)
+
+
+@pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
+def test_quick_s2_matches_serial(route: str) -> None:
+    _compare(ibeam_scene("L9", dx=2.0), route, 1e-9)
+
+
+@pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
+def test_quick_s3_matches_serial(route: str) -> None:
+    case = panel_scene("L9", dx=2.0)
+    _compare(case, route, 1e-9)
+
+
+def test_the_system_is_distributed_by_rows() -> None:
+    """Each rank holds only its own rows of K, and together they are all of them, once."""
+    model = build(bar_scene("L9").scene, WORLD).hybrid
+    system = model.system()
+    lay = system.layout
+    assert system.K_local.shape == (lay.n_local, model.num_dofs)
+    assert WORLD.allreduce(lay.n_local) == model.num_dofs
+    assert 0 < lay.n_local < model.num_dofs
+    owned = np.concatenate(WORLD.allgather(lay.owned))
+    assert np.array_equal(np.sort(owned), np.arange(model.num_dofs))
+    K = build(bar_scene("L9").scene, MPI.COMM_SELF).hybrid.stiffness()
+    assert abs(system.K_local - K[lay.owned]).max() <= 1e-12 * abs(K).max()
+
+
+def test_layout_gather_and_slabs() -> None:
+    owner = np.array([1, 0, 1, 0, 0, 1]) % WORLD.size
+    lay = DofLayout(WORLD, owner)
+    full = np.arange(6, dtype=float) * 1.5
+    v = lay.vec(full)
+    assert np.array_equal(lay.gather(v), full)
+    v.destroy()
+    ijk = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    part = grid_slabs(ijk, 2)
+    assert np.bincount(part).tolist() == [30, 30]
+    # cut across the long direction (j): one slab holds j < 5, the other j >= 5
+    assert set(ijk[part == 0, 1]) == set(range(5)) and set(ijk[part == 1, 1]) == set(range(5, 10))
+
+
+def test_a_model_that_differs_between_ranks_is_refused_on_every_rank() -> None:
+    """A rank-dependent input gives the same error on every rank instead of a hang."""
+    case = bar_scene("L9", dx=1.0 if WORLD.rank == 0 else 2.0)
+    model = build(case.scene, WORLD)
+    with pytest.raises(InputError, match="differs between the MPI ranks"):
+        model.solve(route="kkt")
+
+
+def test_options_that_differ_between_ranks_are_refused_on_every_rank() -> None:
+    model = build(bar_scene("L9").scene, WORLD)
+    bad = {"ksp_type": "cg", "pc_type": "gamg"} if WORLD.rank == 0 else {"ksp_type": "cgg"}
+    with pytest.raises(InputError, match="differs between the MPI ranks"):
+        model.solve(route="condensed", petsc_options=bad)
+
+
+def test_bad_input_on_every_rank_is_the_usual_error() -> None:
+    model = build(bar_scene("L9").scene, WORLD)
+    with pytest.raises(InputError, match="route="):
+        model.solve(route="no-such-route")
+    with pytest.raises(InputError, match="multigrid options"):
+        from dolfinx_pdcuf.coupling.routes import solve_condensed_gmg
+
+        solve_condensed_gmg(model.hybrid, multigrid={"levels": 3})
+
+
+def test_output_is_written_once_and_equals_serial(tmp_path: Path) -> None:
+    """write_scene on two ranks writes the serial files (the particle data identical), once."""
+    import h5py  # noqa: F401  (shipped with the dolfinx wheel's dependencies? skip if not)
+
+    from dolfinx_pdcuf.io.xdmf import write_scene
+
+    folder = Path(WORLD.bcast(str(tmp_path) if WORLD.rank == 0 else None))
+    case = bar_scene("L9")
+    sol = build(case.scene, WORLD).solve(route="kkt")
+    ref = build(case.scene, MPI.COMM_SELF).solve(route="kkt")
+    par = write_scene(sol, folder / "par", comm=WORLD)
+    WORLD.barrier()
+    if WORLD.rank == 0:
+        ser = write_scene(ref, folder / "ser", comm=MPI.COMM_SELF)
+        names = sorted(p.name for p in (folder / "par").iterdir())
+        assert names == sorted(p.name for p in (folder / "ser").iterdir())
+        assert len(par) == len(ser)
+        import h5py as h5
+
+        for name in names:
+            if name.startswith("particles") and name.endswith(".h5"):
+                with h5.File(folder / "par" / name) as a, h5.File(folder / "ser" / name) as b:
+                    keys: list[str] = []
+                    a.visit(lambda k: keys.append(k) if isinstance(a[k], h5.Dataset) else None)
+                    assert keys
+                    for k in keys:
+                        assert _rel(np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float)) <= 1e-10, k
+    WORLD.barrier()
+
+
+def test_demo_runs_under_mpiexec(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The S1 demo (quick) on two ranks: it runs to the end and writes its results once."""
+    folder = WORLD.bcast(str(tmp_path / "demo") if WORLD.rank == 0 else None)
+    monkeypatch.setattr(sys, "argv", ["demo_bar_tension.py", folder, "--quick"])
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    runpy.run_path(str(ROOT / "demos" / "demo_bar_tension.py"), run_name="__main__")
+    WORLD.barrier()
+    assert os.path.exists(os.path.join(folder, "results.json"))
+
+
+def test_command_line_under_mpiexec(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``mpiexec -n 2 python -m dolfinx_pdcuf bar``: the distributed solve, rank 0 reports and writes."""
+    from dolfinx_pdcuf.cli import _scene_kwargs, build_parser, main
+    from dolfinx_pdcuf.scene.builtin import SCENES
+
+    folder = Path(WORLD.bcast(str(tmp_path / "cli") if WORLD.rank == 0 else None))
+    assert main(["bar", "--output", str(folder)]) == 0
+    out = capsys.readouterr().out
+    WORLD.barrier()
+    if WORLD.rank == 0:
+        assert "u_y(tip)" in out and (folder / "results.json").exists()
+        import json
+
+        rec = json.loads((folder / "results.json").read_text())
+        case = SCENES["bar"](**_scene_kwargs(build_parser().parse_args(["bar"])))
+        ref = build(case.scene, MPI.COMM_SELF).solve()
+        tip = float(ref.fe.displacement([[0.0, 100.0, 0.0]])[0, 1])
+        assert rec["quantities"]["u_y(tip)"] == pytest.approx(tip, rel=1e-10)
+    else:
+        assert out == ""
