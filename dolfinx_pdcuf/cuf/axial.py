@@ -207,11 +207,10 @@ class AxialMesh:
                 "Supports go on nodes: make y an element end.")
         return k
 
-    def matrices(self, elements: npt.NDArray[np.int64] | None = None) -> list[list[sp.csr_array]]:
-        """Axial matrices ``A[p][q][j, i] = int B_j^{(p)} B_i^{(q)} dy`` over the given elements.
+    def element_matrices(self, elements: npt.NDArray[np.int64] | None = None) -> list[list[npt.NDArray[np.float64]]]:
+        """Element axial matrices ``ke[p][q][e, j, i] = int_e B_j^{(p)} B_i^{(q)} dy`` (ne, p+1, p+1).
 
-        B^(0) = N, B^(1) = N,y, B^(2) = the tied N-bar (MITC; N itself when ``mitc`` is off).
-        Gauss-Legendre quadrature with p + 1 points is exact for the products of degree 2p.
+        Local node j of element e is ``connectivity[elements[e], j]``; see :meth:`matrices` for B.
         """
         el = np.arange(self.num_elements) if elements is None else np.asarray(elements, dtype=np.int64)
         p = self.degree
@@ -222,17 +221,24 @@ class AxialMesh:
         Nt = _tied_1d(p, s) if self.mitc else N
         ones = np.ones((el.size, 1, 1))
         basis = [N[None, :, :] * ones, dN[None, :, :] / h[:, None, None], Nt[None, :, :] * ones]
+        # ke[e, j, i] = sum_q w_q h_e B_a[e, q, j] B_b[e, q, i]
+        return [[np.einsum("q,e,eqj,eqi->eji", w, h, basis[a], basis[b]) for b in range(3)] for a in range(3)]
+
+    def matrices(self, elements: npt.NDArray[np.int64] | None = None) -> list[list[sp.csr_array]]:
+        """Axial matrices ``A[p][q][j, i] = int B_j^{(p)} B_i^{(q)} dy`` over the given elements.
+
+        B^(0) = N, B^(1) = N,y, B^(2) = the tied N-bar (MITC; N itself when ``mitc`` is off).
+        Gauss-Legendre quadrature with p + 1 points is exact for the products of degree 2p.
+        """
+        el = np.arange(self.num_elements) if elements is None else np.asarray(elements, dtype=np.int64)
+        ke = self.element_matrices(el)
+        npe = self.degree + 1
         conn = self.connectivity[el]
-        rows = np.repeat(conn, p + 1, axis=1).ravel()
-        cols = np.tile(conn, (1, p + 1)).ravel()
-        out: list[list[sp.csr_array]] = [[None] * 3 for _ in range(3)]  # type: ignore[list-item]
+        rows = np.repeat(conn, npe, axis=1).ravel()
+        cols = np.tile(conn, (1, npe)).ravel()
         nn = self.num_nodes
-        for a in range(3):
-            for b in range(3):
-                # ke[e, j, i] = sum_q w_q h_e B_a[e, q, j] B_b[e, q, i]
-                ke = np.einsum("q,e,eqj,eqi->eji", w, h, basis[a], basis[b])
-                out[a][b] = sp.csr_array(sp.coo_array((ke.ravel(), (rows, cols)), shape=(nn, nn)))
-        return out
+        return [[sp.csr_array(sp.coo_array((ke[a][b].ravel(), (rows, cols)), shape=(nn, nn))) for b in range(3)]
+                for a in range(3)]
 
     def node_mask(self, elements: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
         """(nn,) nodes used by the given elements."""

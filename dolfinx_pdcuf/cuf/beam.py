@@ -14,7 +14,9 @@ s(z) = 2 (the section factor is F,x, F or F,z). Summed over nodes and terms this
     K = sum_{p, q in {0, 1}} A^{pq} (x) G^{pq},   G^{pq} = sum_{a(d)=p, a(e)=q} S^{s(d)s(e)} (x) D_d^T C D_e,
 
 summed per beam segment (axial elements with their own set of section cells) and per
-material. No loop over elements or nuclei is needed.
+material. No loop over elements or nuclei is needed: K is written block by block (one 3 x 3
+block per pair of terms of two axial nodes that share an element), straight into block CSR
+for sparse section integrals (Lagrange) and as dense 3M x 3M node blocks for Taylor.
 
 Dof layout of one beam: ``(i * M + tau) * 3 + c`` for axial node i, term tau,
 component c (x, y, z), then restricted to the dofs that some element uses (the
@@ -309,7 +311,7 @@ class Beam:
 
     # ------------------------------------------------------------------ stiffness
     def stiffness(self) -> sp.csr_array:
-        """K^FE of the beam (reduced layout), assembled as a sum of Kronecker products."""
+        """K^FE of the beam (reduced layout): the sum of Kronecker products, assembled blockwise (cached)."""
         if self._K is None:
             self._K = self._assemble()
         return self._K
@@ -342,21 +344,137 @@ class Beam:
                     G[p][q] = term if G[p][q] is None else G[p][q] + term
         return G
 
+    def _block_kernel(self, cells: npt.NDArray[np.int32]) -> _BlockKernel:
+        """G^{pq} of one segment as 3 x 3 blocks on the pattern of its section integrals (term level).
+
+        Block (s, tau) of G^{pq} is sum over materials and strain parts of S^{s(d)s(e)}_{s tau} D_d^T C D_e,
+        the entries of :meth:`_section_kernels` without the Kronecker products; blocks that are zero
+        for every (p, q) are left out of the pattern.
+        """
+        M = self.M
+        parts = _strain_parts(self.axial.mitc)
+        mats, laws = [], []
+        for ci, cname in enumerate(self.section.components):
+            cc = cells[self.section.cell_component[cells] == ci]
+            if cc.size:
+                mats.append(self.expansion.integrals(cc).S)
+                laws.append(self.material_law(cname))
+        ukeys, Sv = _union_pattern([S for S_ in mats for row in S_ for S in row], M)
+        # summed in the order of _section_kernels (material, D_d, D_e), by the same products, so that
+        # every entry comes out as there: sums that cancel there (to exact zero) cancel here too
+        V = np.zeros((9, ukeys.size, 3, 3))
+        for m, C in enumerate(laws):
+            for Dd, p, sd in parts:
+                for De, q, se in parts:
+                    Q = Dd.T @ C @ De
+                    if np.any(Q):
+                        V[3 * p + q] += Sv[9 * m + 3 * sd + se][:, None, None] * Q[None, :, :]
+        keep = np.flatnonzero(np.any(V != 0.0, axis=(0, 2, 3)))
+        ukeys, V = ukeys[keep], V[:, keep]
+        rows, cols = ukeys // M, ukeys % M
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=M))])
+        return _BlockKernel(indptr, cols, V, np.array([np.any(V[pq]) for pq in range(9)]))
+
     def _assemble(self) -> sp.csr_array:
-        kernels = [self._section_kernels(cells) for cells in self._seg_cells]
-        dense = all(isinstance(g, np.ndarray) for G in kernels for row in G for g in row if g is not None)
-        if dense:
-            return self._assemble_dense(kernels)
-        nfull = self.used.size
-        K = sp.csr_array((nfull, nfull))
-        for el, G in zip(self._seg_elements, kernels):
-            A = self.axial.matrices(el)
-            for p in range(3):
-                for q in range(3):
-                    if G[p][q] is not None:
-                        K = K + sp.kron(A[p][q], G[p][q], format="csr")
-        K = sp.csr_array(K[self.used][:, self.used])
-        K.sum_duplicates()
+        """K^FE: dense 3M x 3M node blocks when every section integral is dense (Taylor), block CSR otherwise."""
+        integrals = [self.expansion.integrals(cells[self.section.cell_component[cells] == ci]).S
+                     for cells in self._seg_cells for ci in range(len(self.section.components))
+                     if np.any(self.section.cell_component[cells] == ci)]
+        if all(isinstance(S, np.ndarray) for Ss in integrals for row in Ss for S in row):
+            return self._assemble_dense([self._section_kernels(cells) for cells in self._seg_cells])
+        return self._assemble_sparse()
+
+    def _assemble_sparse(self) -> sp.csr_array:
+        """Sparse section kernels (LE, HL): K = sum_seg sum_pq A^{pq}_seg (x) G^{pq}_seg written straight into CSR.
+
+        Node pairs (j, i) that share an element get the axial coefficients A^{pq}_{ji} of each segment
+        they belong to (two at a node between segments); block (j s, i tau) of K is then
+        sum_seg sum_pq A^{pq}_{seg, ji} G^{pq}_{seg, s tau}, vectorised over the node pairs that belong
+        to the same segments. The block-CSR positions follow from the patterns (rows j s in order,
+        columns i tau in order), so nothing is sorted or summed as COO; exact zeros are dropped. The
+        entries are those of the Kronecker sum bit for bit (same products, summed in the same order).
+        """
+        ax = self.axial
+        nn, M, npe = ax.num_nodes, self.M, ax.connectivity.shape[1]
+        # one kernel per distinct cell set (segments on either side of a hole share theirs)
+        kernel_of: dict[bytes, int] = {}
+        kernels: list[_BlockKernel] = []
+        seg_kernel = []
+        for cells in self._seg_cells:
+            key = np.asarray(cells, dtype=np.int32).tobytes()
+            if key not in kernel_of:
+                kernel_of[key] = len(kernels)
+                kernels.append(self._block_kernel(cells))
+            seg_kernel.append(kernel_of[key])
+        active = np.flatnonzero(np.any([k.active for k in kernels], axis=0))  # the (p, q) with a kernel
+        ns, na = len(self._seg_elements), active.size
+        # axial coefficients A^{pq}_{ji} per (node j, node i, segment), summed over the segment's elements
+        pkey, pcoef = [], []
+        for k, el in enumerate(self._seg_elements):
+            ke = ax.element_matrices(el)
+            conn = ax.connectivity[el]
+            nj, ni = np.repeat(conn, npe, axis=1).ravel(), np.tile(conn, (1, npe)).ravel()
+            pkey.append((nj * nn + ni) * ns + k)
+            pcoef.append(np.stack([ke[pq // 3][pq % 3].ravel() for pq in active], axis=1))
+        ukey, inv = np.unique(np.concatenate(pkey), return_inverse=True)
+        coef = np.zeros((ukey.size, na))
+        np.add.at(coef, inv, np.concatenate(pcoef))
+        pair, seg = ukey // ns, ukey % ns  # sorted by (j, i), then segment
+        upair, first, count = np.unique(pair, return_index=True, return_counts=True)
+        Jp, Ip = upair // nn, upair % nn
+        # pairs grouped by the segments they belong to
+        sig = np.full((upair.size, int(count.max())), -1, dtype=np.int64)
+        for m in range(sig.shape[1]):
+            has = count > m
+            sig[has, m] = seg[first[has] + m]
+        usig, gof = np.unique(sig, axis=0, return_inverse=True)
+        gof = gof.ravel()
+        groups = [_merged_kernel([kernels[seg_kernel[k]] for k in row if k >= 0], active) for row in usig]
+        # block-CSR layout: row (j, s) holds the blocks of its pairs (j, i) in increasing i
+        RL = np.stack([np.diff(g.indptr) for g in groups])[gof]  # (pairs, M) blocks per row of each pair
+        ex = np.cumsum(RL, axis=0) - RL
+        jstart = np.flatnonzero(np.concatenate([[True], Jp[1:] != Jp[:-1]]))
+        off = ex - ex[np.repeat(jstart, np.diff(np.concatenate([jstart, [upair.size]])))]
+        rowtot = np.zeros((nn, M), dtype=np.int64)
+        rowtot[Jp[jstart]] = np.add.reduceat(RL, jstart, axis=0)
+        bptr = np.concatenate([[0], np.cumsum(rowtot.ravel())])
+        nb = int(bptr[-1])
+        bdata = np.empty((nb, 3, 3))
+        bcol = np.empty(nb, dtype=np.int64)
+        for g, G in enumerate(groups):
+            P = np.flatnonzero(gof == g)
+            rows = np.repeat(np.arange(M), np.diff(G.indptr))
+            within = np.arange(G.indices.size) - G.indptr[rows]
+            C = np.concatenate([coef[first[P] + m] for m in range(G.merged)], axis=1)
+            pos = bptr[Jp[P, None] * M + rows[None, :]] + off[P][:, rows] + within[None, :]
+            # sum_seg sum_pq in the order of the Kronecker sum, by products and additions (no fused
+            # multiply-add as in a matrix product): exact cancellations there stay exact zeros here.
+            # Per block entry (c1, c2), only the terms whose kernel has that entry somewhere.
+            planes = np.ascontiguousarray(G.V.reshape(C.shape[1], -1, 9).transpose(0, 2, 1))  # (t, c1 c2, s tau)
+            acc = np.empty((9, P.size, planes.shape[2]))
+            tmp = np.empty(acc.shape[1:])
+            for c in range(9):
+                terms = np.flatnonzero(np.any(planes[:, c] != 0.0, axis=1))
+                if terms.size == 0:
+                    acc[c] = 0.0
+                for n, t in enumerate(terms):
+                    if n == 0:
+                        np.multiply(C[:, t, None], planes[t, c][None, :], out=acc[c])
+                    else:
+                        acc[c] += np.multiply(C[:, t, None], planes[t, c][None, :], out=tmp)
+            bdata[pos.ravel()] = acc.reshape(9, -1).T.reshape(-1, 3, 3)
+            bcol[pos.ravel()] = (Ip[P, None] * M + G.indices[None, :]).ravel()
+        # to the reduced layout: used is per (node, term), repeated over the 3 components
+        used = self.used[::3]
+        red = np.cumsum(used) - 1
+        if np.any(rowtot.ravel()[~used]) or not np.all(used[bcol]):
+            raise RuntimeError(f"Beam {self.name!r}: the section integrals couple terms outside the expansion's "
+                               "support (internal inconsistency)")
+        nr = int(used.sum())
+        idx = np.int32 if 9 * nb < np.iinfo(np.int32).max else np.int64
+        K = sp.bsr_array((bdata, red[bcol].astype(idx), np.concatenate([[0], bptr[1:][used]]).astype(idx)),
+                         shape=(3 * nr, 3 * nr)).tocsr()
+        K.eliminate_zeros()
         return K
 
     def _assemble_dense(self, kernels: list[list[list[object]]]) -> sp.csr_array:
@@ -495,6 +613,69 @@ class Beam:
     def __repr__(self) -> str:
         return (f"Beam({self.name!r}, {self.kinematics}, {self.axial.num_elements} x {self.axial.element}, "
                 f"dofs={self.num_dofs}, segments={len(self.segments)})")
+
+
+@dataclass(frozen=True)
+class _BlockKernel:
+    """Section kernels G^{pq} of a segment as 3 x 3 blocks on an (M, M) term pattern.
+
+    Attributes:
+        indptr, indices: CSR pattern of the blocks (rows s, columns tau, sorted).
+        V: (9, nnz, 3, 3) block values of G^{pq}, pq = 3 p + q.
+        active: (9,) which G^{pq} are not zero.
+        merged: number of kernels merged onto this pattern (:func:`_merged_kernel`; V then holds
+            their active G^{pq}, one kernel after another).
+    """
+
+    indptr: npt.NDArray[np.int64]
+    indices: npt.NDArray[np.int64]
+    V: npt.NDArray[np.float64]
+    active: npt.NDArray[np.bool_]
+    merged: int = 1
+
+
+def _union_pattern(mats: list[object], M: int) -> tuple[npt.NDArray[np.int64], list[npt.NDArray[np.float64]]]:
+    """The union of the patterns of sparse (M, M) matrices, as sorted keys ``row * M + col``, and each
+    matrix's entries on it (zero where it has none; duplicates summed).
+
+    Section integrals of one space usually share their pattern: then it is taken as it is.
+    """
+    csr = []
+    for A in mats:
+        A = sp.csr_array(A)
+        if not A.has_canonical_format:
+            A = A.copy()
+            A.sum_duplicates()
+        csr.append(A)
+    ref = csr[0]
+    if all(np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices) for A in csr[1:]):
+        keys = np.repeat(np.arange(M, dtype=np.int64), np.diff(ref.indptr)) * M + ref.indices
+        return keys, [np.asarray(A.data, dtype=float) for A in csr]
+    keys_each = [np.repeat(np.arange(M, dtype=np.int64), np.diff(A.indptr)) * M + A.indices for A in csr]
+    keys = np.unique(np.concatenate(keys_each))
+    vals = []
+    for A, k in zip(csr, keys_each):
+        v = np.zeros(keys.size)
+        v[np.searchsorted(keys, k)] = A.data
+        vals.append(v)
+    return keys, vals
+
+
+def _merged_kernel(kernels: list[_BlockKernel], active: npt.NDArray[np.int64]) -> _BlockKernel:
+    """The kernels' active G^{pq} on the union of their patterns: V (len(kernels) * len(active), nnz, 3, 3)."""
+    on = np.isin(np.arange(9), active)
+    if len(kernels) == 1:
+        k = kernels[0]
+        return _BlockKernel(k.indptr, k.indices, k.V[active], on)
+    M = kernels[0].indptr.size - 1
+    keys = [np.repeat(np.arange(M), np.diff(k.indptr)) * M + k.indices for k in kernels]
+    ukeys = np.unique(np.concatenate(keys))
+    V = np.zeros((len(kernels), active.size, ukeys.size, 3, 3))
+    for m, (k, key) in enumerate(zip(kernels, keys)):
+        V[m][:, np.searchsorted(ukeys, key)] = k.V[active]
+    rows = ukeys // M
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=M))])
+    return _BlockKernel(indptr, ukeys % M, V.reshape(-1, ukeys.size, 3, 3), on, len(kernels))
 
 
 def _face_split(N: sp.csr_array, F: sp.csr_array, M: int) -> sp.csr_array:

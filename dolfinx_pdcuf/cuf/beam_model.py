@@ -120,7 +120,12 @@ class BeamModel:
     def stiffness(self) -> sp.csr_array:
         """K^FE (all beams, block diagonal)."""
         t = time.perf_counter()
-        K = block_diag_csr([b.stiffness() for b in self.beams])
+        parts = [b.stiffness() for b in self.beams]
+        if len(parts) == 1 and isinstance(parts[0], sp.csr_array) and parts[0].indices.dtype == np.int32 \
+                and parts[0].has_canonical_format:
+            K = parts[0].copy()  # what block_diag_csr gives, without its index arithmetic
+        else:
+            K = block_diag_csr(parts)
         self.times["assemble_fe"] = time.perf_counter() - t
         return K
 
