@@ -122,10 +122,15 @@ def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
     nc = np.cumsum([0] + [p.shape[1] for p in csr])
     nz = np.cumsum([0] + [p.nnz for p in csr])
     idx = np.int32 if max(nc[-1], nz[-1]) < np.iinfo(np.int32).max else np.int64
-    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, p in enumerate(csr)]
-                            + [np.array([nz[-1]], idx)])
-    indices = np.concatenate([p.indices.astype(idx) + idx(nc[k]) for k, p in enumerate(csr)])
-    data = np.concatenate([p.data for p in csr])
+    # written once into the result's arrays (no per-part temporaries)
+    indptr = np.empty(int(nr[-1]) + 1, dtype=idx)
+    indices = np.empty(int(nz[-1]), dtype=idx)
+    data = np.empty(int(nz[-1]), dtype=np.result_type(*[p.data.dtype for p in csr]) if csr else np.float64)
+    for k, p in enumerate(csr):
+        np.add(p.indptr[:-1], nz[k], out=indptr[nr[k]:nr[k + 1]], casting="unsafe")
+        np.add(p.indices, nc[k], out=indices[nz[k]:nz[k + 1]], casting="unsafe")
+        data[nz[k]:nz[k + 1]] = p.data
+    indptr[-1] = nz[-1]
     return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
 
 

@@ -747,18 +747,25 @@ class HybridModel:
                                          npt.NDArray[np.float64], dict[str, float]]:
         """The condensed SPD system ``Z^T K Z v = Z^T F`` (:meth:`condensation`).
 
+        The whole matrix on this rank (serial use: crack growth, inspection); the
+        distributed solves take each rank's rows from :meth:`system`.
+
         Returns:
             Z, the independent dofs, ``Kc = Z^T K Z`` (CSR), ``Fc = Z^T F`` and the times of
             the phases so far (the model's own, ``assemble`` and ``system``).
+
+        Raises:
+            InputError: On a communicator of more than one rank.
         """
+        if self.comm.size > 1:
+            raise InputError(f"condensed_system: the whole condensed matrix on one rank of {self.comm.size}; use "
+                             "system().condensed() for each rank's rows (or a route, which does).")
         t0 = time.perf_counter()
-        K, F = self.stiffness(), self.load_vector()
+        system = self.system()
         t1 = time.perf_counter()
-        Z, indep = self.condensation()
-        # Z^T (K Z) with Z^T as CSR: 3.4 s against 5.6 s for (Z^T K) Z on S2 at dx = 1 (TE4)
-        Kc = sp.csr_array(sp.csr_array(Z.T) @ (K @ Z))
-        Fc = Z.T @ F
-        return Z, indep, Kc, Fc, {**self.times, "assemble": t1 - t0, "system": time.perf_counter() - t1}
+        Z, indep, _, Kc, Fc = system.condensed()
+        return Z, indep, Kc, Fc, {**self.times, **system.times, "assemble": t1 - t0,
+                                  "system": time.perf_counter() - t1}
 
     def condensed_solution(self, Z: sp.csr_array, v: npt.NDArray[np.float64], info: SolveInfo,
                            times: dict[str, float]) -> HybridSolution:

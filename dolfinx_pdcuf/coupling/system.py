@@ -51,7 +51,8 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
         block_size: PETSc block size (used when every rank's local sizes are multiples of it).
 
     Returns:
-        The assembled Mat (the caller owns it).
+        The assembled Mat (the caller owns it). On one rank it shares the arrays of ``rows``
+        (when they are sorted and of PETSc's index type): do not modify ``rows`` while it lives.
     """
     from petsc4py import PETSc
 
@@ -68,9 +69,13 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
     bs = block_size if comm.allreduce(ok, op=_land()) else 1
     it = PETSc.IntType
-    M = PETSc.Mat().createAIJ(size=(row_layout.sizes, col_layout.sizes), bsize=bs,
-                              csr=(A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data),
-                              comm=comm)
+    csr = (A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data)
+    if comm.size == 1:
+        # PETSc works on the CSR arrays themselves (MatCreateSeqAIJWithArrays, kept alive by
+        # petsc4py): no second copy of the matrix; ``rows`` must not be modified afterwards
+        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=csr, bsize=bs, comm=comm)
+    else:
+        M = PETSc.Mat().createAIJ(size=(row_layout.sizes, col_layout.sizes), bsize=bs, csr=csr, comm=comm)
     M.assemble()
     return M
 
@@ -119,7 +124,27 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
     ai, aj, av = M.getValuesCSR()
     M.destroy()
     got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
-    return sp.csr_array(local + got)
+    rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
+    if rows.size == 0:
+        return local
+    return _replace_rows(local, rows, sp.csr_array(local[rows] + got[rows]))
+
+
+def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
+    """A with its rows ``rows`` replaced by the rows of R (one pass over A's arrays, no sparse add)."""
+    counts = np.diff(A.indptr).astype(np.int64)
+    counts[rows] = np.diff(R.indptr)
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    keep = np.ones(A.shape[0], dtype=bool)
+    keep[rows] = False
+    src = np.repeat(keep, np.diff(A.indptr))
+    dst = np.repeat(keep, counts)
+    indices = np.empty(int(indptr[-1]), dtype=A.indices.dtype)
+    data = np.empty(int(indptr[-1]), dtype=A.data.dtype)
+    indices[dst], data[dst] = A.indices[src], A.data[src]
+    indices[~dst], data[~dst] = R.indices, R.data
+    idx = np.int32 if indptr[-1] < np.iinfo(np.int32).max else np.int64
+    return sp.csr_array((data, indices, indptr.astype(idx)), shape=A.shape)
 
 
 class CoupledSystem:
@@ -235,13 +260,14 @@ class CoupledSystem:
 
         Z: :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`.
 
-        Kc is formed from the structure of Z (:func:`_condensed_rows`): Z is the identity on
-        the independent dofs, so only the rows and columns of the tied dofs take a product;
-        the rest of Kc is K's entries in the rows and columns of the independent dofs.
+        Kc is formed from the structure of Z (``_condensed_rows``): Z is the identity on the
+        independent dofs, so only the rows and columns of the tied dofs take a product; the
+        rest of Kc is K's entries in the rows and columns of the independent dofs.
 
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
-            natural columns, sorted, no stored zeros) and ``Fc = Z^T F`` (replicated).
+            natural columns, no stored zeros, rows sorted if K's are) and ``Fc = Z^T F``
+            (replicated).
         """
         Z, indep = self.model.condensation()
         lay = self.layout.subset(indep)
@@ -370,8 +396,8 @@ def _stack_rows(parts: list[tuple[sp.csr_array, int]], n_cols: int) -> sp.csr_ar
     return sp.csr_array((data, indices, indptr), shape=(sum(p.shape[0] for p, _ in csr), n_cols))
 
 
-_CHUNK_NNZ = 1 << 22
-"""Stored entries of K that :func:`_condensed_rows` reads per step (the size of its temporaries)."""
+_CHUNK_NNZ = 1 << 18
+"""Stored entries of K that :func:`_condensed_rows` reads per step (temporaries of a few MB)."""
 
 
 def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
@@ -389,10 +415,11 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     Only the columns and rows of D take a product. The dependent rows give the second term
     (it lands in the rows of FE dofs, possibly another rank's: summed by
     :func:`owned_rows_summed`); the independent rows give ``K_r[indep rows, D] Z_D`` and
-    ``K_r[indep rows, indep]``, which is read from the CSR arrays through a column map and
-    written into the result in steps of :data:`_CHUNK_NNZ` entries of K, with the product
-    terms put in place (no temporary has the size of K). Zero values are not stored (as in
-    a sparse product).
+    ``K_r[indep rows, indep]``. Both are formed in steps of :data:`_CHUNK_NNZ` entries of K
+    and written into the result: K's entries read from the CSR arrays through a column map,
+    the product terms appended to their rows (merged where they fall between K's columns),
+    so no temporary has the size of K. Zero values are not stored (as in a sparse product);
+    the rows are sorted if K's are.
 
     Args:
         K_rows: This rank's rows of K (in the order of ``owned``), natural columns.
@@ -426,122 +453,97 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
 
     # the dependent rows: Z_D^T (K Z)[D rows], summed into the rows' owners
-    row, col, val = _coded_entries(sp.csr_array(K[rd]), code)
-    i, d = col >= 0, col <= -2
-    KZd = (sp.csr_array((val[i], (row[i], col[i])), shape=(rd.size, ni))
-           + sp.csr_array((val[d], (row[d], -2 - col[d])), shape=(rd.size, dep.size)) @ ZD)
-    T2 = sp.csr_array(sp.csr_array(sp.csr_array(ZD[-2 - row_code[rd]]).T) @ KZd)
-    del row, col, val, i, d, KZd
+    KZd = sp.csr_array(sp.csr_array(K[rd]) @ Z)
+    T2 = sp.csr_array(sp.csr_array(sp.csr_array(Z[owned[rd]]).T) @ KZd)
+    del KZd
     T2 = owned_rows_summed(T2, layout)
 
-    # the independent rows: K[:, D] Z_D (its entries found in steps)
-    ptr, rowlen = K.indptr, np.diff(K.indptr)
-    steps = _row_steps(rowlen[ri])
-    dep_col = code <= -2
-    pos = np.concatenate([np.zeros(0, dtype=np.int64)] + [
-        ptr[ri[a]] + np.flatnonzero(dep_col[K.indices[ptr[ri[a]]:ptr[ri[b - 1] + 1]]]) for a, b in steps])
-    out_row = np.full(K.shape[0], -1, dtype=np.int64)
-    out_row[ri] = np.arange(ri.size)
-    r = out_row[np.searchsorted(ptr, pos, side="right") - 1]
-    pos, r = pos[r >= 0], r[r >= 0]
-    KiD = sp.csr_array((K.data[pos], (r, -2 - code[K.indices[pos]])), shape=(ri.size, dep.size))
-    del pos, r
-    T1 = sp.csr_array(KiD @ ZD)
-    del KiD
-    T1.sort_indices()
+    # the independent rows, step by step: K[:, indep] from the CSR arrays, K[:, D] Z_D, the
+    # dependent rows' terms
     T2.sort_indices()
-    add = sp.csr_array(T1 + T2)
-    del T1, T2
-    add.sort_indices()
-
-    # rows where the product terms fall between K's columns (not after them): merged here,
-    # and the main pass takes nothing from K for them
-    b_len = np.diff(add.indptr)
-    rows = np.flatnonzero(b_len > 0)
-    if K.has_sorted_indices and K.nnz:
-        last = K.indices[np.maximum(ptr[ri[rows] + 1] - 1, 0)]  # K's last column in the row
-        mixed = rows[(rowlen[ri[rows]] > 0) & (indep[add.indices[add.indptr[rows]]] <= last)]
-    else:
-        mixed = rows
+    ptr, rowlen = K.indptr, np.diff(K.indptr)
+    appendable = K.has_sorted_indices  # appending a row's product terms needs its K entries sorted
     selected = np.zeros(K.shape[0], dtype=bool)
     selected[ri] = True
-    is_mixed = np.zeros(ri.size, dtype=bool)
-    if mixed.size:
-        Km = sp.csr_array(K[ri[mixed]])
-        c = code[Km.indices]
-        keep = (c >= 0) & (Km.data != 0.0)
-        Am = sp.csr_array((Km.data[keep], c[keep], np.concatenate([[0], np.cumsum(_segment_counts(keep, Km.indptr))])),
-                          shape=(mixed.size, ni))
-        del Km, c, keep
-        add = _replace_rows(add, mixed, sp.csr_array(Am + add[mixed]))
-        del Am
-        add.sort_indices()
-        b_len = np.diff(add.indptr)
-        is_mixed[mixed] = True
-        selected[ri[mixed]] = False
-
-    # K[indep rows, indep] step by step, with the rows of `add` appended to their rows
-    bound = int(rowlen[ri].sum()) + add.nnz
-    it = np.int32 if max(ni, bound) < np.iinfo(np.int32).max else np.int64
-    data, indices = np.empty(bound), np.empty(bound, dtype=it)
+    capacity = int(rowlen[ri].sum()) + T2.nnz  # K's entries and T2's; more if K[:, D] Z_D fills in
+    it = np.int32 if max(ni, 2 * capacity) < np.iinfo(np.int32).max else np.int64
+    data, indices = np.empty(capacity), np.empty(capacity, dtype=it)
     counts = np.zeros(ri.size, dtype=np.int64)
     q = 0
-    for a, b in steps:
+    for a, b in _row_steps(rowlen[ri]):
         r0, r1 = ri[a], ri[b - 1] + 1
         p0, p1 = ptr[r0], ptr[r1]
         c = code[K.indices[p0:p1]]
         v = K.data[p0:p1]
         keep = c >= 0
         keep &= v != 0.0
-        if b - a < r1 - r0 or is_mixed[a:b].any():  # rows of dependent or constrained dofs, or merged ones
-            keep &= np.repeat(selected[r0:r1], rowlen[r0:r1])
-        cnt = _segment_counts(keep, ptr[r0:r1 + 1] - p0)[ri[a:b] - r0]
-        b0, b1 = add.indptr[a], add.indptr[b]
-        m = int(cnt.sum()) + int(b1 - b0)
-        out_d, out_i = data[q:q + m], indices[q:q + m]
-        if b1 == b0:
-            np.compress(keep, v, out=out_d)
-            np.compress(keep, c, out=out_i)
+        dcol = c <= -2
+        if b - a < r1 - r0:  # rows of dependent or constrained dofs in between
+            rows_in = np.repeat(selected[r0:r1], rowlen[r0:r1])
+            keep &= rows_in
+            dcol &= rows_in
+        local = ptr[r0:r1 + 1] - p0
+        cnt = _segment_counts(keep, local)[ri[a:b] - r0]
+        add = T2[a:b]
+        pos = np.flatnonzero(dcol)
+        if pos.size:
+            out_row = np.full(r1 - r0, -1, dtype=np.int64)
+            out_row[ri[a:b] - r0] = np.arange(b - a)
+            T1 = sp.csr_array(sp.csr_array((v[pos], (out_row[np.searchsorted(local, pos, side="right") - 1],
+                                                     -2 - c[pos])), shape=(b - a, dep.size)) @ ZD)
+            T1.sort_indices()
+            add = sp.csr_array(T1 + add)
+            del T1
+        m = int(cnt.sum())
+        if add.nnz == 0:
+            data, indices = _room(data, indices, q, m)
+            np.compress(keep, v, out=data[q:q + m])
+            np.compress(keep, c, out=indices[q:q + m])
         else:
-            bl = b_len[a:b]
-            start = np.cumsum(cnt + bl) - bl  # where each row's appended entries begin
-            rb = np.repeat(np.arange(b - a), bl)
-            at_b = np.zeros(m, dtype=bool)
-            at_b[start[rb] + np.arange(b1 - b0) - (add.indptr[a:b][rb] - b0)] = True
-            out_d[at_b] = add.data[b0:b1]
-            out_i[at_b] = add.indices[b0:b1]
-            at_b = ~at_b
-            out_d[at_b] = v[keep]
-            out_i[at_b] = c[keep]
-        counts[a:b] = cnt + b_len[a:b]
+            v, c = v[keep], c[keep]
+            # appended to the rows if they come after K's entries there, else merged
+            ar = np.flatnonzero(np.diff(add.indptr))
+            last = c[np.maximum(np.cumsum(cnt)[ar] - 1, 0)] if c.size else np.zeros(ar.size, dtype=c.dtype)
+            if appendable and np.all((cnt[ar] == 0) | (add.indices[add.indptr[ar]] > last)):
+                m += add.nnz
+                data, indices = _room(data, indices, q, m)
+                cnt = _append_rows(data[q:q + m], indices[q:q + m], v, c, cnt, add)
+            else:
+                S = sp.csr_array(sp.csr_array((v, c, np.concatenate([[0], np.cumsum(cnt)])), shape=(b - a, ni)) + add)
+                m, cnt = S.nnz, np.diff(S.indptr)
+                data, indices = _room(data, indices, q, m)
+                data[q:q + m], indices[q:q + m] = S.data, S.indices
+        counts[a:b] = cnt
         q += m
-    indptr = np.zeros(ri.size + 1, dtype=it)
+    indptr = np.zeros(ri.size + 1, dtype=it if q < np.iinfo(it).max else np.int64)
     np.cumsum(counts, out=indptr[1:])
-    # the unused tail of the bound was never written (not resident)
+    # the unused tail of the capacity was never written (not resident)
     return sp.csr_array((data[:q], indices[:q], indptr), shape=(ri.size, ni))
 
 
-def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
-    """A with its rows ``rows`` (ascending) replaced by the rows of R."""
-    is_r = np.zeros(A.shape[0], dtype=bool)
-    is_r[rows] = True
-    length = np.diff(A.indptr)
-    old = np.repeat(~is_r, length)
-    length[rows] = np.diff(R.indptr)
-    indptr = np.concatenate([[0], np.cumsum(length)])
-    at_r = np.repeat(is_r, length)
-    data, indices = np.empty(int(indptr[-1])), np.empty(int(indptr[-1]), dtype=np.result_type(A.indices, R.indices))
-    data[at_r], indices[at_r] = R.data, R.indices
-    at_r = ~at_r
-    data[at_r], indices[at_r] = A.data[old], A.indices[old]
-    return sp.csr_array((data, indices, indptr), shape=A.shape)
+def _append_rows(out_v: npt.NDArray[np.float64], out_c: npt.NDArray[np.integer], v: npt.NDArray[np.float64],
+                 c: npt.NDArray[np.integer], cnt: npt.NDArray[np.int64], add: sp.csr_array) -> npt.NDArray[np.int64]:
+    """Write rows (values v, columns c, ``cnt`` per row) with the rows of ``add`` appended into out; their counts."""
+    b_len = np.diff(add.indptr)
+    start = np.cumsum(cnt + b_len) - b_len  # where each row's appended entries begin
+    rb = np.repeat(np.arange(cnt.size), b_len)
+    at_b = np.zeros(out_v.size, dtype=bool)
+    at_b[start[rb] + np.arange(add.nnz) - add.indptr[:-1][rb]] = True
+    out_v[at_b], out_c[at_b] = add.data, add.indices
+    at_b = ~at_b
+    out_v[at_b], out_c[at_b] = v, c
+    return cnt + b_len
 
 
-def _coded_entries(A: sp.csr_array, code: npt.NDArray[np.integer]
-                   ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.integer], npt.NDArray[np.float64]]:
-    """The entries of A as ``(row, code[column], value)``."""
-    C = A.tocoo()
-    return C.row, code[C.col], C.data
+def _room(data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], q: int, m: int
+          ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.integer]]:
+    """The output arrays (``q`` entries written), grown by at least a quarter if ``m`` more do not fit."""
+    if q + m <= data.size:
+        return data, indices
+    n = max(q + m, data.size + data.size // 4)
+    grown_d, grown_i = np.empty(n), np.empty(n, dtype=indices.dtype)
+    grown_d[:q], grown_i[:q] = data[:q], indices[:q]
+    return grown_d, grown_i
 
 
 def _row_steps(row_nnz: npt.NDArray[np.int64]) -> list[tuple[int, int]]:

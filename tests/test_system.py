@@ -1,0 +1,81 @@
+"""The distributed coupled system on one rank: it is the serial computation (tests/mpi compares N ranks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from mpi4py import MPI
+
+from dolfinx_pdcuf.coupling.layout import DofLayout, grid_slabs, model_owners
+from dolfinx_pdcuf.coupling.system import petsc_from_rows
+from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.builtin import bar_scene
+
+
+@pytest.fixture(scope="module")
+def bar():
+    return build(bar_scene("L9").scene).hybrid
+
+
+def _dense(M) -> np.ndarray:
+    ai, aj, av = M.getValuesCSR()
+    return sp.csr_array((av, aj, ai), shape=M.getSize()).toarray()
+
+
+def test_one_rank_layout_is_the_natural_order() -> None:
+    lay = DofLayout(MPI.COMM_SELF, np.zeros(7, dtype=int))
+    assert np.array_equal(lay.petsc, np.arange(7)) and np.array_equal(lay.owned, np.arange(7))
+    assert lay.sizes == (7, 7) and (lay.lo, lay.hi) == (0, 7)
+    full = np.linspace(0.0, 1.0, 7)
+    assert np.array_equal(lay.gather(lay.vec(full)), full)
+    with pytest.raises(InputError, match="owners must be ranks"):
+        DofLayout(MPI.COMM_SELF, [0, 1])
+
+
+def test_slabs_cut_the_long_direction_into_equal_counts() -> None:
+    ijk = np.stack(np.meshgrid(np.arange(4), np.arange(3), np.arange(12), indexing="ij"), -1).reshape(-1, 3)
+    part = grid_slabs(ijk, 3)
+    assert np.bincount(part).tolist() == [48, 48, 48]
+    for r in range(3):  # slab r holds the planes 4 r <= k < 4 r + 4 of the long direction (k)
+        assert set(ijk[part == r, 2]) == set(range(4 * r, 4 * r + 4))
+    owners = model_owners([ijk], 9, MPI.COMM_SELF)
+    assert owners.shape == (3 * ijk.shape[0] + 9,) and not owners.any()
+
+
+def test_petsc_from_rows_shares_the_arrays_on_one_rank() -> None:
+    A = sp.csr_array(sp.random_array((40, 40), density=0.2, random_state=3) + sp.eye_array(40))
+    A.sort_indices()
+    lay = DofLayout(MPI.COMM_SELF, np.zeros(40, dtype=int))
+    M = petsc_from_rows(A, lay, lay)
+    assert np.array_equal(_dense(M), A.toarray())
+    A.data[0] += 1.0  # the PETSc matrix reads the same memory: no second copy
+    assert _dense(M)[0, A.indices[0]] == A.data[0]
+    M.destroy()
+
+
+def test_system_rows_are_the_serial_matrices(bar) -> None:
+    system = bar.system()
+    K = bar.stiffness()
+    assert system.K_local is K
+    A, rhs, lay, free, s = system.kkt()
+    A_ref, rhs_ref, free_ref, s_ref = bar.kkt_system()
+    assert s == s_ref and np.array_equal(free, free_ref)
+    assert np.abs(_dense(A) - A_ref.toarray()).max() == 0.0
+    assert np.array_equal(rhs.array, rhs_ref)
+    A.destroy()
+    rhs.destroy()
+    Z, indep, lay, Kc, Fc = system.condensed()
+    Kc_ref = sp.csr_array(Z.T @ K @ Z)
+    assert abs(Kc - Kc_ref).max() <= 1e-13 * abs(Kc_ref).max()
+    assert np.allclose(Fc, Z.T @ bar.load_vector(), rtol=0, atol=0)
+
+
+def test_solutions_recover_the_multipliers_from_the_system(bar) -> None:
+    kkt, cond = bar.solve_kkt(), bar.solve_condensed()
+    assert np.linalg.norm(kkt.U - cond.U) <= 1e-10 * np.linalg.norm(kkt.U)
+    assert np.linalg.norm(kkt.lam - cond.lam) <= 1e-9 * np.linalg.norm(kkt.lam)
+    assert kkt.info.residual_equilibrium < 1e-10 and cond.info.residual_equilibrium < 1e-10
+    for name in ("layout", "assemble_pd", "assemble_fe"):
+        assert name in cond.info.times
