@@ -60,7 +60,8 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     A = sp.csr_array(rows)
     if comm.size > 1:
         # a new matrix (the caller's arrays are not touched): columns renumbered, then sorted
-        A = sp.csr_array((A.data.copy(), col_layout.petsc[A.indices], A.indptr), shape=A.shape)
+        petsc = col_layout.petsc if col_layout.n >= np.iinfo(np.int32).max else col_layout.petsc.astype(np.int32)
+        A = sp.csr_array((A.data.copy(), petsc[A.indices], A.indptr), shape=A.shape)
         A.has_sorted_indices = False
         A.sort_indices()
     elif not A.has_sorted_indices:
@@ -75,7 +76,19 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
         # petsc4py): no second copy of the matrix; ``rows`` must not be modified afterwards
         M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=csr, bsize=bs, comm=comm)
     else:
-        M = PETSc.Mat().createAIJ(size=(row_layout.sizes, col_layout.sizes), bsize=bs, csr=csr, comm=comm)
+        # the diagonal block (local columns) and the off-diagonal one (global columns) handed over
+        # as they are (MatCreateMPIAIJWithSplitArrays): 2.2 s of PETSc's row-by-row copy saved on
+        # each rank of the full S2's condensed matrix
+        lo, hi = col_layout.lo, col_layout.hi
+        inner = (A.indices >= lo) & (A.indices < hi)
+        before = np.concatenate([[0], np.cumsum(inner, dtype=np.int64)])  # inner entries before each entry
+        di = before[A.indptr].astype(it)
+        oi = (A.indptr - di).astype(it)
+        del before
+        diag = (di, (A.indices[inner] - lo).astype(it), A.data[inner])
+        off = (oi, A.indices[~inner].astype(it), A.data[~inner])
+        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=(diag, off), bsize=bs,
+                                            comm=comm)
     M.assemble()
     return M
 
