@@ -1,8 +1,8 @@
 """Linear solves through PETSc, the dolfinx way: options prefix + overridable options dict.
 
-Serial for now (the operators are assembled on one rank and handed to PETSc on
-``MPI.COMM_SELF``); the functions take the communicator so the distributed path can be
-added without changing callers.
+:func:`solve_petsc` solves a system PETSc already holds, on any communicator (the
+distributed coupled routes); :func:`solve_linear` takes a scipy matrix on one rank, converts
+it and calls the same core.
 
 Failures are diagnosed by their cause (:func:`solve_linear`): bad options raise
 :class:`~dolfinx_pdcuf.errors.InputError` naming the option (a misspelt name, one PETSc

@@ -329,6 +329,9 @@ def grow(
     if reuse not in ("auto", "pc", "none"):
         raise InputError(f"grow: reuse = {reuse!r}; expected 'auto', 'pc' (keep the preconditioner) or 'none' "
                          "(solve afresh).")
+    if model.comm.size > 1:
+        raise InputError(f"grow: crack growth runs on one rank, and the model is distributed over {model.comm.size}; "
+                         "build the scene on MPI.COMM_SELF (build(scene, MPI.COMM_SELF)) for it.")
     if any(s is not None for s in model.pd_symmetry):
         raise InputError("grow: the model has PD symmetry planes (mirrored ghosts); crack growth needs the whole "
                          "zone. Model the whole structure.")

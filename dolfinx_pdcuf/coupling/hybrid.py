@@ -232,7 +232,8 @@ class HybridModel:
         pd_blocks: The PD blocks (one per zone).
         ties: One :class:`~dolfinx_pdcuf.coupling.ties.Tie` per (zone, beam) interface.
         pd_loads: Optional force vector (3 N_b,) per PD block (None: unloaded).
-        comm: Communicator of the solve (serial: size 1).
+        comm: Communicator of the solve: the system is distributed over its ranks (every rank
+            builds the same model).
         pd_symmetry: Optional :class:`PDSymmetry` per PD block (None: none): the block is the
             half of a zone cut by a symmetry plane of the (half) beams.
 

@@ -1,7 +1,8 @@
 """The built peridynamic block of a zone: particles, bonds, stiffness, operators, loads.
 
-Serial: everything lives on one process; the PETSc objects take a communicator argument
-(``MPI.COMM_SELF`` by default) and refuse one of size > 1.
+A block lives whole on every rank (positions, bonds, stencil); its own PETSc objects are
+serial (``MPI.COMM_SELF``; they refuse a communicator of size > 1). The distributed coupled
+system takes each rank's rows from it (:mod:`dolfinx_pdcuf.coupling.system`).
 """
 
 from __future__ import annotations

@@ -19,7 +19,8 @@ per block) plus one int16/int32 per block of temporaries.
 take) of any subset of particle rows the same way, without the BSR matrix and its conversion,
 with the bonds among a set of particles (the tied ones) left out.
 
-Serial: the matrices are built on one process (PETSc objects on ``MPI.COMM_SELF``).
+The block's own PETSc objects are serial (``MPI.COMM_SELF``); :func:`assemble_csr_rows` gives
+any subset of rows, what one rank of the distributed coupled system assembles.
 """
 
 from __future__ import annotations

@@ -179,3 +179,12 @@ def test_command_line_under_mpiexec(tmp_path: Path, capsys: pytest.CaptureFixtur
         assert rec["quantities"]["u_y(tip)"] == pytest.approx(tip, rel=1e-10)
     else:
         assert out == ""
+
+
+def test_crack_growth_is_refused_on_several_ranks() -> None:
+    """Growth is serial: on N ranks it says so before any solve, on every rank."""
+    from dolfinx_pdcuf.coupling.growth import grow
+
+    model = build(bar_scene("L9").scene, WORLD).hybrid
+    with pytest.raises(InputError, match="one rank"):
+        grow(model, 1e-3, [1.0])
