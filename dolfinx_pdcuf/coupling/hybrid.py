@@ -548,8 +548,13 @@ class HybridModel:
             self._F = np.concatenate([*self.pd_loads, self.beam_model.load_vector()])
         return self._F
 
-    def _free(self) -> npt.NDArray[np.int64]:
-        return np.setdiff1d(np.arange(self.num_dofs), self.constrained_dofs())
+    def _free(self, also: npt.NDArray[np.int64] | None = None) -> npt.NDArray[np.int64]:
+        """The dofs not fixed by a support (nor in ``also``), ascending (a mask: setdiff1d's sort cost 0.4 s on S2)."""
+        keep = np.ones(self.num_dofs, dtype=bool)
+        keep[self.constrained_dofs()] = False
+        if also is not None:
+            keep[also] = False
+        return np.flatnonzero(keep).astype(np.int64)
 
     # ------------------------------------------------------------------ solves
     def kkt_system(self, scale: float | None = None
@@ -636,7 +641,7 @@ class HybridModel:
             Z (num_dofs, n_indep) as CSR and the global indices of the independent dofs.
         """
         tied = self.tied_dofs()
-        indep = np.setdiff1d(self._free(), tied)
+        indep = self._free(also=tied)
         n = self.num_dofs
         S = sp.csr_array(sp.coo_array((np.ones(indep.size), (indep, np.arange(indep.size))),
                                       shape=(n, indep.size)))
