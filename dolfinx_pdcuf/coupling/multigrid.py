@@ -497,15 +497,16 @@ def galerkin_operators(A: sp.csr_array, prolongations: Sequence[sp.csr_array]) -
     return out
 
 
-def mg_setup(prolongations: Sequence[sp.csr_array], operators: Sequence[sp.csr_array] | None = None
-             ) -> Callable[[Any], None]:
+def mg_setup(prolongations: Sequence[Any], operators: Sequence[Any] | None = None) -> Callable[[Any], None]:
     """A KSP callback that makes the KSP's PC a PCMG with the given prolongations.
 
     Args:
         prolongations: ``P_0, P_1, ...`` as returned by :func:`hybrid_prolongations`
-            (``P_0`` maps level 1 onto the finest level).
-        operators: The coarse operators ``A_1, A_2, ...`` (:func:`galerkin_operators`);
-            None leaves them to PETSc (then pass ``pc_mg_galerkin`` in the options).
+            (``P_0`` maps level 1 onto the finest level): scipy matrices (serial) or PETSc
+            Mats (distributed ones, :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid`).
+        operators: The coarse operators ``A_1, A_2, ...`` (:func:`galerkin_operators`), scipy
+            or PETSc as the prolongations; None leaves them to PETSc (then pass
+            ``pc_mg_galerkin`` in the options).
 
     Returns:
         ``setup(ksp)``, to be called before ``ksp.setFromOptions()`` (see
@@ -514,6 +515,8 @@ def mg_setup(prolongations: Sequence[sp.csr_array], operators: Sequence[sp.csr_a
     Raises:
         InputError: If ``operators`` does not hold one matrix per prolongation.
     """
+    from petsc4py import PETSc
+
     from dolfinx_pdcuf.solvers import petsc_matrix
 
     if operators is not None and len(operators) != len(prolongations):
@@ -525,17 +528,23 @@ def mg_setup(prolongations: Sequence[sp.csr_array], operators: Sequence[sp.csr_a
         pc.setType("mg")
         n = len(prolongations) + 1
         pc.setMGLevels(n)
+
+        def handed(M: Any, set_it: Callable[[Any], None]) -> None:
+            """Give M to the PC; a scipy matrix is copied into PETSc, and that copy let go (the PC holds it)."""
+            if isinstance(M, PETSc.Mat):
+                set_it(M)
+                return
+            Mp = petsc_matrix(M)
+            set_it(Mp)
+            Mp.destroy()
+
         # PETSc numbers the levels coarse (0) to fine (n - 1); P_l maps level l + 1 onto l here
         for lvl, P in enumerate(prolongations):
-            M = petsc_matrix(P)
-            pc.setMGInterpolation(n - 1 - lvl, M)
-            M.destroy()  # the PC holds its own reference
+            handed(P, lambda M, lvl=lvl: pc.setMGInterpolation(n - 1 - lvl, M))
         if operators is not None:
             for lvl, A in enumerate(operators):
-                M = petsc_matrix(A)
                 smoother = pc.getMGCoarseSolve() if lvl == n - 2 else pc.getMGSmoother(n - 2 - lvl)
-                smoother.setOperators(M, M)
-                M.destroy()
+                handed(A, lambda M, smoother=smoother: smoother.setOperators(M, M))
 
     return setup
 

@@ -347,7 +347,7 @@ class CoupledSystem:
             ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
             (``mg_hierarchy``, ``mg_galerkin``) and the size of every level (``mg_level<l>``).
         """
-        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations, mg_setup
         from dolfinx_pdcuf.progress import logger
 
         kw = self.check_multigrid_options(multigrid)
@@ -368,20 +368,7 @@ class CoupledSystem:
         logger.info("geometric multigrid: %d levels, dofs %s (PD + FE), set up in %.1f s", len(levels),
                     " > ".join(f"{lv.n_pd} + {lv.n_fe}" for lv in levels), t2 - t0)
 
-        def setup(ksp: Any) -> None:
-            pc = ksp.getPC()
-            pc.setType("mg")
-            n = len(P_mats) + 1
-            pc.setMGLevels(n)
-            # PETSc numbers the levels coarse (0) to fine (n - 1); P_l maps level l + 1 onto l here
-            for lvl, (P, A) in enumerate(zip(P_mats, A_mats)):
-                pc.setMGInterpolation(n - 1 - lvl, P)
-                smoother = pc.getMGCoarseSolve() if lvl == n - 2 else pc.getMGSmoother(n - 2 - lvl)
-                smoother.setOperators(A, A)
-            for M in P_mats + A_mats:
-                M.destroy()  # the PC holds its own references
-
-        return setup, {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, {
+        return mg_setup(P_mats, A_mats), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, {
             f"mg_level{i}": lv.size for i, lv in enumerate(levels)}
 
     def rows_of(self, M: sp.csr_array, layout: DofLayout) -> sp.csr_array:
