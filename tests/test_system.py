@@ -79,3 +79,27 @@ def test_solutions_recover_the_multipliers_from_the_system(bar) -> None:
     assert kkt.info.residual_equilibrium < 1e-10 and cond.info.residual_equilibrium < 1e-10
     for name in ("layout", "assemble_pd", "assemble_fe"):
         assert name in cond.info.times
+
+
+def test_a_model_and_its_cached_system_are_freed_without_the_garbage_collector() -> None:
+    """The system refers to its model weakly: no reference cycle keeps a dropped model's matrices
+    (crack growth makes a model per re-solve).
+    """
+    import gc
+    import weakref
+
+    from dolfinx_pdcuf.coupling.growth import with_blocks
+
+    base = build(bar_scene("L9").scene).hybrid
+    model = with_blocks(base, base.blocks)
+    system = model.system()
+    assert system.model is model and system.K_local is not None
+    ref = weakref.ref(model)
+    gc.disable()
+    try:
+        del model
+        assert ref() is None
+    finally:
+        gc.enable()
+    with pytest.raises(InputError, match="keep a reference to the model"):
+        system.model

@@ -28,6 +28,7 @@ numbers are those of the serial code to round-off.
 from __future__ import annotations
 
 import time
+import weakref
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
+from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import same_on_all_ranks
 
 __all__ = ["CoupledSystem", "petsc_from_rows"]
@@ -166,8 +168,12 @@ class CoupledSystem:
     Args:
         model: The coupled model; its communicator distributes the system.
 
+    The system refers to its model weakly (the model caches its system; a strong reference
+    both ways would keep every cut model of a crack growth alive until the garbage collector
+    runs): keep the model while its system is used.
+
     Attributes:
-        model: The model.
+        model: The model (:class:`InputError` once it has been freed).
         comm: The communicator.
         layout: Owners of the model's dofs (natural order ``[PD 0 | ... | FE]``).
         K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns.
@@ -177,9 +183,18 @@ class CoupledSystem:
         times: Assembly times: ``assemble_pd``, ``assemble_fe``, ``layout``.
     """
 
+    @property
+    def model(self) -> Any:
+        """The coupled model of this system."""
+        m = self._model()
+        if m is None:
+            raise InputError("CoupledSystem: its HybridModel has been freed; keep a reference to the model while "
+                             "its system() is used.")
+        return m
+
     def __init__(self, model: Any) -> None:
         t0 = time.perf_counter()
-        self.model = model
+        self._model = weakref.ref(model)
         self.comm = model.comm
         same_on_all_ranks(self.comm, _fingerprint(model), "the coupled model")
         self.grids = [np.asarray(b.ijk) for b in model.blocks]
