@@ -17,7 +17,8 @@ stops moving. PD: dx = 2, 1, 0.5 at delta = 3 dx, the energy surface correction.
 ``ibeam``: scene S2 (:func:`dolfinx_pdcuf.scene.builtin.ibeam_scene`, L9, cap zone on the loaded
 side of the top flange, 400 <= y <= 600) with a through crack across the flange at y = 500 from
 the flange tip x = 40 to x = 30 (10 mm long, the flange's 10 mm thickness), opened by the
-bending tension of the top flange. Measured: -u_z at A and B and the crack opening at
+bending tension of the top flange; PD dx = 1, the cap zone (which holds the crack) at dx = 0.5
+(``--quick``: dx = 2 for both). Measured: -u_z at A and B and the crack opening at
 (35, 500, 45) (mean u_y of the particles next to the crack plane with |x - 35| < dx, all z of
 the flange, above minus below); the solid (Q2, the S2 reference mesh refined around the crack)
 at the same points, with the uncracked rows beside.
@@ -151,17 +152,19 @@ def ibeam_crack() -> PlanarCrack:
                        name="flange")
 
 
-def ibeam_case(dx: float, cracked: bool):
-    """S2 (L9, the cap zone holding the crack); returns the scene case."""
+def ibeam_case(dx: float, cracked: bool, cap_dx: float | None = None):
+    """S2 (L9, the cap zone holding the crack, on its own grid ``cap_dx``); returns the scene case."""
     from dataclasses import replace
 
     from dolfinx_pdcuf.scene.builtin import ibeam_scene
 
     case = ibeam_scene("L9", dx=dx)
-    if not cracked:
+    cap = {"dx": cap_dx} if cap_dx is not None else {}
+    if cracked:
+        cap["cracks"] = (ibeam_crack(),)
+    if not cap:
         return case
-    zones = tuple(replace(z, zone=replace(z.zone, cracks=(ibeam_crack(),))) if z.name == "cap" else z
-                  for z in case.scene.zones)
+    zones = tuple(replace(z, zone=replace(z.zone, **cap)) if z.name == "cap" else z for z in case.scene.zones)
     return replace(case, scene=replace(case.scene, zones=zones))
 
 
@@ -173,20 +176,23 @@ def ibeam_cod_particles(x: np.ndarray, dx: float) -> dict[str, np.ndarray]:
             "above": np.flatnonzero(near & (np.abs(x[:, 1] - (Y_CRACK + dx / 2)) < tol))}
 
 
-def ibeam_coupled(dx: float, cracked: bool = True) -> dict:
+def ibeam_coupled(dx: float, cracked: bool = True, cap_dx: float | None = None) -> dict:
     """Coupled L9-PD S2, cracked or not: -u_z(A), -u_z(B), COD, dofs, time."""
+    from dolfinx_pdcuf.progress import peak_memory_mb
     from dolfinx_pdcuf.scene.builder import build
 
     t0 = time.perf_counter()
-    case = ibeam_case(dx, cracked)
+    case = ibeam_case(dx, cracked, cap_dx)
+    cap_dx = dx if cap_dx is None else cap_dx
     model = build(case.scene)
     sol = model.solve()
     u_ab = sol.fe.displacement(np.array([case.points["A"], case.points["B"]]))
     bi = model.zone_index("cap")
     x = model.blocks[bi].x
-    sets = ibeam_cod_particles(x, dx)
+    sets = ibeam_cod_particles(x, cap_dx)
     u = sol.pd_displacement("cap")
-    return {"dx": dx, "fe_dofs": model.fe_dofs, "pd_dofs": model.pd_dofs, "A": -float(u_ab[0, 2]),
+    return {"dx": dx, "cap_dx": cap_dx, "peak_mb": peak_memory_mb(), "fe_dofs": model.fe_dofs,
+            "pd_dofs": model.pd_dofs, "A": -float(u_ab[0, 2]),
             "B": -float(u_ab[1, 2]), "cod": float(u[sets["above"], 1].mean() - u[sets["below"], 1].mean()),
             "points": {k: x[v] for k, v in sets.items()}, "time": time.perf_counter() - t0,
             "damage_max": float(model.blocks[bi].damage.max())}
@@ -226,13 +232,14 @@ def _solid_cod(s, pts: dict[str, np.ndarray]) -> float:
 
 def run_ibeam(quick: bool = False) -> None:
     dx = 2.0 if quick else 1.0
+    cap_dx = None if quick else 0.5  # the cap zone, which holds the crack, on a finer grid than the arm zone
     levels = (1,) if quick else (1, 2)
     rows = {}
     for cracked in (True, False):  # the coupled models first; every result printed as it comes
-        r = rows[cracked] = ibeam_coupled(dx, cracked)
-        print(f"L9-PD dx={dx:g} cracked={cracked}: FE {r['fe_dofs']:,} + PD {r['pd_dofs']:,} dofs, {r['time']:.0f} s, "
-              f"-u_z(A) {r['A']:.5f}, -u_z(B) {r['B']:.5f}, COD {r['cod']:.6f}, max damage {r['damage_max']:.3f}",
-              flush=True)
+        r = rows[cracked] = ibeam_coupled(dx, cracked, cap_dx)
+        print(f"L9-PD dx={dx:g} (cap {r['cap_dx']:g}) cracked={cracked}: FE {r['fe_dofs']:,} + PD {r['pd_dofs']:,} "
+              f"dofs, {r['time']:.0f} s (peak {r['peak_mb']:.0f} MB so far), -u_z(A) {r['A']:.5f}, "
+              f"-u_z(B) {r['B']:.5f}, COD {r['cod']:.6f}, max damage {r['damage_max']:.3f}", flush=True)
     sols = {}
     for cracked, lv in [(True, lv) for lv in levels] + [(False, 1)]:
         t0 = time.perf_counter()
@@ -252,7 +259,8 @@ def run_ibeam(quick: bool = False) -> None:
         c_s = _solid_cod(s, r["points"])
         cod = (f"{r['cod']:.5f} | {c_s:.5f} | {100 * (r['cod'] / c_s - 1):+.2f}" if cracked
                else f"({r['cod']:.1e}) | ({c_s:.1e}) | ")
-        print(f"| {'cracked' if cracked else 'uncracked'} | {dx:g} | {r['fe_dofs']:,} | {r['pd_dofs']:,} | "
+        grid = f"{dx:g}" if r["cap_dx"] == dx else f"{dx:g} (cap {r['cap_dx']:g})"
+        print(f"| {'cracked' if cracked else 'uncracked'} | {grid} | {r['fe_dofs']:,} | {r['pd_dofs']:,} | "
               f"{r['A']:.5f} | {a_s:.5f} | {100 * (r['A'] / a_s - 1):+.2f} | {r['B']:.5f} | {b_s:.5f} | "
               f"{100 * (r['B'] / b_s - 1):+.2f} | {cod} | {r['time']:.0f} |", flush=True)
 
