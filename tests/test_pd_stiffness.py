@@ -249,6 +249,31 @@ def test_csr_rows_equal_bsr_path(surface: str, subset: str, drop: bool, monkeypa
     assert K.has_sorted_indices and np.all(np.diff(K.indices)[inner] > 0)  # strictly increasing columns
 
 
+@pytest.mark.parametrize("surface", ["none", "volume"])
+def test_csr_rows_drop_several_disjoint_sets(surface: str) -> None:
+    """Several disjoint dropped sets (one per tie) in one pass = remove_bonds_among once per set; a
+    bond between two sets stays. Overlapping sets are refused.
+    """
+    block = l_block(surface)
+    x = block.x
+    low, high = np.flatnonzero(x[:, 1] < 0.6), np.flatnonzero(x[:, 1] > 2.4)
+    side = np.flatnonzero((x[:, 0] > 2.4) & (x[:, 1] >= 0.6))  # touches `low`: bonds between the two stay
+    K = assemble_bsr(block.neighbours, block.blocks, surface, block.surface)
+    for p in (low, high, side):
+        K = remove_bonds_among(K, p)
+    ref = sp.csr_array(K)
+    rows = np.arange(block.n_particles // 3, block.n_particles)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, None, surface, block.surface,
+                                      dropped=[low, high, side]), ref)
+    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, rows, surface, block.surface,
+                                      dropped=[low, high, side]), ref[dof_rows(rows)])
+    both = sp.csr_array(remove_bonds_among(assemble_bsr(block.neighbours, block.blocks, surface, block.surface),
+                                           np.concatenate([low, side])))
+    assert abs(ref - both).max() > 0  # the bonds between low and side are kept by the per-set removal
+    with pytest.raises(InputError, match="overlap"):
+        assemble_csr_rows(block.neighbours, block.blocks, dropped=[low, np.concatenate([low[:3], high])])
+
+
 def test_csr_rows_equal_kdtree_reference_without_tied_bonds() -> None:
     """Against a brute-force k-d tree + COO sum over the bonds, the bonds among the dropped set left out.
 

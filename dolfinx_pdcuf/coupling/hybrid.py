@@ -484,7 +484,7 @@ class HybridModel:
                 "assembly has no stiffness_without(tied) to drop the energy of the tied particles that the beam "
                 "already carries. Implement it (see peridynamics.material.PDAssembly), or keep the tied bonds "
                 "with Tie(..., tied_bonds='keep') (the overlap's stiffness is then counted twice).")
-        if sym is None and blk.assembly is None and len(drop) <= 1:
+        if sym is None and blk.assembly is None and _disjoint(drop):
             # the pair stencil straight into scalar CSR, the tied bonds never stored
             return self.pd_stiffness_rows(b, np.arange(blk.n_dofs))
         if drop and without is not None:
@@ -505,7 +505,7 @@ class HybridModel:
         """The rows ``dofs`` (block-local, ascending) of :meth:`pd_stiffness`, CSR (len(dofs), block dofs).
 
         What one rank of a distributed model assembles of block b: for a pair-stencil zone
-        (bond-based, no symmetry plane, at most one tie dropping bonds) the rows of the
+        (bond-based, no symmetry plane, ties dropping bonds among disjoint particle sets) the rows of the
         rank's particles straight from the stencil
         (:func:`~dolfinx_pdcuf.peridynamics.stiffness.assemble_csr_rows`, 4.5 SpMV-equivalents
         for the whole S2 zones against 35 for the BSR path); otherwise the rows of the whole
@@ -517,13 +517,13 @@ class HybridModel:
         dofs = np.asarray(dofs, dtype=np.int64)
         blk = self.blocks[b]
         drop = self._drop_sets(b)
-        if self.pd_symmetry[b] is None and blk.assembly is None and len(drop) <= 1:
+        if self.pd_symmetry[b] is None and blk.assembly is None and _disjoint(drop):
             parts = dofs[::3] // 3
             if dofs.size % 3 or not np.array_equal(dofs, (3 * parts[:, None] + np.arange(3)).ravel()):
                 raise InputError(f"pd_stiffness_rows: the rows of PD zone {blk.zone.name!r} must be whole particles "
                                  "(3 i, 3 i + 1, 3 i + 2 for each particle i, ascending).")
             return assemble_csr_rows(blk.neighbours, blk.blocks, parts, blk.zone.surface_correction, blk.surface,
-                                     dropped=drop[0] if drop else None)
+                                     dropped=drop or None)
         return sp.csr_array(sp.csr_array(self.pd_stiffness(b))[dofs])
 
     def stiffness(self) -> sp.csr_array:
@@ -804,6 +804,14 @@ class HybridModel:
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
         return HybridSolution(self, U, lam, hinfo)
+
+
+def _disjoint(sets: list[npt.NDArray[np.int64]]) -> bool:
+    """Whether no particle is in two of the tied sets (then one stencil pass drops all their bonds)."""
+    if len(sets) <= 1:
+        return True
+    allp = np.concatenate(sets)
+    return bool(np.unique(allp).size == allp.size)
 
 
 def _options_key(options: Mapping[str, Any] | None, *extra: Any) -> str:

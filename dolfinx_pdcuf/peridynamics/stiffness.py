@@ -25,6 +25,8 @@ any subset of rows, what one rank of the distributed coupled system assembles.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
@@ -204,13 +206,35 @@ class _RowTemplates:
         return len(self.values) - 1
 
 
+def _dropped_labels(dropped: npt.ArrayLike | Sequence[npt.ArrayLike] | None, n: int) -> npt.NDArray[np.int32] | None:
+    """Set label of every particle (-1: none; length n + 1, the last -1) from one or several disjoint sets."""
+    if dropped is None:
+        return None
+    sets = isinstance(dropped, (list, tuple)) and dropped and all(isinstance(d, (np.ndarray, list, tuple))
+                                                                   for d in dropped)
+    if sets:
+        groups = [np.asarray(d) for d in dropped]
+    else:
+        groups = [np.asarray(dropped)]
+    lab = np.full(n + 1, -1, dtype=np.int32)
+    for k, d in enumerate(groups):
+        if d.size and (d.ndim != 1 or not np.issubdtype(d.dtype, np.integer) or d.min() < 0 or d.max() >= n):
+            raise InputError(f"assemble_csr_rows: dropped must be a 1-D array of particle indices in [0, {n}) (or a "
+                             f"list of such arrays), got shape {d.shape}, dtype {d.dtype}.")
+        if d.size and (lab[d] >= 0).any():
+            raise InputError("assemble_csr_rows: the dropped sets overlap; give disjoint sets (or remove the bonds "
+                             "of overlapping sets one set at a time with remove_bonds_among).")
+        lab[d] = k
+    return lab if (lab >= 0).any() else None
+
+
 def assemble_csr_rows(
     nbrs: Neighbours,
     blocks: npt.NDArray[np.float64],
     rows: npt.ArrayLike | None = None,
     surface_method: str = "none",
     surface: npt.NDArray[np.float64] | None = None,
-    dropped: npt.ArrayLike | None = None,
+    dropped: npt.ArrayLike | Sequence[npt.ArrayLike] | None = None,
 ) -> sp.csr_array:
     """The scalar-CSR rows of K^PD of a subset of particles, written straight from the stencil.
 
@@ -238,7 +262,9 @@ def assemble_csr_rows(
         rows: Particle indices of the rows (1-D, strictly increasing); None for all particles.
         surface_method: ``"none"``, ``"volume"`` or ``"energy"``.
         surface: Particle surface factors from :func:`.corrections.surface_factors`.
-        dropped: Particle indices whose mutual bonds are removed (None for none).
+        dropped: Particle indices whose mutual bonds are removed (None for none), or a list
+            of disjoint such sets (one per tie): a bond is removed when its two ends lie in
+            the same set, as by :func:`remove_bonds_among` once per set.
 
     Returns:
         The matrix (3 len(rows) x 3 N), float64 values, int32 indices, sorted column indices.
@@ -264,15 +290,7 @@ def assemble_csr_rows(
     first = 0  # rows first, first + 1, ... when sel is None (a contiguous range is read as slices)
     if sel is not None and (sel.size == 0 or sel[-1] - sel[0] == sel.size - 1):
         first, sel = (int(sel[0]) if sel.size else 0), None
-    mark = None  # mark[n] stays False, so mark[table] is False at the missing neighbours (-1)
-    if dropped is not None:
-        d = np.asarray(dropped)
-        if d.size and (d.ndim != 1 or not np.issubdtype(d.dtype, np.integer) or d.min() < 0 or d.max() >= n):
-            raise InputError(f"assemble_csr_rows: dropped must be a 1-D array of particle indices in [0, {n}), got "
-                             f"shape {d.shape}, dtype {d.dtype}.")
-        if d.size:
-            mark = np.zeros(n + 1, dtype=bool)
-            mark[d] = True
+    mark = _dropped_labels(dropped, n)  # mark[n] = -1, so the missing neighbours (-1) are in no set
 
     def chunk_rows(s: int, e: int) -> slice | npt.NDArray[np.int64]:
         return slice(first + s, first + e) if sel is None else sel[s:e]
@@ -283,9 +301,10 @@ def assemble_csr_rows(
     def kept(idx: slice | npt.NDArray[np.int64], tbl: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
         keep = tbl >= 0
         if mark is not None:
-            mi = np.flatnonzero(mark[idx])  # rows of dropped particles: lose their bonds to dropped ones
+            li = mark[idx]
+            mi = np.flatnonzero(li >= 0)  # rows of dropped particles: lose their bonds within their set
             if mi.size:
-                cut = mark[tbl[mi]]
+                cut = mark[tbl[mi]] == li[mi, None]
                 cut[:, z] = False
                 keep[mi] &= ~cut
         return keep
