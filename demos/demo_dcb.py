@@ -20,13 +20,16 @@
 # $z = 0$ from the load line to $a_0 = 22$. The arms over $0 \le y \le 18$ and the
 # uncracked body beyond $y = 45$ are CUF beams (L9 sections, B4 elements); the part
 # around the crack path, $18 \le y \le 45$ over the whole section, is bond-based
-# peridynamics ($\delta = 3\,dx$, volume surface correction), tied to the two arms and to
-# the body by Lagrange multipliers. The pre-crack is the set of bonds crossing the plane
+# peridynamics ($\delta = m\,dx$: $m = 4$, $dx = 0.375$, so $\delta = h/2$, by default;
+# $m = 3$, $dx = 0.75$ in the quick variant; volume surface correction), tied to the two arms
+# and to the body by Lagrange multipliers. The pre-crack is the set of bonds crossing the plane
 # $z = 0$ at $y < a_0$, cut also in the tied layer of the arms (the two arms are separate
 # beams there).
 #
 # **Crack growth** (`dolfinx_pdcuf.coupling.growth.grow`): bonds fail at the critical
-# stretch $s_0 = \sqrt{5 G_c / (9 K \delta)}$ (Silling & Askari 2005, $K = 2E/3$). The
+# stretch $s_0$, the continuum $\sqrt{5 G_c / (9 K \delta)}$ (Silling & Askari 2005,
+# $K = 2E/3$) scaled so that breaking every bond across this lattice's mid-plane costs $G_c$
+# (`calibrated_critical_stretch`). Only the bonds crossing the mid-plane may fail. The
 # loading is displacement-controlled by the opening $\Delta$ at the load line. Between
 # failures the model is linear, so the first failure is found exactly (the load factor at
 # which the most stretched bond reaches $s_0$); at each opening step every bond over $s_0$
@@ -44,12 +47,22 @@
 # $\chi = 0.654$. The crack length of the PD model is where half the bonds crossing the
 # crack plane are broken.
 #
+# **Why m = 4 by default.** The crack advances a particle row at a time, each row's bonds
+# breaking in a cascade at a fixed opening, and such a jump releases more energy than the
+# broken bonds held. Measured from the model's own curve ($G = P^2/(2b)\,dC/da$, printed
+# as "the model's own G / G_c"), the growth costs about 1.27 $G_c$ at $m = 3$ and 1.17 at
+# $m = 4$, which puts the load about 10 % (m = 3) above beam theory, more than the
+# grid's compliance error. A larger $m$ at a fixed $dx$ makes the horizon a larger part of
+# the arm and the arms too soft ($\delta = 2h/3$ at $dx = 0.5$: +15 % compliance), so
+# the default refines both and keeps $\delta = h/2$. docs/results.md has the measurements.
+#
 # Outputs: the load-opening curve (PNG and JSON), the particle fields (displacement and
 # damage) of every load step as an XDMF time series for ParaView, progress lines per step.
-# The full variant also runs the same specimen with PD over nearly its whole length (the
-# beams only as 3 mm grips at the load line and at the clamp) and compares the costs.
+# `--all-pd` also runs the same specimen with PD over nearly its whole length (the beams
+# only as 3 mm grips at the load line and at the clamp) and compares the costs.
 #
-# Run: `python demos/demo_dcb.py [output folder] [--quick]`.
+# Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]`
+# (the default takes about an hour on two cores; `--m 3 --dx 0.5` about five minutes).
 
 # +
 from __future__ import annotations
@@ -74,15 +87,31 @@ from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
 from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 
+
+def _options(parser) -> None:
+    parser.add_argument("--dx", type=float, default=None,
+                        help="PD grid spacing in mm (default 0.375; quick: 0.75)")
+    parser.add_argument("--m", type=float, default=None,
+                        help="horizon in grid spacings, delta = m dx (default 4; quick: 3)")
+    parser.add_argument("--all-pd", action="store_true",
+                        help="also run the all-PD specimen (PD from y = 3 to 66) at the same dx and m")
+
+
 args = demo_options("demo_dcb", "DCB: crack growth in a PD zone between CUF arms, against corrected beam theory",
-                    "coarser grid (dx = 0.75) and fewer, larger opening steps, coupled model only (tests, docs)")
+                    "coarser grid (dx = 0.75, m = 3) and fewer, larger opening steps (tests, docs)", extra=_options)
 out = args.out
 enable_logging()
 
 E, NU, G_C = 1.0e4, 0.25, 0.1  # MPa, -, N/mm
 B, H, L, A0 = 3.0, 3.0, 70.0, 22.0  # width, arm thickness, length, pre-crack (mm)
-M = 3.0  # horizon in grid spacings
-DX = 0.75 if args.quick else 0.5
+M = args.m if args.m is not None else (3.0 if args.quick else 4.0)  # horizon in grid spacings
+DX = args.dx if args.dx is not None else (0.75 if args.quick else 0.375)
+for _name, _v in (("--dx", DX), ("--m", M)):
+    if not (np.isfinite(_v) and _v > 0):
+        raise SystemExit(f"demo_dcb.py: {_name} {_v!r}; expected a positive number.")
+if abs(H / DX - round(H / DX)) > 1e-9:
+    raise SystemExit(f"demo_dcb.py: --dx {DX!r} does not divide the arm thickness h = {H:g} mm; the crack plane "
+                     "z = 0 must lie between two particle layers (e.g. 0.75, 0.5, 0.375, 0.3).")
 STEP = 0.15 if args.quick else 0.05
 A_MAX_Q = 24.0  # relative opening increment per step
 A_MAX = 32.0 if args.quick else 40.0  # the openings go up to the beam theory's at this crack length
@@ -149,6 +178,22 @@ class Specimen:
         """The pre-crack: the plane z = 0 from beyond the load line to a0, wider than the section."""
         return PlanarCrack(((-1.0, -1.0, 0.0), (B + 1.0, -1.0, 0.0), (B + 1.0, A0, 0.0), (-1.0, A0, 0.0)),
                            name="precrack")
+
+
+def model_energy_release(rows: list[dict]) -> list[float]:
+    """G / G_c from the model's own curve, ``G = P^2 / (2 b) dC/da``, at each row.
+
+    dC/da from a least-squares fit of C^(1/3) linear in a (beam theory's form of C(a)) over
+    the rows; this separates the fracture energy the growth dissipates from the compliance
+    error of the arms.
+    """
+    a = np.array([r["a"] for r in rows])
+    C = np.array([r["compliance"] for r in rows])
+    P = np.array([r["P"] for r in rows])
+    if a.size < 2 or np.ptp(a) <= 0:
+        return [float("nan")] * a.size
+    k, c0 = np.polyfit(a, np.cbrt(C), 1)
+    return list(P**2 / (2 * B) * 3 * k * (k * a + c0) ** 2 / G_C)
 
 
 def opening(sol) -> float:
@@ -245,6 +290,9 @@ def run(spec: Specimen) -> dict:
         "grown_from": grown[0]["a"] if grown else float("nan"), "grown_to": grown[-1]["a"] if grown else float("nan"),
         "max_abs_err_pct": max((abs(r["err_pct"]) for r in grown), default=float("nan")),
         "mean_err_pct": float(np.mean([r["err_pct"] for r in grown])) if grown else float("nan"),
+        "G_model_over_Gc_mean": float(np.mean(model_energy_release(grown))) if grown else float("nan"),
+        "compliance_over_cbt_grown": float(np.mean([r["compliance"] / float(compliance_cbt(r["a"]))
+                                                    for r in grown])) if grown else float("nan"),
         "solves": len(res.solves), "bonds_broken": res.steps[-1].broken_total if res.steps else 0,
         "time_build": t_build, "time_total": t_total, "time_solve": res.times["solve"],
         "time_break": res.times["break"], "peak_memory_mb": peak_memory_mb(),
@@ -257,7 +305,7 @@ def run(spec: Specimen) -> dict:
 
 
 specs = [Specimen("coupled", 18.0, 45.0)]
-if not args.quick:
+if args.all_pd:
     specs.append(Specimen("all-PD", 3.0, 66.0))
 results = [run(s) for s in specs]
 # -
@@ -277,7 +325,8 @@ for r in results:
         print(f"  {row['step']:4d} {row['opening']:9.4g} {row['P']:8.4g} {row['a']:6.2f} {row['P_cbt']:8.4g} "
               f"{row['err_pct']:7.2f} {row['broken']:6d} {row['resolves']:6d}")
     print(f"  grown {r['grown_from']:.2f} -> {r['grown_to']:.2f}: max |err| {r['max_abs_err_pct']:.2f} %, "
-          f"mean {r['mean_err_pct']:+.2f} %")
+          f"mean {r['mean_err_pct']:+.2f} %; the model's own G / G_c {r['G_model_over_Gc_mean']:.3f}, its "
+          f"compliance / CBT's {r['compliance_over_cbt_grown']:.3f} (mean over the grown rows)")
     print(f"  {r['solves']} solves, {r['time_total']:.1f} s in all ({r['time_solve']:.1f} s solving), peak "
           f"{r['peak_memory_mb']:.0f} MB; re-solves: preconditioner kept {r['reuse_iterations_mean']:.1f} its "
           f"{r['reuse_seconds_mean']:.3f} s, solved afresh {r['rebuild_iterations_mean']:.1f} its "

@@ -137,7 +137,7 @@ def test_demo_dcb_quick(tmp_path):
     corrected beam theory (Williams 1989): the coupled model's elastic compliance within 3 % of
     8 (a0 + chi h)^3 / (E b h^3) (measured +1.9 %); the crack grows along the mid-plane from a0 = 22
     to beyond 28 and the load over the grown length is within 12 % of P_c = b sqrt(G_c E h^3 / 12) /
-    (a + chi h) (measured up to +10.6 % on this coarse grid; docs/results.md has dx = 0.5); CG with
+    (a + chi h) (measured up to +10.6 % on this coarse grid; docs/results.md has the finer grids); CG with
     the kept Cholesky factor gives the fresh direct solve's displacements to 1e-6; the particle time
     series and the curve are written.
     """
@@ -150,6 +150,10 @@ def test_demo_dcb_quick(tmp_path):
     grown = [q for q in r["rows"] if q["a"] > 22.0 + 2 * 2.25]
     assert grown and grown[-1]["a"] >= 28.0
     assert max(abs(q["err_pct"]) for q in grown) < 12.0
+    # the fracture energy the growth dissipates, from the model's own curve (P^2 / 2b dC/da): at
+    # least the calibrated G_c, above it by the bond-by-bond release of the m = 3 lattice (1.33 here)
+    assert 1.0 < r["G_model_over_Gc_mean"] < 1.6
+    assert abs(r["compliance_over_cbt_grown"] - 1.0) < 0.1
     broken = [q["broken"] for q in r["rows"]]
     assert sum(broken) == r["bonds_broken"] > 0
     assert r["reuse_max_difference"] < 1e-6

@@ -16,6 +16,7 @@ import argparse
 import os
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["ARGS_VARIABLE", "OUTPUT_VARIABLE", "demo_options", "in_notebook", "show_figures"]
@@ -37,6 +38,7 @@ def demo_options(
     description: str,
     quick_help: str = "a smaller, faster variant (the tests and the docs run it)",
     argv: list[str] | None = None,
+    extra: Callable[[argparse.ArgumentParser], None] | None = None,
 ) -> argparse.Namespace:
     """Parse a demo's options and create its output folder.
 
@@ -46,6 +48,7 @@ def demo_options(
         quick_help: What ``--quick`` changes in this demo.
         argv: The arguments to parse; by default ``sys.argv[1:]`` in a script and
             ``shlex.split($DOLFINX_PDCUF_DEMO_ARGS)`` in a notebook.
+        extra: Adds the demo's own options to the parser (``parser.add_argument(...)``).
 
     Returns:
         The namespace with ``out`` (a :class:`~pathlib.Path`, created) and ``quick`` (bool).
@@ -60,6 +63,8 @@ def demo_options(
         help=f"output folder (default: {root / name}; the root is ${OUTPUT_VARIABLE} if set)",
     )
     parser.add_argument("--quick", action="store_true", help=quick_help)
+    if extra is not None:
+        extra(parser)
     if argv is None:
         argv = shlex.split(os.environ.get(ARGS_VARIABLE, "")) if in_notebook() else sys.argv[1:]
     args = parser.parse_args(argv)
