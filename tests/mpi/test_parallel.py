@@ -62,8 +62,11 @@ def test_quick_s2_matches_serial(route: str) -> None:
 
 @pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
 def test_quick_s3_matches_serial(route: str) -> None:
+    # the floor of the direct solves on this thin-walled scene: the serial KKT and condensed
+    # solutions differ by 4.2e-10 in lambda, and KKT on 2 ranks against 1 by 0.87 - 1.03e-9 in
+    # lambda from run to run (MUMPS); a distribution error would be orders of magnitude larger
     case = panel_scene("L9", dx=2.0)
-    _compare(case, route, 1e-9)
+    _compare(case, route, 5e-9)
 
 
 def test_the_system_is_distributed_by_rows() -> None:
