@@ -173,7 +173,6 @@ class CoupledSystem:
     runs): keep the model while its system is used.
 
     Attributes:
-        model: The model (:class:`InputError` once it has been freed).
         comm: The communicator.
         layout: Owners of the model's dofs (natural order ``[PD 0 | ... | FE]``).
         K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns.
@@ -185,7 +184,7 @@ class CoupledSystem:
 
     @property
     def model(self) -> Any:
-        """The coupled model of this system."""
+        """The coupled model of this system (:class:`~dolfinx_pdcuf.errors.InputError` once it has been freed)."""
         m = self._model()
         if m is None:
             raise InputError("CoupledSystem: its HybridModel has been freed; keep a reference to the model while "
