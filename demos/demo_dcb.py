@@ -20,9 +20,9 @@
 # $z = 0$ from the load line to $a_0 = 22$. The arms over $0 \le y \le 18$ and the
 # uncracked body beyond $y = 45$ are CUF beams (L9 sections, B4 elements); the part
 # around the crack path, $18 \le y \le 45$ over the whole section, is bond-based
-# peridynamics ($\delta = m\,dx$: $m = 4$, $dx = 0.375$, so $\delta = h/2$, by default;
-# $m = 3$, $dx = 0.75$ in the quick variant; volume surface correction), tied to the two arms
-# and to the body by Lagrange multipliers. The pre-crack is the set of bonds crossing the plane
+# peridynamics ($\delta = m\,dx$: $m = 3$, $dx = 0.5$ by default, $dx = 0.75$ in the quick
+# variant; volume surface correction), tied to the two arms and to the body by Lagrange
+# multipliers. The pre-crack is the set of bonds crossing the plane
 # $z = 0$ at $y < a_0$, cut also in the tied layer of the arms (the two arms are separate
 # beams there).
 #
@@ -47,14 +47,14 @@
 # $\chi = 0.654$. The crack length of the PD model is where half the bonds crossing the
 # crack plane are broken.
 #
-# **Why m = 4 by default.** The crack advances a particle row at a time, each row's bonds
-# breaking in a cascade at a fixed opening, and such a jump releases more energy than the
-# broken bonds held. Measured from the model's own curve ($G = P^2/(2b)\,dC/da$, printed
-# as "the model's own G / G_c"), the growth costs about 1.27 $G_c$ at $m = 3$ and 1.17 at
-# $m = 4$, which puts the load about 10 % (m = 3) above beam theory, more than the
-# grid's compliance error. A larger $m$ at a fixed $dx$ makes the horizon a larger part of
-# the arm and the arms too soft ($\delta = 2h/3$ at $dx = 0.5$: +15 % compliance), so
-# the default refines both and keeps $\delta = h/2$. docs/results.md has the measurements.
+# **The horizon in grid spacings.** The crack advances a particle row at a time, each row's
+# bonds breaking in a cascade at a fixed opening, and such a jump releases more energy than
+# the broken bonds held. Measured from the model's own curve ($G = P^2/(2b)\,dC/da$, printed
+# as "the model's own G / G_c"), the growth costs 1.27 $G_c$ at $m = 3$ ($dx = 0.5$), which
+# puts the load about 10 % above beam theory while the compliance is right to 1 %; at
+# $m = 4$, $dx = 0.375$ (`--m 4 --dx 0.375`, the same horizon, 17 times the run time) it
+# costs 1.14 $G_c$ but the arms come out 6 - 12 % too compliant, and the load is within 2.3 %
+# of beam theory, the two errors partly cancelling. docs/results.md has the measurements.
 #
 # Outputs: the load-opening curve (PNG and JSON), the particle fields (displacement and
 # damage) of every load step as an XDMF time series for ParaView, progress lines per step.
@@ -62,7 +62,7 @@
 # only as 3 mm grips at the load line and at the clamp) and compares the costs.
 #
 # Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]`
-# (the default takes about an hour on two cores; `--m 3 --dx 0.5` about five minutes).
+# (the default: about 7 minutes on two cores, with `--all-pd` 45; `--m 4 --dx 0.375`: 2 hours).
 
 # +
 from __future__ import annotations
@@ -90,22 +90,22 @@ from dolfinx_pdcuf.studies.demo import demo_options, show_figures
 
 def _options(parser) -> None:
     parser.add_argument("--dx", type=float, default=None,
-                        help="PD grid spacing in mm (default 0.375; quick: 0.75)")
+                        help="PD grid spacing in mm (default 0.5; quick: 0.75)")
     parser.add_argument("--m", type=float, default=None,
-                        help="horizon in grid spacings, delta = m dx (default 4; quick: 3)")
+                        help="horizon in grid spacings, delta = m dx (default 3)")
     parser.add_argument("--all-pd", action="store_true",
                         help="also run the all-PD specimen (PD from y = 3 to 66) at the same dx and m")
 
 
 args = demo_options("demo_dcb", "DCB: crack growth in a PD zone between CUF arms, against corrected beam theory",
-                    "coarser grid (dx = 0.75, m = 3) and fewer, larger opening steps (tests, docs)", extra=_options)
+                    "coarser grid (dx = 0.75) and fewer, larger opening steps (tests, docs)", extra=_options)
 out = args.out
 enable_logging()
 
 E, NU, G_C = 1.0e4, 0.25, 0.1  # MPa, -, N/mm
 B, H, L, A0 = 3.0, 3.0, 70.0, 22.0  # width, arm thickness, length, pre-crack (mm)
-M = args.m if args.m is not None else (3.0 if args.quick else 4.0)  # horizon in grid spacings
-DX = args.dx if args.dx is not None else (0.75 if args.quick else 0.375)
+M = args.m if args.m is not None else 3.0  # horizon in grid spacings
+DX = args.dx if args.dx is not None else (0.75 if args.quick else 0.5)
 for _name, _v in (("--dx", DX), ("--m", M)):
     if not (np.isfinite(_v) and _v > 0):
         raise SystemExit(f"demo_dcb.py: {_name} {_v!r}; expected a positive number.")
