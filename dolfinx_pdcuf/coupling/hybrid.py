@@ -484,7 +484,7 @@ class HybridModel:
                 "assembly has no stiffness_without(tied) to drop the energy of the tied particles that the beam "
                 "already carries. Implement it (see peridynamics.material.PDAssembly), or keep the tied bonds "
                 "with Tie(..., tied_bonds='keep') (the overlap's stiffness is then counted twice).")
-        if sym is None and blk.assembly is None and _disjoint(drop):
+        if self._from_stencil(b, drop):
             # the pair stencil straight into scalar CSR, the tied bonds never stored
             return self.pd_stiffness_rows(b, np.arange(blk.n_dofs))
         if drop and without is not None:
@@ -496,6 +496,12 @@ class HybridModel:
         if sym is None:
             return sp.csr_array(K)
         return sp.csr_array(0.5 * (sym.T.T @ (sp.csr_array(K) @ sym.T)))
+
+    def _from_stencil(self, b: int, drop: list[npt.NDArray[np.int64]]) -> bool:
+        """Whether K^PD of block b comes straight from the pair stencil (:meth:`pd_stiffness_rows`): a
+        bond-based zone without a symmetry plane whose tied sets ``drop`` are disjoint.
+        """
+        return self.pd_symmetry[b] is None and self.blocks[b].assembly is None and _disjoint(drop)
 
     def _drop_sets(self, b: int) -> list[npt.NDArray[np.int64]]:
         """The tied particles of block b whose mutual bonds :meth:`pd_stiffness` drops, one set per tie."""
@@ -517,7 +523,7 @@ class HybridModel:
         dofs = np.asarray(dofs, dtype=np.int64)
         blk = self.blocks[b]
         drop = self._drop_sets(b)
-        if self.pd_symmetry[b] is None and blk.assembly is None and _disjoint(drop):
+        if self._from_stencil(b, drop):
             parts = dofs[::3] // 3
             if dofs.size % 3 or not np.array_equal(dofs, (3 * parts[:, None] + np.arange(3)).ravel()):
                 raise InputError(f"pd_stiffness_rows: the rows of PD zone {blk.zone.name!r} must be whole particles "
