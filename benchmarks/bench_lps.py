@@ -10,11 +10,12 @@ Three parts, each printed as a markdown table (docs/results.md, "The state-based
   fictitious layer of 3 particle layers at x < 0, traction sigma on the x = 1 end: tip
   displacement over sigma L / E, the axial strain and the Poisson ratio measured in the middle
   (0.3 <= x <= 0.7, least-squares slopes of u_x(x), u_y(y), u_z(z)), for LPS nu = 0.25 and
-  0.33 with each surface treatment, and bond-based.
-- ``cost``: a box of about 50,000 particles at m = 3: nonzero 3x3 blocks per particle row,
-  bytes per bond of K, the block build (neighbours; for LPS the sparse rows g and the
-  position-aware weights), the K assembly and their ratios to one SpMV of the assembled K
-  (scipy BSR), the matrix-free apply, for LPS and the PMB.
+  0.33 with each surface treatment (the ghost one too), and bond-based.
+- ``cost``: a cube of about 50,000 particles at m = 3 and a plate four particles thick of as
+  many at m = 3 and 2: nonzero 3x3 blocks per particle row, bytes per bond of K, the block
+  build (neighbours; for LPS the sparse rows g and the position-aware weights or the ghost
+  fits), the K assembly and their ratios to one SpMV of the assembled K (scipy BSR), the
+  matrix-free apply, for LPS (position-aware and ghost surfaces) and the PMB.
 
     python benchmarks/bench_lps.py [constants] [bar] [cost] [--n 50000]
 
@@ -96,8 +97,8 @@ def bar_table() -> None:
           "eps_xx (middle) / (sigma / E) | nu measured (middle) | lateral strain / (-nu sigma / E) | solve (s) |")
     print("|---|---|---|---|---|---|---|---|")
     cases = [({"model": "lps", "nu": nu, "surface": ls}, zs, "none") for nu in (0.25, 0.33)
-             for ls, zs in (("position-aware", "none"), ("weighted-volume", "none"), ("weighted-volume", "volume"),
-                            ("weighted-volume", "energy"))]
+             for ls, zs in (("position-aware", "none"), ("ghost", "none"), ("weighted-volume", "none"),
+                            ("weighted-volume", "volume"), ("weighted-volume", "energy"))]
     cases += [("bond-based", "none", "none"), ("bond-based", "energy", "uniaxial_strain")]
     for mat, surf, bulk in cases:
         t = time.perf_counter()
@@ -111,20 +112,27 @@ def bar_table() -> None:
 
 
 def cost_table(n: int) -> None:
-    """Assembly cost of LPS and the PMB on a box of about n particles at m = 3.
+    """Assembly cost of LPS (position-aware and ghost surfaces) and the PMB, about n particles each.
 
-    The SpMV is scipy's BSR product of the assembled K (a PETSc copy of the LPS matrix would
-    double the memory of the run); the matrix-free apply is the block's operator.
+    Two shapes: a cube at m = 3, and a plate four particles thick (the S3 skin at dx = 1, where
+    every particle is near a face) at m = 3 and 2. The SpMV is scipy's BSR product of the
+    assembled K (a PETSc copy of the LPS matrix would double the memory of the run); the
+    matrix-free apply is the block's operator.
     """
     a = round(n ** (1 / 3))
-    box = Box((0.0, 0.0, 0.0), (float(a), float(a), float(a)))
-    print("| material | particles | bonds | nonzero 3x3 blocks per row | bytes per bond | block build (s) | "
-          "K assembly (s) | SpMV (s) | K assembly / SpMV | (build + K) / SpMV | matrix-free apply / SpMV |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    b = round((n / 4) ** 0.5)
+    shapes = [("cube", Box((0.0, 0.0, 0.0), (float(a), float(a), float(a))), 3.0),
+              ("plate, 4 thick", Box((0.0, 0.0, 0.0), (float(b), float(b), 4.0)), 3.0),
+              ("plate, 4 thick", Box((0.0, 0.0, 0.0), (float(b), float(b), 4.0)), 2.0)]
+    print("| shape | m | material | particles | bonds | nonzero 3x3 blocks per row | bytes per bond | "
+          "block build (s) | K assembly (s) | SpMV (s) | K assembly / SpMV | (build + K) / SpMV | "
+          "matrix-free apply / SpMV |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rng = np.random.default_rng(0)
-    for mat in ("bond-based", {"model": "lps", "nu": 0.3}):
+    materials = ("bond-based", {"model": "lps", "nu": 0.3}, {"model": "lps", "nu": 0.3, "surface": "ghost"})
+    for (shape, box, m), mat in ((sh, mt) for sh in shapes for mt in materials):
         t = time.perf_counter()
-        block = PDBlock(PDZone(box, dx=1.0, E=1.0, m=3.0, material=mat))
+        block = PDBlock(PDZone(box, dx=1.0, E=1.0, m=m, material=mat))
         t_build = time.perf_counter() - t
         t = time.perf_counter()
         K = block.stiffness_scipy()
@@ -143,10 +151,11 @@ def cost_table(n: int) -> None:
             op.apply(u)
         t_mf = (time.perf_counter() - t) / reps
         nbytes = K.data.nbytes + K.indices.nbytes + K.indptr.nbytes
-        label = "PMB (bond-based)" if isinstance(mat, str) else "LPS nu = 0.3"
-        print(f"| {label} | {block.n_particles} | {block.n_bonds} | {K.indices.size / block.n_particles:.1f} | "
-              f"{nbytes / block.n_bonds:.0f} | {t_build:.2f} | {t_asm:.2f} | {t_mv:.4f} | {t_asm / t_mv:.1f} | "
-              f"{(t_build + t_asm) / t_mv:.1f} | {t_mf / t_mv:.2f} |", flush=True)
+        label = "PMB (bond-based)" if isinstance(mat, str) else f"LPS nu = 0.3, {mat.get('surface', 'position-aware')}"
+        print(f"| {shape} | {m:g} | {label} | {block.n_particles} | {block.n_bonds} | "
+              f"{K.indices.size / block.n_particles:.1f} | {nbytes / block.n_bonds:.0f} | {t_build:.2f} | "
+              f"{t_asm:.2f} | {t_mv:.4f} | {t_asm / t_mv:.1f} | {(t_build + t_asm) / t_mv:.1f} | "
+              f"{t_mf / t_mv:.2f} |", flush=True)
         del K, block, op
     print(f"peak resident memory {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB")
 

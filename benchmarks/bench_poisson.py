@@ -34,6 +34,7 @@ Run: .venv/bin/python benchmarks/bench_poisson.py [--parts s1,s2,s3,s3zones,plat
 from __future__ import annotations
 
 import argparse
+import itertools
 import resource
 import time
 from dataclasses import replace
@@ -61,9 +62,11 @@ def _peak_gb() -> float:
 
 
 # --------------------------------------------------------------------------- S1
-#: The PD materials of the tables: LPS with its default surface treatment (position-aware weights)
-#: and with the weighted volume m_i alone; bond-based (its nu = 1/4 allowed in a beam of another nu).
-MATERIALS = {"lps": "lps", "lps-wv": {"model": "lps", "surface": "weighted-volume"}, "bond-based": "bond-based"}
+#: The PD materials of the tables: LPS with its default surface treatment (position-aware weights),
+#: with the ghost completion of the families (surface "ghost") and with the weighted volume m_i
+#: alone; bond-based (its nu = 1/4 allowed in a beam of another nu).
+MATERIALS = {"lps": "lps", "lps-ghost": {"model": "lps", "surface": "ghost"},
+             "lps-wv": {"model": "lps", "surface": "weighted-volume"}, "bond-based": "bond-based"}
 
 
 def s1_poisson(nu: float, material: str = "lps", layout: str = "node", dx: float = 1.0) -> dict[str, float]:
@@ -96,11 +99,13 @@ def s1_poisson(nu: float, material: str = "lps", layout: str = "node", dx: float
 
 
 def part_s1() -> None:
-    print("\nS1 (L9, dx = 1, m = 3; lps: LPS with its default position-aware surface weights, lps-wv: the "
-          "weighted volume alone): Poisson ratio in the PD zone's middle (48 <= y <= 52), -eps_xx / eps_yy")
+    print("\nS1 (L9, dx = 1, m = 3; lps: LPS with its default position-aware surface weights, lps-ghost: the "
+          "families completed by ghost bonds, lps-wv: the weighted volume alone): Poisson ratio in the PD zone's "
+          "middle (48 <= y <= 52), -eps_xx / eps_yy")
     print(f"{'nu':>5} {'material':>10} {'layout':>6} {'PD dofs':>8} {'S1 nu':>7} {'interior':>9} {'section':>8} "
           f"{'faces':>7} {'eps/(s/E)':>9} {'kink':>6} {'tip vs L9 %':>11} {'L9/(sL/E)':>9}")
-    rows = [(nu, "lps", layout) for layout in ("node", "cell") for nu in (0.25, 0.3, 0.33, 0.45, 0.49)]
+    rows = [(nu, mat, layout) for mat in ("lps", "lps-ghost") for layout in ("node", "cell")
+            for nu in (0.25, 0.3, 0.33, 0.45, 0.49)]
     rows += [(0.33, "lps-wv", "node"), (0.33, "lps-wv", "cell"), (0.25, "bond-based", "node"),
              (0.25, "bond-based", "cell"), (0.33, "bond-based", "node"), (0.33, "bond-based", "cell")]
     for nu, mat, layout in rows:
@@ -114,17 +119,21 @@ def part_s1() -> None:
 
 # --------------------------------------------------------------------------- S2, S3
 #: The PD rows of S2 and S3 (``--rows``) and their labels.
-ROW_LABELS = {"lps": "L9-PD LPS", "lps-wv": "L9-PD LPS-wv", "bond-based": "L9-PD bond-based"}
+ROW_LABELS = {"lps": "L9-PD LPS", "lps-ghost": "L9-PD LPS-ghost", "lps-wv": "L9-PD LPS-wv",
+              "bond-based": "L9-PD bond-based"}
 
 
 def part_beam(name: str, nu: float, dx: float, solid: str,
-              pd_rows: tuple[str, ...] = ("lps", "lps-wv", "bond-based")) -> None:
+              pd_rows: tuple[str, ...] = ("lps", "lps-wv", "bond-based"), m: float = 3.0,
+              n_elements: int | None = None, le_mesh_size: float | None = None) -> None:
     """Pure L9, L9 + LPS zones, L9 + bond-based zones (mismatch allowed), the 3D solid; one table."""
     factory = {"ibeam": ibeam_scene, "panel": panel_scene}[name]
+    beam = {k: v for k, v in (("n_elements", n_elements), ("le_mesh_size", le_mesh_size)) if v is not None}
+    factory = partial(factory, **beam)
     rows = [run_row(partial(factory, "L9", nu=nu, with_pd=False), label="L9")]
     for key in pd_rows:  # one PD model at a time: at dx = 1 the LPS K of S3 alone is 2.6 GB (BSR)
         kw = {"poisson_mismatch": "allow"} if key == "bond-based" else {"pd_material": MATERIALS[key]}
-        rows.append(run_row(partial(factory, "L9", dx=dx, nu=nu, **kw), label=ROW_LABELS[key]))
+        rows.append(run_row(partial(factory, "L9", dx=dx, m=m, nu=nu, **kw), label=ROW_LABELS[key]))
         print(f"  {ROW_LABELS[key]}: peak RSS so far {_peak_gb():.2f} GB", flush=True)
     case = factory("L9", nu=nu, with_pd=False)
     h, ax = SOLID[name][solid]
@@ -135,8 +144,8 @@ def part_beam(name: str, nu: float, dx: float, solid: str,
     add_errors(rows + [ref], ref["quantities"])
     pure = rows[0]["quantities"]
     qn = list(ref["quantities"])
-    print(f"\n{'S2' if name == 'ibeam' else 'S3'} with nu = {nu} (E = {E_PAPER:g}), PD dx = {dx}, m = 3; solid {solid} "
-          f"(section cells {h:g}, layers {ax:g})")
+    print(f"\n{'S2' if name == 'ibeam' else 'S3'} with nu = {nu} (E = {E_PAPER:g}), PD dx = {dx}, m = {m:g}, "
+          f"beam {beam or 'as the scene'}; solid {solid} (section cells {h:g}, layers {ax:g})")
     head = " ".join(f"{q:>12} {'err %':>7} {'vs L9 %':>7}" for q in qn)
     print(f"{'model':>17} {'FE dofs':>8} {'PD dofs':>8} {head} {'time s':>7}  mismatch")
     for r in rows + [ref]:
@@ -187,16 +196,17 @@ def plate_fields(x: np.ndarray, nu: float, t: float) -> dict[str, tuple[np.ndarr
 def part_plate(nu: float) -> None:
     """A free PD plate of the skin's thickness (4 mm): energy of exact stretch / bending / twist fields."""
     t = 4.0
-    print(f"\nFree PD plate 0 <= z <= {t:g} (the S3 skin's thickness), cell layout, m = 3: energy of the "
+    print(f"\nFree PD plate 0 <= z <= {t:g} (the S3 skin's thickness), cell layout, m = 3 and 2: energy of the "
           "particles more than a horizon from the plate's edges over the continuum's, for the exact fields")
-    print(f"{'dx':>5} {'layers':>6} {'material':>10} {'nu':>5} {'stretch':>8} {'bending':>8} {'twist':>8}")
-    for dx in (2.0, 1.0, 0.5):
-        delta = 3.0 * dx
+    print(f"{'m':>3} {'dx':>5} {'layers':>6} {'material':>10} {'nu':>5} {'stretch':>8} {'bending':>8} {'twist':>8}")
+    for m, dx in itertools.product((3.0, 2.0), (2.0, 1.0, 2.0 / 3.0, 0.5)):
+        delta = m * dx
         L = max(24.0, 8.0 * delta)
-        for key in ("lps", "lps-wv", "bond-based"):
+        for key in ("lps", "lps-ghost", "lps-wv", "bond-based"):
             mnu = 0.25 if key == "bond-based" else nu
-            mat = {"lps": {"model": "lps", "nu": nu}, "lps-wv": {**MATERIALS["lps-wv"], "nu": nu}}.get(key, key)
-            blk = PDBlock(PDZone(Box((0.0, 0.0, 0.0), (L, L, t)), dx=dx, E=E_PAPER, m=3.0, material=mat))
+            mat = key if key == "bond-based" else {"model": "lps", **(MATERIALS[key] if key != "lps" else {}),
+                                                   "nu": nu}
+            blk = PDBlock(PDZone(Box((0.0, 0.0, 0.0), (L, L, t)), dx=dx, E=E_PAPER, m=m, material=mat))
             x = blk.x
             mid = np.all(np.abs(x[:, :2] - 0.5 * L) <= 0.5 * L - delta - 1e-9, axis=1)
             V = blk.volume[mid]
@@ -204,14 +214,15 @@ def part_plate(nu: float) -> None:
             for u, w_mean in plate_fields(x - [0.5 * L, 0.5 * L, 0.0], mnu, t).values():
                 W = blk.energy_density(u.reshape(-1))[mid]
                 ratios.append(float((W * V).sum() / (V.sum() * E_PAPER * w_mean)))
-            print(f"{dx:5.2f} {round(t / dx):6d} {key:>10} {mnu:5.2f} " + " ".join(f"{r:8.4f}" for r in ratios),
+            print(f"{m:3g} {dx:5.2f} {round(t / dx):6d} {key:>10} {mnu:5.2f} " + " ".join(f"{r:8.4f}" for r in ratios),
                   flush=True)
 
 
 # --------------------------------------------------------------------------- near incompressibility
-def cube_spectrum(nu: float) -> tuple[float, float]:
+def cube_spectrum(nu: float, surface: str = "position-aware") -> tuple[float, float]:
     """lambda_max / lambda_7 of K^PD of a free LPS cube 8 x 8 x 8 (dense), and lambda_6 / lambda_max."""
-    block = PDBlock(PDZone(Box((0, 0, 0), (8, 8, 8)), dx=1.0, E=E_PAPER, m=3.0, material={"model": "lps", "nu": nu}))
+    block = PDBlock(PDZone(Box((0, 0, 0), (8, 8, 8)), dx=1.0, E=E_PAPER, m=3.0,
+                           material={"model": "lps", "nu": nu, "surface": surface}))
     ev = np.linalg.eigvalsh(block.stiffness_scipy().toarray())
     return float(ev[-1] / ev[6]), float(abs(ev[5]) / ev[-1])
 
@@ -220,12 +231,12 @@ def part_nearly() -> None:
     print("\nNear incompressibility: S1 (L9, dx = 1, m = 3, LPS zone, beam of the same nu); iterations of CG "
           "with GMG (the default hierarchy: 2 levels here; and a deeper one, coarse PD level <= 1,000 dofs) and "
           "with GAMG; tip against KKT + MUMPS")
-    print(f"{'nu':>5} {'lmax/l7 cube':>12} {'gmg its':>7} {'gmg3 its':>8} {'levels':>6} {'gamg its':>8} "
-          f"{'max |du|/u':>10} {'kkt s':>6} {'gmg3 s':>6} {'tip vs L9 %':>11}")
+    print(f"{'nu':>5} {'surface':>14} {'lmax/l7 cube':>12} {'gmg its':>7} {'gmg3 its':>8} {'levels':>6} "
+          f"{'gamg its':>8} {'max |du|/u':>10} {'kkt s':>6} {'gmg3 s':>6} {'tip vs L9 %':>11}")
     tip = [[0.0, 100.0, 0.0]]
-    for nu in (0.25, 0.33, 0.45, 0.49):
-        cond, _ = cube_spectrum(nu)
-        model = build(bar_scene("L9", dx=1.0, m=3.0, nu=nu, pd_material="lps").scene)
+    for surface, nu in itertools.product(("position-aware", "ghost"), (0.25, 0.33, 0.45, 0.49)):
+        cond, _ = cube_spectrum(nu, surface)
+        model = build(bar_scene("L9", dx=1.0, m=3.0, nu=nu, pd_material={"model": "lps", "surface": surface}).scene)
         t = time.perf_counter()
         uk = float(model.solve("kkt").fe.displacement(tip)[0, 1])
         tk = time.perf_counter() - t
@@ -246,7 +257,7 @@ def part_nearly() -> None:
             its[key] = int(hs.info.solve.iterations)
             diffs.append(abs(float(hs.beam_solution().displacement(tip)[0, 1]) - uk) / abs(uk))
         ufe = float(build(bar_scene("L9", nu=nu, with_pd=False).scene).solve().fe.displacement(tip)[0, 1])
-        print(f"{nu:5.2f} {cond:12.4g} {its['gmg']:7d} {its['gmg3']:8d} {nlev:6d} {its['gamg']:8d} "
+        print(f"{nu:5.2f} {surface:>14} {cond:12.4g} {its['gmg']:7d} {its['gmg3']:8d} {nlev:6d} {its['gamg']:8d} "
               f"{max(diffs, default=float('nan')):10.2e} {tk:6.1f} {tg3:6.1f} {relative_change(uk, ufe):11.3f}",
               flush=True)
 
@@ -258,7 +269,12 @@ def main() -> None:
     ap.add_argument("--nu", type=float, default=0.33, help="Poisson ratio of S2 and S3")
     ap.add_argument("--solid", choices=("quick", "full"), default="quick", help="3D solid mesh of S2 and S3")
     ap.add_argument("--rows", default="lps,lps-wv,bond-based",
-                    help="comma-separated PD rows of S2, S3 and s3zones: lps, lps-wv, bond-based")
+                    help="comma-separated PD rows of S2, S3 and s3zones: lps, lps-ghost, lps-wv, bond-based")
+    ap.add_argument("--m", type=float, default=3.0, help="horizon of S2 and S3 in grid spacings")
+    ap.add_argument("--elements", type=int, default=None,
+                    help="B4 elements along S2 / S3 (default: the scene's, 10 / 6)")
+    ap.add_argument("--le-mesh", type=float, default=None,
+                    help="L9 section mesh size of S2 / S3 (default: the scene's, 5 / 4)")
     args = ap.parse_args()
     rows = tuple(r.strip() for r in args.rows.split(",") if r.strip())
     if not rows or set(rows) - set(ROW_LABELS):
@@ -269,7 +285,8 @@ def main() -> None:
         if p == "s1":
             part_s1()
         elif p in ("s2", "s3"):
-            part_beam("ibeam" if p == "s2" else "panel", args.nu, args.dx, args.solid, rows)
+            part_beam("ibeam" if p == "s2" else "panel", args.nu, args.dx, args.solid, rows, args.m, args.elements,
+                      args.le_mesh)
         elif p == "plate":
             part_plate(args.nu)
         elif p == "s3zones":

@@ -50,6 +50,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+#: The LPS surface treatments (``peridynamics.lps.LPS_SURFACES``, spelled here to keep the parser light).
+_LPS_SURFACES: tuple[str, ...] = ("position-aware", "ghost", "weighted-volume")
+
 __all__ = ["SCENE_NAMES", "build_parser", "check_output_folder", "main", "run", "run_adaptive", "tradeoff_main",
            "tradeoff_parser"]
 
@@ -108,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pd-material", metavar="MODEL",
                    help="PD material of the zones: bond-based (default; nu = 0.25 only) or lps (state-based, "
                    "any nu: it takes the beam's), or a name added with register_pd_material")
+    p.add_argument("--pd-surface", choices=_LPS_SURFACES, metavar="SURFACE",
+                   help="surface treatment of LPS zones (implies --pd-material lps): position-aware (default), "
+                   "ghost (families completed by ghost bonds: thin walls; use --horizon 2 there) or "
+                   "weighted-volume")
     p.add_argument("--allow-poisson-mismatch", action="store_true",
                    help="build PD zones whose material has another Poisson ratio than the beam's (e.g. bond-based "
                    "with --nu 0.33) instead of refusing them; the mismatch is recorded in the results")
@@ -205,6 +212,14 @@ def _scene_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         kw["nu"] = args.nu
     if getattr(args, "pd_material", None) is not None:
         kw["pd_material"] = args.pd_material
+    if getattr(args, "pd_surface", None) is not None:
+        model = kw.get("pd_material", "lps")
+        if str(model).strip().lower() not in ("lps", "state-based"):
+            from dolfinx_pdcuf.errors import InputError
+
+            raise InputError(f"--pd-surface {args.pd_surface} is a surface treatment of the LPS (state-based) "
+                             f"material; --pd-material is {model!r}. Drop --pd-surface or use --pd-material lps.")
+        kw["pd_material"] = {"model": model, "surface": args.pd_surface}
     if getattr(args, "allow_poisson_mismatch", False):
         kw["poisson_mismatch"] = "allow"
     return kw

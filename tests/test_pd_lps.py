@@ -379,3 +379,104 @@ def test_stiffness_without_at_a_quarter_is_the_bond_based_rule() -> None:
     ref = sp.csr_array(remove_bonds_among(block.stiffness_scipy(), tied))
     Kt = sp.csr_array(block.assembly.stiffness_without(tied))
     assert abs(Kt - ref).max() <= 1e-13 * np.abs(ref.data).max()
+
+
+# --------------------------------------------------------------------------- the ghost surface
+def _quadratic_field(x: np.ndarray, centre: np.ndarray, seed: int = 5) -> np.ndarray:
+    """A random quadratic displacement field about ``centre`` (linear and quadratic terms), interleaved."""
+    rng = np.random.default_rng(seed)
+    c = x - centre
+    mono = np.column_stack([c, c[:, 0] ** 2, c[:, 1] ** 2, c[:, 2] ** 2, c[:, 0] * c[:, 1], c[:, 0] * c[:, 2],
+                            c[:, 1] * c[:, 2]])
+    return (mono @ (1e-3 * rng.standard_normal((9, 3)))).reshape(-1)
+
+
+@pytest.mark.parametrize("nu,m,n", [(0.33, 3.015, (7, 6, 5)), (0.1, 2.0, (6, 5, 4)), (0.45, 2.0, (5, 6, 2))])
+def test_ghost_surface_operators(nu: float, m: float, n: tuple[int, int, int]) -> None:
+    """surface="ghost": K symmetric positive semidefinite with exactly the rigid modes in its null space
+    (dense spectrum), sum W_i V_i = u^T K u / 2 to 1e-12, the matrix-free operator and the diagonal
+    equal K; every particle with a bond leaving the zone is completed (the (5, 6, 2) block is two
+    particles thick: its fit is linear through the thickness).
+    """
+    block = lps_block(nu, m, n=n, surface="ghost")
+    a = block.assembly
+    assert_symmetric_with_rigid_null_space(block)
+    K = block.stiffness_scipy()
+    ev = np.linalg.eigvalsh(K.toarray())
+    assert np.all(np.abs(ev[:6]) <= 1e-12 * ev[-1]) and ev[6] > 1e-6 * ev[-1]
+    lo, hi = block.ijk.min(axis=0), block.ijk.max(axis=0)
+    near = ((block.ijk - lo < np.ceil(m)) | (hi - block.ijk < np.ceil(m))).any(axis=1)
+    assert np.array_equal(a.ghost_completed, near) and a.nominal_weights.all()
+    u = np.sin(0.37 * np.arange(block.n_dofs)) + 0.2 * np.cos(0.05 * np.arange(block.n_dofs))
+    W = block.energy_density(u)
+    assert np.sum(W * block.volume) == pytest.approx(u @ (K @ u) / 2, rel=1e-12)
+    assert np.all(W >= -1e-12 * np.abs(W).max())
+    np.testing.assert_allclose(block.operator().apply(u), K @ u, rtol=0, atol=1e-12 * np.abs(K @ u).max())
+    np.testing.assert_allclose(block.operator().diagonal(), K.diagonal(), rtol=0, atol=1e-13 * np.abs(K.data).max())
+
+
+@pytest.mark.parametrize("nu,m", [(0.33, 3.015), (0.1, 2.0)])
+def test_ghost_surface_is_the_bulk_for_quadratic_fields(nu: float, m: float) -> None:
+    """Every particle of a ghost-completed block has the dilatation and the energy density it has as
+    an interior particle of a larger block (the same grid padded by a horizon on every side) under
+    the same quadratic field, to round-off, edges and corners included: the fit is exact for
+    quadratic fields, so the ghost bonds see what real bonds would. Hence theta and W are exact for
+    homogeneous strains everywhere; the position-aware weights (the default) are not at the edges,
+    and in a quadratic field the surface particles differ from the bulk by tens of per cent.
+    """
+    dx, n = 0.5, np.array((7, 6, 5))
+    block = lps_block(nu, m, n=tuple(n), dx=dx, surface="ghost")
+    pad = int(np.ceil(m))
+    lo = np.array([0.3, -1.0, 2.0]) - pad * dx
+    big = PDBlock(PDZone(Box(tuple(lo), tuple(lo + (n + 2 * pad) * dx)), dx=dx, E=E, m=m,
+                         material={"model": "lps", "nu": nu}))
+    inner = np.all((big.ijk >= pad) & (big.ijk < n + pad), axis=1)
+    np.testing.assert_allclose(big.x[inner], block.x, atol=1e-12)
+    u, ub = _quadratic_field(block.x, centre=block.x.mean(axis=0)), _quadratic_field(big.x, centre=block.x.mean(axis=0))
+    W, Wb = block.energy_density(u), big.energy_density(ub)[inner]
+    th, thb = block.assembly.dilatation(u), big.assembly.dilatation(ub)[inner]
+    np.testing.assert_allclose(W, Wb, rtol=1e-9, atol=1e-12 * Wb.max())
+    np.testing.assert_allclose(th, thb, rtol=0, atol=1e-10 * np.abs(thb).max())
+    Wp = lps_block(nu, m, n=tuple(n), dx=dx).energy_density(u)  # position-aware
+    assert np.abs(Wp / Wb - 1).max() > 0.1
+    g = np.random.default_rng(4).standard_normal((3, 3)) * 1e-3  # homogeneous: the bulk's value everywhere
+    W = block.energy_density((block.x @ g.T).reshape(-1))
+    np.testing.assert_allclose(W, W[0], rtol=1e-9)
+    np.testing.assert_allclose(block.assembly.dilatation((block.x @ g.T).reshape(-1)), np.trace(g), rtol=1e-9)
+
+
+def test_ghost_surface_stiffness_without_the_tied_layer() -> None:
+    """The layer tie on a ghost-completed block: both modes symmetric PSD with the rigid modes in the
+    null space, "families" exactly the free particles' energy (their ghost rows kept, the tied ones'
+    dropped).
+    """
+    block = lps_block(0.33, 3.015, n=(5, 9, 5), surface="ghost")
+    x, a = block.x, block.assembly
+    tied = np.flatnonzero(x[:, 1] < x[:, 1].min() + 1.2)
+    free = np.ones(block.n_particles, dtype=bool)
+    free[tied] = False
+    R = block.rigid_body_modes()
+    u = np.sin(0.37 * np.arange(block.n_dofs)) + 0.2 * np.cos(0.05 * np.arange(block.n_dofs))
+    for mode in ("bonds", "families"):
+        Kt = a.stiffness_without(tied, mode)
+        scale = np.abs(Kt.data).max()
+        assert abs(Kt - Kt.T).max() <= 1e-14 * scale
+        assert np.abs(Kt @ R.T).max() <= 1e-13 * scale * np.abs(x).max()
+        ev = np.linalg.eigvalsh(Kt.toarray())
+        assert ev[0] >= -1e-12 * ev[-1]
+    W = block.energy_density(u)
+    assert u @ (a.stiffness_without(tied, "families") @ u) / 2 == pytest.approx(np.sum((W * block.volume)[free]),
+                                                                                rel=1e-12)
+
+
+def test_ghost_surface_refuses_cut_tables_and_a_surface_correction() -> None:
+    from dolfinx_pdcuf.peridynamics import PlanarCrack
+
+    crack = PlanarCrack([(1.05, -2.0, 1.0), (1.05, 3.0, 1.0), (1.05, 3.0, 5.0), (1.05, -2.0, 5.0)])
+    lo = np.array([0.3, -1.0, 2.0])
+    zone = PDZone(Box(tuple(lo), tuple(lo + np.array((7, 6, 5)) * 0.5)), dx=0.5, E=E, m=3.015, cracks=(crack,),
+                  material={"model": "lps", "nu": 0.3, "surface": "ghost"})
+    with pytest.raises(InputError, match="cut bonds"):
+        PDBlock(zone)
+    with pytest.raises(InputError, match="surface_correction = 'volume'"):
+        lps_block(0.3, 3.015, zone_surface="volume", surface="ghost")

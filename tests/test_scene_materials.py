@@ -188,6 +188,15 @@ def test_cli_material_options(capsys):
     assert "bar_pd: PD nu 0.25, beam 'bar' nu 0.33" in capsys.readouterr().out
     assert main([*base, "--pd-material", "lps"]) == 0
     assert "poisson_mismatch" not in capsys.readouterr().out
+    assert main([*base, "--pd-surface", "ghost"]) == 0  # --pd-surface implies the LPS material
+    assert "poisson_mismatch" not in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main([*base, "--pd-material", "bond-based", "--pd-surface", "ghost"])
+    assert exc.value.code == 2 and "surface treatment of the LPS" in capsys.readouterr().err
+    from dolfinx_pdcuf.cli import _LPS_SURFACES
+    from dolfinx_pdcuf.peridynamics import LPS_SURFACES
+
+    assert sorted(_LPS_SURFACES) == sorted(LPS_SURFACES)
 
 
 @pytest.mark.parametrize("nu,tip", [(0.33, -5.32), (0.45, -4.84)])

@@ -40,6 +40,18 @@ weights do), the bar is within 1.5 %. The zone's ``surface_correction`` ("volume
 further and is not needed. A cut neighbour table (cracks) is a free surface to m_i and to the
 position-aware weights alike: the families are those of the table the block hands over.
 
+Exact for homogeneous strains is not exact under a strain gradient: in bending a surface
+particle's bonds, all pointing into the wall, see the strain at their midpoints, less than its
+own, and a 4 mm plate four particles thick keeps 74 % of its bending energy. ``surface="ghost"``
+completes every family truncated by the zone's boundary with ghost neighbours (the stencil
+points outside the zone, volume dx^3, nominal weights) whose displacement is the particle's own
+second-order least-squares fit over its family (:func:`_ghost_gradients`): the particle then
+has the theta and W of a particle inside a larger body for every field the fit reproduces
+(quadratic fields, where the family spans them), edges and corners included, and K stays
+``g^T diag(c) g`` with up to 16 more rows per surface particle (:meth:`LPSAssembly._ghost_rows`).
+What remains is PD's own nonlocality, of order (delta / t)^2 in bending (the same plate: +12 %
+in twist at m = 3, +4.8 % at m = 2). It treats the outer faces only: a cut table is refused.
+
 On the periodic cubic lattice theta is exact for homogeneous strains (the second moments of
 the offsets are isotropic) and so is the bulk modulus K, whatever the weights; the fourth
 moments are cubic, so the two shear moduli C44 and (C11 - C12)/2 differ. The default
@@ -76,7 +88,7 @@ INFLUENCES: dict[str, Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64
 LPS_CALIBRATIONS: tuple[str, ...] = ("isotropic", "moments", "none")
 
 #: Surface treatments of :class:`LinearLPS`.
-LPS_SURFACES: tuple[str, ...] = ("weighted-volume", "position-aware")
+LPS_SURFACES: tuple[str, ...] = ("weighted-volume", "position-aware", "ghost")
 
 _OPERATOR_PATHS: tuple[str, ...] = ("auto", "fft", "gather")
 
@@ -137,7 +149,9 @@ class LinearLPS(PDMaterial):
             dilatation one so that K is exact; C11 - C12 keeps the cubic anisotropy) or
             ``"none"`` (the plain model: K exact, both shear moduli off).
         surface: ``"position-aware"`` (default: per-particle weights with the moments of a
-            full family, :func:`_position_aware_weights`) or ``"weighted-volume"`` (the plain
+            full family, :func:`_position_aware_weights`), ``"ghost"`` (the families truncated by
+            the zone's boundary completed by ghost bonds from a second-order fit, module
+            docstring; no cracks, no zone surface correction) or ``"weighted-volume"`` (the plain
             model, nominal weights everywhere).
 
     Raises:
@@ -397,6 +411,100 @@ def _position_aware_weights(
     return S, kept
 
 
+
+#: Monomials of the second-order fit of a ghost-completed family (grid units): o_a, o_a^2, o_a o_b.
+_FIT_LINEAR = (0, 1, 2)
+_FIT_QUADRATIC = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+#: Voigt pairs (a, b) of the symmetric strain s = (e11, e22, e33, e12, e13, e23).
+_VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+def _ghost_bonds(nb: Neighbours, ijk: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+    """(N, n_off) True where particle i's stencil point lies outside the zone: a ghost bond.
+
+    A missing bond whose stencil point is a particle of the zone has been cut (a crack, a
+    broken bond); the ghost surface completes the families of the zone's outer faces only, and
+    refuses such a table.
+
+    Raises:
+        InputError: If the table has cut bonds.
+    """
+    missing = nb.table < 0
+    i, k = np.nonzero(missing)
+    ijk = np.asarray(ijk, dtype=np.int64)
+    r = int(np.abs(nb.offsets).max())
+    shape = ijk.max(axis=0) + 1 + 2 * r
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    lin = (ijk + r) @ strides  # increasing: the particles are sorted lexicographically
+    pts = lin[i] + nb.offsets[k] @ strides
+    pos = np.minimum(np.searchsorted(lin, pts), lin.size - 1)
+    if np.any(lin[pos] == pts):
+        raise InputError("LPS surface 'ghost': the zone's neighbour table has cut bonds (a crack or broken "
+                         "bonds), whose faces the ghost completion does not treat. Use "
+                         "surface='position-aware' (the default) for a cracked or damaged zone.")
+    return missing
+
+
+def _levels(offsets: npt.NDArray[np.int64], present: npt.NDArray[np.bool_]) -> npt.NDArray[np.int64]:
+    """Number of distinct values of o_a over the present entries and the zero offset (rows, 3)."""
+    r = int(np.abs(offsets).max())
+    out = np.empty((present.shape[0], 3), dtype=np.int64)
+    for a in range(3):
+        onehot = np.zeros((offsets.shape[0], 2 * r + 1))
+        onehot[np.arange(offsets.shape[0]), offsets[:, a] + r] = 1.0
+        hit = (present.astype(np.float64) @ onehot) > 0
+        hit[:, r] = True
+        out[:, a] = hit.sum(axis=1)
+    return out
+
+
+def _ghost_gradients(
+    nb: Neighbours, w: npt.NDArray[np.float64], v: npt.NDArray[np.float64], rows: npt.NDArray[np.int64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Displacement-gradient weights of a second-order least-squares fit over each family (grid units).
+
+    For particle i of ``rows`` and its present neighbours j (offsets o_j, fit weights
+    ``w_j v_j``), the fit ``u_j - u_i ~ F o_j + (quadratic terms)`` over the monomials o_a,
+    o_a^2, o_a o_b gives ``F[:, b] = sum_j (u_j - u_i) G[b, j]``: the gradient at x_i, exact for
+    every quadratic field. A monomial is fitted only where the family spans it: o_a^2 needs
+    three levels of o_a, o_a and the products two (through a wall two particles thick the fit
+    is linear). A family whose fit is singular with the linear terms alone is not fitted.
+
+    Args:
+        nb: Neighbour table.
+        w: Nominal weight of every offset (n_off,).
+        v: Particle volumes in dx^3 (N,).
+        rows: The particles to fit.
+
+    Returns:
+        G (len(rows), 3, n_off), zero on absent entries, and the (len(rows),) mask of the fitted rows.
+    """
+    o = nb.offsets.astype(np.float64)
+    A = np.stack([o[:, a] for a in _FIT_LINEAR] + [o[:, a] * o[:, b] for a, b in _FIT_QUADRATIC], axis=1)
+    tbl = nb.table[rows]
+    present = tbl >= 0
+    present[:, nb.zero] = False
+    W = np.where(present, w[None, :] * v[np.maximum(tbl, 0)], 0.0)
+    levels = _levels(nb.offsets, present)
+    lin = levels >= 2
+    full = np.concatenate([lin, levels >= 3, np.stack([lin[:, a] & lin[:, b] for a, b in _FIT_QUADRATIC[3:]],
+                                                      axis=1)], axis=1)
+    G = np.zeros((rows.size, 9, nb.n_offsets))
+    ok = np.zeros(rows.size, dtype=bool)
+    for cols in (full, np.concatenate([lin, np.zeros((rows.size, 6), dtype=bool)], axis=1)):
+        todo = np.flatnonzero(~ok)
+        if todo.size == 0:
+            break
+        c = cols[todo]
+        N = np.einsum("pk,ka,kb->pab", W[todo], A, A) * (c[:, :, None] & c[:, None, :])
+        scale = np.maximum(np.einsum("paa->pa", N).max(axis=1), 1e-300)
+        N += (np.where(c, 0.0, 1.0) * scale[:, None])[:, :, None] * np.eye(9)  # the unfitted monomials: 0
+        good = np.linalg.eigvalsh(N / scale[:, None, None])[:, 0] > 1e-10
+        rhs = (A.T[None, :, :] * c[good][:, :, None]) * W[todo[good]][:, None, :]
+        G[todo[good]] = np.linalg.solve(N[good], rhs)
+        ok[todo[good]] = True
+    return G, ok
+
 class LPSOperator:
     """Matrix-free LPS K^PD: ``K u = g^T (c * (g u))`` with the sparse extension/dilatation rows g.
 
@@ -460,13 +568,36 @@ class LPSAssembly:
         ws = wp = cf.w[k]  # dilatation and pair weights of the directed bonds
         #: Particles whose family kept the nominal weights (position-aware surface only).
         self.nominal_weights: npt.NDArray[np.bool_] = np.ones(n, dtype=bool)
-        if material.surface == "position-aware":
+        #: Particles whose family the ghost bonds complete (surface "ghost" only).
+        self.ghost_completed: npt.NDArray[np.bool_] = np.zeros(n, dtype=bool)
+        ghost = None
+        if material.surface == "ghost":
+            if stencil.surface_method != "none":
+                raise InputError(f"LPS surface 'ghost' with the zone's surface_correction = "
+                                 f"{stencil.surface_method!r}: the ghost bonds complete the families already, a "
+                                 "correction on top would count the surface twice. Use surface_correction='none'.")
+            gm = _ghost_bonds(nb, stencil.ijk)
+            gm[:, nb.zero] = False
+            rows = np.flatnonzero(gm.any(axis=1))
+            G_fit, fitted = _ghost_gradients(nb, cf.w, V / dx**3, rows)
+            comp = rows[fitted]
+            self.ghost_completed[comp] = True
+            ghost = (comp, G_fit[fitted], gm[comp])
+            if not fitted.all():  # families the fit cannot span keep the position-aware weights
+                S, kept = _position_aware_weights(nb, cf.w, V / dx**3)
+                self.nominal_weights = kept | self.ghost_completed
+                ws = wp = np.where(self.ghost_completed[i], cf.w[k], S[i, k])
+                del S
+        elif material.surface == "position-aware":
             S, self.nominal_weights = _position_aware_weights(nb, cf.w, V / dx**3)
             ws = wp = S[i, k]
             del S
         # m_i of the weights in use: the position-aware ones have the nominal m_i to the solve's
-        # round-off, so theta of an isotropic expansion is exact to the summation's
+        # round-off, so theta of an isotropic expansion is exact to the summation's; the ghost
+        # bonds (volume dx^3) add theirs
         m_i = np.bincount(i, ws * V[j] * r * r, minlength=n)
+        if ghost is not None:
+            m_i[ghost[0]] += dx**5 * (ghost[2] * (cf.w * nrm**2)[None, :]).sum(axis=1)
         if np.any(m_i <= 0.0):
             raise InputError("LPS: a particle has a zero weighted volume (no bond of positive weight); "
                              "check the influence function and the partial-volume rule.")
@@ -502,16 +633,90 @@ class LPSAssembly:
         ddata[k_all != nb.zero] = d[:, None] * unit[k]  # the same row-major order as (i, k)
         self_pos = dptr[:-1] + present[:, : nb.zero].sum(axis=1)
         ddata[self_pos] = -np.stack([np.bincount(i, d * unit[k, c], minlength=n) for c in range(3)], axis=1)
+        parts = [(pdata.reshape(-1, 3), pind, np.diff(pptr), kb)]
+        #: Owner particle of every ghost row of g (up to 16 per completed family).
+        self._ghost_owner = np.zeros(0, dtype=np.int64)
+        if ghost is not None:
+            gdata, gind, gcnt, self._ghost_owner = self._ghost_rows(ghost, cf, V, m_i, dx, nb, ddata, dptr)
         self._D = sp.bsr_matrix((ddata.reshape(-1, 1, 3), dind, dptr), shape=(n, 3 * n))
+        self._n_dil = n if cf.kd != 0.0 else 0
         if cf.kd != 0.0:
-            data = np.concatenate([pdata.reshape(-1, 3), ddata]).reshape(-1, 1, 3)
-            ind = np.concatenate([pind, dind])
-            ptr = np.concatenate([pptr, pptr[-1] + dptr[1:]])
-            c = np.concatenate([kb, cf.kd * V])
-        else:
-            data, ind, ptr, c = pdata.reshape(-1, 1, 3), pind, pptr, kb
-        self._g = sp.bsr_matrix((data, ind, ptr), shape=(ptr.size - 1, 3 * n))
-        self._c = c
+            parts.append((ddata, dind, cnt, cf.kd * V))
+        if ghost is not None:
+            parts.append((gdata, gind, gcnt, np.ones(gcnt.size)))
+        ptr = np.zeros(sum(p[2].size for p in parts) + 1, dtype=np.int64)
+        np.cumsum(np.concatenate([p[2] for p in parts]), out=ptr[1:])
+        data = np.concatenate([p[0] for p in parts]).reshape(-1, 1, 3)
+        self._g = sp.bsr_matrix((data, np.concatenate([p[1] for p in parts]), ptr), shape=(ptr.size - 1, 3 * n))
+        self._c = np.concatenate([p[3] for p in parts])
+
+    @staticmethod
+    def _ghost_rows(
+        ghost: tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.bool_]],
+        cf: LPSCoefficients, V: npt.NDArray[np.float64], m_i: npt.NDArray[np.float64], dx: float,
+        nb: Neighbours, ddata: npt.NDArray[np.float64], dptr: npt.NDArray[np.int64], chunk: int = 1 << 11,
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        r"""The ghost bonds' energy as rows of g per completed family; their dilatation into ``ddata``.
+
+        A ghost bond of particle i (offset o to a stencil point outside the zone, volume dx^3,
+        nominal weight w) takes its extension from the family's second-order fit
+        (:func:`_ghost_gradients`) evaluated at the ghost point, ``e = n . P(o)``. Only 16
+        combinations of the fit's 27 coefficients enter: the symmetric gradient s (6) and the
+        fully symmetric part h of the quadratic terms (10), ``e = |o| b(n) . s + |o|^2 c(n) . h``
+        (grid units), ``z = (s, h) = T u`` over the family's dofs. The energy
+        ``p V_i / (2 m_i) sum_g w V_g e_g^2 = z^T Q z / 2`` (Q: 16 x 16, positive semidefinite,
+        the rigid motions in its null space) is that of the rows ``R T`` with ``R^T R = Q``
+        (one per eigenvalue above round-off) and unit stiffness; the ghosts' share of theta_i,
+        ``3 / m_i sum_g w V_g |xi| e_g``, is a row over the same dofs, added to particle i's
+        dilatation row (same pattern: the fit uses the family).
+
+        Returns:
+            The rows' 1x3 blocks (n_blocks, 3), their particle columns, the blocks per row and
+            the owner particle of every row.
+        """
+        comp, X, gm = ghost
+        o, nrm = _norms(nb.offsets)
+        u = o / nrm[:, None]
+        bv = np.stack([u[:, a] * u[:, b] * (1.0 if a == b else 2.0) for a, b in _VOIGT], axis=1)
+        cubes = [e for e in itertools.product(range(4), repeat=3) if sum(e) == 3]  # the 10 cubic monomials
+        cv = np.stack([np.prod(u**np.array(e), axis=1) for e in cubes], axis=1)
+        beta = np.concatenate([nrm[:, None] * bv, (nrm**2)[:, None] * cv], axis=1)  # (n_off, 16)
+        # z = (s, h) from the fit coefficients C[a, mu] = sum_j (u_ja - u_ia) X[mu, j]: Z[z, a, mu]
+        Z = np.zeros((16, 3, 9))
+        for si, (a, b) in enumerate(_VOIGT):
+            Z[si, a, b] += 0.5
+            Z[si, b, a] += 0.5
+        for a in range(3):
+            for q, (b, c) in enumerate(_FIT_QUADRATIC):
+                e = [0, 0, 0]
+                for d in (a, b, c):
+                    e[d] += 1
+                Z[6 + cubes.index(tuple(e)), a, 3 + q] += 1.0
+        table = nb.table
+        cnt = np.diff(dptr)
+        data, ind, nblk, owner = [], [], [], []
+        for s0 in range(0, comp.size, chunk):  # chunks of families, vectorised inside
+            pc = comp[s0: s0 + chunk]
+            T = np.einsum("zam,pmk->pkza", Z, X[s0: s0 + chunk])  # (families, offsets, 16, 3)
+            T[:, nb.zero] = -T.sum(axis=1)
+            gw = dx**3 * gm[s0: s0 + chunk] * cf.w[None, :]  # w V_g of the ghost bonds
+            Q = np.einsum("pk,kz,ky->pzy", gw, beta, beta) * (cf.p * V[pc] / m_i[pc])[:, None, None]
+            lam, U = np.linalg.eigh(Q)
+            keep = lam > 1e-12 * lam[:, -1:]
+            R = np.sqrt(np.where(keep, lam, 0.0))[:, :, None] * np.swapaxes(U, 1, 2)
+            blocks = np.einsum("pry,pkyc->prkc", R, T)  # (families, 16 rows, offsets, 3)
+            pres = table[pc] >= 0
+            sel = keep[:, :, None] & pres[:, None, :]
+            data.append(blocks[sel])
+            ind.append(np.broadcast_to(table[pc][:, None, :], sel.shape)[sel].astype(np.int64))
+            nr = keep.sum(axis=1)
+            nblk.append(np.repeat(cnt[pc], nr))
+            owner.append(np.repeat(pc, nr))
+            dv = (3.0 * dx / m_i[pc])[:, None] * ((gw * nrm[None, :]) @ beta)
+            start = np.repeat(dptr[pc], cnt[pc])
+            local = np.arange(start.size) - np.repeat(np.cumsum(cnt[pc]) - cnt[pc], cnt[pc])
+            ddata[start + local] += np.einsum("py,pkyc->pkc", dv, T)[pres]
+        return np.concatenate(data), np.concatenate(ind), np.concatenate(nblk), np.concatenate(owner)
 
     # -- PDAssembly -------------------------------------------------------------------------
     @cached_property
@@ -610,8 +815,8 @@ class LPSAssembly:
             c[:nb] = 2.0 * V[bi] * V[bj] * (h_i * free[bi] / m_i[bi] + h_j * free[bj] / m_i[bj])
         else:
             c[:nb] *= free[bi] | free[bj]
-        if c.size > nb:  # the dilatation rows (kd != 0)
-            c[nb:] *= free
+        c[nb: nb + self._n_dil] *= free[: self._n_dil]  # the dilatation rows (kd != 0)
+        c[nb + self._n_dil:] *= free[self._ghost_owner]  # the ghost rows: the tied family's own energy
         return self._product(c)
 
     @cached_property
@@ -651,6 +856,9 @@ class LPSAssembly:
         m_i, V = self.weighted_volume, self.volume
         W = np.bincount(bi, h_i * e2 * V[bj], minlength=self.n) + np.bincount(bj, h_j * e2 * V[bi], minlength=self.n)
         W /= m_i
+        if self._ghost_owner.size:
+            gu = (self._g @ u)[self._g.shape[0] - self._ghost_owner.size:]
+            W += 0.5 * np.bincount(self._ghost_owner, gu * gu, minlength=self.n) / V
         return W + 0.5 * self.coefficients.kd * theta**2
 
 
