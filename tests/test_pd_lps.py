@@ -469,14 +469,32 @@ def test_ghost_surface_stiffness_without_the_tied_layer() -> None:
                                                                                 rel=1e-12)
 
 
-def test_ghost_surface_refuses_cut_tables_and_a_surface_correction() -> None:
+def test_ghost_surface_with_a_crack() -> None:
+    """A cut bond is a ghost bond too (the crack face is a free face): a crack through the whole block
+    leaves two free bodies, 12 zero eigenvalues and nothing coupled across it; a crack through part
+    of it keeps 6, and a homogeneous strain stays exact at every particle, the crack faces included.
+    A bond-based surface correction on top is refused.
+    """
     from dolfinx_pdcuf.peridynamics import PlanarCrack
 
-    crack = PlanarCrack([(1.05, -2.0, 1.0), (1.05, 3.0, 1.0), (1.05, 3.0, 5.0), (1.05, -2.0, 5.0)])
-    lo = np.array([0.3, -1.0, 2.0])
-    zone = PDZone(Box(tuple(lo), tuple(lo + np.array((7, 6, 5)) * 0.5)), dx=0.5, E=E, m=3.015, cracks=(crack,),
-                  material={"model": "lps", "nu": 0.3, "surface": "ghost"})
-    with pytest.raises(InputError, match="cut bonds"):
-        PDBlock(zone)
+    lo, n, dx = np.array([0.3, -1.0, 2.0]), np.array((7, 6, 5)), 0.5
+    hi = lo + n * dx
+    xc = lo[0] + 3 * dx  # between two particle planes
+    for z_top, zero_modes in ((hi[2] + 1.0, 12), (lo[2] + 3 * dx, 6)):
+        crack = PlanarCrack([(xc, lo[1] - 1, lo[2] - 1), (xc, hi[1] + 1, lo[2] - 1), (xc, hi[1] + 1, z_top),
+                             (xc, lo[1] - 1, z_top)])
+        block = PDBlock(PDZone(Box(tuple(lo), tuple(hi)), dx=dx, E=E, m=3.015, cracks=(crack,),
+                               material={"model": "lps", "nu": 0.3, "surface": "ghost"}))
+        K = block.stiffness_scipy()
+        assert abs(K - K.T).max() <= 1e-14 * np.abs(K.data).max()
+        ev = np.linalg.eigvalsh(K.toarray())
+        assert np.all(np.abs(ev[:zero_modes]) <= 1e-11 * ev[-1]) and ev[zero_modes] > 1e-7 * ev[-1]
+        assert block.assembly.ghost_completed.all()
+        if zero_modes == 12:
+            left = block.x[:, 0] < xc
+            assert np.abs(K.toarray()[np.repeat(left, 3)][:, np.repeat(~left, 3)]).max() == 0.0
+        g = np.random.default_rng(4).standard_normal((3, 3)) * 1e-3
+        W = block.energy_density((block.x @ g.T).reshape(-1))
+        np.testing.assert_allclose(W, W[0], rtol=1e-9)
     with pytest.raises(InputError, match="surface_correction = 'volume'"):
         lps_block(0.3, 3.015, zone_surface="volume", surface="ghost")

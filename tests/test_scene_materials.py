@@ -218,3 +218,32 @@ def test_lps_zone_drops_the_tied_layer(nu: float, tip: float):
     assert uk > 0 and ug == pytest.approx(uk, rel=1e-9)
     ref = pc.build(bar_scene("L9", nu=nu, with_pd=False).scene).solve().fe.displacement(TIP)[0, 1]
     assert 100.0 * (uk / ref - 1.0) == pytest.approx(tip, abs=0.3)
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.33])
+def test_s1_poisson_ratio_of_a_ghost_completed_lps_zone(nu: float):
+    """S1 (L9, dx = 1, delta = 3 dx, cell layout) with beam and LPS zone of nu, the ghost surface: the
+    Poisson ratio measured in the zone's interior (a horizon from the lateral faces, 48 <= y <= 52,
+    -eps_xx / eps_yy of the particles' nonlocal strains) within 0.01 of nu, and over the whole section
+    within 0.005 (measured 0.3068 / 0.3037 at 0.3 and 0.3363 / 0.3335 at 0.33; the position-aware
+    default reads 0.2843 / 0.3156 in the interior, docs/results.md). The remainder is the ties' near
+    field: the zone is 20 mm long, its middle two horizons from each tied layer.
+    """
+    from dolfinx_pdcuf.peridynamics.fields import pd_strain
+
+    model = pc.build(bar_scene("L9", dx=1.0, m=3.0, layout="cell", nu=nu,
+                               pd_material={"model": "lps", "surface": "ghost"}).scene)
+    sol = model.solve()
+    block = model.blocks[0]
+    assert block.assembly.ghost_completed.any() and block.material.surface == "ghost"
+    x = block.x
+    eps = pd_strain(block, sol.pd_displacement(0))
+    mid = np.abs(x[:, 1] - 50.0) <= 2.0 + 1e-9
+    interior = mid & (np.max(np.abs(x[:, [0, 2]]), axis=1) <= 5.0 - 3.0 + 1e-9)
+
+    def ratio(sel):
+        e = eps[sel]
+        return -0.5 * (e[:, 0].mean() + e[:, 2].mean()) / e[:, 1].mean()
+
+    assert ratio(interior) == pytest.approx(nu, abs=0.01)
+    assert ratio(mid) == pytest.approx(nu, abs=0.005)

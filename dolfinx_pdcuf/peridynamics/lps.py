@@ -50,7 +50,9 @@ has the theta and W of a particle inside a larger body for every field the fit r
 (quadratic fields, where the family spans them), edges and corners included, and K stays
 ``g^T diag(c) g`` with up to 16 more rows per surface particle (:meth:`LPSAssembly._ghost_rows`).
 What remains is PD's own nonlocality, of order (delta / t)^2 in bending (the same plate: +12 %
-in twist at m = 3, +4.8 % at m = 2). It treats the outer faces only: a cut table is refused.
+in twist at m = 3, +4.8 % at m = 2). A cut bond (a crack, a broken bond) is a ghost bond as
+well: the fit sees only the particle's own side, so a crack face is a free face like the
+zone's outer ones, and nothing couples across it.
 
 On the periodic cubic lattice theta is exact for homogeneous strains (the second moments of
 the offsets are isotropic) and so is the bulk modulus K, whatever the weights; the fourth
@@ -150,8 +152,8 @@ class LinearLPS(PDMaterial):
             ``"none"`` (the plain model: K exact, both shear moduli off).
         surface: ``"position-aware"`` (default: per-particle weights with the moments of a
             full family, :func:`_position_aware_weights`), ``"ghost"`` (the families truncated by
-            the zone's boundary completed by ghost bonds from a second-order fit, module
-            docstring; no cracks, no zone surface correction) or ``"weighted-volume"`` (the plain
+            the zone's boundary and by cracks completed by ghost bonds from a second-order fit,
+            module docstring; no zone surface correction) or ``"weighted-volume"`` (the plain
             model, nominal weights everywhere).
 
     Raises:
@@ -417,32 +419,8 @@ _FIT_LINEAR = (0, 1, 2)
 _FIT_QUADRATIC = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 #: Voigt pairs (a, b) of the symmetric strain s = (e11, e22, e33, e12, e13, e23).
 _VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-
-
-def _ghost_bonds(nb: Neighbours, ijk: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
-    """(N, n_off) True where particle i's stencil point lies outside the zone: a ghost bond.
-
-    A missing bond whose stencil point is a particle of the zone has been cut (a crack, a
-    broken bond); the ghost surface completes the families of the zone's outer faces only, and
-    refuses such a table.
-
-    Raises:
-        InputError: If the table has cut bonds.
-    """
-    missing = nb.table < 0
-    i, k = np.nonzero(missing)
-    ijk = np.asarray(ijk, dtype=np.int64)
-    r = int(np.abs(nb.offsets).max())
-    shape = ijk.max(axis=0) + 1 + 2 * r
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    lin = (ijk + r) @ strides  # increasing: the particles are sorted lexicographically
-    pts = lin[i] + nb.offsets[k] @ strides
-    pos = np.minimum(np.searchsorted(lin, pts), lin.size - 1)
-    if np.any(lin[pos] == pts):
-        raise InputError("LPS surface 'ghost': the zone's neighbour table has cut bonds (a crack or broken "
-                         "bonds), whose faces the ghost completion does not treat. Use "
-                         "surface='position-aware' (the default) for a cracked or damaged zone.")
-    return missing
+#: Families per vectorised batch of the ghost fits and rows (bounds the (batch, n_off, 16, 3) temporaries).
+_GHOST_CHUNK = 1 << 11
 
 
 def _levels(offsets: npt.NDArray[np.int64], present: npt.NDArray[np.bool_]) -> npt.NDArray[np.int64]:
@@ -468,7 +446,8 @@ def _ghost_gradients(
     o_a^2, o_a o_b gives ``F[:, b] = sum_j (u_j - u_i) G[b, j]``: the gradient at x_i, exact for
     every quadratic field. A monomial is fitted only where the family spans it: o_a^2 needs
     three levels of o_a, o_a and the products two (through a wall two particles thick the fit
-    is linear). A family whose fit is singular with the linear terms alone is not fitted.
+    is linear). A family whose fit is singular with the full basis is fitted with the linear
+    terms alone; one singular with those too is not fitted.
 
     Args:
         nb: Neighbour table.
@@ -477,7 +456,10 @@ def _ghost_gradients(
         rows: The particles to fit.
 
     Returns:
-        G (len(rows), 3, n_off), zero on absent entries, and the (len(rows),) mask of the fitted rows.
+        X (len(rows), 9, n_off), the fit's weights: the coefficient of monomial k (o_1, o_2, o_3,
+        then the quadratic ones of ``_FIT_QUADRATIC``) in component a is
+        ``sum_j (u_ja - u_ia) X[k, j]``, so ``X[:3]`` is G; zero on absent entries and on the
+        monomials not fitted. And the (len(rows),) mask of the fitted rows.
     """
     o = nb.offsets.astype(np.float64)
     A = np.stack([o[:, a] for a in _FIT_LINEAR] + [o[:, a] * o[:, b] for a, b in _FIT_QUADRATIC], axis=1)
@@ -576,13 +558,14 @@ class LPSAssembly:
                 raise InputError(f"LPS surface 'ghost' with the zone's surface_correction = "
                                  f"{stencil.surface_method!r}: the ghost bonds complete the families already, a "
                                  "correction on top would count the surface twice. Use surface_correction='none'.")
-            gm = _ghost_bonds(nb, stencil.ijk)
+            gm = nb.table < 0  # every missing bond: outside the zone, or cut (a crack face, a broken bond)
             gm[:, nb.zero] = False
             rows = np.flatnonzero(gm.any(axis=1))
-            G_fit, fitted = _ghost_gradients(nb, cf.w, V / dx**3, rows)
+            fitted = np.concatenate([_ghost_gradients(nb, cf.w, V / dx**3, rows[s: s + _GHOST_CHUNK])[1]
+                                     for s in range(0, rows.size, _GHOST_CHUNK)] or [np.zeros(0, dtype=bool)])
             comp = rows[fitted]
             self.ghost_completed[comp] = True
-            ghost = (comp, G_fit[fitted], gm[comp])
+            ghost = (comp, gm[comp])
             if not fitted.all():  # families the fit cannot span keep the position-aware weights
                 S, kept = _position_aware_weights(nb, cf.w, V / dx**3)
                 self.nominal_weights = kept | self.ghost_completed
@@ -597,7 +580,7 @@ class LPSAssembly:
         # bonds (volume dx^3) add theirs
         m_i = np.bincount(i, ws * V[j] * r * r, minlength=n)
         if ghost is not None:
-            m_i[ghost[0]] += dx**5 * (ghost[2] * (cf.w * nrm**2)[None, :]).sum(axis=1)
+            m_i[ghost[0]] += dx**5 * (ghost[1] * (cf.w * nrm**2)[None, :]).sum(axis=1)
         if np.any(m_i <= 0.0):
             raise InputError("LPS: a particle has a zero weighted volume (no bond of positive weight); "
                              "check the influence function and the partial-volume rule.")
@@ -652,9 +635,9 @@ class LPSAssembly:
 
     @staticmethod
     def _ghost_rows(
-        ghost: tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.bool_]],
+        ghost: tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]],
         cf: LPSCoefficients, V: npt.NDArray[np.float64], m_i: npt.NDArray[np.float64], dx: float,
-        nb: Neighbours, ddata: npt.NDArray[np.float64], dptr: npt.NDArray[np.int64], chunk: int = 1 << 11,
+        nb: Neighbours, ddata: npt.NDArray[np.float64], dptr: npt.NDArray[np.int64],
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
         r"""The ghost bonds' energy as rows of g per completed family; their dilatation into ``ddata``.
 
@@ -674,7 +657,7 @@ class LPSAssembly:
             The rows' 1x3 blocks (n_blocks, 3), their particle columns, the blocks per row and
             the owner particle of every row.
         """
-        comp, X, gm = ghost
+        comp, gm = ghost
         o, nrm = _norms(nb.offsets)
         u = o / nrm[:, None]
         bv = np.stack([u[:, a] * u[:, b] * (1.0 if a == b else 2.0) for a, b in _VOIGT], axis=1)
@@ -695,11 +678,13 @@ class LPSAssembly:
         table = nb.table
         cnt = np.diff(dptr)
         data, ind, nblk, owner = [], [], [], []
-        for s0 in range(0, comp.size, chunk):  # chunks of families, vectorised inside
-            pc = comp[s0: s0 + chunk]
-            T = np.einsum("zam,pmk->pkza", Z, X[s0: s0 + chunk])  # (families, offsets, 16, 3)
+        for s0 in range(0, comp.size, _GHOST_CHUNK):  # chunks of families, vectorised inside
+            pc = comp[s0: s0 + _GHOST_CHUNK]
+            X = _ghost_gradients(nb, cf.w, V / dx**3, pc)[0]  # fitted in __init__ already: all rows succeed
+            T = np.einsum("zam,pmk->pkza", Z, X)  # (families, offsets, 16, 3)
+            del X
             T[:, nb.zero] = -T.sum(axis=1)
-            gw = dx**3 * gm[s0: s0 + chunk] * cf.w[None, :]  # w V_g of the ghost bonds
+            gw = dx**3 * gm[s0: s0 + _GHOST_CHUNK] * cf.w[None, :]  # w V_g of the ghost bonds
             Q = np.einsum("pk,kz,ky->pzy", gw, beta, beta) * (cf.p * V[pc] / m_i[pc])[:, None, None]
             lam, U = np.linalg.eigh(Q)
             keep = lam > 1e-12 * lam[:, -1:]
