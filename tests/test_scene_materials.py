@@ -247,3 +247,29 @@ def test_s1_poisson_ratio_of_a_ghost_completed_lps_zone(nu: float):
 
     assert ratio(interior) == pytest.approx(nu, abs=0.01)
     assert ratio(mid) == pytest.approx(nu, abs=0.005)
+
+
+def test_ghost_surface_on_every_route_and_in_a_sweep(tmp_path):
+    """A ghost-completed LPS zone (S1, L9, cell layout, dx = 2, nu = 0.33) goes through every route:
+    KKT + MUMPS, condensed direct, CG + GAMG and CG + geometric multigrid agree to 1e-9 (the
+    multigrid's coarse PD level included); the trade-off sweep takes the material as a
+    description and gives the same tip; the particle fields carry the zone's dilatation, which
+    is the ghost block's own.
+    """
+    mat = {"model": "lps", "surface": "ghost"}
+    model = pc.build(bar_scene("L9", dx=2.0, nu=0.33, layout="cell", pd_material=mat).scene)
+    block = model.blocks[0]
+    assert block.material.surface == "ghost" and block.assembly.ghost_completed.any()
+    tips = {r: model.solve(r).fe.displacement(TIP)[0, 1] for r in ("kkt", "condensed", "condensed-gamg",
+                                                                    "condensed-gmg")}
+    assert tips["kkt"] > 0
+    for r, v in tips.items():
+        assert v == pytest.approx(tips["kkt"], rel=1e-9), r
+    res = sweep(bar_scene, {"kinematics": ["L9"], "dx": [2.0], "nu": [0.33], "layout": ["cell"], "pd_material": [mat]})
+    doc = json.loads(res.to_json(tmp_path / "r.json").read_text())
+    q = doc["records"][0]["quantities"]
+    tip_q = [v for k, v in q.items() if "tip" in k]
+    assert tip_q and tip_q[0] == pytest.approx(abs(tips["kkt"]), rel=1e-8)
+    u = model.solve("kkt").pd_displacement(0)
+    f = pd_particle_fields(block, u)
+    np.testing.assert_allclose(f["dilatation"], block.assembly.dilatation(u), rtol=1e-14)
