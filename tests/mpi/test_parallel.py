@@ -69,6 +69,13 @@ def test_quick_s3_matches_serial(route: str) -> None:
     _compare(case, route, 5e-9)
 
 
+@pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
+def test_s1_with_a_ghost_completed_lps_zone_matches_serial(route: str) -> None:
+    # an LPS zone (nu = 0.33, the ghost surface) is assembled whole on every rank, each keeping its rows
+    _compare(bar_scene("L9", dx=2.0, nu=0.33, layout="cell", pd_material={"model": "lps", "surface": "ghost"}),
+             route, 1e-10)
+
+
 def test_the_system_is_distributed_by_rows() -> None:
     """Each rank holds only its own rows of K, and together they are all of them, once."""
     model = build(bar_scene("L9").scene, WORLD).hybrid
