@@ -413,7 +413,6 @@ def _position_aware_weights(
     return S, kept
 
 
-
 #: Monomials of the second-order fit of a ghost-completed family (grid units): o_a, o_a^2, o_a o_b.
 _FIT_LINEAR = (0, 1, 2)
 _FIT_QUADRATIC = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -471,7 +470,7 @@ def _ghost_gradients(
     lin = levels >= 2
     full = np.concatenate([lin, levels >= 3, np.stack([lin[:, a] & lin[:, b] for a, b in _FIT_QUADRATIC[3:]],
                                                       axis=1)], axis=1)
-    G = np.zeros((rows.size, 9, nb.n_offsets))
+    X = np.zeros((rows.size, 9, nb.n_offsets))
     ok = np.zeros(rows.size, dtype=bool)
     for cols in (full, np.concatenate([lin, np.zeros((rows.size, 6), dtype=bool)], axis=1)):
         todo = np.flatnonzero(~ok)
@@ -483,9 +482,10 @@ def _ghost_gradients(
         N += (np.where(c, 0.0, 1.0) * scale[:, None])[:, :, None] * np.eye(9)  # the unfitted monomials: 0
         good = np.linalg.eigvalsh(N / scale[:, None, None])[:, 0] > 1e-10
         rhs = (A.T[None, :, :] * c[good][:, :, None]) * W[todo[good]][:, None, :]
-        G[todo[good]] = np.linalg.solve(N[good], rhs)
+        X[todo[good]] = np.linalg.solve(N[good], rhs)
         ok[todo[good]] = True
-    return G, ok
+    return X, ok
+
 
 class LPSOperator:
     """Matrix-free LPS K^PD: ``K u = g^T (c * (g u))`` with the sparse extension/dilatation rows g.
@@ -523,7 +523,9 @@ class LPSAssembly:
     without one), and one per particle, its dilatation ``theta_i`` with ``c = kd V_i``
     (dropped when kd = 0, at nu = 1/4 without calibration). Partial volumes enter through the
     nominal w (they weight V_j in m_i, theta_i and the pair sum alike); m_i is the nominal
-    weighted volume.
+    weighted volume. With the ghost surface each completed family adds up to 16 rows of unit
+    stiffness, the ghost bonds' energy (:meth:`_ghost_rows`), and its ghost bonds' share to its
+    dilatation row.
 
     Args:
         material: The LPS material.
@@ -548,7 +550,8 @@ class LPSAssembly:
         j = table[i, k].astype(np.int64)
         r = nrm[k] * dx
         ws = wp = cf.w[k]  # dilatation and pair weights of the directed bonds
-        #: Particles whose family kept the nominal weights (position-aware surface only).
+        #: Particles whose family kept the nominal weights (position-aware surface; with the ghost
+        #: surface all but the families the fit could not span).
         self.nominal_weights: npt.NDArray[np.bool_] = np.ones(n, dtype=bool)
         #: Particles whose family the ghost bonds complete (surface "ghost" only).
         self.ghost_completed: npt.NDArray[np.bool_] = np.zeros(n, dtype=bool)
