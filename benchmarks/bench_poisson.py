@@ -3,7 +3,8 @@
 Parts (all measured in one run; docs/results.md, "PD zones for any Poisson ratio"):
 
 * ``s1``: S1 (L9, dx = 1, delta = 3 dx) with nu = 0.25, 0.3, 0.33, 0.45 and 0.49 in beam and
-  LPS zone (node and cell layout; the weighted-volume surface at 0.33 beside): the
+  LPS zone (node and cell layout, the default position-aware and the ghost surface; the
+  weighted-volume surface at 0.33 beside): the
   Poisson ratio measured in the zone's middle (-eps_xx / eps_yy of the particles' nonlocal
   strains, :func:`~dolfinx_pdcuf.peridynamics.fields.pd_strain`, over 48 <= y <= 52) in the
   interior (a horizon from the lateral faces), over the whole section and in the face layer;
@@ -15,8 +16,10 @@ Parts (all measured in one run; docs/results.md, "PD zones for any Poisson ratio
   at nu = 0.33 (``poisson_mismatch="allow"``).
 * ``s2``, ``s3``: S2 and S3 with nu = 0.33 (E unchanged): pure L9, L9 with LPS zones, L9 with
   bond-based zones (the mismatch allowed) and the 3D dolfinx solid of nu = 0.33
-  (:func:`~dolfinx_pdcuf.studies.sweep.solid_reference`) at A, B (and C).
-* ``nearly``: S1 with LPS at nu = 0.25 ... 0.49: iterations of the condensed multigrid route
+  (:func:`~dolfinx_pdcuf.studies.sweep.solid_reference`) at A, B (and C). ``--rows`` picks the
+  PD rows (``lps-ghost``: the ghost surface), ``--m`` the horizon, ``--elements`` and
+  ``--le-mesh`` the beam's B4 elements and L9 section mesh (the solid is the same).
+* ``nearly``: S1 with LPS (both surfaces) at nu = 0.25 ... 0.49: iterations of the condensed multigrid route
   ("condensed-gmg") against the direct KKT solve, and the spectrum of K^PD of a free LPS cube
   (8 x 8 x 8 particles, dx = 1, m = 3, dense): lambda_max / lambda_7 (the first six are the
   rigid-body modes).
@@ -24,11 +27,11 @@ Parts (all measured in one run; docs/results.md, "PD zones for any Poisson ratio
 * ``s3zones`` (not in the default run): S3 with one PD zone at a time (skin only, stringer
   only, both) against pure L9: which zone carries the error at B.
 * ``plate`` (not in the default run): a free PD plate of the S3 skin's thickness (4 mm, dx =
-  2, 1, 1/2: 2, 4, 8 particle layers): the energy of the exact stretch, pure-bending and twist
-  fields over the continuum's, away from the plate's edges.
+  2, 1, 2/3, 1/2: 2, 4, 6, 8 particle layers; m = 3 and 2): the energy of the exact stretch,
+  pure-bending and twist fields over the continuum's, away from the plate's edges.
 
 Run: .venv/bin/python benchmarks/bench_poisson.py [--parts s1,s2,s3,s3zones,plate,nearly] [--dx 2]
-[--rows lps,lps-wv,bond-based] [--solid quick|full]
+[--m 3] [--rows lps,lps-ghost,lps-wv,bond-based] [--elements N] [--le-mesh H] [--solid quick|full]
 """
 
 from __future__ import annotations
