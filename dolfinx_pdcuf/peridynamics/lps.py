@@ -437,7 +437,8 @@ def _levels(offsets: npt.NDArray[np.int64], present: npt.NDArray[np.bool_]) -> n
 
 def _ghost_gradients(
     nb: Neighbours, w: npt.NDArray[np.float64], v: npt.NDArray[np.float64], rows: npt.NDArray[np.int64],
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    weights: bool = True,
+) -> tuple[npt.NDArray[np.float64] | None, npt.NDArray[np.bool_]]:
     """Displacement-gradient weights of a second-order least-squares fit over each family (grid units).
 
     For particle i of ``rows`` and its present neighbours j (offsets o_j, fit weights
@@ -453,6 +454,7 @@ def _ghost_gradients(
         w: Nominal weight of every offset (n_off,).
         v: Particle volumes in dx^3 (N,).
         rows: The particles to fit.
+        weights: False: only which rows can be fitted (the normal matrices, no solve; X is None).
 
     Returns:
         X (len(rows), 9, n_off), the fit's weights: the coefficient of monomial k (o_1, o_2, o_3,
@@ -462,6 +464,7 @@ def _ghost_gradients(
     """
     o = nb.offsets.astype(np.float64)
     A = np.stack([o[:, a] for a in _FIT_LINEAR] + [o[:, a] * o[:, b] for a, b in _FIT_QUADRATIC], axis=1)
+    AA = (A[:, :, None] * A[:, None, :]).reshape(-1, 81)  # the normal matrices are W @ AA
     tbl = nb.table[rows]
     present = tbl >= 0
     present[:, nb.zero] = False
@@ -470,19 +473,20 @@ def _ghost_gradients(
     lin = levels >= 2
     full = np.concatenate([lin, levels >= 3, np.stack([lin[:, a] & lin[:, b] for a, b in _FIT_QUADRATIC[3:]],
                                                       axis=1)], axis=1)
-    X = np.zeros((rows.size, 9, nb.n_offsets))
+    X = np.zeros((rows.size, 9, nb.n_offsets)) if weights else None
     ok = np.zeros(rows.size, dtype=bool)
     for cols in (full, np.concatenate([lin, np.zeros((rows.size, 6), dtype=bool)], axis=1)):
         todo = np.flatnonzero(~ok)
         if todo.size == 0:
             break
         c = cols[todo]
-        N = np.einsum("pk,ka,kb->pab", W[todo], A, A) * (c[:, :, None] & c[:, None, :])
+        N = (W[todo] @ AA).reshape(-1, 9, 9) * (c[:, :, None] & c[:, None, :])
         scale = np.maximum(np.einsum("paa->pa", N).max(axis=1), 1e-300)
         N += (np.where(c, 0.0, 1.0) * scale[:, None])[:, :, None] * np.eye(9)  # the unfitted monomials: 0
         good = np.linalg.eigvalsh(N / scale[:, None, None])[:, 0] > 1e-10
-        rhs = (A.T[None, :, :] * c[good][:, :, None]) * W[todo[good]][:, None, :]
-        X[todo[good]] = np.linalg.solve(N[good], rhs)
+        if weights:
+            rhs = (A.T[None, :, :] * c[good][:, :, None]) * W[todo[good]][:, None, :]
+            X[todo[good]] = np.linalg.solve(N[good], rhs)
         ok[todo[good]] = True
     return X, ok
 
@@ -564,7 +568,8 @@ class LPSAssembly:
             gm = nb.table < 0  # every missing bond: outside the zone, or cut (a crack face, a broken bond)
             gm[:, nb.zero] = False
             rows = np.flatnonzero(gm.any(axis=1))
-            fitted = np.concatenate([_ghost_gradients(nb, cf.w, V / dx**3, rows[s: s + _GHOST_CHUNK])[1]
+            # which families the fit spans (no solve: the fits themselves are made chunk by chunk in _ghost_rows)
+            fitted = np.concatenate([_ghost_gradients(nb, cf.w, V / dx**3, rows[s: s + _GHOST_CHUNK], weights=False)[1]
                                      for s in range(0, rows.size, _GHOST_CHUNK)] or [np.zeros(0, dtype=bool)])
             comp = rows[fitted]
             self.ghost_completed[comp] = True
@@ -667,6 +672,7 @@ class LPSAssembly:
         cubes = [e for e in itertools.product(range(4), repeat=3) if sum(e) == 3]  # the 10 cubic monomials
         cv = np.stack([np.prod(u**np.array(e), axis=1) for e in cubes], axis=1)
         beta = np.concatenate([nrm[:, None] * bv, (nrm**2)[:, None] * cv], axis=1)  # (n_off, 16)
+        bb = (beta[:, :, None] * beta[:, None, :]).reshape(-1, 256)  # Q is (w V_g) @ bb
         # z = (s, h) from the fit coefficients C[a, mu] = sum_j (u_ja - u_ia) X[mu, j]: Z[z, a, mu]
         Z = np.zeros((16, 3, 9))
         for si, (a, b) in enumerate(_VOIGT):
@@ -683,16 +689,18 @@ class LPSAssembly:
         data, ind, nblk, owner = [], [], [], []
         for s0 in range(0, comp.size, _GHOST_CHUNK):  # chunks of families, vectorised inside
             pc = comp[s0: s0 + _GHOST_CHUNK]
-            X = _ghost_gradients(nb, cf.w, V / dx**3, pc)[0]  # fitted in __init__ already: all rows succeed
-            T = np.einsum("zam,pmk->pkza", Z, X)  # (families, offsets, 16, 3)
+            X = _ghost_gradients(nb, cf.w, V / dx**3, pc)[0]  # __init__ found every row of comp fittable
+            T = np.tensordot(X, Z, axes=(1, 2))  # (families, offsets, 16, 3)
             del X
             T[:, nb.zero] = -T.sum(axis=1)
+            Tz = np.ascontiguousarray(T.transpose(0, 2, 1, 3)).reshape(pc.size, 16, -1)  # (families, 16, offsets x 3)
+            del T
             gw = dx**3 * gm[s0: s0 + _GHOST_CHUNK] * cf.w[None, :]  # w V_g of the ghost bonds
-            Q = np.einsum("pk,kz,ky->pzy", gw, beta, beta) * (cf.p * V[pc] / m_i[pc])[:, None, None]
+            Q = (gw @ bb).reshape(-1, 16, 16) * (cf.p * V[pc] / m_i[pc])[:, None, None]
             lam, U = np.linalg.eigh(Q)
             keep = lam > 1e-12 * lam[:, -1:]
             R = np.sqrt(np.where(keep, lam, 0.0))[:, :, None] * np.swapaxes(U, 1, 2)
-            blocks = np.einsum("pry,pkyc->prkc", R, T)  # (families, 16 rows, offsets, 3)
+            blocks = (R @ Tz).reshape(pc.size, 16, nb.n_offsets, 3)  # (families, 16 rows, offsets, 3)
             pres = table[pc] >= 0
             sel = keep[:, :, None] & pres[:, None, :]
             data.append(blocks[sel])
@@ -703,7 +711,7 @@ class LPSAssembly:
             dv = (3.0 * dx / m_i[pc])[:, None] * ((gw * nrm[None, :]) @ beta)
             start = np.repeat(dptr[pc], cnt[pc])
             local = np.arange(start.size) - np.repeat(np.cumsum(cnt[pc]) - cnt[pc], cnt[pc])
-            ddata[start + local] += np.einsum("py,pkyc->pkc", dv, T)[pres]
+            ddata[start + local] += (dv[:, None, :] @ Tz).reshape(pc.size, nb.n_offsets, 3)[pres]
         return np.concatenate(data), np.concatenate(ind), np.concatenate(nblk), np.concatenate(owner)
 
     # -- PDAssembly -------------------------------------------------------------------------
