@@ -77,6 +77,38 @@ def test_plane_energy_and_calibration():
         plane_fracture_energy(b, s0, 2, 0.25)
 
 
+def test_plane_energy_state_based():
+    """LPS blocks: the springs are the pair part's. At nu = 1/4 without the isotropic calibration the LPS
+    is a pair model (kd = 0), K is the sum of those springs, and the plane energy equals the one read from
+    K's off-diagonal blocks as for a bond-based block; at nu = 0.3 the dilatation part adds Madenci &
+    Oterkus' share, (3/4)^4 (K - 5 mu/3) / (3 mu) of the pair part; the calibrated s0 costs G_c.
+    """
+    from dolfinx_pdcuf.peridynamics.lps import LinearLPS
+
+    box = Box((0, 0, -2), (4, 4, 2))
+    b = PDBlock(PDZone(box, 0.5, 1.0e4, m=3.0, material=LinearLPS(0.25, calibration="none")))
+    assert b.assembly.coefficients.kd == 0.0
+    K = b.stiffness_scipy()
+    rows = np.repeat(np.arange(b.n_particles), np.diff(K.indptr))
+    z = b.x[:, 2]
+    sel = (z[rows] > 0) & (z[K.indices] < 0)
+    xi2 = np.sum((b.x[K.indices[sel]] - b.x[rows[sel]]) ** 2, axis=1)
+    area = np.count_nonzero((z > 0) & (z <= b.dx * (1 + 1e-9))) * b.dx**2
+    from_k = 0.5 * 1e-3**2 * np.sum(-np.trace(K.data[sel], axis1=1, axis2=2) * xi2) / area
+    assert plane_fracture_energy(b, 1e-3, 2, 0.0) == pytest.approx(from_k, rel=1e-12)
+    pair = PDBlock(PDZone(box, 0.5, 1.0e4, m=3.0, material=LinearLPS(0.3)))
+    E, nu = 1.0e4, 0.3
+    mu, bulk = E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu))
+    i, j, k = pair.assembly.pair_springs()
+    cross = (pair.x[i, 2] > 0) != (pair.x[j, 2] > 0)
+    g_pair = 0.5 * 1e-3**2 * np.sum(k[cross] * np.sum((pair.x[j] - pair.x[i])[cross] ** 2, axis=1)) / area
+    assert plane_fracture_energy(pair, 1e-3, 2, 0.0) == pytest.approx(
+        g_pair * (1 + 0.75**4 * (bulk - 5 * mu / 3) / (3 * mu)), rel=1e-12)
+    sc = calibrated_critical_stretch(pair, 0.1, 2, 0.0)
+    assert plane_fracture_energy(pair, sc, 2, 0.0) == pytest.approx(0.1, rel=1e-12)
+    assert 0.8 < sc / critical_stretch(0.1, E, pair.delta, nu=0.3, state_based=True) < 1.25
+
+
 def test_bar_first_failure_exact(bar):
     """S1 bar, only the bonds of the middle section may break: the jump to the first failure puts the
     middle's axial strain at s0 (within 2 %: the axial bonds there stretch by the axial strain, up to the

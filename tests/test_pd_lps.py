@@ -498,3 +498,78 @@ def test_ghost_surface_with_a_crack() -> None:
         np.testing.assert_allclose(W, W[0], rtol=1e-9)
     with pytest.raises(InputError, match="surface_correction = 'volume'"):
         lps_block(0.3, 3.015, zone_surface="volume", surface="ghost")
+
+
+# --------------------------------------------------------------------------- broken bonds (crack growth)
+def _broken(block: PDBlock, seed: int = 5) -> np.ndarray:
+    """A symmetric mask of about 15 % of the block's bonds, both ends marked."""
+    nb = block.neighbours
+    rnd = np.random.default_rng(seed).random(nb.table.shape) < 0.15
+    i, k = np.nonzero(rnd & nb.bond_mask)
+    cut = np.zeros(nb.table.shape, dtype=bool)
+    cut[i, k] = True
+    cut[nb.table[i, k], nb.n_offsets - 1 - k] = True  # the other end (offset -o)
+    return cut
+
+
+@pytest.mark.parametrize("surface", ["position-aware", "ghost"])
+def test_broken_bonds_keep_the_families(surface: str) -> None:
+    """Broken bonds (``with_neighbours(keep_families=True)``, what bond breaking does) drop out of the
+    sums; the weights and weighted volumes stay the families'. At nu = 1/4 without calibration (a pair
+    model, kd = 0) K is then exactly the intact K less the broken bonds' own springs, the intact pair
+    stiffnesses unchanged; re-weighting (the default, a pre-existing crack) changes the survivors'. At
+    nu = 0.3 the dilatation of a field is the intact one less the broken bonds' terms. A second break
+    keeps the first families; a table with a bond the families lack is refused.
+    """
+    zone_kw = {"calibration": "none"} if surface == "position-aware" else {}
+    block = lps_block(0.25, 3.015, surface=surface, **zone_kw)
+    cut = _broken(block)
+    nb = block.neighbours.without_bonds(cut)
+    kept = block.with_neighbours(nb, keep_families=True)
+    np.testing.assert_array_equal(kept.assembly.weighted_volume, block.assembly.weighted_volume)
+    assert_symmetric_with_rigid_null_space(kept)
+    if surface == "position-aware":
+        i0, j0, k0 = block.assembly.pair_springs()
+        i1, j1, k1 = kept.assembly.pair_springs()
+        old = dict(zip(zip(i0.tolist(), j0.tolist()), k0))
+        np.testing.assert_allclose(k1, [old[b] for b in zip(i1.tolist(), j1.tolist())], rtol=1e-13)
+        gone = ~np.isin(i0 * block.n_particles + j0, i1 * block.n_particles + j1)
+        assert gone.sum() == cut.sum() // 2
+        n = (block.x[j0[gone]] - block.x[i0[gone]])
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        dK = np.zeros((3 * block.n_particles, 3 * block.n_particles))
+        for a, b, kk, nn in zip(i0[gone], j0[gone], k0[gone], n):
+            blk = kk * np.outer(nn, nn)
+            for p_, q_, sgn in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+                dK[3 * p_: 3 * p_ + 3, 3 * q_: 3 * q_ + 3] += sgn * blk
+        K0, K1 = block.stiffness_scipy().toarray(), kept.stiffness_scipy().toarray()
+        assert np.abs(K1 - (K0 - dK)).max() <= 1e-12 * np.abs(K0).max()
+        refit = block.with_neighbours(nb)  # a pre-existing crack: the survivors re-weighted
+        _, _, k2 = refit.assembly.pair_springs()
+        assert np.abs(k2 - k1).max() > 1e-2 * k1.max()
+    # the dilatation at nu = 0.3: the intact one less the broken bonds' share, the same m_i
+    b3 = lps_block(0.3, 3.015, surface=surface)
+    cut3 = _broken(b3)
+    k3 = b3.with_neighbours(b3.neighbours.without_bonds(cut3), keep_families=True)
+    np.testing.assert_array_equal(k3.assembly.weighted_volume, b3.assembly.weighted_volume)
+    if surface == "position-aware":
+        eye = np.eye(3 * b3.n_particles)
+        D0 = np.column_stack([b3.assembly.dilatation(c) for c in eye])  # (N, 3N): theta = D u
+        D1 = np.column_stack([k3.assembly.dilatation(c) for c in eye])
+        blocks = lambda D: D.reshape(b3.n_particles, b3.n_particles, 3)  # noqa: E731  [i, j, :]
+        ii, kk = np.nonzero(cut3)
+        jj = b3.neighbours.table[ii, kk]
+        dD = blocks(D0 - D1)
+        np.testing.assert_allclose(dD[ii, jj], blocks(D0)[ii, jj], rtol=1e-12)  # the broken bonds' terms
+        dD[ii, jj] = 0.0
+        off = ~np.eye(b3.n_particles, dtype=bool)
+        assert np.abs(dD[off]).max() <= 1e-13 * np.abs(D0).max()  # every other bond's term unchanged
+    # a second break keeps the first families; a table with more bonds than the families is refused
+    again = _broken(k3, 7) & k3.neighbours.bond_mask
+    twice = k3.with_neighbours(k3.neighbours.without_bonds(again), keep_families=True)
+    assert twice.families is b3.neighbours
+    np.testing.assert_array_equal(twice.assembly.weighted_volume, b3.assembly.weighted_volume)
+    precut = b3.with_neighbours(b3.neighbours.without_bonds(cut3))  # a pre-existing crack: its own families
+    assert precut.families is None
+    with pytest.raises(InputError, match="bonds its families do not"):
+        precut.with_neighbours(b3.neighbours, keep_families=True)

@@ -112,6 +112,9 @@ class PDBlock:
                                        self.offset_weights, material=mat)
         #: The material's own operators (None: K^PD from the pair stencil, what bond-based does).
         self.assembly: PDAssembly | None = self._material_assembly(self.neighbours)
+        #: The table whose families set the state-based weights and weighted volumes (None: the
+        #: block's own; :meth:`with_neighbours` with ``keep_families``).
+        self.families: Neighbours | None = None
         t = time.perf_counter() - t0
         if t > _REPORT_AFTER:
             _progress_log.info("PD zone %r: %d particles, %d bonds built in %.1f s", zone.name, self.n_particles,
@@ -143,16 +146,16 @@ class PDBlock:
         """Damage per particle, ``1 - bonds / bonds of the uncut lattice`` (N,) (:func:`.cracks.damage`)."""
         return damage(self.neighbours, self.intact_neighbours)
 
-    def _material_assembly(self, neighbours: Neighbours) -> PDAssembly | None:
+    def _material_assembly(self, neighbours: Neighbours, families: Neighbours | None = None) -> PDAssembly | None:
         """The material's own operators on a neighbour table of this block's particles (None: the pair stencil)."""
         zone = self.zone
         return self.material.assembly(PDStencil(
             x=self.grid.x, ijk=self.grid.ijk, volume=self.grid.volume, neighbours=neighbours,
             beta=self.beta, weights=self.offset_weights, E=float(zone.E), m=float(zone.m), dx=float(zone.dx),
-            surface_method=zone.surface_correction, surface=self.surface,
+            surface_method=zone.surface_correction, surface=self.surface, families=families,
         ))
 
-    def with_neighbours(self, neighbours: Neighbours) -> PDBlock:
+    def with_neighbours(self, neighbours: Neighbours, keep_families: bool = False) -> PDBlock:
         """A copy of the block on another neighbour table of the same particles (e.g. with bonds broken).
 
         The stiffness and the diagonal blocks are recomputed from the new table on first use; a
@@ -160,19 +163,36 @@ class PDBlock:
         surface factors, the bulk lattice constants and the uncut table (:attr:`intact_neighbours`,
         hence :attr:`damage`) are those of this block.
 
+        Args:
+            neighbours: The new table; its bonds must be among this block's.
+            keep_families: What the new table's missing bonds are to a state-based material.
+                False (default): a cut, the families of the new table are those of a body
+                with that crack as a free surface (weights, weighted volumes, ghost bonds made
+                anew: a pre-existing crack). True: broken bonds (crack growth), which drop out
+                of the sums while the weights and weighted volumes stay those of this block's
+                families (the usual damage model of state-based PD: the weighted volume of
+                the reference configuration). Bond-based blocks are the same either way.
+
         Raises:
-            InputError: If the table does not belong to the block's particles and stencil.
+            InputError: If the table does not belong to the block's particles and stencil, or
+                (``keep_families``) holds a bond this block does not have.
         """
         if neighbours.table.shape != self.neighbours.table.shape or not np.array_equal(neighbours.offsets,
                                                                                         self.neighbours.offsets):
             raise InputError(f"with_neighbours: a table of shape {neighbours.table.shape} for PD zone "
                              f"{self.zone.name!r}, expected {self.neighbours.table.shape} on the block's stencil.")
+        families = (self.families if self.families is not None else self.neighbours) if keep_families else None
+        if families is not None and np.any(neighbours.bond_mask & ~families.bond_mask):
+            raise InputError(f"with_neighbours(keep_families=True): the table of PD zone {self.zone.name!r} has "
+                             "bonds its families do not; only broken bonds (removed ones) keep the families. "
+                             "Pass keep_families=False for a table of other bonds.")
         new = copy.copy(self)
         new.__dict__.pop("_K", None)
         new.__dict__.pop("diagonal_blocks", None)
         new.neighbours = neighbours
+        new.families = families
         if self.assembly is not None:
-            new.assembly = self._material_assembly(neighbours)
+            new.assembly = self._material_assembly(neighbours, families)
         return new
 
     @property

@@ -24,7 +24,12 @@ this form for any material that is not bond-based (its Poisson ratio from the ma
 
 A broken bond is removed from the neighbour table (:meth:`.bonds.Neighbours.without_bonds`,
 both ends), so the stiffness K^PD, the operators and the bond counts of the block built
-from the new table (:func:`with_neighbours`) see the cut lattice. The surface-correction
+from the new table (:func:`with_neighbours`) see the cut lattice. A state-based (LPS) block
+keeps the weights and weighted volumes of the families it had before the bonds broke (the
+broken bond drops out of the dilatation and the pair sums, as in Peridigm's damage model);
+re-weighting the cut families instead, as for a pre-existing crack, passes a broken bond's
+stiffness on to its neighbours and makes the crack jump a horizon at a time (the double
+cantilever beam at m = 3: 1.48 G_c dissipated, against 1.27 for bond-based PD). The surface-correction
 factors stay those of the intact zone (the usual choice: they describe the body's free
 surfaces, not the crack; Madenci & Oterkus 2014, section 4.2), the lattice constants of
 the bulk too.
@@ -121,8 +126,15 @@ def plane_fracture_energy(block: PDBlock, s0: float, axis: int, value: float) ->
     G_c of :func:`critical_stretch`; on the discrete lattice it differs (bulk lattice, m = 3, no
     partial volumes: 1.148 G_c), and near free surfaces the surface correction adds to it.
 
+    State-based (LPS) blocks: the springs are the pair part's
+    (:meth:`.lps.LPSAssembly.pair_springs`, the surface weights in them), and the dilatation
+    part, which is no sum over bonds, adds what it adds in Madenci & Oterkus' continuum value
+    relative to the pair part: ``G = G_pair (1 + (3/4)^4 (K - 5 mu / 3) / (3 mu))``, a factor
+    of 1 at nu = 1/4, where the LPS is a pair model (with the isotropic calibration, to its
+    small kd).
+
     Args:
-        block: A bond-based PD block (its K^PD is a sum of bond springs).
+        block: A bond-based PD block (its K^PD is a sum of bond springs) or an LPS block.
         s0: Critical stretch.
         axis: Normal of the plane (0, 1, 2).
         value: Its position; no particle may lie on it.
@@ -131,27 +143,37 @@ def plane_fracture_energy(block: PDBlock, s0: float, axis: int, value: float) ->
         G(s0) in energy / area.
 
     Raises:
-        InputError: For a material with its own assembly (state-based: no bond springs), a
-            particle on the plane, or a plane that no bond crosses.
+        InputError: For a material with its own assembly that is not an LPS, a particle on the
+            plane, or a plane that no bond crosses.
     """
-    if block.assembly is not None:
+    springs = getattr(block.assembly, "pair_springs", None)
+    if block.assembly is not None and springs is None:
         raise InputError(f"plane_fracture_energy: PD zone {block.zone.name!r} has material {block.material.name!r}, "
-                         "whose stiffness is not a sum of bond springs; use critical_stretch(..., state_based=True).")
+                         "whose stiffness is neither a sum of bond springs nor an LPS; use "
+                         "critical_stretch(..., state_based=True).")
     xa = block.x[:, int(axis)]
     d = xa - float(value)
     if np.any(np.abs(d) <= 1e-9 * block.dx):
         raise InputError(f"plane_fracture_energy: particles of PD zone {block.zone.name!r} lie on the plane "
                          f"{'xyz'[int(axis)]} = {value:g}; put the plane between two particle layers.")
-    K = block.stiffness_scipy()
-    rows = np.repeat(np.arange(block.n_particles), np.diff(K.indptr))
-    sel = (d[rows] > 0) & (d[K.indices] < 0)
+    factor = 1.0
+    if springs is None:
+        K = block.stiffness_scipy()
+        i = np.repeat(np.arange(block.n_particles), np.diff(K.indptr))
+        j = K.indices
+        k = -np.trace(K.data, axis1=1, axis2=2)
+    else:
+        i, j, k = springs()
+        nu, E = float(block.material.poisson_ratio), float(block.zone.E)
+        mu, bulk = E / (2.0 * (1.0 + nu)), E / (3.0 * (1.0 - 2.0 * nu))
+        factor = 1.0 + 0.75**4 * (bulk - 5.0 * mu / 3.0) / (3.0 * mu)
+    sel = (d[i] > 0) & (d[j] < 0) if springs is None else (d[i] > 0) != (d[j] > 0)
     if not sel.any():
         raise InputError(f"plane_fracture_energy: no bond of PD zone {block.zone.name!r} crosses the plane "
                          f"{'xyz'[int(axis)]} = {value:g}.")
-    k = -np.trace(K.data[sel], axis1=1, axis2=2)
-    xi2 = np.sum((block.x[K.indices[sel]] - block.x[rows[sel]]) ** 2, axis=1)
+    xi2 = np.sum((block.x[j[sel]] - block.x[i[sel]]) ** 2, axis=1)
     area = np.count_nonzero((d > 0) & (d <= block.dx * (1 + 1e-9))) * block.dx**2
-    return float(0.5 * s0**2 * np.sum(k * xi2) / area)
+    return float(0.5 * s0**2 * factor * np.sum(k[sel] * xi2) / area)
 
 
 def calibrated_critical_stretch(block: PDBlock, G_c: float, axis: int, value: float) -> float:
@@ -203,17 +225,20 @@ def first_failure_factor(block: PDBlock, u: npt.ArrayLike, s0: float) -> float:
     return float(s0 / smax) if smax > 0 else float("inf")
 
 
-def with_neighbours(block: PDBlock, neighbours: Neighbours) -> PDBlock:
+def with_neighbours(block: PDBlock, neighbours: Neighbours, keep_families: bool = False) -> PDBlock:
     """A copy of the block on another neighbour table of the same particles (e.g. with bonds broken).
 
     :meth:`.block.PDBlock.with_neighbours`: the stiffness is recomputed from the new table, a
     material with operators of its own (state-based) rebuilds them; the surface factors and
-    the bulk lattice constants are those of the original block (module notes).
+    the bulk lattice constants are those of the original block (module notes). With
+    ``keep_families`` a state-based material keeps this block's weights and weighted volumes
+    (broken bonds, what :func:`break_bonds` does); without, the new table's missing bonds are a
+    crack with free faces (a pre-existing crack).
 
     Raises:
         InputError: If the table does not belong to the block's particles and stencil.
     """
-    return block.with_neighbours(neighbours)
+    return block.with_neighbours(neighbours, keep_families=keep_families)
 
 
 class BondBreak:
@@ -268,4 +293,4 @@ def break_bonds(block: PDBlock, u: npt.ArrayLike, s0: float, max_bonds: int | No
         return BondBreak(block, over, 0, s_max)
     nb = block.neighbours.without_bonds(over)
     cut = block.neighbours.bond_mask & ~nb.bond_mask
-    return BondBreak(with_neighbours(block, nb), cut, int(cut.sum() // 2), s_max)
+    return BondBreak(with_neighbours(block, nb, keep_families=True), cut, int(cut.sum() // 2), s_max)

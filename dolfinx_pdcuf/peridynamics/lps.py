@@ -39,6 +39,8 @@ weights do), the bar is within 1.5 %. The zone's ``surface_correction`` ("volume
 "energy"), made for the bond-based model, scales the pair part on top; it stiffens the skin
 further and is not needed. A cut neighbour table (cracks) is a free surface to m_i and to the
 position-aware weights alike: the families are those of the table the block hands over.
+Broken bonds (crack growth, ``PDStencil.families``: the table before they broke) are not: they
+drop out of theta and the pair sums, while the weights and m_i stay those of the families.
 
 Exact for homogeneous strains is not exact under a strain gradient: in bending a surface
 particle's bonds, all pointing into the wall, see the strain at their midpoints, less than its
@@ -553,7 +555,12 @@ class LPSAssembly:
         i, k = np.nonzero(mask)  # directed bonds, row-major: sorted by i, then by neighbour
         j = table[i, k].astype(np.int64)
         r = nrm[k] * dx
+        # the families that set the weights and m_i: broken bonds (stencil.families) only drop out
+        fam = nb if stencil.families is None else stencil.families
+        fi, fk = (i, k) if fam is nb else np.nonzero(fam.bond_mask)
+        fj = j if fam is nb else fam.table[fi, fk].astype(np.int64)
         ws = wp = cf.w[k]  # dilatation and pair weights of the directed bonds
+        fw = cf.w[fk]  # the same on the families' bonds (for m_i)
         #: Particles whose family kept the nominal weights (position-aware surface; with the ghost
         #: surface all but the families the fit could not span).
         self.nominal_weights: npt.NDArray[np.bool_] = np.ones(n, dtype=bool)
@@ -565,7 +572,7 @@ class LPSAssembly:
                 raise InputError(f"LPS surface 'ghost' with the zone's surface_correction = "
                                  f"{stencil.surface_method!r}: the ghost bonds complete the families already, a "
                                  "correction on top would count the surface twice. Use surface_correction='none'.")
-            gm = nb.table < 0  # every missing bond: outside the zone, or cut (a crack face, a broken bond)
+            gm = fam.table < 0  # every missing bond of the families: outside the zone, or cut (a crack face)
             gm[:, nb.zero] = False
             rows = np.flatnonzero(gm.any(axis=1))
             # which families the fit spans (no solve: the fits themselves are made chunk by chunk in _ghost_rows)
@@ -575,18 +582,20 @@ class LPSAssembly:
             self.ghost_completed[comp] = True
             ghost = (comp, gm[comp])
             if not fitted.all():  # families the fit cannot span keep the position-aware weights
-                S, kept = _position_aware_weights(nb, cf.w, V / dx**3)
+                S, kept = _position_aware_weights(fam, cf.w, V / dx**3)
                 self.nominal_weights = kept | self.ghost_completed
                 ws = wp = np.where(self.ghost_completed[i], cf.w[k], S[i, k])
+                fw = np.where(self.ghost_completed[fi], cf.w[fk], S[fi, fk])
                 del S
         elif material.surface == "position-aware":
-            S, self.nominal_weights = _position_aware_weights(nb, cf.w, V / dx**3)
+            S, self.nominal_weights = _position_aware_weights(fam, cf.w, V / dx**3)
             ws = wp = S[i, k]
+            fw = S[fi, fk]
             del S
-        # m_i of the weights in use: the position-aware ones have the nominal m_i to the solve's
+        # m_i of the families' weights: the position-aware ones have the nominal m_i to the solve's
         # round-off, so theta of an isotropic expansion is exact to the summation's; the ghost
         # bonds (volume dx^3) add theirs
-        m_i = np.bincount(i, ws * V[j] * r * r, minlength=n)
+        m_i = np.bincount(fi, fw * V[fj] * (nrm[fk] * dx) ** 2, minlength=n)
         if ghost is not None:
             m_i[ghost[0]] += dx**5 * (ghost[1] * (cf.w * nrm**2)[None, :]).sum(axis=1)
         if np.any(m_i <= 0.0):
@@ -837,6 +846,16 @@ class LPSAssembly:
         if path not in _OPERATOR_PATHS:
             raise InputError(f"LPS operator: path = {path!r}; expected one of {_OPERATOR_PATHS}.")
         return LPSOperator(self)
+
+    def pair_springs(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """The pair part as springs: ``(i, j, k)`` of every unordered bond, ``k = c`` its axial stiffness.
+
+        The pair energy of a bond is ``k e^2 / 2`` with ``e = n . (u_j - u_i)`` its extension
+        (the pair rows of g, surface weights included); the dilatation part and the ghost rows
+        are not bond springs and are not in it.
+        """
+        bi, bj = self._pair[0], self._pair[1]
+        return bi, bj, self._c[: bi.size].copy()
 
     def dilatation(self, u: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Dilatation theta_i of every particle (N,), ``theta = D u``."""

@@ -82,6 +82,9 @@ class PDStencil:
         dx: Grid spacing.
         surface_method: ``"none"``, ``"volume"`` or ``"energy"``.
         surface: Particle surface factors of that method (:func:`.corrections.surface_factors`).
+        families: The table whose families set a state-based material's weights and weighted
+            volumes (bonds broken by crack growth: the table before they broke, so that a broken
+            bond only drops out of the sums); None: ``neighbours`` itself.
     """
 
     x: npt.NDArray[np.float64] = field(repr=False)
@@ -95,6 +98,7 @@ class PDStencil:
     dx: float
     surface_method: str = "none"
     surface: npt.NDArray[np.float64] | None = field(default=None, repr=False)
+    families: Neighbours | None = field(default=None, repr=False)
 
 
 @runtime_checkable
