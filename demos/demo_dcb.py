@@ -56,12 +56,21 @@
 # costs 1.14 $G_c$ but the arms come out 6 - 12 % too compliant, and the load is within 2.3 %
 # of beam theory, the two errors partly cancelling. docs/results.md has the measurements.
 #
+# **A state-based zone** (`--material lps`, any Poisson ratio with `--nu`): the linearised
+# state-based solid with its position-aware surface. Its critical stretch is Madenci &
+# Oterkus' state-based one, calibrated the same way on the lattice's mid-plane (the pair
+# part's springs, the dilatation part in the continuum proportion). A broken bond drops out
+# of its particles' sums while their weights and weighted volumes stay those of the
+# pre-cracked families (the usual damage model of state-based PD), and beam theory's $\chi$
+# follows $\nu$.
+#
 # Outputs: the load-opening curve (PNG and JSON), the particle fields (displacement and
 # damage) of every load step as an XDMF time series for ParaView, progress lines per step.
 # `--all-pd` also runs the same specimen with PD over nearly its whole length (the beams
 # only as 3 mm grips at the load line and at the clamp) and compares the costs.
 #
-# Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]`
+# Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]
+# [--material {bond-based,lps}] [--nu NU]`
 # (the default: about 7 minutes on two cores, with `--all-pd` 45; `--m 4 --dx 0.375`: 2 hours).
 
 # +
@@ -95,6 +104,15 @@ def _options(parser) -> None:
                         help="horizon in grid spacings, delta = m dx (default 3)")
     parser.add_argument("--all-pd", action="store_true",
                         help="also run the all-PD specimen (PD from y = 3 to 66) at the same dx and m")
+    parser.add_argument("--material", choices=MATERIALS, default="bond-based",
+                        help="PD material of the zone: bond-based (default, volume surface correction) or the "
+                             "state-based LPS (its position-aware surface)")
+    parser.add_argument("--nu", type=float, default=None,
+                        help="Poisson ratio of the specimen (default 0.25; another value needs --material lps)")
+
+
+#: The zone's PD materials the demo offers (the zone option each stands for is in ``Specimen.scene``).
+MATERIALS = ("bond-based", "lps")
 
 
 args = demo_options("demo_dcb", "DCB: crack growth in a PD zone between CUF arms, against corrected beam theory",
@@ -102,7 +120,14 @@ args = demo_options("demo_dcb", "DCB: crack growth in a PD zone between CUF arms
 out = args.out
 enable_logging()
 
-E, NU, G_C = 1.0e4, 0.25, 0.1  # MPa, -, N/mm
+E, G_C = 1.0e4, 0.1  # MPa, N/mm
+NU = args.nu if args.nu is not None else 0.25
+STATE_BASED = args.material == "lps"
+if not (np.isfinite(NU) and -1.0 < NU < 0.5):
+    raise SystemExit(f"demo_dcb.py: --nu {NU!r}; expected a Poisson ratio in (-1, 0.5).")
+if abs(NU - 0.25) > 1e-12 and not STATE_BASED:
+    raise SystemExit(f"demo_dcb.py: --nu {NU:g} with the bond-based material, whose Poisson ratio is 1/4; add "
+                     "--material lps (state-based, any nu) or drop --nu.")
 B, H, L, A0 = 3.0, 3.0, 70.0, 22.0  # width, arm thickness, length, pre-crack (mm)
 M = args.m if args.m is not None else 3.0  # horizon in grid spacings
 DX = args.dx if args.dx is not None else (0.75 if args.quick else 0.5)
@@ -131,7 +156,8 @@ def compliance_cbt(a):
     return 8.0 * (np.asarray(a) + CHI * H) ** 3 / (E * B * H**3)
 
 
-print(f"chi = {CHI:.4f}, s0 = {critical_stretch(G_C, E, M * DX):.4e} (dx = {DX}, delta = {M * DX})")
+print(f"chi = {CHI:.4f}, continuum s0 = {critical_stretch(G_C, E, M * DX, NU, state_based=STATE_BASED):.4e} "
+      f"(dx = {DX}, delta = {M * DX}, {args.material}, nu = {NU:g})")
 # -
 
 # ## The scene
@@ -163,8 +189,9 @@ class Specimen:
         n_arm = max(1, int(round(self.y1 / 3.0)))
         arm_ends = tuple(np.linspace(0.0, self.y1, n_arm + 1))
         body_ends = (self.y1,) + tuple(np.linspace(self.y2, L, max(1, int(round((L - self.y2) / 5.0))) + 1))
-        zone = PDPart("dcb", (0.0, self.y1, -H), (B, self.y2, H), dx=DX, E=E, m=M, layout="cell",
-                      surface_correction="volume")
+        pd = ({"material": {"model": "lps", "nu": NU}} if STATE_BASED
+              else {"surface_correction": "volume"})
+        zone = PDPart("dcb", (0.0, self.y1, -H), (B, self.y2, H), dx=DX, E=E, m=M, layout="cell", **pd)
         return Scene(
             beams=(BeamPart("arm_up", up, "L9", arm_ends), BeamPart("arm_lo", lo, "L9", arm_ends),
                    BeamPart("body", body, "L9", body_ends)),
@@ -252,7 +279,8 @@ def run(spec: Specimen) -> dict:
     model = with_blocks(sm.hybrid, [with_neighbours(blk, intact.without_bonds(cut))])
     t_build = time.perf_counter() - t0
     route = "condensed" if sm.pd_dofs <= 20_000 else "condensed-gmg"
-    s0 = calibrated_critical_stretch(blk, G_C, 2, 0.0) if spec.calibrated else critical_stretch(G_C, E, blk.delta)
+    s0 = (calibrated_critical_stretch(blk, G_C, 2, 0.0) if spec.calibrated
+          else critical_stretch(G_C, E, blk.delta, NU, state_based=STATE_BASED))
     d_max = float(compliance_cbt(A_MAX) * p_cbt(A_MAX))
     d_first = float(compliance_cbt(A0) * p_cbt(A0))
     targets = d_first * 0.95 * (1 + STEP) ** np.arange(0, int(np.log(d_max / (0.95 * d_first)) / np.log1p(STEP)) + 1)
@@ -359,7 +387,8 @@ try:
     fig.savefig(out / "dcb_curve.png", dpi=120)
 except ImportError:
     print("matplotlib not installed: no PNG written")
-(out / "results.json").write_text(json.dumps({"chi": CHI, "dx": DX, "G_c": G_C, "results": results}, indent=1))
+(out / "results.json").write_text(json.dumps({"chi": CHI, "dx": DX, "m": M, "material": args.material, "nu": NU,
+                                             "G_c": G_C, "results": results}, indent=1))
 print(f"\nwrote {out / 'results.json'}, {out / 'dcb_curve.png'} and {out}/*_particles.xdmf (time series)")
 show_figures(out / "dcb_curve.png")  # in a notebook only (the docs)
 # -

@@ -159,3 +159,27 @@ def test_demo_dcb_quick(tmp_path):
     assert r["reuse_max_difference"] < 1e-6
     assert (tmp_path / "coupled_particles.xdmf").stat().st_size > 0
     assert (tmp_path / "dcb_curve.png").stat().st_size > 0
+
+
+def test_demo_dcb_quick_state_based(tmp_path):
+    """The DCB with a state-based (LPS) zone at nu = 0.3 (demos/demo_dcb.py --quick --material lps
+    --nu 0.3): beam theory's chi follows nu (0.6544 at 1/4), the critical stretch is the state-based one
+    calibrated on the lattice's mid-plane, broken bonds keep their families' weights. The elastic
+    compliance within 3 % of corrected beam theory (measured -0.6 %); the crack grows beyond 28 and the
+    load there is within 12 % of P_c (measured +7.8 %).
+    """
+    subprocess.run([sys.executable, str(DEMOS / "demo_dcb.py"), str(tmp_path), "--quick", "--material", "lps",
+                    "--nu", "0.3"], check=True, timeout=900)
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["material"] == "lps" and res["nu"] == 0.3
+    assert abs(res["chi"] - 0.6544) > 1e-3
+    r = res["results"][0]
+    assert r["stopped"] in ("done", "interface")
+    assert abs(r["initial_compliance"] / r["compliance_cbt_a0"] - 1.0) < 0.03
+    grown = [q for q in r["rows"] if q["a"] > 22.0 + 2 * 2.25]
+    assert grown and grown[-1]["a"] >= 28.0
+    assert max(abs(q["err_pct"]) for q in grown) < 12.0
+    assert sum(q["broken"] for q in r["rows"]) == r["bonds_broken"] > 0
+    bad = subprocess.run([sys.executable, str(DEMOS / "demo_dcb.py"), str(tmp_path), "--quick", "--nu", "0.3"],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode != 0 and "--material lps" in bad.stderr
