@@ -14,7 +14,10 @@ every stretch, ``s(lambda) = lambda s_1``. The driver :func:`grow` uses that:
    ``lambda s_1 > s0`` breaks (or the ``max_bonds`` most stretched), the blocks re-assemble
    K^PD from the new neighbour tables, the model is solved again (``U_1`` of the cut lattice;
    under displacement control lambda follows the new compliance), until no bond breaks;
-   then the next target. A broken bond stays broken (it is gone from the table).
+   then the next target. A broken bond stays broken (it is gone from the table). A
+   state-based (LPS) zone keeps the weights and weighted volumes of its families as they
+   were when growth started: the broken bonds only drop out of its sums
+   (:func:`~dolfinx_pdcuf.peridynamics.fracture.break_bonds`).
 3. **The tied layer.** Growth damage (bonds broken by the driver) within ``interface_margin``
    (default one horizon) of a tied particle stops the run with ``GrowthResult.stopped =
    "interface"`` and a message: the crack would reach the beam, whose kinematics know no crack.

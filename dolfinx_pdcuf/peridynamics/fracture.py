@@ -24,15 +24,15 @@ this form for any material that is not bond-based (its Poisson ratio from the ma
 
 A broken bond is removed from the neighbour table (:meth:`.bonds.Neighbours.without_bonds`,
 both ends), so the stiffness K^PD, the operators and the bond counts of the block built
-from the new table (:func:`with_neighbours`) see the cut lattice. A state-based (LPS) block
-keeps the weights and weighted volumes of the families it had before the bonds broke (the
-broken bond drops out of the dilatation and the pair sums, as in Peridigm's damage model);
-re-weighting the cut families instead, as for a pre-existing crack, passes a broken bond's
-stiffness on to its neighbours and makes the crack jump a horizon at a time (the double
-cantilever beam at m = 3: 1.48 G_c dissipated, against 1.27 for bond-based PD). The surface-correction
+from the new table (:func:`with_neighbours`) see the cut lattice. The surface-correction
 factors stay those of the intact zone (the usual choice: they describe the body's free
 surfaces, not the crack; Madenci & Oterkus 2014, section 4.2), the lattice constants of
-the bulk too.
+the bulk too. Likewise a state-based (LPS) block keeps the weights and weighted volumes of
+the families it had before the bonds broke: the broken bond drops out of the dilatation and
+the pair sums, as in Peridigm's damage model. Re-weighting the cut families instead, as for a
+pre-existing crack, hands a broken bond's stiffness on to its neighbours and makes the crack
+jump a horizon at a time (the double cantilever beam at m = 3, dx = 0.5: 1.48 G_c dissipated,
+against 1.33 with the families kept).
 
 Damage is that of :func:`.cracks.damage` (the share of a particle's bonds lost against a
 reference table, the uncut lattice or the table when growth started).
