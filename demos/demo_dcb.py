@@ -71,7 +71,8 @@
 #
 # Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]
 # [--material {bond-based,lps}] [--nu NU]`
-# (the default: about 7 minutes on two cores, with `--all-pd` 45; `--m 4 --dx 0.375`: 2 hours).
+# (the default: about 7 minutes on two cores, with `--all-pd` 45; `--m 4 --dx 0.375`: 2 hours;
+# `--material lps`: 4.5 minutes, with `--all-pd` 38, with `--nu 0.3` 16).
 
 # +
 from __future__ import annotations
