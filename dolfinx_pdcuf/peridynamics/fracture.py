@@ -67,6 +67,17 @@ __all__ = [
 _CHUNK = 1 << 14
 
 
+def _state_based_terms(E: float, nu: float) -> tuple[float, float]:
+    """Madenci & Oterkus' state-based ``G_c / (delta s0^2)`` split into its pair and dilatation parts.
+
+    ``(3 mu, (3/4)^4 (K - 5 mu / 3))``, ``mu = E / (2 (1 + nu))``, ``K = E / (3 (1 - 2 nu))``; the
+    second is 0 at nu = 1/4.
+    """
+    K = E / (3.0 * (1.0 - 2.0 * nu))
+    mu = E / (2.0 * (1.0 + nu))
+    return 3.0 * mu, 0.75**4 * (K - 5.0 * mu / 3.0)
+
+
 def critical_stretch(G_c: float, E: float, delta: float, nu: float = 0.25, state_based: bool = False) -> float:
     """Critical stretch s0 from the fracture energy (3D).
 
@@ -95,14 +106,14 @@ def critical_stretch(G_c: float, E: float, delta: float, nu: float = 0.25, state
             raise InputError(f"critical_stretch: {name} = {v!r}; expected a finite positive number.")
     if not (-1.0 < nu < 0.5):
         raise InputError(f"critical_stretch: nu = {nu!r}; expected -1 < nu < 1/2.")
-    K = E / (3.0 * (1.0 - 2.0 * nu))
     if not state_based:
         if abs(nu - 0.25) > 1e-12:
             raise InputError(f"critical_stretch: nu = {nu!r} for a bond-based solid, whose Poisson ratio is 1/4; "
                              "pass nu=0.25 or state_based=True.")
+        K = E / (3.0 * (1.0 - 2.0 * nu))
         return float(np.sqrt(5.0 * G_c / (9.0 * K * delta)))
-    mu = E / (2.0 * (1.0 + nu))
-    return float(np.sqrt(G_c / ((3.0 * mu + 0.75**4 * (K - 5.0 * mu / 3.0)) * delta)))
+    pair, dilatation = _state_based_terms(E, nu)
+    return float(np.sqrt(G_c / ((pair + dilatation) * delta)))
 
 
 def zone_critical_stretch(block: PDBlock, G_c: float) -> float:
@@ -164,9 +175,8 @@ def plane_fracture_energy(block: PDBlock, s0: float, axis: int, value: float) ->
         k = -np.trace(K.data, axis1=1, axis2=2)
     else:
         i, j, k = springs()
-        nu, E = float(block.material.poisson_ratio), float(block.zone.E)
-        mu, bulk = E / (2.0 * (1.0 + nu)), E / (3.0 * (1.0 - 2.0 * nu))
-        factor = 1.0 + 0.75**4 * (bulk - 5.0 * mu / 3.0) / (3.0 * mu)
+        pair, dilatation = _state_based_terms(float(block.zone.E), float(block.material.poisson_ratio))
+        factor = 1.0 + dilatation / pair
     sel = (d[i] > 0) & (d[j] < 0) if springs is None else (d[i] > 0) != (d[j] > 0)
     if not sel.any():
         raise InputError(f"plane_fracture_energy: no bond of PD zone {block.zone.name!r} crosses the plane "
