@@ -8,7 +8,9 @@
   the ranks of a communicator when the rows are distributed; nearly dependent rows are
   dropped.
 * :func:`near_nullspace`: a PETSc near null space (``MatSetNearNullSpace``) from such rows.
-* :func:`block_diag_csr`: ``diag(A_0, A_1, ...)`` in CSR by concatenating the parts' arrays.
+* :func:`stack_rows` / :func:`block_diag_csr`: row blocks (column-shifted) and block
+  diagonals in CSR, written once into the result's arrays; a part may be a planned assembly
+  that writes itself there (the PD stencil rows), so K is never held twice.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError
 
-__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions", "same_on_all_ranks"]
+__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions", "same_on_all_ranks",
+           "stack_rows"]
 
 
 def rigid_body_motions(x: npt.ArrayLike, centre: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
@@ -107,31 +110,63 @@ def near_nullspace(rows: npt.ArrayLike, comm: MPI.Comm = MPI.COMM_SELF, template
     return ns
 
 
-def block_diag_csr(parts: Sequence[sp.sparray | sp.spmatrix]) -> sp.csr_array:
-    """``diag(parts[0], parts[1], ...)`` as CSR, by concatenating the parts' CSR arrays.
+def block_diag_csr(parts: Sequence[Any]) -> sp.csr_array:
+    """``diag(parts[0], parts[1], ...)`` as CSR (:func:`stack_rows` with the column offsets of the diagonal).
 
     scipy's ``block_diag`` goes through COO and a sort of all entries; on the full S2 system
-    (105 M nonzeros) that took 8 s, this takes a copy of the arrays.
+    (105 M nonzeros) that took 8 s, this takes a copy of the arrays, and none for the parts
+    that write themselves (:func:`stack_rows`).
     """
-    csr = [p if isinstance(p, sp.csr_array) else sp.csr_array(p) for p in parts]
-    for k, p in enumerate(csr):
-        if not p.has_canonical_format:  # sorted, no duplicates; on a copy, not on the caller's
-            csr[k] = p = p.copy()
-            p.sum_duplicates()
-    nr = np.cumsum([0] + [p.shape[0] for p in csr])
-    nc = np.cumsum([0] + [p.shape[1] for p in csr])
-    nz = np.cumsum([0] + [p.nnz for p in csr])
-    idx = np.int32 if max(nc[-1], nz[-1]) < np.iinfo(np.int32).max else np.int64
-    # written once into the result's arrays (no per-part temporaries)
+    offsets = np.cumsum([0] + [p.shape[1] for p in parts])
+    return stack_rows(list(zip(parts, offsets[:-1].tolist())), int(offsets[-1]))
+
+
+def stack_rows(parts: Sequence[tuple[Any, int]], n_cols: int) -> sp.csr_array:
+    """Row blocks stacked into one CSR matrix, each with its columns shifted by its offset.
+
+    The result's arrays are allocated once and every part is written into its slice. A part
+    is a sparse matrix (its CSR arrays copied, canonicalised on a copy if they are not) or a
+    planned assembly that writes itself: an object with ``shape``, ``nnz``,
+    ``indptr(dtype)`` (its row pointer from 0) and ``fill(data, indices, col_offset)``, as
+    :class:`~dolfinx_pdcuf.peridynamics.stiffness.StencilRows`. With such parts the matrix
+    is assembled straight into the whole (on S2 the copy of K^PD into K took 1.8 s and
+    doubled its memory for a moment).
+
+    Args:
+        parts: ``(part, column offset)`` pairs, in row order.
+        n_cols: Columns of the result.
+
+    Returns:
+        The stacked matrix (int32 indices when they fit, else int64).
+    """
+    blocks = []
+    for p, off in parts:
+        if not hasattr(p, "fill"):
+            p = p if isinstance(p, sp.csr_array) else sp.csr_array(p)
+            if not p.has_canonical_format:  # sorted, no duplicates; on a copy, not on the caller's
+                p = p.copy()
+                p.sum_duplicates()
+        blocks.append((p, int(off)))
+    nr = np.cumsum([0] + [p.shape[0] for p, _ in blocks])
+    nz = np.cumsum([0] + [p.nnz for p, _ in blocks])
+    idx = np.int32 if max(n_cols, nz[-1]) < np.iinfo(np.int32).max else np.int64
     indptr = np.empty(int(nr[-1]) + 1, dtype=idx)
     indices = np.empty(int(nz[-1]), dtype=idx)
-    data = np.empty(int(nz[-1]), dtype=np.result_type(*[p.data.dtype for p in csr]) if csr else np.float64)
-    for k, p in enumerate(csr):
-        np.add(p.indptr[:-1], nz[k], out=indptr[nr[k]:nr[k + 1]], casting="unsafe")
-        np.add(p.indices, nc[k], out=indices[nz[k]:nz[k + 1]], casting="unsafe")
-        data[nz[k]:nz[k + 1]] = p.data
+    dtypes = [np.float64 if hasattr(p, "fill") else p.data.dtype for p, _ in blocks]
+    data = np.empty(int(nz[-1]), dtype=np.result_type(*dtypes) if dtypes else np.float64)
+    for k, (p, off) in enumerate(blocks):
+        rows, ents = slice(nr[k], nr[k + 1]), slice(nz[k], nz[k + 1])
+        if hasattr(p, "fill"):
+            np.add(p.indptr(np.int64)[:-1], nz[k], out=indptr[rows], casting="unsafe")
+            p.fill(data[ents], indices[ents], off)
+        else:
+            np.add(p.indptr[:-1], nz[k], out=indptr[rows], casting="unsafe")
+            np.add(p.indices, off, out=indices[ents], casting="unsafe")
+            data[ents] = p.data
     indptr[-1] = nz[-1]
-    return sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(nc[-1])))
+    A = sp.csr_array((data, indices, indptr), shape=(int(nr[-1]), int(n_cols)))
+    A.has_canonical_format = True  # every row is one part's row, and the parts are canonical
+    return A
 
 
 def same_on_all_ranks(comm: MPI.Comm, value: Any, what: str) -> None:

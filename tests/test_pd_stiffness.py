@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 import dolfinx_pdcuf  # noqa: F401  (MPI before PETSc)
 import dolfinx_pdcuf.peridynamics.stiffness as stiffness
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.linalg import stack_rows
 from dolfinx_pdcuf.peridynamics import (
     Box,
     BoxUnion,
@@ -247,6 +248,38 @@ def test_csr_rows_equal_bsr_path(surface: str, subset: str, drop: bool, monkeypa
     inner = np.ones(K.nnz - 1, dtype=bool)  # consecutive entries of one row
     inner[K.indptr[1:-1] - 1] = False
     assert K.has_sorted_indices and np.all(np.diff(K.indices)[inner] > 0)  # strictly increasing columns
+
+
+@pytest.mark.parametrize("surface", ["none", "energy"])
+def test_stencil_rows_written_into_a_stacked_matrix(surface: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """StencilRows written by stack_rows into a larger matrix, columns shifted, beside a copied part and
+    a second stencil part = the parts assembled alone and stacked by scipy (values bit for bit).
+    """
+    monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 20 * 9 * 123)  # several chunks per part
+    block = l_block(surface)
+    n = block.n_particles
+    dropped = np.flatnonzero(block.x[:, 1] < 1.0)
+    rows = np.sort(np.random.default_rng(7).choice(n, n // 2, replace=False))
+    args = (block.neighbours, block.blocks)
+    a = assemble_csr_rows(*args, rows, surface, block.surface, dropped)
+    b = assemble_csr_rows(*args, None, surface, block.surface)
+    other = sp.random_array((5, 40), density=0.3, format="csr", rng=np.random.default_rng(1))
+    plan_a = stiffness.StencilRows(*args, rows, surface, block.surface, dropped)
+    plan_b = stiffness.StencilRows(*args, None, surface, block.surface)
+    assert (plan_a.nnz, plan_a.shape, plan_b.nnz) == (a.nnz, a.shape, b.nnz)
+    offsets = [7, 3 * n + 7 + 11, 0]
+    n_cols = 2 * 3 * n + 7 + 11
+    ref = sp.csr_array(sp.vstack([
+        sp.hstack([sp.csr_array((a.shape[0], 7)), a, sp.csr_array((a.shape[0], n_cols - 7 - a.shape[1]))]),
+        sp.hstack([sp.csr_array((b.shape[0], offsets[1])), b]),
+        sp.hstack([other, sp.csr_array((5, n_cols - 40))])], format="csr"))
+    ref.sort_indices()
+    got = stack_rows([(plan_a, offsets[0]), (plan_b, offsets[1]), (other, offsets[2])], n_cols)
+    assert got.indices.dtype == np.int32 and got.has_canonical_format
+    assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)
+    assert np.array_equal(got.data, ref.data)
+    with pytest.raises(InputError, match="entries needed"):
+        plan_a.fill(np.empty(plan_a.nnz - 1), np.empty(plan_a.nnz - 1, dtype=np.int32))
 
 
 @pytest.mark.parametrize("surface", ["none", "volume"])

@@ -60,10 +60,10 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks
+from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks, stack_rows
 from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.peridynamics import PDBlock
-from dolfinx_pdcuf.peridynamics.stiffness import assemble_csr_rows, remove_bonds_among
+from dolfinx_pdcuf.peridynamics.stiffness import StencilRows, remove_bonds_among
 from dolfinx_pdcuf.solvers import SolveInfo, solve_petsc
 
 __all__ = ["HybridModel", "HybridSolution", "HybridSolveInfo", "KKT_OPTIONS", "CONDENSED_OPTIONS", "PDSymmetry",
@@ -520,6 +520,14 @@ class HybridModel:
         Raises:
             InputError: If ``dofs`` does not hold whole particles (3 i, 3 i + 1, 3 i + 2).
         """
+        part = self.pd_rows_part(b, dofs)
+        return stack_rows([(part, 0)], part.shape[1]) if isinstance(part, StencilRows) else part
+
+    def pd_rows_part(self, b: int, dofs: npt.NDArray[np.int64]) -> StencilRows | sp.csr_array:
+        """:meth:`pd_stiffness_rows` as a part of :func:`~dolfinx_pdcuf.linalg.stack_rows`: for a pair-stencil
+        zone the planned assembly (:class:`~dolfinx_pdcuf.peridynamics.stiffness.StencilRows`, written straight
+        into the stacked matrix), otherwise the rows.
+        """
         dofs = np.asarray(dofs, dtype=np.int64)
         blk = self.blocks[b]
         drop = self._drop_sets(b)
@@ -528,8 +536,8 @@ class HybridModel:
             if dofs.size % 3 or not np.array_equal(dofs, (3 * parts[:, None] + np.arange(3)).ravel()):
                 raise InputError(f"pd_stiffness_rows: the rows of PD zone {blk.zone.name!r} must be whole particles "
                                  "(3 i, 3 i + 1, 3 i + 2 for each particle i, ascending).")
-            return assemble_csr_rows(blk.neighbours, blk.blocks, parts, blk.zone.surface_correction, blk.surface,
-                                     dropped=drop or None)
+            return StencilRows(blk.neighbours, blk.blocks, parts, blk.zone.surface_correction, blk.surface,
+                               dropped=drop or None)
         return sp.csr_array(sp.csr_array(self.pd_stiffness(b))[dofs])
 
     def stiffness(self) -> sp.csr_array:
@@ -540,12 +548,15 @@ class HybridModel:
         """
         if self._K is None:
             t0 = time.perf_counter()
-            parts = [self.pd_stiffness(b) for b in range(len(self.blocks))]
+            # a pair-stencil block is planned here and written straight into K (no copy of K^PD)
+            parts = [self.pd_rows_part(b, np.arange(blk.n_dofs)) if self._from_stencil(b, self._drop_sets(b))
+                     else self.pd_stiffness(b) for b, blk in enumerate(self.blocks)]
             t1 = time.perf_counter()
             parts.append(self.beam_model.stiffness())
+            t2 = time.perf_counter()
             self._K = block_diag_csr(parts)
-            self.times["assemble_pd"] = t1 - t0
-            self.times["assemble_fe"] = time.perf_counter() - t1
+            self.times["assemble_pd"] = t1 - t0 + time.perf_counter() - t2  # the writing of K is the PD rows'
+            self.times["assemble_fe"] = t2 - t1
         return self._K
 
     def load_vector(self) -> npt.NDArray[np.float64]:

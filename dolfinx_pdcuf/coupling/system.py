@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import same_on_all_ranks
+from dolfinx_pdcuf.linalg import same_on_all_ranks, stack_rows
 
 __all__ = ["CoupledSystem", "petsc_from_rows"]
 
@@ -208,15 +208,16 @@ class CoupledSystem:
             return
         owned = self.layout.owned
         parts = []
-        for b in range(len(model.blocks)):
+        for b in range(len(model.blocks)):  # planned, written straight into K_local (stack_rows)
             sl = model.block_dofs(b)
             d = owned[(owned >= sl.start) & (owned < sl.stop)] - sl.start
-            parts.append((model.pd_stiffness_rows(b, d), sl.start))
+            parts.append((model.pd_rows_part(b, d), sl.start))
         t2 = time.perf_counter()
         fe = owned[owned >= model.fe_offset] - model.fe_offset
         parts.append((sp.csr_array(model.beam_model.stiffness())[fe], model.fe_offset))
-        self.K_local = _stack_rows(parts, model.num_dofs)
-        self.times = {"layout": t1 - t0, "assemble_pd": t2 - t1, "assemble_fe": time.perf_counter() - t2}
+        t3 = time.perf_counter()
+        self.K_local = stack_rows(parts, model.num_dofs)
+        self.times = {"layout": t1 - t0, "assemble_pd": t2 - t1 + time.perf_counter() - t3, "assemble_fe": t3 - t2}
 
     # ------------------------------------------------------------------ products
     def K_times(self, U: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -396,18 +397,6 @@ def _fingerprint(model: Any) -> tuple[Any, ...]:
     return (model.num_dofs, tuple(b.n_particles for b in model.blocks), int(model.B.nnz),
             int(model.constrained_dofs().size), float(np.round(np.abs(F).sum(), 9)),
             float(np.round(np.abs(model.B.data).sum(), 9)))
-
-
-def _stack_rows(parts: list[tuple[sp.csr_array, int]], n_cols: int) -> sp.csr_array:
-    """Row blocks stacked, each with its columns shifted by its offset (CSR arrays concatenated)."""
-    csr = [(sp.csr_array(p), off) for p, off in parts]
-    nz = np.cumsum([0] + [p.nnz for p, _ in csr])
-    idx = np.int32 if max(n_cols, nz[-1]) < np.iinfo(np.int32).max else np.int64
-    indptr = np.concatenate([p.indptr[:-1].astype(idx) + idx(nz[k]) for k, (p, _) in enumerate(csr)]
-                            + [np.array([nz[-1]], idx)])
-    indices = np.concatenate([p.indices.astype(idx) + idx(off) for p, off in csr])
-    data = np.concatenate([p.data for p, _ in csr])
-    return sp.csr_array((data, indices, indptr), shape=(sum(p.shape[0] for p, _ in csr), n_cols))
 
 
 _CHUNK_NNZ = 1 << 18

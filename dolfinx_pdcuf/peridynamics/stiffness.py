@@ -45,7 +45,6 @@ _PATTERN_CHUNK = 1 << 12  # rows per chunk of the pattern lookup (temporaries ~ 
 _MAX_TEMPLATES = 1024  # neighbour patterns kept as row templates by assemble_csr_rows (~13 kB each at m = 3)
 _MISSING = np.iinfo(np.int32).min  # marks a missing or dropped neighbour in a template key
 _V3F = np.dtype((np.void, 24))  # 3 float64 values of a scalar row (one neighbour) as one item
-_V3I = np.dtype((np.void, 12))  # their 3 int32 column indices
 
 
 def stencil_blocks(
@@ -273,115 +272,167 @@ def assemble_csr_rows(
         InputError: On blocks of the wrong shape, an unknown surface method, bad ``rows`` or
             ``dropped`` indices, or more entries or columns than int32 indices can address.
     """
-    table = nbrs.table
-    n, n_off = table.shape
-    z = nbrs.zero
-    blocks = np.asarray(blocks, dtype=np.float64)
-    if blocks.shape != (n_off, 3, 3):
-        raise InputError(f"assemble_csr_rows: blocks of shape {blocks.shape}, expected ({n_off}, 3, 3), one 3x3 "
-                         "block per stencil offset (stencil_blocks).")
-    if surface_method not in ("none", "volume", "energy"):
-        raise InputError(f"assemble_csr_rows: surface_method = {surface_method!r}; expected 'none', 'volume' or "
-                         "'energy'.")
-    if 3 * n > _INDEX_MAX:
-        raise InputError(f"assemble_csr_rows: {3 * n} columns exceed the int32 index range; split the PD zone.")
-    sel = _row_selection(rows, n)
-    n_rows = n if sel is None else int(sel.size)
-    first = 0  # rows first, first + 1, ... when sel is None (a contiguous range is read as slices)
-    if sel is not None and (sel.size == 0 or sel[-1] - sel[0] == sel.size - 1):
-        first, sel = (int(sel[0]) if sel.size else 0), None
-    mark = _dropped_labels(dropped, n)  # mark[n] = -1, so the missing neighbours (-1) are in no set
+    plan = StencilRows(nbrs, blocks, rows, surface_method, surface, dropped)
+    data = np.empty(plan.nnz, dtype=np.float64)
+    indices = np.empty(plan.nnz, dtype=np.int32)
+    plan.fill(data, indices)
+    K = sp.csr_array((data, indices, plan.indptr()), shape=plan.shape, copy=False)
+    K.has_sorted_indices = True
+    return K
 
-    def chunk_rows(s: int, e: int) -> slice | npt.NDArray[np.int64]:
-        return slice(first + s, first + e) if sel is None else sel[s:e]
 
-    def particles(s: int, e: int) -> npt.NDArray[np.int32]:
-        return np.arange(first + s, first + e, dtype=np.int32) if sel is None else sel[s:e].astype(np.int32)
+class StencilRows:
+    """The scalar-CSR rows of K^PD planned from the stencil (:func:`assemble_csr_rows` in two steps).
 
-    def kept(idx: slice | npt.NDArray[np.int64], tbl: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+    The constructor does the first pass (the kept entries of every row, hence ``nnz`` and the
+    row pointer, and the row templates); :meth:`fill` the second, into arrays the caller
+    gives: a slice of a larger matrix's arrays, with its columns shifted, so that K of the
+    coupled model is written once (:func:`dolfinx_pdcuf.linalg.stack_rows`) instead of being
+    assembled per block and copied into the whole.
+
+    Args: as :func:`assemble_csr_rows`.
+
+    Attributes:
+        shape: ``(3 len(rows), 3 N)``.
+        nnz: The stored entries.
+    """
+
+    def __init__(
+        self,
+        nbrs: Neighbours,
+        blocks: npt.NDArray[np.float64],
+        rows: npt.ArrayLike | None = None,
+        surface_method: str = "none",
+        surface: npt.NDArray[np.float64] | None = None,
+        dropped: npt.ArrayLike | Sequence[npt.ArrayLike] | None = None,
+    ) -> None:
+        table = nbrs.table
+        n, n_off = table.shape
+        blocks = np.asarray(blocks, dtype=np.float64)
+        if blocks.shape != (n_off, 3, 3):
+            raise InputError(f"assemble_csr_rows: blocks of shape {blocks.shape}, expected ({n_off}, 3, 3), one 3x3 "
+                             "block per stencil offset (stencil_blocks).")
+        if surface_method not in ("none", "volume", "energy"):
+            raise InputError(f"assemble_csr_rows: surface_method = {surface_method!r}; expected 'none', 'volume' or "
+                             "'energy'.")
+        if 3 * n > _INDEX_MAX:
+            raise InputError(f"assemble_csr_rows: {3 * n} columns exceed the int32 index range; split the PD zone.")
+        sel = _row_selection(rows, n)
+        n_rows = n if sel is None else int(sel.size)
+        first = 0  # rows first, first + 1, ... when sel is None (a contiguous range is read as slices)
+        if sel is not None and (sel.size == 0 or sel[-1] - sel[0] == sel.size - 1):
+            first, sel = (int(sel[0]) if sel.size else 0), None
+        self._nbrs, self._blocks, self._surface_method, self._surface = nbrs, blocks, surface_method, surface
+        self._sel, self._first, self._n_rows = sel, first, n_rows
+        self._mark = _dropped_labels(dropped, n)  # mark[n] = -1, so the missing neighbours (-1) are in no set
+
+        # pass 1: kept entries per particle row -> the row pointer; the row template of every row (see fill)
+        templates = _RowTemplates(blocks, nbrs.zero) if surface_method == "none" or surface is None else None
+        tid = np.full(n_rows, -1, dtype=np.int64)
+        cnt = np.empty(n_rows, dtype=np.int64)
+        step1 = _CHUNK if templates is None else _PATTERN_CHUNK
+        for s in range(0, n_rows, step1):  # chunks of rows, vectorised inside
+            e = min(s + step1, n_rows)
+            idx = self._chunk_rows(s, e)
+            tbl = table[idx]
+            keep = self._kept(idx, tbl)
+            if templates is None:
+                cnt[s:e] = np.count_nonzero(keep, axis=1)
+                continue
+            t = tid[s:e] = templates.ids(tbl, keep, self._particles(s, e))
+            cnt[s:e] = templates.kept[t] if t.min() >= 0 else np.count_nonzero(keep, axis=1)
+        start = np.zeros(n_rows + 1, dtype=np.int64)
+        np.cumsum(cnt, out=start[1:])
+        self.nnz = 9 * int(start[-1])
+        if self.nnz > _INDEX_MAX:
+            raise InputError(f"assemble_csr_rows: {self.nnz} nonzeros exceed the int32 index range; assemble fewer "
+                             "rows at a time (rows=...) or distribute the zone over more MPI ranks.")
+        self.shape = (3 * n_rows, 3 * n)
+        self._templates, self._tid, self._cnt, self._start = templates, tid, cnt, start
+
+    def _chunk_rows(self, s: int, e: int) -> slice | npt.NDArray[np.int64]:
+        return slice(self._first + s, self._first + e) if self._sel is None else self._sel[s:e]
+
+    def _particles(self, s: int, e: int) -> npt.NDArray[np.int32]:
+        if self._sel is None:
+            return np.arange(self._first + s, self._first + e, dtype=np.int32)
+        return self._sel[s:e].astype(np.int32)
+
+    def _kept(self, idx: slice | npt.NDArray[np.int64], tbl: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
         keep = tbl >= 0
+        mark = self._mark
         if mark is not None:
             li = mark[idx]
             mi = np.flatnonzero(li >= 0)  # rows of dropped particles: lose their bonds within their set
             if mi.size:
                 cut = mark[tbl[mi]] == li[mi, None]
-                cut[:, z] = False
+                cut[:, self._nbrs.zero] = False
                 keep[mi] &= ~cut
         return keep
 
-    # pass 1: kept entries per particle row -> indptr; the row template of every row (see pass 2)
-    templates = _RowTemplates(blocks, z) if surface_method == "none" or surface is None else None
-    tid = np.full(n_rows, -1, dtype=np.int64)
-    cnt = np.empty(n_rows, dtype=np.int64)
-    step1 = _CHUNK if templates is None else _PATTERN_CHUNK
-    for s in range(0, n_rows, step1):  # chunks of rows, vectorised inside
-        e = min(s + step1, n_rows)
-        idx = chunk_rows(s, e)
-        tbl = table[idx]
-        keep = kept(idx, tbl)
-        if templates is None:
-            cnt[s:e] = np.count_nonzero(keep, axis=1)
-            continue
-        t = tid[s:e] = templates.ids(tbl, keep, particles(s, e))
-        cnt[s:e] = templates.kept[t] if t.min() >= 0 else np.count_nonzero(keep, axis=1)
-    start = np.zeros(n_rows + 1, dtype=np.int64)
-    np.cumsum(cnt, out=start[1:])
-    nnz = 9 * int(start[-1])
-    if nnz > _INDEX_MAX:
-        raise InputError(f"assemble_csr_rows: {nnz} nonzeros exceed the int32 index range; assemble fewer rows "
-                         "at a time (rows=...) or distribute the zone over more MPI ranks.")
-    indptr = np.empty(3 * n_rows + 1, dtype=np.int32)
-    indptr[:-1].reshape(n_rows, 3)[...] = 9 * start[:-1, None] + np.arange(0, 9, 3) * cnt[:, None]
-    indptr[-1] = nnz
+    def indptr(self, dtype: npt.DTypeLike = np.int32) -> npt.NDArray[np.integer]:
+        """The row pointer of the scalar rows (from 0; ``dtype`` as the matrix it goes into)."""
+        start, cnt = self._start, self._cnt
+        out = np.empty(3 * self._n_rows + 1, dtype=dtype)
+        out[:-1].reshape(self._n_rows, 3)[...] = 9 * start[:-1, None] + np.arange(0, 9, 3) * cnt[:, None]
+        out[-1] = self.nnz
+        return out
 
-    # pass 2: values and column indices, chunk by chunk of rows (a chunk's rows are one contiguous
-    # piece of data/indices). Without surface factors the 3 rows of particle i, its diagonal block
-    # included, depend only on its neighbour pattern, the kept offsets and j - i (one pattern for
-    # all bulk particles of a box): they are copied from one template per pattern (columns
-    # relative to 3 i, then shifted). With surface factors (or too many patterns) the
-    # chunk's entries are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the kept
-    # (row, neighbour) entries selected.
-    data = np.empty(nnz, dtype=np.float64)
-    indices = np.empty(nnz, dtype=np.int32)
-    pos9 = blocks.reshape(n_off, 9)
-    neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
-    d3 = np.tile(np.arange(3, dtype=np.int32), n_off)
-    step = max(1, _CSR_ENTRIES // (9 * n_off))
-    tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
-    itmp = np.empty(tmp.shape, dtype=np.int32)  # their column indices
-    for s in range(0, n_rows, step):  # chunks of rows, vectorised inside
-        e = min(s + step, n_rows)
-        c = e - s
-        lo, hi = 9 * int(start[s]), 9 * int(start[e])
-        if templates is not None and tid[s:e].min() >= 0:
-            ids = tid[s:e].tolist()
-            np.concatenate([templates.values[t] for t in ids], out=data[lo:hi])
-            np.concatenate([templates.columns[t] for t in ids], out=indices[lo:hi])
-            np.add(indices[lo:hi], np.repeat(3 * particles(s, e), 9 * cnt[s:e]), out=indices[lo:hi])  # + 3 i
-            continue
-        idx = chunk_rows(s, e)
-        tbl = table[idx]
-        keep = kept(idx, tbl)
-        bond = keep.copy()
-        bond[:, z] = False
-        G = bond_factors(surface_method, surface, nbrs, idx)  # type: ignore[arg-type]  # an index array works
-        w = bond.astype(np.float64) if G is None else np.where(bond, G, 0.0)
-        diag = w @ pos9  # K_ii = sum_j G_ij B_ij over the kept bonds
-        v = tmp[:c]
-        iv = itmp[:c]
-        if G is None:
-            v[...] = neg
-        else:
-            np.multiply(neg, np.repeat(w, 3, axis=1)[:, None, :], out=v)
-        v[:, :, 3 * z: 3 * z + 3] = diag.reshape(c, 3, 3)
-        np.add(np.repeat(3 * tbl, 3, axis=1), d3, out=iv[:, 0])  # column 3 j + d, the same in the 3 rows
-        iv[:, 1:] = iv[:, :1]
-        m3 = np.repeat(keep, 3, axis=0)  # the kept (row, neighbour) entries, 3 columns each: one 24 / 12 byte item
-        data[lo:hi].view(_V3F)[...] = v.reshape(3 * c, 3 * n_off).view(_V3F)[m3]
-        indices[lo:hi].view(_V3I)[...] = iv.reshape(3 * c, 3 * n_off).view(_V3I)[m3]
-    K = sp.csr_array((data, indices, indptr), shape=(3 * n_rows, 3 * n), copy=False)
-    K.has_sorted_indices = True
-    return K
+    def fill(self, data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], col_offset: int = 0) -> None:
+        """Write the values and the column indices (plus ``col_offset``) into ``data`` and ``indices`` (``nnz`` each).
+
+        Chunk by chunk of rows (a chunk's rows are one contiguous piece of data/indices).
+        Without surface factors the 3 rows of particle i, its diagonal block included, depend
+        only on its neighbour pattern, the kept offsets and j - i (one pattern for all bulk
+        particles of a box): they are copied from one template per pattern (columns relative
+        to 3 i, then shifted). With surface factors (or too many patterns) the chunk's entries
+        are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the kept
+        (row, neighbour) entries selected.
+        """
+        if data.shape != (self.nnz,) or indices.shape != (self.nnz,):
+            raise InputError(f"StencilRows.fill: data and indices of {self.nnz} entries needed, got {data.shape} and "
+                             f"{indices.shape}.")
+        table, z, blocks = self._nbrs.table, self._nbrs.zero, self._blocks
+        n_off = table.shape[1]
+        templates, tid, cnt, start, n_rows = self._templates, self._tid, self._cnt, self._start, self._n_rows
+        pos9 = blocks.reshape(n_off, 9)
+        neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
+        d3 = np.tile(np.arange(3, dtype=indices.dtype), n_off) + col_offset
+        step = max(1, _CSR_ENTRIES // (9 * n_off))
+        tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
+        itmp = np.empty(tmp.shape, dtype=indices.dtype)  # their column indices
+        v3i = np.dtype((np.void, 3 * indices.itemsize))
+        for s in range(0, n_rows, step):  # chunks of rows, vectorised inside
+            e = min(s + step, n_rows)
+            c = e - s
+            lo, hi = 9 * int(start[s]), 9 * int(start[e])
+            if templates is not None and tid[s:e].min() >= 0:
+                ids = tid[s:e].tolist()
+                np.concatenate([templates.values[t] for t in ids], out=data[lo:hi])
+                np.concatenate([templates.columns[t] for t in ids], out=indices[lo:hi], casting="unsafe")
+                shift = 3 * self._particles(s, e).astype(indices.dtype) + col_offset
+                np.add(indices[lo:hi], np.repeat(shift, 9 * cnt[s:e]), out=indices[lo:hi])  # + 3 i
+                continue
+            idx = self._chunk_rows(s, e)
+            tbl = table[idx]
+            keep = self._kept(idx, tbl)
+            bond = keep.copy()
+            bond[:, z] = False
+            G = bond_factors(self._surface_method, self._surface, self._nbrs, idx)  # type: ignore[arg-type]
+            w = bond.astype(np.float64) if G is None else np.where(bond, G, 0.0)
+            diag = w @ pos9  # K_ii = sum_j G_ij B_ij over the kept bonds
+            v = tmp[:c]
+            iv = itmp[:c]
+            if G is None:
+                v[...] = neg
+            else:
+                np.multiply(neg, np.repeat(w, 3, axis=1)[:, None, :], out=v)
+            v[:, :, 3 * z: 3 * z + 3] = diag.reshape(c, 3, 3)
+            np.add(np.repeat(3 * tbl.astype(indices.dtype, copy=False), 3, axis=1), d3, out=iv[:, 0])  # column 3 j + d
+            iv[:, 1:] = iv[:, :1]
+            m3 = np.repeat(keep, 3, axis=0)  # the kept (row, neighbour) entries, 3 columns each: one item
+            data[lo:hi].view(_V3F)[...] = v.reshape(3 * c, 3 * n_off).view(_V3F)[m3]
+            indices[lo:hi].view(v3i)[...] = iv.reshape(3 * c, 3 * n_off).view(v3i)[m3]
 
 
 def bsr_to_petsc(
