@@ -60,36 +60,40 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
 
     comm = row_layout.comm
     A = sp.csr_array(rows)
-    if comm.size > 1:
-        # a new matrix (the caller's arrays are not touched): columns renumbered, then sorted
-        petsc = col_layout.petsc if col_layout.n >= np.iinfo(np.int32).max else col_layout.petsc.astype(np.int32)
-        A = sp.csr_array((A.data.copy(), petsc[A.indices], A.indptr), shape=A.shape)
-        A.has_sorted_indices = False
-        A.sort_indices()
-    elif not A.has_sorted_indices:
+    if not A.has_sorted_indices:
         A = A.copy()
         A.sort_indices()
     ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
     bs = block_size if comm.allreduce(ok, op=_land()) else 1
     it = PETSc.IntType
-    csr = (A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data)
     if comm.size == 1:
         # PETSc works on the CSR arrays themselves (MatCreateSeqAIJWithArrays, kept alive by
         # petsc4py): no second copy of the matrix; ``rows`` must not be modified afterwards
+        csr = (A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data)
         M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=csr, bsize=bs, comm=comm)
     else:
         # the diagonal block (local columns) and the off-diagonal one (global columns) handed over
-        # as they are (MatCreateMPIAIJWithSplitArrays): 2.2 s of PETSc's row-by-row copy saved on
-        # each rank of the full S2's condensed matrix
+        # as they are (MatCreateMPIAIJWithSplitArrays: 2.2 s of PETSc's row-by-row copy saved on
+        # each rank of the full S2's condensed matrix). The PETSc numbering keeps the natural
+        # order inside a rank, so the sorted natural rows stay sorted in both parts, except the
+        # off-diagonal columns of several other ranks (sorted there; a small part)
+        cols = col_layout.petsc.astype(it)[A.indices]  # the entries' PETSc columns, one gather
         lo, hi = col_layout.lo, col_layout.hi
-        inner = (A.indices >= lo) & (A.indices < hi)
-        before = np.concatenate([[0], np.cumsum(inner, dtype=np.int64)])  # inner entries before each entry
-        di = before[A.indptr].astype(it)
-        oi = (A.indptr - di).astype(it)
-        del before
-        diag = (di, (A.indices[inner] - lo).astype(it), A.data[inner])
-        off = (oi, A.indices[~inner].astype(it), A.data[~inner])
-        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=(diag, off), bsize=bs,
+        inner = cols >= lo
+        inner &= cols < hi
+        di = np.zeros(A.shape[0] + 1, dtype=it)
+        np.cumsum(_segment_counts(inner, A.indptr), out=di[1:])
+        oi = A.indptr.astype(it) - di
+        dj = np.compress(inner, cols)
+        dj -= it(lo)
+        diag = (di, dj, np.compress(inner, A.data))
+        np.logical_not(inner, out=inner)
+        off = sp.csr_array((np.compress(inner, A.data), np.compress(inner, cols), oi), shape=A.shape)
+        del cols, inner
+        if comm.size > 2:
+            off.sort_indices()
+        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes),
+                                            csr=(diag, (oi, off.indices.astype(it, copy=False), off.data)), bsize=bs,
                                             comm=comm)
     M.assemble()
     return M
