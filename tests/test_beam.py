@@ -217,6 +217,10 @@ def test_holed_segment_removes_unused_dofs():
     with pytest.raises(pc.OutsideDomainError):
         mixed.point_operator([[0.0, 7.0, 0.0]])  # in the hole
     mixed.point_operator([[0.0, 2.0, 0.0]])  # the full segment has material there
+    # no points (a rank of a distributed output mesh without this beam): empty operators of the dofs' width
+    assert mixed.point_operator(np.empty((0, 3))).shape == (0, mixed.num_dofs)
+    assert mixed.point_operator(np.empty((0, 3)), derivative="x").shape == (0, mixed.num_dofs)
+    assert mixed.strain_operator(np.empty((0, 3))).shape == (0, mixed.num_dofs)
 
 
 def test_point_evaluation_matches_dolfinx():

@@ -566,6 +566,8 @@ class Beam:
         if not np.all(np.isfinite(P)):
             raise InputError(f"Beam {self.name!r}: points contain NaN or infinite coordinates.")
         n = P.shape[0]
+        if n == 0:  # e.g. a rank of a distributed output mesh that holds no part of this beam
+            return sp.csr_array((0, self.num_dofs))
         self._segments_vectorised(P[:, 1])  # raises for y outside the beam
         seg = self.locate_segments(P)
         if np.any(seg < 0):
