@@ -74,6 +74,9 @@ GROUPS = [
     ("recover U, lambda", ("recover",)),
     ("total (wall, build to A/B)", ("wall",)),
 ]
+#: glibc tunables that keep freed memory in the process (no mmap for large blocks, no trimming), so
+#: that a large temporary reuses pages already faulted in (``--memory``).
+KEEP_MEMORY = "glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=68719476736"
 #: Particles of the projected zone (part 3), its horizon in grid spacings and the rank counts.
 PROJ_PARTICLES = 10_000_000
 PROJ_M = 3
@@ -177,12 +180,17 @@ def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
             "residual": float(info.residual_equilibrium)}
 
 
-def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True) -> dict:
-    """One child run (``mpiexec -n ranks``); its JSON result."""
+def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True, keep_memory: bool = False) -> dict:
+    """One child run (``mpiexec -n ranks``); its JSON result. ``keep_memory``: with :data:`KEEP_MEMORY`."""
     mpiexec = Path(sys.executable).parent / "mpiexec"
     cmd = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--child", "--dx", str(dx),
            "--stretch", str(stretch)] + ([] if spmv else ["--no-spmv"])
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    env = dict(os.environ)
+    if keep_memory:
+        env["GLIBC_TUNABLES"] = KEEP_MEMORY
+    else:
+        env.pop("GLIBC_TUNABLES", None)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if p.returncode != 0:
         sys.stderr.write(p.stdout[-4000:] + p.stderr[-8000:])
         raise SystemExit(f"child {' '.join(cmd[1:])} failed (exit {p.returncode})")
@@ -190,16 +198,17 @@ def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True) -> di
 
 
 # ---------------------------------------------------------------------------------------- parts
-def part1(dx: float, ranks: list[int]) -> dict[int, dict]:
+def part1(dx: float, ranks: list[int], keep_memory: bool = False) -> dict[int, dict]:
     """S2 end to end on each rank count; prints the phase table."""
     load0 = os.getloadavg()
     res = {}
     for n in ranks:
-        res[n] = launch(n, dx)
+        res[n] = launch(n, dx, keep_memory=keep_memory)
         print(f"part 1: {n} rank(s) done ({res[n]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
     r1 = res[ranks[0]]
-    print(f"\n## Part 1: S2 L9-PD, dx = {dx:g}, route condensed-gmg, end to end")
+    print(f"\n## Part 1: S2 L9-PD, dx = {dx:g}, route condensed-gmg, end to end"
+          + (f" (GLIBC_TUNABLES={KEEP_MEMORY})" if keep_memory else ""))
     lv = " > ".join(str(v) for k, v in r1["dofs"].items() if k.startswith("mg_level"))
     print(f"PD dofs {r1['pd_dofs']} ({r1['particles']} particles), FE dofs {r1['fe_dofs']}, condensed "
           f"{r1['dofs']['system']} (GMG levels {lv}); nonzeros of K {r1['spmv_nnz']}")
@@ -249,6 +258,35 @@ def part1(dx: float, ranks: list[int]) -> dict[int, dict]:
           f"{load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}, after {load1[0]:.2f} / {load1[1]:.2f} / "
           f"{load1[2]:.2f} on {os.cpu_count()} cores: other jobs shared the machine when these exceed the ranks run.")
     return res
+
+
+def compare_memory(plain: dict[int, dict], kept: dict[int, dict], ranks: list[int]) -> None:
+    """The phases of part 1 with the default allocator and with freed memory kept, side by side."""
+    print(f"\n## Part 1 with freed memory kept by the process (GLIBC_TUNABLES={KEEP_MEMORY}) against the default")
+    head = "| phase | " + " | ".join(f"{n} rank{'s' if n > 1 else ''}: default s | kept s | ratio"
+                                    for n in ranks) + " |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    groups = [("assemble K (PD, FE rows)", ("assemble_pd", "assemble_fe")), ("condensation Z^T K Z", ("system",)),
+              ("multigrid: prolongations, Galerkin, PCMG set-up", ("mg_hierarchy", "mg_galerkin", "factor_setup")),
+              ("CG iterations", ("solve",)), ("total (wall, build to A/B)", ("wall",))]
+    for label, keys in groups:
+        cells = []
+        for n in ranks:
+            a, b = (sum(r[n]["times"].get(k, 0.0) for k in keys) for r in (plain, kept))
+            cells.append(f"{a:.2f} | {b:.2f} | {b / a:.2f}" if a > 0 else f"{a:.2f} | {b:.2f} | -")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    cells = []
+    for n in ranks:
+        a, b = (max(q["peak_mb"] for q in r[n]["per_rank"]) / 1024 for r in (plain, kept))
+        cells.append(f"{a:.2f} | {b:.2f} | {b / a:.2f}")
+    print("| peak memory of the largest rank, GB | " + " | ".join(cells) + " |")
+    diff = max(float(np.abs(np.asarray(plain[n]["u_AB"]) - np.asarray(kept[n]["u_AB"])).max()
+                     / np.abs(np.asarray(plain[n]["u_AB"])).max()) for n in ranks)
+    print(f"The results at A/B differ by {diff:.1e} (max |du| / max |u|) between the two (round-off: the "
+          "allocator changes the alignment of the arrays, hence the order of vectorised sums). glibc returns "
+          "every allocation above its mmap threshold (at most 32 MB) to the system when it is freed, so each "
+          "large temporary is page-faulted in afresh; with these tunables the process keeps and reuses it.")
 
 
 def part2() -> list[dict]:
@@ -377,6 +415,9 @@ def main() -> None:
     ap.add_argument("--parts", default="1,2,3", help="comma-separated subset of 1,2,3")
     ap.add_argument("--ranks", default="1,2", help="rank counts of part 1 (the first is the reference)")
     ap.add_argument("--save", help="write the measured results to this JSON file")
+    ap.add_argument("--memory", choices=("default", "kept", "both"), default="both",
+                    help="part 1 with glibc's default allocator, with freed memory kept (GLIBC_TUNABLES), or both "
+                         "side by side (default)")
     ap.add_argument("--costs", help="part 3 alone: the JSON file a previous run wrote with --save")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--dx", type=float, default=1.0, help=argparse.SUPPRESS)
@@ -392,7 +433,11 @@ def main() -> None:
     if parts - {"1", "2", "3"}:
         raise SystemExit(f"--parts {args.parts!r}: expected a comma-separated subset of 1,2,3")
     ranks = [int(v) for v in args.ranks.split(",")]
-    res1 = part1(2.0 if args.quick else 1.0, ranks) if "1" in parts else None
+    dx = 2.0 if args.quick else 1.0
+    res1 = part1(dx, ranks, keep_memory=args.memory == "kept") if "1" in parts else None
+    if "1" in parts and args.memory == "both":
+        kept = part1(dx, ranks, keep_memory=True)
+        compare_memory(res1, kept, ranks)
     res2 = part2() if "2" in parts else None
     saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2}
     if "3" in parts:

@@ -538,7 +538,8 @@ class HybridModel:
                                  "(3 i, 3 i + 1, 3 i + 2 for each particle i, ascending).")
             return StencilRows(blk.neighbours, blk.blocks, parts, blk.zone.surface_correction, blk.surface,
                                dropped=drop or None)
-        return sp.csr_array(sp.csr_array(self.pd_stiffness(b))[dofs])
+        K = sp.csr_array(self.pd_stiffness(b))
+        return K if np.array_equal(dofs, np.arange(K.shape[0])) else sp.csr_array(K[dofs])
 
     def stiffness(self) -> sp.csr_array:
         """K = diag(K^PD_0, ..., K^PD_n, K^FE) in the global layout, whole on this rank (cached).
@@ -549,8 +550,7 @@ class HybridModel:
         if self._K is None:
             t0 = time.perf_counter()
             # a pair-stencil block is planned here and written straight into K (no copy of K^PD)
-            parts = [self.pd_rows_part(b, np.arange(blk.n_dofs)) if self._from_stencil(b, self._drop_sets(b))
-                     else self.pd_stiffness(b) for b, blk in enumerate(self.blocks)]
+            parts = [self.pd_rows_part(b, np.arange(blk.n_dofs)) for b, blk in enumerate(self.blocks)]
             t1 = time.perf_counter()
             parts.append(self.beam_model.stiffness())
             t2 = time.perf_counter()

@@ -17,7 +17,9 @@ per block) plus one int16/int32 per block of temporaries.
 
 :func:`assemble_csr_rows` writes the scalar CSR matrix (what the coupled system and PETSc AIJ
 take) of any subset of particle rows the same way, without the BSR matrix and its conversion,
-with the bonds among a set of particles (the tied ones) left out.
+with the bonds among a set of particles (the tied ones) left out. :class:`StencilRows` is the
+same in two steps (plan, then fill arrays the caller gives), so that the coupled model's K is
+written in place, every block into its slice.
 
 The block's own PETSc objects are serial (``MPI.COMM_SELF``); :func:`assemble_csr_rows` gives
 any subset of rows, what one rank of the distributed coupled system assembles.
