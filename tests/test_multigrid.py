@@ -16,6 +16,7 @@ from mpi4py import MPI
 from dolfinx_pdcuf.coupling.multigrid import (
     FE_COARSE_SPACES,
     galerkin_operators,
+    galerkin_product,
     grid_prolongation,
     hybrid_prolongations,
 )
@@ -80,6 +81,14 @@ def test_hybrid_prolongations_rows_and_levels(thin_model):
     A = sp.csr_array(Z.T @ h.stiffness() @ Z)
     for Ac in galerkin_operators(A, Ps):
         assert abs(Ac - Ac.T).max() <= 1e-12 * abs(Ac).max()
+    # the product of some rows (one rank's share) and of the rest sum to the whole; = P^T (A P)
+    P = Ps[0]
+    rows = np.arange(A.shape[0]) % 3 == 0
+    whole = galerkin_product(A, P)
+    ref = sp.csr_array(P.T @ (A @ P))
+    assert abs(whole - ref).max() <= 1e-13 * abs(ref).max()
+    parts = galerkin_product(A[rows], P, P[rows]) + galerkin_product(A[~rows], P, P[~rows])
+    assert abs(parts - ref).max() <= 1e-13 * abs(ref).max()
 
 
 def test_gmg_matches_kkt_direct(thin_model):

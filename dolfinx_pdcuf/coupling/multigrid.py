@@ -88,8 +88,8 @@ class CondensedLayout(Protocol):
         """The map Z (``u = Z v``, num_dofs x n_indep) and the global indices of the independent dofs v."""
 
 __all__ = ["FE_COARSE_DEFAULT", "FE_COARSE_SPACES", "FE_COARSE_STEP_DEFAULT", "GMG_OPTIONS", "GridLevel",
-           "condensed_mg_setup", "galerkin_operators", "grid_prolongation", "hybrid_prolongations", "mg_setup",
-           "CondensedLayout"]
+           "condensed_mg_setup", "galerkin_operators", "galerkin_product", "grid_prolongation", "hybrid_prolongations",
+           "mg_setup", "CondensedLayout"]
 
 #: Options of the GMG-preconditioned condensed solve (names without the KSP prefix); the
 #: level count and the interpolations come from :func:`mg_setup`.
@@ -469,8 +469,20 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
     return Ps, levels
 
 
+def galerkin_product(A_rows: sp.csr_array, P: sp.csr_array, P_rows: sp.csr_array | None = None) -> sp.csr_array:
+    """``P_rows^T A_rows P``: the Galerkin product of some rows of A (all: ``P_rows = P``), scipy.
+
+    Formed as ``(P_rows^T A_rows) P``: the same products as ``P_rows^T (A_rows P)``, but
+    faster here (the fine level of the full S2, Kc of 63.7 M nonzeros and P of 3 a row, two
+    rounds in one process: 1.40 / 1.03 s against 1.93 / 1.40 s; the intermediate has the
+    same 38 M nonzeros). PETSc's MatPtAP took 2.3 s ("rap") and 8.6 s ("scalable").
+    """
+    R = sp.csr_array((P if P_rows is None else P_rows).T)
+    return sp.csr_array(sp.csr_array(R @ A_rows) @ P)
+
+
 def galerkin_operators(A: sp.csr_array, prolongations: Sequence[sp.csr_array]) -> list[sp.csr_array]:
-    """The Galerkin coarse operators ``A_{l+1} = P_l^T A_l P_l`` (scipy sparse products).
+    """The Galerkin coarse operators ``A_{l+1} = P_l^T A_l P_l`` (:func:`galerkin_product`).
 
     Computed here rather than by PETSc's ``pc_mg_galerkin``: for the wide PD stencil (123
     blocks a row for m = 3) PETSc's default symbolic PtAP took 20.6 s on the fine level of
@@ -492,7 +504,7 @@ def galerkin_operators(A: sp.csr_array, prolongations: Sequence[sp.csr_array]) -
         if P.shape[0] != Al.shape[0]:
             raise InputError(f"galerkin_operators: P_{lvl} has {P.shape[0]} rows but level {lvl} has "
                              f"{Al.shape[0]} dofs.")
-        Al = sp.csr_array(sp.csr_array(P.T) @ (Al @ P))
+        Al = galerkin_product(Al, P)
         out.append(Al)
     return out
 

@@ -320,13 +320,14 @@ class CoupledSystem:
         Returns:
             This rank's rows of the coarse operator and the coarse layout.
         """
+        from dolfinx_pdcuf.coupling.multigrid import galerkin_product
+
         Pc = sp.csc_array(P)
         Pc.sort_indices()
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
         if self.comm.size == 1:
-            return sp.csr_array(sp.csr_array(P.T) @ (A_rows @ P)), coarse
-        Po = sp.csr_array(P[fine.owned])
-        C = sp.csr_array(sp.csr_array(Po.T) @ (A_rows @ P))
+            return galerkin_product(A_rows, P), coarse
+        C = galerkin_product(A_rows, P, sp.csr_array(P[fine.owned]))
         return owned_rows_summed(C, coarse), coarse
 
     @staticmethod
