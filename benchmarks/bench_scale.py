@@ -26,10 +26,16 @@ Three parts, each run in child processes so that every run's peak memory
    invocation; alone it needs ``--costs FILE`` (the JSON a previous run saved with
    ``--save FILE``).
 
+Part 1 runs twice by default (``--memory both``): with glibc's default allocator and with freed
+memory kept by the process (``GLIBC_TUNABLES``, :data:`KEEP_MEMORY`), and prints the two side by
+side. glibc gives every freed block above its mmap threshold (at most 32 MB) back to the system,
+so each large temporary of the assembly and the condensation is page-faulted in afresh; on this
+virtual machine first-touched memory costs about a second per GB.
+
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
-[--save results.json] (measured: the full S2 peaks at 4.4 GB on 1 rank and 3.0 GB per rank on 2,
-about 2 min for the three parts; run nothing else heavy beside it). mpiexec is taken from the
-folder of ``sys.executable``.
+[--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at 2.9 GB on 1
+rank and 2.2 GB per rank on 2, about 3 min for the three parts; run nothing else heavy beside
+it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
 from __future__ import annotations

@@ -733,7 +733,7 @@ class HybridModel:
         t0 = time.perf_counter()
         system = self.system()
         t1 = time.perf_counter()
-        Z, indep, lay, Kc_rows, Fc = system.condensed()
+        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True)  # on N ranks as PETSc holds them
         bs = _block_size(indep.size)
         Kc = petsc_from_rows(Kc_rows, lay, lay, block_size=bs)
         Kc.setOption(Kc.Option.SYMMETRIC, True)

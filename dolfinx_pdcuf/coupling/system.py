@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 import weakref
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -39,7 +39,7 @@ from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import same_on_all_ranks, stack_rows
 
-__all__ = ["CoupledSystem", "petsc_from_rows"]
+__all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows"]
 
 
 def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLayout, block_size: int = 1):
@@ -47,7 +47,8 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
 
     Args:
         rows: This rank's rows (``row_layout.n_local``, ``col_layout.n``), in the order of
-            ``row_layout.owned``, columns in the natural numbering of ``col_layout``.
+            ``row_layout.owned``, columns in the natural numbering of ``col_layout``; or a
+            :class:`SplitRows` (PETSc keeps its arrays).
         row_layout: The row layout.
         col_layout: The column layout.
         block_size: PETSc block size (used when every rank's local sizes are multiples of it).
@@ -59,6 +60,20 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     from petsc4py import PETSc
 
     comm = row_layout.comm
+    if isinstance(rows, SplitRows):  # already as PETSc takes them: handed over as they are
+        ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
+        bs = block_size if comm.allreduce(ok, op=_land()) else 1
+        it = PETSc.IntType
+        d, o = rows.diag, rows.off
+        # PETSc renumbers the off-diagonal columns in place (to its compact ghost numbering):
+        # it gets a copy of them (a small part), the caller's rows stay valid (the multigrid's
+        # Galerkin products read them after this)
+        M = PETSc.Mat().createAIJWithArrays(
+            size=(row_layout.sizes, col_layout.sizes), bsize=bs, comm=comm,
+            csr=((d.indptr.astype(it, copy=False), d.indices.astype(it, copy=False), d.data),
+                 (o.indptr.astype(it, copy=False), o.indices.astype(it, copy=True), o.data)))
+        M.assemble()
+        return M
     A = sp.csr_array(rows)
     if not A.has_sorted_indices:
         A = A.copy()
@@ -286,8 +301,8 @@ class CoupledSystem:
         return A, rhs, lay, free, s
 
     # ------------------------------------------------------------------ condensed
-    def condensed(self) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout, sp.csr_array,
-                                 npt.NDArray[np.float64]]:
+    def condensed(self, split: bool = False) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout,
+                                                      sp.csr_array | SplitRows, npt.NDArray[np.float64]]:
         """The condensed system ``Z^T K Z v = Z^T F``, rows distributed.
 
         Z: :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`.
@@ -296,14 +311,19 @@ class CoupledSystem:
         independent dofs, so only the rows and columns of the tied dofs take a product; the
         rest of Kc is K's entries in the rows and columns of the independent dofs.
 
+        Args:
+            split: On more than one rank, give this rank's rows of Kc as PETSc holds them
+                (:class:`SplitRows`, written so as they are formed: on the full S2 that halves
+                the memory written per rank and saves the pass of the hand-over to PETSc).
+
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
-            natural columns, no stored zeros, rows sorted if K's are) and ``Fc = Z^T F``
-            (replicated).
+            natural columns, no stored zeros, rows sorted if K's are; with ``split`` on N
+            ranks a :class:`SplitRows`) and ``Fc = Z^T F`` (replicated).
         """
         Z, indep = self.model.condensation()
         lay = self.layout.subset(indep)
-        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay)
+        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split and self.comm.size > 1)
         return Z, indep, lay, Kc, Z.T @ self.F
 
     def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout
@@ -313,7 +333,7 @@ class CoupledSystem:
         A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
 
         Args:
-            A_rows: This rank's rows of the fine operator (natural columns).
+            A_rows: This rank's rows of the fine operator (natural columns, or a :class:`SplitRows`).
             P: The prolongation (replicated, fine x coarse, natural numbering).
             fine: The fine level's layout.
 
@@ -327,7 +347,16 @@ class CoupledSystem:
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
-        C = galerkin_product(A_rows, P, sp.csr_array(P[fine.owned]))
+        Po = sp.csr_array(P[fine.owned])
+        if isinstance(A_rows, SplitRows):
+            # (Po^T A) P = (Po^T D) Po + (Po^T O) P[PETSc order]: the diagonal block's columns are
+            # this rank's dofs (the rows of Po), the off-diagonal block's PETSc indices
+            Rt = sp.csr_array(Po.T)
+            C = sp.csr_array(sp.csr_array(Rt @ A_rows.diag) @ Po)
+            if A_rows.off.nnz:
+                C = sp.csr_array(C + sp.csr_array(Rt @ A_rows.off) @ sp.csr_array(P[np.argsort(fine.petsc)]))
+        else:
+            C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse), coarse
 
     @staticmethod
@@ -358,7 +387,7 @@ class CoupledSystem:
         operators (:meth:`galerkin`) as distributed PETSc matrices.
 
         Args:
-            Kc_rows: This rank's rows of the condensed matrix.
+            Kc_rows: This rank's rows of the condensed matrix (CSR or :class:`SplitRows`).
             indep: The independent dofs.
             layout: Their layout.
             multigrid: Keyword arguments of ``hybrid_prolongations``.
@@ -409,7 +438,8 @@ _CHUNK_NNZ = 1 << 18
 
 
 def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
-                    indep: npt.NDArray[np.int64], layout: DofLayout) -> sp.csr_array:
+                    indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False
+                    ) -> sp.csr_array | SplitRows:
     """This rank's rows of ``Kc = Z^T K Z`` from its rows of K, using the structure of Z.
 
     Z (:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`) is the identity on
@@ -436,8 +466,13 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
         indep: The independent dofs (ascending).
         layout: The layout of the independent dofs (``layout.owned``: the rows of the result).
 
+        split: Return the rows split as PETSc takes them (:class:`SplitRows`), each step's
+            entries distributed as they are written: no array of the size of the result is
+            written twice, and there is no separate hand-over pass.
+
     Returns:
-        The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs).
+        The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs), or
+        with ``split`` their :class:`SplitRows`.
 
     Raises:
         RuntimeError: If Z is not the identity on the independent dofs (internal inconsistency).
@@ -475,10 +510,15 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     selected[ri] = True
     capacity = int(rowlen[ri].sum()) + T2.nnz  # K's entries and T2's; more if K[:, D] Z_D fills in
     it = np.int32 if max(ni, 2 * capacity) < np.iinfo(np.int32).max else np.int64
-    data, indices = np.empty(capacity), np.empty(capacity, dtype=it)
+    out = _SplitWriter(layout, ri.size, capacity) if split else None
+    # split: one step's entries at a time, then distributed; else the whole result
+    size = 0 if split else capacity
+    data, indices = np.empty(size), np.empty(size, dtype=it)
     counts = np.zeros(ri.size, dtype=np.int64)
     q = 0
     for a, b in _row_steps(rowlen[ri]):
+        if out is not None:
+            q = 0  # the step's entries go to the front of the scratch arrays
         r0, r1 = ri[a], ri[b - 1] + 1
         p0, p1 = ptr[r0], ptr[r1]
         c = code[K.indices[p0:p1]]
@@ -523,10 +563,101 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
                 data[q:q + m], indices[q:q + m] = S.data, S.indices
         counts[a:b] = cnt
         q += m
+        if out is not None:
+            out.add(a, b, cnt, data[:q], indices[:q])
+    if out is not None:
+        return out.rows()
     indptr = np.zeros(ri.size + 1, dtype=it if q < np.iinfo(it).max else np.int64)
     np.cumsum(counts, out=indptr[1:])
     # the unused tail of the capacity was never written (not resident)
     return sp.csr_array((data[:q], indices[:q], indptr), shape=(ri.size, ni))
+
+
+class SplitRows(NamedTuple):
+    """A rank's rows as PETSc's MPIAIJ holds them (``MatCreateMPIAIJWithSplitArrays``).
+
+    Attributes:
+        diag: The columns this rank owns, numbered from its first PETSc index (CSR, local columns).
+        off: The other columns, in the PETSc numbering (CSR, ``n`` columns, sorted rows).
+        layout: The layout of rows and columns.
+    """
+
+    diag: sp.csr_array
+    off: sp.csr_array
+    layout: DofLayout
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, all columns)``, as the natural rows."""
+        return (self.diag.shape[0], self.layout.n)
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of both parts."""
+        return int(self.diag.nnz + self.off.nnz)
+
+    def natural(self) -> sp.csr_array:
+        """The same rows with natural column numbers (a new CSR matrix)."""
+        order = np.argsort(self.layout.petsc)  # natural dof of every PETSc index
+        d, o = sp.coo_array(self.diag), sp.coo_array(self.off)
+        rows = np.concatenate([d.row, o.row])
+        cols = np.concatenate([order[d.col + self.layout.lo], order[o.col]])
+        out = sp.csr_array((np.concatenate([d.data, o.data]), (rows, cols)), shape=self.shape)
+        out.sort_indices()
+        return out
+
+
+class _SplitWriter:
+    """Distributes row steps (natural columns) into a rank's diagonal and off-diagonal parts (:class:`SplitRows`)."""
+
+    def __init__(self, layout: DofLayout, n_rows: int, capacity: int) -> None:
+        from petsc4py import PETSc
+
+        it = PETSc.IntType
+        self.layout, self.it = layout, it
+        self.petsc = layout.petsc.astype(it)
+        self.lo, self.hi = it(layout.lo), it(layout.hi)
+        # never written beyond what is used: the tails stay untouched (not resident)
+        self.dv, self.dj = np.empty(capacity), np.empty(capacity, dtype=it)
+        self.ov, self.oj = np.empty(0), np.empty(0, dtype=it)
+        self.dcnt = np.zeros(n_rows, dtype=np.int64)
+        self.ocnt = np.zeros(n_rows, dtype=np.int64)
+        self.dq = self.oq = 0
+
+    def add(self, a: int, b: int, cnt: npt.NDArray[np.int64], v: npt.NDArray[np.float64],
+            c: npt.NDArray[np.integer]) -> None:
+        """Rows ``a:b`` (``cnt`` entries each, values v and natural columns c in row order)."""
+        pc = self.petsc[c]
+        inner = pc >= self.lo
+        inner &= pc < self.hi
+        ptr = np.concatenate([[0], np.cumsum(cnt)])
+        nd = _segment_counts(inner, ptr)
+        self.dcnt[a:b], self.ocnt[a:b] = nd, cnt - nd
+        md, mo = int(nd.sum()), int(cnt.sum() - nd.sum())
+        self.dv, self.dj = _room(self.dv, self.dj, self.dq, md)
+        np.compress(inner, v, out=self.dv[self.dq:self.dq + md])
+        np.subtract(np.compress(inner, pc), self.lo, out=self.dj[self.dq:self.dq + md])
+        self.dq += md
+        if mo:
+            np.logical_not(inner, out=inner)
+            self.ov, self.oj = _room(self.ov, self.oj, self.oq, mo)
+            np.compress(inner, v, out=self.ov[self.oq:self.oq + mo])
+            np.compress(inner, pc, out=self.oj[self.oq:self.oq + mo])
+            self.oq += mo
+
+    def rows(self) -> SplitRows:
+        it, lay = self.it, self.layout
+        n = self.dcnt.size
+        di = np.zeros(n + 1, dtype=it)
+        np.cumsum(self.dcnt, out=di[1:])
+        oi = np.zeros(n + 1, dtype=it)
+        np.cumsum(self.ocnt, out=oi[1:])
+        diag = sp.csr_array((self.dv[:self.dq], self.dj[:self.dq], di), shape=(n, lay.n_local))
+        off = sp.csr_array((self.ov[:self.oq], self.oj[:self.oq], oi), shape=(n, lay.n))
+        if lay.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
+            off.sort_indices()
+        diag.has_sorted_indices = off.has_sorted_indices = True
+        return SplitRows(diag, off, lay)
 
 
 def _append_rows(out_v: npt.NDArray[np.float64], out_c: npt.NDArray[np.integer], v: npt.NDArray[np.float64],

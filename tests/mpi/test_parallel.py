@@ -90,6 +90,38 @@ def test_the_system_is_distributed_by_rows() -> None:
     assert abs(system.K_local - K[lay.owned]).max() <= 1e-12 * abs(K).max()
 
 
+def test_condensed_rows_split_as_petsc_holds_them() -> None:
+    """condensed(split=True): each rank's rows of Kc in a diagonal block (own columns, local numbers) and an
+    off-diagonal one (PETSc numbers) that are exactly the natural rows; the Galerkin product of the split rows
+    equals that of the natural rows; PETSc's matrix of them leaves the rows intact (it renumbers a copy).
+    """
+    from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+    from dolfinx_pdcuf.coupling.system import SplitRows, petsc_from_rows
+
+    model = build(ibeam_scene("L9", dx=2.0).scene, WORLD).hybrid
+    system = model.system()
+    Z, indep, lay, Kc, Fc = system.condensed()
+    *_, Ks, _ = system.condensed(split=True)
+    assert isinstance(Ks, SplitRows) and Ks.diag.shape == (lay.n_local, lay.n_local)
+    assert Ks.off.nnz > 0 and Ks.nnz == Kc.nnz
+    own = (Ks.off.indices < lay.lo) | (Ks.off.indices >= lay.hi)
+    assert own.all()  # no own column in the off-diagonal block
+    assert abs(Ks.natural() - Kc).max() == 0.0
+    off_cols = Ks.off.indices.copy()
+    M = petsc_from_rows(Ks, lay, lay, block_size=3)
+    assert np.array_equal(Ks.off.indices, off_cols)
+    x, y = M.createVecs()
+    x.array[:] = np.arange(lay.lo, lay.hi) % 7 - 3.0
+    M.mult(x, y)
+    xn = lay.gather(x)
+    np.testing.assert_allclose(y.array, Kc @ xn, rtol=1e-13, atol=1e-13 * abs(Kc).max())
+    M.destroy()
+    Ps, _ = hybrid_prolongations(model, indep=indep)
+    A_split, coarse = system.galerkin(Ks, Ps[0], lay)
+    A_nat, _ = system.galerkin(Kc, Ps[0], lay)
+    assert abs(A_split - A_nat).max() <= 1e-13 * abs(A_nat).max()
+
+
 def test_layout_gather_and_slabs() -> None:
     owner = np.array([1, 0, 1, 0, 0, 1]) % WORLD.size
     lay = DofLayout(WORLD, owner)
