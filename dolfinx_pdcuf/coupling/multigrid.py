@@ -107,6 +107,10 @@ GMG_OPTIONS: dict[str, Any] = {
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "cholesky",
     "mg_coarse_pc_factor_mat_solver_type": "mumps",
+    # QAMD ordering of the coarse factorisation: on the full S2 (20,529 coarse dofs) its symbolic
+    # phase takes 0.07 s against 0.40 s for MUMPS's automatic choice, for 0.45 against 0.37 s of
+    # numeric factorisation and the same solves (PETSc log, one run each)
+    "mg_coarse_mat_mumps_icntl_7": 6,
 }
 
 
