@@ -60,56 +60,36 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     from petsc4py import PETSc
 
     comm = row_layout.comm
-    if isinstance(rows, SplitRows):  # already as PETSc takes them: handed over as they are
-        ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
-        bs = block_size if comm.allreduce(ok, op=_land()) else 1
-        it = PETSc.IntType
-        d, o = rows.diag, rows.off
-        # PETSc renumbers the off-diagonal columns in place (to its compact ghost numbering):
-        # it gets a copy of them (a small part), the caller's rows stay valid (the multigrid's
-        # Galerkin products read them after this)
-        M = PETSc.Mat().createAIJWithArrays(
-            size=(row_layout.sizes, col_layout.sizes), bsize=bs, comm=comm,
-            csr=((d.indptr.astype(it, copy=False), d.indices.astype(it, copy=False), d.data),
-                 (o.indptr.astype(it, copy=False), o.indices.astype(it, copy=True), o.data)))
-        M.assemble()
-        return M
-    A = sp.csr_array(rows)
-    if not A.has_sorted_indices:
-        A = A.copy()
-        A.sort_indices()
     ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
     bs = block_size if comm.allreduce(ok, op=_land()) else 1
     it = PETSc.IntType
-    if comm.size == 1:
-        # PETSc works on the CSR arrays themselves (MatCreateSeqAIJWithArrays, kept alive by
-        # petsc4py): no second copy of the matrix; ``rows`` must not be modified afterwards
-        csr = (A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data)
-        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=csr, bsize=bs, comm=comm)
-    else:
-        # the diagonal block (local columns) and the off-diagonal one (global columns) handed over
-        # as they are (MatCreateMPIAIJWithSplitArrays: 2.2 s of PETSc's row-by-row copy saved on
-        # each rank of the full S2's condensed matrix). The PETSc numbering keeps the natural
-        # order inside a rank, so the sorted natural rows stay sorted in both parts, except the
-        # off-diagonal columns of several other ranks (sorted there; a small part)
-        cols = col_layout.petsc.astype(it)[A.indices]  # the entries' PETSc columns, one gather
-        lo, hi = col_layout.lo, col_layout.hi
-        inner = cols >= lo
-        inner &= cols < hi
-        di = np.zeros(A.shape[0] + 1, dtype=it)
-        np.cumsum(_segment_counts(inner, A.indptr), out=di[1:])
-        oi = A.indptr.astype(it) - di
-        dj = np.compress(inner, cols)
-        dj -= it(lo)
-        diag = (di, dj, np.compress(inner, A.data))
-        np.logical_not(inner, out=inner)
-        off = sp.csr_array((np.compress(inner, A.data), np.compress(inner, cols), oi), shape=A.shape)
-        del cols, inner
-        if comm.size > 2:
-            off.sort_indices()
-        M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes),
-                                            csr=(diag, (oi, off.indices.astype(it, copy=False), off.data)), bsize=bs,
-                                            comm=comm)
+    if not isinstance(rows, SplitRows):
+        A = sp.csr_array(rows)
+        if not A.has_sorted_indices:
+            A = A.copy()
+            A.sort_indices()
+        if comm.size == 1:
+            # PETSc works on the CSR arrays themselves (MatCreateSeqAIJWithArrays, kept alive by
+            # petsc4py): no second copy of the matrix; ``rows`` must not be modified afterwards
+            csr = (A.indptr.astype(it, copy=False), A.indices.astype(it, copy=False), A.data)
+            M = PETSc.Mat().createAIJWithArrays(size=(row_layout.sizes, col_layout.sizes), csr=csr, bsize=bs,
+                                                comm=comm)
+            M.assemble()
+            return M
+        # split into the diagonal block (local columns) and the off-diagonal one (global
+        # columns), which PETSc takes as they are (MatCreateMPIAIJWithSplitArrays: 2.2 s of
+        # PETSc's row-by-row copy saved on each rank of the full S2's condensed matrix)
+        w = _SplitWriter(col_layout, A.shape[0], A.nnz)
+        w.add(0, A.shape[0], np.diff(A.indptr), A.data, A.indices)
+        rows = w.rows()
+    d, o = rows.diag, rows.off
+    # PETSc renumbers the off-diagonal columns in place (to its compact ghost numbering): it
+    # gets a copy of them (a small part), so the caller's split rows stay valid (the multigrid's
+    # Galerkin products read them after this)
+    M = PETSc.Mat().createAIJWithArrays(
+        size=(row_layout.sizes, col_layout.sizes), bsize=bs, comm=comm,
+        csr=((d.indptr.astype(it, copy=False), d.indices.astype(it, copy=False), d.data),
+             (o.indptr.astype(it, copy=False), o.indices.astype(it, copy=True), o.data)))
     M.assemble()
     return M
 
@@ -579,7 +559,11 @@ class SplitRows(NamedTuple):
     Attributes:
         diag: The columns this rank owns, numbered from its first PETSc index (CSR, local columns).
         off: The other columns, in the PETSc numbering (CSR, ``n`` columns, sorted rows).
-        layout: The layout of rows and columns.
+        layout: The layout of the columns.
+
+    The PETSc numbering keeps the natural order inside a rank, so sorted natural rows give
+    sorted rows in both parts, except the off-diagonal columns of several other ranks (sorted
+    per rank): on more than two ranks that (small) part is sorted.
     """
 
     diag: sp.csr_array
@@ -608,7 +592,9 @@ class SplitRows(NamedTuple):
 
 
 class _SplitWriter:
-    """Distributes row steps (natural columns) into a rank's diagonal and off-diagonal parts (:class:`SplitRows`)."""
+    """Distributes row steps (natural columns of ``layout``) into a rank's diagonal and off-diagonal parts
+    (:class:`SplitRows`).
+    """
 
     def __init__(self, layout: DofLayout, n_rows: int, capacity: int) -> None:
         from petsc4py import PETSc
