@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import time
 import weakref
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -553,7 +554,8 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     return sp.csr_array((data[:q], indices[:q], indptr), shape=(ri.size, ni))
 
 
-class SplitRows(NamedTuple):
+@dataclass(frozen=True)
+class SplitRows:
     """A rank's rows as PETSc's MPIAIJ holds them (``MatCreateMPIAIJWithSplitArrays``).
 
     Attributes:
