@@ -17,7 +17,7 @@ Ownership (:func:`model_owners`):
 * Multipliers and condensed unknowns: the owner of the dof they belong to (a tie row lives
   with its tied particle, a coarse multigrid dof with the first fine dof it interpolates).
 
-The layout itself (owners, PETSc indices) is replicated: one int32 and one int64 per dof,
+The layout itself (owners, PETSc indices) is replicated: one int32 and two int64 per dof,
 small next to the matrices, which are distributed by rows.
 """
 
@@ -46,6 +46,7 @@ class DofLayout:
         comm: The communicator.
         owner: Owner rank per natural dof (n,).
         petsc: PETSc global index per natural dof (n,).
+        natural: Natural dof of every PETSc index (n,), the inverse of ``petsc``.
         ranges: Ownership ranges (size + 1,): rank r owns PETSc indices ``ranges[r]:ranges[r + 1]``.
         owned: The natural dofs this rank owns, ascending (their PETSc indices are
             ``lo, lo + 1, ...``).
@@ -60,11 +61,11 @@ class DofLayout:
         if own.size and (own.min() < 0 or own.max() >= comm.size):
             raise InputError(f"DofLayout: owners must be ranks 0 .. {comm.size - 1}, got {own.min()} .. {own.max()}.")
         self.owner = own
-        order = np.argsort(own, kind="stable")
+        self.natural = np.argsort(own, kind="stable").astype(np.int64)
         self.petsc = np.empty(own.size, dtype=np.int64)
-        self.petsc[order] = np.arange(own.size, dtype=np.int64)
+        self.petsc[self.natural] = np.arange(own.size, dtype=np.int64)
         self.ranges = np.concatenate([[0], np.cumsum(np.bincount(own, minlength=comm.size))]).astype(np.int64)
-        self.owned = order[self.ranges[comm.rank]:self.ranges[comm.rank + 1]].astype(np.int64)
+        self.owned = self.natural[self.ranges[comm.rank]:self.ranges[comm.rank + 1]]
 
     @property
     def n(self) -> int:

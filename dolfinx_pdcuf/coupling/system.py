@@ -335,7 +335,7 @@ class CoupledSystem:
             Rt = sp.csr_array(Po.T)
             C = sp.csr_array(sp.csr_array(Rt @ A_rows.diag) @ Po)
             if A_rows.off.nnz:
-                C = sp.csr_array(C + sp.csr_array(Rt @ A_rows.off) @ sp.csr_array(P[np.argsort(fine.petsc)]))
+                C = sp.csr_array(C + sp.csr_array(Rt @ A_rows.off) @ sp.csr_array(P[fine.natural]))
         else:
             C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse), coarse
@@ -584,7 +584,7 @@ class SplitRows:
 
     def natural(self) -> sp.csr_array:
         """The same rows with natural column numbers (a new CSR matrix)."""
-        order = np.argsort(self.layout.petsc)  # natural dof of every PETSc index
+        order = self.layout.natural
         d, o = sp.coo_array(self.diag), sp.coo_array(self.off)
         rows = np.concatenate([d.row, o.row])
         cols = np.concatenate([order[d.col + self.layout.lo], order[o.col]])
