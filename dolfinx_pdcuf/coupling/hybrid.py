@@ -60,7 +60,7 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks, stack_rows
+from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks
 from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.peridynamics import PDBlock
 from dolfinx_pdcuf.peridynamics.stiffness import StencilRows, remove_bonds_among
@@ -521,7 +521,7 @@ class HybridModel:
             InputError: If ``dofs`` does not hold whole particles (3 i, 3 i + 1, 3 i + 2).
         """
         part = self.pd_rows_part(b, dofs)
-        return stack_rows([(part, 0)], part.shape[1]) if isinstance(part, StencilRows) else part
+        return part.matrix() if isinstance(part, StencilRows) else part
 
     def pd_rows_part(self, b: int, dofs: npt.NDArray[np.int64]) -> StencilRows | sp.csr_array:
         """:meth:`pd_stiffness_rows` as a part of :func:`~dolfinx_pdcuf.linalg.stack_rows`: for a pair-stencil

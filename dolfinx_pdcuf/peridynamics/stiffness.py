@@ -274,13 +274,7 @@ def assemble_csr_rows(
         InputError: On blocks of the wrong shape, an unknown surface method, bad ``rows`` or
             ``dropped`` indices, or more entries or columns than int32 indices can address.
     """
-    plan = StencilRows(nbrs, blocks, rows, surface_method, surface, dropped)
-    data = np.empty(plan.nnz, dtype=np.float64)
-    indices = np.empty(plan.nnz, dtype=np.int32)
-    plan.fill(data, indices)
-    K = sp.csr_array((data, indices, plan.indptr()), shape=plan.shape, copy=False)
-    K.has_sorted_indices = True
-    return K
+    return StencilRows(nbrs, blocks, rows, surface_method, surface, dropped).matrix()
 
 
 class StencilRows:
@@ -379,6 +373,15 @@ class StencilRows:
         out[:-1].reshape(self._n_rows, 3)[...] = 9 * start[:-1, None] + np.arange(0, 9, 3) * cnt[:, None]
         out[-1] = self.nnz
         return out
+
+    def matrix(self) -> sp.csr_array:
+        """The rows as a matrix of their own (:func:`assemble_csr_rows`): int32 indices, sorted columns."""
+        data = np.empty(self.nnz, dtype=np.float64)
+        indices = np.empty(self.nnz, dtype=np.int32)
+        self.fill(data, indices)
+        K = sp.csr_array((data, indices, self.indptr()), shape=self.shape, copy=False)
+        K.has_sorted_indices = True
+        return K
 
     def fill(self, data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], col_offset: int = 0) -> None:
         """Write the values and the column indices (plus ``col_offset``) into ``data`` and ``indices`` (``nnz`` each).

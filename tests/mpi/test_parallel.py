@@ -104,8 +104,8 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     *_, Ks, _ = system.condensed(split=True)
     assert isinstance(Ks, SplitRows) and Ks.diag.shape == (lay.n_local, lay.n_local)
     assert Ks.off.nnz > 0 and Ks.nnz == Kc.nnz
-    own = (Ks.off.indices < lay.lo) | (Ks.off.indices >= lay.hi)
-    assert own.all()  # no own column in the off-diagonal block
+    foreign = (Ks.off.indices < lay.lo) | (Ks.off.indices >= lay.hi)
+    assert foreign.all()  # no own column in the off-diagonal block
     assert abs(Ks.natural() - Kc).max() == 0.0
     off_cols = Ks.off.indices.copy()
     M = petsc_from_rows(Ks, lay, lay, block_size=3)
