@@ -431,14 +431,18 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
         ``K_r Z = K_r[:, indep] + K_r[:, D] Z_D``,
         ``Z_r^T (K_r Z) = (K_r Z)[indep rows] + Z_D[D rows of r]^T (K_r Z)[D rows]``.
 
-    Only the columns and rows of D take a product. The dependent rows give the second term
-    (it lands in the rows of FE dofs, possibly another rank's: summed by
-    :func:`owned_rows_summed`); the independent rows give ``K_r[indep rows, D] Z_D`` and
-    ``K_r[indep rows, indep]``. Both are formed in steps of :data:`_CHUNK_NNZ` entries of K
-    and written into the result: K's entries read from the CSR arrays through a column map,
-    the product terms appended to their rows (merged where they fall between K's columns),
-    so no temporary has the size of K. Zero values are not stored (as in a sparse product);
-    the rows are sorted if K's are.
+    Only the columns and rows of D take a product, and K is symmetric (as every stiffness
+    of the package), so one product serves both:
+
+        ``T1 = K_r[indep rows, D] Z_D`` (this rank's rows, from the few entries ``K_r[:, D]``),
+        ``sum_r Z_D[D rows of r]^T (K_r Z)[D rows] = sum_r T1^T + Z_D^T K[D, D] Z_D``.
+
+    The second lands in the rows of the dofs that D depends on (FE dofs, possibly another
+    rank's: summed by :func:`owned_rows_summed`). ``K_r[indep rows, indep]`` is then read in
+    steps of :data:`_CHUNK_NNZ` entries of K and written into the result: K's entries through a
+    column map, the product terms appended to their rows (merged where they fall between K's
+    columns), so no temporary has the size of K. Zero values are not stored (as in a sparse
+    product); the rows are sorted if K's are.
 
     Args:
         K_rows: This rank's rows of K (in the order of ``owned``), natural columns.
@@ -476,20 +480,28 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     row_code = code[owned]
     ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
 
-    # the dependent rows: Z_D^T (K Z)[D rows], summed into the rows' owners
-    KZd = sp.csr_array(sp.csr_array(K[rd]) @ Z)
-    T2 = sp.csr_array(sp.csr_array(sp.csr_array(Z[owned[rd]]).T) @ KZd)
-    del KZd
-    T2 = owned_rows_summed(T2, layout)
+    # the product terms of the independent rows, before their K entries are read:
+    # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
+    # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
+    KD = sp.csr_array(K[:, dep])  # one pass over K's columns; few entries (the neighbours of tied dofs)
+    T1 = sp.csr_array(sp.csr_array(KD[ri]) @ ZD)
+    T1t = sp.coo_array(T1)
+    T1t = sp.csr_array((T1t.data, (T1t.col, row_code[ri][T1t.row])), shape=(ni, ni))
+    own_d = -2 - row_code[rd]  # the dependent index of each dependent row
+    Tdd = sp.csr_array(sp.csr_array(ZD[own_d]).T) @ sp.csr_array(sp.csr_array(KD[rd]) @ ZD)
+    T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
+    del KD, T1t, Tdd
+    add_all = sp.csr_array(T1 + T2)
+    add_all.sort_indices()
+    del T1, T2
 
-    # the independent rows, step by step: K[:, indep] from the CSR arrays, K[:, D] Z_D, the
-    # dependent rows' terms
-    T2.sort_indices()
+    # the independent rows, step by step: K[:, indep] from the CSR arrays, the product terms
+    # appended (or merged)
     ptr, rowlen = K.indptr, np.diff(K.indptr)
     appendable = K.has_sorted_indices  # appending a row's product terms needs its K entries sorted
     selected = np.zeros(K.shape[0], dtype=bool)
     selected[ri] = True
-    capacity = int(rowlen[ri].sum()) + T2.nnz  # K's entries and T2's; more if K[:, D] Z_D fills in
+    capacity = int(rowlen[ri].sum()) + add_all.nnz  # K's entries and the product terms'
     it = np.int32 if max(ni, 2 * capacity) < np.iinfo(np.int32).max else np.int64
     out = _SplitWriter(layout, ri.size, capacity) if split else None
     # split: one step's entries at a time, then distributed; else the whole result
@@ -506,23 +518,11 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
         v = K.data[p0:p1]
         keep = c >= 0
         keep &= v != 0.0
-        dcol = c <= -2
         if b - a < r1 - r0:  # rows of dependent or constrained dofs in between
-            rows_in = np.repeat(selected[r0:r1], rowlen[r0:r1])
-            keep &= rows_in
-            dcol &= rows_in
+            keep &= np.repeat(selected[r0:r1], rowlen[r0:r1])
         local = ptr[r0:r1 + 1] - p0
         cnt = _segment_counts(keep, local)[ri[a:b] - r0]
-        add = T2[a:b]
-        pos = np.flatnonzero(dcol)
-        if pos.size:
-            out_row = np.full(r1 - r0, -1, dtype=np.int64)
-            out_row[ri[a:b] - r0] = np.arange(b - a)
-            T1 = sp.csr_array(sp.csr_array((v[pos], (out_row[np.searchsorted(local, pos, side="right") - 1],
-                                                     -2 - c[pos])), shape=(b - a, dep.size)) @ ZD)
-            T1.sort_indices()
-            add = sp.csr_array(T1 + add)
-            del T1
+        add = add_all[a:b]
         m = int(cnt.sum())
         if add.nnz == 0:
             data, indices = _room(data, indices, q, m)
