@@ -221,6 +221,20 @@ def old_path(block: PDBlock, dropped: np.ndarray | None) -> sp.csr_array:
     return sp.csr_array(K if dropped is None else remove_bonds_among(K, dropped))
 
 
+def stored_part(ref: sp.csr_array, rows: np.ndarray | None = None) -> sp.csr_array:
+    """``ref`` (all rows, or the rows of the particles ``rows``) without the zeros outside its diagonal 3x3 blocks.
+
+    The structural zeros of the bond blocks (the off-axis entries of axis- and plane-aligned
+    bonds), which the stencil assembly does not store; the diagonal blocks are stored whole.
+    """
+    coo = sp.coo_array(ref)
+    own = np.arange(ref.shape[0]) // 3 if rows is None else np.repeat(rows, 3)
+    keep = (coo.data != 0.0) | (coo.col // 3 == own[coo.row])
+    out = sp.csr_array((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=ref.shape)
+    out.sort_indices()
+    return out
+
+
 def assert_same_csr(K: sp.csr_array, ref: sp.csr_array) -> None:
     """Same shape and stored pattern (no extra zeros), values to 1e-14 relative."""
     assert K.shape == ref.shape
@@ -241,8 +255,7 @@ def test_csr_rows_equal_bsr_path(surface: str, subset: str, drop: bool, monkeypa
     rows = {"all": None, "random": np.sort(np.random.default_rng(5).choice(n, n // 3, replace=False)),
             "upper half": np.arange(n // 2, n)}[subset]
     ref = old_path(block, dropped)
-    if rows is not None:
-        ref = ref[dof_rows(rows)]
+    ref = stored_part(ref if rows is None else ref[dof_rows(rows)], rows)
     K = assemble_csr_rows(block.neighbours, block.blocks, rows, surface, block.surface, dropped)
     assert_same_csr(K, ref)
     inner = np.ones(K.nnz - 1, dtype=bool)  # consecutive entries of one row
@@ -297,9 +310,9 @@ def test_csr_rows_drop_several_disjoint_sets(surface: str) -> None:
     ref = sp.csr_array(K)
     rows = np.arange(block.n_particles // 3, block.n_particles)
     assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, None, surface, block.surface,
-                                      dropped=[low, high, side]), ref)
+                                      dropped=[low, high, side]), stored_part(ref))
     assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, rows, surface, block.surface,
-                                      dropped=[low, high, side]), ref[dof_rows(rows)])
+                                      dropped=[low, high, side]), stored_part(ref[dof_rows(rows)], rows))
     both = sp.csr_array(remove_bonds_among(assemble_bsr(block.neighbours, block.blocks, surface, block.surface),
                                            np.concatenate([low, side])))
     assert abs(ref - both).max() > 0  # the bonds between low and side are kept by the per-set removal
@@ -311,7 +324,8 @@ def test_csr_rows_equal_kdtree_reference_without_tied_bonds() -> None:
     """Against a brute-force k-d tree + COO sum over the bonds, the bonds among the dropped set left out.
 
     Independent of assemble_bsr and remove_bonds_among: values to 1e-13, the stored entries are
-    exactly 9 per particle and 18 per kept bond, translations are in the null space and K is symmetric.
+    9 per particle and, per kept bond, twice the nonzero entries of its block (those the offset
+    does not zero); translations are in the null space and K is symmetric.
     """
     block = l_block("none", m=3.015)
     x, z = block.x, block.zone
@@ -332,7 +346,8 @@ def test_csr_rows_equal_kdtree_reference_without_tied_bonds() -> None:
     nd = block.n_dofs
     ref = sp.coo_array((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(nd, nd)).tocsr()
     K = assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped)
-    assert K.nnz == 9 * (block.n_particles + 2 * pairs.shape[0])
+    assert K.nnz == 9 * block.n_particles + 2 * np.count_nonzero(blocks)
+    assert 0 < np.count_nonzero(blocks == 0.0)  # the axis- and plane-aligned bonds' zeros are not stored
     scale = np.abs(ref.data).max()
     assert abs(K - ref).max() <= 1e-13 * scale
     assert abs(K - K.T).max() <= 1e-14 * scale
@@ -343,7 +358,7 @@ def test_csr_rows_template_fallbacks(monkeypatch: pytest.MonkeyPatch) -> None:
     """Rows the row templates cannot serve (pattern cap reached, hash collisions) give the same matrix."""
     block = l_block("none")
     dropped = np.flatnonzero(block.x[:, 2] > 1.4)
-    ref = old_path(block, dropped)
+    ref = stored_part(old_path(block, dropped))
     monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 30 * 9 * 123)
     monkeypatch.setattr(stiffness, "_PATTERN_CHUNK", 50)
     served: list[np.ndarray] = []

@@ -107,13 +107,17 @@ def test_a_model_and_its_cached_system_are_freed_without_the_garbage_collector()
 
 def test_pd_stiffness_of_several_ties_from_the_stencil_equals_the_bsr_path(bar, monkeypatch) -> None:
     """S1's zone has a tie at each end (two dropped sets): one stencil pass gives the matrix of the BSR
-    assembly with remove_bonds_among once per set, to round-off, with the same pattern.
+    assembly with remove_bonds_among once per set, to round-off, with the pattern of its entries that are
+    not structural zeros (the zeros of the bond blocks, which the stencil does not store).
     """
     from dolfinx_pdcuf.coupling import hybrid
 
     assert len(bar._drop_sets(0)) == 2
     fast = bar.pd_stiffness(0)
     monkeypatch.setattr(hybrid, "_disjoint", lambda sets: len(sets) <= 1)
-    slow = bar.pd_stiffness(0)
+    slow = sp.coo_array(bar.pd_stiffness(0))
+    keep = (slow.data != 0.0) | (slow.row // 3 == slow.col // 3)  # the diagonal blocks are stored whole
+    slow = sp.csr_array((slow.data[keep], (slow.row[keep], slow.col[keep])), shape=slow.shape)
+    assert 0 < fast.nnz < keep.size
     assert np.array_equal(fast.indptr, slow.indptr) and np.array_equal(fast.indices, slow.indices)
     assert np.abs(fast.data - slow.data).max() <= 1e-14 * np.abs(slow.data).max()

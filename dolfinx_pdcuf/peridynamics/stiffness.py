@@ -46,7 +46,6 @@ _INDEX_MAX = int(np.iinfo(np.int32).max)  # largest int32 index (CSR indptr and 
 _PATTERN_CHUNK = 1 << 12  # rows per chunk of the pattern lookup (temporaries ~ 12 bytes per table entry)
 _MAX_TEMPLATES = 1024  # neighbour patterns kept as row templates by assemble_csr_rows (~13 kB each at m = 3)
 _MISSING = np.iinfo(np.int32).min  # marks a missing or dropped neighbour in a template key
-_V3F = np.dtype((np.void, 24))  # 3 float64 values of a scalar row (one neighbour) as one item
 
 
 def stencil_blocks(
@@ -151,6 +150,7 @@ class _RowTemplates:
     A pattern is a particle's row of the neighbour table relative to the particle: the kept
     offsets and ``j - i``. Its template holds the values of the 3 rows (the diagonal block
     ``sum_k B_k`` over its kept bonds included) and their column indices ``3 (j - i) + d``.
+    The entries that are zero in the block of their offset are left out (:func:`_stored_entries`).
     Patterns are looked up by a hash of the relative row and then compared in full; at most
     ``_MAX_TEMPLATES`` are kept. :meth:`ids` gives -1 for a row it cannot serve (too many
     patterns, or a hash collision); a chunk with such a row is assembled on the full stencil.
@@ -159,6 +159,7 @@ class _RowTemplates:
     def __init__(self, blocks: npt.NDArray[np.float64], zero: int) -> None:
         n_off = blocks.shape[0]
         self.neg = -blocks.transpose(1, 0, 2)  # (row c, offset k, column d) = -B_k[c, d]
+        self.stored = _stored_entries(blocks, zero).transpose(1, 0, 2)  # (c, k, d) as neg
         self.pos9 = blocks.reshape(n_off, 9)
         self.zero = zero
         self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
@@ -167,7 +168,8 @@ class _RowTemplates:
         self.columns: list[npt.NDArray[np.int32]] = []
         self.rel_list: list[npt.NDArray[np.int32]] = []
         self.rel = np.zeros((0, n_off), dtype=np.int32)
-        self.kept = np.zeros(0, dtype=np.int64)  # kept entries per template
+        self._counts: list[npt.NDArray[np.int64]] = []
+        self.row_counts = np.zeros((0, 3), dtype=np.int64)  # stored entries of each of a template's 3 rows
 
     def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
             i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
@@ -185,7 +187,7 @@ class _RowTemplates:
                     ids[r] = t
             if self.rel_list:
                 self.rel = np.stack(self.rel_list)
-                self.kept = np.array([v.size // 9 for v in self.values], dtype=np.int64)
+                self.row_counts = np.stack(self._counts)
         out = np.asarray(ids, dtype=np.int64)
         if not self.values:
             return out
@@ -199,12 +201,27 @@ class _RowTemplates:
         rows = np.ascontiguousarray(self.neg[:, k, :])  # (3, kept, 3)
         bonds = k[k != self.zero]
         rows[:, np.searchsorted(k, self.zero), :] = self.pos9[bonds].sum(axis=0).reshape(3, 3)  # K_ii
-        self.values.append(rows.reshape(-1))
-        col = (3 * rel[k][:, None] + np.arange(3, dtype=np.int32)).reshape(-1)
-        self.columns.append(np.tile(col, 3))
+        stored = self.stored[:, k, :]
+        self.values.append(rows[stored])
+        col = 3 * rel[k][:, None] + np.arange(3, dtype=np.int32)
+        self.columns.append(np.broadcast_to(col, stored.shape)[stored])
+        self._counts.append(stored.reshape(3, -1).sum(axis=1))
         self.rel_list.append(rel.copy())
         self.lookup[key] = len(self.values) - 1
         return len(self.values) - 1
+
+
+def _stored_entries(blocks: npt.NDArray[np.float64], zero: int) -> npt.NDArray[np.bool_]:
+    """Which entries of a bond's 3x3 block K^PD stores, per offset (n_off, 3, 3).
+
+    An entry that is zero in the offset's block B_k is zero in every bond of the offset (the
+    surface factors scale a bond's block): it is not stored. Such structural zeros are the
+    off-axis entries of the bonds along a grid axis or in a grid plane, a third of the
+    entries of K^PD at m = 3. The diagonal block (at ``zero``) is stored whole.
+    """
+    stored = np.asarray(blocks) != 0.0
+    stored[zero] = True
+    return stored
 
 
 def _dropped_labels(dropped: npt.ArrayLike | Sequence[npt.ArrayLike] | None, n: int) -> npt.NDArray[np.int32] | None:
@@ -239,13 +256,15 @@ def assemble_csr_rows(
 ) -> sp.csr_array:
     """The scalar-CSR rows of K^PD of a subset of particles, written straight from the stencil.
 
-    Equal (to round-off, with the same sparsity pattern) to
+    Equal (to round-off) to
     ``sp.csr_array(remove_bonds_among(assemble_bsr(nbrs, blocks, surface_method, surface), dropped))``
-    restricted to the dof rows ``3 i + c`` of the particles ``i`` in ``rows``, but without the
-    BSR matrix, the conversion, a COO list or a sort: for particle i the three scalar rows
-    ``3 i + c`` hold the three columns ``3 j + d`` of every kept neighbour j in the (sorted) order
-    of the neighbour table, so the CSR arrays are filled chunk by chunk of rows from the table
-    and ``blocks`` (vectorised inside a chunk). The bonds between two particles of ``dropped``
+    restricted to the dof rows ``3 i + c`` of the particles ``i`` in ``rows``, without its
+    structural zeros (the entries that are zero in the block of their offset, a third of the
+    matrix at m = 3; the diagonal blocks are stored whole), and without the BSR matrix, the
+    conversion, a COO list or a sort: for particle i the three scalar rows ``3 i + c`` hold the
+    columns ``3 j + d`` of every kept neighbour j in the (sorted) order of the neighbour table,
+    so the CSR arrays are filled chunk by chunk of rows from the table and ``blocks``
+    (vectorised inside a chunk). The bonds between two particles of ``dropped``
     are not stored at all, and the diagonal blocks ``K_ii = sum_j G_ij B_ij`` run over the kept
     bonds only.
 
@@ -322,29 +341,32 @@ class StencilRows:
         self._sel, self._first, self._n_rows = sel, first, n_rows
         self._mark = _dropped_labels(dropped, n)  # mark[n] = -1, so the missing neighbours (-1) are in no set
 
-        # pass 1: kept entries per particle row -> the row pointer; the row template of every row (see fill)
+        # pass 1: stored entries per scalar row -> the row pointer; the row template of every row (see fill)
         templates = _RowTemplates(blocks, nbrs.zero) if surface_method == "none" or surface is None else None
+        stored = _stored_entries(blocks, nbrs.zero)
+        per_offset = stored.sum(axis=2).astype(np.float64)  # (n_off, 3): entries of each scalar row per bond
         tid = np.full(n_rows, -1, dtype=np.int64)
-        cnt = np.empty(n_rows, dtype=np.int64)
+        cnt = np.empty((n_rows, 3), dtype=np.int64)
         step1 = _CHUNK if templates is None else _PATTERN_CHUNK
         for s in range(0, n_rows, step1):  # chunks of rows, vectorised inside
             e = min(s + step1, n_rows)
             idx = self._chunk_rows(s, e)
             tbl = table[idx]
             keep = self._kept(idx, tbl)
-            if templates is None:
-                cnt[s:e] = np.count_nonzero(keep, axis=1)
-                continue
-            t = tid[s:e] = templates.ids(tbl, keep, self._particles(s, e))
-            cnt[s:e] = templates.kept[t] if t.min() >= 0 else np.count_nonzero(keep, axis=1)
-        start = np.zeros(n_rows + 1, dtype=np.int64)
-        np.cumsum(cnt, out=start[1:])
-        self.nnz = 9 * int(start[-1])
+            if templates is not None:
+                t = tid[s:e] = templates.ids(tbl, keep, self._particles(s, e))
+                if t.min() >= 0:
+                    cnt[s:e] = templates.row_counts[t]
+                    continue
+            cnt[s:e] = keep @ per_offset  # small integers, exact in float64
+        start = np.zeros(3 * n_rows + 1, dtype=np.int64)  # the scalar rows' pointer
+        np.cumsum(cnt.reshape(-1), out=start[1:])
+        self.nnz = int(start[-1])
         if self.nnz > _INDEX_MAX:
             raise InputError(f"assemble_csr_rows: {self.nnz} nonzeros exceed the int32 index range; assemble fewer "
                              "rows at a time (rows=...) or distribute the zone over more MPI ranks.")
         self.shape = (3 * n_rows, 3 * n)
-        self._templates, self._tid, self._cnt, self._start = templates, tid, cnt, start
+        self._templates, self._tid, self._cnt, self._start, self._stored = templates, tid, cnt, start, stored
 
     def _chunk_rows(self, s: int, e: int) -> slice | npt.NDArray[np.int64]:
         return slice(self._first + s, self._first + e) if self._sel is None else self._sel[s:e]
@@ -368,11 +390,7 @@ class StencilRows:
 
     def indptr(self, dtype: npt.DTypeLike = np.int32) -> npt.NDArray[np.integer]:
         """The row pointer of the scalar rows (from 0; ``dtype`` as the matrix it goes into)."""
-        start, cnt = self._start, self._cnt
-        out = np.empty(3 * self._n_rows + 1, dtype=dtype)
-        out[:-1].reshape(self._n_rows, 3)[...] = 9 * start[:-1, None] + np.arange(0, 9, 3) * cnt[:, None]
-        out[-1] = self.nnz
-        return out
+        return self._start.astype(dtype)
 
     def matrix(self) -> sp.csr_array:
         """The rows as a matrix of their own (:func:`assemble_csr_rows`): int32 indices, sorted columns."""
@@ -391,8 +409,8 @@ class StencilRows:
         only on its neighbour pattern, the kept offsets and j - i (one pattern for all bulk
         particles of a box): they are copied from one template per pattern (columns relative
         to 3 i, then shifted). With surface factors (or too many patterns) the chunk's entries
-        are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the kept
-        (row, neighbour) entries selected.
+        are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the stored entries of
+        the kept neighbours selected.
         """
         if data.shape != (self.nnz,) or indices.shape != (self.nnz,):
             raise InputError(f"StencilRows.fill: data and indices of {self.nnz} entries needed, got {data.shape} and "
@@ -400,23 +418,23 @@ class StencilRows:
         table, z, blocks = self._nbrs.table, self._nbrs.zero, self._blocks
         n_off = table.shape[1]
         templates, tid, cnt, start, n_rows = self._templates, self._tid, self._cnt, self._start, self._n_rows
+        stored = self._stored.transpose(1, 0, 2)  # (row c, offset k, column d)
         pos9 = blocks.reshape(n_off, 9)
         neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
         d3 = np.tile(np.arange(3, dtype=indices.dtype), n_off) + col_offset
         step = max(1, _CSR_ENTRIES // (9 * n_off))
         tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
         itmp = np.empty(tmp.shape, dtype=indices.dtype)  # their column indices
-        v3i = np.dtype((np.void, 3 * indices.itemsize))
         for s in range(0, n_rows, step):  # chunks of rows, vectorised inside
             e = min(s + step, n_rows)
             c = e - s
-            lo, hi = 9 * int(start[s]), 9 * int(start[e])
+            lo, hi = int(start[3 * s]), int(start[3 * e])
             if templates is not None and tid[s:e].min() >= 0:
                 ids = tid[s:e].tolist()
                 np.concatenate([templates.values[t] for t in ids], out=data[lo:hi])
                 np.concatenate([templates.columns[t] for t in ids], out=indices[lo:hi], casting="unsafe")
                 shift = 3 * self._particles(s, e).astype(indices.dtype) + col_offset
-                np.add(indices[lo:hi], np.repeat(shift, 9 * cnt[s:e]), out=indices[lo:hi])  # + 3 i
+                np.add(indices[lo:hi], np.repeat(shift, cnt[s:e].sum(axis=1)), out=indices[lo:hi])  # + 3 i
                 continue
             idx = self._chunk_rows(s, e)
             tbl = table[idx]
@@ -435,9 +453,9 @@ class StencilRows:
             v[:, :, 3 * z: 3 * z + 3] = diag.reshape(c, 3, 3)
             np.add(np.repeat(3 * tbl.astype(indices.dtype, copy=False), 3, axis=1), d3, out=iv[:, 0])  # column 3 j + d
             iv[:, 1:] = iv[:, :1]
-            m3 = np.repeat(keep, 3, axis=0)  # the kept (row, neighbour) entries, 3 columns each: one item
-            data[lo:hi].view(_V3F)[...] = v.reshape(3 * c, 3 * n_off).view(_V3F)[m3]
-            indices[lo:hi].view(v3i)[...] = iv.reshape(3 * c, 3 * n_off).view(v3i)[m3]
+            sel = keep[:, None, :, None] & stored  # (c, 3 rows, n_off, 3 columns): the entries kept
+            np.compress(sel.reshape(-1), v.reshape(-1), out=data[lo:hi])
+            np.compress(sel.reshape(-1), iv.reshape(-1), out=indices[lo:hi])
 
 
 def bsr_to_petsc(
