@@ -25,8 +25,44 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError
 
-__all__ = ["block_diag_csr", "near_nullspace", "orthonormalise", "rigid_body_motions", "same_on_all_ranks",
-           "stack_rows"]
+__all__ = ["EXTENDED", "block_diag_csr", "matvec_extended", "near_nullspace", "orthonormalise", "rigid_body_motions",
+           "same_on_all_ranks", "stack_rows"]
+
+#: The floating type of the extended-precision residuals (:func:`matvec_extended`): numpy's
+#: ``longdouble``, the x87 80-bit format on x86-64 (64-bit significand: products and sums
+#: 2,048 times more accurate than in double). Where it is plain double (some platforms), an
+#: extended residual is no more accurate than a double one.
+EXTENDED = np.longdouble
+
+_EXTENDED_CHUNK_NNZ = 1 << 20
+"""Stored entries that :func:`matvec_extended` converts to extended precision at a time."""
+
+
+def matvec_extended(A: Any, x: npt.ArrayLike) -> npt.NDArray[np.longdouble]:
+    """``A x`` with every product and sum in extended precision (:data:`EXTENDED`).
+
+    A's values are converted a chunk of rows at a time (no copy of A): for the residual
+    ``b - A x`` of a refinement step that does not lose to round-off what the solve gained.
+
+    Args:
+        A: A sparse matrix (CSR, or anything scipy converts to it).
+        x: The vector (double or extended).
+
+    Returns:
+        ``A x`` (extended precision).
+    """
+    A = sp.csr_array(A)
+    xe = np.asarray(x, dtype=EXTENDED)
+    n = A.shape[0]
+    out = np.empty(n, dtype=EXTENDED)
+    step = max(1, (_EXTENDED_CHUNK_NNZ * n) // max(A.nnz, 1))
+    for a in range(0, n, step):
+        b = min(a + step, n)
+        p0, p1 = A.indptr[a], A.indptr[b]
+        part = sp.csr_array((A.data[p0:p1].astype(EXTENDED), A.indices[p0:p1], A.indptr[a:b + 1] - p0),
+                            shape=(b - a, A.shape[1]))
+        out[a:b] = part @ xe
+    return out
 
 
 def rigid_body_motions(x: npt.ArrayLike, centre: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:

@@ -62,6 +62,7 @@ class SolveInfo:
     options: dict[str, Any] = field(default_factory=dict)
     refinements: int = 0
     retries: int = 0  # MUMPS factorisations repeated with a larger ICNTL(14) (workspace)
+    extended_refinements: int = 0  # steps with the caller's accurate residual (solve_petsc's ``residual``)
 
 
 def petsc_matrix(A: sp.csr_array, comm: MPI.Comm = MPI.COMM_SELF, block_size: int = 1):
@@ -643,6 +644,7 @@ def solve_petsc(
     near_nullspace=None,
     what: str = "system",
     ksp_setup: Callable[[Any], None] | None = None,
+    residual: Callable[[Any, Any], None] | None = None,
 ):
     """:func:`solve_linear` for a system already held by PETSc (any communicator, distributed or not).
 
@@ -660,6 +662,14 @@ def solve_petsc(
         near_nullspace: A ``PETSc.NullSpace`` to attach as the near null space (GAMG), or None.
         what: Name used in messages.
         ksp_setup: ``ksp_setup(ksp)`` before ``setFromOptions`` (e.g. a multigrid hierarchy).
+        residual: ``residual(x, r)`` writes ``b - A x`` computed more accurately than A's own
+            product can (in extended precision, from the operator that A rounds) into the Vec r.
+            Then, after the solve, steps ``x += A^-1 r`` with the same factorisation or
+            preconditioner (an iterative KSP solves each correction to :data:`CORRECTION_RTOL`)
+            until a correction is below :data:`EXTENDED_TOL` of x or stops shrinking, at most
+            :data:`EXTENDED_STEPS`: the solution no longer carries cond(A) times the round-off
+            of the factorisation or of the iteration, only the residual's own
+            (``info.extended_refinements``: the steps taken).
 
     Returns:
         The solution (a new PETSc Vec of A's column layout, the caller owns it) and a :class:`SolveInfo`.
@@ -670,11 +680,22 @@ def solve_petsc(
                           f"the PETSc options of the {what}")
     options = _merged_options(petsc_options, f"solve_linear ({what})")
     return _solve_checked(A, b, options, petsc_options_prefix, rtol_check, max_refinements, near_nullspace, what,
-                          ksp_setup)
+                          ksp_setup, residual)
+
+
+#: Extended refinement (:func:`solve_petsc`'s ``residual``) stops when a correction is below this
+#: fraction of the solution (max-norms) ...
+EXTENDED_TOL: float = 1e-15
+#: ... or after this many steps, or when a correction is not at least 4 times smaller than the last.
+EXTENDED_STEPS: int = 4
+#: Relative tolerance of an iterative KSP's correction solves in the extended refinement: each
+#: step multiplies the error by about this (and adds the residual's round-off).
+CORRECTION_RTOL: float = 1e-6
 
 
 def _solve_checked(A, b, options: dict[str, Any], prefix: str, rtol_check: float, max_refinements: int,
-                   near_nullspace, what: str, ksp_setup: Callable[[Any], None] | None):
+                   near_nullspace, what: str, ksp_setup: Callable[[Any], None] | None,
+                   residual: Callable[[Any, Any], None] | None = None):
     """The MUMPS-workspace retries around :func:`_solve_once` (PETSc objects in and out)."""
     from petsc4py import PETSc
 
@@ -682,13 +703,24 @@ def _solve_checked(A, b, options: dict[str, Any], prefix: str, rtol_check: float
     scale = b.norm(PETSc.NormType.INFINITY) or 1.0
     bs = b.copy()
     bs.scale(1.0 / scale)
+    scaled_residual = None
+    if residual is not None:
+        def scaled_residual(x, r) -> None:  # the caller's residual of the scaled system bs = b / scale
+            xs = x.copy()
+            xs.scale(scale)
+            try:
+                residual(xs, r)
+            finally:
+                xs.destroy()
+            r.scale(1.0 / scale)
     if near_nullspace is not None:
         A.setNearNullSpace(near_nullspace)
     retries = 0
     try:
         while True:
             try:
-                x, info = _solve_once(A, bs, options, prefix, rtol_check, max_refinements, what, ksp_setup)
+                x, info = _solve_once(A, bs, options, prefix, rtol_check, max_refinements, what, ksp_setup,
+                                      scaled_residual)
                 break
             except _MumpsWorkspace as w:
                 if retries >= MUMPS_RETRIES:
@@ -715,7 +747,7 @@ def _solve_checked(A, b, options: dict[str, Any], prefix: str, rtol_check: float
 
 
 def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, max_refinements: int, what: str,
-                ksp_setup: Callable[[Any], None] | None):
+                ksp_setup: Callable[[Any], None] | None, residual: Callable[[Any, Any], None] | None = None):
     """One KSP set-up and solve of :func:`solve_linear` (the retries wrap it); PETSc objects in and out."""
     from petsc4py import PETSc
 
@@ -770,6 +802,10 @@ def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, m
             res = backward_error()
             refinements += 1
         dx.destroy()
+        extended = 0
+        if residual is not None and reason >= 0 and np.isfinite(res):
+            extended = _extended_refinement(ksp, A, xp, r, residual)
+            res = backward_error()
         t3 = time.perf_counter()
         if progress is not None:
             progress.close()
@@ -817,8 +853,40 @@ def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, m
             "PETSc's convergence test measured another residual norm; tighten ksp_rtol, set ksp_norm_type "
             "unpreconditioned, or use the direct default.")
     info = SolveInfo(n, res, its, reason, {"petsc_setup": 0.0, "factor_setup": t2 - t1, "solve": t3 - t2},
-                     dict(options), refinements)
+                     dict(options), refinements, extended_refinements=extended)
     return xp, info
+
+
+def _extended_refinement(ksp, A, x, r, residual: Callable[[Any, Any], None]) -> int:
+    """Refine x with the caller's accurate residual (:func:`solve_petsc`); the number of steps taken."""
+    from petsc4py import PETSc
+
+    inf = PETSc.NormType.INFINITY
+    iterative = ksp.getType() != "preonly"
+    tolerances = ksp.getTolerances()
+    if iterative:
+        ksp.setTolerances(rtol=max(CORRECTION_RTOL, tolerances[0]))
+    dx = A.createVecRight()
+    steps, last = 0, np.inf
+    try:
+        while steps < EXTENDED_STEPS:
+            residual(x, r)
+            ksp.solve(r, dx)
+            if ksp.getConvergedReason() < 0:
+                break  # the correction failed: keep x as it is
+            step = float(dx.norm(inf))
+            if not np.isfinite(step) or step > 0.25 * last:
+                break  # no longer shrinking: the residual's own round-off is reached
+            x.axpy(1.0, dx)
+            steps += 1
+            last = step
+            if step <= EXTENDED_TOL * float(x.norm(inf)):
+                break
+    finally:
+        dx.destroy()
+        if iterative:
+            ksp.setTolerances(rtol=tolerances[0])
+    return steps
 
 
 #: Seconds a phase must last before it is reported (progress lines, set-up times).

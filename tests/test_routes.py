@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import dolfinx_pdcuf as pc
 from dolfinx_pdcuf import cli
@@ -99,3 +100,65 @@ def test_mg_options_point_to_the_route(bar):
     model, _ = bar
     with pytest.raises(pc.InputError, match="condensed-gmg"):
         model.hybrid.solve_condensed(petsc_options={"pc_type": "mg"})
+
+
+# -- refinement with the residual in extended precision -------------------------------------------
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def test_extended_refinement_removes_the_floor_of_a_direct_solve() -> None:
+    """A 1D Laplacian of 100,000 unknowns (cond ~ 4e9) with an integer solution, so that b and the
+    residual in extended precision are exact: LU alone leaves a forward error of 5e-10 (measured),
+    refined with the accurate residual 7e-15.
+    """
+    from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended
+    from dolfinx_pdcuf.solvers import petsc_matrix, solve_petsc
+
+    n = 100_000
+    A = sp.csr_array(sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr"))
+    x_true = np.random.default_rng(0).integers(-1000, 1000, n).astype(float)
+    b = A @ x_true  # integers: exact
+    M = petsc_matrix(A)
+    bv = M.createVecLeft()
+    bv.array[:] = b
+
+    def residual(x, r) -> None:  # noqa: ANN001
+        r.array[:] = b.astype(EXTENDED) - matvec_extended(A, x.array)
+
+    plain, p_info = solve_petsc(M, bv)
+    refined, r_info = solve_petsc(M, bv, residual=residual)
+    e_plain, e_refined = _rel(plain.array, x_true), _rel(refined.array, x_true)
+    assert p_info.extended_refinements == 0 and r_info.extended_refinements >= 1
+    assert e_refined <= 1e-13 and e_refined < 1e-3 * e_plain
+    for v in (plain, refined, bv):
+        v.destroy()
+    M.destroy()
+
+
+def test_refined_direct_routes_agree_on_thin_walls() -> None:
+    """The thin-walled quick S3: unrefined, the KKT and the condensed routes differ by 5e-10 (cond(K) times the
+    round-off of two different factorisations, measured); refined with the residual of the coupled equations
+    in extended precision (their default) by 1.6e-13 in U and 2.7e-13 in lambda.
+    """
+    from dolfinx_pdcuf.scene.builtin import panel_scene
+
+    h = pc.build(panel_scene("L9", dx=2.0).scene).hybrid
+    kkt, cond = h.solve_kkt(), h.solve_condensed()
+    assert kkt.info.solve.extended_refinements >= 1 and cond.info.solve.extended_refinements >= 1
+    assert _rel(kkt.U, cond.U) <= 2e-12 and _rel(kkt.lam, cond.lam) <= 2e-12
+
+
+def test_refine_is_on_for_direct_routes_and_asked_for_iterative_ones(bar) -> None:
+    model, _ = bar
+    h = model.hybrid
+    kkt = routes.solve(h, "kkt")
+    assert kkt.info.solve.extended_refinements >= 1
+    assert routes.solve(h, "kkt", refine=False).info.solve.extended_refinements == 0
+    gmg = routes.solve(h, "condensed-gmg")
+    assert gmg.info.solve.extended_refinements == 0
+    refined = model.solve(route="condensed-gmg", refine=True).hybrid
+    assert refined.info.solve.extended_refinements >= 1
+    assert _rel(refined.U, kkt.U) <= 1e-12 and _rel(refined.lam, kkt.lam) <= 1e-11
+    with pytest.raises(pc.InputError, match="refine = 'yes'"):
+        routes.solve(h, "condensed", refine="yes")

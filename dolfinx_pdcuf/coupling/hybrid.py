@@ -60,7 +60,7 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr, rigid_body_motions, same_on_all_ranks
+from dolfinx_pdcuf.linalg import block_diag_csr, matvec_extended, rigid_body_motions, same_on_all_ranks
 from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.peridynamics import PDBlock
 from dolfinx_pdcuf.peridynamics.stiffness import StencilRows, remove_bonds_among
@@ -609,6 +609,7 @@ class HybridModel:
         petsc_options: Mapping[str, Any] | None = None,
         petsc_options_prefix: str = "pdcuf_kkt_",
         scale: float | None = None,
+        refine: bool | None = None,
     ) -> HybridSolution:
         """Solve the saddle-point system ``[[K, s B^T], [s B, 0]] [U, mu] = [F, 0]``, lambda = s mu.
 
@@ -620,6 +621,8 @@ class HybridModel:
             petsc_options: Overrides of :data:`KKT_OPTIONS` (option names without the prefix).
             petsc_options_prefix: Options prefix of the KSP.
             scale: The scale s of B; default the median of the diagonal of K (free dofs).
+            refine: Refine with the residual in extended precision (:func:`_refine`; default:
+                when the solve is direct, as by default).
 
         Returns:
             The solution.
@@ -627,15 +630,18 @@ class HybridModel:
         Raises:
             SingularSystemError: If the factorisation finds null pivots or fails.
         """
-        same_on_all_ranks(self.comm, _options_key(petsc_options, scale), "the options of solve_kkt")
+        same_on_all_ranks(self.comm, _options_key(petsc_options, scale, refine), "the options of solve_kkt")
+        options = {**KKT_OPTIONS, **(petsc_options or {})}
+        refine = _refine(refine, options)
         t0 = time.perf_counter()
         system = self.system()
         t1 = time.perf_counter()
         A, rhs, lay, free, s = system.kkt(scale)
         t2 = time.perf_counter()
-        options = {**KKT_OPTIONS, **(petsc_options or {})}
+        residual = system.kkt_residual(free, s, lay) if refine else None
         try:
-            xv, info = solve_petsc(A, rhs, options, petsc_options_prefix, what="coupled KKT system")
+            xv, info = solve_petsc(A, rhs, options, petsc_options_prefix, what="coupled KKT system",
+                                   residual=residual)
         finally:
             A.destroy()
             rhs.destroy()
@@ -672,6 +678,7 @@ class HybridModel:
         petsc_options: Mapping[str, Any] | None = None,
         petsc_options_prefix: str = "pdcuf_cond_",
         near_nullspace: bool | None = None,
+        refine: bool | None = None,
     ) -> HybridSolution:
         """Eliminate the tied PD dofs and solve the SPD system ``Z^T K Z v = Z^T F``.
 
@@ -688,6 +695,7 @@ class HybridModel:
             near_nullspace: Attach the rigid-body motions of the structure restricted to the
                 independent dofs (:meth:`rigid_body_modes`) as the near null space (what an
                 algebraic multigrid needs); default: when ``pc_type`` is ``"gamg"``.
+            refine: As in :meth:`solve_condensed_system`.
 
         Returns:
             The solution.
@@ -701,7 +709,8 @@ class HybridModel:
             raise InputError("solve_condensed: pc_type='mg' needs the multigrid hierarchy; use the route "
                              "'condensed-gmg' (dolfinx_pdcuf.coupling.routes.solve(model, 'condensed-gmg') or "
                              "SceneModel.solve(route='condensed-gmg')).")
-        return self.solve_condensed_system(options, petsc_options_prefix, near_nullspace=near_nullspace)
+        return self.solve_condensed_system(options, petsc_options_prefix, near_nullspace=near_nullspace,
+                                           refine=refine)
 
     def solve_condensed_system(
         self,
@@ -710,6 +719,7 @@ class HybridModel:
         near_nullspace: bool | None = None,
         ksp_setup: Any = None,
         method: str = "condensed",
+        refine: bool | None = None,
     ) -> HybridSolution:
         """The condensed solve on :meth:`system` (every route that condenses comes here).
 
@@ -722,14 +732,17 @@ class HybridModel:
                 ``setFromOptions`` (the multigrid hierarchy), ``times`` are added to the
                 solution's, ``extra_dofs`` to its ``info.dofs``.
             method: The ``info.method`` of the solution.
+            refine: Refine with the residual ``Z^T (F - K Z v)`` in extended precision, and
+                recover lambda in it (:func:`_refine`; default: when the solve is direct).
 
         Returns:
             The solution.
         """
         # before the first collective operation: options that differ between the ranks would
         # send them down different paths (e.g. a near null space built on some only)
-        same_on_all_ranks(self.comm, _options_key(options, near_nullspace, method),
+        same_on_all_ranks(self.comm, _options_key(options, near_nullspace, method, refine),
                           "the options of the condensed solve")
+        refine = _refine(refine, options)
         t0 = time.perf_counter()
         system = self.system()
         t1 = time.perf_counter()
@@ -753,7 +766,7 @@ class HybridModel:
         try:
             vv, info = solve_petsc(Kc, b, options, petsc_options_prefix, near_nullspace=nns,
                                    what="condensed coupled system" + (" (GMG)" if ksp_setup is not None else ""),
-                                   ksp_setup=callback)
+                                   ksp_setup=callback, residual=system.condensed_residual(Z, lay) if refine else None)
         finally:
             Kc.destroy()
             b.destroy()
@@ -761,7 +774,7 @@ class HybridModel:
                 nns.destroy()
         v = lay.gather(vv)
         vv.destroy()
-        sol = self.condensed_solution(Z, v, info, times)
+        sol = self.condensed_solution(Z, v, info, times, extended=refine)
         sol.info.method = method
         sol.info.dofs.update(extra)
         return sol
@@ -791,15 +804,21 @@ class HybridModel:
                                   "system": time.perf_counter() - t1}
 
     def condensed_solution(self, Z: sp.csr_array, v: npt.NDArray[np.float64], info: SolveInfo,
-                           times: dict[str, float]) -> HybridSolution:
+                           times: dict[str, float], extended: bool = False) -> HybridSolution:
         """The solution from the condensed unknowns v: ``U = Z v`` and the multipliers as the
-        reactions at the slave dofs, ``lambda = F_s - (K U)_s``.
+        reactions at the slave dofs, ``lambda = F_s - (K U)_s`` (with ``extended``, U and that
+        difference formed in extended precision before they are rounded).
         """
         t3 = time.perf_counter()
-        F = self.load_vector()
-        U = Z @ v
         tied = self.tied_dofs()
-        lam = F[tied] - self.system().K_times(U)[tied]
+        if extended:
+            Ue = matvec_extended(Z, v)
+            U = Ue.astype(np.float64)
+            lam = self.system().residual_extended(Ue)[tied].astype(np.float64)
+        else:
+            F = self.load_vector()
+            U = Z @ v
+            lam = F[tied] - self.system().K_times(U)[tied]
         times = {**times, **info.times, "recover": 0.0}
         return self._solution("condensed", U, lam, info, times, Z.shape[1], 1.0, t3)
 
@@ -829,6 +848,28 @@ def _disjoint(sets: list[npt.NDArray[np.int64]]) -> bool:
         return True
     allp = np.concatenate(sets)
     return bool(np.unique(allp).size == allp.size)
+
+
+def _refine(refine: bool | None, options: Mapping[str, Any]) -> bool:
+    """Whether a solve refines with the residual in extended precision.
+
+    A direct solve leaves an error of about cond(K) times the round-off of its factorisation
+    (a few 1e-10 relative on the thin-walled S2 and S3), which also differs with the number of
+    ranks (the pivot order does); CG stops at its tolerance. Refined with the residual of the
+    coupled equations in extended precision (:func:`~dolfinx_pdcuf.solvers.solve_petsc`'s
+    ``residual``), every route converges to the same solution to about 1e-13, on any number of
+    ranks. Default (None): on for a direct solve (``ksp_type`` ``"preonly"``), where a step is
+    one more forward and back substitution and the extended residual, off for an iterative one,
+    where a step is another (looser) CG solve.
+
+    Raises:
+        InputError: If ``refine`` is not None, True or False.
+    """
+    if refine is None:
+        return str(options.get("ksp_type", "")).lower() == "preonly"
+    if not isinstance(refine, (bool, np.bool_)):
+        raise InputError(f"refine = {refine!r}; expected True, False or None (the default: on for direct solves).")
+    return bool(refine)
 
 
 def _options_key(options: Mapping[str, Any] | None, *extra: Any) -> str:

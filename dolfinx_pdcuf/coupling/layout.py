@@ -127,6 +127,22 @@ class DofLayout:
             scatter.destroy()
             seq.destroy()
 
+    def gather_array(self, local: npt.ArrayLike) -> npt.NDArray[Any]:
+        """Every rank's owned entries (``local``, in the order of ``owned``) as a natural-order array on
+        every rank, of any dtype (extended precision included, which a PETSc Vec cannot hold). Collective.
+        """
+        loc = np.asarray(local)
+        if loc.shape[:1] != (self.n_local,):
+            raise InputError(f"gather_array: {loc.shape[0]} entries on rank {self.comm.rank}, expected {self.n_local} "
+                             "(this rank's owned dofs).")
+        if self.comm.size == 1:
+            out = np.empty_like(loc)
+            out[self.owned] = loc
+            return out
+        out = np.empty((self.n, *loc.shape[1:]), dtype=loc.dtype)
+        out[self.natural] = np.concatenate(self.comm.allgather(loc))
+        return out
+
     def __repr__(self) -> str:
         return f"DofLayout(n={self.n}, ranks={self.comm.size}, local={self.n_local})"
 

@@ -147,7 +147,9 @@ def solve(model: HybridModel, route: str = "auto", petsc_options: Mapping[str, A
         model: The coupled model.
         route: A registered route name or ``"auto"``.
         petsc_options: PETSc options overriding the route's defaults (names without prefix).
-        **options: Route-specific options (e.g. ``multigrid={...}`` for ``"condensed-gmg"``).
+        **options: Route-specific options (e.g. ``multigrid={...}`` for ``"condensed-gmg"``; every
+            built-in route takes ``refine``: the refinement with the residual in extended
+            precision, by default on for the direct routes and off for the iterative ones).
 
     Returns:
         The solution.
@@ -167,8 +169,8 @@ class KKTDirect:
     description: str = "KKT matrix [[K, s B^T], [s B, 0]], MUMPS LU"
 
     def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
-              scale: float | None = None) -> HybridSolution:
-        return model.solve_kkt(petsc_options=petsc_options, scale=scale)
+              scale: float | None = None, refine: bool | None = None) -> HybridSolution:
+        return model.solve_kkt(petsc_options=petsc_options, scale=scale, refine=refine)
 
 
 @dataclass(frozen=True)
@@ -178,8 +180,9 @@ class CondensedDirect:
     name: str = "condensed"
     description: str = "condensed Z^T K Z, MUMPS Cholesky"
 
-    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None) -> HybridSolution:
-        return model.solve_condensed(petsc_options=petsc_options)
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
+              refine: bool | None = None) -> HybridSolution:
+        return model.solve_condensed(petsc_options=petsc_options, refine=refine)
 
 
 @dataclass(frozen=True)
@@ -189,9 +192,10 @@ class CondensedGAMG:
     name: str = "condensed-gamg"
     description: str = "condensed Z^T K Z, CG + GAMG (rigid-body near null space)"
 
-    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None) -> HybridSolution:
+    def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
+              refine: bool | None = None) -> HybridSolution:
         return model.solve_condensed(petsc_options={**GAMG_OPTIONS, **(petsc_options or {})},
-                                     near_nullspace=True)
+                                     near_nullspace=True, refine=refine)
 
 
 @dataclass(frozen=True)
@@ -202,8 +206,8 @@ class CondensedGMG:
     description: str = "condensed Z^T K Z, CG + geometric multigrid on the particle grids"
 
     def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
-              multigrid: Mapping[str, Any] | None = None) -> HybridSolution:
-        return solve_condensed_gmg(model, petsc_options, multigrid=multigrid)
+              multigrid: Mapping[str, Any] | None = None, refine: bool | None = None) -> HybridSolution:
+        return solve_condensed_gmg(model, petsc_options, multigrid=multigrid, refine=refine)
 
 
 def solve_condensed_gmg(
@@ -211,6 +215,7 @@ def solve_condensed_gmg(
     petsc_options: Mapping[str, Any] | None = None,
     petsc_options_prefix: str = "pdcuf_gmg_",
     multigrid: Mapping[str, Any] | None = None,
+    refine: bool | None = None,
 ) -> HybridSolution:
     """The condensed solve preconditioned by the geometric multigrid (route ``"condensed-gmg"``).
 
@@ -226,6 +231,9 @@ def solve_condensed_gmg(
         petsc_options_prefix: Options prefix of the KSP.
         multigrid: The hierarchy's parameters (``max_levels``, ``coarse_pd_dofs``,
             ``min_nodes``; :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`).
+        refine: Refine with the residual in extended precision (off by default for this
+            iterative route: each step is another CG solve to 1e-6;
+            :meth:`HybridModel.solve_condensed_system`).
 
     Returns:
         The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
@@ -245,7 +253,8 @@ def solve_condensed_gmg(
     def hierarchy(system, Kc_rows, indep, layout, Kc):
         return system.multigrid(Kc_rows, indep, layout, multigrid)
 
-    return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False, ksp_setup=hierarchy)
+    return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False, ksp_setup=hierarchy,
+                                        refine=refine)
 
 
 for _route in (KKTDirect(), CondensedDirect(), CondensedGAMG(), CondensedGMG()):

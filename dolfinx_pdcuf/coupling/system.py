@@ -38,7 +38,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import same_on_all_ranks, stack_rows
+from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
 
 __all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows"]
 
@@ -230,6 +230,50 @@ class CoupledSystem:
         out = self.layout.gather(v)
         v.destroy()
         return out
+
+    def residual_extended(self, U: npt.ArrayLike) -> npt.NDArray[np.longdouble]:
+        """``F - K U`` in extended precision (:func:`~dolfinx_pdcuf.linalg.matvec_extended`), replicated.
+
+        Each rank forms its rows from the same rows of K as on one rank, in the same order, so
+        the result is the same whatever the number of ranks. Collective.
+
+        Args:
+            U: All dofs, natural order, replicated (double or extended).
+        """
+        y = self.F[self.layout.owned].astype(EXTENDED) - matvec_extended(self.K_local, U)
+        return self.layout.gather_array(y)
+
+    def condensed_residual(self, Z: sp.csr_array, layout: DofLayout):
+        """The residual ``Z^T (F - K Z v)`` of the condensed system in extended precision, as
+        :func:`~dolfinx_pdcuf.solvers.solve_petsc` takes it (``residual(x, r)``: PETSc Vecs of
+        ``layout``). It uses K and Z, not the rounded Kc: refined with it, the condensed solve
+        converges to the solution of the coupled equations themselves, on any number of ranks.
+        """
+        Zt = sp.csr_array(Z.T)
+
+        def residual(x, r) -> None:
+            U = matvec_extended(Z, layout.gather(x))
+            r.array[:] = matvec_extended(Zt, self.residual_extended(U))[layout.owned]
+
+        return residual
+
+    def kkt_residual(self, free: npt.NDArray[np.int64], s: float, layout: DofLayout):
+        """The residual of the scaled saddle-point system of :meth:`kkt` in extended precision, as
+        :func:`~dolfinx_pdcuf.solvers.solve_petsc` takes it: ``[F - K U - s B^T mu; -s B U]`` on
+        ``[free dofs | multipliers]``, from K, B and s (not from the rounded ``s B``).
+        """
+        n_f = free.size
+        B, Bt = sp.csr_array(self.B), sp.csr_array(self.B.T)
+        se = EXTENDED(s)
+
+        def residual(x, r) -> None:
+            xn = layout.gather(x)
+            U = np.zeros(self.layout.n, dtype=EXTENDED)
+            U[free] = xn[:n_f]
+            r1 = (self.residual_extended(U) - se * matvec_extended(Bt, xn[n_f:]))[free]
+            r.array[:] = np.concatenate([r1, -se * matvec_extended(B, U)])[layout.owned]
+
+        return residual
 
     def diagonal(self) -> npt.NDArray[np.float64]:
         """The diagonal of K, replicated."""

@@ -190,7 +190,8 @@ class SceneModel:
                              f"has {len(names)} zone(s) {names}.")
         return int(zone)
 
-    def solve(self, route: str = "auto", petsc_options: Mapping[str, Any] | None = None) -> SceneSolution:
+    def solve(self, route: str = "auto", petsc_options: Mapping[str, Any] | None = None,
+              refine: bool | None = None) -> SceneSolution:
         """Solve the scene.
 
         Args:
@@ -199,16 +200,20 @@ class SceneModel:
                 :mod:`dolfinx_pdcuf.coupling.routes` ("kkt", "condensed", "condensed-gamg",
                 "condensed-gmg", or one of your own).
             petsc_options: PETSc options overriding the route's defaults.
+            refine: Refine the coupled solve with the residual in extended precision (default:
+                on for the direct routes, off for the iterative ones; a route registered without
+                a ``refine`` option is called without it when it is None). Ignored without PD.
         """
         try:
-            return self._solve(route, petsc_options)
+            return self._solve(route, petsc_options, refine)
         except SingularSystemError as exc:
             hint = "" if isinstance(exc, (ResourceError, ConvergenceError)) else dependent_terms_hint(self.beams)
             if hint:
                 raise SingularSystemError(f"{exc} {hint}") from exc
             raise
 
-    def _solve(self, route: str, petsc_options: Mapping[str, Any] | None) -> SceneSolution:
+    def _solve(self, route: str, petsc_options: Mapping[str, Any] | None, refine: bool | None = None
+               ) -> SceneSolution:
         t0 = time.perf_counter()
         if self.hybrid is None:
             if route != "auto":
@@ -219,7 +224,7 @@ class SceneModel:
                               "as a pure-FE beam model (direct solve); leave route='auto'.", UserWarning, stacklevel=3)
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
-        hs = routes.solve(self.hybrid, route, petsc_options)
+        hs = routes.solve(self.hybrid, route, petsc_options, **({} if refine is None else {"refine": refine}))
         return SceneSolution(self, hs.beam_solution(), hs, dict(self.times, solve=time.perf_counter() - t0))
 
 

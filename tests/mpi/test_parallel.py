@@ -5,10 +5,10 @@ and on ``MPI.COMM_WORLD`` (the system distributed over the ranks), solves both b
 route and compares displacements, multipliers and the scene's reported quantities.
 
 Tolerances: 1e-10 relative (2-norms) for S1 on every route. The thin-walled quick S2 and
-S3 are compared at 1e-9: their direct solves have a forward-error floor of a few 1e-10
-(cond(K) times the round-off of a factorisation whose pivot order depends on the number of
-ranks); on one rank the KKT and the condensed route differ from each other by 3.7e-10 on S2
-(measured), so closer agreement between rank counts cannot be expected of double precision.
+S3 are solved with the refinement in extended precision (``refine``; on by default for the
+direct routes) and compared at 1e-11: without it their solves carry cond(K) times the
+round-off of a factorisation whose pivot order depends on the number of ranks, a few 1e-10
+(measured: 1e-10 - 1.1e-9 between 1 and 2 ranks), and with it 1.7e-14 - 4.2e-13.
 """
 
 from __future__ import annotations
@@ -57,16 +57,15 @@ def test_s1_every_route_matches_serial(route: str) -> None:
 
 @pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
 def test_quick_s2_matches_serial(route: str) -> None:
-    _compare(ibeam_scene("L9", dx=2.0), route, 1e-9)
+    # refined in extended precision (the default for "kkt", asked for "condensed-gmg")
+    _compare(ibeam_scene("L9", dx=2.0), route, 1e-11, refine=True)
 
 
-@pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
+@pytest.mark.parametrize("route", ["kkt", "condensed", "condensed-gmg"])
 def test_quick_s3_matches_serial(route: str) -> None:
-    # the floor of the direct solves on this thin-walled scene: the serial KKT and condensed
-    # solutions differ by 4.2e-10 in lambda, and KKT on 2 ranks against 1 by 0.87 - 1.03e-9 in
-    # lambda from run to run (MUMPS); a distribution error would be orders of magnitude larger
-    case = panel_scene("L9", dx=2.0)
-    _compare(case, route, 5e-9)
+    # the thinnest walls: unrefined, 1 and 2 ranks differ by 3e-10 - 1.1e-9 (the pivot order
+    # of MUMPS, CG's stopping point); refined by 6.7e-14 - 4.2e-13
+    _compare(panel_scene("L9", dx=2.0), route, 1e-11, refine=True)
 
 
 @pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
