@@ -121,3 +121,27 @@ def test_pd_stiffness_of_several_ties_from_the_stencil_equals_the_bsr_path(bar, 
     assert 0 < fast.nnz < keep.size
     assert np.array_equal(fast.indptr, slow.indptr) and np.array_equal(fast.indices, slow.indices)
     assert np.abs(fast.data - slow.data).max() <= 1e-14 * np.abs(slow.data).max()
+
+
+def test_an_iterative_condensed_solve_releases_K_and_recovers_from_its_tied_rows() -> None:
+    """CG routes free K once Kc is formed (the multigrid's set-up no longer holds both): lambda comes from the
+    tied rows of K that are kept (the same rows, the same sums: bit for bit), K U at the other free dofs from
+    Kc v, and the residual of the coupled equations is the one K gives; K_local assembles K again when asked.
+    """
+    from dolfinx_pdcuf.coupling import routes
+
+    model = build(bar_scene("L9").scene).hybrid
+    system = model.system()
+    K_before = system.K_local.copy()
+    sol = routes.solve(model, "condensed-gmg")
+    assert system._K is None and model._K is None  # released, on the system and the model
+    K = system.K_local  # assembled again
+    assert abs(K - K_before).max() == 0.0
+    tied, F, free = model.tied_dofs(), model.load_vector(), model._free()
+    assert np.array_equal(sol.lam, F[tied] - (K @ sol.U)[tied])
+    r = (K @ sol.U + model.B.T @ sol.lam - F)[free]
+    assert sol.info.residual_equilibrium == pytest.approx(np.linalg.norm(r) / np.linalg.norm(F[free]), rel=1e-2)
+    assert sol.info.residual_equilibrium < 1e-10
+    kept = routes.solve(model, "condensed-gmg", refine=True)  # the extended residual reads K: not released
+    assert system._K is not None
+    assert np.linalg.norm(kept.U - sol.U) <= 1e-11 * np.linalg.norm(sol.U)

@@ -559,6 +559,10 @@ class HybridModel:
             self.times["assemble_fe"] = t2 - t1
         return self._K
 
+    def free_stiffness(self) -> None:
+        """Drop the cached whole K (:meth:`stiffness` assembles it again when asked)."""
+        self._K = None
+
     def load_vector(self) -> npt.NDArray[np.float64]:
         """F = [F^PD_0, ..., F^FE] (cached)."""
         if self._F is None:
@@ -747,6 +751,8 @@ class HybridModel:
         system = self.system()
         t1 = time.perf_counter()
         Z, indep, lay, Kc_rows, Fc = system.condensed(split=True)  # on N ranks as PETSc holds them
+        if not refine:  # K is not read again before the recovery, which needs only its tied rows
+            system.release_stiffness()
         bs = _block_size(indep.size)
         Kc = petsc_from_rows(Kc_rows, lay, lay, block_size=bs)
         Kc.setOption(Kc.Option.SYMMETRIC, True)
@@ -763,10 +769,16 @@ class HybridModel:
             times.update(t_mg)
         del Kc_rows
         b = lay.vec(Fc)
+        Kcv = None
         try:
             vv, info = solve_petsc(Kc, b, options, petsc_options_prefix, near_nullspace=nns,
                                    what="condensed coupled system" + (" (GMG)" if ksp_setup is not None else ""),
                                    ksp_setup=callback, residual=system.condensed_residual(Z, lay) if refine else None)
+            if not refine:  # Kc v for the recovery of K U (K is released)
+                y = Kc.createVecLeft()
+                Kc.mult(vv, y)
+                Kcv = lay.gather(y)
+                y.destroy()
         finally:
             Kc.destroy()
             b.destroy()
@@ -774,7 +786,7 @@ class HybridModel:
                 nns.destroy()
         v = lay.gather(vv)
         vv.destroy()
-        sol = self.condensed_solution(Z, v, info, times, extended=refine)
+        sol = self.condensed_solution(Z, v, info, times, extended=refine, Kcv=Kcv)
         sol.info.method = method
         sol.info.dofs.update(extra)
         return sol
@@ -804,30 +816,48 @@ class HybridModel:
                                   "system": time.perf_counter() - t1}
 
     def condensed_solution(self, Z: sp.csr_array, v: npt.NDArray[np.float64], info: SolveInfo,
-                           times: dict[str, float], extended: bool = False) -> HybridSolution:
+                           times: dict[str, float], extended: bool = False,
+                           Kcv: npt.NDArray[np.float64] | None = None) -> HybridSolution:
         """The solution from the condensed unknowns v: ``U = Z v`` and the multipliers as the
         reactions at the slave dofs, ``lambda = F_s - (K U)_s`` (with ``extended``, U and that
         difference formed in extended precision before they are rounded).
+
+        With ``Kcv = Kc v`` (replicated), K U is not formed from K (which the solve may have
+        released, :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.release_stiffness`): at
+        the tied dofs from their rows of K, at the other free dofs as
+        ``(K U)_I = Kc v - Z_T^T (K U)_T`` (since ``Kc v = Z^T K U``), which is all that the
+        residual of the coupled equations reads.
         """
         t3 = time.perf_counter()
         tied = self.tied_dofs()
+        system = self.system()
+        KU = None
         if extended:
             Ue = matvec_extended(Z, v)
             U = Ue.astype(np.float64)
-            lam = self.system().residual_extended(Ue)[tied].astype(np.float64)
+            lam = system.residual_extended(Ue)[tied].astype(np.float64)
         else:
             F = self.load_vector()
             U = Z @ v
-            lam = F[tied] - self.system().K_times(U)[tied]
+            if Kcv is None:
+                KU = system.K_times(U)
+                KU_t = KU[tied]
+            else:
+                KU_t = system.tied_times(U)
+                KU = np.zeros(self.num_dofs)
+                KU[tied] = KU_t
+                KU[self._free(also=tied)] = Kcv - sp.csr_array(Z[tied]).T @ KU_t
+            lam = F[tied] - KU_t
         times = {**times, **info.times, "recover": 0.0}
-        return self._solution("condensed", U, lam, info, times, Z.shape[1], 1.0, t3)
+        return self._solution("condensed", U, lam, info, times, Z.shape[1], 1.0, t3, KU=KU)
 
     def _solution(self, method: str, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
                   info: SolveInfo, times: dict[str, float], n_system: int, scale: float,
-                  t_recover: float) -> HybridSolution:
+                  t_recover: float, KU: npt.NDArray[np.float64] | None = None) -> HybridSolution:
         F = self.load_vector()
         free = self._free()
-        r = (self.system().K_times(U) + self.B.T @ lam - F)[free]
+        KU = self.system().K_times(U) if KU is None else KU
+        r = (KU + self.B.T @ lam - F)[free]
         nF = float(np.linalg.norm(F[free]))
         BU = float(np.linalg.norm(self.B @ U))
         umax = float(np.abs(U).max(initial=0.0))

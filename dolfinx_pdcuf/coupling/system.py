@@ -175,7 +175,8 @@ class CoupledSystem:
     Attributes:
         comm: The communicator.
         layout: Owners of the model's dofs (natural order ``[PD 0 | ... | FE]``).
-        K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns.
+        K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns
+            (assembled again on first use after :meth:`release_stiffness`).
         B: The coupling rows (ties, then beam joints), replicated, CSR.
         F: The load vector, replicated.
         grids: Grid indices of every PD block's particles (what the multigrid coarsens).
@@ -201,11 +202,57 @@ class CoupledSystem:
         t1 = time.perf_counter()
         self.B = model.B
         self.F = model.load_vector()
-        if self.comm.size == 1:
-            self.K_local = model.stiffness()
-            self.times = {"layout": t1 - t0, "assemble_pd": model.times["assemble_pd"],
-                          "assemble_fe": model.times["assemble_fe"]}
+        self._tied_rows: tuple[npt.NDArray[np.int64], sp.csr_array] | None = None
+        self.times = {"layout": t1 - t0}
+        self._K: sp.csr_array | None = self._assemble()
+
+    @property
+    def K_local(self) -> sp.csr_array:
+        """This rank's rows of K (assembled again if :meth:`release_stiffness` freed them)."""
+        if self._K is None:
+            self._K = self._assemble()
+        return self._K
+
+    def release_stiffness(self) -> None:
+        """Free this rank's rows of K (on one rank the model's cached K too), keeping those of the tied dofs.
+
+        What a condensed solve does once Kc is formed, when no extended-precision residual
+        needs K: its rows are then the largest array nobody reads until the recovery, which
+        needs only the tied rows (:meth:`tied_times`; K U on the other free dofs follows from
+        Kc v, :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensed_solution`). On the
+        full S2 that lowers the peak of the multigrid set-up by K's 0.69 GB (one rank).
+        :attr:`K_local` assembles K again on first use.
+        """
+        if self._K is None:
             return
+        m = self.model
+        tied = m.tied_dofs()
+        pos = np.flatnonzero(np.isin(self.layout.owned, tied))
+        self._tied_rows = (self.layout.owned[pos], sp.csr_array(self._K[pos]))
+        self._K = None
+        if self.comm.size == 1:
+            m.free_stiffness()
+
+    def tied_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """``(K U)`` at the tied dofs (``model.tied_dofs()`` order), replicated, from their rows alone. Collective."""
+        tied = self.model.tied_dofs()
+        if self._K is not None or self._tied_rows is None:
+            return self.K_times(np.asarray(U))[tied]
+        dofs, rows = self._tied_rows
+        parts = self.comm.allgather((dofs, rows @ U)) if self.comm.size > 1 else [(dofs, rows @ U)]
+        out = np.empty(self.layout.n)
+        for d, y in parts:
+            out[d] = y
+        return out[tied]
+
+    def _assemble(self) -> sp.csr_array:
+        """This rank's rows of K; the assembly times into :attr:`times`."""
+        model = self.model
+        if self.comm.size == 1:
+            K = model.stiffness()
+            self.times.update(assemble_pd=model.times["assemble_pd"], assemble_fe=model.times["assemble_fe"])
+            return K
+        t1 = time.perf_counter()
         owned = self.layout.owned
         parts = []
         for b in range(len(model.blocks)):  # planned, written straight into K_local (stack_rows)
@@ -216,8 +263,9 @@ class CoupledSystem:
         fe = owned[owned >= model.fe_offset] - model.fe_offset
         parts.append((sp.csr_array(model.beam_model.stiffness())[fe], model.fe_offset))
         t3 = time.perf_counter()
-        self.K_local = stack_rows(parts, model.num_dofs)
-        self.times = {"layout": t1 - t0, "assemble_pd": t2 - t1 + time.perf_counter() - t3, "assemble_fe": t3 - t2}
+        K = stack_rows(parts, model.num_dofs)
+        self.times.update(assemble_pd=t2 - t1 + time.perf_counter() - t3, assemble_fe=t3 - t2)
+        return K
 
     # ------------------------------------------------------------------ products
     def K_times(self, U: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
