@@ -175,8 +175,6 @@ class CoupledSystem:
     Attributes:
         comm: The communicator.
         layout: Owners of the model's dofs (natural order ``[PD 0 | ... | FE]``).
-        K_local: This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns
-            (assembled again on first use after :meth:`release_stiffness`).
         B: The coupling rows (ties, then beam joints), replicated, CSR.
         F: The load vector, replicated.
         grids: Grid indices of every PD block's particles (what the multigrid coarsens).
@@ -208,7 +206,9 @@ class CoupledSystem:
 
     @property
     def K_local(self) -> sp.csr_array:
-        """This rank's rows of K (assembled again if :meth:`release_stiffness` freed them)."""
+        """This rank's rows of K (``layout.n_local`` x ``model.num_dofs``), CSR, natural columns (assembled
+        again on first use after :meth:`release_stiffness`).
+        """
         if self._K is None:
             self._K = self._assemble()
         return self._K
