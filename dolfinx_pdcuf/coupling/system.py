@@ -101,7 +101,7 @@ def _land():
     return MPI.LAND
 
 
-def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
+def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -> sp.csr_array | SplitRows:
     """Each rank's contributions C (rows and columns natural, any rows) summed into the rows each rank owns.
 
     Rows this rank owns are taken as they are; the others are sent to their owners by a
@@ -110,9 +110,15 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
     Args:
         C: This rank's contributions (layout.n, n_cols), CSR.
         layout: The row layout.
+        split: Give the owned rows as PETSc holds them (:class:`SplitRows`, columns in the
+            same layout: a square operator), written in one pass from C's arrays (C's rows
+            are sorted in place): no copy of the owned rows, of the merged ones or of a
+            sorted version before the split, which cost the Galerkin products on N ranks
+            three passes over the coarse matrix.
 
     Returns:
-        The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural columns.
+        The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural
+        columns; with ``split`` (on more than one rank) their :class:`SplitRows`.
     """
     comm = layout.comm
     if comm.size == 1:
@@ -121,7 +127,6 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
 
     C = sp.csr_array(C)
     n_cols = C.shape[1]
-    local = sp.csr_array(C[layout.owned])
     remote = np.ones(layout.n, dtype=bool)
     remote[layout.owned] = False
     rr = np.flatnonzero(remote & (np.diff(C.indptr) > 0))
@@ -140,9 +145,35 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout) -> sp.csr_array:
     M.destroy()
     got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
     rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
+    if split:
+        return _split_owned(C, layout, got, rows)
+    local = sp.csr_array(C[layout.owned])
     if rows.size == 0:
         return local
     return _replace_rows(local, rows, sp.csr_array(local[rows] + got[rows]))
+
+
+def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, merged_rows: npt.NDArray[np.int64]
+                 ) -> SplitRows:
+    """The owned rows of C plus ``got`` (the other ranks' contributions, owned order) as :class:`SplitRows`."""
+    C.sort_indices()  # in place
+    owned = layout.owned
+    lens = np.diff(C.indptr)[owned]
+    merged = np.zeros(owned.size, dtype=bool)
+    merged[merged_rows] = True
+    w = _SplitWriter(layout, owned.size, int(lens.sum()) + got.nnz)
+    for a, b in _row_steps(lens):
+        r = owned[a:b]
+        if r[-1] - r[0] == b - a - 1 and not merged[a:b].any():  # consecutive rows of C: its arrays as they are
+            p0, p1 = C.indptr[r[0]], C.indptr[r[-1] + 1]
+            w.add(a, b, lens[a:b], C.data[p0:p1], C.indices[p0:p1])
+            continue
+        part = sp.csr_array(C[r])
+        if merged[a:b].any():
+            part = sp.csr_array(part + got[a:b])
+        part.sort_indices()
+        w.add(a, b, np.diff(part.indptr), part.data, part.indices)
+    return w.rows()
 
 
 def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
@@ -399,8 +430,8 @@ class CoupledSystem:
         Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split and self.comm.size > 1)
         return Z, indep, lay, Kc, Z.T @ self.F
 
-    def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout
-                 ) -> tuple[sp.csr_array, DofLayout]:
+    def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False
+                 ) -> tuple[sp.csr_array | SplitRows, DofLayout]:
         """The coarse operator ``P^T A P`` of a multigrid level, rows distributed.
 
         A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
@@ -409,6 +440,8 @@ class CoupledSystem:
             A_rows: This rank's rows of the fine operator (natural columns, or a :class:`SplitRows`).
             P: The prolongation (replicated, fine x coarse, natural numbering).
             fine: The fine level's layout.
+            split: On more than one rank, give the coarse rows as PETSc holds them
+                (:class:`SplitRows`, :func:`owned_rows_summed`).
 
         Returns:
             This rank's rows of the coarse operator and the coarse layout.
@@ -430,7 +463,7 @@ class CoupledSystem:
                 C = sp.csr_array(C + sp.csr_array(Rt @ A_rows.off) @ sp.csr_array(P[fine.natural]))
         else:
             C = galerkin_product(A_rows, P, Po)
-        return owned_rows_summed(C, coarse), coarse
+        return owned_rows_summed(C, coarse, split=split), coarse
 
     @staticmethod
     def check_multigrid_options(multigrid: dict[str, Any] | None) -> dict[str, Any]:
@@ -479,7 +512,7 @@ class CoupledSystem:
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
         for P in Ps:
-            A_rows, coarse = self.galerkin(A_rows, P, fine)
+            A_rows, coarse = self.galerkin(A_rows, P, fine, split=True)
             P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
             A = petsc_from_rows(A_rows, coarse, coarse, block_size=3)
             A.setOption(A.Option.SYMMETRIC, True)

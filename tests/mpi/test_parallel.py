@@ -119,6 +119,10 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     A_split, coarse = system.galerkin(Ks, Ps[0], lay)
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)
     assert abs(A_split - A_nat).max() <= 1e-13 * abs(A_nat).max()
+    # the coarse rows as PETSc holds them (what the multigrid hands over): the same rows, split
+    A_both, _ = system.galerkin(Ks, Ps[0], lay, split=True)
+    assert isinstance(A_both, SplitRows) and A_both.diag.shape == (coarse.n_local, coarse.n_local)
+    assert abs(A_both.natural() - A_split).max() <= 1e-13 * abs(A_nat).max()
 
 
 def test_layout_gather_and_slabs() -> None:
