@@ -336,6 +336,13 @@ def test_route_on_a_pure_fe_scene_warns():
     assert u == pytest.approx(model.solve().fe.displacement(TIP)[0, 1], rel=1e-14)
 
 
+def test_refine_on_a_pure_fe_scene_warns():
+    model = pc.build(_bar(zones=()))
+    with pytest.warns(UserWarning, match="refine=True is ignored: scene .* has no PD zone"):
+        u = model.solve(refine=True).fe.displacement(TIP)[0, 1]
+    assert u == pytest.approx(model.solve().fe.displacement(TIP)[0, 1], rel=1e-14)
+
+
 def test_unknown_route_on_a_pure_fe_scene_is_refused():
     with pytest.raises(InputError, match="route='nonsense'.*expected 'auto' or one of"):
         pc.build(_bar(zones=())).solve(route="nonsense")

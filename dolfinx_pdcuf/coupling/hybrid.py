@@ -625,8 +625,9 @@ class HybridModel:
             petsc_options: Overrides of :data:`KKT_OPTIONS` (option names without the prefix).
             petsc_options_prefix: Options prefix of the KSP.
             scale: The scale s of B; default the median of the diagonal of K (free dofs).
-            refine: Refine with the residual in extended precision (:func:`_refine`; default:
-                when the solve is direct, as by default).
+            refine: Refine with the residual of the coupled equations in extended precision
+                (docs/method/coupling.md, "Refinement in extended precision"; default: when the
+                solve is direct, as by default).
 
         Returns:
             The solution.
@@ -737,7 +738,8 @@ class HybridModel:
                 solution's, ``extra_dofs`` to its ``info.dofs``.
             method: The ``info.method`` of the solution.
             refine: Refine with the residual ``Z^T (F - K Z v)`` in extended precision, and
-                recover lambda in it (:func:`_refine`; default: when the solve is direct).
+                recover lambda in it (docs/method/coupling.md, "Refinement in extended
+                precision"; default: when the solve is direct).
 
         Returns:
             The solution.

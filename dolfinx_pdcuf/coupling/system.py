@@ -251,7 +251,7 @@ class CoupledSystem:
         needs K: its rows are then the largest array nobody reads until the recovery, which
         needs only the tied rows (:meth:`tied_times`; K U on the other free dofs follows from
         Kc v, :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensed_solution`). On the
-        full S2 that lowers the peak of the multigrid set-up by K's 0.69 GB (one rank).
+        full S2 on one rank the peak went from 2.67 to 2.17 GB (K holds 0.69 GB).
         :attr:`K_local` assembles K again on first use.
         """
         if self._K is None:

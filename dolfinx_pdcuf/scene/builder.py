@@ -202,7 +202,8 @@ class SceneModel:
             petsc_options: PETSc options overriding the route's defaults.
             refine: Refine the coupled solve with the residual in extended precision (default:
                 on for the direct routes, off for the iterative ones; a route registered without
-                a ``refine`` option is called without it when it is None). Ignored without PD.
+                a ``refine`` option is called without it when it is None). Without a PD zone it is
+                ignored, with a warning.
         """
         try:
             return self._solve(route, petsc_options, refine)
@@ -222,6 +223,10 @@ class SceneModel:
                     raise InputError(f"route={route!r}; expected 'auto' or one of {list(names)}.")
                 warnings.warn(f"route={route!r} is ignored: scene {self.scene.name!r} has no PD zone, so it is solved "
                               "as a pure-FE beam model (direct solve); leave route='auto'.", UserWarning, stacklevel=3)
+            if refine is not None:
+                warnings.warn(f"refine={refine!r} is ignored: scene {self.scene.name!r} has no PD zone, and the "
+                              "pure-FE beam model's direct solve does not take it; leave refine unset.", UserWarning,
+                              stacklevel=3)
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
         hs = routes.solve(self.hybrid, route, petsc_options, **({} if refine is None else {"refine": refine}))
