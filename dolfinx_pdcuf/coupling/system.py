@@ -231,7 +231,7 @@ class CoupledSystem:
         t1 = time.perf_counter()
         self.B = model.B
         self.F = model.load_vector()
-        self._tied_rows: tuple[npt.NDArray[np.int64], sp.csr_array] | None = None
+        self._tied_rows: tuple[DofLayout, sp.csr_array] | None = None
         self.times = {"layout": t1 - t0}
         self._K: sp.csr_array | None = self._assemble()
 
@@ -258,23 +258,18 @@ class CoupledSystem:
             return
         m = self.model
         tied = m.tied_dofs()
-        pos = np.flatnonzero(np.isin(self.layout.owned, tied))
-        self._tied_rows = (self.layout.owned[pos], sp.csr_array(self._K[pos]))
+        lay = self.layout.subset(tied)  # the tied dofs, each with its owner
+        self._tied_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, tied[lay.owned])]))
         self._K = None
         if self.comm.size == 1:
             m.free_stiffness()
 
     def tied_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """``(K U)`` at the tied dofs (``model.tied_dofs()`` order), replicated, from their rows alone. Collective."""
-        tied = self.model.tied_dofs()
         if self._K is not None or self._tied_rows is None:
-            return self.K_times(np.asarray(U))[tied]
-        dofs, rows = self._tied_rows
-        parts = self.comm.allgather((dofs, rows @ U)) if self.comm.size > 1 else [(dofs, rows @ U)]
-        out = np.empty(self.layout.n)
-        for d, y in parts:
-            out[d] = y
-        return out[tied]
+            return self.K_times(np.asarray(U))[self.model.tied_dofs()]
+        lay, rows = self._tied_rows
+        return lay.gather_array(rows @ U)
 
     def _assemble(self) -> sp.csr_array:
         """This rank's rows of K; the assembly times into :attr:`times`."""

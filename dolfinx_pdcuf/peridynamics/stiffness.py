@@ -156,10 +156,10 @@ class _RowTemplates:
     patterns, or a hash collision); a chunk with such a row is assembled on the full stencil.
     """
 
-    def __init__(self, blocks: npt.NDArray[np.float64], zero: int) -> None:
+    def __init__(self, blocks: npt.NDArray[np.float64], zero: int, stored: npt.NDArray[np.bool_]) -> None:
         n_off = blocks.shape[0]
         self.neg = -blocks.transpose(1, 0, 2)  # (row c, offset k, column d) = -B_k[c, d]
-        self.stored = _stored_entries(blocks, zero).transpose(1, 0, 2)  # (c, k, d) as neg
+        self.stored = stored.transpose(1, 0, 2)  # (c, k, d) as neg; stored: _stored_entries (k, c, d)
         self.pos9 = blocks.reshape(n_off, 9)
         self.zero = zero
         self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
@@ -342,8 +342,8 @@ class StencilRows:
         self._mark = _dropped_labels(dropped, n)  # mark[n] = -1, so the missing neighbours (-1) are in no set
 
         # pass 1: stored entries per scalar row -> the row pointer; the row template of every row (see fill)
-        templates = _RowTemplates(blocks, nbrs.zero) if surface_method == "none" or surface is None else None
         stored = _stored_entries(blocks, nbrs.zero)
+        templates = _RowTemplates(blocks, nbrs.zero, stored) if surface_method == "none" or surface is None else None
         per_offset = stored.sum(axis=2).astype(np.float64)  # (n_off, 3): entries of each scalar row per bond
         tid = np.full(n_rows, -1, dtype=np.int64)
         cnt = np.empty((n_rows, 3), dtype=np.int64)
