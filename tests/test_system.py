@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, grid_slabs, model_owners
-from dolfinx_pdcuf.coupling.system import petsc_from_rows
+from dolfinx_pdcuf.coupling.system import petsc_from_rows, petsc_symmetric_from_rows
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.scene.builder import build
 from dolfinx_pdcuf.scene.builtin import bar_scene
@@ -52,6 +52,26 @@ def test_petsc_from_rows_shares_the_arrays_on_one_rank() -> None:
     assert np.array_equal(_dense(M), A.toarray())
     A.data[0] += 1.0  # the PETSc matrix reads the same memory: no second copy
     assert _dense(M)[0, A.indices[0]] == A.data[0]
+    M.destroy()
+
+
+def test_petsc_symmetric_from_rows_keeps_the_upper_triangle() -> None:
+    """SBAIJ of a symmetric matrix: the same products and diagonal as the matrix, half its entries, its own copy."""
+    B = sp.random_array((40, 40), density=0.2, random_state=5)
+    A = sp.csr_array(B + B.T + 8.0 * sp.eye_array(40))
+    A.sort_indices()
+    lay = DofLayout(MPI.COMM_SELF, np.zeros(40, dtype=int))
+    M = petsc_symmetric_from_rows(A, lay)
+    assert M.getType() == "seqsbaij" and M.isSymmetricKnown() == (True, True)
+    assert int(M.getInfo()["nz_used"]) == sp.triu(A).nnz
+    x, y = M.createVecs()
+    x.array[:] = np.arange(40) % 5 - 2.0
+    M.mult(x, y)
+    np.testing.assert_allclose(y.array, A @ x.array, rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(M.getDiagonal().array, A.diagonal())
+    A.data[:] = 0.0  # the SBAIJ matrix holds its own copy
+    M.mult(x, y)
+    assert np.abs(y.array).max() > 0.0
     M.destroy()
 
 

@@ -253,8 +253,10 @@ def solve_condensed_gmg(
     def hierarchy(system, Kc_rows, indep, layout, Kc):
         return system.multigrid(Kc_rows, indep, layout, multigrid)
 
+    # every level as SBAIJ (upper triangles): CG, the Chebyshev-Jacobi smoothers and the coarse
+    # Cholesky need only products, diagonals and the upper triangle
     return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False, ksp_setup=hierarchy,
-                                        refine=refine)
+                                        refine=refine, symmetric_storage=True)
 
 
 for _route in (KKTDirect(), CondensedDirect(), CondensedGAMG(), CondensedGMG()):

@@ -92,10 +92,11 @@ def test_the_system_is_distributed_by_rows() -> None:
 def test_condensed_rows_split_as_petsc_holds_them() -> None:
     """condensed(split=True): each rank's rows of Kc in a diagonal block (own columns, local numbers) and an
     off-diagonal one (PETSc numbers) that are exactly the natural rows; the Galerkin product of the split rows
-    equals that of the natural rows; PETSc's matrix of them leaves the rows intact (it renumbers a copy).
+    equals that of the natural rows; PETSc's matrix of them (AIJ, and SBAIJ: the upper triangle) leaves the rows
+    intact (it renumbers a copy).
     """
     from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
-    from dolfinx_pdcuf.coupling.system import SplitRows, petsc_from_rows
+    from dolfinx_pdcuf.coupling.system import SplitRows, petsc_from_rows, petsc_symmetric_from_rows
 
     model = build(ibeam_scene("L9", dx=2.0).scene, WORLD).hybrid
     system = model.system()
@@ -115,6 +116,15 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     xn = lay.gather(x)
     np.testing.assert_allclose(y.array, Kc @ xn, rtol=1e-13, atol=1e-13 * abs(Kc).max())
     M.destroy()
+    # the upper triangle only (SBAIJ), from the split rows and from the natural ones: the same products
+    for rows in (Ks, Kc):
+        S = petsc_symmetric_from_rows(rows, lay)
+        assert S.getType() == "mpisbaij"
+        S.mult(x, y)
+        np.testing.assert_allclose(y.array, Kc @ xn, rtol=1e-13, atol=1e-13 * abs(Kc).max())
+        np.testing.assert_array_equal(S.getDiagonal().array, np.asarray(Kc[np.arange(lay.n_local), lay.owned]).ravel())
+        S.destroy()
+    assert np.array_equal(Ks.off.indices, off_cols)
     Ps, _ = hybrid_prolongations(model, indep=indep)
     A_split, coarse = system.galerkin(Ks, Ps[0], lay)
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)
