@@ -769,6 +769,14 @@ class _SplitWriter:
         pc = self.petsc[c]
         inner = pc >= self.lo
         inner &= pc < self.hi
+        if inner.all():  # most steps: rows away from the cuts and the other ranks' FE dofs
+            m = pc.size
+            self.dcnt[a:b], self.ocnt[a:b] = cnt, 0
+            self.dv, self.dj = _room(self.dv, self.dj, self.dq, m)
+            self.dv[self.dq:self.dq + m] = v
+            np.subtract(pc, self.lo, out=self.dj[self.dq:self.dq + m])
+            self.dq += m
+            return
         ptr = np.concatenate([[0], np.cumsum(cnt)])
         nd = _segment_counts(inner, ptr)
         self.dcnt[a:b], self.ocnt[a:b] = nd, cnt - nd
