@@ -64,6 +64,27 @@ def test_every_route_gives_the_kkt_solution(bar, route):
     assert np.linalg.norm(lam - lam0) <= 1e-6 * np.linalg.norm(lam0)
 
 
+def test_gmg_storage_sbaij_and_aij(bar):
+    """The multigrid's levels as SBAIJ (default) or AIJ: the same solution; options SBAIJ cannot serve name the cure."""
+    from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS
+
+    model, ref = bar
+    sb = routes.solve(model.hybrid, "condensed-gmg")
+    aij = routes.solve(model.hybrid, "condensed-gmg", storage="aij")
+    assert sb.info.solve.iterations == aij.info.solve.iterations
+    assert np.linalg.norm(sb.U - aij.U) <= 1e-10 * np.linalg.norm(aij.U)
+    assert np.linalg.norm(sb.U - ref.hybrid.U) <= 1e-8 * np.linalg.norm(ref.hybrid.U)
+    # PETSc's ILU exists for AIJ only
+    ilu = {"mg_levels_pc_type": "ilu"}
+    assert GMG_OPTIONS["mg_levels_pc_type"] == "jacobi"
+    with pytest.raises(pc.InputError, match="storage='aij'"):
+        routes.solve(model.hybrid, "condensed-gmg", ilu)
+    sol = routes.solve(model.hybrid, "condensed-gmg", ilu, storage="aij")
+    assert np.linalg.norm(sol.U - aij.U) <= 1e-8 * np.linalg.norm(aij.U)
+    with pytest.raises(pc.InputError, match="storage='dense'"):
+        routes.solve(model.hybrid, "condensed-gmg", storage="dense")
+
+
 def test_auto_rule(bar):
     model, _ = bar
     assert model.pd_dofs <= routes.DIRECT_MAX_PD_DOFS

@@ -32,7 +32,7 @@ from typing import Any, Protocol, runtime_checkable
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
 from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS
 from dolfinx_pdcuf.coupling.system import CoupledSystem
-from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.errors import ConvergenceError, InputError
 from dolfinx_pdcuf.linalg import same_on_all_ranks
 
 __all__ = [
@@ -206,8 +206,9 @@ class CondensedGMG:
     description: str = "condensed Z^T K Z, CG + geometric multigrid on the particle grids"
 
     def solve(self, model: HybridModel, petsc_options: Mapping[str, Any] | None = None,
-              multigrid: Mapping[str, Any] | None = None, refine: bool | None = None) -> HybridSolution:
-        return solve_condensed_gmg(model, petsc_options, multigrid=multigrid, refine=refine)
+              multigrid: Mapping[str, Any] | None = None, refine: bool | None = None,
+              storage: str = "sbaij") -> HybridSolution:
+        return solve_condensed_gmg(model, petsc_options, multigrid=multigrid, refine=refine, storage=storage)
 
 
 def solve_condensed_gmg(
@@ -216,6 +217,7 @@ def solve_condensed_gmg(
     petsc_options_prefix: str = "pdcuf_gmg_",
     multigrid: Mapping[str, Any] | None = None,
     refine: bool | None = None,
+    storage: str = "sbaij",
 ) -> HybridSolution:
     """The condensed solve preconditioned by the geometric multigrid (route ``"condensed-gmg"``).
 
@@ -234,6 +236,11 @@ def solve_condensed_gmg(
         refine: Refine with the residual in extended precision (off by default for this
             iterative route: each step is another CG solve to 1e-6;
             :meth:`HybridModel.solve_condensed_system`).
+        storage: How PETSc holds every level: ``"sbaij"`` (the upper triangles,
+            :func:`~dolfinx_pdcuf.coupling.system.petsc_symmetric_from_rows`: half the memory,
+            products 1.7 times faster on the full S2) or ``"aij"`` (both triangles: for
+            options SBAIJ does not support, e.g. ILU smoothers or PETSc's own Cholesky with
+            an ordering on the coarse level).
 
     Returns:
         The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
@@ -244,19 +251,32 @@ def solve_condensed_gmg(
     Raises:
         SingularSystemError: If CG does not converge to the backward-error limit of
             :func:`~dolfinx_pdcuf.solvers.solve_linear`.
+        InputError: If ``storage`` is neither ``"sbaij"`` nor ``"aij"``.
     """
+    if storage not in ("sbaij", "aij"):
+        raise InputError(f"condensed-gmg: storage={storage!r}; expected 'sbaij' (upper triangles, the default) "
+                         "or 'aij'.")
+    symmetric = storage == "sbaij"
     options = {**GMG_OPTIONS, **(petsc_options or {})}
     same_on_all_ranks(model.comm, repr(sorted((str(k), repr(v)) for k, v in dict(multigrid or {}).items())),
                       "the multigrid options")
     CoupledSystem.check_multigrid_options(multigrid)  # before any assembly
 
     def hierarchy(system, Kc_rows, indep, layout, Kc):
-        return system.multigrid(Kc_rows, indep, layout, multigrid)
+        return system.multigrid(Kc_rows, indep, layout, multigrid, symmetric=symmetric)
 
-    # every level as SBAIJ (upper triangles): CG, the Chebyshev-Jacobi smoothers and the coarse
-    # Cholesky need only products, diagonals and the upper triangle
-    return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False, ksp_setup=hierarchy,
-                                        refine=refine, symmetric_storage=True)
+    # by default every level as SBAIJ (upper triangles): CG, the Chebyshev-Jacobi smoothers
+    # and the coarse Cholesky need only products, diagonals and the upper triangle
+    try:
+        return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False,
+                                            ksp_setup=hierarchy, refine=refine, symmetric_storage=symmetric)
+    except (ConvergenceError, InputError) as exc:
+        # an operation or a factorisation that PETSc has for AIJ but not for SBAIJ (ILU smoothers,
+        # its own Cholesky with a fill-reducing ordering)
+        if symmetric and any(code in str(exc) for code in ("PETSC_ERR_SUP", "PETSC_ERR_MISSING_FACTOR")):
+            raise type(exc)(f"{exc} The multigrid levels are SBAIJ (upper triangles only); for options that "
+                            "need both triangles pass storage='aij' to the condensed-gmg route.") from exc
+        raise
 
 
 for _route in (KKTDirect(), CondensedDirect(), CondensedGAMG(), CondensedGMG()):

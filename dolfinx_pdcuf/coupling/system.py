@@ -513,7 +513,8 @@ class CoupledSystem:
         return kw
 
     def multigrid(self, Kc_rows: sp.csr_array, indep: npt.NDArray[np.int64], layout: DofLayout,
-                  multigrid: dict[str, Any] | None = None) -> tuple[Any, dict[str, float], dict[str, int]]:
+                  multigrid: dict[str, Any] | None = None, symmetric: bool = True
+                  ) -> tuple[Any, dict[str, float], dict[str, int]]:
         """The geometric multigrid of the condensed system, distributed (the route ``"condensed-gmg"``).
 
         The prolongations of :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`
@@ -525,6 +526,8 @@ class CoupledSystem:
             indep: The independent dofs.
             layout: Their layout.
             multigrid: Keyword arguments of ``hybrid_prolongations``.
+            symmetric: The coarse operators as SBAIJ, their upper triangles
+                (:func:`petsc_symmetric_from_rows`); else AIJ.
 
         Returns:
             ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
@@ -542,7 +545,12 @@ class CoupledSystem:
         for P in Ps:
             A_rows, coarse = self.galerkin(A_rows, P, fine, split=True)
             P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
-            A_mats.append(petsc_symmetric_from_rows(A_rows, coarse))
+            if symmetric:
+                A_mats.append(petsc_symmetric_from_rows(A_rows, coarse))
+            else:
+                A = petsc_from_rows(A_rows, coarse, coarse, block_size=3)
+                A.setOption(A.Option.SYMMETRIC, True)
+                A_mats.append(A)
             fine = coarse
         del A_rows
         t2 = time.perf_counter()
