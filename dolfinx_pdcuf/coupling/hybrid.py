@@ -733,7 +733,7 @@ class HybridModel:
             options: The PETSc options (complete: no defaults are added).
             petsc_options_prefix: Options prefix of the KSP.
             near_nullspace: As in :meth:`solve_condensed`.
-            ksp_setup: None, or ``ksp_setup(system, Kc_rows, indep, layout, Kc)`` returning
+            ksp_setup: None, or ``ksp_setup(system, Kc_rows, indep, layout)`` returning
                 ``(callback, times, extra_dofs)``: the callback is called on the KSP before
                 ``setFromOptions`` (the multigrid hierarchy), ``times`` are added to the
                 solution's, ``extra_dofs`` to its ``info.dofs``.
@@ -760,23 +760,26 @@ class HybridModel:
         Z, indep, lay, Kc_rows, Fc = system.condensed(split=True)  # on N ranks as PETSc holds them
         if not refine:  # K is not read again before the recovery, which needs only its tied rows
             system.release_stiffness()
+        t2 = time.perf_counter()
+        times = {**self.times, **system.times, "assemble": t1 - t0, "system": t2 - t1}
+        callback, extra = None, {}
+        if ksp_setup is not None:  # first: its products' temporaries and PETSc's copy of Kc are not held at once
+            callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay)
+            times.update(t_mg)
+        t3 = time.perf_counter()
         if symmetric_storage:
             Kc = petsc_symmetric_from_rows(Kc_rows, lay)
         else:
             Kc = petsc_from_rows(Kc_rows, lay, lay, block_size=_block_size(indep.size))
             Kc.setOption(Kc.Option.SYMMETRIC, True)
-        t2 = time.perf_counter()
-        times = {**self.times, **system.times, "assemble": t1 - t0, "system": t2 - t1}
+        del Kc_rows
+        t4 = time.perf_counter()
+        times["system"] += t4 - t3  # the hand-over to PETSc is part of the condensation
         nns = None
         if near_nullspace or (near_nullspace is None and options.get("pc_type") == "gamg"):
             R = self.rigid_body_modes()
             nns = None if R is None else linalg_near_nullspace(R[:, indep][:, lay.owned], self.comm, template=Kc)
-        times["near_nullspace"] = time.perf_counter() - t2
-        callback, extra = None, {}
-        if ksp_setup is not None:
-            callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay, Kc)
-            times.update(t_mg)
-        del Kc_rows
+        times["near_nullspace"] = time.perf_counter() - t4
         b = lay.vec(Fc)
         Kcv = None
         try:

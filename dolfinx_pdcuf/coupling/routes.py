@@ -262,7 +262,7 @@ def solve_condensed_gmg(
                       "the multigrid options")
     CoupledSystem.check_multigrid_options(multigrid)  # before any assembly
 
-    def hierarchy(system, Kc_rows, indep, layout, Kc):
+    def hierarchy(system, Kc_rows, indep, layout):
         return system.multigrid(Kc_rows, indep, layout, multigrid, symmetric=symmetric)
 
     # by default every level as SBAIJ (upper triangles): CG, the Chebyshev-Jacobi smoothers
