@@ -33,8 +33,8 @@ so each large temporary of the assembly and the condensation is page-faulted in 
 virtual machine first-touched memory costs about a second per GB.
 
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
-[--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at 2.9 GB on 1
-rank and 1.8 GB per rank on 2, about 80 s for the three parts; run nothing else heavy beside
+[--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at 2.1 GB on 1
+rank and 1.3 GB per rank on 2, about 90 s for the three parts; run nothing else heavy beside
 it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
