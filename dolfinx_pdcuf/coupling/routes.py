@@ -239,8 +239,7 @@ def solve_condensed_gmg(
         storage: How PETSc holds every level: ``"sbaij"`` (the upper triangles,
             :func:`~dolfinx_pdcuf.coupling.system.petsc_symmetric_from_rows`: half the memory,
             products 1.7 times faster on the full S2) or ``"aij"`` (both triangles: for
-            options SBAIJ does not support, e.g. ILU smoothers or PETSc's own Cholesky with
-            an ordering on the coarse level).
+            options SBAIJ does not support, e.g. ILU smoothers).
 
     Returns:
         The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
@@ -271,8 +270,8 @@ def solve_condensed_gmg(
         return model.solve_condensed_system(options, petsc_options_prefix, near_nullspace=False,
                                             ksp_setup=hierarchy, refine=refine, symmetric_storage=symmetric)
     except (ConvergenceError, InputError) as exc:
-        # an operation or a factorisation that PETSc has for AIJ but not for SBAIJ (ILU smoothers,
-        # its own Cholesky with a fill-reducing ordering)
+        # an operation or a factorisation that PETSc has for AIJ but not for SBAIJ (ILU smoothers;
+        # its own Cholesky of SBAIJ takes the natural ordering only)
         if symmetric and any(code in str(exc) for code in ("PETSC_ERR_SUP", "PETSC_ERR_MISSING_FACTOR")):
             raise type(exc)(f"{exc} The multigrid levels are SBAIJ (upper triangles only); for options that "
                             "need both triangles pass storage='aij' to the condensed-gmg route.") from exc

@@ -777,7 +777,7 @@ class _SplitWriter:
         pc = self.petsc[c]
         inner = pc >= self.lo
         inner &= pc < self.hi
-        if inner.all():  # most steps: rows away from the cuts and the other ranks' FE dofs
+        if inner.all():  # a step whose rows have no other rank's column (on the full S2: 20 - 35 % of them)
             m = pc.size
             self.dcnt[a:b], self.ocnt[a:b] = cnt, 0
             self.dv, self.dj = _room(self.dv, self.dj, self.dq, m)
