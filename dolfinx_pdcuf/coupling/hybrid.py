@@ -49,7 +49,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from dolfinx_pdcuf.coupling.system import CoupledSystem, petsc_from_rows, petsc_symmetric_from_rows
+from dolfinx_pdcuf.coupling.system import CoupledSystem, petsc_symmetric_from_rows
 from dolfinx_pdcuf.coupling.ties import (
     Interface,
     Tie,
@@ -767,11 +767,7 @@ class HybridModel:
             callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay)
             times.update(t_mg)
         t3 = time.perf_counter()
-        if symmetric_storage:
-            Kc = petsc_symmetric_from_rows(Kc_rows, lay)
-        else:
-            Kc = petsc_from_rows(Kc_rows, lay, lay, block_size=_block_size(indep.size))
-            Kc.setOption(Kc.Option.SYMMETRIC, True)
+        Kc = petsc_symmetric_from_rows(Kc_rows, lay, sbaij=symmetric_storage)
         del Kc_rows
         t4 = time.perf_counter()
         times["system"] += t4 - t3  # the hand-over to PETSc is part of the condensation
@@ -917,11 +913,6 @@ def _refine(refine: bool | None, options: Mapping[str, Any]) -> bool:
 def _options_key(options: Mapping[str, Any] | None, *extra: Any) -> str:
     """A rank-independent text of a solve's options, for :func:`~dolfinx_pdcuf.coupling.layout.same_on_all_ranks`."""
     return repr((sorted((str(k), repr(v)) for k, v in dict(options or {}).items()), *map(repr, extra)))
-
-
-def _block_size(n: int) -> int:
-    """PETSc block size of an n-dof system: 3 (displacement triples) when 3 divides n, else 1."""
-    return 3 if n % 3 == 0 else 1
 
 
 class HybridSolution:

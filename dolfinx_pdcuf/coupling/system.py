@@ -95,8 +95,10 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     return M
 
 
-def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout):
-    """A distributed PETSc SBAIJ matrix (block size 1) from each rank's rows of a symmetric matrix.
+def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout, sbaij: bool = True):
+    """A distributed PETSc matrix, flagged symmetric, from each rank's rows of a symmetric matrix:
+    SBAIJ (block size 1), or with ``sbaij=False`` the AIJ of :func:`petsc_from_rows` (block
+    size 3 where every rank's local size allows it).
 
     SBAIJ keeps only the upper triangle (in the PETSc numbering): half the entries, and a
     product reads each stored entry once for both of its places. On the condensed matrix of
@@ -107,15 +109,21 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout)
     of ``rows``, so the conversion writes the only copy).
 
     Args:
-        rows: This rank's rows, as :func:`petsc_from_rows` takes them. Their lower triangle is
-            not read: the caller vouches for the symmetry.
+        rows: This rank's rows, as :func:`petsc_from_rows` takes them. As SBAIJ their lower
+            triangle is not read: the caller vouches for the symmetry.
         layout: The layout of the rows and the columns.
+        sbaij: SBAIJ (the upper triangle) or AIJ (both triangles).
 
     Returns:
-        The assembled Mat (the caller owns it; it does not refer to ``rows``).
+        The assembled Mat (the caller owns it). As SBAIJ it does not refer to ``rows``; as AIJ
+        it does on one rank (:func:`petsc_from_rows`).
     """
     from petsc4py import PETSc
 
+    if not sbaij:
+        A = petsc_from_rows(rows, layout, layout, block_size=3)
+        A.setOption(A.Option.SYMMETRIC, True)
+        return A
     A = petsc_from_rows(rows, layout, layout)
     try:
         A.setOption(A.Option.SYMMETRIC, True)  # the conversion requires it
@@ -545,12 +553,7 @@ class CoupledSystem:
         for P in Ps:
             A_rows, coarse = self.galerkin(A_rows, P, fine, split=True)
             P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
-            if symmetric:
-                A_mats.append(petsc_symmetric_from_rows(A_rows, coarse))
-            else:
-                A = petsc_from_rows(A_rows, coarse, coarse, block_size=3)
-                A.setOption(A.Option.SYMMETRIC, True)
-                A_mats.append(A)
+            A_mats.append(petsc_symmetric_from_rows(A_rows, coarse, sbaij=symmetric))
             fine = coarse
         del A_rows
         t2 = time.perf_counter()
