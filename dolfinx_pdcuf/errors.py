@@ -19,6 +19,12 @@ class OutsideDomainError(InputError):
     """A point given for evaluation lies outside the cross-section or body."""
 
 
+class CompilerError(PDCUFError, RuntimeError):
+    """The package's compiled kernels (:mod:`dolfinx_pdcuf.native`) could not be built: no C
+    compiler, a failing one (set ``CC``) or an unwritable cache (set ``DOLFINX_PDCUF_CACHE_DIR``).
+    """
+
+
 class SingularSystemError(PDCUFError, RuntimeError):
     """The assembled system is singular (e.g. an unsupported structure) or the solve failed.
 

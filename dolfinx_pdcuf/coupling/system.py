@@ -39,6 +39,7 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
+from dolfinx_pdcuf.native import gather_rows
 
 __all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
 
@@ -80,9 +81,7 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
         # split into the diagonal block (local columns) and the off-diagonal one (global
         # columns), which PETSc takes as they are (MatCreateMPIAIJWithSplitArrays: 2.2 s of
         # PETSc's row-by-row copy saved on each rank of the full S2's condensed matrix)
-        w = _SplitWriter(col_layout, A.shape[0], A.nnz)
-        w.add(0, A.shape[0], np.diff(A.indptr), A.data, A.indices)
-        rows = w.rows()
+        rows = split_rows(A, col_layout)
     d, o = rows.diag, rows.off
     # PETSc renumbers the off-diagonal columns in place (to its compact ghost numbering): it
     # gets a copy of them (a small part), so the caller's split rows stay valid (the multigrid's
@@ -185,36 +184,19 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -
     ai, aj, av = M.getValuesCSR()
     M.destroy()
     got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
-    rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
     if split:
-        return _split_owned(C, layout, got, rows)
+        return _split_owned(C, layout, got)
+    rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
     local = sp.csr_array(C[layout.owned])
     if rows.size == 0:
         return local
     return _replace_rows(local, rows, sp.csr_array(local[rows] + got[rows]))
 
 
-def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, merged_rows: npt.NDArray[np.int64]
-                 ) -> SplitRows:
+def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array) -> SplitRows:
     """The owned rows of C plus ``got`` (the other ranks' contributions, owned order) as :class:`SplitRows`."""
     C.sort_indices()  # in place
-    owned = layout.owned
-    lens = np.diff(C.indptr)[owned]
-    merged = np.zeros(owned.size, dtype=bool)
-    merged[merged_rows] = True
-    w = _SplitWriter(layout, owned.size, int(lens.sum()) + got.nnz)
-    for a, b in _row_steps(lens):
-        r = owned[a:b]
-        if r[-1] - r[0] == b - a - 1 and not merged[a:b].any():  # consecutive rows of C: its arrays as they are
-            p0, p1 = C.indptr[r[0]], C.indptr[r[-1] + 1]
-            w.add(a, b, lens[a:b], C.data[p0:p1], C.indices[p0:p1])
-            continue
-        part = sp.csr_array(C[r])
-        if merged[a:b].any():
-            part = sp.csr_array(part + got[a:b])
-        part.sort_indices()
-        w.add(a, b, np.diff(part.indptr), part.data, part.indices)
-    return w.rows()
+    return split_rows(C, layout, rows=layout.owned, add=(got,))
 
 
 def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
@@ -576,9 +558,6 @@ def _fingerprint(model: Any) -> tuple[Any, ...]:
             float(np.round(np.abs(model.B.data).sum(), 9)))
 
 
-_CHUNK_NNZ = 1 << 18
-"""Stored entries of K that :func:`_condensed_rows` reads per step (temporaries of a few MB)."""
-
 
 def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
                     indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False
@@ -601,10 +580,9 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
 
     The second lands in the rows of the dofs that D depends on (FE dofs, possibly another
     rank's: summed by :func:`owned_rows_summed`). ``K_r[indep rows, indep]`` is then read in
-    steps of :data:`_CHUNK_NNZ` entries of K and written into the result: K's entries through a
-    column map, the product terms appended to their rows (merged where they fall between K's
-    columns), so no temporary has the size of K. Zero values are not stored (as in a sparse
-    product); the rows are sorted if K's are.
+    one compiled pass (:func:`~dolfinx_pdcuf.native.gather_rows`) and written into the result:
+    K's entries through a column map, merged with the product terms, so no temporary has the
+    size of K. Zero values are not stored (as in a sparse product); the rows are sorted.
 
     Args:
         K_rows: This rank's rows of K (in the order of ``owned``), natural columns.
@@ -613,9 +591,9 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
         indep: The independent dofs (ascending).
         layout: The layout of the independent dofs (``layout.owned``: the rows of the result).
 
-        split: Return the rows split as PETSc takes them (:class:`SplitRows`), each step's
-            entries distributed as they are written: no array of the size of the result is
-            written twice, and there is no separate hand-over pass.
+        split: Return the rows split as PETSc takes them (:class:`SplitRows`), each entry
+            written into its part: no array of the size of the result is written twice, and
+            there is no separate hand-over pass.
 
     Returns:
         The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs), or
@@ -653,67 +631,30 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     Tdd = sp.csr_array(sp.csr_array(ZD[own_d]).T) @ sp.csr_array(sp.csr_array(KD[rd]) @ ZD)
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
     del KD, T1t, Tdd
-    add_all = sp.csr_array(T1 + T2)
-    add_all.sort_indices()
-    del T1, T2
 
-    # the independent rows, step by step: K[:, indep] from the CSR arrays, the product terms
-    # appended (or merged)
-    ptr, rowlen = K.indptr, np.diff(K.indptr)
-    appendable = K.has_sorted_indices  # appending a row's product terms needs its K entries sorted
-    selected = np.zeros(K.shape[0], dtype=bool)
-    selected[ri] = True
-    capacity = int(rowlen[ri].sum()) + add_all.nnz  # K's entries and the product terms'
-    it = np.int32 if max(ni, 2 * capacity) < np.iinfo(np.int32).max else np.int64
-    out = _SplitWriter(layout, ri.size, capacity) if split else None
-    # split: one step's entries at a time, then distributed; else the whole result
-    size = 0 if split else capacity
-    data, indices = np.empty(size), np.empty(size, dtype=it)
-    counts = np.zeros(ri.size, dtype=np.int64)
-    q = 0
-    for a, b in _row_steps(rowlen[ri]):
-        if out is not None:
-            q = 0  # the step's entries go to the front of the scratch arrays
-        r0, r1 = ri[a], ri[b - 1] + 1
-        p0, p1 = ptr[r0], ptr[r1]
-        c = code[K.indices[p0:p1]]
-        v = K.data[p0:p1]
-        keep = c >= 0
-        keep &= v != 0.0
-        if b - a < r1 - r0:  # rows of dependent or constrained dofs in between
-            keep &= np.repeat(selected[r0:r1], rowlen[r0:r1])
-        local = ptr[r0:r1 + 1] - p0
-        cnt = _segment_counts(keep, local)[ri[a:b] - r0]
-        add = add_all[a:b]
-        m = int(cnt.sum())
-        if add.nnz == 0:
-            data, indices = _room(data, indices, q, m)
-            np.compress(keep, v, out=data[q:q + m])
-            np.compress(keep, c, out=indices[q:q + m])
-        else:
-            v, c = v[keep], c[keep]
-            # appended to the rows if they come after K's entries there, else merged
-            ar = np.flatnonzero(np.diff(add.indptr))
-            last = c[np.maximum(np.cumsum(cnt)[ar] - 1, 0)] if c.size else np.zeros(ar.size, dtype=c.dtype)
-            if appendable and np.all((cnt[ar] == 0) | (add.indices[add.indptr[ar]] > last)):
-                m += add.nnz
-                data, indices = _room(data, indices, q, m)
-                cnt = _append_rows(data[q:q + m], indices[q:q + m], v, c, cnt, add)
-            else:
-                S = sp.csr_array(sp.csr_array((v, c, np.concatenate([[0], np.cumsum(cnt)])), shape=(b - a, ni)) + add)
-                m, cnt = S.nnz, np.diff(S.indptr)
-                data, indices = _room(data, indices, q, m)
-                data[q:q + m], indices[q:q + m] = S.data, S.indices
-        counts[a:b] = cnt
-        q += m
-        if out is not None:
-            out.add(a, b, cnt, data[:q], indices[:q])
-    if out is not None:
-        return out.rows()
-    indptr = np.zeros(ri.size + 1, dtype=it if q < np.iinfo(it).max else np.int64)
-    np.cumsum(counts, out=indptr[1:])
-    # the unused tail of the capacity was never written (not resident)
-    return sp.csr_array((data[:q], indices[:q], indptr), shape=(ri.size, ni))
+    # the independent rows in one pass (compiled): K's entries in the independent columns
+    # (through ``code``: the others are negative), merged with the product terms T1 and T2
+    if not K.has_sorted_indices:
+        K = K.copy()
+        K.sort_indices()
+    if split:
+        return split_rows(K, layout, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True)
+    return gather_rows(K, ni, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True)
+
+
+def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = None,
+               column_map: npt.ArrayLike | None = None, add: tuple[sp.csr_array, ...] = (),
+               drop_zeros: bool = False) -> SplitRows:
+    """Rows of K (sorted), through a column map into the natural columns of ``layout`` and with rows
+    added (:func:`~dolfinx_pdcuf.native.gather_rows`), split as PETSc holds this rank's rows:
+    one pass, no copy of the rows before the split.
+    """
+    diag, off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
+                            split=(layout.petsc, layout.lo, layout.hi))
+    if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
+        off.sort_indices()
+    off.has_sorted_indices = True
+    return SplitRows(diag, off, layout)
 
 
 @dataclass(frozen=True)
@@ -753,111 +694,3 @@ class SplitRows:
         out = sp.csr_array((np.concatenate([d.data, o.data]), (rows, cols)), shape=self.shape)
         out.sort_indices()
         return out
-
-
-class _SplitWriter:
-    """Distributes row steps (natural columns of ``layout``) into a rank's diagonal and off-diagonal parts
-    (:class:`SplitRows`).
-    """
-
-    def __init__(self, layout: DofLayout, n_rows: int, capacity: int) -> None:
-        from petsc4py import PETSc
-
-        it = PETSc.IntType
-        self.layout, self.it = layout, it
-        self.petsc = layout.petsc.astype(it)
-        self.lo, self.hi = it(layout.lo), it(layout.hi)
-        # never written beyond what is used: the tails stay untouched (not resident)
-        self.dv, self.dj = np.empty(capacity), np.empty(capacity, dtype=it)
-        self.ov, self.oj = np.empty(0), np.empty(0, dtype=it)
-        self.dcnt = np.zeros(n_rows, dtype=np.int64)
-        self.ocnt = np.zeros(n_rows, dtype=np.int64)
-        self.dq = self.oq = 0
-
-    def add(self, a: int, b: int, cnt: npt.NDArray[np.int64], v: npt.NDArray[np.float64],
-            c: npt.NDArray[np.integer]) -> None:
-        """Rows ``a:b`` (``cnt`` entries each, values v and natural columns c in row order)."""
-        pc = self.petsc[c]
-        inner = pc >= self.lo
-        inner &= pc < self.hi
-        if inner.all():  # a step whose rows have no other rank's column (on the full S2: 20 - 35 % of them)
-            m = pc.size
-            self.dcnt[a:b], self.ocnt[a:b] = cnt, 0
-            self.dv, self.dj = _room(self.dv, self.dj, self.dq, m)
-            self.dv[self.dq:self.dq + m] = v
-            np.subtract(pc, self.lo, out=self.dj[self.dq:self.dq + m])
-            self.dq += m
-            return
-        ptr = np.concatenate([[0], np.cumsum(cnt)])
-        nd = _segment_counts(inner, ptr)
-        self.dcnt[a:b], self.ocnt[a:b] = nd, cnt - nd
-        md, mo = int(nd.sum()), int(cnt.sum() - nd.sum())
-        self.dv, self.dj = _room(self.dv, self.dj, self.dq, md)
-        np.compress(inner, v, out=self.dv[self.dq:self.dq + md])
-        np.subtract(np.compress(inner, pc), self.lo, out=self.dj[self.dq:self.dq + md])
-        self.dq += md
-        if mo:
-            np.logical_not(inner, out=inner)
-            self.ov, self.oj = _room(self.ov, self.oj, self.oq, mo)
-            np.compress(inner, v, out=self.ov[self.oq:self.oq + mo])
-            np.compress(inner, pc, out=self.oj[self.oq:self.oq + mo])
-            self.oq += mo
-
-    def rows(self) -> SplitRows:
-        it, lay = self.it, self.layout
-        n = self.dcnt.size
-        di = np.zeros(n + 1, dtype=it)
-        np.cumsum(self.dcnt, out=di[1:])
-        oi = np.zeros(n + 1, dtype=it)
-        np.cumsum(self.ocnt, out=oi[1:])
-        diag = sp.csr_array((self.dv[:self.dq], self.dj[:self.dq], di), shape=(n, lay.n_local))
-        off = sp.csr_array((self.ov[:self.oq], self.oj[:self.oq], oi), shape=(n, lay.n))
-        if lay.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
-            off.sort_indices()
-        diag.has_sorted_indices = off.has_sorted_indices = True
-        return SplitRows(diag, off, lay)
-
-
-def _append_rows(out_v: npt.NDArray[np.float64], out_c: npt.NDArray[np.integer], v: npt.NDArray[np.float64],
-                 c: npt.NDArray[np.integer], cnt: npt.NDArray[np.int64], add: sp.csr_array) -> npt.NDArray[np.int64]:
-    """Write rows (values v, columns c, ``cnt`` per row) with the rows of ``add`` appended into out; their counts."""
-    b_len = np.diff(add.indptr)
-    start = np.cumsum(cnt + b_len) - b_len  # where each row's appended entries begin
-    rb = np.repeat(np.arange(cnt.size), b_len)
-    at_b = np.zeros(out_v.size, dtype=bool)
-    at_b[start[rb] + np.arange(add.nnz) - add.indptr[:-1][rb]] = True
-    out_v[at_b], out_c[at_b] = add.data, add.indices
-    at_b = ~at_b
-    out_v[at_b], out_c[at_b] = v, c
-    return cnt + b_len
-
-
-def _room(data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], q: int, m: int
-          ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.integer]]:
-    """The output arrays (``q`` entries written), grown by at least a quarter if ``m`` more do not fit."""
-    if q + m <= data.size:
-        return data, indices
-    n = max(q + m, data.size + data.size // 4)
-    grown_d, grown_i = np.empty(n), np.empty(n, dtype=indices.dtype)
-    grown_d[:q], grown_i[:q] = data[:q], indices[:q]
-    return grown_d, grown_i
-
-
-def _row_steps(row_nnz: npt.NDArray[np.int64]) -> list[tuple[int, int]]:
-    """Consecutive row ranges ``[a, b)`` of about :data:`_CHUNK_NNZ` stored entries each (at least one row)."""
-    if row_nnz.size == 0:
-        return []
-    cum = np.cumsum(row_nnz)
-    cuts = np.searchsorted(cum, np.arange(_CHUNK_NNZ, int(cum[-1]), _CHUNK_NNZ), side="left") + 1
-    edges = np.unique(np.concatenate([[0], np.minimum(cuts, row_nnz.size), [row_nnz.size]]))
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
-
-
-def _segment_counts(mask: npt.NDArray[np.bool_], ptr: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]:
-    """The number of True entries of ``mask`` in each segment ``ptr[s]:ptr[s + 1]`` (``ptr[0] = 0``)."""
-    out = np.zeros(ptr.size - 1, dtype=np.int64)
-    nonempty = np.flatnonzero(ptr[1:] > ptr[:-1])
-    if nonempty.size:
-        # consecutive nonempty segments are adjacent: reduceat sums exactly each one
-        out[nonempty] = np.add.reduceat(mask, ptr[nonempty], dtype=np.int64)
-    return out

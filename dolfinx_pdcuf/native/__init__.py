@@ -1,0 +1,192 @@
+"""Compiled row kernels: the passes over a whole sparse matrix that numpy cannot do in one sweep.
+
+The C source (``rows.c`` beside this module) is compiled on first use with the machine's C
+compiler, the one dolfinx's form compiler needs too, and kept in a cache folder, keyed by the
+source, the compiler command and the index type; later processes load the cached library.
+
+* :func:`gather_rows`: selected rows of a CSR matrix, their columns renumbered through a map
+  (dropping some), merged with rows of additions, written as one CSR matrix or split as
+  PETSc's MPIAIJ holds a rank's rows. The condensation ``Z^T K Z`` and the hand-over of rows
+  to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
+  compressions and a loop over steps (on the full S2: 57 M entries in 0.3 s against 1.5 s).
+
+Environment:
+    ``CC``: the C compiler (default: the one Python was built with, else ``cc``).
+    ``DOLFINX_PDCUF_CACHE_DIR``: the cache folder (default ``$XDG_CACHE_HOME/dolfinx_pdcuf``,
+    else ``~/.cache/dolfinx_pdcuf``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shlex
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from dolfinx_pdcuf.errors import CompilerError
+
+__all__ = ["gather_rows", "library_path"]
+
+_SOURCE = Path(__file__).with_name("rows.c")
+_FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
+_INDEX = {np.dtype(np.int32): "int32_t", np.dtype(np.int64): "int64_t"}
+
+
+def _compiler() -> list[str]:
+    """The compiler command: ``$CC``, else Python's build compiler if it is installed, else ``cc``."""
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        return shlex.split(cc)
+    built = shlex.split(sysconfig.get_config_var("CC") or "")
+    if built and shutil.which(built[0]):
+        return built
+    return ["cc"]
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("DOLFINX_PDCUF_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "dolfinx_pdcuf"
+
+
+def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
+    """The compiled kernels for an index type (int32 or int64), compiled into the cache if missing.
+
+    Raises:
+        CompilerError: If the compiler is missing or fails, or the cache folder is not writable.
+    """
+    ctype = _INDEX[np.dtype(index_dtype)]
+    cmd = _compiler() + _FLAGS + [f"-DIDX={ctype}"]
+    source = _SOURCE.read_bytes()
+    key = hashlib.sha256(source + "\0".join(cmd + [platform.machine()]).encode()).hexdigest()[:16]
+    folder = _cache_dir()
+    path = folder / f"rows_{ctype}_{key}.so"
+    if path.exists():
+        return path
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+    except OSError as e:
+        raise CompilerError(f"dolfinx_pdcuf.native: cannot write the kernel cache {folder} ({e}). Set "
+                            f"DOLFINX_PDCUF_CACHE_DIR to a writable folder.") from None
+    try:
+        out = tmp / path.name
+        try:
+            p = subprocess.run(cmd + [str(_SOURCE), "-o", str(out)], capture_output=True, text=True)
+        except OSError as e:
+            raise CompilerError(f"dolfinx_pdcuf.native: the C compiler {cmd[0]!r} could not run ({e}). Install "
+                                f"a C compiler (dolfinx's form compiler needs one too) or set CC to one.") from None
+        if p.returncode != 0:
+            raise CompilerError(f"dolfinx_pdcuf.native: compiling {_SOURCE.name} failed (exit {p.returncode}) "
+                                f"with {shlex.join(cmd)}:\n{p.stderr[-2000:]}\nSet CC to a working C compiler.")
+        os.replace(out, path)  # atomic: ranks or processes compiling at once each leave a whole file
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+@functools.cache
+def _gather_function(index_dtype: np.dtype):
+    lib = ctypes.CDLL(str(library_path(index_dtype)))
+    f = lib.gather_rows
+    p, i64 = ctypes.c_void_p, ctypes.c_int64
+    f.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, p, ctypes.c_int, p, i64, i64, p, p, p, p, p, p, p]
+    f.restype = i64
+    return f
+
+
+def _ptr(a: npt.NDArray | None) -> int | None:
+    return None if a is None else a.ctypes.data
+
+
+def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
+                column_map: npt.ArrayLike | None = None, add: Sequence[sp.csr_array] = (), drop_zeros: bool = False,
+                split: tuple[npt.ArrayLike, int, int] | None = None
+                ) -> sp.csr_array | tuple[sp.csr_array, sp.csr_array]:
+    """Rows of K through a column map, with rows added, in one pass (module notes).
+
+    Args:
+        K: The matrix (CSR, sorted rows).
+        n_cols: Columns of the result (the new numbering).
+        rows: The rows of K to take, in output order (default: all).
+        column_map: The new column of each column of K, negative to drop it (default: the
+            same); increasing on the columns it keeps.
+        add: At most two matrices of rows added to the output rows (CSR, ``len(rows)`` x
+            ``n_cols``, new numbering; sorted here if they are not). An entry is summed as
+            ``K + (add[0] + add[1])``.
+        drop_zeros: Drop K's stored zeros and sums that are exactly zero.
+        split: ``(petsc, lo, hi)``: split as PETSc's MPIAIJ holds the rows of a rank owning
+            ``[lo, hi)``, ``petsc`` the PETSc index of each new column.
+
+    Returns:
+        The rows (``len(rows)`` x ``n_cols``, CSR, sorted); with ``split`` the diagonal block
+        (``hi - lo`` local columns) and the off-diagonal one (``n_cols`` columns, PETSc
+        numbers; sorted per other rank, not across ranks).
+    """
+    if not K.has_sorted_indices:
+        raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
+    if len(add) > 2:
+        raise ValueError(f"gather_rows: at most two matrices of additions, got {len(add)}")
+    n_out = K.shape[0] if rows is None else len(rows)
+    sel = None if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
+    adds = []
+    for A in add:
+        A = sp.csr_array(A)
+        if A.shape != (n_out, n_cols):
+            raise ValueError(f"gather_rows: an addition has the shape {A.shape}, expected {(n_out, n_cols)}")
+        if not A.has_sorted_indices:
+            A = A.copy()
+            A.sort_indices()
+        adds.append(A)
+    lens = np.diff(K.indptr)
+    capacity = int(lens.sum() if sel is None else lens[sel].sum()) + sum(A.nnz for A in adds)
+    big = max(capacity, n_cols, K.shape[1], int(K.indptr[-1])) >= np.iinfo(np.int32).max
+    it = np.dtype(np.int64 if big or K.indices.dtype == np.int64 else np.int32)
+
+    def idx(a):
+        return None if a is None else np.ascontiguousarray(a, dtype=it)
+
+    kp, kj, kv = idx(K.indptr), idx(K.indices), np.ascontiguousarray(K.data, dtype=np.float64)
+    cmap = idx(column_map)
+    parts = [(idx(A.indptr), idx(A.indices), np.ascontiguousarray(A.data, dtype=np.float64)) for A in adds]
+    (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
+    dcnt = np.empty(n_out, dtype=np.int64)
+    dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
+    if split is None:
+        petsc, lo, hi = None, 0, 0
+        ocnt = ov = oj = None
+    else:
+        petsc, lo, hi = idx(split[0]), int(split[1]), int(split[2])
+        ocnt = np.empty(n_out, dtype=np.int64)
+        ov, oj = np.empty(capacity), np.empty(capacity, dtype=it)
+    n_off = ctypes.c_int64(0)
+    arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
+    nd = _gather_function(it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
+                              *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
+
+    def csr(cnt, v, j, m, width, ordered):
+        ptr = np.zeros(n_out + 1, dtype=it)
+        np.cumsum(cnt, out=ptr[1:])
+        out = sp.csr_array((v[:m], j[:m], ptr), shape=(n_out, width))
+        if ordered:
+            out.has_sorted_indices = True
+        return out
+
+    if split is None:
+        return csr(dcnt, dv, dj, nd, n_cols, True)
+    # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
+    return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)

@@ -1,0 +1,102 @@
+"""The compiled row kernel against scipy, its split as PETSc holds a rank's rows, and its build errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from dolfinx_pdcuf.errors import CompilerError
+from dolfinx_pdcuf.native import gather_rows, library_path
+
+
+def _case(index_dtype, seed: int = 0):
+    """K (200 x 150, stored zeros), 120 rows in a random order, 100 kept columns, two additions."""
+    rng = np.random.default_rng(seed)
+    K = sp.random_array((200, 150), density=0.1, rng=rng, format="csr")
+    K.data[::7] = 0.0  # stored zeros
+    K = sp.csr_array((K.data, K.indices.astype(index_dtype), K.indptr.astype(index_dtype)), shape=K.shape)
+    K.sort_indices()
+    rows = rng.permutation(200)[:120]
+    kept = np.sort(rng.permutation(150)[:100])
+    cmap = np.full(150, -1)
+    cmap[kept] = np.arange(100)
+    A = sp.random_array((120, 100), density=0.05, rng=rng, format="csr")
+    B = sp.random_array((120, 100), density=0.05, rng=rng, format="csr")
+    return K, rows, kept, cmap, A, B
+
+
+@pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
+def test_gather_rows_is_the_scipy_expression(index_dtype) -> None:
+    K, rows, kept, cmap, A, B = _case(index_dtype)
+    ref = sp.csr_array(sp.csr_array(K[rows])[:, kept] + (A + B))
+    for drop in (False, True):
+        out = gather_rows(K, 100, rows=rows, column_map=cmap, add=(A, B), drop_zeros=drop)
+        assert out.shape == (120, 100) and out.indices.dtype == index_dtype
+        assert out.has_sorted_indices
+        assert abs(out - ref).max() == 0.0
+        for r in range(120):  # every row sorted, strictly (no duplicate column)
+            cols = out.indices[out.indptr[r]:out.indptr[r + 1]]
+            assert np.all(np.diff(cols) > 0)
+        if drop:
+            assert out.nnz == ref.nnz and np.all(out.data != 0)
+        else:  # K's stored zeros in the kept columns stay
+            assert out.nnz > ref.nnz
+    whole = gather_rows(K, 150)
+    assert abs(whole - K).max() == 0.0 and whole.nnz == K.nnz
+
+
+def test_gather_rows_drops_sums_that_cancel() -> None:
+    K = sp.csr_array(np.array([[1.0, 2.0, 0.0], [0.0, 3.0, 4.0]]))
+    A = sp.csr_array(np.array([[0.0, -2.0, 5.0], [0.0, 0.0, 0.0]]))
+    out = gather_rows(K, 3, add=(A,), drop_zeros=True)
+    assert out.nnz == 4 and np.array_equal(out.toarray(), [[1.0, 0.0, 5.0], [0.0, 3.0, 4.0]])
+    kept = gather_rows(K, 3, add=(A,))
+    assert kept.nnz == 5 and kept[0, 1] == 0.0  # the cancelled entry stays stored
+
+
+def test_gather_rows_split_as_petsc_holds_a_rank() -> None:
+    K, rows, kept, cmap, A, B = _case(np.int32, seed=1)
+    rng = np.random.default_rng(5)
+    petsc = rng.permutation(100)
+    lo, hi = 30, 70
+    diag, off = gather_rows(K, 100, rows=rows, column_map=cmap, add=(A, B), drop_zeros=True, split=(petsc, lo, hi))
+    ref = sp.csr_array(sp.csr_array(K[rows])[:, kept] + (A + B)).tocoo()
+    g = petsc[ref.col]
+    inside = (g >= lo) & (g < hi)
+    want_d = sp.csr_array((ref.data[inside], (ref.row[inside], g[inside] - lo)), shape=(120, hi - lo))
+    want_o = sp.csr_array((ref.data[~inside], (ref.row[~inside], g[~inside])), shape=(120, 100))
+    assert diag.shape == (120, 40) and off.shape == (120, 100)
+    assert abs(diag - want_d).max() == 0.0 and abs(off - want_o).max() == 0.0
+    assert diag.nnz + off.nnz == ref.nnz
+
+
+def test_gather_rows_refuses_what_it_cannot_merge() -> None:
+    K = sp.csr_array((np.ones(2), np.array([1, 0]), np.array([0, 2])), shape=(1, 2))  # unsorted row
+    with pytest.raises(ValueError, match="sorted"):
+        gather_rows(K, 2)
+    K.sort_indices()
+    with pytest.raises(ValueError, match="at most two"):
+        gather_rows(K, 2, add=(K, K, K))
+    with pytest.raises(ValueError, match="shape"):
+        gather_rows(K, 2, add=(sp.csr_array((2, 2)),))
+
+
+def test_kernels_are_cached_and_build_errors_name_the_fix(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("DOLFINX_PDCUF_CACHE_DIR", str(tmp_path / "cache"))
+    path = library_path(np.int64)
+    assert path.parent == tmp_path / "cache" and path.exists()
+    stamp = path.stat().st_mtime_ns
+    assert library_path(np.int64) == path and path.stat().st_mtime_ns == stamp  # cached: not built again
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))  # the compiler is part of the key
+    with pytest.raises(CompilerError, match="no-such-compiler.*set CC"):
+        library_path(np.int64)
+    monkeypatch.setenv("CC", "false")  # a compiler that fails
+    with pytest.raises(CompilerError, match="(?s)failed.*Set CC"):
+        library_path(np.int32)
+    monkeypatch.delenv("CC")
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("DOLFINX_PDCUF_CACHE_DIR", str(blocker / "cache"))
+    with pytest.raises(CompilerError, match="DOLFINX_PDCUF_CACHE_DIR"):
+        library_path(np.int32)
