@@ -631,6 +631,8 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     Tdd = sp.csr_array(sp.csr_array(ZD[own_d]).T) @ sp.csr_array(sp.csr_array(KD[rd]) @ ZD)
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
     del KD, T1t, Tdd
+    T1.sort_indices()  # in place (the kernel merges sorted rows)
+    T2.sort_indices()
 
     # the independent rows in one pass (compiled): K's entries in the independent columns
     # (through ``code``: the others are negative), merged with the product terms T1 and T2
