@@ -625,8 +625,8 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
     KD = sp.csr_array(K[:, dep])  # one pass over K's columns; few entries (the neighbours of tied dofs)
     T1 = sp.csr_array(sp.csr_array(KD[ri]) @ ZD)
-    T1t = sp.coo_array(T1)
-    T1t = sp.csr_array((T1t.data, (T1t.col, row_code[ri][T1t.row])), shape=(ni, ni))
+    T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
+    T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
     Tdd = sp.csr_array(sp.csr_array(ZD[own_d]).T) @ sp.csr_array(sp.csr_array(KD[rd]) @ ZD)
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
