@@ -29,7 +29,7 @@ PKG = Path(__file__).resolve().parents[1] / "dolfinx_pdcuf"
 ROOT = "dolfinx_pdcuf"
 
 STAGES: dict[str, int] = {
-    "errors": 0, "materials": 0, "progress": 0, "linalg": 0, "solvers": 0, "registry": 0,
+    "errors": 0, "materials": 0, "progress": 0, "linalg": 0, "solvers": 0, "registry": 0, "native": 0,
     "cuf": 1, "peridynamics": 1,
     "coupling": 2, "solid": 2,
     "scene": 3,
