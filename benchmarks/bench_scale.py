@@ -16,7 +16,8 @@ Three parts, each run in child processes so that every run's peak memory
 2. Growth: the quick S2 (dx = 2) and the same scene with both PD zones 2x and 4x longer along
    y (the zones centred on y = 500; the beam's element ends, every 100 mm, sit on the zone
    ends), 1 rank: time and peak memory of each phase group per PD dof, relative to the base
-   (1.00 everywhere for O(N) growth).
+   (1.00 everywhere for O(N) growth); each case runs :data:`GROWTH_REPEATS` times, the fastest
+   time of each phase printed.
 3. A projection on paper (no run): from the per-particle costs measured on 1 rank (the
    marginal costs of part 2, which leave the fixed FE share out, when part 2 ran; else the
    averages of part 1) and the ghost layer of a slab partition (one horizon, delta = 3 dx, deep on each cut face), the
@@ -50,6 +51,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+#: Runs of each growth case in part 2 (interleaved; the fastest per phase is printed): on a
+#: virtual machine the time of first-touched memory varies by 2x from run to run, and the
+#: small base case would set every ratio.
+GROWTH_REPEATS = 2
 
 #: Phases printed in part 1, in order: (label, keys summed; keys of model.times or info.times).
 #: "assemble" (the system(): layout + K rows) is shown through its parts.
@@ -298,11 +304,18 @@ def compare_memory(plain: dict[int, dict], kept: dict[int, dict], ranks: list[in
 def part2() -> list[dict]:
     """The quick S2 with the PD zones 1x, 2x and 4x as long, 1 rank; per-PD-dof cost relative to the base."""
     load0 = os.getloadavg()
-    res = []
-    for s in (1.0, 2.0, 4.0):
-        res.append(launch(1, 2.0, s, spmv=False))
-        print(f"part 2: zones x{s:g} done ({res[-1]['times']['wall']:.1f} s)", flush=True)
+    runs: dict[float, list[dict]] = {s: [] for s in (1.0, 2.0, 4.0)}
+    for _ in range(GROWTH_REPEATS):  # interleaved, so that a slow spell of the machine hits every case
+        for s in runs:
+            runs[s].append(launch(1, 2.0, s, spmv=False))
+            print(f"part 2: zones x{s:g} done ({runs[s][-1]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
+    res = []
+    for rs in runs.values():  # each phase's fastest run; the largest peak
+        best = dict(rs[0])
+        best["times"] = {k: min(r["times"][k] for r in rs) for k in rs[0]["times"]}
+        best["per_rank"] = [max((r["per_rank"][0] for r in rs), key=lambda q: q["peak_mb"])]
+        res.append(best)
     base = res[0]
     print("\n## Part 2: growth with the PD zone (quick S2, dx = 2, zones 1x, 2x, 4x as long along y, 1 rank)")
     print("| | " + " | ".join(f"x{r['stretch']:g}" for r in res) + " |")
@@ -318,7 +331,9 @@ def part2() -> list[dict]:
     pk = [r["per_rank"][0]["peak_mb"] for r in res]
     print("| peak memory: GB (per PD dof vs x1) | " + " | ".join(
         f"{m / 1024:.2f} ({m / r['pd_dofs'] / (pk[0] / base['pd_dofs']):.2f})" for m, r in zip(pk, res)) + " |")
-    print("Per PD dof vs x1: (time / PD dofs) / (the same of x1); 1.00 is linear growth. The FE model is the same "
+    print(f"Each case ran {GROWTH_REPEATS} times, interleaved; every time is the phase's fastest of them, the "
+          "memory the largest peak. "
+          "Per PD dof vs x1: (time / PD dofs) / (the same of x1); 1.00 is linear growth. The FE model is the same "
           "in all three but for the sections the longer zones replace (the FE dofs above), so phases with an FE "
           f"part (assembly of K^FE, the coarse level) grow less than linearly in PD dofs. "
           f"Load average before {load0[0]:.2f}, after {load1[0]:.2f} (1 min).")
