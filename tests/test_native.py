@@ -80,6 +80,19 @@ def test_gather_rows_refuses_what_it_cannot_merge() -> None:
         gather_rows(K, 2, add=(K, K, K))
     with pytest.raises(ValueError, match="shape"):
         gather_rows(K, 2, add=(sp.csr_array((2, 2)),))
+    # what would make the kernel read or write out of bounds
+    with pytest.raises(ValueError, match="rows outside"):
+        gather_rows(K, 2, rows=[1])
+    with pytest.raises(ValueError, match="more than n_cols"):
+        gather_rows(K, 1)
+    with pytest.raises(ValueError, match="column_map"):
+        gather_rows(K, 2, column_map=[0])
+    with pytest.raises(ValueError, match="column_map"):
+        gather_rows(K, 1, column_map=[0, 1])
+    with pytest.raises(ValueError, match="split"):
+        gather_rows(K, 2, split=(np.arange(3), 0, 1))
+    with pytest.raises(ValueError, match="int32 or int64"):
+        library_path(np.int16)
 
 
 def test_kernels_are_cached_and_build_errors_name_the_fix(tmp_path, monkeypatch) -> None:

@@ -69,6 +69,8 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
     Raises:
         CompilerError: If the compiler is missing or fails, or the cache folder is not writable.
     """
+    if np.dtype(index_dtype) not in _INDEX:
+        raise ValueError(f"library_path: index type {np.dtype(index_dtype)}; expected int32 or int64")
     ctype = _INDEX[np.dtype(index_dtype)]
     cmd = _compiler() + _FLAGS + [f"-DIDX={ctype}"]
     source = _SOURCE.read_bytes()
@@ -143,6 +145,19 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         raise ValueError(f"gather_rows: at most two matrices of additions, got {len(add)}")
     n_out = K.shape[0] if rows is None else len(rows)
     sel = None if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
+    # the kernel trusts its indices: what could make it read or write out of bounds is checked here
+    if sel is not None and sel.size and (sel.min() < 0 or sel.max() >= K.shape[0]):
+        raise ValueError(f"gather_rows: rows outside [0, {K.shape[0]})")
+    if column_map is None:
+        if K.shape[1] > n_cols:
+            raise ValueError(f"gather_rows: K has {K.shape[1]} columns, more than n_cols = {n_cols}; give a column_map")
+    else:
+        column_map = np.asarray(column_map)
+        if column_map.shape != (K.shape[1],) or (column_map.size and column_map.max() >= n_cols):
+            raise ValueError(f"gather_rows: column_map needs one entry per column of K ({K.shape[1]}), each "
+                             f"below n_cols = {n_cols}; got shape {column_map.shape}")
+    if split is not None and (np.shape(split[0]) != (n_cols,) or not 0 <= int(split[1]) <= int(split[2])):
+        raise ValueError(f"gather_rows: split = (petsc, lo, hi) needs petsc of {n_cols} entries and 0 <= lo <= hi")
     adds = []
     for A in add:
         A = sp.csr_array(A)
