@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
-from dolfinx_pdcuf.native import gather_rows, library_path
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path
 
 
 def _case(index_dtype, seed: int = 0):
@@ -93,6 +93,34 @@ def test_gather_rows_refuses_what_it_cannot_merge() -> None:
         gather_rows(K, 2, split=(np.arange(3), 0, 1))
     with pytest.raises(ValueError, match="int32 or int64"):
         library_path(np.int16)
+
+
+@pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
+def test_galerkin_rows_is_r_a_p(index_dtype) -> None:
+    rng = np.random.default_rng(2)
+    A = sp.random_array((300, 300), density=0.05, rng=rng, format="csr")
+    A = sp.csr_array(A + A.T)
+    A.indices = A.indices.astype(index_dtype)
+    A.indptr = A.indptr.astype(index_dtype)
+    P = sp.random_array((300, 70), density=0.04, rng=rng, format="csr")
+    R = sp.csr_array(P.T)
+    ref = sp.csr_array(R @ A @ P)
+    for cap in (None, 1, 150):  # the estimate; room for less than a row; a few rows at a time
+        C = galerkin_rows(R, [(A, P)], 70, capacity=cap)
+        assert C.shape == (70, 70) and C.has_sorted_indices and C.indices.dtype == index_dtype
+        assert abs(C - ref).max() <= 1e-13 * abs(ref).max() and np.all(C.data != 0)
+        for r in range(70):
+            assert np.all(np.diff(C.indices[C.indptr[r]:C.indptr[r + 1]]) > 0)
+    # a second pair (a rank's off-diagonal block and the prolongation rows of its columns)
+    A2 = sp.random_array((300, 50), density=0.05, rng=rng, format="csr")
+    P2 = sp.random_array((50, 70), density=0.1, rng=rng, format="csr")
+    C2 = galerkin_rows(R, [(A, P), (A2, P2)], 70)
+    ref2 = sp.csr_array(R @ (A @ P + A2 @ P2))
+    assert abs(C2 - ref2).max() <= 1e-13 * abs(ref2).max()
+    with pytest.raises(ValueError, match="do not chain"):
+        galerkin_rows(R, [(A, P2)], 70)
+    with pytest.raises(ValueError, match="one or two"):
+        galerkin_rows(R, [], 70)
 
 
 def test_kernels_are_cached_and_build_errors_name_the_fix(tmp_path, monkeypatch) -> None:

@@ -64,6 +64,7 @@ import scipy.sparse.linalg
 from dolfinx_pdcuf.cuf.expansions import taylor_exponents
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import block_diag_csr
+from dolfinx_pdcuf.native import galerkin_rows
 from dolfinx_pdcuf.progress import logger as _log
 
 
@@ -474,15 +475,18 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
 
 
 def galerkin_product(A_rows: sp.csr_array, P: sp.csr_array, P_rows: sp.csr_array | None = None) -> sp.csr_array:
-    """``P_rows^T A_rows P``: the Galerkin product of some rows of A (all: ``P_rows = P``), scipy.
+    """``P_rows^T A_rows P``: the Galerkin product of some rows of A (all: ``P_rows = P``).
 
-    Formed as ``(P_rows^T A_rows) P``: the same products as ``P_rows^T (A_rows P)``, but
-    faster here (the fine level of the full S2, Kc of 63.7 M nonzeros and P of 3 a row, two
-    rounds in one process: 1.40 / 1.03 s against 1.93 / 1.40 s; the intermediate has the
-    same 38 M nonzeros). PETSc's MatPtAP took 2.3 s ("rap") and 8.6 s ("scalable").
+    Formed as ``(P_rows^T A_rows) P`` row by row of the result by the compiled
+    :func:`~dolfinx_pdcuf.native.galerkin_rows`: the products of scipy's ``(R A) P``, which was
+    faster here than ``R (A P)`` (the same 38 M nonzeros of the intermediate on the fine level of
+    the full S2), but the intermediate is never held and every row comes out sorted. On that
+    level (Kc of 63.7 M nonzeros, P of 3 a row): 0.69 - 0.84 s against 1.05 - 1.09 s for scipy
+    plus 0.16 - 0.17 s to sort its rows. PETSc's MatPtAP took 2.3 s ("rap") and 8.6 s
+    ("scalable").
     """
     R = sp.csr_array((P if P_rows is None else P_rows).T)
-    return sp.csr_array(sp.csr_array(R @ A_rows) @ P)
+    return galerkin_rows(R, [(A_rows, P)], P.shape[1])
 
 
 def galerkin_operators(A: sp.csr_array, prolongations: Sequence[sp.csr_array]) -> list[sp.csr_array]:

@@ -39,7 +39,7 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
-from dolfinx_pdcuf.native import gather_rows
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows
 
 __all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
 
@@ -476,9 +476,10 @@ class CoupledSystem:
             # (Po^T A) P = (Po^T D) Po + (Po^T O) P[PETSc order]: the diagonal block's columns are
             # this rank's dofs (the rows of Po), the off-diagonal block's PETSc indices
             Rt = sp.csr_array(Po.T)
-            C = sp.csr_array(sp.csr_array(Rt @ A_rows.diag) @ Po)
+            pairs = [(A_rows.diag, Po)]
             if A_rows.off.nnz:
-                C = sp.csr_array(C + sp.csr_array(Rt @ A_rows.off) @ sp.csr_array(P[fine.natural]))
+                pairs.append((A_rows.off, sp.csr_array(P[fine.natural])))
+            C = galerkin_rows(Rt, pairs, P.shape[1])  # both parts summed in one pass
         else:
             C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse, split=split), coarse

@@ -8,7 +8,11 @@ source, the compiler command and the index type; later processes load the cached
   (dropping some), merged with rows of additions, written as one CSR matrix or split as
   PETSc's MPIAIJ holds a rank's rows. The condensation ``Z^T K Z`` and the hand-over of rows
   to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
-  compressions and a loop over steps (on the full S2: 57 M entries in 0.3 s against 1.5 s).
+  compressions and a loop over steps.
+* :func:`galerkin_rows`: the Galerkin product ``(R A) P`` of a multigrid level, row by row
+  of the result: a row of ``R A`` in a dense accumulator, then times P into another (no
+  intermediate ``R A`` is held), each row written sorted; with a second pair ``(A2, P2)`` a
+  rank's off-diagonal block is summed in the same pass.
 
 Environment:
     ``CC``: the C compiler (default: the one Python was built with, else ``cc``).
@@ -37,7 +41,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["gather_rows", "library_path"]
+__all__ = ["galerkin_rows", "gather_rows", "library_path"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -99,6 +103,16 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return path
+
+
+@functools.cache
+def _galerkin_function(index_dtype: np.dtype):
+    lib = ctypes.CDLL(str(library_path(index_dtype)))
+    f = lib.galerkin_rows
+    p, i64 = ctypes.c_void_p, ctypes.c_int64
+    f.argtypes = [i64, i64] + [p] * 15 + [i64] + [p] * 6 + [p, p, p, p, p, i64, p]
+    f.restype = i64
+    return f
 
 
 @functools.cache
@@ -205,3 +219,71 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         return csr(dcnt, dv, dj, nd, n_cols, True)
     # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
     return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)
+
+
+def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_array]], n_cols: int,
+                  capacity: int | None = None) -> sp.csr_array:
+    """``C = R (A_1 P_1 + A_2 P_2)`` (one or two pairs), row by row of C (module notes).
+
+    Args:
+        R: The restriction (CSR, coarse rows x fine rows of the A's), usually ``P^T``.
+        pairs: One or two ``(A, P)``: A (CSR, R's columns x P's rows), P (CSR, ``n_cols``
+            columns). Two on N ranks: a rank's diagonal block with the prolongation rows of
+            its own dofs, and its off-diagonal block with those of every dof.
+        n_cols: Columns of C (the coarse dofs).
+        capacity: The entries the output has room for at first (default: an estimate from
+            the sizes; the output grows when it is short).
+
+    Returns:
+        C (CSR, ``R.shape[0]`` x ``n_cols``, sorted rows, no stored zeros). Sums in another
+        order than scipy's products, so equal to them to round-off.
+    """
+    if not 1 <= len(pairs) <= 2:
+        raise ValueError(f"galerkin_rows: one or two (A, P) pairs, got {len(pairs)}")
+    R = sp.csr_array(R)
+    pairs = [(sp.csr_array(A), sp.csr_array(P)) for A, P in pairs]
+    for A, P in pairs:
+        if A.shape[0] != R.shape[1] or A.shape[1] != P.shape[0] or P.shape[1] != n_cols:
+            raise ValueError(f"galerkin_rows: shapes R {R.shape}, A {A.shape}, P {P.shape} and n_cols {n_cols} "
+                             "do not chain")
+    mats = [R] + [M for pair in pairs for M in pair]
+    # the output's size is not known before the pass: start from an estimate (the rows of A
+    # each row of R reads, times P's entries per row; memory beyond what is written is never
+    # touched) and grow if it is short
+    est = sum(A.nnz * P.nnz / max(P.shape[0], 1) for A, P in pairs) * R.nnz / max(R.shape[1], 1)
+    cap = int(min(est, R.shape[0] * n_cols)) + 2 * n_cols if capacity is None else max(int(capacity), 0)
+    big = max([cap, n_cols] + [max(M.shape) for M in mats] + [M.nnz for M in mats]) >= np.iinfo(np.int32).max
+    it = np.dtype(np.int64 if big or any(M.indices.dtype == np.int64 for M in mats) else np.int32)
+
+    def csr(M):
+        return (np.ascontiguousarray(M.indptr, dtype=it), np.ascontiguousarray(M.indices, dtype=it),
+                np.ascontiguousarray(M.data, dtype=np.float64))
+
+    arrays = [a for M in mats for a in csr(M)] + [None] * (6 if len(pairs) == 1 else 0)
+    n_rows = R.shape[0]
+    work = []  # per pair: the accumulator over A's columns, its marks and its list of touched columns
+    for A, _ in pairs:
+        work += [np.empty(A.shape[1]), np.zeros(A.shape[1], dtype=np.uint8), np.empty(A.shape[1], dtype=it)]
+    work += [None] * (6 - len(work))
+    acc = np.empty(n_cols)
+    bits = np.zeros((n_cols + 63) // 64, dtype=np.uint64)
+    cnt = np.empty(n_rows, dtype=np.int64)
+    ov, oj = np.empty(cap), np.empty(cap, dtype=it)
+    f = _galerkin_function(it)
+    r = n = 0
+    while r < n_rows:
+        n_out = ctypes.c_int64(0)
+        r_next = f(r, n_rows, *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc), _ptr(bits), _ptr(cnt[r:]),
+                   _ptr(ov[n:]), _ptr(oj[n:]), cap - n, ctypes.byref(n_out))
+        n += n_out.value
+        if r_next < n_rows:  # out of room: grow and go on
+            cap = max(cap + cap // 2, n + 2 * n_cols)
+            grown_v, grown_j = np.empty(cap), np.empty(cap, dtype=it)
+            grown_v[:n], grown_j[:n] = ov[:n], oj[:n]
+            ov, oj = grown_v, grown_j
+        r = r_next
+    ptr = np.zeros(n_rows + 1, dtype=it)
+    np.cumsum(cnt, out=ptr[1:])
+    C = sp.csr_array((ov[:n], oj[:n], ptr), shape=(n_rows, n_cols))
+    C.has_sorted_indices = True
+    return C

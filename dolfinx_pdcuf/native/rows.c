@@ -92,3 +92,110 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
         *n_off = no;
     return nd;
 }
+
+/*
+ * galerkin_rows: rows [r0, r1) of C = R (A1 P1 + A2 P2), the Galerkin product of a multigrid
+ * level (R = P^T; the second pair is a rank's off-diagonal block and the prolongation rows of
+ * its columns, NULL on one rank). Row i of R A_k is summed first, in a dense accumulator over
+ * A_k's columns (the same products as scipy's (R A) P, without holding R A), then each of its
+ * entries times its row of P_k into a dense accumulator over C's columns, whose touched columns
+ * are bits of a bitmap read in order: each row of C is written sorted, exact zeros dropped.
+ * Stops early when the next row might not fit in the capacity cap of the output arrays:
+ * returns the first row not written (r1 when all are), the entries written in *n_out.
+ *
+ * rp, rj, rv       R (CSR, coarse rows x fine columns)
+ * a1p, a1j, a1v    A1 (CSR, fine rows x the rows of P1)
+ * p1p, p1j, p1v    P1 (CSR, coarse columns)
+ * a2*, p2*         the second pair (NULL: none)
+ * n_cols           columns of C
+ * facc1, fmark1, flist1   workspace over A1's columns: doubles, zeroed bytes, indices
+ * facc2, fmark2, flist2   the same over A2's columns (unused without a second pair)
+ * acc, bits        workspace over C's columns: doubles, (n_cols + 63) / 64 zeroed words
+ * cnt, ov, oj      output: entries per row (indexed from r0), values, columns; cap entries room
+ */
+static int64_t ra_row(const IDX *rp, const IDX *rj, const double *rv, int64_t i,
+                      const IDX *ap, const IDX *aj, const double *av,
+                      double *facc, unsigned char *fmark, IDX *flist)
+{
+    int64_t nf = 0;
+    for (int64_t s = rp[i]; s < rp[i + 1]; ++s) {
+        const int64_t f = rj[s];
+        const double r = rv[s];
+        for (int64_t q = ap[f]; q < ap[f + 1]; ++q) {
+            const int64_t g = aj[q];
+            if (!fmark[g]) {
+                fmark[g] = 1;
+                facc[g] = 0.0;
+                flist[nf++] = (IDX)g;
+            }
+            facc[g] += r * av[q];
+        }
+    }
+    return nf;
+}
+
+static void times_p(int64_t nf, const double *facc, unsigned char *fmark, const IDX *flist,
+                    const IDX *pp, const IDX *pj, const double *pv,
+                    double *acc, uint64_t *bits, int64_t *lo, int64_t *hi)
+{
+    for (int64_t k = 0; k < nf; ++k) {
+        const int64_t g = flist[k];
+        const double v = facc[g];
+        fmark[g] = 0;
+        for (int64_t t = pp[g]; t < pp[g + 1]; ++t) {
+            const int64_t j = pj[t];
+            const uint64_t m = (uint64_t)1 << (j & 63);
+            if (!(bits[j >> 6] & m)) {
+                bits[j >> 6] |= m;
+                acc[j] = 0.0;
+                if (j < *lo) *lo = j;
+                if (j > *hi) *hi = j;
+            }
+            acc[j] += v * pv[t];
+        }
+    }
+}
+
+int64_t galerkin_rows(int64_t r0, int64_t r1,
+                      const IDX *rp, const IDX *rj, const double *rv,
+                      const IDX *a1p, const IDX *a1j, const double *a1v,
+                      const IDX *p1p, const IDX *p1j, const double *p1v,
+                      const IDX *a2p, const IDX *a2j, const double *a2v,
+                      const IDX *p2p, const IDX *p2j, const double *p2v,
+                      int64_t n_cols,
+                      double *facc1, unsigned char *fmark1, IDX *flist1,
+                      double *facc2, unsigned char *fmark2, IDX *flist2,
+                      double *acc, uint64_t *bits,
+                      int64_t *cnt, double *ov, IDX *oj, int64_t cap, int64_t *n_out)
+{
+    int64_t n = 0, i;
+    for (i = r0; i < r1; ++i) {
+        if (cap - n < n_cols) /* a row holds at most n_cols entries */
+            break;
+        int64_t lo = n_cols, hi = -1;
+        int64_t nf = ra_row(rp, rj, rv, i, a1p, a1j, a1v, facc1, fmark1, flist1);
+        times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
+        if (a2p) {
+            nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc2, fmark2, flist2);
+            times_p(nf, facc2, fmark2, flist2, p2p, p2j, p2v, acc, bits, &lo, &hi);
+        }
+        const int64_t n0 = n;
+        if (hi >= 0) {
+            for (int64_t w = lo >> 6; w <= (hi >> 6); ++w) {
+                uint64_t word = bits[w];
+                bits[w] = 0;
+                while (word) {
+                    const int64_t j = (w << 6) + __builtin_ctzll(word);
+                    word &= word - 1;
+                    if (acc[j] != 0.0) {
+                        ov[n] = acc[j];
+                        oj[n++] = (IDX)j;
+                    }
+                }
+            }
+        }
+        cnt[i - r0] = n - n0;
+    }
+    *n_out = n;
+    return i;
+}
