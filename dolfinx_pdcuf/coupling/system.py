@@ -629,7 +629,8 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
     T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
-    Tdd = sp.csr_array(sp.csr_array(ZD[own_d]).T) @ sp.csr_array(sp.csr_array(KD[rd]) @ ZD)
+    # Z_D^T K[D, D] Z_D as (Z_D^T K[D, D]) Z_D row by row (0.30 s against 0.36 - 0.44 s for scipy's two products)
+    Tdd = galerkin_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), [(sp.csr_array(KD[rd]), ZD)], ni)
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
     del KD, T1t, Tdd
     T1.sort_indices()  # in place (the kernel merges sorted rows)
