@@ -231,8 +231,8 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
             columns). Two on N ranks: a rank's diagonal block with the prolongation rows of
             its own dofs, and its off-diagonal block with those of every dof.
         n_cols: Columns of C (the coarse dofs).
-        capacity: The entries the output has room for at first (default: an estimate from
-            the sizes; the output grows when it is short).
+        capacity: The entries the output has room for at first (default: measured on 1/64
+            of the rows, plus a quarter; the output grows when it is short).
 
     Returns:
         C (CSR, ``R.shape[0]`` x ``n_cols``, sorted rows, no stored zeros). Sums in another
@@ -247,12 +247,8 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
             raise ValueError(f"galerkin_rows: shapes R {R.shape}, A {A.shape}, P {P.shape} and n_cols {n_cols} "
                              "do not chain")
     mats = [R] + [M for pair in pairs for M in pair]
-    # the output's size is not known before the pass: start from an estimate (the rows of A
-    # each row of R reads, times P's entries per row; memory beyond what is written is never
-    # touched) and grow if it is short
-    est = sum(A.nnz * P.nnz / max(P.shape[0], 1) for A, P in pairs) * R.nnz / max(R.shape[1], 1)
-    cap = int(min(est, R.shape[0] * n_cols)) + 2 * n_cols if capacity is None else max(int(capacity), 0)
-    big = max([cap, n_cols] + [max(M.shape) for M in mats] + [M.nnz for M in mats]) >= np.iinfo(np.int32).max
+    n_rows = R.shape[0]
+    big = max([n_cols] + [max(M.shape) for M in mats] + [M.nnz for M in mats]) >= np.iinfo(np.int32).max
     it = np.dtype(np.int64 if big or any(M.indices.dtype == np.int64 for M in mats) else np.int32)
 
     def csr(M):
@@ -260,7 +256,6 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
                 np.ascontiguousarray(M.data, dtype=np.float64))
 
     arrays = [a for M in mats for a in csr(M)] + [None] * (6 if len(pairs) == 1 else 0)
-    n_rows = R.shape[0]
     work = []  # per pair: the accumulator over A's columns, its marks and its list of touched columns
     for A, _ in pairs:
         work += [np.empty(A.shape[1]), np.zeros(A.shape[1], dtype=np.uint8), np.empty(A.shape[1], dtype=it)]
@@ -268,8 +263,24 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     acc = np.empty(n_cols)
     bits = np.zeros((n_cols + 63) // 64, dtype=np.uint64)
     cnt = np.empty(n_rows, dtype=np.int64)
-    ov, oj = np.empty(cap), np.empty(cap, dtype=it)
     f = _galerkin_function(it)
+    if capacity is None:
+        # the output's size is not known before the pass: measured on 16 blocks of rows spread over
+        # R (1/64 of them), with a quarter more room; the output grows if that is short
+        block = max(1, n_rows // 1024)
+        starts = np.unique(np.linspace(0, max(n_rows - block, 0), 16).astype(np.int64))
+        room = n_cols + min(block * n_cols, 1 << 22)  # the kernel stops a block early if it is short
+        sv, sj = np.empty(room), np.empty(room, dtype=it)
+        sampled = rows_seen = 0
+        for a in starts:
+            n_out = ctypes.c_int64(0)
+            b = f(int(a), min(int(a) + block, n_rows), *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc),
+                  _ptr(bits), _ptr(cnt[a:]), _ptr(sv), _ptr(sj), room, ctypes.byref(n_out))
+            sampled, rows_seen = sampled + n_out.value, rows_seen + b - int(a)
+        del sv, sj
+        capacity = int(1.25 * sampled / max(rows_seen, 1) * n_rows) + 2 * n_cols
+    cap = max(int(capacity), 0)
+    ov, oj = np.empty(cap), np.empty(cap, dtype=it)
     r = n = 0
     while r < n_rows:
         n_out = ctypes.c_int64(0)
@@ -282,7 +293,7 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
             grown_v[:n], grown_j[:n] = ov[:n], oj[:n]
             ov, oj = grown_v, grown_j
         r = r_next
-    ptr = np.zeros(n_rows + 1, dtype=it)
+    ptr = np.zeros(n_rows + 1, dtype=it if n < np.iinfo(np.int32).max else np.int64)
     np.cumsum(cnt, out=ptr[1:])
     C = sp.csr_array((ov[:n], oj[:n], ptr), shape=(n_rows, n_cols))
     C.has_sorted_indices = True
