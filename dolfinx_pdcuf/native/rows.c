@@ -1,6 +1,7 @@
 /*
  * Row kernels of dolfinx_pdcuf, compiled on first use by dolfinx_pdcuf.native (one library
- * per index type: IDX is int32_t or int64_t, given with -DIDX=...).
+ * per index type: IDX is int32_t or int64_t, given with -DIDX=...). C99 with one GCC/Clang
+ * builtin (__builtin_ctzll).
  *
  * gather_rows: selected rows of a CSR matrix K, their columns renumbered through a map
  * (entries whose map is negative are dropped), each row merged with the same rows of up to two
