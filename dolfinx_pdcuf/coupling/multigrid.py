@@ -37,14 +37,15 @@ prolongations of a geometric multigrid:
   every FE dof kept takes 8.
   ``fe_coarse=None`` keeps every FE dof on every level.
 
-The coarse operators are the Galerkin products ``P^T A P``, computed with scipy
-(:func:`galerkin_operators`; PETSc's default PtAP is ten times slower on this stencil);
+The coarse operators are the Galerkin products ``P^T A P``, computed by a compiled kernel
+(:func:`galerkin_operators`, :func:`~dolfinx_pdcuf.native.galerkin_rows`; PETSc's default
+PtAP is ten times slower on this stencil);
 smoother Chebyshev + Jacobi, two sweeps; CG outside (:data:`GMG_OPTIONS`).
 
 The prolongations are grid arithmetic on replicated data (every rank builds them); on N
 ranks :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid` distributes them and the
 Galerkin products by rows. :func:`mg_setup` and :func:`condensed_mg_setup` are the serial
-(scipy) path, used by crack growth.
+path (scipy matrices handed to PETSc), used by crack growth.
 """
 
 from __future__ import annotations
@@ -481,7 +482,7 @@ def galerkin_product(A_rows: sp.csr_array, P: sp.csr_array, P_rows: sp.csr_array
     :func:`~dolfinx_pdcuf.native.galerkin_rows`: the products of scipy's ``(R A) P``, which was
     faster here than ``R (A P)`` (the same 38 M nonzeros of the intermediate on the fine level of
     the full S2), but the intermediate is never held and every row comes out sorted. On that
-    level (Kc of 63.7 M nonzeros, P of 3 a row): 0.69 - 0.84 s against 1.05 - 1.09 s for scipy
+    level (Kc of 63.7 M nonzeros, P of 3 a row): 0.65 - 0.84 s against 1.05 - 1.09 s for scipy
     plus 0.16 - 0.17 s to sort its rows. PETSc's MatPtAP took 2.3 s ("rap") and 8.6 s
     ("scalable").
     """
