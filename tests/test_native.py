@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path, product_rows
 
 
 def _case(index_dtype, seed: int = 0):
@@ -117,6 +117,8 @@ def test_galerkin_rows_is_r_a_p(index_dtype) -> None:
     C2 = galerkin_rows(R, [(A, P), (A2, P2)], 70)
     ref2 = sp.csr_array(R @ (A @ P + A2 @ P2))
     assert abs(C2 - ref2).max() <= 1e-13 * abs(ref2).max()
+    AP = product_rows(A, P)  # the plain product, summed in the order of A's rows as scipy does
+    assert AP.has_sorted_indices and abs(AP - sp.csr_array(A @ P)).max() <= 1e-15 * abs(AP).max()
     with pytest.raises(ValueError, match="do not chain"):
         galerkin_rows(R, [(A, P2)], 70)
     with pytest.raises(ValueError, match="one or two"):

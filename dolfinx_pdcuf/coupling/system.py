@@ -39,7 +39,7 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows
 
 __all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
 
@@ -625,7 +625,7 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
     KD = sp.csr_array(K[:, dep])  # one pass over K's columns; few entries (the neighbours of tied dofs)
-    T1 = sp.csr_array(sp.csr_array(KD[ri]) @ ZD)
+    T1 = product_rows(sp.csr_array(KD[ri]), ZD)  # sorted rows, as the pass below merges them
     T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
     T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
@@ -633,8 +633,7 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     Tdd = galerkin_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), [(sp.csr_array(KD[rd]), ZD)], ni)
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
     del KD, T1t, Tdd
-    T1.sort_indices()  # in place (the kernel merges sorted rows)
-    T2.sort_indices()
+    T2.sort_indices()  # in place (the kernel merges sorted rows)
 
     # the independent rows in one pass (compiled): K's entries in the independent columns
     # (through ``code``: the others are negative), merged with the product terms T1 and T2
