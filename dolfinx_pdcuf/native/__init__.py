@@ -106,23 +106,25 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
     return path
 
 
-@functools.cache
-def _galerkin_function(index_dtype: np.dtype):
-    lib = ctypes.CDLL(str(library_path(index_dtype)))
-    f = lib.galerkin_rows
-    p, i64 = ctypes.c_void_p, ctypes.c_int64
-    f.argtypes = [i64, i64] + [p] * 15 + [i64] + [p] * 6 + [p, p, p, p, p, i64, p]
-    f.restype = i64
-    return f
+_P, _I64 = ctypes.c_void_p, ctypes.c_int64
+#: The argument types of each kernel of ``rows.c`` (pointers, 64-bit integers, one int flag).
+_ARGTYPES = {
+    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64] + [_P] * 7,
+    "galerkin_rows": [_I64, _I64] + [_P] * 15 + [_I64] + [_P] * 11 + [_I64, _P],
+}
 
 
 @functools.cache
-def _gather_function(index_dtype: np.dtype):
-    lib = ctypes.CDLL(str(library_path(index_dtype)))
-    f = lib.gather_rows
-    p, i64 = ctypes.c_void_p, ctypes.c_int64
-    f.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, p, ctypes.c_int, p, i64, i64, p, p, p, p, p, p, p]
-    f.restype = i64
+def _library(index_dtype: np.dtype) -> ctypes.CDLL:
+    return ctypes.CDLL(str(library_path(index_dtype)))
+
+
+@functools.cache
+def _kernel(name: str, index_dtype: np.dtype):
+    """The kernel ``name`` of ``rows.c`` for an index type, its argument types set."""
+    f = getattr(_library(index_dtype), name)
+    f.argtypes = _ARGTYPES[name]
+    f.restype = _I64
     return f
 
 
@@ -205,7 +207,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         ov, oj = np.empty(capacity), np.empty(capacity, dtype=it)
     n_off = ctypes.c_int64(0)
     arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
-    nd = _gather_function(it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
+    nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
                               *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
 
     def csr(cnt, v, j, m, width, ordered):
@@ -264,7 +266,7 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     acc = np.empty(n_cols)
     bits = np.zeros((n_cols + 63) // 64, dtype=np.uint64)
     cnt = np.empty(n_rows, dtype=np.int64)
-    f = _galerkin_function(it)
+    f = _kernel("galerkin_rows", it)
     if capacity is None:
         # the output's size is not known before the pass: measured on 16 blocks of rows spread over
         # R (1/64 of them), with a quarter more room; the output grows if that is short
