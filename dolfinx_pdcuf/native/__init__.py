@@ -132,6 +132,12 @@ def _ptr(a: npt.NDArray | None) -> int | None:
     return None if a is None else a.ctypes.data
 
 
+def _csr_arrays(M: sp.csr_array, it: np.dtype) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray[np.float64]]:
+    """M's row pointer and columns as ``it`` and its values as double, contiguous (copies only where needed)."""
+    return (np.ascontiguousarray(M.indptr, dtype=it), np.ascontiguousarray(M.indices, dtype=it),
+            np.ascontiguousarray(M.data, dtype=np.float64))
+
+
 def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
                 column_map: npt.ArrayLike | None = None, add: Sequence[sp.csr_array] = (), drop_zeros: bool = False,
                 split: tuple[npt.ArrayLike, int, int] | None = None
@@ -192,9 +198,9 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     def idx(a):
         return None if a is None else np.ascontiguousarray(a, dtype=it)
 
-    kp, kj, kv = idx(K.indptr), idx(K.indices), np.ascontiguousarray(K.data, dtype=np.float64)
+    kp, kj, kv = _csr_arrays(K, it)
     cmap = idx(column_map)
-    parts = [(idx(A.indptr), idx(A.indices), np.ascontiguousarray(A.data, dtype=np.float64)) for A in adds]
+    parts = [_csr_arrays(A, it) for A in adds]
     (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
     dcnt = np.empty(n_out, dtype=np.int64)
     dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
@@ -208,7 +214,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     n_off = ctypes.c_int64(0)
     arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
     nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
-                              *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
+                                    *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
 
     def csr(cnt, v, j, m, width, ordered):
         ptr = np.zeros(n_out + 1, dtype=it)
@@ -254,11 +260,7 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     big = max([n_cols] + [max(M.shape) for M in mats] + [M.nnz for M in mats]) >= np.iinfo(np.int32).max
     it = np.dtype(np.int64 if big or any(M.indices.dtype == np.int64 for M in mats) else np.int32)
 
-    def csr(M):
-        return (np.ascontiguousarray(M.indptr, dtype=it), np.ascontiguousarray(M.indices, dtype=it),
-                np.ascontiguousarray(M.data, dtype=np.float64))
-
-    arrays = [a for M in mats for a in csr(M)] + [None] * (6 if len(pairs) == 1 else 0)
+    arrays = [a for M in mats for a in _csr_arrays(M, it)] + [None] * (6 if len(pairs) == 1 else 0)
     work = []  # per pair: the accumulator over A's columns, its marks and its list of touched columns
     for A, _ in pairs:
         work += [np.empty(A.shape[1]), np.zeros(A.shape[1], dtype=np.uint8), np.empty(A.shape[1], dtype=it)]
