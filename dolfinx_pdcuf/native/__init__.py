@@ -269,6 +269,14 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     bits = np.zeros((n_cols + 63) // 64, dtype=np.uint64)
     cnt = np.empty(n_rows, dtype=np.int64)
     f = _kernel("galerkin_rows", it)
+
+    def rows(a: int, b: int, v: npt.NDArray, j: npt.NDArray, room: int) -> tuple[int, int]:
+        """Rows [a, b) into v, j (room entries): the first row not written and the entries written."""
+        n_out = ctypes.c_int64(0)
+        done = f(a, b, *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc), _ptr(bits), _ptr(cnt[a:]), _ptr(v),
+                 _ptr(j), room, ctypes.byref(n_out))
+        return int(done), n_out.value
+
     if capacity is None:
         # the output's size is not known before the pass: measured on 16 blocks of rows spread over
         # R (1/64 of them), with a quarter more room; the output grows if that is short
@@ -277,21 +285,17 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
         room = n_cols + min(block * n_cols, 1 << 22)  # the kernel stops a block early if it is short
         sv, sj = np.empty(room), np.empty(room, dtype=it)
         sampled = rows_seen = 0
-        for a in starts:
-            n_out = ctypes.c_int64(0)
-            b = f(int(a), min(int(a) + block, n_rows), *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc),
-                  _ptr(bits), _ptr(cnt[a:]), _ptr(sv), _ptr(sj), room, ctypes.byref(n_out))
-            sampled, rows_seen = sampled + n_out.value, rows_seen + b - int(a)
+        for a in map(int, starts):
+            b, m = rows(a, min(a + block, n_rows), sv, sj, room)
+            sampled, rows_seen = sampled + m, rows_seen + b - a
         del sv, sj
         capacity = int(1.25 * sampled / max(rows_seen, 1) * n_rows) + 2 * n_cols
     cap = max(int(capacity), 0)
     ov, oj = np.empty(cap), np.empty(cap, dtype=it)
     r = n = 0
     while r < n_rows:
-        n_out = ctypes.c_int64(0)
-        r_next = f(r, n_rows, *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc), _ptr(bits), _ptr(cnt[r:]),
-                   _ptr(ov[n:]), _ptr(oj[n:]), cap - n, ctypes.byref(n_out))
-        n += n_out.value
+        r_next, m = rows(r, n_rows, ov[n:], oj[n:], cap - n)
+        n += m
         if r_next < n_rows:  # out of room: grow and go on
             cap = max(cap + cap // 2, n + 2 * n_cols)
             grown_v, grown_j = np.empty(cap), np.empty(cap, dtype=it)
