@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path, product_rows
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path, product_rows, seq_sbaij
 
 
 def _case(index_dtype, seed: int = 0):
@@ -71,6 +71,78 @@ def test_gather_rows_split_as_petsc_holds_a_rank() -> None:
     assert diag.nnz + off.nnz == ref.nnz
 
 
+def _symmetric(n: int, seed: int, index_dtype=np.int32) -> sp.csr_array:
+    rng = np.random.default_rng(seed)
+    A = sp.random_array((n, n), density=0.06, rng=rng, format="csr")
+    A = sp.csr_array(A + A.T + 4.0 * sp.eye_array(n))
+    A.sort_indices()
+    A.indices, A.indptr = A.indices.astype(index_dtype), A.indptr.astype(index_dtype)
+    return A
+
+
+@pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
+def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
+    """triangles: the upper rows (from the row's own PETSc index on) sorted, the strict lower rest, both in PETSc
+    columns; on one rank and on each of two ranks whose dofs interleave in the natural order.
+    """
+    n = 120
+    A = _symmetric(n, 3, index_dtype)
+    U, L, n_off = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
+    assert abs(U - sp.triu(A)).max() == 0.0 and abs(L - sp.tril(A, -1)).max() == 0.0 and not n_off.any()
+    assert U.indices.dtype == index_dtype
+    owner = np.random.default_rng(4).integers(0, 2, n)
+    natural = np.argsort(owner, kind="stable")  # rank 0's dofs first, natural order inside a rank
+    petsc = np.empty(n, dtype=np.int64)
+    petsc[natural] = np.arange(n)
+    lo0 = int((owner == 0).sum())
+    # a second addition: the same rows twice as the sum, on half of the entries
+    for r, (lo, hi) in enumerate([(0, lo0), (lo0, n)]):
+        rows = natural[lo:hi]
+        half = sp.csr_array(A[rows] * 0.5)
+        U, L, n_off = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
+                                  split=(petsc, lo, hi), triangles=True)
+        want = sp.csr_array(sp.csr_array(A[rows])[:, natural])  # these rows, PETSc columns
+        assert abs(sp.csr_array(U + L) - want).max() == 0.0
+        own = lo + np.arange(hi - lo)
+        u, low = sp.coo_array(U), sp.coo_array(L)
+        assert np.all(u.col >= own[u.row]) and np.all(low.col < own[low.row])
+        for i in range(hi - lo):  # sorted upper rows; the other ranks' columns counted
+            cols = U.indices[U.indptr[i]:U.indptr[i + 1]]
+            assert np.all(np.diff(cols) > 0)
+            assert n_off[i] == np.count_nonzero(cols >= hi)
+        assert (r == 0) == bool(n_off.any())  # only the lower rank has upper columns of another
+    with pytest.raises(ValueError, match="triangles"):
+        gather_rows(A, n, triangles=True)
+    with pytest.raises(ValueError, match="triangles"):
+        gather_rows(A, n, split=(np.arange(n), 0, n - 1), triangles=True)
+
+
+def test_seq_sbaij_works_on_the_upper_triangle_arrays() -> None:
+    from petsc4py import PETSc
+
+    A = _symmetric(90, 6, np.dtype(PETSc.IntType))
+    U, _, _ = gather_rows(A, 90, split=(np.arange(90), 0, 90), triangles=True)
+    U.has_sorted_indices = True
+    M = seq_sbaij(U)
+    assert M.getType() == "seqsbaij" and M.getSize() == (90, 90) and M.getInfo()["nz_used"] == U.nnz
+    x, y = M.createVecs()
+    x.array[:] = np.arange(90) % 5 - 2.0
+    M.mult(x, y)
+    np.testing.assert_allclose(y.array, A @ x.array, rtol=1e-14)
+    U.data[0] *= 2.0  # PETSc works on the arrays themselves (no copy)
+    M.mult(x, y)
+    assert y.array[0] == pytest.approx((A @ x.array)[0] + A[0, 0] * x.array[0])
+    for o in (M, x, y):
+        o.destroy()
+    with pytest.raises(ValueError, match="square"):
+        seq_sbaij(sp.csr_array(A[:10]))
+    with pytest.raises(ValueError, match="below the diagonal"):
+        seq_sbaij(A)
+    bad = sp.csr_array((np.ones(2), np.array([1, 0]), np.array([0, 2, 2])), shape=(2, 2))
+    with pytest.raises(ValueError, match="sorted"):
+        seq_sbaij(bad)
+
+
 def test_gather_rows_refuses_what_it_cannot_merge() -> None:
     K = sp.csr_array((np.ones(2), np.array([1, 0]), np.array([0, 2])), shape=(1, 2))  # unsorted row
     with pytest.raises(ValueError, match="sorted"):
@@ -117,6 +189,9 @@ def test_galerkin_rows_is_r_a_p(index_dtype) -> None:
     C2 = galerkin_rows(R, [(A, P), (A2, P2)], 70)
     ref2 = sp.csr_array(R @ (A @ P + A2 @ P2))
     assert abs(C2 - ref2).max() <= 1e-13 * abs(ref2).max()
+    # the two triangles of a symmetric A with one P (summed in one accumulator)
+    C3 = galerkin_rows(R, [(sp.csr_array(sp.triu(A)), P), (sp.csr_array(sp.tril(A, -1)), P)], 70)
+    assert abs(C3 - ref).max() <= 1e-13 * abs(ref).max()
     AP = product_rows(A, P)  # the plain product, summed in the order of A's rows as scipy does
     assert AP.has_sorted_indices and abs(AP - sp.csr_array(A @ P)).max() <= 1e-15 * abs(AP).max()
     with pytest.raises(ValueError, match="do not chain"):

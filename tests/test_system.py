@@ -92,6 +92,38 @@ def test_system_rows_are_the_serial_matrices(bar) -> None:
     assert np.allclose(Fc, Z.T @ bar.load_vector(), rtol=0, atol=0)
 
 
+def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
+    """On one rank the triangles of Kc are its upper and strict lower parts; the SBAIJ of the upper one works on
+    its arrays; the Galerkin product of the triangles equals that of the whole rows and comes in triangles too.
+    """
+    from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+    from dolfinx_pdcuf.coupling.system import TriangleRows
+
+    system = bar.system()
+    Z, indep, lay, Kc, Fc = system.condensed()
+    *_, Kt, _ = system.condensed(split=True, triangles=True)
+    assert isinstance(Kt, TriangleRows) and not Kt.upper_off.any()
+    assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and abs(Kt.lower - sp.tril(Kc, -1)).max() == 0.0
+    M = petsc_symmetric_from_rows(Kt, lay)
+    assert M.getType() == "seqsbaij" and M.isSymmetricKnown() == (True, True)
+    x, y = M.createVecs()
+    x.array[:] = np.arange(lay.n) % 5 - 2.0
+    M.mult(x, y)
+    np.testing.assert_allclose(y.array, Kc @ x.array, rtol=1e-12, atol=1e-12 * abs(Kc).max())
+    before = y.array.copy()
+    Kt.upper.data[0] *= 2.0  # the same memory
+    M.mult(x, y)
+    assert y.array[0] == pytest.approx(before[0] + Kc[0, 0] * x.array[0])
+    for o in (M, x, y):
+        o.destroy()
+    Kt.upper.data[0] /= 2.0
+    Ps, _ = hybrid_prolongations(bar, indep=indep)
+    A_tri, _ = system.galerkin(Kt, Ps[0], lay, split=True)
+    A_nat, _ = system.galerkin(Kc, Ps[0], lay)
+    assert isinstance(A_tri, TriangleRows)
+    assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
+
+
 def test_solutions_recover_the_multipliers_from_the_system(bar) -> None:
     kkt, cond = bar.solve_kkt(), bar.solve_condensed()
     assert np.linalg.norm(kkt.U - cond.U) <= 1e-10 * np.linalg.norm(kkt.U)

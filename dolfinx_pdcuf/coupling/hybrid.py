@@ -757,7 +757,8 @@ class HybridModel:
         t0 = time.perf_counter()
         system = self.system()
         t1 = time.perf_counter()
-        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True)  # on N ranks as PETSc holds them
+        # as PETSc holds them: on N ranks split by column owner, for SBAIJ into the triangles
+        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True, triangles=symmetric_storage)
         if not refine:  # K is not read again before the recovery, which needs only its tied rows
             system.release_stiffness()
         t2 = time.perf_counter()

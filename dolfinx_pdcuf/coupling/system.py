@@ -39,9 +39,9 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows
+from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows, seq_sbaij
 
-__all__ = ["CoupledSystem", "SplitRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
+__all__ = ["CoupledSystem", "SplitRows", "TriangleRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
 
 
 def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLayout, block_size: int = 1):
@@ -94,7 +94,7 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     return M
 
 
-def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout, sbaij: bool = True):
+def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, layout: DofLayout, sbaij: bool = True):
     """A distributed PETSc matrix, flagged symmetric, from each rank's rows of a symmetric matrix:
     SBAIJ (block size 1), or with ``sbaij=False`` the AIJ of :func:`petsc_from_rows` (block
     size 3 where every rank's local size allows it).
@@ -103,22 +103,35 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout,
     product reads each stored entry once for both of its places. On the condensed matrix of
     the full S2 (63.7 M nonzeros, one rank) a MatMult took 38 ms against 64 ms for AIJ (AIJ
     with block size 3: 64 ms, SBAIJ with block size 3: 49 ms), and the CG iterations of the
-    ``"condensed-gmg"`` route went from 5.4 to 3.5 s. Made by PETSc's conversion of the AIJ
-    matrix of :func:`petsc_from_rows` (0.4 s there; on one rank that AIJ shares the arrays
-    of ``rows``, so the conversion writes the only copy).
+    ``"condensed-gmg"`` route went from 5.4 to 3.5 s.
+
+    From :class:`TriangleRows` (what the condensation and the multigrid's Galerkin products
+    write for SBAIJ) the upper triangle goes to PETSc as it is: on one rank PETSc works on its
+    arrays, on N ranks it copies them into its MPISBAIJ (:func:`_sbaij_from_upper`). Other
+    rows are first made an AIJ matrix (:func:`petsc_from_rows`), which PETSc converts (0.44 s
+    for the condensed matrix of the full S2 on one rank, 0.64 - 0.94 s per rank on two).
 
     Args:
-        rows: This rank's rows, as :func:`petsc_from_rows` takes them. As SBAIJ their lower
-            triangle is not read: the caller vouches for the symmetry.
+        rows: This rank's rows, as :func:`petsc_from_rows` takes them, or their
+            :class:`TriangleRows`. As SBAIJ their lower triangle is not read: the caller
+            vouches for the symmetry.
         layout: The layout of the rows and the columns.
-        sbaij: SBAIJ (the upper triangle) or AIJ (both triangles).
+        sbaij: SBAIJ (the upper triangle) or AIJ (both triangles; not from :class:`TriangleRows`).
 
     Returns:
-        The assembled Mat (the caller owns it). As SBAIJ it does not refer to ``rows``; as AIJ
-        it does on one rank (:func:`petsc_from_rows`).
+        The assembled Mat (the caller owns it). As SBAIJ it does not refer to ``rows``, except
+        to the upper triangle of :class:`TriangleRows` on one rank; as AIJ it does on one rank
+        (:func:`petsc_from_rows`).
+
+    Raises:
+        ValueError: For :class:`TriangleRows` with ``sbaij=False``.
     """
     from petsc4py import PETSc
 
+    if isinstance(rows, TriangleRows):
+        if not sbaij:
+            raise ValueError("petsc_symmetric_from_rows: TriangleRows are for SBAIJ; give full rows for AIJ")
+        return _sbaij_from_upper(rows)
     if not sbaij:
         A = petsc_from_rows(rows, layout, layout, block_size=3)
         A.setOption(A.Option.SYMMETRIC, True)
@@ -135,13 +148,41 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows, layout: DofLayout,
     return S
 
 
+def _sbaij_from_upper(rows: TriangleRows):
+    """SBAIJ (block size 1) from this rank's rows of the upper triangle.
+
+    On one rank PETSc works on the arrays themselves (:func:`~dolfinx_pdcuf.native.seq_sbaij`):
+    no conversion and no copy, where the conversion of the AIJ took 0.44 s for the condensed
+    matrix of the full S2. On N ranks PETSc copies them into its MPISBAIJ, preallocated
+    exactly, all of a row at once (``MAT_SORTED_FULL``): 0.46 - 0.64 s per rank on the full S2
+    on two ranks, against 0.61 - 0.78 s for PETSc's constructor from CSR arrays.
+    """
+    from petsc4py import PETSc
+
+    layout, upper = rows.layout, rows.upper
+    if layout.comm.size == 1:
+        S = seq_sbaij(upper)
+    else:
+        it = PETSc.IntType
+        n_off = rows.upper_off.astype(it)
+        S = PETSc.Mat().createSBAIJ(size=(layout.sizes, layout.sizes), bsize=1, comm=layout.comm,
+                                    nnz=((np.diff(upper.indptr) - n_off).astype(it), n_off))
+        S.setOption(S.Option.SORTED_FULL, True)
+        S.setOption(S.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        S.setValuesCSR(upper.indptr.astype(it, copy=False), upper.indices.astype(it, copy=False), upper.data)
+        S.assemble()
+    S.setOption(S.Option.SYMMETRIC, True)
+    return S
+
+
 def _land():
     from mpi4py import MPI
 
     return MPI.LAND
 
 
-def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -> sp.csr_array | SplitRows:
+def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, triangles: bool = False
+                      ) -> sp.csr_array | SplitRows | TriangleRows:
     """Each rank's contributions C (rows and columns natural, any rows) summed into the rows each rank owns.
 
     Rows this rank owns are taken as they are; the others are sent to their owners by a
@@ -155,13 +196,20 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -
             are sorted in place): no copy of the owned rows, of the merged ones or of a
             sorted version before the split, which cost the Galerkin products on N ranks
             three passes over the coarse matrix.
+        triangles: Give them split into their triangles (:class:`TriangleRows`, on any number
+            of ranks; C square and symmetric once summed), in the same pass.
 
     Returns:
         The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural
-        columns; with ``split`` (on more than one rank) their :class:`SplitRows`.
+        columns; with ``split`` (on more than one rank) their :class:`SplitRows`; with
+        ``triangles`` their :class:`TriangleRows`.
     """
     comm = layout.comm
     if comm.size == 1:
+        if triangles:
+            C = sp.csr_array(C)
+            C.sort_indices()  # in place
+            return split_rows(C, layout, triangles=True)
         return sp.csr_array(C)
     from petsc4py import PETSc
 
@@ -184,8 +232,8 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -
     ai, aj, av = M.getValuesCSR()
     M.destroy()
     got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
-    if split:
-        return _split_owned(C, layout, got)
+    if split or triangles:
+        return _split_owned(C, layout, got, triangles)
     rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
     local = sp.csr_array(C[layout.owned])
     if rows.size == 0:
@@ -193,10 +241,13 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -
     return _replace_rows(local, rows, sp.csr_array(local[rows] + got[rows]))
 
 
-def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array) -> SplitRows:
-    """The owned rows of C plus ``got`` (the other ranks' contributions, owned order) as :class:`SplitRows`."""
+def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, triangles: bool = False
+                 ) -> SplitRows | TriangleRows:
+    """The owned rows of C plus ``got`` (the other ranks' contributions, owned order) as
+    :class:`SplitRows` (or :class:`TriangleRows`).
+    """
     C.sort_indices()  # in place
-    return split_rows(C, layout, rows=layout.owned, add=(got,))
+    return split_rows(C, layout, rows=layout.owned, add=(got,), triangles=triangles)
 
 
 def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
@@ -423,8 +474,9 @@ class CoupledSystem:
         return A, rhs, lay, free, s
 
     # ------------------------------------------------------------------ condensed
-    def condensed(self, split: bool = False) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout,
-                                                      sp.csr_array | SplitRows, npt.NDArray[np.float64]]:
+    def condensed(self, split: bool = False, triangles: bool = False
+                  ) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout, sp.csr_array | SplitRows | TriangleRows,
+                             npt.NDArray[np.float64]]:
         """The condensed system ``Z^T K Z v = Z^T F``, rows distributed.
 
         Z: :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`.
@@ -437,15 +489,20 @@ class CoupledSystem:
             split: On more than one rank, give this rank's rows of Kc as PETSc holds them
                 (:class:`SplitRows`, written so as they are formed: on the full S2 that halves
                 the memory written per rank and saves the pass of the hand-over to PETSc).
+            triangles: On any number of ranks, give them split into their triangles
+                (:class:`TriangleRows`), for SBAIJ storage: PETSc takes the upper one without
+                a conversion, and the multigrid's Galerkin products read both.
 
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
             natural columns, no stored zeros, rows sorted if K's are; with ``split`` on N
-            ranks a :class:`SplitRows`) and ``Fc = Z^T F`` (replicated).
+            ranks a :class:`SplitRows`, with ``triangles`` a :class:`TriangleRows`) and
+            ``Fc = Z^T F`` (replicated).
         """
         Z, indep = self.model.condensation()
         lay = self.layout.subset(indep)
-        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split and self.comm.size > 1)
+        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split and self.comm.size > 1,
+                             triangles=triangles)
         return Z, indep, lay, Kc, Z.T @ self.F
 
     def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False
@@ -455,20 +512,29 @@ class CoupledSystem:
         A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
 
         Args:
-            A_rows: This rank's rows of the fine operator (natural columns, or a :class:`SplitRows`).
+            A_rows: This rank's rows of the fine operator (natural columns, a :class:`SplitRows`
+                or a :class:`TriangleRows`).
             P: The prolongation (replicated, fine x coarse, natural numbering).
             fine: The fine level's layout.
             split: On more than one rank, give the coarse rows as PETSc holds them
                 (:class:`SplitRows`, :func:`owned_rows_summed`).
 
         Returns:
-            This rank's rows of the coarse operator and the coarse layout.
+            This rank's rows of the coarse operator and the coarse layout; for
+            :class:`TriangleRows` of the fine level, the coarse rows as :class:`TriangleRows`
+            too (on any number of ranks).
         """
         from dolfinx_pdcuf.coupling.multigrid import galerkin_product
 
         Pc = sp.csc_array(P)
         Pc.sort_indices()
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
+        if isinstance(A_rows, TriangleRows):
+            # (Po^T (U + L)) P[PETSc order]: both triangles in PETSc columns, one accumulator
+            Pp = sp.csr_array(P) if self.comm.size == 1 else sp.csr_array(P[fine.natural])
+            Rt = sp.csr_array((Pp if self.comm.size == 1 else sp.csr_array(P[fine.owned])).T)
+            C = galerkin_rows(Rt, [(A_rows.upper, Pp), (A_rows.lower, Pp)], P.shape[1])
+            return owned_rows_summed(C, coarse, triangles=True), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
         Po = sp.csr_array(P[fine.owned])
@@ -561,8 +627,8 @@ def _fingerprint(model: Any) -> tuple[Any, ...]:
 
 
 def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
-                    indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False
-                    ) -> sp.csr_array | SplitRows:
+                    indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False,
+                    triangles: bool = False) -> sp.csr_array | SplitRows | TriangleRows:
     """This rank's rows of ``Kc = Z^T K Z`` from its rows of K, using the structure of Z.
 
     Z (:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`) is the identity on
@@ -595,10 +661,12 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
         split: Return the rows split as PETSc takes them (:class:`SplitRows`), each entry
             written into its part: no array of the size of the result is written twice, and
             there is no separate hand-over pass.
+        triangles: Return the rows split into their triangles (:class:`TriangleRows`, on any
+            number of ranks): the upper one is what PETSc's SBAIJ holds.
 
     Returns:
         The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs), or
-        with ``split`` their :class:`SplitRows`.
+        with ``split`` their :class:`SplitRows`, with ``triangles`` their :class:`TriangleRows`.
 
     Raises:
         RuntimeError: If Z is not the identity on the independent dofs (internal inconsistency).
@@ -640,18 +708,27 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     if not K.has_sorted_indices:
         K = K.copy()
         K.sort_indices()
-    if split:
-        return split_rows(K, layout, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True)
+    if split or triangles:
+        return split_rows(K, layout, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True, triangles=triangles)
     return gather_rows(K, ni, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True)
 
 
 def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = None,
                column_map: npt.ArrayLike | None = None, add: tuple[sp.csr_array, ...] = (),
-               drop_zeros: bool = False) -> SplitRows:
+               drop_zeros: bool = False, triangles: bool = False) -> SplitRows | TriangleRows:
     """Rows of K (sorted), through a column map into the natural columns of ``layout`` and with rows
     added (:func:`~dolfinx_pdcuf.native.gather_rows`), split as PETSc holds this rank's rows:
-    one pass, no copy of the rows before the split.
+    one pass, no copy of the rows before the split. With ``triangles`` (K symmetric, the
+    output rows ``layout.owned``) split into the triangles instead (:class:`TriangleRows`).
     """
+    if triangles:
+        upper, lower, n_off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
+                                          drop_zeros=drop_zeros, split=(layout.petsc, layout.lo, layout.hi),
+                                          triangles=True)
+        if layout.comm.size > 2:  # the columns of several higher ranks: sorted per rank, not across
+            upper.sort_indices()
+        upper.has_sorted_indices = True
+        return TriangleRows(upper, lower, layout, n_off)
     diag, off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
                             split=(layout.petsc, layout.lo, layout.hi))
     if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
@@ -695,5 +772,43 @@ class SplitRows:
         rows = np.concatenate([d.row, o.row])
         cols = np.concatenate([order[d.col + self.layout.lo], order[o.col]])
         out = sp.csr_array((np.concatenate([d.data, o.data]), (rows, cols)), shape=self.shape)
+        out.sort_indices()
+        return out
+
+
+@dataclass(frozen=True)
+class TriangleRows:
+    """A rank's rows of a symmetric matrix split into its triangles, both in PETSc columns.
+
+    Attributes:
+        upper: The columns from each row's own PETSc index on (CSR, ``n`` columns, sorted
+            rows): what PETSc's SBAIJ holds, handed to it without a conversion
+            (:func:`petsc_symmetric_from_rows`).
+        lower: The strict lower triangle (CSR, ``n`` columns; rows not sorted): read only by
+            the Galerkin products of the multigrid, which sum ``R (upper + lower) P``.
+        layout: The layout of the rows and the columns.
+        upper_off: Per row, the entries of ``upper`` in other ranks' columns (the
+            preallocation of an MPISBAIJ's off-diagonal part).
+    """
+
+    upper: sp.csr_array
+    lower: sp.csr_array
+    layout: DofLayout
+    upper_off: npt.NDArray[np.int64]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, all columns)``, as the natural rows."""
+        return (self.upper.shape[0], self.layout.n)
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of both triangles."""
+        return int(self.upper.nnz + self.lower.nnz)
+
+    def natural(self) -> sp.csr_array:
+        """The same rows with natural column numbers (a new CSR matrix, both triangles)."""
+        full = sp.csr_array(self.upper + self.lower)
+        out = sp.csr_array(full[:, self.layout.petsc])
         out.sort_indices()
         return out

@@ -14,6 +14,9 @@ source, the compiler command and the index type; later processes load the cached
   intermediate ``R A`` is held), each row written sorted; with a second pair ``(A2, P2)`` a
   rank's off-diagonal block is summed in the same pass. :func:`product_rows` is the plain
   product ``A P`` by the same kernel (sorted rows, which scipy's product does not give).
+* :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
+  matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;
+  called through ``ctypes`` and handed to petsc4py by its C API).
 
 Environment:
     ``CC``: the C compiler (default: the one Python was built with, else ``cc``).
@@ -42,7 +45,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["galerkin_rows", "gather_rows", "library_path", "product_rows"]
+__all__ = ["galerkin_rows", "gather_rows", "library_path", "product_rows", "seq_sbaij"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -109,7 +112,7 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
 _P, _I64 = ctypes.c_void_p, ctypes.c_int64
 #: The argument types of each kernel of ``rows.c`` (pointers, 64-bit integers, one int flag).
 _ARGTYPES = {
-    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64] + [_P] * 7,
+    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 15 + [_I64] + [_P] * 11 + [_I64, _P],
 }
 
@@ -132,6 +135,13 @@ def _ptr(a: npt.NDArray | None) -> int | None:
     return None if a is None else a.ctypes.data
 
 
+def _csr(M) -> sp.csr_array:
+    """M itself if it is a CSR array, else M as one: scipy's constructor copies the arrays of a CSR
+    matrix that are views of less than half their buffers, as :func:`gather_rows` gives them.
+    """
+    return M if isinstance(M, sp.csr_array) else sp.csr_array(M)
+
+
 def _csr_arrays(M: sp.csr_array, it: np.dtype) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray[np.float64]]:
     """M's row pointer and columns as ``it`` and its values as double, contiguous (copies only where needed)."""
     return (np.ascontiguousarray(M.indptr, dtype=it), np.ascontiguousarray(M.indices, dtype=it),
@@ -140,7 +150,7 @@ def _csr_arrays(M: sp.csr_array, it: np.dtype) -> tuple[npt.NDArray, npt.NDArray
 
 def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
                 column_map: npt.ArrayLike | None = None, add: Sequence[sp.csr_array] = (), drop_zeros: bool = False,
-                split: tuple[npt.ArrayLike, int, int] | None = None
+                split: tuple[npt.ArrayLike, int, int] | None = None, triangles: bool = False
                 ) -> sp.csr_array | tuple[sp.csr_array, sp.csr_array]:
     """Rows of K through a column map, with rows added, in one pass (module notes).
 
@@ -156,11 +166,18 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         drop_zeros: Drop K's stored zeros and sums that are exactly zero.
         split: ``(petsc, lo, hi)``: split as PETSc's MPIAIJ holds the rows of a rank owning
             ``[lo, hi)``, ``petsc`` the PETSc index of each new column.
+        triangles: With ``split``, split the rows of a symmetric matrix into its triangles
+            instead: output row r is the row of PETSc index ``lo + r``.
 
     Returns:
         The rows (``len(rows)`` x ``n_cols``, CSR, sorted); with ``split`` the diagonal block
         (``hi - lo`` local columns) and the off-diagonal one (``n_cols`` columns, PETSc
-        numbers; sorted per other rank, not across ranks).
+        numbers; sorted per other rank, not across ranks); with ``triangles`` the upper
+        triangle (the columns from the row's own PETSc index on, as SBAIJ holds them) and the
+        strict lower one, both ``n_cols`` PETSc columns, and the upper entries of each row in
+        other ranks' columns (what an MPISBAIJ's off-diagonal part holds). The upper rows are
+        sorted on one or two ranks (the row's own columns, then those of other ranks, sorted
+        per rank); the lower rows are not sorted.
     """
     if not K.has_sorted_indices:
         raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
@@ -181,9 +198,12 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
                              f"below n_cols = {n_cols}; got shape {column_map.shape}")
     if split is not None and (np.shape(split[0]) != (n_cols,) or not 0 <= int(split[1]) <= int(split[2])):
         raise ValueError(f"gather_rows: split = (petsc, lo, hi) needs petsc of {n_cols} entries and 0 <= lo <= hi")
+    if triangles and (split is None or int(split[2]) - int(split[1]) != n_out):
+        raise ValueError("gather_rows: triangles needs a split whose range [lo, hi) holds the output rows "
+                         f"({n_out})")
     adds = []
     for A in add:
-        A = sp.csr_array(A)
+        A = _csr(A)
         if A.shape != (n_out, n_cols):
             raise ValueError(f"gather_rows: an addition has the shape {A.shape}, expected {(n_out, n_cols)}")
         if not A.has_sorted_indices:
@@ -204,6 +224,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
     dcnt = np.empty(n_out, dtype=np.int64)
     dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
+    sv = sj = scnt = None
     if split is None:
         petsc, lo, hi = None, 0, 0
         ocnt = ov = oj = None
@@ -211,21 +232,33 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         petsc, lo, hi = idx(split[0]), int(split[1]), int(split[2])
         ocnt = np.empty(n_out, dtype=np.int64)
         ov, oj = np.empty(capacity), np.empty(capacity, dtype=it)
+        if triangles:  # room for the longest output row
+            longest = (int(lens.max() if sel is None else lens[sel].max()) if n_out else 0) + sum(
+                int(np.diff(A.indptr).max(initial=0)) for A in adds)
+            sv, sj = np.empty(longest), np.empty(longest, dtype=it)
+            scnt = np.empty(n_out, dtype=np.int64)
     n_off = ctypes.c_int64(0)
     arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
     nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
+                                    int(triangles), _ptr(sv), _ptr(sj), _ptr(scnt),
                                     *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
 
     def csr(cnt, v, j, m, width, ordered):
         ptr = np.zeros(n_out + 1, dtype=it)
         np.cumsum(cnt, out=ptr[1:])
-        out = sp.csr_array((v[:m], j[:m], ptr), shape=(n_out, width))
+        # the arrays set on an empty matrix: scipy's constructor copies a view of less than half its
+        # buffer (the triangles are about half each: 0.25 s a copy on the full S2), while the rest
+        # of the buffer, never written, holds no memory
+        out = sp.csr_array((n_out, width))
+        out.data, out.indices, out.indptr = v[:m], j[:m], ptr
         if ordered:
             out.has_sorted_indices = True
         return out
 
     if split is None:
         return csr(dcnt, dv, dj, nd, n_cols, True)
+    if triangles:  # sortedness of the upper rows depends on the rank count: the caller's to flag
+        return csr(dcnt, dv, dj, nd, n_cols, False), csr(ocnt, ov, oj, n_off.value, n_cols, False), scnt
     # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
     return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)
 
@@ -236,9 +269,11 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
 
     Args:
         R: The restriction (CSR, coarse rows x fine rows of the A's), usually ``P^T``.
-        pairs: One or two ``(A, P)``: A (CSR, R's columns x P's rows), P (CSR, ``n_cols``
-            columns). Two on N ranks: a rank's diagonal block with the prolongation rows of
-            its own dofs, and its off-diagonal block with those of every dof.
+        pairs: One or two ``(A, P)``: A (CSR, R's columns x P's rows; its rows need not be
+            sorted), P (CSR, ``n_cols`` columns). Two on N ranks: a rank's diagonal block with
+            the prolongation rows of its own dofs, and its off-diagonal block with those of
+            every dof; or the two triangles of a symmetric matrix with the same P object,
+            whose rows of ``R A`` are then summed in one accumulator (the cost of one A).
         n_cols: Columns of C (the coarse dofs).
         capacity: The entries the output has room for at first (default: measured on 1/64
             of the rows, plus a quarter; the output grows when it is short).
@@ -249,8 +284,10 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     """
     if not 1 <= len(pairs) <= 2:
         raise ValueError(f"galerkin_rows: one or two (A, P) pairs, got {len(pairs)}")
-    R = sp.csr_array(R)
-    pairs = [(sp.csr_array(A), sp.csr_array(P)) for A, P in pairs]
+    # one P for both pairs (the two triangles of a symmetric A): summed in one accumulator
+    shared = len(pairs) == 2 and pairs[0][1] is pairs[1][1]
+    R = _csr(R)
+    pairs = [(_csr(A), _csr(P)) for A, P in pairs]
     for A, P in pairs:
         if A.shape[0] != R.shape[1] or A.shape[1] != P.shape[0] or P.shape[1] != n_cols:
             raise ValueError(f"galerkin_rows: shapes R {R.shape}, A {A.shape}, P {P.shape} and n_cols {n_cols} "
@@ -261,8 +298,10 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     it = np.dtype(np.int64 if big or any(M.indices.dtype == np.int64 for M in mats) else np.int32)
 
     arrays = [a for M in mats for a in _csr_arrays(M, it)] + [None] * (6 if len(pairs) == 1 else 0)
+    if shared:  # the same arrays: the kernel tells a shared P by its pointers
+        arrays[12:15] = arrays[6:9]
     work = []  # per pair: the accumulator over A's columns, its marks and its list of touched columns
-    for A, _ in pairs:
+    for A, _ in pairs[:1] if shared else pairs:
         work += [np.empty(A.shape[1]), np.zeros(A.shape[1], dtype=np.uint8), np.empty(A.shape[1], dtype=it)]
     work += [None] * (6 - len(work))
     acc = np.empty(n_cols)
@@ -318,3 +357,65 @@ def product_rows(A: sp.csr_array, P: sp.csr_array) -> sp.csr_array:
     """
     A = sp.csr_array(A)
     return galerkin_rows(sp.eye_array(A.shape[0], format="csr", dtype=np.float64), [(A, P)], P.shape[1])
+
+
+@functools.cache
+def _petsc_functions():
+    """PETSc's ``MatCreateSeqSBAIJWithArrays`` and ``MatDestroy``, and petsc4py's ``PyPetscMat_New``."""
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    lib = ctypes.CDLL(PETSc.__file__)  # its symbol lookup reaches libpetsc, which it links
+    pint = ctypes.c_int32 if np.dtype(PETSc.IntType) == np.int32 else ctypes.c_int64
+    comm_t = ctypes.c_int if MPI._sizeof(MPI.Comm) == ctypes.sizeof(ctypes.c_int) else ctypes.c_void_p
+    create = lib.MatCreateSeqSBAIJWithArrays
+    create.argtypes = [comm_t, pint, pint, pint, _P, _P, _P, ctypes.POINTER(_P)]
+    create.restype = ctypes.c_int
+    destroy = lib.MatDestroy
+    destroy.argtypes = [ctypes.POINTER(_P)]
+    destroy.restype = ctypes.c_int
+    get = ctypes.pythonapi.PyCapsule_GetPointer
+    get.argtypes, get.restype = [ctypes.py_object, ctypes.c_char_p], _P
+    name = b"PyObject *(Mat)"
+    new = ctypes.PYFUNCTYPE(ctypes.py_object, _P)(get(PETSc.__pyx_capi__["PyPetscMat_New"], name))
+    return create, destroy, new, MPI._handleof(MPI.COMM_SELF)
+
+
+def seq_sbaij(upper: sp.csr_array):
+    """A sequential PETSc SBAIJ matrix (block size 1) on the arrays of ``upper``, not copied.
+
+    Args:
+        upper: The upper triangle of a symmetric matrix (CSR, square, sorted rows, the
+            diagonal included). Its arrays are converted to PETSc's index type if they are
+            not of it (a copy of those only).
+
+    Returns:
+        The assembled ``petsc4py`` Mat (the caller owns it). It keeps the arrays it works on
+        alive; do not modify ``upper`` while it lives.
+
+    Raises:
+        ValueError: If ``upper`` is not square, has unsorted rows or an entry below the diagonal.
+        RuntimeError: If PETSc refuses the arrays (its error code).
+    """
+    from petsc4py import PETSc
+
+    U = _csr(upper)
+    n = U.shape[0]
+    if U.shape[0] != U.shape[1]:
+        raise ValueError(f"seq_sbaij: the matrix is {U.shape}, not square")
+    if not U.has_sorted_indices:
+        raise ValueError("seq_sbaij: the rows must be sorted")
+    it = np.dtype(PETSc.IntType)
+    ip, ij, iv = _csr_arrays(U, it)
+    first = np.flatnonzero(np.diff(ip))  # rows sorted: their first entries tell
+    if np.any(ij[ip[first]] < first):
+        raise ValueError("seq_sbaij: an entry below the diagonal; give the upper triangle only")
+    create, destroy, new, comm = _petsc_functions()
+    handle = _P()
+    err = create(comm, 1, n, n, ip.ctypes.data, ij.ctypes.data, iv.ctypes.data, ctypes.byref(handle))
+    if err:
+        raise RuntimeError(f"seq_sbaij: MatCreateSeqSBAIJWithArrays failed with PETSc error {err}")
+    M = new(handle)  # petsc4py takes a reference of its own
+    destroy(ctypes.byref(handle))
+    M.setAttr("__csr__", (ip, ij, iv))  # PETSc works on these arrays: kept alive as long as M
+    return M

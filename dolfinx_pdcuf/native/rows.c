@@ -13,6 +13,13 @@
  * sorted: every output row is then sorted, and entries in the same column are summed. One
  * pass over the arrays, no temporaries; the caller gives output arrays large enough for every
  * kept entry (the lengths of the selected rows plus the additions' entries).
+ *
+ * With a split and tri set, the streams are the triangles of a symmetric matrix instead, both
+ * in PETSc columns: the upper one (columns >= the row's own PETSc index lo + r, as PETSc's
+ * SBAIJ holds a rank's rows) and the strict lower one. In the natural column order a row's
+ * other-rank columns may come before its own, so the upper ones of other ranks are kept in
+ * the scratch arrays and appended after the row's own: the upper rows are sorted on one or two
+ * ranks (on more, per other rank), the lower rows are in natural column order (unsorted).
  */
 #include <stdint.h>
 
@@ -29,6 +36,10 @@
  * drop_zeros     drop entries whose value (after the sum) is exactly zero
  * petsc, lo, hi  split: the PETSc index of each new column and this rank's range [lo, hi)
  *                (petsc NULL: no split; everything goes to the first stream, new columns)
+ * tri, sv, sj    split into the triangles (tri != 0; needs petsc): the first stream is the
+ *                upper triangle, the second the strict lower one; sv, sj scratch room for
+ *                the longest output row
+ * scnt           with tri: out, per row, the upper entries in other ranks' columns
  * dcnt, dv, dj   first stream (the diagonal block, columns petsc - lo): entries per row, values, columns
  * ocnt, ov, oj   second stream (the off-diagonal block, columns petsc); unused without a split
  * n_off          out: entries written to the second stream
@@ -41,6 +52,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                     const IDX *bp, const IDX *bj, const double *bv,
                     int drop_zeros,
                     const IDX *petsc, int64_t lo, int64_t hi,
+                    int tri, double *sv, IDX *sj, int64_t *scnt,
                     int64_t *dcnt, double *dv, IDX *dj,
                     int64_t *ocnt, double *ov, IDX *oj, int64_t *n_off)
 {
@@ -51,7 +63,8 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
         const int64_t pe = kp[row + 1];
         int64_t q = ap ? (int64_t)ap[r] : 0, t = bp ? (int64_t)bp[r] : 0;
         const int64_t qe = ap ? (int64_t)ap[r + 1] : 0, te = bp ? (int64_t)bp[r + 1] : 0;
-        const int64_t d0 = nd, o0 = no;
+        const int64_t d0 = nd, o0 = no, own = lo + r;
+        int64_t ns = 0; /* upper entries of other ranks in the scratch (tri) */
         int64_t ck = -1; /* the new column of K's entry p (-1: not found yet) */
         for (;;) {
             while (p < pe && ck < 0) { /* the next kept entry of K */
@@ -74,7 +87,16 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
             if (ck == c) { v = kv[p++] + v; ck = -1; }
             if (drop_zeros && v == 0.0)
                 continue;
-            if (petsc) {
+            if (tri) {
+                const int64_t g = petsc[c];
+                if (g < own) {
+                    ov[no] = v; oj[no++] = (IDX)g;
+                } else if (g < hi) {
+                    dv[nd] = v; dj[nd++] = (IDX)g;
+                } else {
+                    sv[ns] = v; sj[ns++] = (IDX)g;
+                }
+            } else if (petsc) {
                 const int64_t g = petsc[c];
                 if (g >= lo && g < hi) {
                     dv[nd] = v; dj[nd++] = (IDX)(g - lo);
@@ -85,6 +107,11 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                 dv[nd] = v; dj[nd++] = (IDX)c;
             }
         }
+        for (int64_t k = 0; k < ns; ++k) {
+            dv[nd] = sv[k]; dj[nd++] = sj[k];
+        }
+        if (scnt)
+            scnt[r] = ns;
         dcnt[r] = nd - d0;
         if (ocnt)
             ocnt[r] = no - o0;
@@ -97,7 +124,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
 /*
  * galerkin_rows: rows [r0, r1) of C = R (A1 P1 + A2 P2), the Galerkin product of a multigrid
  * level (R = P^T; the second pair is a rank's off-diagonal block and the prolongation rows of
- * its columns, NULL on one rank). Row i of R A_k is summed first, in a dense accumulator over
+ * its columns, or the other triangle of a symmetric A with the same P, NULL if none). Row i of R A_k is summed first, in a dense accumulator over
  * A_k's columns (the same products as scipy's (R A) P, without holding R A), then each of its
  * entries times its row of P_k into a dense accumulator over C's columns, whose touched columns
  * are bits of a bitmap read in order: each row of C is written sorted, exact zeros dropped.
@@ -110,15 +137,15 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
  * a2*, p2*         the second pair (NULL: none)
  * n_cols           columns of C
  * facc1, fmark1, flist1   workspace over A1's columns: doubles, zeroed bytes, indices
- * facc2, fmark2, flist2   the same over A2's columns (unused without a second pair)
+ * facc2, fmark2, flist2   the same over A2's columns (unused without a second pair, and
+ *                  when P2 is P1: A2 is then summed into A1's accumulator, over the same columns)
  * acc, bits        workspace over C's columns: doubles, (n_cols + 63) / 64 zeroed words
  * cnt, ov, oj      output: entries per row (indexed from r0), values, columns; cap entries room
  */
 static int64_t ra_row(const IDX *rp, const IDX *rj, const double *rv, int64_t i,
                       const IDX *ap, const IDX *aj, const double *av,
-                      double *facc, unsigned char *fmark, IDX *flist)
+                      double *facc, unsigned char *fmark, IDX *flist, int64_t nf)
 {
-    int64_t nf = 0;
     for (int64_t s = rp[i]; s < rp[i + 1]; ++s) {
         const int64_t f = rj[s];
         const double r = rv[s];
@@ -174,11 +201,16 @@ int64_t galerkin_rows(int64_t r0, int64_t r1,
         if (cap - n < n_cols) /* a row holds at most n_cols entries */
             break;
         int64_t lo = n_cols, hi = -1;
-        int64_t nf = ra_row(rp, rj, rv, i, a1p, a1j, a1v, facc1, fmark1, flist1);
-        times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
-        if (a2p) {
-            nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc2, fmark2, flist2);
-            times_p(nf, facc2, fmark2, flist2, p2p, p2j, p2v, acc, bits, &lo, &hi);
+        int64_t nf = ra_row(rp, rj, rv, i, a1p, a1j, a1v, facc1, fmark1, flist1, 0);
+        if (a2p && p2p == p1p) { /* one P: A1 + A2 summed in one accumulator */
+            nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc1, fmark1, flist1, nf);
+            times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
+        } else {
+            times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
+            if (a2p) {
+                nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc2, fmark2, flist2, 0);
+                times_p(nf, facc2, fmark2, flist2, p2p, p2j, p2v, acc, bits, &lo, &hi);
+            }
         }
         const int64_t n0 = n;
         if (hi >= 0) {

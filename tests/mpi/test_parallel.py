@@ -135,6 +135,40 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     assert abs(A_both.natural() - A_split).max() <= 1e-13 * abs(A_nat).max()
 
 
+def test_condensed_rows_in_triangles_for_sbaij() -> None:
+    """condensed(triangles=True): each rank's rows of Kc as the upper triangle SBAIJ holds (PETSc columns from the
+    row's own on, sorted) and the strict lower rest, together exactly the natural rows; the SBAIJ made of them and
+    the coarse operator of their Galerkin product (also in triangles) equal those of the natural rows.
+    """
+    from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
+    from dolfinx_pdcuf.coupling.system import TriangleRows, petsc_symmetric_from_rows
+
+    model = build(ibeam_scene("L9", dx=2.0).scene, WORLD).hybrid
+    system = model.system()
+    Z, indep, lay, Kc, Fc = system.condensed()
+    *_, Kt, _ = system.condensed(split=True, triangles=True)
+    assert isinstance(Kt, TriangleRows) and Kt.nnz == Kc.nnz and Kt.upper.has_sorted_indices
+    own = lay.lo + np.repeat(np.arange(lay.n_local), np.diff(Kt.upper.indptr))
+    assert np.all(Kt.upper.indices >= own)
+    assert abs(Kt.natural() - Kc).max() == 0.0
+    assert WORLD.allreduce(int(Kt.upper_off.sum())) > 0  # some upper entries in another rank's columns
+    S = petsc_symmetric_from_rows(Kt, lay)
+    assert S.getType() == "mpisbaij"
+    x, y = S.createVecs()
+    x.array[:] = np.arange(lay.lo, lay.hi) % 7 - 3.0
+    S.mult(x, y)
+    np.testing.assert_allclose(y.array, Kc @ lay.gather(x), rtol=1e-13, atol=1e-13 * abs(Kc).max())
+    for o in (S, x, y):
+        o.destroy()
+    Ps, _ = hybrid_prolongations(model, indep=indep)
+    A_tri, _ = system.galerkin(Kt, Ps[0], lay, split=True)
+    A_nat, _ = system.galerkin(Kc, Ps[0], lay)
+    assert isinstance(A_tri, TriangleRows)
+    assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
+    with pytest.raises(ValueError, match="TriangleRows"):
+        petsc_symmetric_from_rows(Kt, lay, sbaij=False)
+
+
 def test_layout_gather_and_slabs() -> None:
     owner = np.array([1, 0, 1, 0, 0, 1]) % WORLD.size
     lay = DofLayout(WORLD, owner)
