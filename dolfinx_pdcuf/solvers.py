@@ -38,7 +38,7 @@ from dolfinx_pdcuf.progress import logger as progress_logger
 
 __all__ = ["DEFAULT_DIRECT", "KNOWN_OPTIONS", "SolveInfo", "check_unused_options", "diagnose_divergence",
            "diagnose_petsc_error", "petsc_matrix", "reason_name",
-           "solve_linear", "solve_petsc", "validate_petsc_options"]
+           "norm_inf", "set_norm_inf", "solve_linear", "solve_petsc", "validate_petsc_options"]
 
 #: Sparse direct solve (MUMPS LU; the default for beam systems).
 DEFAULT_DIRECT: dict[str, Any] = {
@@ -746,6 +746,26 @@ def _solve_checked(A, b, options: dict[str, Any], prefix: str, rtol_check: float
     return x, info
 
 
+#: The attribute of a PETSc Mat that holds its infinity norm, when its maker knows it (:func:`set_norm_inf`).
+_NORM_INF = "dolfinx_pdcuf.norm_inf"
+
+
+def set_norm_inf(A, value: float) -> None:
+    """Record the infinity norm of the PETSc matrix A (the largest sum of absolute values of a row), as
+    its maker computed it, for :func:`norm_inf`. PETSc's SBAIJ computes it slowly (it walks the
+    columns): 0.5 s, the time of 13 products, for the condensed matrix of the full S2.
+    """
+    A.setAttr(_NORM_INF, float(value))
+
+
+def norm_inf(A) -> float:
+    """The infinity norm of the PETSc matrix A: as recorded by :func:`set_norm_inf`, else PETSc's."""
+    from petsc4py import PETSc
+
+    known = A.getAttr(_NORM_INF)
+    return float(A.norm(PETSc.NormType.INFINITY)) if known is None else float(known)
+
+
 def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, max_refinements: int, what: str,
                 ksp_setup: Callable[[Any], None] | None, residual: Callable[[Any, Any], None] | None = None):
     """One KSP set-up and solve of :func:`solve_linear` (the retries wrap it); PETSc objects in and out."""
@@ -760,7 +780,7 @@ def _solve_once(A, b, options: dict[str, Any], prefix: str, rtol_check: float, m
     _set_options(prefix, options)
     stage = "options"
     xp, r = A.createVecRight(), A.createVecLeft()
-    normA = A.norm(PETSc.NormType.INFINITY)
+    normA = norm_inf(A)
     normb = b.norm(PETSc.NormType.INFINITY)
 
     def backward_error() -> float:

@@ -87,7 +87,8 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
     """
     n = 120
     A = _symmetric(n, 3, index_dtype)
-    U, L, n_off = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
+    U, L, n_off, sums = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
+    np.testing.assert_allclose(sums, abs(A).sum(axis=1), rtol=1e-14)
     assert abs(U - sp.triu(A)).max() == 0.0 and abs(L - sp.tril(A, -1)).max() == 0.0 and not n_off.any()
     assert U.indices.dtype == index_dtype
     owner = np.random.default_rng(4).integers(0, 2, n)
@@ -99,7 +100,7 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
     for r, (lo, hi) in enumerate([(0, lo0), (lo0, n)]):
         rows = natural[lo:hi]
         half = sp.csr_array(A[rows] * 0.5)
-        U, L, n_off = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
+        U, L, n_off, _ = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
                                   split=(petsc, lo, hi), triangles=True)
         want = sp.csr_array(sp.csr_array(A[rows])[:, natural])  # these rows, PETSc columns
         assert abs(sp.csr_array(U + L) - want).max() == 0.0
@@ -121,7 +122,7 @@ def test_seq_sbaij_works_on_the_upper_triangle_arrays() -> None:
     from petsc4py import PETSc
 
     A = _symmetric(90, 6, np.dtype(PETSc.IntType))
-    U, _, _ = gather_rows(A, 90, split=(np.arange(90), 0, 90), triangles=True)
+    U, *_ = gather_rows(A, 90, split=(np.arange(90), 0, 90), triangles=True)
     U.has_sorted_indices = True
     M = seq_sbaij(U)
     assert M.getType() == "seqsbaij" and M.getSize() == (90, 90) and M.getInfo()["nz_used"] == U.nnz

@@ -106,6 +106,12 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and abs(Kt.lower - sp.tril(Kc, -1)).max() == 0.0
     M = petsc_symmetric_from_rows(Kt, lay)
     assert M.getType() == "seqsbaij" and M.isSymmetricKnown() == (True, True)
+    from petsc4py import PETSc
+
+    from dolfinx_pdcuf.solvers import _NORM_INF, norm_inf
+
+    assert M.getAttr(_NORM_INF) is not None  # recorded by its maker, not computed by PETSc's SBAIJ
+    assert norm_inf(M) == pytest.approx(M.norm(PETSc.NormType.INFINITY), rel=1e-13)
     x, y = M.createVecs()
     x.array[:] = np.arange(lay.n) % 5 - 2.0
     M.mult(x, y)

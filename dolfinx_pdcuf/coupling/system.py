@@ -40,6 +40,7 @@ from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
 from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows, seq_sbaij
+from dolfinx_pdcuf.solvers import set_norm_inf
 
 __all__ = ["CoupledSystem", "SplitRows", "TriangleRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
 
@@ -172,7 +173,16 @@ def _sbaij_from_upper(rows: TriangleRows):
         S.setValuesCSR(upper.indptr.astype(it, copy=False), upper.indices.astype(it, copy=False), upper.data)
         S.assemble()
     S.setOption(S.Option.SYMMETRIC, True)
+    # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc)
+    local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
+    set_norm_inf(S, layout.comm.allreduce(local, op=_max()))
     return S
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
 
 
 def _land():
@@ -722,13 +732,13 @@ def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = 
     output rows ``layout.owned``) split into the triangles instead (:class:`TriangleRows`).
     """
     if triangles:
-        upper, lower, n_off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
-                                          drop_zeros=drop_zeros, split=(layout.petsc, layout.lo, layout.hi),
-                                          triangles=True)
+        upper, lower, n_off, abs_sums = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
+                                                    drop_zeros=drop_zeros, triangles=True,
+                                                    split=(layout.petsc, layout.lo, layout.hi))
         if layout.comm.size > 2:  # the columns of several higher ranks: sorted per rank, not across
             upper.sort_indices()
         upper.has_sorted_indices = True
-        return TriangleRows(upper, lower, layout, n_off)
+        return TriangleRows(upper, lower, layout, n_off, abs_sums)
     diag, off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
                             split=(layout.petsc, layout.lo, layout.hi))
     if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
@@ -789,12 +799,14 @@ class TriangleRows:
         layout: The layout of the rows and the columns.
         upper_off: Per row, the entries of ``upper`` in other ranks' columns (the
             preallocation of an MPISBAIJ's off-diagonal part).
+        abs_row_sums: Per row, the sum of the absolute values of both triangles.
     """
 
     upper: sp.csr_array
     lower: sp.csr_array
     layout: DofLayout
     upper_off: npt.NDArray[np.int64]
+    abs_row_sums: npt.NDArray[np.float64]
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -112,7 +112,7 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
 _P, _I64 = ctypes.c_void_p, ctypes.c_int64
 #: The argument types of each kernel of ``rows.c`` (pointers, 64-bit integers, one int flag).
 _ARGTYPES = {
-    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P] + [_P] * 7,
+    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 15 + [_I64] + [_P] * 11 + [_I64, _P],
 }
 
@@ -174,8 +174,9 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         (``hi - lo`` local columns) and the off-diagonal one (``n_cols`` columns, PETSc
         numbers; sorted per other rank, not across ranks); with ``triangles`` the upper
         triangle (the columns from the row's own PETSc index on, as SBAIJ holds them) and the
-        strict lower one, both ``n_cols`` PETSc columns, and the upper entries of each row in
-        other ranks' columns (what an MPISBAIJ's off-diagonal part holds). The upper rows are
+        strict lower one, both ``n_cols`` PETSc columns, the upper entries of each row in
+        other ranks' columns (what an MPISBAIJ's off-diagonal part holds) and the sum of the
+        absolute values of each row (for the infinity norm, which PETSc's SBAIJ computes slowly). The upper rows are
         sorted on one or two ranks (the row's own columns, then those of other ranks, sorted
         per rank); the lower rows are not sorted.
     """
@@ -224,7 +225,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
     dcnt = np.empty(n_out, dtype=np.int64)
     dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
-    sv = sj = scnt = None
+    sv = sj = scnt = asum = None
     if split is None:
         petsc, lo, hi = None, 0, 0
         ocnt = ov = oj = None
@@ -236,11 +237,11 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
             longest = (int(lens.max() if sel is None else lens[sel].max()) if n_out else 0) + sum(
                 int(np.diff(A.indptr).max(initial=0)) for A in adds)
             sv, sj = np.empty(longest), np.empty(longest, dtype=it)
-            scnt = np.empty(n_out, dtype=np.int64)
+            scnt, asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
     n_off = ctypes.c_int64(0)
     arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
     nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
-                                    int(triangles), _ptr(sv), _ptr(sj), _ptr(scnt),
+                                    int(triangles), _ptr(sv), _ptr(sj), _ptr(scnt), _ptr(asum),
                                     *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
 
     def csr(cnt, v, j, m, width, ordered):
@@ -258,7 +259,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     if split is None:
         return csr(dcnt, dv, dj, nd, n_cols, True)
     if triangles:  # sortedness of the upper rows depends on the rank count: the caller's to flag
-        return csr(dcnt, dv, dj, nd, n_cols, False), csr(ocnt, ov, oj, n_off.value, n_cols, False), scnt
+        return csr(dcnt, dv, dj, nd, n_cols, False), csr(ocnt, ov, oj, n_off.value, n_cols, False), scnt, asum
     # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
     return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)
 

@@ -40,6 +40,7 @@
  *                upper triangle, the second the strict lower one; sv, sj scratch room for
  *                the longest output row
  * scnt           with tri: out, per row, the upper entries in other ranks' columns
+ * asum           out, per row, the sum of the absolute values written (NULL: not wanted)
  * dcnt, dv, dj   first stream (the diagonal block, columns petsc - lo): entries per row, values, columns
  * ocnt, ov, oj   second stream (the off-diagonal block, columns petsc); unused without a split
  * n_off          out: entries written to the second stream
@@ -52,7 +53,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                     const IDX *bp, const IDX *bj, const double *bv,
                     int drop_zeros,
                     const IDX *petsc, int64_t lo, int64_t hi,
-                    int tri, double *sv, IDX *sj, int64_t *scnt,
+                    int tri, double *sv, IDX *sj, int64_t *scnt, double *asum,
                     int64_t *dcnt, double *dv, IDX *dj,
                     int64_t *ocnt, double *ov, IDX *oj, int64_t *n_off)
 {
@@ -65,6 +66,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
         const int64_t qe = ap ? (int64_t)ap[r + 1] : 0, te = bp ? (int64_t)bp[r + 1] : 0;
         const int64_t d0 = nd, o0 = no, own = lo + r;
         int64_t ns = 0; /* upper entries of other ranks in the scratch (tri) */
+        double sa = 0.0; /* the row's sum of |v| */
         int64_t ck = -1; /* the new column of K's entry p (-1: not found yet) */
         for (;;) {
             while (p < pe && ck < 0) { /* the next kept entry of K */
@@ -87,6 +89,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
             if (ck == c) { v = kv[p++] + v; ck = -1; }
             if (drop_zeros && v == 0.0)
                 continue;
+            sa += v < 0.0 ? -v : v;
             if (tri) {
                 const int64_t g = petsc[c];
                 if (g < own) {
@@ -112,6 +115,8 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
         }
         if (scnt)
             scnt[r] = ns;
+        if (asum)
+            asum[r] = sa;
         dcnt[r] = nd - d0;
         if (ocnt)
             ocnt[r] = no - o0;

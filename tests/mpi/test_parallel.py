@@ -154,6 +154,11 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
     assert WORLD.allreduce(int(Kt.upper_off.sum())) > 0  # some upper entries in another rank's columns
     S = petsc_symmetric_from_rows(Kt, lay)
     assert S.getType() == "mpisbaij"
+    from petsc4py import PETSc
+
+    from dolfinx_pdcuf.solvers import norm_inf
+
+    assert norm_inf(S) == pytest.approx(S.norm(PETSc.NormType.INFINITY), rel=1e-13)
     x, y = S.createVecs()
     x.array[:] = np.arange(lay.lo, lay.hi) % 7 - 3.0
     S.mult(x, y)
