@@ -106,6 +106,11 @@ GMG_OPTIONS: dict[str, Any] = {
     "mg_levels_ksp_max_it": 2,
     "mg_levels_pc_type": "jacobi",
     "mg_levels_ksp_chebyshev_esteig": "0,0.1,0,1.1",
+    # the largest eigenvalue of D^-1 A by 6 steps of CG (Lanczos) instead of PETSc's 10 of GMRES: on
+    # the full S2 the PCMG set-up took 0.88 against 1.15 s (its fine level: 4 products fewer), with
+    # the same 12 CG iterations; 5 steps of GMRES underestimate it (the PC is then indefinite)
+    "mg_levels_esteig_ksp_type": "cg",
+    "mg_levels_esteig_ksp_max_it": 6,
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "cholesky",
     "mg_coarse_pc_factor_mat_solver_type": "mumps",
