@@ -5,8 +5,9 @@ compiler, the one dolfinx's form compiler needs too, and kept in a cache folder,
 source, the compiler command and the index type; later processes load the cached library.
 
 * :func:`gather_rows`: selected rows of a CSR matrix, their columns renumbered through a map
-  (dropping some), merged with rows of additions, written as one CSR matrix or split as
-  PETSc's MPIAIJ holds a rank's rows. The condensation ``Z^T K Z`` and the hand-over of rows
+  (dropping some), merged with rows of additions, written as one CSR matrix, split as
+  PETSc's MPIAIJ holds a rank's rows, or split into the triangles of a symmetric matrix (the
+  upper one as SBAIJ holds it). The condensation ``Z^T K Z`` and the hand-over of rows
   to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
   compressions and a loop over steps.
 * :func:`galerkin_rows`: the Galerkin product ``(R A) P`` of a multigrid level, row by row
@@ -151,7 +152,7 @@ def _csr_arrays(M: sp.csr_array, it: np.dtype) -> tuple[npt.NDArray, npt.NDArray
 def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
                 column_map: npt.ArrayLike | None = None, add: Sequence[sp.csr_array] = (), drop_zeros: bool = False,
                 split: tuple[npt.ArrayLike, int, int] | None = None, triangles: bool = False
-                ) -> sp.csr_array | tuple[sp.csr_array, sp.csr_array]:
+                ) -> sp.csr_array | tuple[sp.csr_array, ...]:
     """Rows of K through a column map, with rows added, in one pass (module notes).
 
     Args:
@@ -172,13 +173,13 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     Returns:
         The rows (``len(rows)`` x ``n_cols``, CSR, sorted); with ``split`` the diagonal block
         (``hi - lo`` local columns) and the off-diagonal one (``n_cols`` columns, PETSc
-        numbers; sorted per other rank, not across ranks); with ``triangles`` the upper
+        numbers; sorted per other rank, not across ranks). With ``triangles``: the upper
         triangle (the columns from the row's own PETSc index on, as SBAIJ holds them) and the
-        strict lower one, both ``n_cols`` PETSc columns, the upper entries of each row in
-        other ranks' columns (what an MPISBAIJ's off-diagonal part holds) and the sum of the
-        absolute values of each row (for the infinity norm, which PETSc's SBAIJ computes slowly). The upper rows are
-        sorted on one or two ranks (the row's own columns, then those of other ranks, sorted
-        per rank); the lower rows are not sorted.
+        strict lower one, both ``n_cols`` PETSc columns; per row, the upper entries in other
+        ranks' columns (what an MPISBAIJ's off-diagonal part holds) and the sum of the
+        absolute values (for the infinity norm, which PETSc's SBAIJ computes slowly). The
+        upper rows are sorted on one or two ranks (the row's own columns, then those of other
+        ranks, sorted per rank); the lower rows are not sorted.
     """
     if not K.has_sorted_indices:
         raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
