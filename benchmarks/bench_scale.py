@@ -52,10 +52,11 @@ from pathlib import Path
 
 import numpy as np
 
-#: Runs of each growth case in part 2 (interleaved; the fastest per phase is printed): on a
-#: virtual machine the time of first-touched memory varies by 2x from run to run, and the
-#: small base case would set every ratio.
-GROWTH_REPEATS = 2
+#: Runs of each growth case in part 2 (interleaved, the order reversed every other round; the
+#: fastest per phase is printed): on a virtual machine the time of first-touched memory varies
+#: by 2x from run to run, and a process that starts right after another has exited often finds
+#: its memory quicker, more so after a larger one.
+GROWTH_REPEATS = 3
 
 #: Phases printed in part 1, in order: (label, keys summed; keys of model.times or info.times).
 #: "assemble" (the system(): layout + K rows) is shown through its parts.
@@ -305,8 +306,9 @@ def part2() -> list[dict]:
     """The quick S2 with the PD zones 1x, 2x and 4x as long, 1 rank; per-PD-dof cost relative to the base."""
     load0 = os.getloadavg()
     runs: dict[float, list[dict]] = {s: [] for s in (1.0, 2.0, 4.0)}
-    for _ in range(GROWTH_REPEATS):  # interleaved, so that a slow spell of the machine hits every case
-        for s in runs:
+    for rep in range(GROWTH_REPEATS):  # interleaved, so that a slow spell of the machine hits every case
+        # every other round reversed: every case also runs right after one at least as large
+        for s in (list(runs) if rep % 2 == 0 else list(runs)[::-1]):
             runs[s].append(launch(1, 2.0, s, spmv=False))
             print(f"part 2: zones x{s:g} done ({runs[s][-1]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
@@ -331,7 +333,8 @@ def part2() -> list[dict]:
     pk = [r["per_rank"][0]["peak_mb"] for r in res]
     print("| peak memory: GB (per PD dof vs x1) | " + " | ".join(
         f"{m / 1024:.2f} ({m / r['pd_dofs'] / (pk[0] / base['pd_dofs']):.2f})" for m, r in zip(pk, res)) + " |")
-    print(f"Each case ran {GROWTH_REPEATS} times, interleaved; every time is the phase's fastest of them, the "
+    print(f"Each case ran {GROWTH_REPEATS} times, interleaved (x1, x2, x4, then x4, x2, x1, ...); every time "
+          "is the phase's fastest of them, the "
           "memory the largest peak. "
           "Per PD dof vs x1: (time / PD dofs) / (the same of x1); 1.00 is linear growth. The FE model is the same "
           "in all three but for the sections the longer zones replace (the FE dofs above), so phases with an FE "

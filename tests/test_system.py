@@ -123,6 +123,8 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     for o in (M, x, y):
         o.destroy()
     Kt.upper.data[0] /= 2.0
+    with pytest.raises(ValueError, match="layout of sizes"):
+        petsc_symmetric_from_rows(Kt, DofLayout(MPI.COMM_SELF, np.zeros(lay.n + 1, dtype=int)))
     Ps, _ = hybrid_prolongations(bar, indep=indep)
     A_tri, _ = system.galerkin(Kt, Ps[0], lay, split=True)
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)

@@ -125,13 +125,16 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
         (:func:`petsc_from_rows`).
 
     Raises:
-        ValueError: For :class:`TriangleRows` with ``sbaij=False``.
+        ValueError: For :class:`TriangleRows` with ``sbaij=False`` or of another layout.
     """
     from petsc4py import PETSc
 
     if isinstance(rows, TriangleRows):
         if not sbaij:
             raise ValueError("petsc_symmetric_from_rows: TriangleRows are for SBAIJ; give full rows for AIJ")
+        if rows.layout.sizes != layout.sizes:
+            raise ValueError(f"petsc_symmetric_from_rows: the rows are of a layout of sizes {rows.layout.sizes}, "
+                             f"not {layout.sizes}")
         return _sbaij_from_upper(rows)
     if not sbaij:
         A = petsc_from_rows(rows, layout, layout, block_size=3)
