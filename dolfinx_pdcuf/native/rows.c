@@ -129,7 +129,8 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
 /*
  * galerkin_rows: rows [r0, r1) of C = R (A1 P1 + A2 P2), the Galerkin product of a multigrid
  * level (R = P^T; the second pair is a rank's off-diagonal block and the prolongation rows of
- * its columns, or the other triangle of a symmetric A with the same P, NULL if none). Row i of R A_k is summed first, in a dense accumulator over
+ * its columns, or the other triangle of a symmetric A with the same P; NULL if none). Row i of
+ * R A_k is summed first, in a dense accumulator over
  * A_k's columns (the same products as scipy's (R A) P, without holding R A), then each of its
  * entries times its row of P_k into a dense accumulator over C's columns, whose touched columns
  * are bits of a bitmap read in order: each row of C is written sorted, exact zeros dropped.
