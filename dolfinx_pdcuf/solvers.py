@@ -753,7 +753,8 @@ _NORM_INF = "dolfinx_pdcuf.norm_inf"
 def set_norm_inf(A, value: float) -> None:
     """Record the infinity norm of the PETSc matrix A (the largest sum of absolute values of a row), as
     its maker computed it, for :func:`norm_inf`. PETSc's SBAIJ computes it slowly (it walks the
-    columns): 0.5 s, the time of 13 products, for the condensed matrix of the full S2.
+    columns): 0.5 s, the time of 13 products, for the condensed matrix of the full S2. Only for
+    a matrix whose values do not change afterwards: nothing updates the recorded value.
     """
     A.setAttr(_NORM_INF, float(value))
 

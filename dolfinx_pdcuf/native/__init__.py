@@ -396,11 +396,15 @@ def seq_sbaij(upper: sp.csr_array):
         alive; do not modify ``upper`` while it lives.
 
     Raises:
-        ValueError: If ``upper`` is not square, has unsorted rows or an entry below the diagonal.
+        ValueError: If ``upper`` is not square, has unsorted rows or an entry below the diagonal,
+            or PETSc's scalars are not real doubles.
         RuntimeError: If PETSc refuses the arrays (its error code).
     """
     from petsc4py import PETSc
 
+    if np.dtype(PETSc.ScalarType) != np.float64:
+        raise ValueError(f"seq_sbaij: PETSc's scalars are {np.dtype(PETSc.ScalarType)}; it needs a real, double "
+                         "precision PETSc (the dolfinx-solver-real build)")
     U = _csr(upper)
     n = U.shape[0]
     if U.shape[0] != U.shape[1]:
