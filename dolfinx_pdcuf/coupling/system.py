@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
+from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
@@ -64,7 +65,7 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
 
     comm = row_layout.comm
     ok = row_layout.n_local % block_size == 0 and col_layout.n_local % block_size == 0
-    bs = block_size if comm.allreduce(ok, op=_land()) else 1
+    bs = block_size if comm.allreduce(ok, op=MPI.LAND) else 1
     it = PETSc.IntType
     if not isinstance(rows, SplitRows):
         A = sp.csr_array(rows)
@@ -178,20 +179,8 @@ def _sbaij_from_upper(rows: TriangleRows):
     S.setOption(S.Option.SYMMETRIC, True)
     # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc)
     local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
-    set_norm_inf(S, layout.comm.allreduce(local, op=_max()))
+    set_norm_inf(S, layout.comm.allreduce(local, op=MPI.MAX))
     return S
-
-
-def _max():
-    from mpi4py import MPI
-
-    return MPI.MAX
-
-
-def _land():
-    from mpi4py import MPI
-
-    return MPI.LAND
 
 
 def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, triangles: bool = False
@@ -542,23 +531,26 @@ class CoupledSystem:
         Pc = sp.csc_array(P)
         Pc.sort_indices()
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
+        Po = self.rows_of(P, fine)  # the prolongation rows of this rank's dofs
+
+        def petsc_order() -> sp.csr_array:
+            """P's rows in the PETSc order of the fine dofs (on one rank the natural order: Po)."""
+            return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
+
         if isinstance(A_rows, TriangleRows):
             # (Po^T (U + L)) P[PETSc order]: both triangles in PETSc columns, one accumulator
-            Pp = sp.csr_array(P) if self.comm.size == 1 else sp.csr_array(P[fine.natural])
-            Rt = sp.csr_array((Pp if self.comm.size == 1 else sp.csr_array(P[fine.owned])).T)
-            C = galerkin_rows(Rt, [(A_rows.upper, Pp), (A_rows.lower, Pp)], P.shape[1])
+            Pp = petsc_order()
+            C = galerkin_rows(sp.csr_array(Po.T), [(A_rows.upper, Pp), (A_rows.lower, Pp)], P.shape[1])
             return owned_rows_summed(C, coarse, triangles=True), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
-        Po = sp.csr_array(P[fine.owned])
         if isinstance(A_rows, SplitRows):
             # (Po^T A) P = (Po^T D) Po + (Po^T O) P[PETSc order]: the diagonal block's columns are
             # this rank's dofs (the rows of Po), the off-diagonal block's PETSc indices
-            Rt = sp.csr_array(Po.T)
             pairs = [(A_rows.diag, Po)]
             if A_rows.off.nnz:
-                pairs.append((A_rows.off, sp.csr_array(P[fine.natural])))
-            C = galerkin_rows(Rt, pairs, P.shape[1])  # both parts summed in one pass
+                pairs.append((A_rows.off, petsc_order()))
+            C = galerkin_rows(sp.csr_array(Po.T), pairs, P.shape[1])  # both parts summed in one pass
         else:
             C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse, split=split), coarse

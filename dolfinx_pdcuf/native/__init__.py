@@ -357,7 +357,7 @@ def product_rows(A: sp.csr_array, P: sp.csr_array) -> sp.csr_array:
     the same; on the condensation's ``T1`` of the full S2 (6.1 M entries) it took 0.17 -
     0.28 s against 0.29 - 0.38 s for scipy's product and the sort of its rows.
     """
-    A = sp.csr_array(A)
+    A = _csr(A)
     return galerkin_rows(sp.eye_array(A.shape[0], format="csr", dtype=np.float64), [(A, P)], P.shape[1])
 
 
