@@ -339,7 +339,9 @@ _PETSC_ERRORS = {
     62: "PETSC_ERR_ARG_WRONG", 63: "PETSC_ERR_ARG_OUTOFRANGE", 71: "PETSC_ERR_MAT_LU_ZRPVT (zero pivot in LU)",
     73: "PETSC_ERR_ARG_WRONGSTATE", 75: "PETSC_ERR_ARG_INCOMP", 76: "PETSC_ERR_LIB (error in an external library)",
     81: "PETSC_ERR_MAT_CH_ZRPVT (zero pivot in Cholesky)", 84: "PETSC_ERR_INT_OVERFLOW",
+    83: "PETSC_ERR_USER (an operation the matrix type does not have, or a callback failed)",
     86: "PETSC_ERR_ARG_UNKNOWN_TYPE", 91: "PETSC_ERR_NOT_CONVERGED", 92: "PETSC_ERR_MISSING_FACTOR",
+    101: "PETSC_ERR_PYTHON (an error in a Python callback of PETSc)",
 }
 
 

@@ -82,15 +82,16 @@ def _symmetric(n: int, seed: int, index_dtype=np.int32) -> sp.csr_array:
 
 @pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
 def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
-    """triangles: the upper rows (from the row's own PETSc index on) sorted, the strict lower rest, both in PETSc
-    columns; on one rank and on each of two ranks whose dofs interleave in the natural order.
+    """triangles: the upper rows in the rank's own columns (local, from the row's own PETSc index on, sorted), the
+    upper entries in other ranks' columns and the strict lower rest (PETSc columns); on one rank and on each of two
+    ranks whose dofs interleave in the natural order.
     """
     n = 120
     A = _symmetric(n, 3, index_dtype)
-    U, L, n_off, sums = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
+    U, G, L, sums = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
     np.testing.assert_allclose(sums, abs(A).sum(axis=1), rtol=1e-14)
-    assert abs(U - sp.triu(A)).max() == 0.0 and abs(L - sp.tril(A, -1)).max() == 0.0 and not n_off.any()
-    assert U.indices.dtype == index_dtype
+    assert abs(U - sp.triu(A)).max() == 0.0 and abs(L - sp.tril(A, -1)).max() == 0.0 and G.nnz == 0
+    assert U.indices.dtype == index_dtype and U.shape == (n, n) and G.shape == (n, n)
     owner = np.random.default_rng(4).integers(0, 2, n)
     natural = np.argsort(owner, kind="stable")  # rank 0's dofs first, natural order inside a rank
     petsc = np.empty(n, dtype=np.int64)
@@ -100,18 +101,19 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
     for r, (lo, hi) in enumerate([(0, lo0), (lo0, n)]):
         rows = natural[lo:hi]
         half = sp.csr_array(A[rows] * 0.5)
-        U, L, n_off, _ = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
-                                  split=(petsc, lo, hi), triangles=True)
+        U, G, L, _ = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
+                                 split=(petsc, lo, hi), triangles=True)
+        assert U.shape == (hi - lo, hi - lo) and U.has_sorted_indices
         want = sp.csr_array(sp.csr_array(A[rows])[:, natural])  # these rows, PETSc columns
-        assert abs(sp.csr_array(U + L) - want).max() == 0.0
+        own_cols = sp.csr_array((U.data, U.indices + lo, U.indptr), shape=(hi - lo, n))
+        assert abs(sp.csr_array(own_cols + G + L) - want).max() == 0.0
         own = lo + np.arange(hi - lo)
-        u, low = sp.coo_array(U), sp.coo_array(L)
-        assert np.all(u.col >= own[u.row]) and np.all(low.col < own[low.row])
-        for i in range(hi - lo):  # sorted upper rows; the other ranks' columns counted
-            cols = U.indices[U.indptr[i]:U.indptr[i + 1]]
-            assert np.all(np.diff(cols) > 0)
-            assert n_off[i] == np.count_nonzero(cols >= hi)
-        assert (r == 0) == bool(n_off.any())  # only the lower rank has upper columns of another
+        u, g, low = sp.coo_array(U), sp.coo_array(G), sp.coo_array(L)
+        assert np.all(u.col + lo >= own[u.row]) and np.all(low.col < own[low.row]) and np.all(g.col >= hi)
+        for i in range(hi - lo):  # sorted rows
+            for M in (U, G):
+                assert np.all(np.diff(M.indices[M.indptr[i]:M.indptr[i + 1]]) > 0)
+        assert (r == 0) == bool(G.nnz)  # only the lower rank has upper columns of another
     with pytest.raises(ValueError, match="triangles"):
         gather_rows(A, n, triangles=True)
     with pytest.raises(ValueError, match="triangles"):
@@ -123,7 +125,6 @@ def test_seq_sbaij_works_on_the_upper_triangle_arrays() -> None:
 
     A = _symmetric(90, 6, np.dtype(PETSc.IntType))
     U, *_ = gather_rows(A, 90, split=(np.arange(90), 0, 90), triangles=True)
-    U.has_sorted_indices = True
     M = seq_sbaij(U)
     assert M.getType() == "seqsbaij" and M.getSize() == (90, 90) and M.getInfo()["nz_used"] == U.nnz
     x, y = M.createVecs()
@@ -193,12 +194,27 @@ def test_galerkin_rows_is_r_a_p(index_dtype) -> None:
     # the two triangles of a symmetric A with one P (summed in one accumulator)
     C3 = galerkin_rows(R, [(sp.csr_array(sp.triu(A)), P), (sp.csr_array(sp.tril(A, -1)), P)], 70)
     assert abs(C3 - ref).max() <= 1e-13 * abs(ref).max()
+    # three parts with one P, the first in local columns (a rank's diagonal block of the upper triangle: its
+    # columns 100 .. 199 are P's rows 100 .. 199)
+    up, low = sp.csr_array(sp.triu(A)), sp.csr_array(sp.tril(A, -1))
+    block = np.zeros(300, dtype=bool)
+    block[100:200] = True
+    keep = sp.csr_array(sp.diags_array(block.astype(float)))
+    diag_local = sp.csr_array(sp.csr_array(up @ keep)[:, 100:200])
+    C4 = galerkin_rows(R, [(diag_local, P, 100), (sp.csr_array(up - up @ keep), P), (low, P)], 70)
+    assert abs(C4 - ref).max() <= 1e-13 * abs(ref).max()
     AP = product_rows(A, P)  # the plain product, summed in the order of A's rows as scipy does
     assert AP.has_sorted_indices and abs(AP - sp.csr_array(A @ P)).max() <= 1e-15 * abs(AP).max()
     with pytest.raises(ValueError, match="do not chain"):
         galerkin_rows(R, [(A, P2)], 70)
-    with pytest.raises(ValueError, match="one or two"):
+    with pytest.raises(ValueError, match="do not chain"):  # the offset runs past P's rows
+        galerkin_rows(R, [(diag_local, P, 201)], 70)
+    with pytest.raises(ValueError, match="one to three"):
         galerkin_rows(R, [], 70)
+    with pytest.raises(ValueError, match="same P"):
+        galerkin_rows(R, [(up, P), (low, P), (A2, P2)], 70)
+    with pytest.raises(ValueError, match="only the first"):
+        galerkin_rows(R, [(up, P), (low, P, 3)], 70)
 
 
 def test_kernels_are_cached_and_build_errors_name_the_fix(tmp_path, monkeypatch) -> None:

@@ -102,7 +102,7 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     system = bar.system()
     Z, indep, lay, Kc, Fc = system.condensed()
     *_, Kt, _ = system.condensed(split=True, triangles=True)
-    assert isinstance(Kt, TriangleRows) and not Kt.upper_off.any()
+    assert isinstance(Kt, TriangleRows) and Kt.ghost.nnz == 0
     assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and abs(Kt.lower - sp.tril(Kc, -1)).max() == 0.0
     M = petsc_symmetric_from_rows(Kt, lay)
     assert M.getType() == "seqsbaij" and M.isSymmetricKnown() == (True, True)

@@ -743,8 +743,10 @@ class HybridModel:
                 precision"; default: when the solve is direct).
             symmetric_storage: Hand Kc to PETSc as SBAIJ, its upper triangle only
                 (:func:`~dolfinx_pdcuf.coupling.system.petsc_symmetric_from_rows`: half the
-                memory, products 1.7 times faster; for solvers that need only products and the
-                diagonal, as CG with the geometric multigrid; GAMG needs AIJ).
+                memory, products 1.7 times faster; on N ranks an operator on the condensation's
+                rows, :class:`~dolfinx_pdcuf.coupling.system.SBAIJOperator`: for solvers that
+                need only products and the diagonal, as CG with the geometric multigrid; GAMG
+                needs AIJ).
 
         Returns:
             The solution.
@@ -768,7 +770,7 @@ class HybridModel:
             callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay)
             times.update(t_mg)
         t3 = time.perf_counter()
-        Kc = petsc_symmetric_from_rows(Kc_rows, lay, sbaij=symmetric_storage)
+        Kc = petsc_symmetric_from_rows(Kc_rows, lay, sbaij=symmetric_storage, in_place=True)
         del Kc_rows
         t4 = time.perf_counter()
         times["system"] += t4 - t3  # the hand-over to PETSc is part of the condensation

@@ -238,8 +238,11 @@ def solve_condensed_gmg(
             :meth:`HybridModel.solve_condensed_system`).
         storage: How PETSc holds every level: ``"sbaij"`` (the upper triangles,
             :func:`~dolfinx_pdcuf.coupling.system.petsc_symmetric_from_rows`: half the memory,
-            products 1.7 times faster on the full S2) or ``"aij"`` (both triangles: for
-            options SBAIJ does not support, e.g. ILU smoothers).
+            products 1.7 times faster on the full S2; on N ranks the smoothed levels are
+            operators of products and the diagonal on the rows as they were written,
+            :class:`~dolfinx_pdcuf.coupling.system.SBAIJOperator`, for Krylov smoothers with
+            Jacobi) or ``"aij"`` (both triangles: for options SBAIJ does not support, e.g. ILU,
+            SOR or block Jacobi smoothers on N ranks).
 
     Returns:
         The solution; ``info.times`` has the phases (``assemble``, ``system`` (condensation),
@@ -271,10 +274,15 @@ def solve_condensed_gmg(
                                             ksp_setup=hierarchy, refine=refine, symmetric_storage=symmetric)
     except (ConvergenceError, InputError) as exc:
         # an operation or a factorisation that PETSc has for AIJ but not for SBAIJ (ILU smoothers;
-        # its own Cholesky of SBAIJ takes the natural ordering only)
-        if symmetric and any(code in str(exc) for code in ("PETSC_ERR_SUP", "PETSC_ERR_MISSING_FACTOR")):
-            raise type(exc)(f"{exc} The multigrid levels are SBAIJ (upper triangles only); for options that "
-                            "need both triangles pass storage='aij' to the condensed-gmg route.") from exc
+        # its own Cholesky of SBAIJ takes the natural ordering only); on N ranks the smoothed levels
+        # have products and the diagonal only (SBAIJOperator)
+        codes = ("PETSC_ERR_SUP", "PETSC_ERR_MISSING_FACTOR", "PETSC_ERR_USER", "PETSC_ERR_PYTHON")
+        if symmetric and any(code in str(exc) for code in codes):
+            held = ("SBAIJ (upper triangles only)" if model.comm.size == 1 else
+                    "operators of products and the diagonal on their upper triangles (SBAIJOperator: Krylov "
+                    "smoothers with pc_type jacobi or none), the coarsest SBAIJ")
+            raise type(exc)(f"{exc} The multigrid levels are {held}; for smoothers or options that need more "
+                            "(SOR, block Jacobi, ILU) pass storage='aij' to the condensed-gmg route.") from exc
         raise
 
 

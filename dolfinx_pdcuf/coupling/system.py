@@ -43,7 +43,8 @@ from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, s
 from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows, seq_sbaij
 from dolfinx_pdcuf.solvers import set_norm_inf
 
-__all__ = ["CoupledSystem", "SplitRows", "TriangleRows", "petsc_from_rows", "petsc_symmetric_from_rows"]
+__all__ = ["CoupledSystem", "SBAIJOperator", "SplitRows", "TriangleRows", "petsc_from_rows",
+           "petsc_symmetric_from_rows"]
 
 
 def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLayout, block_size: int = 1):
@@ -96,7 +97,8 @@ def petsc_from_rows(rows: sp.csr_array, row_layout: DofLayout, col_layout: DofLa
     return M
 
 
-def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, layout: DofLayout, sbaij: bool = True):
+def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, layout: DofLayout, sbaij: bool = True,
+                              in_place: bool = False):
     """A distributed PETSc matrix, flagged symmetric, from each rank's rows of a symmetric matrix:
     SBAIJ (block size 1), or with ``sbaij=False`` the AIJ of :func:`petsc_from_rows` (block
     size 3 where every rank's local size allows it).
@@ -109,9 +111,10 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
 
     From :class:`TriangleRows` (what the condensation and the multigrid's Galerkin products
     write for SBAIJ) the upper triangle goes to PETSc as it is: on one rank PETSc works on its
-    arrays, on N ranks it copies them into its MPISBAIJ (:func:`_sbaij_from_upper`). Other
-    rows are first made an AIJ matrix (:func:`petsc_from_rows`), which PETSc converts (0.44 s
-    for the condensed matrix of the full S2 on one rank, 0.64 - 0.94 s per rank on two).
+    arrays; on N ranks it copies them into its MPISBAIJ, or with ``in_place`` works on them in
+    an operator of products and the diagonal (:class:`SBAIJOperator`; :func:`_sbaij_from_upper`).
+    Other rows are first made an AIJ matrix (:func:`petsc_from_rows`), which PETSc converts
+    (0.44 s for the condensed matrix of the full S2 on one rank, 0.64 - 0.94 s per rank on two).
 
     Args:
         rows: This rank's rows, as :func:`petsc_from_rows` takes them, or their
@@ -119,11 +122,15 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
             vouches for the symmetry.
         layout: The layout of the rows and the columns.
         sbaij: SBAIJ (the upper triangle) or AIJ (both triangles; not from :class:`TriangleRows`).
+        in_place: From :class:`TriangleRows` on N ranks: an :class:`SBAIJOperator` on the
+            arrays (for Krylov methods, Chebyshev and Jacobi: the multigrid's smoothed levels)
+            instead of an MPISBAIJ copy (for factorisations and the rest). One rank: no
+            difference (a SeqSBAIJ on the arrays).
 
     Returns:
         The assembled Mat (the caller owns it). As SBAIJ it does not refer to ``rows``, except
-        to the upper triangle of :class:`TriangleRows` on one rank; as AIJ it does on one rank
-        (:func:`petsc_from_rows`).
+        to the upper triangle of :class:`TriangleRows` on one rank or ``in_place``; as AIJ it
+        does on one rank (:func:`petsc_from_rows`).
 
     Raises:
         ValueError: For :class:`TriangleRows` with ``sbaij=False`` or of another layout.
@@ -136,7 +143,7 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
         if rows.layout.sizes != layout.sizes:
             raise ValueError(f"petsc_symmetric_from_rows: the rows are of a layout of sizes {rows.layout.sizes}, "
                              f"not {layout.sizes}")
-        return _sbaij_from_upper(rows)
+        return _sbaij_from_upper(rows, in_place=in_place)
     if not sbaij:
         A = petsc_from_rows(rows, layout, layout, block_size=3)
         A.setOption(A.Option.SYMMETRIC, True)
@@ -153,34 +160,135 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
     return S
 
 
-def _sbaij_from_upper(rows: TriangleRows):
+def _sbaij_from_upper(rows: TriangleRows, in_place: bool = False):
     """SBAIJ (block size 1) from this rank's rows of the upper triangle.
 
     On one rank PETSc works on the arrays themselves (:func:`~dolfinx_pdcuf.native.seq_sbaij`):
     no conversion and no copy, where the conversion of the AIJ took 0.44 s for the condensed
-    matrix of the full S2. On N ranks PETSc copies them into its MPISBAIJ, preallocated
-    exactly, all of a row at once (``MAT_SORTED_FULL``): 0.46 - 0.64 s per rank on the full S2
-    on two ranks, against 0.61 - 0.78 s for PETSc's constructor from CSR arrays.
+    matrix of the full S2. On N ranks with ``in_place`` the same holds for the diagonal block,
+    in an operator of PETSc's products (:class:`SBAIJOperator`); else PETSc copies the rows
+    into its MPISBAIJ, preallocated exactly, all of a row at once (``MAT_SORTED_FULL``): 0.46
+    - 0.66 s per rank and 0.17 - 0.18 GB more per rank for the full S2's Kc on two ranks.
     """
     from petsc4py import PETSc
 
     layout, upper = rows.layout, rows.upper
     if layout.comm.size == 1:
         S = seq_sbaij(upper)
+    elif in_place:
+        S = SBAIJOperator.mat(rows)
     else:
         it = PETSc.IntType
-        n_off = rows.upper_off.astype(it)
+        whole = rows.upper_petsc()
         S = PETSc.Mat().createSBAIJ(size=(layout.sizes, layout.sizes), bsize=1, comm=layout.comm,
-                                    nnz=((np.diff(upper.indptr) - n_off).astype(it), n_off))
+                                    nnz=(np.diff(upper.indptr).astype(it), np.diff(rows.ghost.indptr).astype(it)))
         S.setOption(S.Option.SORTED_FULL, True)
         S.setOption(S.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-        S.setValuesCSR(upper.indptr.astype(it, copy=False), upper.indices.astype(it, copy=False), upper.data)
+        S.setValuesCSR(whole.indptr.astype(it, copy=False), whole.indices.astype(it, copy=False), whole.data)
         S.assemble()
+        del whole
     S.setOption(S.Option.SYMMETRIC, True)
     # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc)
     local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
     set_norm_inf(S, layout.comm.allreduce(local, op=MPI.MAX))
     return S
+
+
+class SBAIJOperator:
+    """A distributed symmetric matrix as PETSc's MPISBAIJ holds it, on the arrays of its :class:`TriangleRows`.
+
+    The context of a PETSc Mat of type ``python`` (:meth:`mat`): each rank's diagonal block of
+    the upper triangle is a SeqSBAIJ on the arrays of ``rows.upper`` (not copied), the upper
+    entries in other ranks' columns a SeqAIJ over the ghost columns they touch, and a PETSc
+    VecScatter moves the ghost values in and the transposed part's sums back, as MPISBAIJ's
+    own product does. So the rows that the condensation and the Galerkin products wrote are
+    used as they are: no copy of them into an MPISBAIJ (0.46 - 0.66 s per rank and 0.17 -
+    0.18 GB more per rank for the full S2's Kc on two ranks); a product takes as long as
+    MPISBAIJ's (19 ms for that Kc, median of 20, both).
+
+    It has the products (``mult``, ``multAdd``, the transposed ones) and the diagonal: what CG,
+    Chebyshev and Jacobi need (the multigrid's levels). Factorisations, SOR and ILU need an
+    assembled matrix (``in_place=False`` of :func:`petsc_symmetric_from_rows`).
+    """
+
+    def __init__(self, rows: TriangleRows) -> None:
+        from petsc4py import PETSc
+
+        lay = rows.layout
+        it = PETSc.IntType
+        self.n = lay.n_local
+        self.diag = seq_sbaij(rows.upper)
+        G = rows.ghost
+        ghosts, cols = np.unique(np.asarray(G.indices), return_inverse=True)
+        self.n_ghost = ghosts.size
+        self.off = PETSc.Mat().createAIJWithArrays(
+            (self.n, self.n_ghost), (G.indptr.astype(it), cols.astype(it), np.ascontiguousarray(G.data)),
+            comm=PETSc.COMM_SELF)
+        self.off.assemble()
+        self.g = PETSc.Vec().createSeq(self.n_ghost, comm=PETSc.COMM_SELF)  # ghost values in
+        self.t = self.g.duplicate()  # the transposed part's sums out
+        self.xs = PETSc.Vec().createSeq(self.n, comm=PETSc.COMM_SELF)  # views of the local arrays
+        self.ys = self.xs.duplicate()
+        template = PETSc.Vec().createMPI((self.n, lay.n), comm=lay.comm)
+        index = PETSc.IS().createGeneral(ghosts.astype(it), comm=PETSc.COMM_SELF)
+        self.scatter = PETSc.Scatter().create(template, index, self.g, None)
+        template.destroy()
+        index.destroy()
+        self._work = None
+
+    @classmethod
+    def mat(cls, rows: TriangleRows):
+        """The PETSc Mat (type ``python``, the caller owns it) of these rows. Collective."""
+        from petsc4py import PETSc
+
+        lay = rows.layout
+        M = PETSc.Mat().createPython(((lay.n_local, lay.n), (lay.n_local, lay.n)), context=cls(rows), comm=lay.comm)
+        M.setUp()
+        return M
+
+    def mult(self, mat, x, y) -> None:
+        """``y = A x``: the diagonal block's product, the ghost columns' and their transposed sums."""
+        from petsc4py import PETSc
+
+        fwd, rev = PETSc.ScatterMode.FORWARD, PETSc.ScatterMode.REVERSE
+        self.scatter.begin(x, self.g, PETSc.InsertMode.INSERT, fwd)
+        self.xs.placeArray(x.getArray(readonly=True))
+        self.ys.placeArray(y.getArray())
+        try:
+            self.diag.mult(self.xs, self.ys)
+            self.off.multTranspose(self.xs, self.t)  # y_j += a_ij x_i for the ghost columns j
+            self.scatter.end(x, self.g, PETSc.InsertMode.INSERT, fwd)
+            self.off.multAdd(self.g, self.ys, self.ys)
+        finally:
+            self.xs.resetArray()
+            self.ys.resetArray()
+        self.scatter.begin(self.t, y, PETSc.InsertMode.ADD, rev)
+        self.scatter.end(self.t, y, PETSc.InsertMode.ADD, rev)
+
+    def multTranspose(self, mat, x, y) -> None:
+        """``y = A^T x = A x``."""
+        self.mult(mat, x, y)
+
+    def multAdd(self, mat, x, v, y) -> None:
+        """``y = v + A x``."""
+        if self._work is None:
+            self._work = y.duplicate()
+        self.mult(mat, x, self._work)
+        if y.handle != v.handle:
+            v.copy(y)
+        y.axpy(1.0, self._work)
+
+    def multTransposeAdd(self, mat, x, v, y) -> None:
+        """``y = v + A^T x = v + A x``."""
+        self.multAdd(mat, x, v, y)
+
+    def getDiagonal(self, mat, d) -> None:
+        """The diagonal into ``d`` (the diagonal block's)."""
+        self.ys.placeArray(d.getArray())
+        try:
+            self.diag.getDiagonal(self.ys)
+        finally:
+            self.ys.resetArray()
 
 
 def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, triangles: bool = False
@@ -538,9 +646,11 @@ class CoupledSystem:
             return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
 
         if isinstance(A_rows, TriangleRows):
-            # (Po^T (U + L)) P[PETSc order]: both triangles in PETSc columns, one accumulator
+            # (Po^T (U + G + L)) P[PETSc order], one accumulator: U's local columns are P's rows from
+            # this rank's first PETSc index on, G's and L's PETSc indices
             Pp = petsc_order()
-            C = galerkin_rows(sp.csr_array(Po.T), [(A_rows.upper, Pp), (A_rows.lower, Pp)], P.shape[1])
+            parts = [(A_rows.upper, Pp, fine.lo)] + [(M, Pp) for M in (A_rows.ghost, A_rows.lower) if M.nnz]
+            C = galerkin_rows(sp.csr_array(Po.T), parts, P.shape[1])
             return owned_rows_summed(C, coarse, triangles=True), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
@@ -589,7 +699,8 @@ class CoupledSystem:
             layout: Their layout.
             multigrid: Keyword arguments of ``hybrid_prolongations``.
             symmetric: The coarse operators as SBAIJ, their upper triangles
-                (:func:`petsc_symmetric_from_rows`); else AIJ.
+                (:func:`petsc_symmetric_from_rows`; on N ranks the smoothed levels as
+                :class:`SBAIJOperator` on their rows, the coarsest as MPISBAIJ); else AIJ.
 
         Returns:
             ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
@@ -604,10 +715,11 @@ class CoupledSystem:
         t1 = time.perf_counter()
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
-        for P in Ps:
+        for k, P in enumerate(Ps):
             A_rows, coarse = self.galerkin(A_rows, P, fine, split=True)
             P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
-            A_mats.append(petsc_symmetric_from_rows(A_rows, coarse, sbaij=symmetric))
+            # the smoothed levels on their rows as they are; the coarsest assembled (its factorisation)
+            A_mats.append(petsc_symmetric_from_rows(A_rows, coarse, sbaij=symmetric, in_place=k < len(Ps) - 1))
             fine = coarse
         del A_rows
         t2 = time.perf_counter()
@@ -727,13 +839,13 @@ def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = 
     output rows ``layout.owned``) split into the triangles instead (:class:`TriangleRows`).
     """
     if triangles:
-        upper, lower, n_off, abs_sums = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
+        upper, ghost, lower, abs_sums = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
                                                     drop_zeros=drop_zeros, triangles=True,
                                                     split=(layout.petsc, layout.lo, layout.hi))
         if layout.comm.size > 2:  # the columns of several higher ranks: sorted per rank, not across
-            upper.sort_indices()
-        upper.has_sorted_indices = True
-        return TriangleRows(upper, lower, layout, n_off, abs_sums)
+            ghost.sort_indices()
+        ghost.has_sorted_indices = True
+        return TriangleRows(upper, ghost, lower, layout, abs_sums)
     diag, off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
                             split=(layout.petsc, layout.lo, layout.hi))
     if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
@@ -783,24 +895,26 @@ class SplitRows:
 
 @dataclass(frozen=True)
 class TriangleRows:
-    """A rank's rows of a symmetric matrix split into its triangles, both in PETSc columns.
+    """A rank's rows of a symmetric matrix split into its triangles, as PETSc's SBAIJ holds them.
 
     Attributes:
-        upper: The columns from each row's own PETSc index on (CSR, ``n`` columns, sorted
-            rows): what PETSc's SBAIJ holds, handed to it without a conversion
-            (:func:`petsc_symmetric_from_rows`).
-        lower: The strict lower triangle (CSR, ``n`` columns; rows not sorted): read only by
-            the Galerkin products of the multigrid, which sum ``R (upper + lower) P``.
+        upper: The upper triangle in this rank's columns: from each row's own PETSc index on,
+            numbered from the rank's first PETSc index (CSR, ``n_local`` local columns, sorted
+            rows, the diagonal included). On one rank the whole upper triangle, which PETSc
+            works on as it is (:func:`petsc_symmetric_from_rows`); on N ranks the diagonal
+            block of the distributed operator.
+        ghost: The upper entries in other ranks' columns (CSR, ``n`` PETSc columns, sorted
+            rows): the off-diagonal part. Empty on one rank.
+        lower: The strict lower triangle (CSR, ``n`` PETSc columns; rows not sorted): read only
+            by the Galerkin products of the multigrid, which sum ``R (upper + ghost + lower) P``.
         layout: The layout of the rows and the columns.
-        upper_off: Per row, the entries of ``upper`` in other ranks' columns (the
-            preallocation of an MPISBAIJ's off-diagonal part).
-        abs_row_sums: Per row, the sum of the absolute values of both triangles.
+        abs_row_sums: Per row, the sum of the absolute values of every part.
     """
 
     upper: sp.csr_array
+    ghost: sp.csr_array
     lower: sp.csr_array
     layout: DofLayout
-    upper_off: npt.NDArray[np.int64]
     abs_row_sums: npt.NDArray[np.float64]
 
     @property
@@ -810,12 +924,20 @@ class TriangleRows:
 
     @property
     def nnz(self) -> int:
-        """Stored entries of both triangles."""
-        return int(self.upper.nnz + self.lower.nnz)
+        """Stored entries of every part."""
+        return int(self.upper.nnz + self.ghost.nnz + self.lower.nnz)
+
+    def upper_petsc(self) -> sp.csr_array:
+        """The whole upper triangle of these rows in PETSc columns (a new CSR matrix, sorted rows)."""
+        U = self.upper
+        own = sp.csr_array((U.data, U.indices.astype(np.int64) + self.layout.lo, U.indptr), shape=self.shape)
+        out = sp.csr_array(own + self.ghost)
+        out.sort_indices()
+        return out
 
     def natural(self) -> sp.csr_array:
         """The same rows with natural column numbers (a new CSR matrix, both triangles)."""
-        full = sp.csr_array(self.upper + self.lower)
+        full = sp.csr_array(self.upper_petsc() + self.lower)
         out = sp.csr_array(full[:, self.layout.petsc])
         out.sort_indices()
         return out

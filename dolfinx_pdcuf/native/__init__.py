@@ -114,7 +114,7 @@ _P, _I64 = ctypes.c_void_p, ctypes.c_int64
 #: The argument types of each kernel of ``rows.c`` (pointers, 64-bit integers, one int flag).
 _ARGTYPES = {
     "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
-    "galerkin_rows": [_I64, _I64] + [_P] * 15 + [_I64] + [_P] * 11 + [_I64, _P],
+    "galerkin_rows": [_I64, _I64] + [_P] * 6 + [_I64] + [_P] * 12 + [_I64] + [_P] * 11 + [_I64, _P],
 }
 
 
@@ -174,12 +174,12 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         The rows (``len(rows)`` x ``n_cols``, CSR, sorted); with ``split`` the diagonal block
         (``hi - lo`` local columns) and the off-diagonal one (``n_cols`` columns, PETSc
         numbers; sorted per other rank, not across ranks). With ``triangles``: the upper
-        triangle (the columns from the row's own PETSc index on, as SBAIJ holds them) and the
-        strict lower one, both ``n_cols`` PETSc columns; per row, the upper entries in other
-        ranks' columns (what an MPISBAIJ's off-diagonal part holds) and the sum of the
-        absolute values (for the infinity norm, which PETSc's SBAIJ computes slowly). The
-        upper rows are sorted on one or two ranks (the row's own columns, then those of other
-        ranks, sorted per rank); the lower rows are not sorted.
+        triangle in this rank's columns (the columns from the row's own PETSc index on, ``hi -
+        lo`` local columns, sorted: the diagonal block of an MPISBAIJ), the upper entries in
+        other ranks' columns (``n_cols`` PETSc columns, sorted per other rank: its
+        off-diagonal part), the strict lower triangle (``n_cols`` PETSc columns, not sorted)
+        and per row the sum of the absolute values (for the infinity norm, which PETSc's SBAIJ
+        computes slowly).
     """
     if not K.has_sorted_indices:
         raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
@@ -226,7 +226,7 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
     (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
     dcnt = np.empty(n_out, dtype=np.int64)
     dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
-    sv = sj = scnt = asum = None
+    xcnt = xv = xj = asum = None
     if split is None:
         petsc, lo, hi = None, 0, 0
         ocnt = ov = oj = None
@@ -234,15 +234,13 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         petsc, lo, hi = idx(split[0]), int(split[1]), int(split[2])
         ocnt = np.empty(n_out, dtype=np.int64)
         ov, oj = np.empty(capacity), np.empty(capacity, dtype=it)
-        if triangles:  # room for the longest output row
-            longest = (int(lens.max() if sel is None else lens[sel].max()) if n_out else 0) + sum(
-                int(np.diff(A.indptr).max(initial=0)) for A in adds)
-            sv, sj = np.empty(longest), np.empty(longest, dtype=it)
-            scnt, asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
+        if triangles:  # the third stream, and the sums of |a|
+            xcnt, asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
+            xv, xj = np.empty(capacity), np.empty(capacity, dtype=it)
     n_off = ctypes.c_int64(0)
     arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
     nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
-                                    int(triangles), _ptr(sv), _ptr(sj), _ptr(scnt), _ptr(asum),
+                                    int(triangles), _ptr(xcnt), _ptr(xv), _ptr(xj), _ptr(asum),
                                     *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
 
     def csr(cnt, v, j, m, width, ordered):
@@ -259,23 +257,26 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
 
     if split is None:
         return csr(dcnt, dv, dj, nd, n_cols, True)
-    if triangles:  # sortedness of the upper rows depends on the rank count: the caller's to flag
-        return csr(dcnt, dv, dj, nd, n_cols, False), csr(ocnt, ov, oj, n_off.value, n_cols, False), scnt, asum
+    if triangles:  # the other ranks' upper entries are sorted per rank: the caller's to flag or sort
+        return (csr(dcnt, dv, dj, nd, hi - lo, True), csr(xcnt, xv, xj, int(xcnt.sum()), n_cols, False),
+                csr(ocnt, ov, oj, n_off.value, n_cols, False), asum)
     # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
     return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)
 
 
-def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_array]], n_cols: int,
+def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple], n_cols: int,
                   capacity: int | None = None) -> sp.csr_array:
-    """``C = R (A_1 P_1 + A_2 P_2)`` (one or two pairs), row by row of C (module notes).
+    """``C = R (A_1 P_1 + A_2 P_2 + A_3 P_3)`` (one to three pairs), row by row of C (module notes).
 
     Args:
         R: The restriction (CSR, coarse rows x fine rows of the A's), usually ``P^T``.
-        pairs: One or two ``(A, P)``: A (CSR, R's columns x P's rows; its rows need not be
-            sorted), P (CSR, ``n_cols`` columns). Two on N ranks: a rank's diagonal block with
-            the prolongation rows of its own dofs, and its off-diagonal block with those of
-            every dof; or the two triangles of a symmetric matrix with the same P object,
-            whose rows of ``R A`` are then summed in one accumulator (the cost of one A).
+        pairs: One to three ``(A, P)``: A (CSR, R's columns x P's rows; its rows need not be
+            sorted), P (CSR, ``n_cols`` columns). The first may be ``(A, P, offset)``: A's
+            column c is P's row ``c + offset`` (a rank's diagonal block in local columns). Two
+            on N ranks: a rank's diagonal block with the prolongation rows of its own dofs, and
+            its off-diagonal block with those of every dof. Two or three with the same P object:
+            parts of a symmetric matrix (its triangles), whose rows of ``R A`` are then summed
+            in one accumulator (the cost of one A); three only so.
         n_cols: Columns of C (the coarse dofs).
         capacity: The entries the output has room for at first (default: measured on 1/64
             of the rows, plus a quarter; the output grows when it is short).
@@ -284,27 +285,34 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
         C (CSR, ``R.shape[0]`` x ``n_cols``, sorted rows, no stored zeros). Sums in another
         order than scipy's products, so equal to them to round-off.
     """
-    if not 1 <= len(pairs) <= 2:
-        raise ValueError(f"galerkin_rows: one or two (A, P) pairs, got {len(pairs)}")
-    # one P for both pairs (the two triangles of a symmetric A): summed in one accumulator
-    shared = len(pairs) == 2 and pairs[0][1] is pairs[1][1]
+    if not 1 <= len(pairs) <= 3:
+        raise ValueError(f"galerkin_rows: one to three (A, P) pairs, got {len(pairs)}")
+    offset = int(pairs[0][2]) if len(pairs[0]) == 3 else 0
+    if any(len(pair) != 2 for pair in pairs[1:]) or len(pairs[0]) not in (2, 3):
+        raise ValueError("galerkin_rows: pairs are (A, P); only the first may be (A, P, offset)")
+    # one P for every pair (the triangles of a symmetric A): summed in one accumulator
+    shared = len(pairs) >= 2 and all(pair[1] is pairs[0][1] for pair in pairs[1:])
+    if len(pairs) == 3 and not shared:
+        raise ValueError("galerkin_rows: three pairs need the same P object in each")
     R = _csr(R)
-    pairs = [(_csr(A), _csr(P)) for A, P in pairs]
-    for A, P in pairs:
-        if A.shape[0] != R.shape[1] or A.shape[1] != P.shape[0] or P.shape[1] != n_cols:
-            raise ValueError(f"galerkin_rows: shapes R {R.shape}, A {A.shape}, P {P.shape} and n_cols {n_cols} "
-                             "do not chain")
+    pairs = [(_csr(pair[0]), _csr(pair[1])) for pair in pairs]
+    for k, (A, P) in enumerate(pairs):
+        off = offset if k == 0 else 0
+        if A.shape[0] != R.shape[1] or off < 0 or A.shape[1] + off > P.shape[0] or P.shape[1] != n_cols:
+            raise ValueError(f"galerkin_rows: shapes R {R.shape}, A {A.shape} (column offset {off}), P {P.shape} "
+                             f"and n_cols {n_cols} do not chain")
     mats = [R] + [M for pair in pairs for M in pair]
     n_rows = R.shape[0]
     big = max([n_cols] + [max(M.shape) for M in mats] + [M.nnz for M in mats]) >= np.iinfo(np.int32).max
     it = np.dtype(np.int64 if big or any(M.indices.dtype == np.int64 for M in mats) else np.int32)
 
-    arrays = [a for M in mats for a in _csr_arrays(M, it)] + [None] * (6 if len(pairs) == 1 else 0)
+    # the kernel's order: R, A1, P1, A2, P2, A3 (the third pair's P is P1: not passed)
+    arrays = ([a for M in mats for a in _csr_arrays(M, it)] + [None] * (3 * (7 - len(mats))))[:18]
     if shared:  # the same arrays: the kernel tells a shared P by its pointers
         arrays[12:15] = arrays[6:9]
-    work = []  # per pair: the accumulator over A's columns, its marks and its list of touched columns
-    for A, _ in pairs[:1] if shared else pairs:
-        work += [np.empty(A.shape[1]), np.zeros(A.shape[1], dtype=np.uint8), np.empty(A.shape[1], dtype=it)]
+    work = []  # per P: the accumulator over its rows, their marks and the list of touched rows
+    for _, P in pairs[:1] if shared else pairs:
+        work += [np.empty(P.shape[0]), np.zeros(P.shape[0], dtype=np.uint8), np.empty(P.shape[0], dtype=it)]
     work += [None] * (6 - len(work))
     acc = np.empty(n_cols)
     bits = np.zeros((n_cols + 63) // 64, dtype=np.uint64)
@@ -314,8 +322,8 @@ def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple[sp.csr_array, sp.csr_ar
     def rows(a: int, b: int, v: npt.NDArray, j: npt.NDArray, room: int) -> tuple[int, int]:
         """Rows [a, b) into v, j (room entries): the first row not written and the entries written."""
         n_out = ctypes.c_int64(0)
-        done = f(a, b, *map(_ptr, arrays), n_cols, *map(_ptr, work), _ptr(acc), _ptr(bits), _ptr(cnt[a:]), _ptr(v),
-                 _ptr(j), room, ctypes.byref(n_out))
+        done = f(a, b, *map(_ptr, arrays[:6]), offset, *map(_ptr, arrays[6:]), n_cols, *map(_ptr, work), _ptr(acc),
+                 _ptr(bits), _ptr(cnt[a:]), _ptr(v), _ptr(j), room, ctypes.byref(n_out))
         return int(done), n_out.value
 
     if capacity is None:

@@ -14,12 +14,12 @@
  * pass over the arrays, no temporaries; the caller gives output arrays large enough for every
  * kept entry (the lengths of the selected rows plus the additions' entries).
  *
- * With a split and tri set, the streams are the triangles of a symmetric matrix instead, both
- * in PETSc columns: the upper one (columns >= the row's own PETSc index lo + r, as PETSc's
- * SBAIJ holds a rank's rows) and the strict lower one. In the natural column order a row's
- * other-rank columns may come before its own, so the upper ones of other ranks are kept in
- * the scratch arrays and appended after the row's own: the upper rows are sorted on one or two
- * ranks (on more, per other rank), the lower rows are in natural column order (unsorted).
+ * With a split and tri set, the rows are split into the triangles of a symmetric matrix
+ * instead, in three streams: the upper triangle in this rank's columns (columns >= the row's
+ * own PETSc index lo + r, written as local columns, PETSc index - lo: the diagonal block of an
+ * MPISBAIJ), the upper entries in other ranks' columns (PETSc indices: its off-diagonal part)
+ * and the strict lower triangle (PETSc indices). The first is sorted; the second is sorted on
+ * one or two ranks (on more, per other rank); the third is in natural column order (unsorted).
  */
 #include <stdint.h>
 
@@ -36,13 +36,14 @@
  * drop_zeros     drop entries whose value (after the sum) is exactly zero
  * petsc, lo, hi  split: the PETSc index of each new column and this rank's range [lo, hi)
  *                (petsc NULL: no split; everything goes to the first stream, new columns)
- * tri, sv, sj    split into the triangles (tri != 0; needs petsc): the first stream is the
- *                upper triangle, the second the strict lower one; sv, sj scratch room for
- *                the longest output row
- * scnt           with tri: out, per row, the upper entries in other ranks' columns
+ * tri            split into the triangles (tri != 0; needs petsc): the first stream is the
+ *                upper triangle's diagonal block, the second the strict lower triangle, the
+ *                third (xcnt, xv, xj) the upper entries in other ranks' columns
+ * xcnt, xv, xj   with tri: the third stream (columns petsc)
  * asum           out, per row, the sum of the absolute values written (NULL: not wanted)
  * dcnt, dv, dj   first stream (the diagonal block, columns petsc - lo): entries per row, values, columns
- * ocnt, ov, oj   second stream (the off-diagonal block, columns petsc); unused without a split
+ * ocnt, ov, oj   second stream (the off-diagonal block or the lower triangle, columns petsc);
+ *                unused without a split
  * n_off          out: entries written to the second stream
  * returns        entries written to the first stream
  */
@@ -53,19 +54,18 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                     const IDX *bp, const IDX *bj, const double *bv,
                     int drop_zeros,
                     const IDX *petsc, int64_t lo, int64_t hi,
-                    int tri, double *sv, IDX *sj, int64_t *scnt, double *asum,
+                    int tri, int64_t *xcnt, double *xv, IDX *xj, double *asum,
                     int64_t *dcnt, double *dv, IDX *dj,
                     int64_t *ocnt, double *ov, IDX *oj, int64_t *n_off)
 {
-    int64_t nd = 0, no = 0;
+    int64_t nd = 0, no = 0, nx = 0;
     for (int64_t r = 0; r < n_out; ++r) {
         const int64_t row = sel ? sel[r] : r;
         int64_t p = kp[row];
         const int64_t pe = kp[row + 1];
         int64_t q = ap ? (int64_t)ap[r] : 0, t = bp ? (int64_t)bp[r] : 0;
         const int64_t qe = ap ? (int64_t)ap[r + 1] : 0, te = bp ? (int64_t)bp[r + 1] : 0;
-        const int64_t d0 = nd, o0 = no, own = lo + r;
-        int64_t ns = 0; /* upper entries of other ranks in the scratch (tri) */
+        const int64_t d0 = nd, o0 = no, x0 = nx, own = lo + r;
         double sa = 0.0; /* the row's sum of |v| */
         int64_t ck = -1; /* the new column of K's entry p (-1: not found yet) */
         for (;;) {
@@ -95,9 +95,9 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                 if (g < own) {
                     ov[no] = v; oj[no++] = (IDX)g;
                 } else if (g < hi) {
-                    dv[nd] = v; dj[nd++] = (IDX)g;
+                    dv[nd] = v; dj[nd++] = (IDX)(g - lo);
                 } else {
-                    sv[ns] = v; sj[ns++] = (IDX)g;
+                    xv[nx] = v; xj[nx++] = (IDX)g;
                 }
             } else if (petsc) {
                 const int64_t g = petsc[c];
@@ -110,11 +110,8 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                 dv[nd] = v; dj[nd++] = (IDX)c;
             }
         }
-        for (int64_t k = 0; k < ns; ++k) {
-            dv[nd] = sv[k]; dj[nd++] = sj[k];
-        }
-        if (scnt)
-            scnt[r] = ns;
+        if (xcnt)
+            xcnt[r] = nx - x0;
         if (asum)
             asum[r] = sa;
         dcnt[r] = nd - d0;
@@ -127,12 +124,13 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
 }
 
 /*
- * galerkin_rows: rows [r0, r1) of C = R (A1 P1 + A2 P2), the Galerkin product of a multigrid
- * level (R = P^T; the second pair is a rank's off-diagonal block and the prolongation rows of
- * its columns, or the other triangle of a symmetric A with the same P; NULL if none). Row i of
- * R A_k is summed first, in a dense accumulator over
- * A_k's columns (the same products as scipy's (R A) P, without holding R A), then each of its
- * entries times its row of P_k into a dense accumulator over C's columns, whose touched columns
+ * galerkin_rows: rows [r0, r1) of C = R (A1 P1 + A2 P2 + A3 P1), the Galerkin product of a
+ * multigrid level (R = P^T; the second pair is a rank's off-diagonal block and the prolongation
+ * rows of its columns, or with the same P another part of a symmetric A, as is the third; NULL
+ * if none). A1's column c is P1's row c + a1off (a rank's diagonal block in local columns).
+ * Row i of R A_k is summed first, in a dense accumulator over P_k's rows (the same products as
+ * scipy's (R A) P, without holding R A), then each of its entries times its row of P_k into a
+ * dense accumulator over C's columns, whose touched columns
  * are bits of a bitmap read in order: each row of C is written sorted, exact zeros dropped.
  * Stops early when the next row might not fit in the capacity cap of the output arrays:
  * returns the first row not written (r1 when all are), the entries written in *n_out.
@@ -140,23 +138,25 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
  * rp, rj, rv       R (CSR, coarse rows x fine columns)
  * a1p, a1j, a1v    A1 (CSR, fine rows x the rows of P1)
  * p1p, p1j, p1v    P1 (CSR, coarse columns)
+ * a1off            the row of P1 of A1's column 0 (A2's and A3's columns are P's rows)
  * a2*, p2*         the second pair (NULL: none)
+ * a3*              the third matrix, with P1 (NULL: none; needs P2 = P1)
  * n_cols           columns of C
- * facc1, fmark1, flist1   workspace over A1's columns: doubles, zeroed bytes, indices
- * facc2, fmark2, flist2   the same over A2's columns (unused without a second pair, and
- *                  when P2 is P1: A2 is then summed into A1's accumulator, over the same columns)
+ * facc1, fmark1, flist1   workspace over P1's rows: doubles, zeroed bytes, indices
+ * facc2, fmark2, flist2   the same over P2's rows (unused without a second pair, and when P2
+ *                  is P1: A2 and A3 are then summed into A1's accumulator, over the same rows)
  * acc, bits        workspace over C's columns: doubles, (n_cols + 63) / 64 zeroed words
  * cnt, ov, oj      output: entries per row (indexed from r0), values, columns; cap entries room
  */
 static int64_t ra_row(const IDX *rp, const IDX *rj, const double *rv, int64_t i,
-                      const IDX *ap, const IDX *aj, const double *av,
+                      const IDX *ap, const IDX *aj, const double *av, int64_t off,
                       double *facc, unsigned char *fmark, IDX *flist, int64_t nf)
 {
     for (int64_t s = rp[i]; s < rp[i + 1]; ++s) {
         const int64_t f = rj[s];
         const double r = rv[s];
         for (int64_t q = ap[f]; q < ap[f + 1]; ++q) {
-            const int64_t g = aj[q];
+            const int64_t g = aj[q] + off;
             if (!fmark[g]) {
                 fmark[g] = 1;
                 facc[g] = 0.0;
@@ -192,10 +192,11 @@ static void times_p(int64_t nf, const double *facc, unsigned char *fmark, const 
 
 int64_t galerkin_rows(int64_t r0, int64_t r1,
                       const IDX *rp, const IDX *rj, const double *rv,
-                      const IDX *a1p, const IDX *a1j, const double *a1v,
+                      const IDX *a1p, const IDX *a1j, const double *a1v, int64_t a1off,
                       const IDX *p1p, const IDX *p1j, const double *p1v,
                       const IDX *a2p, const IDX *a2j, const double *a2v,
                       const IDX *p2p, const IDX *p2j, const double *p2v,
+                      const IDX *a3p, const IDX *a3j, const double *a3v,
                       int64_t n_cols,
                       double *facc1, unsigned char *fmark1, IDX *flist1,
                       double *facc2, unsigned char *fmark2, IDX *flist2,
@@ -207,14 +208,16 @@ int64_t galerkin_rows(int64_t r0, int64_t r1,
         if (cap - n < n_cols) /* a row holds at most n_cols entries */
             break;
         int64_t lo = n_cols, hi = -1;
-        int64_t nf = ra_row(rp, rj, rv, i, a1p, a1j, a1v, facc1, fmark1, flist1, 0);
-        if (a2p && p2p == p1p) { /* one P: A1 + A2 summed in one accumulator */
-            nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc1, fmark1, flist1, nf);
+        int64_t nf = ra_row(rp, rj, rv, i, a1p, a1j, a1v, a1off, facc1, fmark1, flist1, 0);
+        if (a2p && p2p == p1p) { /* one P: A1 + A2 (+ A3) summed in one accumulator */
+            nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, 0, facc1, fmark1, flist1, nf);
+            if (a3p)
+                nf = ra_row(rp, rj, rv, i, a3p, a3j, a3v, 0, facc1, fmark1, flist1, nf);
             times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
         } else {
             times_p(nf, facc1, fmark1, flist1, p1p, p1j, p1v, acc, bits, &lo, &hi);
             if (a2p) {
-                nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, facc2, fmark2, flist2, 0);
+                nf = ra_row(rp, rj, rv, i, a2p, a2j, a2v, 0, facc2, fmark2, flist2, 0);
                 times_p(nf, facc2, fmark2, flist2, p2p, p2j, p2v, acc, bits, &lo, &hi);
             }
         }

@@ -136,35 +136,61 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
 
 
 def test_condensed_rows_in_triangles_for_sbaij() -> None:
-    """condensed(triangles=True): each rank's rows of Kc as the upper triangle SBAIJ holds (PETSc columns from the
-    row's own on, sorted) and the strict lower rest, together exactly the natural rows; the SBAIJ made of them and
-    the coarse operator of their Galerkin product (also in triangles) equal those of the natural rows.
+    """condensed(triangles=True): each rank's rows of Kc as SBAIJ holds them (the upper triangle in the rank's own
+    columns, local and sorted; its entries in other ranks' columns; the strict lower rest), together exactly the
+    natural rows; the MPISBAIJ made of them, the operator on their arrays and the coarse operator of their Galerkin
+    product (also in triangles) equal those of the natural rows.
     """
+    from petsc4py import PETSc
+
     from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
-    from dolfinx_pdcuf.coupling.system import TriangleRows, petsc_symmetric_from_rows
+    from dolfinx_pdcuf.coupling.system import SBAIJOperator, TriangleRows, petsc_symmetric_from_rows
+    from dolfinx_pdcuf.solvers import norm_inf
 
     model = build(ibeam_scene("L9", dx=2.0).scene, WORLD).hybrid
     system = model.system()
     Z, indep, lay, Kc, Fc = system.condensed()
     *_, Kt, _ = system.condensed(split=True, triangles=True)
     assert isinstance(Kt, TriangleRows) and Kt.nnz == Kc.nnz and Kt.upper.has_sorted_indices
-    own = lay.lo + np.repeat(np.arange(lay.n_local), np.diff(Kt.upper.indptr))
-    assert np.all(Kt.upper.indices >= own)
+    assert Kt.upper.shape == (lay.n_local, lay.n_local) and Kt.ghost.has_sorted_indices
+    own = np.repeat(np.arange(lay.n_local), np.diff(Kt.upper.indptr))
+    assert np.all(Kt.upper.indices >= own) and np.all((Kt.ghost.indices >= lay.hi))
     assert abs(Kt.natural() - Kc).max() == 0.0
-    assert WORLD.allreduce(int(Kt.upper_off.sum())) > 0  # some upper entries in another rank's columns
-    S = petsc_symmetric_from_rows(Kt, lay)
-    assert S.getType() == "mpisbaij"
-    from petsc4py import PETSc
-
-    from dolfinx_pdcuf.solvers import norm_inf
-
-    assert norm_inf(S) == pytest.approx(S.norm(PETSc.NormType.INFINITY), rel=1e-13)
-    x, y = S.createVecs()
+    assert WORLD.allreduce(Kt.ghost.nnz) > 0  # some upper entries in another rank's columns
+    x = PETSc.Vec().createMPI((lay.n_local, lay.n), comm=WORLD)
     x.array[:] = np.arange(lay.lo, lay.hi) % 7 - 3.0
-    S.mult(x, y)
-    np.testing.assert_allclose(y.array, Kc @ lay.gather(x), rtol=1e-13, atol=1e-13 * abs(Kc).max())
-    for o in (S, x, y):
-        o.destroy()
+    want = Kc @ lay.gather(x)  # this rank's rows
+    scale = WORLD.allreduce(abs(Kc).max(), op=MPI.MAX)
+    ys = []
+    for in_place, kind in ((False, "mpisbaij"), (True, "python")):
+        S = petsc_symmetric_from_rows(Kt, lay, in_place=in_place)
+        assert S.getType() == kind and S.isSymmetricKnown() == (True, True)
+        assert norm_inf(S) == pytest.approx(WORLD.allreduce(abs(Kc).sum(axis=1).max(), op=MPI.MAX), rel=1e-13)
+        y, v = S.createVecLeft(), S.createVecLeft()
+        S.mult(x, y)
+        np.testing.assert_allclose(y.array, want, rtol=1e-13, atol=1e-13 * scale)
+        S.multTranspose(x, y)
+        np.testing.assert_allclose(y.array, want, rtol=1e-13, atol=1e-13 * scale)
+        v.array[:] = 1.0
+        S.multAdd(x, v, y)
+        np.testing.assert_allclose(y.array, want + 1.0, rtol=1e-13, atol=1e-13 * scale)
+        S.multAdd(x, y, y)  # in place: y = y + A x
+        np.testing.assert_allclose(y.array, 2.0 * want + 1.0, rtol=1e-13, atol=1e-13 * scale)
+        np.testing.assert_array_equal(S.getDiagonal().array, Kc[np.arange(lay.n_local), lay.owned])
+        ksp = PETSc.KSP().create(WORLD)  # CG + Jacobi: the same iterates
+        ksp.setOperators(S)
+        ksp.setType("cg")
+        ksp.getPC().setType("jacobi")
+        ksp.setTolerances(rtol=1e-8, max_it=50)
+        u = S.createVecRight()
+        ksp.solve(x, u)
+        ys.append((ksp.getIterationNumber(), u.array.copy()))
+        for o in (S, y, v, u, ksp):
+            o.destroy()
+    assert ys[0][0] == ys[1][0] and np.allclose(ys[0][1], ys[1][1], rtol=1e-10, atol=1e-12 * abs(ys[0][1]).max())
+    op = SBAIJOperator(Kt)  # the diagonal block on the condensation's own arrays
+    assert op.n_ghost == np.unique(Kt.ghost.indices).size and op.diag.getAttr("__csr__")[2] is Kt.upper.data
+    x.destroy()
     Ps, _ = hybrid_prolongations(model, indep=indep)
     A_tri, _ = system.galerkin(Kt, Ps[0], lay, split=True)
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)
@@ -211,6 +237,23 @@ def test_bad_input_on_every_rank_is_the_usual_error() -> None:
         from dolfinx_pdcuf.coupling.routes import solve_condensed_gmg
 
         solve_condensed_gmg(model.hybrid, multigrid={"levels": 3})
+
+
+def test_smoothers_beyond_products_and_the_diagonal_name_the_storage_that_has_them() -> None:
+    """On N ranks the smoothed levels of condensed-gmg are operators of products and the diagonal; SOR there is
+    refused on every rank with the fix, which works.
+    """
+    from dolfinx_pdcuf.errors import ConvergenceError
+
+    model = build(bar_scene("L9").scene, WORLD)
+    sor = {"mg_levels_pc_type": "sor"}
+    with pytest.raises(ConvergenceError, match="storage='aij'"):
+        model.solve(route="condensed-gmg", petsc_options=sor)
+    from dolfinx_pdcuf.coupling.routes import solve_condensed_gmg
+
+    sol = solve_condensed_gmg(model.hybrid, sor, storage="aij")
+    ref = model.solve(route="condensed-gmg")
+    assert _rel(sol.U, ref.hybrid.U) <= 1e-8
 
 
 def test_output_is_written_once_and_equals_serial(tmp_path: Path) -> None:
