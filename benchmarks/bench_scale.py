@@ -77,6 +77,9 @@ PHASES = [
     ("recover U, lambda", ("recover",)),
     ("evaluate u at A, B", ("evaluate",)),
 ]
+#: The solve phases of part 1 (the condensation, the multigrid and PC set-up, CG): what the two-rank
+#: speed-up target is about (the build is replicated on every rank).
+SOLVE_PHASES = ("system", "near_nullspace", "mg_hierarchy", "mg_galerkin", "petsc_setup", "factor_setup", "solve")
 #: Phase groups of part 2: (label, keys summed).
 GROUPS = [
     ("build (FE, PD, coupling)", ("build_fe", "build_pd", "coupling")),
@@ -231,7 +234,9 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False) -> dict[int, d
     print("|" + "---|" * (head.count("|") - 1))
     spmv = r1["spmv"]
     every = tuple(k for _, keys in PHASES for k in keys)
-    for label, keys in PHASES + [("other (wall - the phases)", ()), ("total (wall, build to A/B)", ("wall",))]:
+    summary = [("other (wall - the phases)", ()), ("total (wall, build to A/B)", ("wall",)),
+               ("solve phases (condensation to CG)", SOLVE_PHASES)]
+    for label, keys in PHASES + summary:
         v = [sum(res[n]["times"].get(k, 0.0) for k in keys) for n in ranks]
         if not keys:
             v = [res[n]["times"]["wall"] - sum(res[n]["times"].get(k, 0.0) for k in every) for n in ranks]
