@@ -6,14 +6,16 @@ source, the compiler command and the index type; later processes load the cached
 
 * :func:`gather_rows`: selected rows of a CSR matrix, their columns renumbered through a map
   (dropping some), merged with rows of additions, written as one CSR matrix, split as
-  PETSc's MPIAIJ holds a rank's rows, or split into the triangles of a symmetric matrix (the
-  upper one as SBAIJ holds it). The condensation ``Z^T K Z`` and the hand-over of rows
+  PETSc's MPIAIJ holds a rank's rows, or split into the three parts of a symmetric matrix
+  that SBAIJ needs (the upper triangle in the rank's own columns, its entries in other ranks'
+  columns, the strict lower triangle). The condensation ``Z^T K Z`` and the hand-over of rows
   to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
   compressions and a loop over steps.
 * :func:`galerkin_rows`: the Galerkin product ``(R A) P`` of a multigrid level, row by row
   of the result: a row of ``R A`` in a dense accumulator, then times P into another (no
   intermediate ``R A`` is held), each row written sorted; with a second pair ``(A2, P2)`` a
-  rank's off-diagonal block is summed in the same pass. :func:`product_rows` is the plain
+  rank's off-diagonal block is summed in the same pass, and the parts of a symmetric matrix
+  with one P in one accumulator. :func:`product_rows` is the plain
   product ``A P`` by the same kernel (sorted rows, which scipy's product does not give).
 * :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
   matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;

@@ -200,6 +200,38 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
         petsc_symmetric_from_rows(Kt, lay, sbaij=False)
 
 
+@pytest.mark.parametrize("owners", ["all on rank 0", "interleaved", "last rank holds the tail"])
+def test_the_sbaij_operator_equals_mpisbaij_for_any_ownership(owners: str) -> None:
+    """SBAIJOperator and the MPISBAIJ of the same TriangleRows: the same products and diagonal when a rank owns
+    nothing, when the dofs of the ranks interleave in the natural order, and when one rank owns a tail.
+    """
+    import scipy.sparse as sp
+
+    from dolfinx_pdcuf.coupling.system import petsc_symmetric_from_rows, split_rows
+
+    n = 40
+    rng = np.random.default_rng(1)
+    A = sp.random_array((n, n), density=0.2, rng=rng, format="csr")
+    A = sp.csr_array(A + A.T + 10.0 * sp.eye_array(n))
+    A.sort_indices()
+    owner = {"all on rank 0": np.zeros(n, dtype=int), "interleaved": np.arange(n) % WORLD.size,
+             "last rank holds the tail": (np.arange(n) >= 30).astype(int) * (WORLD.size - 1)}[owners]
+    lay = DofLayout(WORLD, owner)
+    rows = sp.csr_array(A[lay.owned])
+    rows.sort_indices()
+    T = split_rows(rows, lay, triangles=True)
+    for in_place, kind in ((True, "python"), (False, "mpisbaij")):
+        S = petsc_symmetric_from_rows(T, lay, in_place=in_place)
+        assert S.getType() == kind
+        x, y = S.createVecRight(), S.createVecLeft()
+        x.array[:] = np.arange(lay.lo, lay.hi) + 1.0
+        S.mult(x, y)
+        np.testing.assert_allclose(y.array, (A @ lay.gather(x))[lay.owned], rtol=1e-14, atol=1e-12)
+        np.testing.assert_array_equal(S.getDiagonal().array, A.diagonal()[lay.owned])
+        for o in (S, x, y):
+            o.destroy()
+
+
 def test_layout_gather_and_slabs() -> None:
     owner = np.array([1, 0, 1, 0, 0, 1]) % WORLD.size
     lay = DofLayout(WORLD, owner)
