@@ -235,3 +235,29 @@ def test_kernels_are_cached_and_build_errors_name_the_fix(tmp_path, monkeypatch)
     monkeypatch.setenv("DOLFINX_PDCUF_CACHE_DIR", str(blocker / "cache"))
     with pytest.raises(CompilerError, match="DOLFINX_PDCUF_CACHE_DIR"):
         library_path(np.int32)
+
+
+@pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
+def test_stencil_fill_copies_templates_shifted(index_dtype) -> None:
+    """stencil_fill writes each served particle's template at its rows, columns shifted by 3 i + offset, and leaves
+    the other particles' entries alone; arrays that do not fit together are refused.
+    """
+    from dolfinx_pdcuf.native import stencil_fill
+
+    toff = np.array([0, 3, 5])  # two templates: 3 and 2 entries (one per scalar row here)
+    tv = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    tj = np.array([-3, 0, 3, 0, 1], dtype=np.int32)
+    tid = np.array([1, -1, 0])
+    part = np.array([4, 7, 9], dtype=np.int32)
+    counts = np.array([[1, 1, 0], [1, 1, 1], [1, 1, 1]])  # entries per scalar row of each particle
+    start = np.concatenate([[0], np.cumsum(counts.ravel())])
+    data, indices = np.full(start[-1], -1.0), np.full(start[-1], -1, dtype=index_dtype)
+    assert stencil_fill(tid, part, start, toff, tv, tj, data, indices, col_offset=100) == 5
+    np.testing.assert_array_equal(data, [4.0, 5.0, -1.0, -1.0, -1.0, 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(indices, [112, 113, -1, -1, -1, 124, 127, 130])
+    with pytest.raises(ValueError, match="as long as its template"):
+        stencil_fill(np.array([0, -1, 0]), part, start, toff, tv, tj, data, indices)
+    with pytest.raises(ValueError, match="template ids below"):
+        stencil_fill(np.array([2, -1, 0]), part, start, toff, tv, tj, data, indices)
+    with pytest.raises(ValueError, match="contiguous entries"):
+        stencil_fill(tid, part, start, toff, tv, tj, data[:5], indices)

@@ -17,6 +17,8 @@ source, the compiler command and the index type; later processes load the cached
   rank's off-diagonal block is summed in the same pass, and the parts of a symmetric matrix
   with one P in one accumulator. :func:`product_rows` is the plain
   product ``A P`` by the same kernel (sorted rows, which scipy's product does not give).
+* :func:`stencil_fill`: the rows of K^PD that copy a row template, written in one pass (the
+  stencil assembly's second step).
 * :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
   matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;
   called through ``ctypes`` and handed to petsc4py by its C API).
@@ -48,7 +50,7 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["galerkin_rows", "gather_rows", "library_path", "product_rows", "seq_sbaij"]
+__all__ = ["galerkin_rows", "gather_rows", "library_path", "product_rows", "seq_sbaij", "stencil_fill"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -117,6 +119,7 @@ _P, _I64 = ctypes.c_void_p, ctypes.c_int64
 _ARGTYPES = {
     "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 6 + [_I64] + [_P] * 12 + [_I64] + [_P] * 11 + [_I64, _P],
+    "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
 }
 
 
@@ -369,6 +372,61 @@ def product_rows(A: sp.csr_array, P: sp.csr_array) -> sp.csr_array:
     """
     A = _csr(A)
     return galerkin_rows(sp.eye_array(A.shape[0], format="csr", dtype=np.float64), [(A, P)], P.shape[1])
+
+
+def stencil_fill(tid: npt.NDArray[np.int64], part: npt.NDArray[np.int32], start: npt.NDArray[np.int64],
+                 template_offsets: npt.NDArray[np.int64], template_values: npt.NDArray[np.float64],
+                 template_columns: npt.NDArray[np.int32], data: npt.NDArray[np.float64], indices: npt.NDArray,
+                 col_offset: int = 0) -> int:
+    """Write the rows of the particles that copy a row template into ``data`` and ``indices``, in place.
+
+    The template path of :meth:`~dolfinx_pdcuf.peridynamics.stiffness.StencilRows.fill` in one
+    pass: particle s (``tid[s] >= 0``) gets template ``tid[s]``'s values and its relative
+    columns plus ``3 part[s] + col_offset`` at its entries ``start[3 s] : start[3 s + 3]``; the
+    other particles' entries are left as they are.
+
+    Args:
+        tid: The template of each particle (n,), negative for none.
+        part: The particle index of each (n,).
+        start: The scalar rows' pointer (3 n + 1,).
+        template_offsets: Each template's first entry in the two arrays below (n_templates + 1,).
+        template_values: The templates' values, concatenated.
+        template_columns: Their columns relative to the particle (``3 (j - i) + d``), concatenated.
+        data: The output values (``start[-1]`` entries at least).
+        indices: The output columns (as many; int32 or int64).
+        col_offset: Added to every column.
+
+    Returns:
+        The entries written.
+
+    Raises:
+        ValueError: If the arrays do not fit together (what the kernel would read or write out of bounds).
+    """
+    n = int(tid.shape[0])
+    it = np.dtype(indices.dtype)
+    if it not in _INDEX:
+        raise ValueError(f"stencil_fill: indices of type {it}; expected int32 or int64")
+    arrays = [np.ascontiguousarray(tid, dtype=np.int64), np.ascontiguousarray(part, dtype=np.int32),
+              np.ascontiguousarray(start, dtype=np.int64), np.ascontiguousarray(template_offsets, dtype=np.int64),
+              np.ascontiguousarray(template_values, dtype=np.float64),
+              np.ascontiguousarray(template_columns, dtype=np.int32)]
+    tid, part, start, toff, tv, tj = arrays
+    n_t = toff.size - 1
+    if part.shape != (n,) or start.shape != (3 * n + 1,) or n_t < 0 or (tid.size and tid.max() >= n_t):
+        raise ValueError(f"stencil_fill: {n} particles need part ({n},), start ({3 * n + 1},) and template ids below "
+                         f"{n_t}; got {part.shape}, {start.shape}")
+    if toff.size and (toff[0] < 0 or toff[-1] > min(tv.size, tj.size)):
+        raise ValueError("stencil_fill: template offsets past the template arrays")
+    used = tid >= 0
+    if used.any() and not np.array_equal(start[3 * np.flatnonzero(used) + 3] - start[3 * np.flatnonzero(used)],
+                                         np.diff(toff)[tid[used]]):
+        raise ValueError("stencil_fill: a particle's rows are not as long as its template")
+    if data.shape[0] < start[-1] or indices.shape[0] < start[-1] or not (data.flags.c_contiguous
+                                                                        and indices.flags.c_contiguous):
+        raise ValueError(f"stencil_fill: data and indices need {int(start[-1])} contiguous entries")
+    if data.dtype != np.float64:
+        raise ValueError(f"stencil_fill: data of type {data.dtype}; expected float64")
+    return int(_kernel("stencil_fill", it)(n, *map(_ptr, arrays), int(col_offset), _ptr(data), _ptr(indices)))
 
 
 @functools.cache

@@ -241,3 +241,43 @@ int64_t galerkin_rows(int64_t r0, int64_t r1,
     *n_out = n;
     return i;
 }
+
+/*
+ * stencil_fill: the scalar rows of K^PD of particles whose 3 rows are a copy of a row template
+ * (peridynamics.stiffness.StencilRows.fill): the template's values as they are, its columns
+ * (3 (j - i) + d, relative to the particle) shifted by 3 part[s] + col_offset. One pass over
+ * the output, no temporaries.
+ *
+ * n               particles
+ * tid             the template of each particle (negative: not written here)
+ * part            the particle index of each
+ * start           the scalar rows' pointer (3 n + 1): particle s's entries from start[3 s]
+ * toff            each template's first entry in tv, tj (n_templates + 1)
+ * tv, tj          the templates' values and relative columns, concatenated
+ * col_offset      added to every column
+ * data, indices   output (start[3 n] entries)
+ * returns         the entries written
+ */
+int64_t stencil_fill(int64_t n, const int64_t *tid, const int32_t *part, const int64_t *start,
+                     const int64_t *toff, const double *tv, const int32_t *tj, int64_t col_offset,
+                     double *data, IDX *indices)
+{
+    int64_t written = 0;
+    for (int64_t s = 0; s < n; ++s) {
+        const int64_t t = tid[s];
+        if (t < 0)
+            continue;
+        const int64_t q0 = toff[t], len = toff[t + 1] - q0, o = start[3 * s];
+        const int64_t shift = 3 * (int64_t)part[s] + col_offset;
+        double *dv = data + o;
+        IDX *dj = indices + o;
+        const double *sv = tv + q0;
+        const int32_t *sj = tj + q0;
+        for (int64_t k = 0; k < len; ++k) {
+            dv[k] = sv[k];
+            dj[k] = (IDX)(sj[k] + shift);
+        }
+        written += len;
+    }
+    return written;
+}

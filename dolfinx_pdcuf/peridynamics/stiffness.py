@@ -36,6 +36,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.native import stencil_fill
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
@@ -170,6 +171,7 @@ class _RowTemplates:
         self.rel = np.zeros((0, n_off), dtype=np.int32)
         self._counts: list[npt.NDArray[np.int64]] = []
         self.row_counts = np.zeros((0, 3), dtype=np.int64)  # stored entries of each of a template's 3 rows
+        self._flat: tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]] | None = None
 
     def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
             i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
@@ -195,6 +197,16 @@ class _RowTemplates:
         ok &= (self.rel[out] == rel).all(axis=1)  # False at a hash collision (and at -1, whatever rel[-1] holds)
         out[~ok] = -1
         return out
+
+    def flat(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]]:
+        """The templates concatenated: each one's first entry, the values, the relative columns."""
+        if self._flat is None or self._flat[0].size != len(self.values) + 1:
+            lens = np.array([v.size for v in self.values], dtype=np.int64)
+            offsets = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+            empty_v, empty_j = np.zeros(0), np.zeros(0, dtype=np.int32)
+            self._flat = (offsets, np.concatenate(self.values) if self.values else empty_v,
+                          np.concatenate(self.columns).astype(np.int32) if self.columns else empty_j)
+        return self._flat
 
     def _add(self, key: int, rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> int:
         k = np.flatnonzero(keep)
@@ -366,7 +378,7 @@ class StencilRows:
             raise InputError(f"assemble_csr_rows: {self.nnz} nonzeros exceed the int32 index range; assemble fewer "
                              "rows at a time (rows=...) or distribute the zone over more MPI ranks.")
         self.shape = (3 * n_rows, 3 * n)
-        self._templates, self._tid, self._cnt, self._start, self._stored = templates, tid, cnt, start, stored
+        self._templates, self._tid, self._start, self._stored = templates, tid, start, stored
 
     def _chunk_rows(self, s: int, e: int) -> slice | npt.NDArray[np.int64]:
         return slice(self._first + s, self._first + e) if self._sel is None else self._sel[s:e]
@@ -404,20 +416,22 @@ class StencilRows:
     def fill(self, data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], col_offset: int = 0) -> None:
         """Write the values and the column indices (plus ``col_offset``) into ``data`` and ``indices`` (``nnz`` each).
 
-        Chunk by chunk of rows (a chunk's rows are one contiguous piece of data/indices).
         Without surface factors the 3 rows of particle i, its diagonal block included, depend
         only on its neighbour pattern, the kept offsets and j - i (one pattern for all bulk
         particles of a box): they are copied from one template per pattern (columns relative
-        to 3 i, then shifted). With surface factors (or too many patterns) the chunk's entries
-        are formed on the full stencil (c, 3 rows, n_off, 3 columns) and the stored entries of
-        the kept neighbours selected.
+        to 3 i, then shifted), by a compiled pass over all such rows
+        (:func:`~dolfinx_pdcuf.native.stencil_fill`: 0.11 s for the numpy copies of the full
+        S2's 48.7 M entries before). Chunk by chunk of rows (a chunk's rows are one contiguous
+        piece of data/indices), a chunk with a row that no template serves (surface factors,
+        too many patterns) is then formed on the full stencil (c, 3 rows, n_off, 3 columns)
+        and the stored entries of the kept neighbours selected.
         """
         if data.shape != (self.nnz,) or indices.shape != (self.nnz,):
             raise InputError(f"StencilRows.fill: data and indices of {self.nnz} entries needed, got {data.shape} and "
                              f"{indices.shape}.")
         table, z, blocks = self._nbrs.table, self._nbrs.zero, self._blocks
         n_off = table.shape[1]
-        templates, tid, cnt, start, n_rows = self._templates, self._tid, self._cnt, self._start, self._n_rows
+        templates, tid, start, n_rows = self._templates, self._tid, self._start, self._n_rows
         stored = self._stored.transpose(1, 0, 2)  # (row c, offset k, column d)
         pos9 = blocks.reshape(n_off, 9)
         neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
@@ -425,17 +439,14 @@ class StencilRows:
         step = max(1, _CSR_ENTRIES // (9 * n_off))
         tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
         itmp = np.empty(tmp.shape, dtype=indices.dtype)  # their column indices
-        for s in range(0, n_rows, step):  # chunks of rows, vectorised inside
+        if templates is not None and n_rows:  # every row a template serves, in one compiled pass
+            stencil_fill(tid, self._particles(0, n_rows), start, *templates.flat(), data, indices, col_offset)
+        for s in range(0, n_rows, step):  # the chunks with other rows, vectorised inside
             e = min(s + step, n_rows)
             c = e - s
             lo, hi = int(start[3 * s]), int(start[3 * e])
             if templates is not None and tid[s:e].min() >= 0:
-                ids = tid[s:e].tolist()
-                np.concatenate([templates.values[t] for t in ids], out=data[lo:hi])
-                np.concatenate([templates.columns[t] for t in ids], out=indices[lo:hi], casting="unsafe")
-                shift = 3 * self._particles(s, e).astype(indices.dtype) + col_offset
-                np.add(indices[lo:hi], np.repeat(shift, cnt[s:e].sum(axis=1)), out=indices[lo:hi])  # + 3 i
-                continue
+                continue  # written above
             idx = self._chunk_rows(s, e)
             tbl = table[idx]
             keep = self._kept(idx, tbl)
