@@ -181,12 +181,16 @@ class _RowTemplates:
         get = self.lookup.get
         ids = [get(k, -1) for k in keys]
         if min(ids) < 0:
-            for r, t in enumerate(ids):
-                if t < 0:
-                    t = get(keys[r], -1)
-                    if t < 0 and len(self.values) < _MAX_TEMPLATES:
-                        t = self._add(keys[r], rel[r], keep[r])
-                    ids[r] = t
+            miss = [r for r, t in enumerate(ids) if t < 0]
+            first: dict[int, int] = {}  # each new key's first row, in row order, while there is room
+            for r in miss:
+                if keys[r] not in first and len(self.values) + len(first) < _MAX_TEMPLATES:
+                    first[keys[r]] = r
+            if first:
+                rows = np.fromiter(first.values(), dtype=np.int64, count=len(first))
+                self._add_many(list(first), rel[rows], keep[rows])
+            for r in miss:
+                ids[r] = get(keys[r], -1)
             if self.rel_list:
                 self.rel = np.stack(self.rel_list)
                 self.row_counts = np.stack(self._counts)
@@ -208,19 +212,31 @@ class _RowTemplates:
                           np.concatenate(self.columns).astype(np.int32) if self.columns else empty_j)
         return self._flat
 
-    def _add(self, key: int, rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> int:
-        k = np.flatnonzero(keep)
-        rows = np.ascontiguousarray(self.neg[:, k, :])  # (3, kept, 3)
-        bonds = k[k != self.zero]
-        rows[:, np.searchsorted(k, self.zero), :] = self.pos9[bonds].sum(axis=0).reshape(3, 3)  # K_ii
-        stored = self.stored[:, k, :]
-        self.values.append(rows[stored])
-        col = 3 * rel[k][:, None] + np.arange(3, dtype=np.int32)
-        self.columns.append(np.broadcast_to(col, stored.shape)[stored])
-        self._counts.append(stored.reshape(3, -1).sum(axis=1))
-        self.rel_list.append(rel.copy())
-        self.lookup[key] = len(self.values) - 1
-        return len(self.values) - 1
+    def _add_many(self, keys: list[int], rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> None:
+        """Templates of new patterns (one per key; rel, keep: their rows (R, n_off)), formed together.
+
+        Per pattern the 3 rows on the full stencil ``-B_k`` with the diagonal block ``sum_k B_k``
+        over the kept bonds (summed in the order of the offsets, adding exact zeros for the
+        others), then the stored entries of the kept offsets in (row, offset, column) order.
+        """
+        n_off = self.pos9.shape[0]
+        r_new = len(keys)
+        bond = keep.copy()
+        bond[:, self.zero] = False
+        diag = (self.pos9[None, :, :] * bond[:, :, None]).sum(axis=1)  # (R, 9)
+        full = np.broadcast_to(self.neg, (r_new, 3, n_off, 3)).copy()
+        full[:, :, self.zero, :] = diag.reshape(r_new, 3, 3)
+        sel = keep[:, None, :, None] & self.stored[None]  # (R, 3 rows, n_off, 3 columns)
+        col = np.broadcast_to((3 * rel[:, :, None] + np.arange(3, dtype=np.int32))[:, None], sel.shape)
+        counts = sel.reshape(r_new, 3, -1).sum(axis=2)
+        ends = np.cumsum(counts.sum(axis=1))[:-1]
+        base = len(self.values)
+        self.values += np.split(full[sel], ends)
+        self.columns += np.split(col[sel], ends)
+        self._counts += list(counts.astype(np.int64))
+        self.rel_list += list(rel.copy())
+        for t, key in enumerate(keys):
+            self.lookup[key] = base + t
 
 
 def _stored_entries(blocks: npt.NDArray[np.float64], zero: int) -> npt.NDArray[np.bool_]:
