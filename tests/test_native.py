@@ -261,3 +261,30 @@ def test_stencil_fill_copies_templates_shifted(index_dtype) -> None:
         stencil_fill(np.array([2, -1, 0]), part, start, toff, tv, tj, data, indices)
     with pytest.raises(ValueError, match="contiguous entries"):
         stencil_fill(tid, part, start, toff, tv, tj, data[:5], indices)
+
+
+def test_pattern_keys_and_check_are_the_numpy_patterns() -> None:
+    """pattern_keys is the int32 (wrapping) product of the patterns with the multipliers; pattern_check clears the
+    ids whose template pattern differs; shapes that do not fit are refused.
+    """
+    from dolfinx_pdcuf.native import pattern_check, pattern_keys
+
+    rng = np.random.default_rng(5)
+    tbl = rng.integers(-1, 500, (200, 27)).astype(np.int32)
+    keep = (tbl >= 0) & (rng.random(tbl.shape) < 0.9)
+    rows = rng.integers(0, 500, 200).astype(np.int32)
+    mult = rng.integers(1, 2**31 - 1, 27, dtype=np.int32) | 1
+    pat = np.where(keep, tbl - rows[:, None], np.iinfo(np.int32).min)
+    with np.errstate(over="ignore"):
+        want = pat @ mult
+    np.testing.assert_array_equal(pattern_keys(tbl, keep, rows, mult), want)
+    patterns = np.concatenate([pat[:5], pat[:5] + 1])  # ids 0 - 4 match rows 0 - 4, ids 5 - 9 do not
+    ids = np.array([0, 6, 2, -1, 9] + [-1] * 195, dtype=np.int64)
+    assert pattern_check(tbl, keep, rows, patterns, ids) == 2
+    np.testing.assert_array_equal(ids[:5], [0, -1, 2, -1, -1])
+    with pytest.raises(ValueError, match="do not fit"):
+        pattern_keys(tbl, keep[:, :3], rows, mult)
+    with pytest.raises(ValueError, match="multipliers"):
+        pattern_keys(tbl, keep, rows, mult[:3])
+    with pytest.raises(ValueError, match="every id"):
+        pattern_check(tbl, keep, rows, patterns, np.full(200, 10, dtype=np.int64))

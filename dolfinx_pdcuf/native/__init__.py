@@ -18,7 +18,8 @@ source, the compiler command and the index type; later processes load the cached
   with one P in one accumulator. :func:`product_rows` is the plain
   product ``A P`` by the same kernel (sorted rows, which scipy's product does not give).
 * :func:`stencil_fill`: the rows of K^PD that copy a row template, written in one pass (the
-  stencil assembly's second step).
+  stencil assembly's second step); :func:`pattern_keys` and :func:`pattern_check` hash and
+  compare the neighbour patterns that pick the templates (its first step).
 * :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
   matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;
   called through ``ctypes`` and handed to petsc4py by its C API).
@@ -50,7 +51,8 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["galerkin_rows", "gather_rows", "library_path", "product_rows", "seq_sbaij", "stencil_fill"]
+__all__ = ["galerkin_rows", "gather_rows", "library_path", "pattern_check", "pattern_keys", "product_rows", "seq_sbaij",
+           "stencil_fill"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -120,6 +122,8 @@ _ARGTYPES = {
     "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 6 + [_I64] + [_P] * 12 + [_I64] + [_P] * 11 + [_I64, _P],
     "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
+    "pattern_keys": [_I64, _I64] + [_P] * 5,
+    "pattern_check": [_I64, _I64] + [_P] * 5,
 }
 
 
@@ -427,6 +431,49 @@ def stencil_fill(tid: npt.NDArray[np.int64], part: npt.NDArray[np.int32], start:
     if data.dtype != np.float64:
         raise ValueError(f"stencil_fill: data of type {data.dtype}; expected float64")
     return int(_kernel("stencil_fill", it)(n, *map(_ptr, arrays), int(col_offset), _ptr(data), _ptr(indices)))
+
+
+def _pattern_arrays(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray) -> tuple[npt.NDArray, ...]:
+    """The neighbour table rows, their kept mask (as bytes) and the particles, checked and contiguous."""
+    tbl = np.ascontiguousarray(tbl, dtype=np.int32)
+    keep = np.ascontiguousarray(keep, dtype=np.bool_)
+    rows = np.ascontiguousarray(rows, dtype=np.int32)
+    if tbl.ndim != 2 or keep.shape != tbl.shape or rows.shape != (tbl.shape[0],):
+        raise ValueError(f"neighbour patterns: table rows {tbl.shape}, kept mask {keep.shape} and particles "
+                         f"{rows.shape} do not fit together")
+    return tbl, keep.view(np.uint8), rows
+
+
+def pattern_keys(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray, mult: npt.NDArray) -> npt.NDArray[np.int32]:
+    """The hash of each row's neighbour pattern (``tbl - rows`` where kept, ``INT32_MIN`` where not) by ``mult``.
+
+    What ``np.where(keep, tbl - rows[:, None], INT32_MIN) @ mult`` gives in int32 (wrapping), without
+    forming the patterns: the row templates of the stencil assembly look them up by it.
+    """
+    tbl, keep, rows = _pattern_arrays(tbl, keep, rows)
+    mult = np.ascontiguousarray(mult, dtype=np.int32)
+    if mult.shape != (tbl.shape[1],):
+        raise ValueError(f"pattern_keys: {tbl.shape[1]} offsets need as many multipliers, got {mult.shape}")
+    keys = np.empty(tbl.shape[0], dtype=np.int32)
+    _kernel("pattern_keys", np.dtype(np.int32))(tbl.shape[0], tbl.shape[1], *map(_ptr, (tbl, keep, rows, mult, keys)))
+    return keys
+
+
+def pattern_check(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray, patterns: npt.NDArray,
+                  ids: npt.NDArray[np.int64]) -> int:
+    """Set ``ids[r] = -1`` where row r's neighbour pattern is not ``patterns[ids[r]]`` (a hash collision), in place.
+
+    Rows with a negative id are skipped. Returns the rows set to -1.
+    """
+    tbl, keep, rows = _pattern_arrays(tbl, keep, rows)
+    patterns = np.ascontiguousarray(patterns, dtype=np.int32)
+    if ids.dtype != np.int64 or ids.shape != (tbl.shape[0],) or not ids.flags.c_contiguous:
+        raise ValueError(f"pattern_check: ids must be {tbl.shape[0]} contiguous int64")
+    if patterns.ndim != 2 or patterns.shape[1] != tbl.shape[1] or (ids.size and ids.max() >= patterns.shape[0]):
+        raise ValueError(f"pattern_check: patterns {patterns.shape} do not hold every id of rows of {tbl.shape[1]} "
+                         "offsets")
+    return int(_kernel("pattern_check", np.dtype(np.int32))(tbl.shape[0], tbl.shape[1],
+                                                            *map(_ptr, (tbl, keep, rows, patterns, ids))))
 
 
 @functools.cache

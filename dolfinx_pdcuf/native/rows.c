@@ -281,3 +281,48 @@ int64_t stencil_fill(int64_t n, const int64_t *tid, const int32_t *part, const i
     }
     return written;
 }
+
+/*
+ * pattern_keys, pattern_check: the neighbour patterns of the stencil assembly's row templates
+ * (peridynamics.stiffness._RowTemplates.ids) without forming them. A row's pattern is, per
+ * offset k, tbl[r, k] - i[r] where keep[r, k] and INT32_MIN where not.
+ *
+ * pattern_keys: keys[r] = sum_k pattern[r, k] * mult[k] in wrapping 32-bit arithmetic (a hash).
+ * pattern_check: ids[r] = -1 where ids[r] >= 0 and the pattern differs from rel[ids[r]] (rows
+ * of n_off); returns the rows so changed.
+ */
+static inline int32_t pattern_at(const int32_t *tbl, const unsigned char *keep, const int32_t *i32,
+                                 int64_t r, int64_t n_off, int64_t k)
+{
+    return keep[r * n_off + k] ? (int32_t)(tbl[r * n_off + k] - i32[r]) : INT32_MIN;
+}
+
+int64_t pattern_keys(int64_t n, int64_t n_off, const int32_t *tbl, const unsigned char *keep,
+                     const int32_t *i32, const int32_t *mult, int32_t *keys)
+{
+    for (int64_t r = 0; r < n; ++r) {
+        uint32_t h = 0;
+        for (int64_t k = 0; k < n_off; ++k)
+            h += (uint32_t)pattern_at(tbl, keep, i32, r, n_off, k) * (uint32_t)mult[k];
+        keys[r] = (int32_t)h;
+    }
+    return n;
+}
+
+int64_t pattern_check(int64_t n, int64_t n_off, const int32_t *tbl, const unsigned char *keep,
+                      const int32_t *i32, const int32_t *rel, int64_t *ids)
+{
+    int64_t changed = 0;
+    for (int64_t r = 0; r < n; ++r) {
+        if (ids[r] < 0)
+            continue;
+        const int32_t *t = rel + ids[r] * n_off;
+        for (int64_t k = 0; k < n_off; ++k)
+            if (t[k] != pattern_at(tbl, keep, i32, r, n_off, k)) {
+                ids[r] = -1;
+                ++changed;
+                break;
+            }
+    }
+    return changed;
+}

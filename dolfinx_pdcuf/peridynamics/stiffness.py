@@ -36,7 +36,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.native import stencil_fill
+from dolfinx_pdcuf.native import pattern_check, pattern_keys, stencil_fill
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
@@ -176,8 +176,7 @@ class _RowTemplates:
     def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
             i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
         """Template of every row of a chunk, new patterns added; -1 for a row it cannot serve."""
-        rel = np.where(keep, tbl - i32[:, None], _MISSING)
-        keys = (rel @ self.mult).tolist()  # int32 arithmetic, wrapping: a hash, checked below
+        keys = pattern_keys(tbl, keep, i32, self.mult).tolist()  # int32 arithmetic, wrapping: a hash, checked below
         get = self.lookup.get
         ids = [get(k, -1) for k in keys]
         if min(ids) < 0:
@@ -188,18 +187,16 @@ class _RowTemplates:
                     first[keys[r]] = r
             if first:
                 rows = np.fromiter(first.values(), dtype=np.int64, count=len(first))
-                self._add_many(list(first), rel[rows], keep[rows])
+                rel = np.where(keep[rows], tbl[rows] - i32[rows, None], _MISSING)  # their patterns
+                self._add_many(list(first), rel, keep[rows])
             for r in miss:
                 ids[r] = get(keys[r], -1)
             if self.rel_list:
                 self.rel = np.stack(self.rel_list)
                 self.row_counts = np.stack(self._counts)
         out = np.asarray(ids, dtype=np.int64)
-        if not self.values:
-            return out
-        ok = out >= 0
-        ok &= (self.rel[out] == rel).all(axis=1)  # False at a hash collision (and at -1, whatever rel[-1] holds)
-        out[~ok] = -1
+        if self.values:
+            pattern_check(tbl, keep, i32, self.rel, out)  # -1 at a hash collision
         return out
 
     def flat(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]]:
