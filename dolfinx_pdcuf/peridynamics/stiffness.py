@@ -433,11 +433,12 @@ class StencilRows:
         only on its neighbour pattern, the kept offsets and j - i (one pattern for all bulk
         particles of a box): they are copied from one template per pattern (columns relative
         to 3 i, then shifted), by a compiled pass over all such rows
-        (:func:`~dolfinx_pdcuf.native.stencil_fill`: 0.11 s for the numpy copies of the full
-        S2's 48.7 M entries before). Chunk by chunk of rows (a chunk's rows are one contiguous
-        piece of data/indices), a chunk with a row that no template serves (surface factors,
-        too many patterns) is then formed on the full stencil (c, 3 rows, n_off, 3 columns)
-        and the stored entries of the kept neighbours selected.
+        (:func:`~dolfinx_pdcuf.native.stencil_fill`: 0.035 s for the full S2's 48.7 M entries,
+        against 0.09 - 0.10 s for numpy's copies and shifted add). Chunk by chunk of rows (a
+        chunk's rows are one contiguous piece of data/indices), a chunk with a row that no
+        template serves (surface factors, too many patterns) is then formed on the full
+        stencil (c, 3 rows, n_off, 3 columns) and the stored entries of the kept neighbours
+        selected.
         """
         if data.shape != (self.nnz,) or indices.shape != (self.nnz,):
             raise InputError(f"StencilRows.fill: data and indices of {self.nnz} entries needed, got {data.shape} and "
