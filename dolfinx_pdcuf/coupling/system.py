@@ -186,7 +186,6 @@ def _sbaij_from_upper(rows: TriangleRows, in_place: bool = False):
         S.setOption(S.Option.NEW_NONZERO_ALLOCATION_ERR, True)
         S.setValuesCSR(whole.indptr.astype(it, copy=False), whole.indices.astype(it, copy=False), whole.data)
         S.assemble()
-        del whole
     S.setOption(S.Option.SYMMETRIC, True)
     # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc)
     local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
@@ -838,19 +837,16 @@ def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = 
     one pass, no copy of the rows before the split. With ``triangles`` (K symmetric, the
     output rows ``layout.owned``) split into the triangles instead (:class:`TriangleRows`).
     """
-    if triangles:
-        upper, ghost, lower, abs_sums = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add,
-                                                    drop_zeros=drop_zeros, triangles=True,
-                                                    split=(layout.petsc, layout.lo, layout.hi))
-        if layout.comm.size > 2:  # the columns of several higher ranks: sorted per rank, not across
-            ghost.sort_indices()
-        ghost.has_sorted_indices = True
-        return TriangleRows(upper, ghost, lower, layout, abs_sums)
-    diag, off = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
-                            split=(layout.petsc, layout.lo, layout.hi))
+    parts = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
+                        split=(layout.petsc, layout.lo, layout.hi), triangles=triangles)
+    other = parts[1]  # the entries in other ranks' columns (the off-diagonal block, or the upper ones)
     if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
-        off.sort_indices()
-    off.has_sorted_indices = True
+        other.sort_indices()
+    other.has_sorted_indices = True
+    if triangles:
+        upper, ghost, lower, abs_sums = parts
+        return TriangleRows(upper, ghost, lower, layout, abs_sums)
+    diag, off = parts
     return SplitRows(diag, off, layout)
 
 

@@ -421,9 +421,8 @@ def stencil_fill(tid: npt.NDArray[np.int64], part: npt.NDArray[np.int32], start:
                          f"{n_t}; got {part.shape}, {start.shape}")
     if toff.size and (toff[0] < 0 or toff[-1] > min(tv.size, tj.size)):
         raise ValueError("stencil_fill: template offsets past the template arrays")
-    used = tid >= 0
-    if used.any() and not np.array_equal(start[3 * np.flatnonzero(used) + 3] - start[3 * np.flatnonzero(used)],
-                                         np.diff(toff)[tid[used]]):
+    used = np.flatnonzero(tid >= 0)
+    if used.size and not np.array_equal(start[3 * used + 3] - start[3 * used], np.diff(toff)[tid[used]]):
         raise ValueError("stencil_fill: a particle's rows are not as long as its template")
     if data.shape[0] < start[-1] or indices.shape[0] < start[-1] or not (data.flags.c_contiguous
                                                                         and indices.flags.c_contiguous):
