@@ -295,7 +295,8 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
     """Each rank's contributions C (rows and columns natural, any rows) summed into the rows each rank owns.
 
     Rows this rank owns are taken as they are; the others are sent to their owners by a
-    PETSc COO assembly (``MatSetValuesCOO`` with ADD) and added there. Collective.
+    PETSc COO assembly (``MatSetValuesCOO`` with ADD) and added there. Collective. C's rows
+    are sorted in place.
 
     Args:
         C: This rank's contributions (layout.n, n_cols), CSR.
@@ -310,8 +311,8 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
 
     Returns:
         The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural
-        columns; with ``split`` (on more than one rank) their :class:`SplitRows`; with
-        ``triangles`` their :class:`TriangleRows`.
+        columns (on N ranks sorted, without stored zeros); with ``split`` (on more than one
+        rank) their :class:`SplitRows`; with ``triangles`` their :class:`TriangleRows`.
     """
     comm = layout.comm
     if comm.size == 1:
@@ -343,11 +344,11 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
     got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
     if split or triangles:
         return _split_owned(C, layout, got, triangles)
-    rows = np.flatnonzero(np.diff(got.indptr))  # few: the rows another rank contributed to
-    local = sp.csr_array(C[layout.owned])
-    if rows.size == 0:
-        return local
-    return _replace_rows(local, rows, sp.csr_array(local[rows] + got[rows]))
+    # the owned rows of C merged with the other ranks' in one compiled pass (sorted rows, no stored
+    # zeros): on the full S2 the condensation's FE rows took 0.2 - 0.35 s on two ranks as a copy of the
+    # owned rows, a sparse sum of the received ones and a rebuild
+    C.sort_indices()  # in place
+    return gather_rows(C, n_cols, rows=layout.owned, add=(got,), drop_zeros=True)
 
 
 def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, triangles: bool = False
@@ -357,23 +358,6 @@ def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, triangle
     """
     C.sort_indices()  # in place
     return split_rows(C, layout, rows=layout.owned, add=(got,), triangles=triangles)
-
-
-def _replace_rows(A: sp.csr_array, rows: npt.NDArray[np.int64], R: sp.csr_array) -> sp.csr_array:
-    """A with its rows ``rows`` replaced by the rows of R (one pass over A's arrays, no sparse add)."""
-    counts = np.diff(A.indptr).astype(np.int64)
-    counts[rows] = np.diff(R.indptr)
-    indptr = np.concatenate([[0], np.cumsum(counts)])
-    keep = np.ones(A.shape[0], dtype=bool)
-    keep[rows] = False
-    src = np.repeat(keep, np.diff(A.indptr))
-    dst = np.repeat(keep, counts)
-    indices = np.empty(int(indptr[-1]), dtype=A.indices.dtype)
-    data = np.empty(int(indptr[-1]), dtype=A.data.dtype)
-    indices[dst], data[dst] = A.indices[src], A.data[src]
-    indices[~dst], data[~dst] = R.indices, R.data
-    idx = np.int32 if indptr[-1] < np.iinfo(np.int32).max else np.int64
-    return sp.csr_array((data, indices, indptr.astype(idx)), shape=A.shape)
 
 
 class CoupledSystem:
