@@ -57,6 +57,11 @@ import numpy as np
 #: by 2x from run to run, and a process that starts right after another has exited often finds
 #: its memory quicker, more so after a larger one.
 GROWTH_REPEATS = 3
+#: Rounds of part 1 (``--repeats``): each rank count runs once a round, the counts interleaved and the
+#: order reversed every other round; the table shows each phase's median, and the speed-ups of the
+#: runs of the same round are printed too (one pair of runs varied from 1.54 to 1.78 in solve-phase
+#: speed-up on this machine).
+PART1_REPEATS = 3
 
 #: Phases printed in part 1, in order: (label, keys summed; keys of model.times or info.times).
 #: "assemble" (the system(): layout + K rows) is shown through its parts.
@@ -214,17 +219,34 @@ def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True, keep_
 
 
 # ---------------------------------------------------------------------------------------- parts
-def part1(dx: float, ranks: list[int], keep_memory: bool = False) -> dict[int, dict]:
-    """S2 end to end on each rank count; prints the phase table."""
+def _median_run(runs: list[dict]) -> dict:
+    """The runs of one rank count as one record: every phase time, the SpMV time and every rank's peak
+    memory the median over the runs; the rest (dofs, iterations, u at A/B, ghosts) from the first run.
+    """
+    out = dict(runs[0])
+    keys = sorted(set().union(*(r["times"] for r in runs)))
+    out["times"] = {k: float(np.median([r["times"].get(k, 0.0) for r in runs])) for k in keys}
+    out["spmv"] = float(np.median([r["spmv"] for r in runs]))
+    out["per_rank"] = [dict(q, peak_mb=float(np.median([r["per_rank"][i]["peak_mb"] for r in runs])))
+                       for i, q in enumerate(runs[0]["per_rank"])]
+    out["runs"] = runs
+    return out
+
+
+def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int = 1) -> dict[int, dict]:
+    """S2 end to end on each rank count, ``repeats`` rounds; prints the phase table (medians)."""
     load0 = os.getloadavg()
-    res = {}
-    for n in ranks:
-        res[n] = launch(n, dx, keep_memory=keep_memory)
-        print(f"part 1: {n} rank(s) done ({res[n]['times']['wall']:.1f} s)", flush=True)
+    runs: dict[int, list[dict]] = {n: [] for n in ranks}
+    for rep in range(repeats):  # interleaved, every other round reversed: a slow spell hits every count
+        for n in (ranks if rep % 2 == 0 else ranks[::-1]):
+            runs[n].append(launch(n, dx, keep_memory=keep_memory))
+            print(f"part 1, round {rep + 1}: {n} rank(s) done ({runs[n][-1]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
+    res = {n: _median_run(runs[n]) for n in ranks}
     r1 = res[ranks[0]]
     print(f"\n## Part 1: S2 L9-PD, dx = {dx:g}, route condensed-gmg, end to end"
-          + (f" (GLIBC_TUNABLES={KEEP_MEMORY})" if keep_memory else ""))
+          + (f" (GLIBC_TUNABLES={KEEP_MEMORY})" if keep_memory else "")
+          + (f"; the median of {repeats} rounds" if repeats > 1 else ""))
     lv = " > ".join(str(v) for k, v in r1["dofs"].items() if k.startswith("mg_level"))
     print(f"PD dofs {r1['pd_dofs']} ({r1['particles']} particles), FE dofs {r1['fe_dofs']}, condensed "
           f"{r1['dofs']['system']} (GMG levels {lv}); nonzeros of K {r1['spmv_nnz']}")
@@ -266,9 +288,20 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False) -> dict[int, d
         uA, uB = -res[n]["u_AB"][0][2], -res[n]["u_AB"][1][2]
         print(f"{n} rank(s): -u_z(A) = {uA:.6f}, -u_z(B) = {uB:.6f}, residual {res[n]['residual']:.1e}")
     if len(ranks) > 1:
-        a, b = np.asarray(r1["u_AB"]), np.asarray(res[ranks[-1]]["u_AB"])
-        print(f"A/B agreement {ranks[0]} vs {ranks[-1]} ranks: max |du| / max |u| = "
-              f"{float(np.abs(a - b).max() / np.abs(a).max()):.1e}")
+        a = np.asarray(r1["u_AB"])
+        agree = max(float(np.abs(np.asarray(r["u_AB"]) - a).max() / np.abs(a).max())
+                    for n in ranks for r in runs[n])
+        print(f"A/B agreement {ranks[0]} vs {ranks[-1]} ranks: max |du| / max |u| = {agree:.1e}"
+              + (f" (every run against the first on {ranks[0]} rank(s))" if repeats > 1 else ""))
+    if repeats > 1 and len(ranks) > 1:
+        def solve(r):
+            return sum(r["times"].get(k, 0.0) for k in SOLVE_PHASES)
+        per = [solve(runs[ranks[0]][k]) / solve(runs[ranks[-1]][k]) for k in range(repeats)]
+        walls = [runs[ranks[0]][k]["times"]["wall"] / runs[ranks[-1]][k]["times"]["wall"] for k in range(repeats)]
+        print(f"Per round ({ranks[0]} against {ranks[-1]} ranks, the runs of the same round): solve-phase speed-up "
+              + ", ".join(f"{x:.2f}" for x in per) + "; total " + ", ".join(f"{x:.2f}" for x in walls)
+              + f". {ranks[0]} rank(s), total: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[0]])
+              + f" s; {ranks[-1]} ranks: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[-1]]) + " s.")
     print(f"Times: the slowest rank's per phase; 'total' is the wall time of the child from the build to A/B, "
           "'other' what the phases do not cover (load vector, gathers, checks). "
           f"SpMV-eq = phase time / the median time of one MatMult "
@@ -447,6 +480,8 @@ def main() -> None:
     ap.add_argument("--memory", choices=("default", "kept", "both"), default="both",
                     help="part 1 with glibc's default allocator, with freed memory kept (GLIBC_TUNABLES), or both "
                          "side by side (default)")
+    ap.add_argument("--repeats", type=int, default=PART1_REPEATS,
+                    help=f"rounds of part 1 (interleaved; medians printed; default {PART1_REPEATS})")
     ap.add_argument("--costs", help="part 3 alone: the JSON file a previous run wrote with --save")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--dx", type=float, default=1.0, help=argparse.SUPPRESS)
@@ -463,9 +498,11 @@ def main() -> None:
         raise SystemExit(f"--parts {args.parts!r}: expected a comma-separated subset of 1,2,3")
     ranks = [int(v) for v in args.ranks.split(",")]
     dx = 2.0 if args.quick else 1.0
-    res1 = part1(dx, ranks, keep_memory=args.memory == "kept") if "1" in parts else None
+    if args.repeats < 1:
+        raise SystemExit(f"--repeats {args.repeats}: at least 1")
+    res1 = part1(dx, ranks, keep_memory=args.memory == "kept", repeats=args.repeats) if "1" in parts else None
     if "1" in parts and args.memory == "both":
-        kept = part1(dx, ranks, keep_memory=True)
+        kept = part1(dx, ranks, keep_memory=True, repeats=args.repeats)
         compare_memory(res1, kept, ranks)
     res2 = part2() if "2" in parts else None
     saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2}
