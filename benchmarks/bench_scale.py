@@ -27,16 +27,19 @@ Three parts, each run in child processes so that every run's peak memory
    invocation; alone it needs ``--costs FILE`` (the JSON a previous run saved with
    ``--save FILE``).
 
-Part 1 runs twice by default (``--memory both``): with glibc's default allocator and with freed
-memory kept by the process (``GLIBC_TUNABLES``, :data:`KEEP_MEMORY`), and prints the two side by
-side. glibc gives every freed block above its mmap threshold (at most 32 MB) back to the system,
+Part 1 runs :data:`PART1_REPEATS` rounds (``--repeats``; the rank counts interleaved, the order
+reversed every other round), prints each phase's median and the speed-ups of each round's runs,
+and that twice by default (``--memory both``): with glibc's default allocator and with freed
+memory kept by the process (``GLIBC_TUNABLES``, :data:`KEEP_MEMORY`), the two side by side. After
+it, :func:`first_touch` measures how fast the machine gives memory new to a process, to one
+process and to two at once. glibc gives every freed block above its mmap threshold (at most 32 MB) back to the system,
 so each large temporary of the assembly and the condensation is page-faulted in afresh; on this
 virtual machine first-touched memory costs about a second per GB.
 
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
-[--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at 2.1 GB on 1
-rank and 1.3 GB per rank on 2, about 90 s for the three parts; run nothing else heavy beside
-it). mpiexec is taken from the folder of ``sys.executable``.
+[--repeats 3] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
+2.1 GB on 1 rank and 1.4 GB per rank on 2, about 5 minutes for the three parts; run nothing else
+heavy beside it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
 from __future__ import annotations
@@ -340,6 +343,40 @@ def compare_memory(plain: dict[int, dict], kept: dict[int, dict], ranks: list[in
           "large temporary is page-faulted in afresh; with these tunables the process keeps and reuses it.")
 
 
+_TOUCH = ("import sys, time, numpy as np; n = int(float(sys.argv[1]) * 2**30 / 8); t = time.perf_counter(); "
+          "a = np.empty(n); a[::512] = 1.0; print(time.perf_counter() - t)")
+
+
+def first_touch(gb: float = 1.0, pause: float = 15.0) -> dict:
+    """How fast this machine gives memory new to a process, and whether two processes get it at once.
+
+    Each probe runs after ``pause`` seconds idle (a virtual machine may hand freed memory back to
+    its host within seconds, and the next process then waits for it again): one child process
+    writes to ``2 gb`` GB of fresh memory (one value per 4 kB page); two children ``gb`` GB each
+    at the same time; the one child again. Returns the times and the ratio of the two-process
+    time to the mean of the one-process times (0.5 when two processes are served in parallel,
+    1 when one after the other).
+    """
+    def run(n: int) -> float:
+        time.sleep(pause)
+        procs = [subprocess.Popen([sys.executable, "-c", _TOUCH, str(2 * gb / n)], stdout=subprocess.PIPE, text=True)
+                 for _ in range(n)]
+        return max(float(q.communicate()[0]) for q in procs)
+    one_a, two, one_b = run(1), run(2), run(1)
+    one = 0.5 * (one_a + one_b)
+    return {"gb": 2 * gb, "pause": pause, "one_s": [one_a, one_b], "two_s": two, "ratio": two / one}
+
+
+def print_first_touch(ft: dict) -> None:
+    """The line of :func:`first_touch`."""
+    a, b = ft["one_s"]
+    print(f"\nMemory new to a process on this machine (each probe after {ft['pause']:g} s idle): {ft['gb']:g} GB in "
+          f"one process {a:.2f} s and {b:.2f} s ({a / ft['gb']:.2f} and {b / ft['gb']:.2f} s per GB); half of it in "
+          f"each of two processes at once {ft['two_s']:.2f} s, {ft['ratio']:.2f} of the one process's time (0.5 if "
+          "the two are served in parallel, 1.0 if one after the other). Every rank's first touch of the memory it "
+          "uses is inside the phase times above.")
+
+
 def part2() -> list[dict]:
     """The quick S2 with the PD zones 1x, 2x and 4x as long, 1 rank; per-PD-dof cost relative to the base."""
     load0 = os.getloadavg()
@@ -504,8 +541,12 @@ def main() -> None:
     if "1" in parts and args.memory == "both":
         kept = part1(dx, ranks, keep_memory=True, repeats=args.repeats)
         compare_memory(res1, kept, ranks)
+    touch = None
+    if "1" in parts:
+        touch = first_touch()
+        print_first_touch(touch)
     res2 = part2() if "2" in parts else None
-    saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2}
+    saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2, "first_touch": touch}
     if "3" in parts:
         if res1 is not None:
             costs = costs_from(res1, res2)
