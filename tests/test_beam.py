@@ -270,6 +270,39 @@ def test_kronecker_assembly_matches_nucleus_loop():
     assert np.abs(K - Kq).max() < 1e-10 * np.abs(K).max()
 
 
+@pytest.mark.parametrize("kin", ["L4", "L9", "TE2"])
+def test_stiffness_rows_are_those_of_the_whole_stiffness(kin):
+    """Rows of K^FE assembled alone (a rank's rows): the same to the bit as the whole matrix's, over
+    segments with and without a footprint and a node between them; a sectioned kernel (LE) caches
+    nothing for them; a Taylor one is sliced from the (cached) whole. Bad ranges are refused.
+    """
+    s = pc.CrossSection.rectangle(10.0, 10.0, MAT, element=kin if kin.startswith("L") else "L4", mesh_size=2.0,
+                                  footprints={"hole": pc.Rect(-2, 2, -2, 2)})
+    segs = [pc.BeamSegment(0, 5), pc.BeamSegment(5, 10, exclude_footprints=("hole",))]
+    b = pc.Beam(s, kin, pc.AxialMesh((0.0, 2.5, 5.0, 7.5, 10.0), "B3"), segments=segs)
+    whole = pc.Beam(s, kin, pc.AxialMesh((0.0, 2.5, 5.0, 7.5, 10.0), "B3"), segments=segs).stiffness()
+    n = b.num_dofs
+    for lo, hi in [(0, n), (0, 1), (n // 3, n // 2), (n // 2, n // 2), (n - 4, n), (7, 3 * b.M * 3 + 5)]:
+        R = b.stiffness_rows(lo, hi)
+        ref = whole[lo:hi]
+        assert R.shape == ref.shape == (hi - lo, n)
+        assert np.array_equal(R.indptr, ref.indptr) and np.array_equal(R.indices, ref.indices)
+        assert np.array_equal(R.data, ref.data)
+        assert (b._K is None) == kin.startswith("L")
+    tail = pc.Beam(s, kin, pc.AxialMesh.uniform(10.0, 20.0, 2, "B2"), name="tail")
+    model = pc.BeamModel([b, tail], [pc.Clamp(0.0)])
+    K = model.stiffness()
+    N = model.num_dofs
+    for lo, hi in [(0, N), (n - 3, n + 4), (n, N), (5, 5)]:
+        R = model.stiffness_rows(lo, hi)
+        assert R.shape == (hi - lo, N) and (R != K[lo:hi]).nnz == 0
+    for bad in [(-1, 3), (3, 2), (0, n + 1), (0.5, 2)]:
+        with pytest.raises(pc.InputError, match="stiffness_rows"):
+            b.stiffness_rows(*bad)
+    with pytest.raises(pc.InputError, match="stiffness_rows"):
+        model.stiffness_rows(0, N + 1)
+
+
 @pytest.mark.parametrize(
     "make, match",
     [

@@ -183,6 +183,26 @@ def test_pd_stiffness_of_several_ties_from_the_stencil_equals_the_bsr_path(bar, 
     assert np.abs(fast.data - slow.data).max() <= 1e-14 * np.abs(slow.data).max()
 
 
+@pytest.mark.parametrize("route", ["condensed-gmg", "condensed", "kkt"])
+def test_the_coupled_solve_holds_K_FE_once_and_takes_the_reactions_from_its_K_U(route) -> None:
+    """K^FE's rows go into K straight from the beams, which cache nothing (K holds them once); the
+    reactions of the solution come from the solve's K U (on the CG routes from the kept rows of the
+    supported dofs once K is released), the same to the bit as K^FE U.
+    """
+    from dolfinx_pdcuf.coupling import routes
+
+    model = build(bar_scene("L9").scene).hybrid
+    sol = routes.solve(model, route)
+    bm = model.beam_model
+    assert all(b._K is None for b in bm.beams)
+    fe = sol.beam_solution()
+    assert all(b._K is None for b in bm.beams)
+    ref = bm.stiffness() @ sol.fe_dofs - bm.load_vector() + (model.B.T @ sol.lam)[model.fe_dofs]
+    assert np.array_equal(fe.residual_forces[fe.fixed], ref[fe.fixed])
+    assert np.abs(fe.residual_forces - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert np.abs(fe.residual_forces[fe.fixed]).max() > 0.0  # the reactions
+
+
 def test_an_iterative_condensed_solve_releases_K_and_recovers_from_its_tied_rows() -> None:
     """CG routes free K once Kc is formed (the multigrid's set-up no longer holds both): lambda comes from the
     tied rows of K that are kept (the same rows, the same sums: bit for bit), K U at the other free dofs from

@@ -552,7 +552,8 @@ class HybridModel:
             # a pair-stencil block is planned here and written straight into K (no copy of K^PD)
             parts = [self.pd_rows_part(b, np.arange(blk.n_dofs)) for b, blk in enumerate(self.blocks)]
             t1 = time.perf_counter()
-            parts.append(self.beam_model.stiffness())
+            # K^FE's rows straight from the beams (nothing cached there: K holds them once)
+            parts.append(self.beam_model.stiffness_rows(0, self.beam_model.num_dofs))
             t2 = time.perf_counter()
             self._K = block_diag_csr(parts)
             self.times["assemble_pd"] = t1 - t0 + time.perf_counter() - t2  # the writing of K is the PD rows'
@@ -853,10 +854,12 @@ class HybridModel:
             if Kcv is None:
                 KU = system.K_times(U)
                 KU_t = KU[tied]
-            else:
-                KU_t = system.tied_times(U)
+            else:  # K U whole: the kept rows at the tied and supported dofs, Kc v at the others
+                KU_k = system.kept_times(U)
+                KU_t = KU_k[: tied.size]
                 KU = np.zeros(self.num_dofs)
                 KU[tied] = KU_t
+                KU[self.constrained_dofs()] = KU_k[tied.size:]
                 KU[self._free(also=tied)] = Kcv - sp.csr_array(Z[tied]).T @ KU_t
             lam = F[tied] - KU_t
         times = {**times, **info.times, "recover": 0.0}
@@ -880,7 +883,7 @@ class HybridModel:
             residual_equilibrium=float(np.linalg.norm(r)) / (nF if nF > 0 else 1.0),
             residual_constraint=BU, constraint_relative=BU / (umax if umax > 0 else 1.0),
             times=times, solve=info, scale=scale)
-        return HybridSolution(self, U, lam, hinfo)
+        return HybridSolution(self, U, lam, hinfo, KU=KU)
 
 
 def _disjoint(sets: list[npt.NDArray[np.int64]]) -> bool:
@@ -926,14 +929,19 @@ class HybridSolution:
         U: All dofs in the global layout (supported dofs are 0).
         lam: Multipliers, 3 per tied particle in the row order of B (force on the beam).
         info: The :class:`HybridSolveInfo`.
+
+    ``KU`` (optional): K U over all dofs as the solve formed it; :meth:`beam_solution` takes
+    K^FE U from it instead of assembling K^FE.
     """
 
     def __init__(self, model: HybridModel, U: npt.NDArray[np.float64], lam: npt.NDArray[np.float64],
-                 info: HybridSolveInfo) -> None:
+                 info: HybridSolveInfo, KU: npt.NDArray[np.float64] | None = None) -> None:
         self.model = model
         self.U = U
         self.lam = lam
         self.info = info
+        # K U over all dofs, as the solve formed it (the reactions read its FE part; None: from K^FE)
+        self._KU = KU
 
     def pd_displacement(self, block: int = 0) -> npt.NDArray[np.float64]:
         """Particle displacements (N, 3) of a PD block."""
@@ -952,7 +960,9 @@ class HybridSolution:
         m = self.model
         bm = m.beam_model
         Ufe = self.fe_dofs
-        res = bm.stiffness() @ Ufe - bm.load_vector() + (m.B.T @ self.lam)[m.fe_dofs]
+        # K^FE U from the solve's K U (K is block diagonal): no K^FE assembled or held for it
+        KU_fe = bm.stiffness() @ Ufe if self._KU is None else self._KU[m.fe_dofs]
+        res = KU_fe - bm.load_vector() + (m.B.T @ self.lam)[m.fe_dofs]
         info = self.info.solve if self.info.solve is not None else SolveInfo(bm.num_dofs, 0.0, 0, 0)
         return BeamSolution(bm, Ufe, res, bm.constrained_dofs(), info)
 

@@ -424,17 +424,30 @@ class CoupledSystem:
         if self._K is None:
             return
         m = self.model
-        tied = m.tied_dofs()
-        lay = self.layout.subset(tied)  # the tied dofs, each with its owner
-        self._tied_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, tied[lay.owned])]))
+        kept = self._kept_dofs()
+        lay = self.layout.subset(kept)  # the kept dofs, each with its owner
+        self._tied_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, kept[lay.owned])]))
         self._K = None
         if self.comm.size == 1:
             m.free_stiffness()
 
+    def _kept_dofs(self) -> npt.NDArray[np.int64]:
+        """The dofs whose rows of K :meth:`release_stiffness` keeps: the tied ones (``model.tied_dofs()``
+        order), then the supported ones (``model.constrained_dofs()`` order: their K U gives the reactions).
+        """
+        m = self.model
+        return np.concatenate([m.tied_dofs(), m.constrained_dofs()]).astype(np.int64)
+
     def tied_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """``(K U)`` at the tied dofs (``model.tied_dofs()`` order), replicated, from their rows alone. Collective."""
+        return self.kept_times(U)[: self.model.tied_dofs().size]
+
+    def kept_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """``(K U)`` at the tied dofs, then at the supported ones (:meth:`_kept_dofs`), replicated, from their
+        rows alone once K is released. Collective.
+        """
         if self._K is not None or self._tied_rows is None:
-            return self.K_times(np.asarray(U))[self.model.tied_dofs()]
+            return self.K_times(np.asarray(U))[self._kept_dofs()]
         lay, rows = self._tied_rows
         return lay.gather_array(rows @ U)
 
@@ -454,7 +467,12 @@ class CoupledSystem:
             parts.append((model.pd_rows_part(b, d), sl.start))
         t2 = time.perf_counter()
         fe = owned[owned >= model.fe_offset] - model.fe_offset
-        parts.append((sp.csr_array(model.beam_model.stiffness())[fe], model.fe_offset))
+        bm = model.beam_model
+        if fe.size == 0 or fe[-1] - fe[0] + 1 == fe.size:  # a range (the owners): only these rows are assembled
+            fe_rows = bm.stiffness_rows(int(fe[0]) if fe.size else 0, int(fe[-1]) + 1 if fe.size else 0)
+        else:
+            fe_rows = sp.csr_array(bm.stiffness())[fe]
+        parts.append((fe_rows, model.fe_offset))
         t3 = time.perf_counter()
         K = stack_rows(parts, model.num_dofs)
         self.times.update(assemble_pd=t2 - t1 + time.perf_counter() - t3, assemble_fe=t3 - t2)

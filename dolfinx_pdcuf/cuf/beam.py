@@ -316,6 +316,29 @@ class Beam:
             self._K = self._assemble()
         return self._K
 
+    def stiffness_rows(self, lo: int, hi: int) -> sp.csr_array:
+        """Rows ``[lo, hi)`` of K^FE (reduced layout, all columns), the same to the bit as those of
+        :meth:`stiffness`.
+
+        From the cache if K^FE is assembled; else a sectioned kernel (LE, HL) assembles only the
+        blocks of the axial nodes those rows belong to, and caches nothing (a rank's rows of a
+        distributed model: on the full S2, L9, the whole K^FE holds 8.8 M entries, 0.105 GB).
+        Taylor kernels, whose K^FE is small, are assembled whole (and cached) and sliced.
+
+        Raises:
+            InputError: If not ``0 <= lo <= hi <= num_dofs``.
+        """
+        n = self.num_dofs
+        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 0 <= lo <= hi <= n):
+            raise InputError(f"Beam {self.name!r}: stiffness_rows({lo!r}, {hi!r}) needs integers 0 <= lo <= hi <= "
+                             f"{n} (the beam's dofs).")
+        if self._K is not None or self._dense_kernels():
+            return sp.csr_array(self.stiffness()[int(lo):int(hi)])
+        if lo == hi:
+            return sp.csr_array((0, n))
+        node = np.flatnonzero(self.used)[[lo, hi - 1]] // (3 * self.M)
+        return sp.csr_array(self._assemble_sparse((int(node[0]), int(node[1]) + 1))[int(lo):int(hi)])
+
     def material_law(self, name: str) -> npt.NDArray[np.float64]:
         """6 x 6 constitutive matrix C of section material ``name`` as the beam uses it (Poisson-corrected if set)."""
         C = np.asarray(self.section.materials[name].C, dtype=float)
@@ -375,16 +398,20 @@ class Beam:
         indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=M))])
         return _BlockKernel(indptr, cols, V, np.array([np.any(V[pq]) for pq in range(9)]))
 
-    def _assemble(self) -> sp.csr_array:
-        """K^FE: dense 3M x 3M node blocks when every section integral is dense (Taylor), block CSR otherwise."""
+    def _dense_kernels(self) -> bool:
+        """Whether every section integral is dense (Taylor expansions): K^FE of dense node blocks."""
         integrals = [self.expansion.integrals(cells[self.section.cell_component[cells] == ci]).S
                      for cells in self._seg_cells for ci in range(len(self.section.components))
                      if np.any(self.section.cell_component[cells] == ci)]
-        if all(isinstance(S, np.ndarray) for Ss in integrals for row in Ss for S in row):
+        return all(isinstance(S, np.ndarray) for Ss in integrals for row in Ss for S in row)
+
+    def _assemble(self) -> sp.csr_array:
+        """K^FE: dense 3M x 3M node blocks when every section integral is dense (Taylor), block CSR otherwise."""
+        if self._dense_kernels():
             return self._assemble_dense([self._section_kernels(cells) for cells in self._seg_cells])
         return self._assemble_sparse()
 
-    def _assemble_sparse(self) -> sp.csr_array:
+    def _assemble_sparse(self, nodes: tuple[int, int] | None = None) -> sp.csr_array:
         """Sparse section kernels (LE, HL): K = sum_seg sum_pq A^{pq}_seg (x) G^{pq}_seg written straight into CSR.
 
         Node pairs (j, i) that share an element get the axial coefficients A^{pq}_{ji} of each segment
@@ -393,6 +420,8 @@ class Beam:
         to the same segments. The block-CSR positions follow from the patterns (rows j s in order,
         columns i tau in order), so nothing is sorted or summed as COO; exact zeros are dropped. The
         entries are those of the Kronecker sum bit for bit (same products, summed in the same order).
+        With ``nodes = (j0, j1)`` only the rows of the axial nodes ``j0 <= j < j1`` are assembled
+        (the others are empty): each block is computed on its own, so those rows are the same.
         """
         ax = self.axial
         nn, M, npe = ax.num_nodes, self.M, ax.connectivity.shape[1]
@@ -421,6 +450,9 @@ class Beam:
         np.add.at(coef, inv, np.concatenate(pcoef))
         pair, seg = ukey // ns, ukey % ns  # sorted by (j, i), then segment
         upair, first, count = np.unique(pair, return_index=True, return_counts=True)
+        if nodes is not None:  # the pairs of the rows asked for (every node has its diagonal pair)
+            keep = (upair // nn >= nodes[0]) & (upair // nn < nodes[1])
+            upair, first, count = upair[keep], first[keep], count[keep]
         Jp, Ip = upair // nn, upair % nn
         # pairs grouped by the segments they belong to
         sig = np.full((upair.size, int(count.max())), -1, dtype=np.int64)

@@ -35,7 +35,7 @@ from dolfinx_pdcuf.cuf.loads import (
 )
 from dolfinx_pdcuf.cuf.quadrature import cell_quadrature, line_quadrature, patch_quadrature
 from dolfinx_pdcuf.errors import InputError, OutsideDomainError, SingularSystemError
-from dolfinx_pdcuf.linalg import block_diag_csr
+from dolfinx_pdcuf.linalg import block_diag_csr, stack_rows
 from dolfinx_pdcuf.solvers import SolveInfo, solve_linear
 
 __all__ = ["BeamModel", "BeamSolution"]
@@ -128,6 +128,27 @@ class BeamModel:
             K = block_diag_csr(parts)
         self.times["assemble_fe"] = time.perf_counter() - t
         return K
+
+    def stiffness_rows(self, lo: int, hi: int) -> sp.csr_array:
+        """Rows ``[lo, hi)`` of K^FE (all beams, global FE numbering, all columns), the same to the bit as
+        those of :meth:`stiffness`, assembled from each beam's rows
+        (:meth:`~dolfinx_pdcuf.cuf.beam.Beam.stiffness_rows`: nothing else is assembled or cached for
+        sectioned kernels). A rank's FE rows of a distributed model.
+
+        Raises:
+            InputError: If not ``0 <= lo <= hi <= num_dofs``.
+        """
+        n = self.num_dofs
+        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 0 <= lo <= hi <= n):
+            raise InputError(f"BeamModel.stiffness_rows({lo!r}, {hi!r}): needs integers 0 <= lo <= hi <= {n} "
+                             "(the FE dofs).")
+        parts, off = [], 0
+        for b in self.beams:
+            a, z = max(int(lo), off), min(int(hi), off + b.num_dofs)
+            if a < z:
+                parts.append((b.stiffness_rows(a - off, z - off), off))
+            off += b.num_dofs
+        return stack_rows(parts, n) if parts else sp.csr_array((0, n))
 
     def constrained_dofs(self) -> npt.NDArray[np.int64]:
         """Global FE dofs fixed by the supports (sorted, unique)."""
