@@ -38,7 +38,7 @@ virtual machine first-touched memory costs about a second per GB.
 
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
 [--repeats 3] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
-2.1 GB on 1 rank and 1.4 GB per rank on 2, about 5 minutes for the three parts; run nothing else
+2.0 GB on 1 rank and 1.3 GB per rank on 2, about 5 minutes for the three parts; run nothing else
 heavy beside it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
@@ -466,7 +466,7 @@ def part3(costs: dict) -> None:
           "s = n / P^(1/3), g/o = ((s + 2m)^3 - s^3) / s^3, last column) reaches g/o = 0.5 only at "
           f"P = {p_blocks:.0f}. On 1 rank the same formula gives "
           f"{(c_asm + c_cond + c_mg + its * c_it) * N:.0f} s. What the projection leaves out: the present code "
-          "builds the scene (positions, neighbour tables), B, Z, the prolongations and K^FE whole on every rank "
+          "builds the scene (positions, neighbour tables), B, Z and the prolongations whole on every rank "
           "(O(N) time and memory per rank, about the 1-rank build time and memory scaled to N), and the "
           "coarse-level factorisation, whose size the hierarchy sets.")
 
