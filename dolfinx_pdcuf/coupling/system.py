@@ -398,7 +398,7 @@ class CoupledSystem:
         t1 = time.perf_counter()
         self.B = model.B
         self.F = model.load_vector()
-        self._tied_rows: tuple[DofLayout, sp.csr_array] | None = None
+        self._kept_rows: tuple[DofLayout, sp.csr_array] | None = None
         self.times = {"layout": t1 - t0}
         self._K: sp.csr_array | None = self._assemble()
 
@@ -412,12 +412,14 @@ class CoupledSystem:
         return self._K
 
     def release_stiffness(self) -> None:
-        """Free this rank's rows of K (on one rank the model's cached K too), keeping those of the tied dofs.
+        """Free this rank's rows of K (on one rank the model's cached K too), keeping those of the tied
+        and the supported dofs.
 
         What a condensed solve does once Kc is formed, when no extended-precision residual
         needs K: its rows are then the largest array nobody reads until the recovery, which
-        needs only the tied rows (:meth:`tied_times`; K U on the other free dofs follows from
-        Kc v, :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensed_solution`). On the
+        needs only the tied rows (the multipliers) and the supported ones (the reactions;
+        :meth:`kept_times`; K U on the other free dofs follows from Kc v,
+        :meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensed_solution`). On the
         full S2 on one rank the peak went from 2.67 to 2.17 GB (K holds 0.69 GB).
         :attr:`K_local` assembles K again on first use.
         """
@@ -426,7 +428,7 @@ class CoupledSystem:
         m = self.model
         kept = self._kept_dofs()
         lay = self.layout.subset(kept)  # the kept dofs, each with its owner
-        self._tied_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, kept[lay.owned])]))
+        self._kept_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, kept[lay.owned])]))
         self._K = None
         if self.comm.size == 1:
             m.free_stiffness()
@@ -446,9 +448,9 @@ class CoupledSystem:
         """``(K U)`` at the tied dofs, then at the supported ones (:meth:`_kept_dofs`), replicated, from their
         rows alone once K is released. Collective.
         """
-        if self._K is not None or self._tied_rows is None:
+        if self._K is not None or self._kept_rows is None:
             return self.K_times(np.asarray(U))[self._kept_dofs()]
-        lay, rows = self._tied_rows
+        lay, rows = self._kept_rows
         return lay.gather_array(rows @ U)
 
     def _assemble(self) -> sp.csr_array:
