@@ -297,9 +297,8 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
         print(f"A/B agreement {ranks[0]} vs {ranks[-1]} ranks: max |du| / max |u| = {agree:.1e}"
               + (f" (every run against the first on {ranks[0]} rank(s))" if repeats > 1 else ""))
     if repeats > 1 and len(ranks) > 1:
-        def solve(r):
-            return sum(r["times"].get(k, 0.0) for k in SOLVE_PHASES)
-        per = [solve(runs[ranks[0]][k]) / solve(runs[ranks[-1]][k]) for k in range(repeats)]
+        per = [_cost(runs[ranks[0]][k], SOLVE_PHASES, False) / _cost(runs[ranks[-1]][k], SOLVE_PHASES, False)
+               for k in range(repeats)]
         walls = [runs[ranks[0]][k]["times"]["wall"] / runs[ranks[-1]][k]["times"]["wall"] for k in range(repeats)]
         print(f"Per round ({ranks[0]} against {ranks[-1]} ranks, the runs of the same round): solve-phase speed-up "
               + ", ".join(f"{x:.2f}" for x in per) + "; total " + ", ".join(f"{x:.2f}" for x in walls)

@@ -440,10 +440,6 @@ class CoupledSystem:
         m = self.model
         return np.concatenate([m.tied_dofs(), m.constrained_dofs()]).astype(np.int64)
 
-    def tied_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """``(K U)`` at the tied dofs (``model.tied_dofs()`` order), replicated, from their rows alone. Collective."""
-        return self.kept_times(U)[: self.model.tied_dofs().size]
-
     def kept_times(self, U: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """``(K U)`` at the tied dofs, then at the supported ones (:meth:`_kept_dofs`), replicated, from their
         rows alone once K is released. Collective.
@@ -470,8 +466,10 @@ class CoupledSystem:
         t2 = time.perf_counter()
         fe = owned[owned >= model.fe_offset] - model.fe_offset
         bm = model.beam_model
-        if fe.size == 0 or fe[-1] - fe[0] + 1 == fe.size:  # a range (the owners): only these rows are assembled
-            fe_rows = bm.stiffness_rows(int(fe[0]) if fe.size else 0, int(fe[-1]) + 1 if fe.size else 0)
+        if fe.size == 0:
+            fe_rows = bm.stiffness_rows(0, 0)
+        elif fe[-1] - fe[0] + 1 == fe.size:  # a range (the owners): only these rows are assembled
+            fe_rows = bm.stiffness_rows(int(fe[0]), int(fe[-1]) + 1)
         else:
             fe_rows = sp.csr_array(bm.stiffness())[fe]
         parts.append((fe_rows, model.fe_offset))

@@ -148,6 +148,9 @@ class BeamModel:
             if a < z:
                 parts.append((b.stiffness_rows(a - off, z - off), off))
             off += b.num_dofs
+        if len(parts) == 1 and parts[0][0].shape[1] == n and parts[0][0].indices.dtype == np.int32 \
+                and parts[0][0].has_canonical_format:
+            return parts[0][0]  # one beam: its rows are new and as stack_rows would write them (no copy)
         return stack_rows(parts, n) if parts else sp.csr_array((0, n))
 
     def constrained_dofs(self) -> npt.NDArray[np.int64]:
