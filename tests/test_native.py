@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows, library_path, product_rows, seq_sbaij
+from dolfinx_pdcuf.native import RowWriter, galerkin_rows, gather_rows, library_path, product_rows, seq_sbaij
 
 
 def _case(index_dtype, seed: int = 0):
@@ -118,6 +118,61 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
         gather_rows(A, n, triangles=True)
     with pytest.raises(ValueError, match="triangles"):
         gather_rows(A, n, split=(np.arange(n), 0, n - 1), triangles=True)
+
+
+def _same(a, b) -> bool:
+    return (a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+            and np.array_equal(a.data, b.data))
+
+
+@pytest.mark.parametrize("form", ["plain", "split", "triangles"])
+def test_row_writer_in_pieces_writes_what_one_gather_writes(form) -> None:
+    """The output rows written piece by piece, each piece from its own matrix of rows (a column map, a row
+    selection and additions per piece), are those of one gather over the stacked pieces, to the bit.
+    """
+    n = 150
+    A = _symmetric(n, 5, np.dtype(np.int32))
+    rng = np.random.default_rng(7)
+    keep = np.sort(rng.choice(n, 120, replace=False))  # the columns kept, renumbered 0 .. 119
+    cmap = np.full(n, -1)
+    cmap[keep] = np.arange(keep.size)
+    rows = keep  # the kept rows, as a condensation takes them: square and symmetric in the new numbering
+    add = sp.csr_array(sp.random(rows.size, keep.size, density=0.05, random_state=3))
+    add = sp.csr_array(add + add.T[:rows.size])  # any additions (symmetry is not needed for the split forms)
+    m = keep.size
+    split = {"plain": None, "split": (np.arange(m), 20, 20 + m), "triangles": (np.arange(m), 0, m)}[form]
+    tri = form == "triangles"
+    if form == "split":  # a rank owning [20, 20 + m) of m + 40 columns: columns numbered in a wider space
+        m_cols = m + 40
+        cmap2 = np.where(cmap >= 0, cmap + 20, -1)
+        split = (np.arange(m_cols), 20, 20 + rows.size)
+        add2 = sp.csr_array((add.data, add.indices + 20, add.indptr), shape=(rows.size, m_cols))
+    else:
+        m_cols, cmap2, add2 = m, cmap, add
+    whole = gather_rows(A, m_cols, rows=rows, column_map=cmap2, add=(add2,), drop_zeros=True, split=split,
+                        triangles=tri)
+    cut = [0, 7, 40, 41, 90, rows.size]
+    writer = RowWriter(rows.size, m_cols, A.nnz + add2.nnz, split=split, triangles=tri)
+    for a, b in zip(cut[:-1], cut[1:]):
+        lo, hi = int(rows[a]), int(rows[b - 1]) + 1  # each piece its own matrix: rows lo .. hi - 1 of A
+        piece = sp.csr_array(A[lo:hi])
+        writer.write(piece, rows=rows[a:b] - lo, column_map=cmap2, add=(add2[a:b],), drop_zeros=True)
+    got = writer.result()
+    if form == "plain":
+        assert _same(got, whole)
+    else:
+        assert all(_same(x, y) for x, y in zip(got[:3] if tri else got, whole[:3] if tri else whole))
+        if tri:
+            assert np.array_equal(got[3], whole[3])
+    with pytest.raises(ValueError, match="rows written"):
+        RowWriter(3, m_cols, 10).result()
+    w = RowWriter(2, n, 10)
+    with pytest.raises(ValueError, match="more rows"):
+        w.write(A, rows=[0, 1, 2])
+    with pytest.raises(ValueError, match="capacity"):
+        w.write(A, rows=[0, 1])  # more entries than its room of 10
+    with pytest.raises(ValueError, match="int32"):
+        RowWriter(2, 2**31, 10)
 
 
 def test_seq_sbaij_works_on_the_upper_triangle_arrays() -> None:

@@ -295,6 +295,37 @@ def test_stencil_rows_written_into_a_stacked_matrix(surface: str, monkeypatch: p
         plan_a.fill(np.empty(plan_a.nnz - 1), np.empty(plan_a.nnz - 1, dtype=np.int32))
 
 
+@pytest.mark.parametrize("surface", ["none", "energy"])
+def test_stencil_rows_filled_in_pieces_are_the_whole(surface: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """fill(particles=(first, last)) writes those particles' rows alone (entries from 0, the row pointer of
+    piece_indptr): the pieces side by side are the whole fill, bit for bit, the template rows and the
+    others (surface factors); a range outside the rows or arrays of the wrong size are refused.
+    """
+    monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 20 * 9 * 123)  # several chunks of the non-template path
+    block = l_block(surface)
+    n = block.n_particles
+    rows = np.sort(np.random.default_rng(3).choice(n, 2 * n // 3, replace=False))
+    plan = stiffness.StencilRows(block.neighbours, block.blocks, rows, surface, block.surface,
+                                 np.flatnonzero(block.x[:, 1] < 1.0))
+    whole = plan.matrix()
+    unit = plan.piece_unit
+    assert (unit == 1) == (surface == "none")  # templates serve every row without surface factors
+    cut = [0, unit, 3 * unit, rows.size] if unit > 1 else [0, 1, 17, 60, rows.size]
+    for a, b in zip(cut[:-1], cut[1:]):
+        m = plan.entries(a, b)
+        data, indices = np.empty(m), np.empty(m, dtype=np.int32)
+        plan.fill(data, indices, particles=(a, b))
+        ptr = plan.piece_indptr(a, b)
+        part = sp.csr_array(whole[3 * a: 3 * b])
+        assert np.array_equal(ptr, part.indptr) and np.array_equal(indices, part.indices)
+        assert np.array_equal(data, part.data)
+    assert plan.entries(0, rows.size) == plan.nnz
+    with pytest.raises(InputError, match="outside"):
+        plan.fill(np.empty(0), np.empty(0, dtype=np.int32), particles=(5, rows.size + 1))
+    with pytest.raises(InputError, match="entries needed"):
+        plan.fill(np.empty(1), np.empty(1, dtype=np.int32), particles=(0, 2))
+
+
 @pytest.mark.parametrize("surface", ["none", "volume"])
 def test_csr_rows_drop_several_disjoint_sets(surface: str) -> None:
     """Several disjoint dropped sets (one per tie) in one pass = remove_bonds_among once per set; a

@@ -225,3 +225,72 @@ def test_an_iterative_condensed_solve_releases_K_and_recovers_from_its_tied_rows
     kept = routes.solve(model, "condensed-gmg", refine=True)  # the extended residual reads K: not released
     assert system._K is not None
     assert np.linalg.norm(kept.U - sol.U) <= 1e-11 * np.linalg.norm(sol.U)
+
+
+def _same(a, b) -> bool:
+    """The same CSR arrays, to the bit."""
+    a, b = sp.csr_array(a), sp.csr_array(b)
+    return (a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+            and np.array_equal(a.data, b.data))
+
+
+@pytest.mark.parametrize("scene", ["bar", "bar-lps", "ibeam-quick"])
+def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkeypatch) -> None:
+    """A system made without K forms its rows in pieces inside a releasing condensation (K is never held
+    whole); Kc in every form and the kept rows are those of the whole K to the bit, with pieces of a few
+    particles (many pieces per zone) and with a zone of its own assembly (LPS, held as one piece).
+    """
+    from dolfinx_pdcuf.coupling import system as system_module
+    from dolfinx_pdcuf.coupling.system import CoupledSystem
+    from dolfinx_pdcuf.scene.builtin import ibeam_scene
+
+    if scene == "bar":
+        case = bar_scene("L9")
+    elif scene == "bar-lps":
+        case = bar_scene("L9", dx=2.0, nu=0.3, pd_material="lps")
+    else:
+        case = ibeam_scene("TE2", dx=2.0)
+    model = build(case.scene).hybrid
+    monkeypatch.setattr(system_module, "PIECE_ENTRIES", 5000)
+    for split, triangles in ((False, False), (True, False), (True, True)):
+        whole = CoupledSystem(model)
+        *_, A, _ = whole.condensed(split=split, triangles=triangles, release=True)
+        assert not whole.holds_stiffness
+        pieces = CoupledSystem(model, stiffness=False)
+        assert not pieces.holds_stiffness
+        *_, B, _ = pieces.condensed(split=split, triangles=triangles, release=True)
+        assert not pieces.holds_stiffness and pieces.times["assemble_pd"] > 0.0
+        if triangles:
+            assert all(_same(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost", "lower"))
+            assert np.array_equal(A.abs_row_sums, B.abs_row_sums)
+        else:
+            assert _same(A, B)
+        assert _same(whole._kept_rows[1], pieces._kept_rows[1])
+        model.free_stiffness()
+    n_zone = model.blocks[0].n_dofs
+    plan = system_module._RowPieces(pieces, np.zeros(0, dtype=np.int64))._plan
+    stencil = scene != "bar-lps"
+    assert (len([p for p in plan if p[0] < n_zone]) > 3) == stencil  # a stencil zone in many pieces
+    K = pieces.K_local  # assembled whole when asked
+    assert _same(K, model.stiffness())
+
+
+def test_a_condensed_solve_that_does_not_refine_never_holds_K_whole(monkeypatch) -> None:
+    """The CG routes make the system without K: the condensation forms K's rows in pieces, keeps the rows
+    of the tied and supported dofs and nothing else; the solution is the one of a system that held K.
+    """
+    from dolfinx_pdcuf.coupling import routes
+    from dolfinx_pdcuf.coupling import system as system_module
+
+    assembled = []
+    original = system_module.CoupledSystem._assemble
+    monkeypatch.setattr(system_module.CoupledSystem, "_assemble", lambda self: assembled.append(1) or original(self))
+    model = build(bar_scene("L9").scene).hybrid
+    sol = routes.solve(model, "condensed-gmg")
+    assert not assembled and model._K is None and not model.system().holds_stiffness
+    assert sol.info.times["assemble"] > 0.0 and sol.info.times["system"] > 0.0
+    ref_model = build(bar_scene("L9").scene).hybrid
+    ref_model.system()  # K held before the solve: condensed from it, then released
+    ref = routes.solve(ref_model, "condensed-gmg")
+    assert assembled
+    assert np.array_equal(sol.U, ref.U) and np.array_equal(sol.lam, ref.lam)

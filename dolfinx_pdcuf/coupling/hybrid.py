@@ -339,13 +339,17 @@ class HybridModel:
         self._F: npt.NDArray[np.float64] | None = None
         self._system: CoupledSystem | None = None
 
-    def system(self) -> CoupledSystem:
+    def system(self, stiffness: bool = True) -> CoupledSystem:
         """The assembled problem distributed over ``comm`` (cached).
 
         See :class:`~dolfinx_pdcuf.coupling.system.CoupledSystem`.
+
+        Args:
+            stiffness: When the system is made here, assemble its rows of K now (False: when
+                first asked, or in pieces by a condensation that releases them).
         """
         if self._system is None:
-            self._system = CoupledSystem(self)
+            self._system = CoupledSystem(self, stiffness=stiffness)
         return self._system
 
     def _check_supported(self) -> None:
@@ -758,14 +762,17 @@ class HybridModel:
                           "the options of the condensed solve")
         refine = _refine(refine, options)
         t0 = time.perf_counter()
-        system = self.system()
+        # without refinement K is not read again before the recovery, which needs only the rows
+        # release_stiffness keeps: a new system then forms K's rows in pieces inside the condensation
+        system = self.system(stiffness=refine)
         t1 = time.perf_counter()
+        in_pieces = not (refine or system.holds_stiffness)
         # as PETSc holds them: on N ranks split by column owner, for SBAIJ into the triangles
-        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True, triangles=symmetric_storage)
-        if not refine:  # K is not read again before the recovery, which needs only its tied rows
-            system.release_stiffness()
+        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True, triangles=symmetric_storage, release=not refine)
         t2 = time.perf_counter()
-        times = {**self.times, **system.times, "assemble": t1 - t0, "system": t2 - t1}
+        # K's rows formed in pieces by the condensation count as the assembly's
+        inside = sum(system.times[k] for k in ("assemble_pd", "assemble_fe")) if in_pieces else 0.0
+        times = {**self.times, **system.times, "assemble": t1 - t0 + inside, "system": t2 - t1 - inside}
         callback, extra = None, {}
         if ksp_setup is not None:  # first: its products' temporaries and PETSc's copy of Kc are not held at once
             callback, t_mg, extra = ksp_setup(system, Kc_rows, indep, lay)

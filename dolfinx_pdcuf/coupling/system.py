@@ -10,13 +10,15 @@ PETSc matrix a route solves, distributed by rows (MPIAIJ):
 * :meth:`CoupledSystem.kkt`: the scaled saddle-point matrix ``[[K_ff, s B_f^T], [s B_f, 0]]``;
   a multiplier row lives with the rank of its tied particle (its slave dof).
 * :meth:`CoupledSystem.condensed`: ``Kc = Z^T K Z`` computed as ``sum_r Z_r^T (K_r Z)`` over
-  the ranks' rows r; the products are local (scipy), and PETSc sums the few rows that land on
-  another rank (the FE rows that tied particles contribute to) by its COO assembly.
+  the ranks' rows r; the products are local, and PETSc sums the few rows that land on
+  another rank (the FE rows that tied particles contribute to) by its COO assembly. A solve
+  that releases K afterwards (the CG routes) forms K's rows in pieces inside it, so that K is
+  never held whole (:class:`_RowPieces`).
 * :meth:`CoupledSystem.galerkin`: the same for a multigrid level, ``P^T A P``.
 
 What is replicated on every rank (small next to the matrices): the scene's geometry (section
-meshes, particle positions, neighbour tables), the beam model (K^FE is assembled whole on
-every rank and each keeps its rows), B and the condensation map Z, the load vector, and the
+meshes, particle positions, neighbour tables), the beam model (each rank assembles only its
+rows of K^FE), B and the condensation map Z, the load vector, and the
 solution (gathered by a PETSc scatter so that output and evaluation work as in serial). Zones
 with a symmetry plane and materials with their own assembly (LPS) are assembled whole on
 every rank, and each keeps its rows.
@@ -40,7 +42,7 @@ from mpi4py import MPI
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
-from dolfinx_pdcuf.native import galerkin_rows, gather_rows, product_rows, seq_sbaij
+from dolfinx_pdcuf.native import RowWriter, galerkin_rows, gather_rows, product_rows, seq_sbaij
 from dolfinx_pdcuf.solvers import set_norm_inf
 
 __all__ = ["CoupledSystem", "SBAIJOperator", "SplitRows", "TriangleRows", "petsc_from_rows",
@@ -365,6 +367,9 @@ class CoupledSystem:
 
     Args:
         model: The coupled model; its communicator distributes the system.
+        stiffness: Assemble this rank's rows of K now; else when first asked (:attr:`K_local`),
+            or in pieces by a condensation that releases them (:meth:`condensed`), which then
+            never holds K whole.
 
     The system refers to its model weakly (the model caches its system; a strong reference
     both ways would keep every cut model of a crack growth alive until the garbage collector
@@ -376,7 +381,8 @@ class CoupledSystem:
         B: The coupling rows (ties, then beam joints), replicated, CSR.
         F: The load vector, replicated.
         grids: Grid indices of every PD block's particles (what the multigrid coarsens).
-        times: Assembly times: ``assemble_pd``, ``assemble_fe``, ``layout``.
+        times: Assembly times: ``assemble_pd``, ``assemble_fe`` (of the last assembly of K's rows,
+            whole or in pieces), ``layout``.
     """
 
     @property
@@ -388,7 +394,7 @@ class CoupledSystem:
                              "its system() is used.")
         return m
 
-    def __init__(self, model: Any) -> None:
+    def __init__(self, model: Any, stiffness: bool = True) -> None:
         t0 = time.perf_counter()
         self._model = weakref.ref(model)
         self.comm = model.comm
@@ -400,7 +406,7 @@ class CoupledSystem:
         self.F = model.load_vector()
         self._kept_rows: tuple[DofLayout, sp.csr_array] | None = None
         self.times = {"layout": t1 - t0}
-        self._K: sp.csr_array | None = self._assemble()
+        self._K: sp.csr_array | None = self._assemble() if stiffness else None
 
     @property
     def K_local(self) -> sp.csr_array:
@@ -410,6 +416,11 @@ class CoupledSystem:
         if self._K is None:
             self._K = self._assemble()
         return self._K
+
+    @property
+    def holds_stiffness(self) -> bool:
+        """Whether this rank's rows of K are assembled and held (not released, not left to be formed)."""
+        return self._K is not None
 
     def release_stiffness(self) -> None:
         """Free this rank's rows of K (on one rank the model's cached K too), keeping those of the tied
@@ -425,13 +436,19 @@ class CoupledSystem:
         """
         if self._K is None:
             return
-        m = self.model
-        kept = self._kept_dofs()
-        lay = self.layout.subset(kept)  # the kept dofs, each with its owner
-        self._kept_rows = (lay, sp.csr_array(self._K[np.searchsorted(self.layout.owned, kept[lay.owned])]))
+        lay, rows = self._kept_layout()
+        self._kept_rows = (lay, sp.csr_array(self._K[rows]))
         self._K = None
         if self.comm.size == 1:
-            m.free_stiffness()
+            self.model.free_stiffness()
+
+    def _kept_layout(self) -> tuple[DofLayout, npt.NDArray[np.int64]]:
+        """The layout of the kept dofs (:meth:`_kept_dofs`, each with its owner) and the positions of this
+        rank's among its rows of K, in the order of the kept dofs.
+        """
+        kept = self._kept_dofs()
+        lay = self.layout.subset(kept)
+        return lay, np.searchsorted(self.layout.owned, kept[lay.owned])
 
     def _kept_dofs(self) -> npt.NDArray[np.int64]:
         """The dofs whose rows of K :meth:`release_stiffness` keeps: the tied ones (``model.tied_dofs()``
@@ -464,19 +481,23 @@ class CoupledSystem:
             d = owned[(owned >= sl.start) & (owned < sl.stop)] - sl.start
             parts.append((model.pd_rows_part(b, d), sl.start))
         t2 = time.perf_counter()
-        fe = owned[owned >= model.fe_offset] - model.fe_offset
-        bm = model.beam_model
-        if fe.size == 0:
-            fe_rows = bm.stiffness_rows(0, 0)
-        elif fe[-1] - fe[0] + 1 == fe.size:  # a range (the owners): only these rows are assembled
-            fe_rows = bm.stiffness_rows(int(fe[0]), int(fe[-1]) + 1)
-        else:
-            fe_rows = sp.csr_array(bm.stiffness())[fe]
-        parts.append((fe_rows, model.fe_offset))
+        parts.append((self._fe_rows(), model.fe_offset))
         t3 = time.perf_counter()
         K = stack_rows(parts, model.num_dofs)
         self.times.update(assemble_pd=t2 - t1 + time.perf_counter() - t3, assemble_fe=t3 - t2)
         return K
+
+    def _fe_rows(self) -> sp.csr_array:
+        """This rank's rows of K^FE (FE columns): assembled alone if they are a range (the owners give one)."""
+        model = self.model
+        owned = self.layout.owned
+        fe = owned[owned >= model.fe_offset] - model.fe_offset
+        bm = model.beam_model
+        if fe.size == 0:
+            return bm.stiffness_rows(0, 0)
+        if fe[-1] - fe[0] + 1 == fe.size:  # a range: only these rows are assembled
+            return bm.stiffness_rows(int(fe[0]), int(fe[-1]) + 1)
+        return sp.csr_array(sp.csr_array(bm.stiffness())[fe])
 
     # ------------------------------------------------------------------ products
     def K_times(self, U: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -585,7 +606,7 @@ class CoupledSystem:
         return A, rhs, lay, free, s
 
     # ------------------------------------------------------------------ condensed
-    def condensed(self, split: bool = False, triangles: bool = False
+    def condensed(self, split: bool = False, triangles: bool = False, release: bool = False
                   ) -> tuple[sp.csr_array, npt.NDArray[np.int64], DofLayout, sp.csr_array | SplitRows | TriangleRows,
                              npt.NDArray[np.float64]]:
         """The condensed system ``Z^T K Z v = Z^T F``, rows distributed.
@@ -603,6 +624,14 @@ class CoupledSystem:
             triangles: On any number of ranks, give them split into their triangles
                 (:class:`TriangleRows`), for SBAIJ storage: PETSc takes the upper one without
                 a conversion, and the multigrid's Galerkin products read both.
+            release: Free K's rows once Kc is formed (:meth:`release_stiffness`). If they are
+                not assembled (a system made with ``stiffness=False``, or released before), K
+                is then never held whole: its rows are formed in pieces of about
+                :data:`PIECE_ENTRIES` entries (:class:`_RowPieces`), each read for the columns
+                of the tied dofs, formed again and written into Kc, and dropped; only the rows
+                :meth:`release_stiffness` keeps are held. On the full S2 the peak went from 2.08
+                to 1.85 - 1.91 GB on one rank (K holds 0.69 GB, but Kc and the coupling products
+                are then the peak) and the condensation from 2.3 to 2.0 s.
 
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
@@ -612,8 +641,17 @@ class CoupledSystem:
         """
         Z, indep = self.model.condensation()
         lay = self.layout.subset(indep)
-        Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split and self.comm.size > 1,
-                             triangles=triangles)
+        split = split and self.comm.size > 1
+        if release and self._K is None:
+            kept_lay, kept = self._kept_layout()
+            pieces = _RowPieces(self, kept)
+            Kc = _condensed_rows(pieces, self.layout.owned, Z, indep, lay, split=split, triangles=triangles)
+            self._kept_rows = (kept_lay, pieces.kept_rows())
+            self.times.update(pieces.times)
+        else:
+            Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split, triangles=triangles)
+            if release:
+                self.release_stiffness()
         return Z, indep, lay, Kc, Z.T @ self.F
 
     def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False
@@ -744,7 +782,115 @@ def _fingerprint(model: Any) -> tuple[Any, ...]:
 
 
 
-def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.csr_array,
+#: Entries of a piece of K's rows when the condensation forms them in pieces (:class:`_RowPieces`):
+#: 2 M entries, 24 MB of values and columns, reused from piece to piece.
+PIECE_ENTRIES = 2_000_000
+
+
+class _RowPieces:
+    """This rank's rows of K in pieces, in the order of its dofs: for a condensation that never holds K whole.
+
+    Iterating gives ``(s, e, rows, col_offset)``: the rows ``owned[s:e]`` of K (CSR, sorted,
+    the columns of their block, which starts at ``col_offset`` in the natural numbering). A
+    pair-stencil zone's rows are planned once (:class:`~dolfinx_pdcuf.peridynamics.stiffness.StencilRows`)
+    and written, about :data:`PIECE_ENTRIES` entries at a time, into one pair of arrays that
+    every piece reuses (so they are faulted in once): a piece is valid until the next. The
+    rows of other zones (their own assembly) and of K^FE are formed on the first pass and held.
+    Every pass gives the same rows, to the bit.
+
+    Args:
+        system: The coupled system (its model and layout).
+        kept: Positions among this rank's rows whose rows to keep (:meth:`kept_rows`).
+        max_entries: The entries of a stencil piece (default :data:`PIECE_ENTRIES`).
+
+    Attributes:
+        times: ``assemble_pd`` and ``assemble_fe``: the time spent forming rows, all passes.
+    """
+
+    def __init__(self, system: CoupledSystem, kept: npt.NDArray[np.int64], max_entries: int | None = None) -> None:
+        max_entries = PIECE_ENTRIES if max_entries is None else int(max_entries)
+        model = system.model
+        owned = system.layout.owned
+        self._system, self._n_cols = system, int(model.num_dofs)
+        self._kept = np.asarray(kept, dtype=np.int64)
+        self._kept_parts: list[tuple[npt.NDArray[np.int64], sp.csr_array, int]] | None = None
+        self.times = {"assemble_pd": 0.0, "assemble_fe": 0.0}
+        t0 = time.perf_counter()
+        self._plan: list[tuple[int, int, Any, int, tuple[int, int] | None]] = []
+        pos, width = 0, 0
+        for b in range(len(model.blocks)):
+            sl = model.block_dofs(b)
+            d = owned[(owned >= sl.start) & (owned < sl.stop)] - sl.start
+            if d.size == 0:
+                continue
+            part = model.pd_rows_part(b, d)
+            if hasattr(part, "fill"):  # planned: pieces of particles cut where the entries pass max_entries
+                first = part.piece_indptr(0, d.size // 3, np.int64)[::3]
+                cuts = np.searchsorted(first, np.arange(max_entries, first[-1], max_entries))
+                unit = part.piece_unit  # cut where the rows come out as in the whole, to the bit
+                bounds = np.unique(np.concatenate([[0], (cuts // unit) * unit, [d.size // 3]]))
+                for a, z in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+                    self._plan.append((pos + 3 * a, pos + 3 * z, part, sl.start, (a, z)))
+                    width = max(width, part.entries(a, z))
+            else:
+                self._plan.append((pos, pos + d.size, _canonical(part), sl.start, None))
+            pos += d.size
+        self.times["assemble_pd"] += time.perf_counter() - t0
+        n_fe = owned.size - pos
+        if n_fe:
+            self._plan.append((pos, pos + n_fe, None, model.fe_offset, None))  # K^FE's rows: on the first pass
+        self._width = width
+
+    def __iter__(self):
+        data = np.empty(self._width)
+        indices = np.empty(self._width, dtype=np.int32)
+        first_pass = self._kept_parts is None
+        if first_pass:
+            self._kept_parts = []
+        for k, (s, e, part, off, piece) in enumerate(self._plan):
+            t0 = time.perf_counter()
+            if part is None:
+                part = _canonical(self._system._fe_rows(), in_place=True)  # new rows, this object's own
+                self._plan[k] = (s, e, part, off, None)
+                self.times["assemble_fe"] += time.perf_counter() - t0
+            if piece is None:
+                rows = part
+            else:
+                a, z = piece
+                m = part.entries(a, z)
+                part.fill(data[:m], indices[:m], particles=piece)
+                rows = sp.csr_array((e - s, part.shape[1]))  # the arrays set: no copy of the views
+                rows.data, rows.indices, rows.indptr = data[:m], indices[:m], part.piece_indptr(a, z)
+                rows.has_sorted_indices = True
+                self.times["assemble_pd"] += time.perf_counter() - t0
+            if first_pass:  # the kept rows of this piece (their position among the kept ones, rows, offset)
+                at = np.flatnonzero((self._kept >= s) & (self._kept < e))
+                if at.size:
+                    self._kept_parts.append((at, sp.csr_array(rows[self._kept[at] - s]), off))
+            yield s, e, rows, off
+
+    def kept_rows(self) -> sp.csr_array:
+        """The rows of ``kept`` (after a pass), in its order, natural columns."""
+        if self._kept_parts is None:
+            raise RuntimeError("_RowPieces.kept_rows: no pass over the rows yet (internal inconsistency)")
+        at = np.concatenate([p[0] for p in self._kept_parts] + [np.zeros(0, dtype=np.int64)])
+        stacked = stack_rows([(p[1], p[2]) for p in self._kept_parts], self._n_cols)
+        return sp.csr_array(stacked[np.argsort(at, kind="stable")])
+
+
+def _canonical(M: Any, in_place: bool = False) -> sp.csr_array:
+    """M as CSR with sorted rows and no duplicates (as :func:`~dolfinx_pdcuf.linalg.stack_rows` writes it),
+    on a copy unless ``in_place``.
+    """
+    M = M if isinstance(M, sp.csr_array) else sp.csr_array(M)
+    if not M.has_canonical_format:
+        if not in_place:
+            M = M.copy()
+        M.sum_duplicates()
+    return M
+
+
+def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int64], Z: sp.csr_array,
                     indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False,
                     triangles: bool = False) -> sp.csr_array | SplitRows | TriangleRows:
     """This rank's rows of ``Kc = Z^T K Z`` from its rows of K, using the structure of Z.
@@ -765,17 +911,21 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
 
     The second lands in the rows of the dofs that D depends on (FE dofs, possibly another
     rank's: summed by :func:`owned_rows_summed`). ``K_r[indep rows, indep]`` is then read in
-    one compiled pass (:func:`~dolfinx_pdcuf.native.gather_rows`) and written into the result:
+    one compiled pass (:class:`~dolfinx_pdcuf.native.RowWriter`) and written into the result:
     K's entries through a column map, merged with the product terms, so no temporary has the
     size of K. Zero values are not stored (as in a sparse product); the rows are sorted.
 
+    K's rows are read twice, first for ``K_r[:, D]``, then for the result: whole, or piece by
+    piece (:class:`_RowPieces`, formed again for the second pass), which gives the same
+    result to the bit.
+
     Args:
-        K_rows: This rank's rows of K (in the order of ``owned``), natural columns.
+        K_rows: This rank's rows of K (in the order of ``owned``), natural columns; or their
+            pieces (:class:`_RowPieces`).
         owned: The natural dofs of those rows.
         Z: The condensation map (num_dofs, n_indep).
         indep: The independent dofs (ascending).
         layout: The layout of the independent dofs (``layout.owned``: the rows of the result).
-
         split: Return the rows split as PETSc takes them (:class:`SplitRows`), each entry
             written into its part: no array of the size of the result is written twice, and
             there is no separate hand-over pass.
@@ -789,7 +939,15 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     Raises:
         RuntimeError: If Z is not the identity on the independent dofs (internal inconsistency).
     """
-    K, Z = sp.csr_array(K_rows), sp.csr_array(Z)
+    if isinstance(K_rows, _RowPieces):
+        pieces: Any = K_rows
+    else:
+        K = sp.csr_array(K_rows)
+        if not K.has_sorted_indices:
+            K = K.copy()
+            K.sort_indices()
+        pieces = [(0, K.shape[0], K, 0)]
+    Z = sp.csr_array(Z)
     n, ni = Z.shape
     z_len = np.diff(Z.indptr)
     head = Z.indptr[indep]
@@ -804,13 +962,24 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     code = np.full(n, -1, dtype=np.int32 if 2 * n < np.iinfo(np.int32).max else np.int64)
     code[indep] = np.arange(ni)
     code[dep] = -2 - np.arange(dep.size)
+    dep_col = np.where(code <= -2, -2 - code, -1)  # the dependent index of a column, -1 for the others
     row_code = code[owned]
     ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
+
+    # first pass: K_r[:, D], one compiled pass per piece (few entries: the neighbours of tied dofs),
+    # and the entries of the independent rows (the room of the result)
+    KD_parts, room = [], 0
+    for s, e, rows, off in pieces:
+        # a copy of the few entries, so that the output's room (the piece's size) is freed at once
+        KD_parts.append((gather_rows(rows, dep.size, column_map=dep_col[off: off + rows.shape[1]]).copy(), 0))
+        a, b = np.searchsorted(ri, [s, e])
+        room += int(np.diff(rows.indptr)[ri[a:b] - s].sum())
+    KD = stack_rows(KD_parts, dep.size)
+    del KD_parts
 
     # the product terms of the independent rows, before their K entries are read:
     # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
-    KD = sp.csr_array(K[:, dep])  # one pass over K's columns; few entries (the neighbours of tied dofs)
     T1 = product_rows(sp.csr_array(KD[ri]), ZD)  # sorted rows, as the pass below merges them
     T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
     T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
@@ -821,14 +990,20 @@ def _condensed_rows(K_rows: sp.csr_array, owned: npt.NDArray[np.int64], Z: sp.cs
     del KD, T1t, Tdd
     T2.sort_indices()  # in place (the kernel merges sorted rows)
 
-    # the independent rows in one pass (compiled): K's entries in the independent columns
-    # (through ``code``: the others are negative), merged with the product terms T1 and T2
-    if not K.has_sorted_indices:
-        K = K.copy()
-        K.sort_indices()
-    if split or triangles:
-        return split_rows(K, layout, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True, triangles=triangles)
-    return gather_rows(K, ni, rows=ri, column_map=code, add=(T1, T2), drop_zeros=True)
+    # second pass: the independent rows, piece by piece (compiled): K's entries in the independent
+    # columns (through ``code``: the others are negative), merged with the product terms T1 and T2
+    room += T1.nnz + T2.nnz
+    it = np.int64 if max(room, ni) >= np.iinfo(np.int32).max else np.int32
+    splitting = split or triangles
+    writer = RowWriter(ri.size, ni, room, split=(layout.petsc, layout.lo, layout.hi) if splitting else None,
+                       triangles=triangles, index_dtype=it)
+    for s, e, rows, off in pieces:
+        a, b = np.searchsorted(ri, [s, e])
+        if a < b:
+            writer.write(rows, rows=ri[a:b] - s, column_map=code[off: off + rows.shape[1]],
+                         add=(T1[a:b], T2[a:b]), drop_zeros=True)
+    parts = writer.result()
+    return _as_split(parts, layout, triangles) if splitting else parts
 
 
 def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = None,
@@ -841,6 +1016,11 @@ def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = 
     """
     parts = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
                         split=(layout.petsc, layout.lo, layout.hi), triangles=triangles)
+    return _as_split(parts, layout, triangles)
+
+
+def _as_split(parts: tuple, layout: DofLayout, triangles: bool) -> SplitRows | TriangleRows:
+    """The split output of :func:`~dolfinx_pdcuf.native.gather_rows` as :class:`SplitRows` or :class:`TriangleRows`."""
     other = parts[1]  # the entries in other ranks' columns (the off-diagonal block, or the upper ones)
     if layout.comm.size > 2:  # the columns of several other ranks: sorted per rank, not across
         other.sort_indices()

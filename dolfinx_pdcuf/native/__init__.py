@@ -10,7 +10,8 @@ source, the compiler command and the index type; later processes load the cached
   that SBAIJ needs (the upper triangle in the rank's own columns, its entries in other ranks'
   columns, the strict lower triangle). The condensation ``Z^T K Z`` and the hand-over of rows
   to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
-  compressions and a loop over steps.
+  compressions and a loop over steps. :class:`RowWriter` is the same pass in pieces of rows
+  (each from its own matrix) into one output: the condensation of a K that is never held whole.
 * :func:`galerkin_rows`: the Galerkin product ``(R A) P`` of a multigrid level, row by row
   of the result: a row of ``R A`` in a dense accumulator, then times P into another (no
   intermediate ``R A`` is held), each row written sorted; with a second pair ``(A2, P2)`` a
@@ -51,8 +52,8 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["galerkin_rows", "gather_rows", "library_path", "pattern_check", "pattern_keys", "product_rows", "seq_sbaij",
-           "stencil_fill"]
+__all__ = ["RowWriter", "galerkin_rows", "gather_rows", "library_path", "pattern_check", "pattern_keys", "product_rows",
+           "seq_sbaij", "stencil_fill"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -119,7 +120,7 @@ def library_path(index_dtype: npt.DTypeLike = np.int32) -> Path:
 _P, _I64 = ctypes.c_void_p, ctypes.c_int64
 #: The argument types of each kernel of ``rows.c`` (pointers, 64-bit integers, one int flag).
 _ARGTYPES = {
-    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
+    "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 6 + [_I64] + [_P] * 12 + [_I64] + [_P] * 11 + [_I64, _P],
     "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
     "pattern_keys": [_I64, _I64] + [_P] * 5,
@@ -190,87 +191,163 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         and per row the sum of the absolute values (for the infinity norm, which PETSc's SBAIJ
         computes slowly).
     """
-    if not K.has_sorted_indices:
-        raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
-    if len(add) > 2:
-        raise ValueError(f"gather_rows: at most two matrices of additions, got {len(add)}")
     n_out = K.shape[0] if rows is None else len(rows)
-    sel = None if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
-    # the kernel trusts its indices: what could make it read or write out of bounds is checked here
-    if sel is not None and sel.size and (sel.min() < 0 or sel.max() >= K.shape[0]):
-        raise ValueError(f"gather_rows: rows outside [0, {K.shape[0]})")
-    if column_map is None:
-        if K.shape[1] > n_cols:
-            raise ValueError(f"gather_rows: K has {K.shape[1]} columns, more than n_cols = {n_cols}; give a column_map")
-    else:
-        column_map = np.asarray(column_map)
-        if column_map.shape != (K.shape[1],) or (column_map.size and column_map.max() >= n_cols):
-            raise ValueError(f"gather_rows: column_map needs one entry per column of K ({K.shape[1]}), each "
-                             f"below n_cols = {n_cols}; got shape {column_map.shape}")
-    if split is not None and (np.shape(split[0]) != (n_cols,) or not 0 <= int(split[1]) <= int(split[2])):
-        raise ValueError(f"gather_rows: split = (petsc, lo, hi) needs petsc of {n_cols} entries and 0 <= lo <= hi")
-    if triangles and (split is None or int(split[2]) - int(split[1]) != n_out):
-        raise ValueError("gather_rows: triangles needs a split whose range [lo, hi) holds the output rows "
-                         f"({n_out})")
-    adds = []
-    for A in add:
-        A = _csr(A)
-        if A.shape != (n_out, n_cols):
-            raise ValueError(f"gather_rows: an addition has the shape {A.shape}, expected {(n_out, n_cols)}")
-        if not A.has_sorted_indices:
-            A = A.copy()
-            A.sort_indices()
-        adds.append(A)
+    adds = [_csr(A) for A in add]
     lens = np.diff(K.indptr)
+    sel = _selected(K, rows)
     capacity = int(lens.sum() if sel is None else lens[sel].sum()) + sum(A.nnz for A in adds)
     big = max(capacity, n_cols, K.shape[1], int(K.indptr[-1])) >= np.iinfo(np.int32).max
     it = np.dtype(np.int64 if big or K.indices.dtype == np.int64 else np.int32)
+    writer = RowWriter(n_out, n_cols, capacity, split=split, triangles=triangles, index_dtype=it)
+    writer.write(K, rows=sel, column_map=column_map, add=adds, drop_zeros=drop_zeros)
+    return writer.result()
 
-    def idx(a):
-        return None if a is None else np.ascontiguousarray(a, dtype=it)
 
-    kp, kj, kv = _csr_arrays(K, it)
-    cmap = idx(column_map)
-    parts = [_csr_arrays(A, it) for A in adds]
-    (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
-    dcnt = np.empty(n_out, dtype=np.int64)
-    dv, dj = np.empty(capacity), np.empty(capacity, dtype=it)  # written only as far as used
-    xcnt = xv = xj = asum = None
-    if split is None:
-        petsc, lo, hi = None, 0, 0
-        ocnt = ov = oj = None
-    else:
-        petsc, lo, hi = idx(split[0]), int(split[1]), int(split[2])
-        ocnt = np.empty(n_out, dtype=np.int64)
-        ov, oj = np.empty(capacity), np.empty(capacity, dtype=it)
-        if triangles:  # the third stream, and the sums of |a|
-            xcnt, asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
-            xv, xj = np.empty(capacity), np.empty(capacity, dtype=it)
-    n_off = ctypes.c_int64(0)
-    arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
-    nd = _kernel("gather_rows", it)(n_out, *map(_ptr, arrays), int(drop_zeros), _ptr(petsc), lo, hi,
-                                    int(triangles), _ptr(xcnt), _ptr(xv), _ptr(xj), _ptr(asum),
-                                    *map(_ptr, (dcnt, dv, dj, ocnt, ov, oj)), ctypes.byref(n_off))
+def _selected(K: sp.csr_array, rows: npt.ArrayLike | None) -> npt.NDArray[np.int64] | None:
+    """The rows of K to read (int64, contiguous), checked to lie in K (the kernel trusts them)."""
+    sel = None if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
+    if sel is not None and sel.size and (sel.min() < 0 or sel.max() >= K.shape[0]):
+        raise ValueError(f"gather_rows: rows outside [0, {K.shape[0]})")
+    return sel
 
-    def csr(cnt, v, j, m, width, ordered):
-        ptr = np.zeros(n_out + 1, dtype=it)
-        np.cumsum(cnt, out=ptr[1:])
-        # the arrays set on an empty matrix: scipy's constructor copies a view of less than half its
-        # buffer (the triangles are about half each: 0.25 s a copy on the full S2), while the rest
-        # of the buffer, never written, holds no memory
-        out = sp.csr_array((n_out, width))
-        out.data, out.indices, out.indptr = v[:m], j[:m], ptr
-        if ordered:
-            out.has_sorted_indices = True
-        return out
 
-    if split is None:
-        return csr(dcnt, dv, dj, nd, n_cols, True)
-    if triangles:  # the other ranks' upper entries are sorted per rank: the caller's to flag or sort
-        return (csr(dcnt, dv, dj, nd, hi - lo, True), csr(xcnt, xv, xj, int(xcnt.sum()), n_cols, False),
-                csr(ocnt, ov, oj, n_off.value, n_cols, False), asum)
-    # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
-    return csr(dcnt, dv, dj, nd, hi - lo, True), csr(ocnt, ov, oj, n_off.value, n_cols, False)
+class RowWriter:
+    """:func:`gather_rows` in pieces: the output rows written piece after piece into arrays allocated once.
+
+    For a matrix that is never held whole: each piece of its rows is formed, written and
+    dropped (the condensation of the coupled system from K's rows in pieces). The output is
+    the same as one :func:`gather_rows` over the stacked pieces. The arrays are allocated at
+    ``capacity`` entries per stream and written only as far as used (the rest holds no memory).
+
+    Args:
+        n_out: The output rows (all pieces together).
+        n_cols: Columns of the result.
+        capacity: Room of each stream: at least the entries of every selected row plus every
+            addition's (a bound; :meth:`write` refuses a piece that would not fit).
+        split, triangles: As in :func:`gather_rows` (the rows of ``[lo, hi)`` are all pieces').
+        index_dtype: int32 or int64, the index type of the output (and of the kernel).
+    """
+
+    def __init__(self, n_out: int, n_cols: int, capacity: int, split: tuple[npt.ArrayLike, int, int] | None = None,
+                 triangles: bool = False, index_dtype: npt.DTypeLike = np.int32) -> None:
+        it = np.dtype(index_dtype)
+        if it not in _INDEX:
+            raise ValueError(f"RowWriter: index type {it}; expected int32 or int64")
+        if it == np.int32 and max(capacity, n_cols) >= np.iinfo(np.int32).max:
+            raise ValueError(f"RowWriter: {max(capacity, n_cols)} entries or columns exceed int32; use int64")
+        if split is not None and (np.shape(split[0]) != (n_cols,) or not 0 <= int(split[1]) <= int(split[2])):
+            raise ValueError(f"gather_rows: split = (petsc, lo, hi) needs petsc of {n_cols} entries and 0 <= lo <= hi")
+        if triangles and (split is None or int(split[2]) - int(split[1]) != n_out):
+            raise ValueError("gather_rows: triangles needs a split whose range [lo, hi) holds the output rows "
+                             f"({n_out})")
+        self.n_out, self.n_cols, self.capacity, self.it = int(n_out), int(n_cols), int(capacity), it
+        self._row = self._nd = self._no = self._nx = 0
+        self._dcnt = np.empty(n_out, dtype=np.int64)
+        self._dv, self._dj = np.empty(capacity), np.empty(capacity, dtype=it)
+        self._xcnt = self._xv = self._xj = self._asum = None
+        self._triangles = bool(triangles)
+        if split is None:
+            self._petsc, self._lo, self._hi = None, 0, 0
+            self._ocnt = self._ov = self._oj = None
+        else:
+            self._petsc, self._lo, self._hi = (np.ascontiguousarray(split[0], dtype=it), int(split[1]),
+                                               int(split[2]))
+            self._ocnt = np.empty(n_out, dtype=np.int64)
+            self._ov, self._oj = np.empty(capacity), np.empty(capacity, dtype=it)
+            if triangles:  # the third stream, and the sums of |a|
+                self._xcnt, self._asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
+                self._xv, self._xj = np.empty(capacity), np.empty(capacity, dtype=it)
+
+    def write(self, K: sp.csr_array, rows: npt.ArrayLike | None = None, column_map: npt.ArrayLike | None = None,
+              add: Sequence[sp.csr_array] = (), drop_zeros: bool = False) -> None:
+        """The next ``len(rows)`` output rows (arguments as :func:`gather_rows`'; ``add`` has these rows only)."""
+        if not K.has_sorted_indices:
+            raise ValueError("gather_rows: K's rows must be sorted (K.sort_indices())")
+        if len(add) > 2:
+            raise ValueError(f"gather_rows: at most two matrices of additions, got {len(add)}")
+        n = K.shape[0] if rows is None else len(rows)
+        sel = _selected(K, rows)
+        n_cols = self.n_cols
+        # the kernel trusts its indices: what could make it read or write out of bounds is checked here
+        if column_map is None:
+            if K.shape[1] > n_cols:
+                raise ValueError(f"gather_rows: K has {K.shape[1]} columns, more than n_cols = {n_cols}; give a "
+                                 "column_map")
+        else:
+            column_map = np.asarray(column_map)
+            if column_map.shape != (K.shape[1],) or (column_map.size and column_map.max() >= n_cols):
+                raise ValueError(f"gather_rows: column_map needs one entry per column of K ({K.shape[1]}), each "
+                                 f"below n_cols = {n_cols}; got shape {column_map.shape}")
+        if self._row + n > self.n_out:
+            raise ValueError(f"RowWriter: {n} more rows past the {self.n_out} of the output ({self._row} written)")
+        adds = []
+        for A in add:
+            A = _csr(A)
+            if A.shape != (n, n_cols):
+                raise ValueError(f"gather_rows: an addition has the shape {A.shape}, expected {(n, n_cols)}")
+            if not A.has_sorted_indices:
+                A = A.copy()
+                A.sort_indices()
+            adds.append(A)
+        lens = np.diff(K.indptr)
+        need = int(lens.sum() if sel is None else lens[sel].sum()) + sum(A.nnz for A in adds)
+        if max(self._nd, self._no, self._nx) + need > self.capacity:
+            raise ValueError(f"RowWriter: a piece of up to {need} entries does not fit the capacity {self.capacity} "
+                             f"({max(self._nd, self._no, self._nx)} used)")
+        it = self.it
+
+        def idx(a):
+            return None if a is None else np.ascontiguousarray(a, dtype=it)
+
+        def at(a, k):  # a pointer into an output array from entry k on
+            return None if a is None else a[k:]
+
+        kp, kj, kv = _csr_arrays(K, it)
+        cmap = idx(column_map)
+        parts = [_csr_arrays(A, it) for A in adds]
+        (ap, aj, av), (bp, bj, bv) = (parts + [(None, None, None)] * 2)[:2]
+        r, nx0 = self._row, self._nx
+        n_off = ctypes.c_int64(0)
+        arrays = (sel, kp, kj, kv, cmap, ap, aj, av, bp, bj, bv)
+        outs = (at(self._dcnt, r), at(self._dv, self._nd), at(self._dj, self._nd), at(self._ocnt, r),
+                at(self._ov, self._no), at(self._oj, self._no))
+        nd = _kernel("gather_rows", it)(n, *map(_ptr, arrays), int(drop_zeros), _ptr(self._petsc), self._lo,
+                                        self._hi, r, int(self._triangles), _ptr(at(self._xcnt, r)),
+                                        _ptr(at(self._xv, nx0)), _ptr(at(self._xj, nx0)), _ptr(at(self._asum, r)),
+                                        *map(_ptr, outs), ctypes.byref(n_off))
+        self._nd += int(nd)
+        self._no += n_off.value
+        if self._xcnt is not None:
+            self._nx += int(self._xcnt[r:r + n].sum())
+        self._row += n
+
+    def result(self) -> sp.csr_array | tuple[sp.csr_array, ...]:
+        """The output (as :func:`gather_rows` returns it), once every row is written."""
+        if self._row != self.n_out:
+            raise ValueError(f"RowWriter: {self._row} of {self.n_out} rows written")
+        n_out, it, lo, hi = self.n_out, self.it, self._lo, self._hi
+
+        def csr(cnt, v, j, m, width, ordered):
+            ptr = np.zeros(n_out + 1, dtype=it)
+            np.cumsum(cnt, out=ptr[1:])
+            # the arrays set on an empty matrix: scipy's constructor copies a view of less than half its
+            # buffer (the triangles are about half each: 0.25 s a copy on the full S2), while the rest
+            # of the buffer, never written, holds no memory
+            out = sp.csr_array((n_out, width))
+            out.data, out.indices, out.indptr = v[:m], j[:m], ptr
+            if ordered:
+                out.has_sorted_indices = True
+            return out
+
+        if self._petsc is None:
+            return csr(self._dcnt, self._dv, self._dj, self._nd, self.n_cols, True)
+        if self._triangles:  # the other ranks' upper entries are sorted per rank: the caller's to flag or sort
+            return (csr(self._dcnt, self._dv, self._dj, self._nd, hi - lo, True),
+                    csr(self._xcnt, self._xv, self._xj, self._nx, self.n_cols, False),
+                    csr(self._ocnt, self._ov, self._oj, self._no, self.n_cols, False), self._asum)
+        # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
+        return (csr(self._dcnt, self._dv, self._dj, self._nd, hi - lo, True),
+                csr(self._ocnt, self._ov, self._oj, self._no, self.n_cols, False))
 
 
 def galerkin_rows(R: sp.csr_array, pairs: Sequence[tuple], n_cols: int,

@@ -36,6 +36,8 @@
  * drop_zeros     drop entries whose value (after the sum) is exactly zero
  * petsc, lo, hi  split: the PETSc index of each new column and this rank's range [lo, hi)
  *                (petsc NULL: no split; everything goes to the first stream, new columns)
+ * r0             with tri: output row r is the row of PETSc index lo + r0 + r (the rows are
+ *                written in pieces, r0 the first row of this one)
  * tri            split into the triangles (tri != 0; needs petsc): the first stream is the
  *                upper triangle's diagonal block, the second the strict lower triangle, the
  *                third (xcnt, xv, xj) the upper entries in other ranks' columns
@@ -53,7 +55,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
                     const IDX *ap, const IDX *aj, const double *av,
                     const IDX *bp, const IDX *bj, const double *bv,
                     int drop_zeros,
-                    const IDX *petsc, int64_t lo, int64_t hi,
+                    const IDX *petsc, int64_t lo, int64_t hi, int64_t r0,
                     int tri, int64_t *xcnt, double *xv, IDX *xj, double *asum,
                     int64_t *dcnt, double *dv, IDX *dj,
                     int64_t *ocnt, double *ov, IDX *oj, int64_t *n_off)
@@ -65,7 +67,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
         const int64_t pe = kp[row + 1];
         int64_t q = ap ? (int64_t)ap[r] : 0, t = bp ? (int64_t)bp[r] : 0;
         const int64_t qe = ap ? (int64_t)ap[r + 1] : 0, te = bp ? (int64_t)bp[r + 1] : 0;
-        const int64_t d0 = nd, o0 = no, x0 = nx, own = lo + r;
+        const int64_t d0 = nd, o0 = no, x0 = nx, own = lo + r0 + r;
         double sa = 0.0; /* the row's sum of |v| */
         int64_t ck = -1; /* the new column of K's entry p (-1: not found yet) */
         for (;;) {

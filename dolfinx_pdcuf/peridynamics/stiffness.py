@@ -426,8 +426,30 @@ class StencilRows:
         K.has_sorted_indices = True
         return K
 
-    def fill(self, data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], col_offset: int = 0) -> None:
-        """Write the values and the column indices (plus ``col_offset``) into ``data`` and ``indices`` (``nnz`` each).
+    @property
+    def piece_unit(self) -> int:
+        """Pieces of particles (:meth:`fill`'s ``particles``) that start at multiples of this are written bit for
+        bit as the whole: 1 where a template serves every row, else the particles of a chunk of the vectorised
+        path (whose products round as the chunk's size has them; other pieces agree to round-off).
+        """
+        n_off = self._nbrs.table.shape[1]
+        if self._templates is not None and (self._n_rows == 0 or self._tid.min() >= 0):
+            return 1
+        return max(1, _CSR_ENTRIES // (9 * n_off))
+
+    def entries(self, first: int, last: int) -> int:
+        """The stored entries of the rows of particles ``first`` to ``last - 1`` (of these rows)."""
+        return int(self._start[3 * last] - self._start[3 * first])
+
+    def piece_indptr(self, first: int, last: int, dtype: npt.DTypeLike = np.int32) -> npt.NDArray[np.integer]:
+        """The row pointer (from 0) of the scalar rows of particles ``first`` to ``last - 1``."""
+        start = self._start[3 * first: 3 * last + 1]
+        return (start - start[0]).astype(dtype)
+
+    def fill(self, data: npt.NDArray[np.float64], indices: npt.NDArray[np.integer], col_offset: int = 0,
+             particles: tuple[int, int] | None = None) -> None:
+        """Write the values and the column indices (plus ``col_offset``) into ``data`` and ``indices`` (``nnz`` each;
+        with ``particles = (first, last)`` the rows of those particles of these rows only, :meth:`entries` each).
 
         Without surface factors the 3 rows of particle i, its diagonal block included, depend
         only on its neighbour pattern, the kept offsets and j - i (one pattern for all bulk
@@ -440,12 +462,19 @@ class StencilRows:
         stencil (c, 3 rows, n_off, 3 columns) and the stored entries of the kept neighbours
         selected.
         """
-        if data.shape != (self.nnz,) or indices.shape != (self.nnz,):
-            raise InputError(f"StencilRows.fill: data and indices of {self.nnz} entries needed, got {data.shape} and "
+        first, last = (0, self._n_rows) if particles is None else (int(particles[0]), int(particles[1]))
+        if not 0 <= first <= last <= self._n_rows:
+            raise InputError(f"StencilRows.fill: particles {particles} outside [0, {self._n_rows}].")
+        need = self.entries(first, last)
+        if data.shape != (need,) or indices.shape != (need,):
+            raise InputError(f"StencilRows.fill: data and indices of {need} entries needed, got {data.shape} and "
                              f"{indices.shape}.")
         table, z, blocks = self._nbrs.table, self._nbrs.zero, self._blocks
         n_off = table.shape[1]
-        templates, tid, start, n_rows = self._templates, self._tid, self._start, self._n_rows
+        templates, tid, start = self._templates, self._tid, self._start
+        if particles is not None:  # the rows of these particles, their entries from 0
+            tid, start = tid[first:last], start[3 * first: 3 * last + 1] - start[3 * first]
+        n_rows = last - first
         stored = self._stored.transpose(1, 0, 2)  # (row c, offset k, column d)
         pos9 = blocks.reshape(n_off, 9)
         neg = -blocks.transpose(1, 0, 2).reshape(3, 3 * n_off)  # neg[c, 3 k + d] = -B_k[c, d]; 0 at k = zero
@@ -454,14 +483,14 @@ class StencilRows:
         tmp = np.empty((min(step, n_rows), 3, 3 * n_off))  # values of a chunk on the full stencil
         itmp = np.empty(tmp.shape, dtype=indices.dtype)  # their column indices
         if templates is not None and n_rows:  # every row a template serves, in one compiled pass
-            stencil_fill(tid, self._particles(0, n_rows), start, *templates.flat(), data, indices, col_offset)
+            stencil_fill(tid, self._particles(first, last), start, *templates.flat(), data, indices, col_offset)
         for s in range(0, n_rows, step):  # the chunks with other rows, vectorised inside
             e = min(s + step, n_rows)
             c = e - s
             lo, hi = int(start[3 * s]), int(start[3 * e])
             if templates is not None and tid[s:e].min() >= 0:
                 continue  # written above
-            idx = self._chunk_rows(s, e)
+            idx = self._chunk_rows(first + s, first + e)
             tbl = table[idx]
             keep = self._kept(idx, tbl)
             bond = keep.copy()
