@@ -82,15 +82,15 @@ def _symmetric(n: int, seed: int, index_dtype=np.int32) -> sp.csr_array:
 
 @pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
 def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
-    """triangles: the upper rows in the rank's own columns (local, from the row's own PETSc index on, sorted), the
-    upper entries in other ranks' columns and the strict lower rest (PETSc columns); on one rank and on each of two
-    ranks whose dofs interleave in the natural order.
+    """triangles: the upper rows in the rank's own columns (local, from the row's own PETSc index on, sorted) and
+    the upper entries in other ranks' columns (PETSc columns); the strict lower rest is not stored, but counts in
+    the row sums of |a|; on one rank and on each of two ranks whose dofs interleave in the natural order.
     """
     n = 120
     A = _symmetric(n, 3, index_dtype)
-    U, G, L, sums = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
+    U, G, sums = gather_rows(A, n, split=(np.arange(n), 0, n), triangles=True)
     np.testing.assert_allclose(sums, abs(A).sum(axis=1), rtol=1e-14)
-    assert abs(U - sp.triu(A)).max() == 0.0 and abs(L - sp.tril(A, -1)).max() == 0.0 and G.nnz == 0
+    assert abs(U - sp.triu(A)).max() == 0.0 and U.nnz == sp.triu(A).nnz and G.nnz == 0
     assert U.indices.dtype == index_dtype and U.shape == (n, n) and G.shape == (n, n)
     owner = np.random.default_rng(4).integers(0, 2, n)
     natural = np.argsort(owner, kind="stable")  # rank 0's dofs first, natural order inside a rank
@@ -101,15 +101,19 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
     for r, (lo, hi) in enumerate([(0, lo0), (lo0, n)]):
         rows = natural[lo:hi]
         half = sp.csr_array(A[rows] * 0.5)
-        U, G, L, _ = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
+        U, G, sums = gather_rows(sp.csr_array(A[rows] * 0.5), n, rows=None, add=(half,),
                                  split=(petsc, lo, hi), triangles=True)
         assert U.shape == (hi - lo, hi - lo) and U.has_sorted_indices
         want = sp.csr_array(sp.csr_array(A[rows])[:, natural])  # these rows, PETSc columns
-        own_cols = sp.csr_array((U.data, U.indices + lo, U.indptr), shape=(hi - lo, n))
-        assert abs(sp.csr_array(own_cols + G + L) - want).max() == 0.0
+        np.testing.assert_allclose(sums, abs(want).sum(axis=1), rtol=1e-14)
         own = lo + np.arange(hi - lo)
-        u, g, low = sp.coo_array(U), sp.coo_array(G), sp.coo_array(L)
-        assert np.all(u.col + lo >= own[u.row]) and np.all(low.col < own[low.row]) and np.all(g.col >= hi)
+        w = sp.coo_array(want)
+        up = w.col >= own[w.row]  # the upper triangle of these rows (PETSc numbering)
+        upper = sp.csr_array(sp.coo_array((w.data[up], (w.row[up], w.col[up])), shape=want.shape))
+        own_cols = sp.csr_array((U.data, U.indices + lo, U.indptr), shape=(hi - lo, n))
+        assert abs(sp.csr_array(own_cols + G) - upper).max() == 0.0 and U.nnz + G.nnz == upper.nnz
+        u, g = sp.coo_array(U), sp.coo_array(G)
+        assert np.all(u.col + lo >= own[u.row]) and np.all(g.col >= hi)
         for i in range(hi - lo):  # sorted rows
             for M in (U, G):
                 assert np.all(np.diff(M.indices[M.indptr[i]:M.indptr[i + 1]]) > 0)
@@ -161,9 +165,9 @@ def test_row_writer_in_pieces_writes_what_one_gather_writes(form) -> None:
     if form == "plain":
         assert _same(got, whole)
     else:
-        assert all(_same(x, y) for x, y in zip(got[:3] if tri else got, whole[:3] if tri else whole))
+        assert all(_same(x, y) for x, y in zip(got[:2], whole[:2]))
         if tri:
-            assert np.array_equal(got[3], whole[3])
+            assert np.array_equal(got[2], whole[2])
     with pytest.raises(ValueError, match="rows written"):
         RowWriter(3, m_cols, 10).result()
     w = RowWriter(2, n, 10)

@@ -93,8 +93,9 @@ def test_system_rows_are_the_serial_matrices(bar) -> None:
 
 
 def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
-    """On one rank the triangles of Kc are its upper and strict lower parts; the SBAIJ of the upper one works on
-    its arrays; the Galerkin product of the triangles equals that of the whole rows and comes in triangles too.
+    """On one rank the TriangleRows of Kc are its upper triangle, and its natural() the whole Kc; the SBAIJ of the
+    upper one works on its arrays; the Galerkin product formed from the upper triangle (P^T U P + its transpose -
+    P^T D P) equals that of the whole rows and comes as its upper triangle too.
     """
     from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
     from dolfinx_pdcuf.coupling.system import TriangleRows
@@ -103,7 +104,12 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     Z, indep, lay, Kc, Fc = system.condensed()
     *_, Kt, _ = system.condensed(split=True, triangles=True)
     assert isinstance(Kt, TriangleRows) and Kt.ghost.nnz == 0
-    assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and abs(Kt.lower - sp.tril(Kc, -1)).max() == 0.0
+    assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and Kt.nnz == sp.triu(Kc).nnz
+    full = Kt.natural()  # both triangles from the upper one: Kc's lower to its round-off asymmetry
+    assert np.array_equal(full.indptr, Kc.indptr) and np.array_equal(full.indices, Kc.indices)
+    assert abs(full - Kc).max() <= 1e-14 * abs(Kc).max() and abs(full - full.T).max() == 0.0
+    np.testing.assert_array_equal(Kt.diagonal(), Kc.diagonal())
+    np.testing.assert_allclose(Kt.abs_row_sums, abs(Kc).sum(axis=1), rtol=1e-14)  # of the whole rows
     M = petsc_symmetric_from_rows(Kt, lay)
     assert M.getType() == "seqsbaij" and M.isSymmetricKnown() == (True, True)
     from petsc4py import PETSc
@@ -130,6 +136,8 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)
     assert isinstance(A_tri, TriangleRows)
     assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
+    assert abs(A_tri.natural() - A_tri.natural().T).max() == 0.0  # symmetric by construction
+    np.testing.assert_allclose(A_tri.abs_row_sums, abs(A_tri.natural()).sum(axis=1), rtol=1e-13)
 
 
 def test_solutions_recover_the_multipliers_from_the_system(bar) -> None:
@@ -261,7 +269,7 @@ def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkey
         *_, B, _ = pieces.condensed(split=split, triangles=triangles, release=True)
         assert not pieces.holds_stiffness and pieces.times["assemble_pd"] > 0.0
         if triangles:
-            assert all(_same(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost", "lower"))
+            assert all(_same(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost"))
             assert np.array_equal(A.abs_row_sums, B.abs_row_sums)
         else:
             assert _same(A, B)

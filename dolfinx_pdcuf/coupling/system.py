@@ -120,8 +120,8 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
 
     Args:
         rows: This rank's rows, as :func:`petsc_from_rows` takes them, or their
-            :class:`TriangleRows`. As SBAIJ their lower triangle is not read: the caller
-            vouches for the symmetry.
+            :class:`TriangleRows`. As SBAIJ their lower triangle is not read (TriangleRows
+            have none): the caller vouches for the symmetry.
         layout: The layout of the rows and the columns.
         sbaij: SBAIJ (the upper triangle) or AIJ (both triangles; not from :class:`TriangleRows`).
         in_place: From :class:`TriangleRows` on N ranks: an :class:`SBAIJOperator` on the
@@ -308,8 +308,8 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
             are sorted in place): no copy of the owned rows, of the merged ones or of a
             sorted version before the split, which cost the Galerkin products on N ranks
             three passes over the coarse matrix.
-        triangles: Give them split into their triangles (:class:`TriangleRows`, on any number
-            of ranks; C square and symmetric once summed), in the same pass.
+        triangles: Give their upper triangle (:class:`TriangleRows`, on any number of ranks;
+            C square and symmetric once summed), in the same pass.
 
     Returns:
         The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural
@@ -621,9 +621,9 @@ class CoupledSystem:
             split: On more than one rank, give this rank's rows of Kc as PETSc holds them
                 (:class:`SplitRows`, written so as they are formed: on the full S2 that halves
                 the memory written per rank and saves the pass of the hand-over to PETSc).
-            triangles: On any number of ranks, give them split into their triangles
-                (:class:`TriangleRows`), for SBAIJ storage: PETSc takes the upper one without
-                a conversion, and the multigrid's Galerkin products read both.
+            triangles: On any number of ranks, give their upper triangle
+                (:class:`TriangleRows`), for SBAIJ storage: PETSc takes it without a
+                conversion, and the multigrid's Galerkin products form the rows from it.
             release: Free K's rows once Kc is formed (:meth:`release_stiffness`). If they are
                 not assembled (a system made with ``stiffness=False``, or released before), K
                 is then never held whole: its rows are formed in pieces of about
@@ -685,11 +685,23 @@ class CoupledSystem:
             return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
 
         if isinstance(A_rows, TriangleRows):
-            # (Po^T (U + G + L)) P[PETSc order], one accumulator: U's local columns are P's rows from
-            # this rank's first PETSc index on, G's and L's PETSc indices
-            Pp = petsc_order()
-            parts = [(A_rows.upper, Pp, fine.lo)] + [(M, Pp) for M in (A_rows.ghost, A_rows.lower) if M.nnz]
-            C = galerkin_rows(sp.csr_array(Po.T), parts, P.shape[1])
+            # A = U + U^T - D from its upper triangle U (this rank's rows: the parts upper and ghost) and
+            # its diagonal D: P^T A P = sum_r (C1 + C1^T - Po^T D Po) with C1 = Po^T U P[PETSc order], one
+            # accumulator for both parts (U's local columns are P's rows from this rank's first PETSc
+            # index on, G's PETSc indices)
+            Pp, nc = petsc_order(), P.shape[1]
+            R = sp.csr_array(Po.T)
+            C1 = galerkin_rows(R, [(A_rows.upper, Pp, fine.lo)] + ([(A_rows.ghost, Pp)] if A_rows.ghost.nnz else []),
+                               nc)
+            Cd = galerkin_rows(R, [(sp.diags_array(-A_rows.diagonal(), format="csr"), Po)], nc)
+            C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
+            C1t.has_sorted_indices = True
+            if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
+                parts = gather_rows(C1, nc, add=(C1t, Cd), drop_zeros=True, split=(coarse.petsc, coarse.lo, coarse.hi),
+                                    triangles=True)
+                return _as_split(parts, coarse, True), coarse
+            C = gather_rows(C1, nc, add=(C1t, Cd), drop_zeros=True)
+            del C1, C1t, Cd
             return owned_rows_summed(C, coarse, triangles=True), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
@@ -929,8 +941,8 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         split: Return the rows split as PETSc takes them (:class:`SplitRows`), each entry
             written into its part: no array of the size of the result is written twice, and
             there is no separate hand-over pass.
-        triangles: Return the rows split into their triangles (:class:`TriangleRows`, on any
-            number of ranks): the upper one is what PETSc's SBAIJ holds.
+        triangles: Return the rows' upper triangle (:class:`TriangleRows`, on any number of
+            ranks): what PETSc's SBAIJ holds.
 
     Returns:
         The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs), or
@@ -1012,7 +1024,7 @@ def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = 
     """Rows of K (sorted), through a column map into the natural columns of ``layout`` and with rows
     added (:func:`~dolfinx_pdcuf.native.gather_rows`), split as PETSc holds this rank's rows:
     one pass, no copy of the rows before the split. With ``triangles`` (K symmetric, the
-    output rows ``layout.owned``) split into the triangles instead (:class:`TriangleRows`).
+    output rows ``layout.owned``) their upper triangle instead (:class:`TriangleRows`).
     """
     parts = gather_rows(K, layout.n, rows=rows, column_map=column_map, add=add, drop_zeros=drop_zeros,
                         split=(layout.petsc, layout.lo, layout.hi), triangles=triangles)
@@ -1026,8 +1038,8 @@ def _as_split(parts: tuple, layout: DofLayout, triangles: bool) -> SplitRows | T
         other.sort_indices()
     other.has_sorted_indices = True
     if triangles:
-        upper, ghost, lower, abs_sums = parts
-        return TriangleRows(upper, ghost, lower, layout, abs_sums)
+        upper, ghost, abs_sums = parts
+        return TriangleRows(upper, ghost, layout, abs_sums)
     diag, off = parts
     return SplitRows(diag, off, layout)
 
@@ -1073,7 +1085,12 @@ class SplitRows:
 
 @dataclass(frozen=True)
 class TriangleRows:
-    """A rank's rows of a symmetric matrix split into its triangles, as PETSc's SBAIJ holds them.
+    """A rank's rows of a symmetric matrix as PETSc's SBAIJ holds them: their upper triangle, in two parts.
+
+    The strict lower triangle is not stored: its entries are other rows' upper ones. What
+    reads whole rows forms them from the upper triangle (the Galerkin products of the
+    multigrid, :meth:`CoupledSystem.galerkin`: ``P^T A P = P^T U P + (P^T U P)^T - P^T D P``
+    for ``A = U + U^T - D``; :meth:`natural`).
 
     Attributes:
         upper: The upper triangle in this rank's columns: from each row's own PETSc index on,
@@ -1083,15 +1100,12 @@ class TriangleRows:
             block of the distributed operator.
         ghost: The upper entries in other ranks' columns (CSR, ``n`` PETSc columns, sorted
             rows): the off-diagonal part. Empty on one rank.
-        lower: The strict lower triangle (CSR, ``n`` PETSc columns; rows not sorted): read only
-            by the Galerkin products of the multigrid, which sum ``R (upper + ghost + lower) P``.
         layout: The layout of the rows and the columns.
-        abs_row_sums: Per row, the sum of the absolute values of every part.
+        abs_row_sums: Per row, the sum of the absolute values of the whole row (both triangles).
     """
 
     upper: sp.csr_array
     ghost: sp.csr_array
-    lower: sp.csr_array
     layout: DofLayout
     abs_row_sums: npt.NDArray[np.float64]
 
@@ -1102,8 +1116,16 @@ class TriangleRows:
 
     @property
     def nnz(self) -> int:
-        """Stored entries of every part."""
-        return int(self.upper.nnz + self.ghost.nnz + self.lower.nnz)
+        """Stored entries (of the upper triangle)."""
+        return int(self.upper.nnz + self.ghost.nnz)
+
+    def diagonal(self) -> npt.NDArray[np.float64]:
+        """The diagonal entries of these rows (zero where none is stored)."""
+        U = sp.coo_array(self.upper)
+        d = np.zeros(U.shape[0])
+        on = U.row == U.col
+        d[U.row[on]] = U.data[on]
+        return d
 
     def upper_petsc(self) -> sp.csr_array:
         """The whole upper triangle of these rows in PETSc columns (a new CSR matrix, sorted rows)."""
@@ -1114,8 +1136,16 @@ class TriangleRows:
         return out
 
     def natural(self) -> sp.csr_array:
-        """The same rows with natural column numbers (a new CSR matrix, both triangles)."""
-        full = sp.csr_array(self.upper_petsc() + self.lower)
-        out = sp.csr_array(full[:, self.layout.petsc])
+        """The same rows with natural column numbers, both triangles (a new CSR matrix, sorted rows). Collective:
+        the strict lower triangle of a rank's rows holds the transposes of its own upper entries and of other
+        ranks' (``U + U^T - D``, summed into the rows' owners; every entry is one stored value, not a sum).
+        """
+        lay = self.layout
+        U = sp.coo_array(self.upper_petsc())
+        rows, cols = lay.owned[U.row], lay.natural[U.col]
+        off = rows != cols
+        C = sp.csr_array((np.concatenate([U.data, U.data[off]]),
+                          (np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]))), shape=(lay.n, lay.n))
+        out = sp.csr_array(owned_rows_summed(C, lay))
         out.sort_indices()
         return out

@@ -6,12 +6,12 @@ source, the compiler command and the index type; later processes load the cached
 
 * :func:`gather_rows`: selected rows of a CSR matrix, their columns renumbered through a map
   (dropping some), merged with rows of additions, written as one CSR matrix, split as
-  PETSc's MPIAIJ holds a rank's rows, or split into the three parts of a symmetric matrix
-  that SBAIJ needs (the upper triangle in the rank's own columns, its entries in other ranks'
-  columns, the strict lower triangle). The condensation ``Z^T K Z`` and the hand-over of rows
-  to PETSc are made of it: one pass over K's arrays, where the numpy version took masks,
-  compressions and a loop over steps. :class:`RowWriter` is the same pass in pieces of rows
-  (each from its own matrix) into one output: the condensation of a K that is never held whole.
+  PETSc's MPIAIJ holds a rank's rows, or as the two parts of a symmetric matrix's upper
+  triangle that SBAIJ holds (its entries in the rank's own columns and in other ranks'). The
+  condensation ``Z^T K Z`` and the hand-over of rows to PETSc are made of it: one pass over
+  K's arrays, where the numpy version took masks, compressions and a loop over steps.
+  :class:`RowWriter` is the same pass in pieces of rows (each from its own matrix) into one
+  output: the condensation of a K that is never held whole.
 * :func:`galerkin_rows`: the Galerkin product ``(R A) P`` of a multigrid level, row by row
   of the result: a row of ``R A`` in a dense accumulator, then times P into another (no
   intermediate ``R A`` is held), each row written sorted; with a second pair ``(A2, P2)`` a
@@ -177,8 +177,9 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         drop_zeros: Drop K's stored zeros and sums that are exactly zero.
         split: ``(petsc, lo, hi)``: split as PETSc's MPIAIJ holds the rows of a rank owning
             ``[lo, hi)``, ``petsc`` the PETSc index of each new column.
-        triangles: With ``split``, split the rows of a symmetric matrix into its triangles
-            instead: output row r is the row of PETSc index ``lo + r``.
+        triangles: With ``split``, give the upper triangle of the rows of a symmetric matrix
+            instead (the strict lower one is not stored: its entries are other rows' upper
+            ones): output row r is the row of PETSc index ``lo + r``.
 
     Returns:
         The rows (``len(rows)`` x ``n_cols``, CSR, sorted); with ``split`` the diagonal block
@@ -187,9 +188,8 @@ def gather_rows(K: sp.csr_array, n_cols: int, rows: npt.ArrayLike | None = None,
         triangle in this rank's columns (the columns from the row's own PETSc index on, ``hi -
         lo`` local columns, sorted: the diagonal block of an MPISBAIJ), the upper entries in
         other ranks' columns (``n_cols`` PETSc columns, sorted per other rank: its
-        off-diagonal part), the strict lower triangle (``n_cols`` PETSc columns, not sorted)
-        and per row the sum of the absolute values (for the infinity norm, which PETSc's SBAIJ
-        computes slowly).
+        off-diagonal part) and per row the sum of the absolute values of the whole row (for
+        the infinity norm, which PETSc's SBAIJ computes slowly).
     """
     n_out = K.shape[0] if rows is None else len(rows)
     adds = [_csr(A) for A in add]
@@ -252,11 +252,13 @@ class RowWriter:
         else:
             self._petsc, self._lo, self._hi = (np.ascontiguousarray(split[0], dtype=it), int(split[1]),
                                                int(split[2]))
-            self._ocnt = np.empty(n_out, dtype=np.int64)
-            self._ov, self._oj = np.empty(capacity), np.empty(capacity, dtype=it)
-            if triangles:  # the third stream, and the sums of |a|
+            if triangles:  # the upper entries in other ranks' columns, and the sums of |a|
+                self._ocnt = self._ov = self._oj = None
                 self._xcnt, self._asum = np.empty(n_out, dtype=np.int64), np.empty(n_out)
                 self._xv, self._xj = np.empty(capacity), np.empty(capacity, dtype=it)
+            else:
+                self._ocnt = np.empty(n_out, dtype=np.int64)
+                self._ov, self._oj = np.empty(capacity), np.empty(capacity, dtype=it)
 
     def write(self, K: sp.csr_array, rows: npt.ArrayLike | None = None, column_map: npt.ArrayLike | None = None,
               add: Sequence[sp.csr_array] = (), drop_zeros: bool = False) -> None:
@@ -343,8 +345,7 @@ class RowWriter:
             return csr(self._dcnt, self._dv, self._dj, self._nd, self.n_cols, True)
         if self._triangles:  # the other ranks' upper entries are sorted per rank: the caller's to flag or sort
             return (csr(self._dcnt, self._dv, self._dj, self._nd, hi - lo, True),
-                    csr(self._xcnt, self._xv, self._xj, self._nx, self.n_cols, False),
-                    csr(self._ocnt, self._ov, self._oj, self._no, self.n_cols, False), self._asum)
+                    csr(self._xcnt, self._xv, self._xj, self._nx, self.n_cols, False), self._asum)
         # the off-diagonal block is sorted per other rank only: left for the caller to flag or sort
         return (csr(self._dcnt, self._dv, self._dj, self._nd, hi - lo, True),
                 csr(self._ocnt, self._ov, self._oj, self._no, self.n_cols, False))

@@ -14,12 +14,13 @@
  * pass over the arrays, no temporaries; the caller gives output arrays large enough for every
  * kept entry (the lengths of the selected rows plus the additions' entries).
  *
- * With a split and tri set, the rows are split into the triangles of a symmetric matrix
- * instead, in three streams: the upper triangle in this rank's columns (columns >= the row's
- * own PETSc index lo + r, written as local columns, PETSc index - lo: the diagonal block of an
- * MPISBAIJ), the upper entries in other ranks' columns (PETSc indices: its off-diagonal part)
- * and the strict lower triangle (PETSc indices). The first is sorted; the second is sorted on
- * one or two ranks (on more, per other rank); the third is in natural column order (unsorted).
+ * With a split and tri set, the rows of a symmetric matrix give their upper triangle instead,
+ * in two streams: its entries in this rank's columns (columns >= the row's own PETSc index
+ * lo + r, written as local columns, PETSc index - lo: the diagonal block of an MPISBAIJ) and
+ * those in other ranks' columns (PETSc indices: its off-diagonal part). The strict lower
+ * triangle is not written (each of its entries is another row's upper one); the row sums of
+ * |a| count it. The first stream is sorted; the second is sorted on one or two ranks (on more,
+ * per other rank).
  */
 #include <stdint.h>
 
@@ -38,14 +39,14 @@
  *                (petsc NULL: no split; everything goes to the first stream, new columns)
  * r0             with tri: output row r is the row of PETSc index lo + r0 + r (the rows are
  *                written in pieces, r0 the first row of this one)
- * tri            split into the triangles (tri != 0; needs petsc): the first stream is the
- *                upper triangle's diagonal block, the second the strict lower triangle, the
- *                third (xcnt, xv, xj) the upper entries in other ranks' columns
+ * tri            the upper triangle (tri != 0; needs petsc): the first stream is its diagonal
+ *                block, the third (xcnt, xv, xj) its entries in other ranks' columns; the
+ *                second stream is not used
  * xcnt, xv, xj   with tri: the third stream (columns petsc)
  * asum           out, per row, the sum of the absolute values written (NULL: not wanted)
  * dcnt, dv, dj   first stream (the diagonal block, columns petsc - lo): entries per row, values, columns
- * ocnt, ov, oj   second stream (the off-diagonal block or the lower triangle, columns petsc);
- *                unused without a split
+ * ocnt, ov, oj   second stream (the off-diagonal block, columns petsc); unused without a split
+ *                and with tri
  * n_off          out: entries written to the second stream
  * returns        entries written to the first stream
  */
@@ -95,7 +96,7 @@ int64_t gather_rows(int64_t n_out, const int64_t *sel,
             if (tri) {
                 const int64_t g = petsc[c];
                 if (g < own) {
-                    ov[no] = v; oj[no++] = (IDX)g;
+                    /* the strict lower triangle: not stored */
                 } else if (g < hi) {
                     dv[nd] = v; dj[nd++] = (IDX)(g - lo);
                 } else {

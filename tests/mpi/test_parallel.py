@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling.layout import DofLayout, grid_slabs
@@ -137,9 +138,9 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
 
 def test_condensed_rows_in_triangles_for_sbaij() -> None:
     """condensed(triangles=True): each rank's rows of Kc as SBAIJ holds them (the upper triangle in the rank's own
-    columns, local and sorted; its entries in other ranks' columns; the strict lower rest), together exactly the
-    natural rows; the MPISBAIJ made of them, the operator on their arrays and the coarse operator of their Galerkin
-    product (also in triangles) equal those of the natural rows.
+    columns, local and sorted; its entries in other ranks' columns; no lower triangle), from which natural() forms
+    exactly the natural rows; the MPISBAIJ made of them, the operator on their arrays and the coarse operator of
+    their Galerkin product (formed from the upper triangle, and given as one too) equal those of the natural rows.
     """
     from petsc4py import PETSc
 
@@ -151,11 +152,14 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
     system = model.system()
     Z, indep, lay, Kc, Fc = system.condensed()
     *_, Kt, _ = system.condensed(split=True, triangles=True)
-    assert isinstance(Kt, TriangleRows) and Kt.nnz == Kc.nnz and Kt.upper.has_sorted_indices
+    kc = sp.coo_array(Kc)
+    n_upper = int((lay.petsc[kc.col] >= lay.lo + kc.row).sum())  # this rank's rows' upper entries (PETSc order)
+    assert isinstance(Kt, TriangleRows) and Kt.nnz == n_upper and Kt.upper.has_sorted_indices
+    np.testing.assert_allclose(Kt.abs_row_sums, abs(Kc).sum(axis=1), rtol=1e-14)
     assert Kt.upper.shape == (lay.n_local, lay.n_local) and Kt.ghost.has_sorted_indices
     own = np.repeat(np.arange(lay.n_local), np.diff(Kt.upper.indptr))
     assert np.all(Kt.upper.indices >= own) and np.all((Kt.ghost.indices >= lay.hi))
-    assert abs(Kt.natural() - Kc).max() == 0.0
+    assert abs(Kt.natural() - Kc).max() <= 1e-14 * abs(Kc).max()  # the lower part from the upper one
     assert WORLD.allreduce(Kt.ghost.nnz) > 0  # some upper entries in another rank's columns
     x = PETSc.Vec().createMPI((lay.n_local, lay.n), comm=WORLD)
     x.array[:] = np.arange(lay.lo, lay.hi) % 7 - 3.0
@@ -196,6 +200,7 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
     A_nat, _ = system.galerkin(Kc, Ps[0], lay)
     assert isinstance(A_tri, TriangleRows)
     assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
+    np.testing.assert_allclose(A_tri.abs_row_sums, abs(A_tri.natural()).sum(axis=1), rtol=1e-13)
     with pytest.raises(ValueError, match="TriangleRows"):
         petsc_symmetric_from_rows(Kt, lay, sbaij=False)
 
@@ -205,8 +210,6 @@ def test_the_sbaij_operator_equals_mpisbaij_for_any_ownership(owners: str) -> No
     """SBAIJOperator and the MPISBAIJ of the same TriangleRows: the same products and diagonal when a rank owns
     nothing, when the dofs of the ranks interleave in the natural order, and when one rank owns a tail.
     """
-    import scipy.sparse as sp
-
     from dolfinx_pdcuf.coupling.system import petsc_symmetric_from_rows, split_rows
 
     n = 40
