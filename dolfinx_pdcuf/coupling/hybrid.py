@@ -767,7 +767,7 @@ class HybridModel:
         system = self.system(stiffness=refine)
         t1 = time.perf_counter()
         in_pieces = not (refine or system.holds_stiffness)
-        # as PETSc holds them: on N ranks split by column owner, for SBAIJ into the triangles
+        # as PETSc holds them: on N ranks split by column owner, for SBAIJ their upper triangle
         Z, indep, lay, Kc_rows, Fc = system.condensed(split=True, triangles=symmetric_storage, release=not refine)
         t2 = time.perf_counter()
         # K's rows formed in pieces by the condensation count as the assembly's

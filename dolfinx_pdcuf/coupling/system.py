@@ -629,9 +629,9 @@ class CoupledSystem:
                 is then never held whole: its rows are formed in pieces of about
                 :data:`PIECE_ENTRIES` entries (:class:`_RowPieces`), each read for the columns
                 of the tied dofs, formed again and written into Kc, and dropped; only the rows
-                :meth:`release_stiffness` keeps are held. On the full S2 the peak went from 2.08
-                to 1.85 - 1.91 GB on one rank (K holds 0.69 GB, but Kc and the coupling products
-                are then the peak) and the condensation from 2.3 to 2.0 s.
+                :meth:`release_stiffness` keeps are held. On the full S2 the peak went from 2.03
+                - 2.08 to 1.66 - 1.74 GB on one rank (K holds 0.69 GB, but Kc and the coupling
+                products are then the peak) and from 1.27 - 1.30 to 1.03 - 1.06 GB per rank on two.
 
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
