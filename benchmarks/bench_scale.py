@@ -8,11 +8,13 @@ Three parts, each run in child processes so that every run's peak memory
    (``mpiexec -n N``, ``build(scene, MPI.COMM_WORLD)``: the system distributed by rows, the
    solution gathered). Prints every phase (the slowest rank's time) on 1 and 2 ranks, the
    speed-up, and each phase in SpMV-equivalents on 1 rank. The SpMV is measured in the same
-   child after the solve: the median of 20 MatMult of K (``system().K_local`` rows as a PETSc
-   AIJ, :func:`~dolfinx_pdcuf.coupling.system.petsc_from_rows`). Also: CG iterations, time of a
-   CG iteration in SpMV-equivalents, peak memory per rank, the ghost particles per rank (the
-   columns of a rank's rows of K^PD it does not own), the relative difference at A/B between
-   1 and 2 ranks, and the load average of the machine before and after.
+   child after the solve and after the peak memory is read: the median of 20 MatMult of K
+   (``system().K_local`` rows, assembled whole again for this, as the CG route never holds K
+   whole; as a PETSc AIJ, :func:`~dolfinx_pdcuf.coupling.system.petsc_from_rows`). Also: CG
+   iterations, time of a CG iteration in SpMV-equivalents, peak memory per rank, the ghost
+   particles per rank (the columns of a rank's rows of K^PD it does not own), the relative
+   difference at A/B between 1 and 2 ranks, and the load average of the machine before and
+   after.
 2. Growth: the quick S2 (dx = 2) and the same scene with both PD zones 2x and 4x longer along
    y (the zones centred on y = 500; the beam's element ends, every 100 mm, sit on the zone
    ends), 1 rank: time and peak memory of each phase group per PD dof, relative to the base
