@@ -497,7 +497,7 @@ class CoupledSystem:
             return bm.stiffness_rows(0, 0)
         if fe[-1] - fe[0] + 1 == fe.size:  # a range: only these rows are assembled
             return bm.stiffness_rows(int(fe[0]), int(fe[-1]) + 1)
-        return sp.csr_array(sp.csr_array(bm.stiffness())[fe])
+        return sp.csr_array(bm.stiffness())[fe]
 
     # ------------------------------------------------------------------ products
     def K_times(self, U: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -697,9 +697,7 @@ class CoupledSystem:
             C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
             C1t.has_sorted_indices = True
             if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
-                parts = gather_rows(C1, nc, add=(C1t, Cd), drop_zeros=True, split=(coarse.petsc, coarse.lo, coarse.hi),
-                                    triangles=True)
-                return _as_split(parts, coarse, True), coarse
+                return split_rows(C1, coarse, add=(C1t, Cd), drop_zeros=True, triangles=True), coarse
             C = gather_rows(C1, nc, add=(C1t, Cd), drop_zeros=True)
             del C1, C1t, Cd
             return owned_rows_summed(C, coarse, triangles=True), coarse

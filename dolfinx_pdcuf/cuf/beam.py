@@ -104,6 +104,18 @@ def poisson_locking_corrected(C: npt.NDArray[np.float64]) -> npt.NDArray[np.floa
 POISSON_LOCKING_WARN = 2.0
 
 
+def row_range(lo: object, hi: object, n: int, who: str, dofs: str) -> tuple[int, int]:
+    """``(lo, hi)`` as ints, checked as a range of rows ``0 <= lo <= hi <= n`` (``stiffness_rows`` of a beam or
+    a beam model; ``who`` prefixes the message, ``dofs`` names what the n rows are).
+
+    Raises:
+        InputError: If lo or hi is not an integer or the range is not inside ``[0, n]``.
+    """
+    if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 0 <= lo <= hi <= n):
+        raise InputError(f"{who}stiffness_rows({lo!r}, {hi!r}) needs integers 0 <= lo <= hi <= {n} ({dofs}).")
+    return int(lo), int(hi)
+
+
 def _warn_poisson_locking(section: CrossSection, name: str, kinematics: str) -> None:
     """Warn when the full 3D law makes a TE1 beam of ``section``'s materials lock in bending.
 
@@ -329,15 +341,13 @@ class Beam:
             InputError: If not ``0 <= lo <= hi <= num_dofs``.
         """
         n = self.num_dofs
-        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 0 <= lo <= hi <= n):
-            raise InputError(f"Beam {self.name!r}: stiffness_rows({lo!r}, {hi!r}) needs integers 0 <= lo <= hi <= "
-                             f"{n} (the beam's dofs).")
+        lo, hi = row_range(lo, hi, n, f"Beam {self.name!r}: ", "the beam's dofs")
         if self._K is not None or self._dense_kernels():
-            return sp.csr_array(self.stiffness()[int(lo):int(hi)])
+            return sp.csr_array(self.stiffness()[lo:hi])
         if lo == hi:
             return sp.csr_array((0, n))
         node = np.flatnonzero(self.used)[[lo, hi - 1]] // (3 * self.M)
-        return sp.csr_array(self._assemble_sparse((int(node[0]), int(node[1]) + 1))[int(lo):int(hi)])
+        return sp.csr_array(self._assemble_sparse((int(node[0]), int(node[1]) + 1))[lo:hi])
 
     def material_law(self, name: str) -> npt.NDArray[np.float64]:
         """6 x 6 constitutive matrix C of section material ``name`` as the beam uses it (Poisson-corrected if set)."""

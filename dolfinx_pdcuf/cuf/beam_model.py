@@ -19,7 +19,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from dolfinx_pdcuf.cuf.beam import Beam, beam_rigid_modes
+from dolfinx_pdcuf.cuf.beam import Beam, beam_rigid_modes, row_range
 from dolfinx_pdcuf.cuf.joints import BeamJoint, joint_constraint, joint_map
 from dolfinx_pdcuf.cuf.loads import (
     BodyForce,
@@ -139,12 +139,10 @@ class BeamModel:
             InputError: If not ``0 <= lo <= hi <= num_dofs``.
         """
         n = self.num_dofs
-        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 0 <= lo <= hi <= n):
-            raise InputError(f"BeamModel.stiffness_rows({lo!r}, {hi!r}): needs integers 0 <= lo <= hi <= {n} "
-                             "(the FE dofs).")
+        lo, hi = row_range(lo, hi, n, "BeamModel.", "the FE dofs")
         parts, off = [], 0
         for b in self.beams:
-            a, z = max(int(lo), off), min(int(hi), off + b.num_dofs)
+            a, z = max(lo, off), min(hi, off + b.num_dofs)
             if a < z:
                 parts.append((b.stiffness_rows(a - off, z - off), off))
             off += b.num_dofs
