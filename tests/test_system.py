@@ -75,6 +75,18 @@ def test_petsc_symmetric_from_rows_keeps_the_upper_triangle() -> None:
     M.destroy()
 
 
+def test_triangle_rows_diagonal_reads_each_rows_first_entry() -> None:
+    """TriangleRows.diagonal(): the stored diagonal of each row, zero for a row without one or without entries."""
+    from dolfinx_pdcuf.coupling.system import TriangleRows
+
+    A = sp.csr_array(np.array([[4.0, 1.0, 0.0, 2.0],   # diagonal stored
+                               [0.0, 0.0, 3.0, 0.0],   # upper entries, no diagonal
+                               [0.0, 0.0, 0.0, 0.0],   # empty row
+                               [0.0, 0.0, 0.0, -5.0]]))
+    rows = TriangleRows(A, sp.csr_array((4, 4)), DofLayout(MPI.COMM_SELF, np.zeros(4, dtype=int)), np.zeros(4))
+    np.testing.assert_array_equal(rows.diagonal(), [4.0, 0.0, 0.0, -5.0])
+
+
 def test_system_rows_are_the_serial_matrices(bar) -> None:
     system = bar.system()
     K = bar.stiffness()

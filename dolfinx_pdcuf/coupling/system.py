@@ -976,28 +976,35 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     row_code = code[owned]
     ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
 
-    # first pass: K_r[:, D], one compiled pass per piece (few entries: the neighbours of tied dofs),
-    # and the entries of the independent rows (the room of the result)
-    KD_parts, room = [], 0
+    # first pass: K_r[:, D] in the independent rows and in the dependent ones, compiled, per piece
+    # (few entries: the neighbours of tied dofs), and the entries of the independent rows (the
+    # room of the result)
+    KDi_parts, KDd_parts, room = [], [], 0
     for s, e, rows, off in pieces:
-        # a copy of the few entries, so that the output's room (the piece's size) is freed at once
-        KD_parts.append((gather_rows(rows, dep.size, column_map=dep_col[off: off + rows.shape[1]]).copy(), 0))
+        cmap = dep_col[off: off + rows.shape[1]]
         a, b = np.searchsorted(ri, [s, e])
+        c, d = np.searchsorted(rd, [s, e])
+        # copies of the few entries, so that each output's room (the piece's size) is freed at once
+        KDi_parts.append((gather_rows(rows, dep.size, rows=ri[a:b] - s, column_map=cmap).copy(), 0))
+        KDd_parts.append((gather_rows(rows, dep.size, rows=rd[c:d] - s, column_map=cmap).copy(), 0))
         room += int(np.diff(rows.indptr)[ri[a:b] - s].sum())
-    KD = stack_rows(KD_parts, dep.size)
-    del KD_parts
+    KDi, KDd = stack_rows(KDi_parts, dep.size), stack_rows(KDd_parts, dep.size)
+    del KDi_parts, KDd_parts
 
     # the product terms of the independent rows, before their K entries are read:
     # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
-    T1 = product_rows(sp.csr_array(KD[ri]), ZD)  # sorted rows, as the pass below merges them
+    T1 = product_rows(KDi, ZD)  # sorted rows, as the pass below merges them
     T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
     T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
-    # Z_D^T K[D, D] Z_D as (Z_D^T K[D, D]) Z_D row by row (0.30 s against 0.36 - 0.44 s for scipy's two products)
-    Tdd = galerkin_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), [(sp.csr_array(KD[rd]), ZD)], ni)
+    # Z_D^T K[D, D] Z_D as Z_D^T (K[D, D] Z_D): K[D, D] holds few entries (the bonds between tied
+    # particles are dropped: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
+    # and the outer product then runs over Z_D's rows once (0.31 - 0.46 s against 0.59 - 0.65 s
+    # for (Z_D^T K[D, D]) Z_D row by row of Z_D^T)
+    Tdd = product_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), product_rows(KDd, ZD))
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
-    del KD, T1t, Tdd
+    del KDi, KDd, T1t, Tdd
     T2.sort_indices()  # in place (the kernel merges sorted rows)
 
     # second pass: the independent rows, piece by piece (compiled): K's entries in the independent
@@ -1118,11 +1125,19 @@ class TriangleRows:
         return int(self.upper.nnz + self.ghost.nnz)
 
     def diagonal(self) -> npt.NDArray[np.float64]:
-        """The diagonal entries of these rows (zero where none is stored)."""
-        U = sp.coo_array(self.upper)
-        d = np.zeros(U.shape[0])
-        on = U.row == U.col
-        d[U.row[on]] = U.data[on]
+        """The diagonal entries of these rows (zero where none is stored).
+
+        Row r's diagonal is its local column r, the first entry of its sorted row in
+        :attr:`upper` if it is stored (one read per row, not a pass over the entries).
+        """
+        U = self.upper
+        n = U.shape[0]
+        first = U.indptr[:-1]
+        stored = first < U.indptr[1:]
+        at = first[stored]
+        on = U.indices[at] == np.flatnonzero(stored)
+        d = np.zeros(n)
+        d[np.flatnonzero(stored)[on]] = U.data[at[on]]
         return d
 
     def upper_petsc(self) -> sp.csr_array:
