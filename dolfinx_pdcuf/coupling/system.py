@@ -995,8 +995,11 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
     T1 = product_rows(KDi, ZD)  # sorted rows, as the pass below merges them
-    T1t = sp.csr_array(T1.T)  # a counting-sort transpose; its columns are T1's rows, numbered as the indep dofs
-    T1t = sp.csr_array((T1t.data, row_code[ri][T1t.indices], T1t.indptr), shape=(ni, ni))
+    # its transpose, the columns numbered as the indep dofs: T1's arrays as the rows row_code[ri]
+    # (increasing) of an ni x ni matrix, then one counting-sort transpose (no remap of its columns)
+    indptr = np.zeros(ni + 1, dtype=T1.indptr.dtype)
+    indptr[row_code[ri] + 1] = np.diff(T1.indptr)
+    T1t = sp.csr_array(sp.csr_array((T1.data, T1.indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
     # Z_D^T K[D, D] Z_D as Z_D^T (K[D, D] Z_D): K[D, D] holds few entries (the bonds between tied
     # particles are dropped: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
