@@ -1002,7 +1002,7 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     T1t = sp.csr_array(sp.csr_array((T1.data, T1.indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
     # Z_D^T K[D, D] Z_D as Z_D^T (K[D, D] Z_D): K[D, D] holds few entries (the bonds between tied
-    # particles are dropped: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
+    # particles are dropped by default: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
     # and the outer product then runs over Z_D's rows once (0.31 - 0.46 s against 0.59 - 0.65 s
     # for (Z_D^T K[D, D]) Z_D row by row of Z_D^T)
     Tdd = product_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), product_rows(KDd, ZD))
