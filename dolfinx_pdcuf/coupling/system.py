@@ -1134,13 +1134,11 @@ class TriangleRows:
         :attr:`upper` if it is stored (one read per row, not a pass over the entries).
         """
         U = self.upper
-        n = U.shape[0]
-        first = U.indptr[:-1]
-        stored = first < U.indptr[1:]
-        at = first[stored]
-        on = U.indices[at] == np.flatnonzero(stored)
-        d = np.zeros(n)
-        d[np.flatnonzero(stored)[on]] = U.data[at[on]]
+        rows = np.flatnonzero(U.indptr[1:] > U.indptr[:-1])  # the rows with an entry
+        first = U.indptr[rows]
+        on = U.indices[first] == rows
+        d = np.zeros(U.shape[0])
+        d[rows[on]] = U.data[first[on]]
         return d
 
     def upper_petsc(self) -> sp.csr_array:
