@@ -323,27 +323,12 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
             C.sort_indices()  # in place
             return split_rows(C, layout, triangles=True)
         return sp.csr_array(C)
-    from petsc4py import PETSc
-
     C = sp.csr_array(C)
     n_cols = C.shape[1]
     remote = np.ones(layout.n, dtype=bool)
     remote[layout.owned] = False
     rr = np.flatnonzero(remote & (np.diff(C.indptr) > 0))
-    R = sp.csr_array(C[rr]).tocoo()
-    # the column layout only has to be consistent: columns keep their natural number here
-    col_lo = (n_cols * comm.rank) // comm.size
-    col_hi = (n_cols * (comm.rank + 1)) // comm.size
-    M = PETSc.Mat().create(comm=comm)
-    M.setSizes(((layout.n_local, layout.n), (col_hi - col_lo, n_cols)))
-    M.setType("aij")
-    it = PETSc.IntType
-    M.setPreallocationCOO(layout.petsc[rr[R.row]].astype(it), R.col.astype(it))
-    M.setValuesCOO(R.data, addv=PETSc.InsertMode.ADD_VALUES)
-    M.assemble()
-    ai, aj, av = M.getValuesCSR()
-    M.destroy()
-    got = sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
+    got = _sent_to_owners(sp.csr_array(C[rr]), rr, layout, n_cols)
     if split or triangles:
         return _split_owned(C, layout, got, triangles)
     # the owned rows of C merged with the other ranks' in one compiled pass (sorted rows, no stored
@@ -351,6 +336,39 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
     # owned rows, a sparse sum of the received ones and a rebuild
     C.sort_indices()  # in place
     return gather_rows(C, n_cols, rows=layout.owned, add=(got,), drop_zeros=True)
+
+
+def _sent_to_owners(R: sp.csr_array, rows: npt.NDArray[np.int64], layout: DofLayout, n_cols: int) -> sp.csr_array:
+    """Rows of other ranks (``R``'s row k is the natural row ``rows[k]``) sent to their owners; what the
+    ranks sent to this rank's rows, summed (``layout.n_local`` x ``n_cols``, owned order, CSR, natural
+    columns). A PETSc COO assembly with ADD. Collective.
+    """
+    from petsc4py import PETSc
+
+    comm = layout.comm
+    Rc = R.tocoo()
+    # the column layout only has to be consistent: columns keep their natural number here
+    col_lo = (n_cols * comm.rank) // comm.size
+    col_hi = (n_cols * (comm.rank + 1)) // comm.size
+    M = PETSc.Mat().create(comm=comm)
+    M.setSizes(((layout.n_local, layout.n), (col_hi - col_lo, n_cols)))
+    M.setType("aij")
+    it = PETSc.IntType
+    M.setPreallocationCOO(layout.petsc[rows[Rc.row]].astype(it), Rc.col.astype(it))
+    M.setValuesCOO(Rc.data, addv=PETSc.InsertMode.ADD_VALUES)
+    M.assemble()
+    ai, aj, av = M.getValuesCSR()
+    M.destroy()
+    return sp.csr_array((av, aj, ai), shape=(layout.n_local, n_cols))
+
+
+def _row_view(M: sp.csr_array, a: int, b: int) -> sp.csr_array:
+    """Rows ``[a, b)`` of M (CSR, sorted rows) as views of its arrays, not copies."""
+    p0, p1 = int(M.indptr[a]), int(M.indptr[b])
+    V = sp.csr_array((b - a, M.shape[1]))
+    V.data, V.indices, V.indptr = M.data[p0:p1], M.indices[p0:p1], M.indptr[a:b + 1] - p0
+    V.has_sorted_indices = True
+    return V
 
 
 def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, triangles: bool = False
@@ -685,22 +703,7 @@ class CoupledSystem:
             return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
 
         if isinstance(A_rows, TriangleRows):
-            # A = U + U^T - D from its upper triangle U (this rank's rows: the parts upper and ghost) and
-            # its diagonal D: P^T A P = sum_r (C1 + C1^T - Po^T D Po) with C1 = Po^T U P[PETSc order], one
-            # accumulator for both parts (U's local columns are P's rows from this rank's first PETSc
-            # index on, G's PETSc indices)
-            Pp, nc = petsc_order(), P.shape[1]
-            R = sp.csr_array(Po.T)
-            C1 = galerkin_rows(R, [(A_rows.upper, Pp, fine.lo)] + ([(A_rows.ghost, Pp)] if A_rows.ghost.nnz else []),
-                               nc)
-            Cd = galerkin_rows(R, [(sp.diags_array(-A_rows.diagonal(), format="csr"), Po)], nc)
-            C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
-            C1t.has_sorted_indices = True
-            if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
-                return split_rows(C1, coarse, add=(C1t, Cd), drop_zeros=True, triangles=True), coarse
-            C = gather_rows(C1, nc, add=(C1t, Cd), drop_zeros=True)
-            del C1, C1t, Cd
-            return owned_rows_summed(C, coarse, triangles=True), coarse
+            return self._galerkin_from_upper(A_rows, Po, petsc_order(), fine, coarse), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
         if isinstance(A_rows, SplitRows):
@@ -713,6 +716,51 @@ class CoupledSystem:
         else:
             C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse, split=split), coarse
+
+    def _galerkin_from_upper(self, A_rows: TriangleRows, Po: sp.csr_array, Pp: sp.csr_array, fine: DofLayout,
+                             coarse: DofLayout) -> TriangleRows:
+        """The coarse rows ``P^T A P`` (their upper triangle) from the upper triangle of A's rows (:meth:`galerkin`).
+
+        With ``A = U + U^T - D`` (U this rank's upper rows: the parts upper and ghost; D their
+        diagonal), ``P^T A P = sum_r (C1 + C1^T)`` with ``C1 = Po^T (U - D / 2) P``: one
+        accumulator for the three parts (U's local columns are P's rows from this rank's first
+        PETSc index on, the ghost part's and ``-D / 2``'s the PETSc indices). On one rank its
+        upper triangle is written straight from C1 and its transpose. On N ranks the rows of
+        other ranks are merged and summed into their owners, and each rank's own rows are
+        written from C1, the transpose and what arrived, in one pass: no merged copy of the
+        rank's part is formed (on the full S2 on two ranks, 10 M entries per rank for the first
+        coarse level). The transpose is a counting sort whose rows come out in that order
+        (this rank's rows, the others' it touches, the rest), so both passes read views of it.
+        """
+        nc, nl, lo = Po.shape[1], fine.n_local, fine.lo
+        R = sp.csr_array(Po.T)
+        it = A_rows.upper.indices.dtype if fine.n < np.iinfo(np.int32).max else np.int64
+        half = sp.csr_array((-0.5 * A_rows.diagonal(), np.arange(lo, lo + nl, dtype=it), np.arange(nl + 1, dtype=it)),
+                            shape=(nl, fine.n))
+        pairs = [(A_rows.upper, Pp, lo), (half, Pp)] + ([(A_rows.ghost, Pp)] if A_rows.ghost.nnz else [])
+        C1 = galerkin_rows(R, pairs, nc)
+        del R, half
+        if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
+            C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
+            C1t.has_sorted_indices = True
+            return split_rows(C1, coarse, add=(C1t,), drop_zeros=True, triangles=True)
+        owned = coarse.owned
+        mine = np.zeros(nc, dtype=bool)
+        mine[owned] = True
+        touched = (np.diff(C1.indptr) > 0) | (np.bincount(C1.indices, minlength=nc) > 0)
+        rr = np.flatnonzero(touched & ~mine)
+        pos = np.empty(nc, dtype=C1.indices.dtype)  # the row of each coarse dof in the transpose
+        rest = np.flatnonzero(~touched & ~mine)
+        pos[np.concatenate([owned, rr, rest])] = np.arange(nc, dtype=pos.dtype)
+        C1t = sp.csr_array(sp.csr_array((C1.data, pos[C1.indices], C1.indptr), shape=(nc, nc)).T)
+        C1t.has_sorted_indices = True  # columns: C1's rows, in order
+        no, nr = owned.size, rr.size
+        theirs = gather_rows(C1, nc, rows=rr, add=(_row_view(C1t, no, no + nr),), drop_zeros=True)
+        got = _sent_to_owners(theirs, rr, coarse, nc)
+        del theirs
+        got.sort_indices()  # in place (the kernel merges sorted rows)
+        return split_rows(C1, coarse, rows=owned, add=(_row_view(C1t, 0, no), got), drop_zeros=True,
+                          triangles=True)
 
     @staticmethod
     def check_multigrid_options(multigrid: dict[str, Any] | None) -> dict[str, Any]:
@@ -1097,7 +1145,7 @@ class TriangleRows:
 
     The strict lower triangle is not stored: its entries are other rows' upper ones. What
     reads whole rows forms them from the upper triangle (the Galerkin products of the
-    multigrid, :meth:`CoupledSystem.galerkin`: ``P^T A P = P^T U P + (P^T U P)^T - P^T D P``
+    multigrid, :meth:`CoupledSystem.galerkin`: ``P^T A P = C1 + C1^T`` with ``C1 = P^T (U - D / 2) P``
     for ``A = U + U^T - D``; :meth:`natural`).
 
     Attributes:
