@@ -106,8 +106,8 @@ def test_system_rows_are_the_serial_matrices(bar) -> None:
 
 def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     """On one rank the TriangleRows of Kc are its upper triangle, and its natural() the whole Kc; the SBAIJ of the
-    upper one works on its arrays; the Galerkin product formed from the upper triangle (P^T U P + its transpose -
-    P^T D P) equals that of the whole rows and comes as its upper triangle too.
+    upper one works on its arrays; the Galerkin product formed from the upper triangle (C1 + C1^T with
+    C1 = P^T (U - D / 2) P) equals that of the whole rows and comes as its upper triangle too.
     """
     from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
     from dolfinx_pdcuf.coupling.system import TriangleRows

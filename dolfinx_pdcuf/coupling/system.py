@@ -292,8 +292,7 @@ class SBAIJOperator:
             self.ys.resetArray()
 
 
-def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, triangles: bool = False
-                      ) -> sp.csr_array | SplitRows | TriangleRows:
+def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False) -> sp.csr_array | SplitRows:
     """Each rank's contributions C (rows and columns natural, any rows) summed into the rows each rank owns.
 
     Rows this rank owns are taken as they are; the others are sent to their owners by a
@@ -308,20 +307,14 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
             are sorted in place): no copy of the owned rows, of the merged ones or of a
             sorted version before the split, which cost the Galerkin products on N ranks
             three passes over the coarse matrix.
-        triangles: Give their upper triangle (:class:`TriangleRows`, on any number of ranks;
-            C square and symmetric once summed), in the same pass.
 
     Returns:
         The owned rows (layout.n_local, n_cols) with every rank's contributions, CSR, natural
         columns (on N ranks sorted, without stored zeros); with ``split`` (on more than one
-        rank) their :class:`SplitRows`; with ``triangles`` their :class:`TriangleRows`.
+        rank) their :class:`SplitRows`.
     """
     comm = layout.comm
     if comm.size == 1:
-        if triangles:
-            C = sp.csr_array(C)
-            C.sort_indices()  # in place
-            return split_rows(C, layout, triangles=True)
         return sp.csr_array(C)
     C = sp.csr_array(C)
     n_cols = C.shape[1]
@@ -329,12 +322,12 @@ def owned_rows_summed(C: sp.csr_array, layout: DofLayout, split: bool = False, t
     remote[layout.owned] = False
     rr = np.flatnonzero(remote & (np.diff(C.indptr) > 0))
     got = _sent_to_owners(sp.csr_array(C[rr]), rr, layout, n_cols)
-    if split or triangles:
-        return _split_owned(C, layout, got, triangles)
+    C.sort_indices()  # in place
+    if split:
+        return split_rows(C, layout, rows=layout.owned, add=(got,))
     # the owned rows of C merged with the other ranks' in one compiled pass (sorted rows, no stored
     # zeros): on the full S2 the condensation's FE rows took 0.2 - 0.35 s on two ranks as a copy of the
     # owned rows, a sparse sum of the received ones and a rebuild
-    C.sort_indices()  # in place
     return gather_rows(C, n_cols, rows=layout.owned, add=(got,), drop_zeros=True)
 
 
@@ -369,15 +362,6 @@ def _row_view(M: sp.csr_array, a: int, b: int) -> sp.csr_array:
     V.data, V.indices, V.indptr = M.data[p0:p1], M.indices[p0:p1], M.indptr[a:b + 1] - p0
     V.has_sorted_indices = True
     return V
-
-
-def _split_owned(C: sp.csr_array, layout: DofLayout, got: sp.csr_array, triangles: bool = False
-                 ) -> SplitRows | TriangleRows:
-    """The owned rows of C plus ``got`` (the other ranks' contributions, owned order) as
-    :class:`SplitRows` (or :class:`TriangleRows`).
-    """
-    C.sort_indices()  # in place
-    return split_rows(C, layout, rows=layout.owned, add=(got,), triangles=triangles)
 
 
 class CoupledSystem:
