@@ -1053,7 +1053,7 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         a, b = np.searchsorted(ri, [s, e])
         if a < b:
             writer.write(rows, rows=ri[a:b] - s, column_map=code[off: off + rows.shape[1]],
-                         add=(T1[a:b], T2[a:b]), drop_zeros=True)
+                         add=(_row_view(T1, a, b), _row_view(T2, a, b)), drop_zeros=True)  # views: no copies
     parts = writer.result()
     return _as_split(parts, layout, triangles) if splitting else parts
 
