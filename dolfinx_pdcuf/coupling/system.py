@@ -1029,9 +1029,25 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     T1 = product_rows(KDi, ZD)  # sorted rows, as the pass below merges them
     # its transpose, the columns numbered as the indep dofs: T1's arrays as the rows row_code[ri]
     # (increasing) of an ni x ni matrix, then one counting-sort transpose (no remap of its columns)
-    indptr = np.zeros(ni + 1, dtype=T1.indptr.dtype)
-    indptr[row_code[ri] + 1] = np.diff(T1.indptr)
-    T1t = sp.csr_array(sp.csr_array((T1.data, T1.indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
+    t1_data, t1_indices, t1_indptr = T1.data, T1.indices, T1.indptr
+    below = None
+    if triangles:
+        # only the upper triangle (PETSc order) is written, so of T1^T only the entries (j, i) with
+        # petsc(j) <= petsc(i) are read: the others (on one rank all of them, the tied dofs' FE
+        # columns coming after the PD rows; on the full S2 6.1 M entries) are not transposed, summed
+        # or sent. Their absolute values still count in their rows' sums (``below``).
+        read, sums = _upper_of_transpose(T1, layout.petsc[row_code[ri]], layout.petsc, ni)
+        if not read.all():
+            cols = np.flatnonzero(sums)
+            below = (cols, sums[cols])
+            kept = np.concatenate([[0], np.cumsum(read, dtype=T1.indptr.dtype)])
+            t1_data, t1_indices, t1_indptr = T1.data[read], T1.indices[read], kept[T1.indptr]
+            del kept
+        del read, sums
+    indptr = np.zeros(ni + 1, dtype=t1_indptr.dtype)
+    indptr[row_code[ri] + 1] = np.diff(t1_indptr)
+    T1t = sp.csr_array(sp.csr_array((t1_data, t1_indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
+    del t1_data, t1_indices, t1_indptr
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
     # Z_D^T K[D, D] Z_D as Z_D^T (K[D, D] Z_D): K[D, D] holds few entries (the bonds between tied
     # particles are dropped by default: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
@@ -1055,7 +1071,52 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
             writer.write(rows, rows=ri[a:b] - s, column_map=code[off: off + rows.shape[1]],
                          add=(_row_view(T1, a, b), _row_view(T2, a, b)), drop_zeros=True)  # views: no copies
     parts = writer.result()
+    if triangles:
+        _add_row_sums(parts[2], below, layout)
     return _as_split(parts, layout, triangles) if splitting else parts
+
+
+def _upper_of_transpose(T: sp.csr_array, row_petsc: npt.NDArray[np.int64], petsc: npt.NDArray[np.int64], n: int,
+                        chunk: int = 1 << 20) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
+    """Which entries (i, j) of T (rows of PETSc indices ``row_petsc``, columns ``petsc[j]``) are upper ones of
+    ``T^T`` (``petsc[j] <= row_petsc[i]``), and per column j the sum of ``|T_ij|`` over the others; in chunks
+    of about ``chunk`` entries, so that no temporary has T's size in int64.
+    """
+    read = np.empty(T.nnz, dtype=bool)
+    sums = np.zeros(n)
+    indptr = T.indptr
+    starts = np.searchsorted(indptr, np.arange(0, T.nnz, chunk), side="right") - 1
+    bounds = np.unique(np.concatenate([starts, [T.shape[0]]]))
+    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+        p0, p1 = int(indptr[a]), int(indptr[b])
+        cols = T.indices[p0:p1]
+        r = read[p0:p1]
+        np.less_equal(petsc[cols], np.repeat(row_petsc[a:b], np.diff(indptr[a:b + 1])), out=r)
+        if not r.all():
+            sums += np.bincount(cols[~r], weights=np.abs(T.data[p0:p1][~r]), minlength=n)
+    return read, sums
+
+
+def _add_row_sums(abs_sums: npt.NDArray[np.float64], below: tuple | None, layout: DofLayout) -> None:
+    """Add to the rows' absolute sums (``abs_sums``, this rank's rows in PETSc order) what each rank left
+    out of them: ``below = (rows, sums)`` (natural rows of ``layout``, any rank's, and their sums) or
+    None. On N ranks a PETSc Vec sums them into the owners (collective).
+    """
+    comm = layout.comm
+    if comm.size == 1:
+        if below is not None:
+            np.add.at(abs_sums, layout.petsc[below[0]] - layout.lo, below[1])
+        return
+    from petsc4py import PETSc
+
+    v = layout.vec()
+    try:
+        if below is not None:
+            v.setValues(layout.petsc[below[0]].astype(PETSc.IntType), below[1], addv=PETSc.InsertMode.ADD_VALUES)
+        v.assemble()
+        abs_sums += v.getArray(readonly=True)
+    finally:
+        v.destroy()
 
 
 def split_rows(K: sp.csr_array, layout: DofLayout, rows: npt.ArrayLike | None = None,
