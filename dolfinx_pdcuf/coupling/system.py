@@ -1037,12 +1037,16 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         # columns coming after the PD rows; on the full S2 6.1 M entries) are not transposed, summed
         # or sent. Their absolute values still count in their rows' sums (``below``).
         read, sums = _upper_of_transpose(T1, layout.petsc[row_code[ri]], layout.petsc, ni)
-        if not read.all():
+        if read is not True:
             cols = np.flatnonzero(sums)
             below = (cols, sums[cols])
-            kept = np.concatenate([[0], np.cumsum(read, dtype=T1.indptr.dtype)])
-            t1_data, t1_indices, t1_indptr = T1.data[read], T1.indices[read], kept[T1.indptr]
-            del kept
+            if read is False:
+                t1_data, t1_indices = T1.data[:0], T1.indices[:0]
+                t1_indptr = np.zeros_like(T1.indptr)
+            else:
+                kept = np.concatenate([[0], np.cumsum(read, dtype=T1.indptr.dtype)])
+                t1_data, t1_indices, t1_indptr = T1.data[read], T1.indices[read], kept[T1.indptr]
+                del kept
         del read, sums
     indptr = np.zeros(ni + 1, dtype=t1_indptr.dtype)
     indptr[row_code[ri] + 1] = np.diff(t1_indptr)
@@ -1077,24 +1081,38 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
 
 
 def _upper_of_transpose(T: sp.csr_array, row_petsc: npt.NDArray[np.int64], petsc: npt.NDArray[np.int64], n: int,
-                        chunk: int = 1 << 20) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
+                        chunk: int = 1 << 20) -> tuple[npt.NDArray[np.bool_] | bool, npt.NDArray[np.float64]]:
     """Which entries (i, j) of T (rows of PETSc indices ``row_petsc``, columns ``petsc[j]``) are upper ones of
-    ``T^T`` (``petsc[j] <= row_petsc[i]``), and per column j the sum of ``|T_ij|`` over the others; in chunks
-    of about ``chunk`` entries, so that no temporary has T's size in int64.
+    ``T^T`` (``petsc[j] <= row_petsc[i]``), and per column j the sum of ``|T_ij|`` over the others.
+
+    Returns:
+        The mask over T's entries, or a bool when it is the same for all (the columns all after the rows in
+        the PETSc order: False, as on one rank; all before: True), and the sums (n,). Worked in chunks of
+        about ``chunk`` entries, so that no temporary has T's size in int64.
     """
-    read = np.empty(T.nnz, dtype=bool)
     sums = np.zeros(n)
+    if T.nnz == 0:
+        return True, sums
+    present = np.zeros(n, dtype=bool)
+    present[T.indices] = True
+    col_petsc = petsc[present]
     indptr = T.indptr
     starts = np.searchsorted(indptr, np.arange(0, T.nnz, chunk), side="right") - 1
-    bounds = np.unique(np.concatenate([starts, [T.shape[0]]]))
-    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+    bounds = np.unique(np.concatenate([starts, [T.shape[0]]])).tolist()
+    if col_petsc.max() <= row_petsc.min():
+        return True, sums
+    everywhere = bool(col_petsc.min() > row_petsc.max())
+    read = False if everywhere else np.empty(T.nnz, dtype=bool)
+    for a, b in zip(bounds[:-1], bounds[1:]):
         p0, p1 = int(indptr[a]), int(indptr[b])
-        cols = T.indices[p0:p1]
-        r = read[p0:p1]
-        np.less_equal(petsc[cols], np.repeat(row_petsc[a:b], np.diff(indptr[a:b + 1])), out=r)
-        if not r.all():
-            sums += np.bincount(cols[~r], weights=np.abs(T.data[p0:p1][~r]), minlength=n)
-    return read, sums
+        cols, w = T.indices[p0:p1], np.abs(T.data[p0:p1])
+        if not everywhere:
+            r = read[p0:p1]
+            np.less_equal(petsc[cols], np.repeat(row_petsc[a:b], np.diff(indptr[a:b + 1])), out=r)
+            w[r] = 0.0  # read: not in the sums
+        # the column sums as a product with the transpose (a compiled loop; bincount with weights took 8 x longer)
+        sums += sp.csr_array((w, cols, indptr[a:b + 1] - p0), shape=(b - a, n)).T @ np.ones(b - a)
+    return (True if read is not False and read.all() else read), sums
 
 
 def _add_row_sums(abs_sums: npt.NDArray[np.float64], below: tuple | None, layout: DofLayout) -> None:
