@@ -40,7 +40,7 @@ virtual machine first-touched memory costs about a second per GB.
 
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
 [--repeats 3] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
-2.0 GB on 1 rank and 1.3 GB per rank on 2, about 5 minutes for the three parts; run nothing else
+1.3 GB on 1 rank and 0.9 GB per rank on 2, about 7 minutes for the three parts; run nothing else
 heavy beside it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
