@@ -161,6 +161,24 @@ def test_scene_near_zones_builds_pieces_and_joints():
     assert [(j.a, j.b, j.y) for j in model.joints] == [("bar[0].0", "bar[0].1", 20.0), ("bar[1].0", "bar[1].1", 80.0)]
 
 
+def test_condensed_upper_triangle_with_joints_is_that_of_the_whole_rows():
+    """With beam joints the product term T1 of the condensation has FE rows too (the dofs next to a
+    joint's slave), which keep all of their entries in T1^T while the PD rows' lower ones are left
+    out (225 of 36,087 entries read, the rest not formed: the mixed case of the selection on one
+    rank): the upper triangle written for SBAIJ is still exactly that of the whole condensed rows,
+    and each row's absolute sum (what PETSc's infinity norm is given) that of the whole row.
+    """
+    import scipy.sparse as sp
+
+    model = build(_bar_scene("TE1", near_zones="L9", near_margin=15.0)).hybrid
+    assert model.tied_dofs().size > sum(3 * t.particles.size for t in model.ties)  # joint slaves too
+    system = model.system()
+    _, _, _, Kc, _ = system.condensed()
+    *_, Kt, _ = system.condensed(split=True, triangles=True)
+    assert abs(Kt.upper - sp.triu(Kc)).max() == 0.0 and Kt.nnz == sp.triu(Kc).nnz
+    np.testing.assert_allclose(Kt.abs_row_sums, abs(Kc).sum(axis=1), rtol=1e-14)
+
+
 def test_coupled_scene_with_variable_kinematics_kkt_equals_condensed():
     """PD bar tied to L9 pieces that are joined to TE1 pieces: the KKT and condensed routes give
     the same U to 1e-9 relative, B U = 0 to round-off, and the tie multipliers carry the

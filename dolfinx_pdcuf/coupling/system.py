@@ -647,11 +647,13 @@ class CoupledSystem:
         if release and self._K is None:
             kept_lay, kept = self._kept_layout()
             pieces = _RowPieces(self, kept)
-            Kc = _condensed_rows(pieces, self.layout.owned, Z, indep, lay, split=split, triangles=triangles)
+            Kc = _condensed_rows(pieces, self.layout.owned, Z, indep, lay, split=split, triangles=triangles,
+                                 n_pd=self.model.fe_offset)
             self._kept_rows = (kept_lay, pieces.kept_rows())
             self.times.update(pieces.times)
         else:
-            Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split, triangles=triangles)
+            Kc = _condensed_rows(self.K_local, self.layout.owned, Z, indep, lay, split=split, triangles=triangles,
+                                 n_pd=self.model.fe_offset)
             if release:
                 self.release_stiffness()
         return Z, indep, lay, Kc, Z.T @ self.F
@@ -934,7 +936,7 @@ def _canonical(M: Any, in_place: bool = False) -> sp.csr_array:
 
 def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int64], Z: sp.csr_array,
                     indep: npt.NDArray[np.int64], layout: DofLayout, split: bool = False,
-                    triangles: bool = False) -> sp.csr_array | SplitRows | TriangleRows:
+                    triangles: bool = False, n_pd: int = 0) -> sp.csr_array | SplitRows | TriangleRows:
     """This rank's rows of ``Kc = Z^T K Z`` from its rows of K, using the structure of Z.
 
     Z (:meth:`~dolfinx_pdcuf.coupling.hybrid.HybridModel.condensation`) is the identity on
@@ -973,6 +975,11 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
             there is no separate hand-over pass.
         triangles: Return the rows' upper triangle (:class:`TriangleRows`, on any number of
             ranks): what PETSc's SBAIJ holds.
+        n_pd: The PD dofs are the natural dofs below this (K has no entries between them and
+            the FE dofs). With ``triangles``, the entries of ``T1^T`` that the upper triangle
+            does not read are not formed where ``T1``'s row is a PD dof: there nothing else
+            lands on them, so their absolute values go into their rows' sums as they are.
+            0 (none known as PD): all of ``T1^T`` is formed.
 
     Returns:
         The rows ``layout.owned`` of Kc (CSR, natural columns of the independent dofs), or
@@ -1036,7 +1043,10 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         # petsc(j) <= petsc(i) are read: the others (on one rank all of them, the tied dofs' FE
         # columns coming after the PD rows; on the full S2 6.1 M entries) are not transposed, summed
         # or sent. Their absolute values still count in their rows' sums (``below``).
-        read, sums = _upper_of_transpose(T1, layout.petsc[row_code[ri]], layout.petsc, ni)
+        row_petsc = layout.petsc[row_code[ri]]
+        row_petsc[owned[ri] >= n_pd] = np.iinfo(np.int64).max  # not PD: all of its row read
+        read, sums = _upper_of_transpose(T1, row_petsc, layout.petsc, ni)
+        del row_petsc
         if read is not True:
             cols = np.flatnonzero(sums)
             below = (cols, sums[cols])
@@ -1096,11 +1106,11 @@ def _upper_of_transpose(T: sp.csr_array, row_petsc: npt.NDArray[np.int64], petsc
     present = np.zeros(n, dtype=bool)
     present[T.indices] = True
     col_petsc = petsc[present]
+    if col_petsc.max() <= row_petsc.min():
+        return True, sums
     indptr = T.indptr
     starts = np.searchsorted(indptr, np.arange(0, T.nnz, chunk), side="right") - 1
     bounds = np.unique(np.concatenate([starts, [T.shape[0]]])).tolist()
-    if col_petsc.max() <= row_petsc.min():
-        return True, sums
     everywhere = bool(col_petsc.min() > row_petsc.max())
     read = False if everywhere else np.empty(T.nnz, dtype=bool)
     for a, b in zip(bounds[:-1], bounds[1:]):
