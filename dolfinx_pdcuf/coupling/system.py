@@ -1036,8 +1036,7 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     T1 = product_rows(KDi, ZD)  # sorted rows, as the pass below merges them
     # its transpose, the columns numbered as the indep dofs: T1's arrays as the rows row_code[ri]
     # (increasing) of an ni x ni matrix, then one counting-sort transpose (no remap of its columns)
-    t1_data, t1_indices, t1_indptr = T1.data, T1.indices, T1.indptr
-    below = None
+    T1r, below = T1, None
     if triangles:
         # only the upper triangle (PETSc order) is written, so of T1^T only the entries (j, i) with
         # petsc(j) <= petsc(i) are read: the others (on one rank all of them, the tied dofs' FE
@@ -1045,23 +1044,14 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         # or sent. Their absolute values still count in their rows' sums (``below``).
         row_petsc = layout.petsc[row_code[ri]]
         row_petsc[owned[ri] >= n_pd] = np.iinfo(np.int64).max  # not PD: all of its row read
-        read, sums = _upper_of_transpose(T1, row_petsc, layout.petsc, ni)
-        del row_petsc
-        if read is not True:
-            cols = np.flatnonzero(sums)
-            below = (cols, sums[cols])
-            if read is False:
-                t1_data, t1_indices = T1.data[:0], T1.indices[:0]
-                t1_indptr = np.zeros_like(T1.indptr)
-            else:
-                kept = np.concatenate([[0], np.cumsum(read, dtype=T1.indptr.dtype)])
-                t1_data, t1_indices, t1_indptr = T1.data[read], T1.indices[read], kept[T1.indptr]
-                del kept
-        del read, sums
-    indptr = np.zeros(ni + 1, dtype=t1_indptr.dtype)
-    indptr[row_code[ri] + 1] = np.diff(t1_indptr)
-    T1t = sp.csr_array(sp.csr_array((t1_data, t1_indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
-    del t1_data, t1_indices, t1_indptr
+        T1r, sums = _upper_of_transpose(T1, row_petsc, layout.petsc, ni)
+        cols = np.flatnonzero(sums)
+        below = (cols, sums[cols]) if cols.size else None
+        del row_petsc, sums
+    indptr = np.zeros(ni + 1, dtype=T1r.indptr.dtype)
+    indptr[row_code[ri] + 1] = np.diff(T1r.indptr)
+    T1t = sp.csr_array(sp.csr_array((T1r.data, T1r.indices, np.cumsum(indptr, out=indptr)), shape=(ni, ni)).T)
+    del T1r
     own_d = -2 - row_code[rd]  # the dependent index of each dependent row
     # Z_D^T K[D, D] Z_D as Z_D^T (K[D, D] Z_D): K[D, D] holds few entries (the bonds between tied
     # particles are dropped by default: on the full S2 its 3 x 3 diagonal blocks), so K[D, D] Z_D is cheap
@@ -1091,38 +1081,43 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
 
 
 def _upper_of_transpose(T: sp.csr_array, row_petsc: npt.NDArray[np.int64], petsc: npt.NDArray[np.int64], n: int,
-                        chunk: int = 1 << 20) -> tuple[npt.NDArray[np.bool_] | bool, npt.NDArray[np.float64]]:
-    """Which entries (i, j) of T (rows of PETSc indices ``row_petsc``, columns ``petsc[j]``) are upper ones of
-    ``T^T`` (``petsc[j] <= row_petsc[i]``), and per column j the sum of ``|T_ij|`` over the others.
+                        chunk: int = 1 << 20) -> tuple[sp.csr_array, npt.NDArray[np.float64]]:
+    """The entries (i, j) of T (rows of PETSc indices ``row_petsc``, columns ``petsc[j]``) that are upper ones
+    of ``T^T`` (``petsc[j] <= row_petsc[i]``), and per column j the sum of ``|T_ij|`` over the others.
 
     Returns:
-        The mask over T's entries, or a bool when it is the same for all (the columns all after the rows in
-        the PETSc order: False, as on one rank; all before: True), and the sums (n,). Worked in chunks of
-        about ``chunk`` entries, so that no temporary has T's size in int64.
+        Those entries (T itself where they are all of them; an empty matrix of T's shape where none is,
+        as on one rank, the columns all after the rows in the PETSc order) and the sums (n,). Worked in
+        chunks of about ``chunk`` entries, so that no temporary has T's size in int64.
     """
     sums = np.zeros(n)
     if T.nnz == 0:
-        return True, sums
+        return T, sums
     present = np.zeros(n, dtype=bool)
     present[T.indices] = True
     col_petsc = petsc[present]
     if col_petsc.max() <= row_petsc.min():
-        return True, sums
+        return T, sums
     indptr = T.indptr
     starts = np.searchsorted(indptr, np.arange(0, T.nnz, chunk), side="right") - 1
     bounds = np.unique(np.concatenate([starts, [T.shape[0]]])).tolist()
-    everywhere = bool(col_petsc.min() > row_petsc.max())
-    read = False if everywhere else np.empty(T.nnz, dtype=bool)
+    none = bool(col_petsc.min() > row_petsc.max())  # no entry is read: no mask needed
+    read = None if none else np.empty(T.nnz, dtype=bool)
     for a, b in zip(bounds[:-1], bounds[1:]):
         p0, p1 = int(indptr[a]), int(indptr[b])
         cols, w = T.indices[p0:p1], np.abs(T.data[p0:p1])
-        if not everywhere:
+        if read is not None:
             r = read[p0:p1]
             np.less_equal(petsc[cols], np.repeat(row_petsc[a:b], np.diff(indptr[a:b + 1])), out=r)
             w[r] = 0.0  # read: not in the sums
         # the column sums as a product with the transpose (a compiled loop; bincount with weights took 8 x longer)
         sums += sp.csr_array((w, cols, indptr[a:b + 1] - p0), shape=(b - a, n)).T @ np.ones(b - a)
-    return (True if read is not False and read.all() else read), sums
+    if read is None:
+        return sp.csr_array(T.shape, dtype=T.dtype), sums
+    if read.all():
+        return T, sums
+    kept = np.concatenate([[0], np.cumsum(read, dtype=indptr.dtype)])
+    return sp.csr_array((T.data[read], T.indices[read], kept[indptr]), shape=T.shape), sums
 
 
 def _add_row_sums(abs_sums: npt.NDArray[np.float64], below: tuple | None, layout: DofLayout) -> None:
