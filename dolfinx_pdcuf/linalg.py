@@ -25,8 +25,8 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.errors import InputError
 
-__all__ = ["EXTENDED", "block_diag_csr", "matvec_extended", "near_nullspace", "orthonormalise", "rigid_body_motions",
-           "same_on_all_ranks", "stack_rows"]
+__all__ = ["EXTENDED", "block_diag_csr", "index32", "matvec_extended", "near_nullspace", "orthonormalise",
+           "rigid_body_motions", "same_on_all_ranks", "stack_rows"]
 
 #: The floating type of the extended-precision residuals (:func:`matvec_extended`): numpy's
 #: ``longdouble``, the x87 80-bit format on x86-64 (64-bit significand: products and sums
@@ -155,6 +155,23 @@ def block_diag_csr(parts: Sequence[Any]) -> sp.csr_array:
     """
     offsets = np.cumsum([0] + [p.shape[1] for p in parts])
     return stack_rows(list(zip(parts, offsets[:-1].tolist())), int(offsets[-1]))
+
+
+def index32(M: sp.csr_array) -> sp.csr_array:
+    """M (CSR) with int32 ``indices`` and ``indptr`` where its shape and entries fit (else M as it is).
+
+    scipy's sums and products of matrices with more than about 2^31 / 2 potential entries take
+    int64 indices; a replicated operator then holds 4 bytes an entry more than it needs (on the
+    full S2: B and Z, 4.8 M entries, 19 MB on every rank). The arrays are cast, not shared.
+    """
+    M = sp.csr_array(M)
+    if M.indices.dtype == np.int32 and M.indptr.dtype == np.int32:
+        return M
+    if max(M.shape[0], M.shape[1], M.nnz) >= np.iinfo(np.int32).max:
+        return M
+    out = sp.csr_array((M.data, M.indices.astype(np.int32), M.indptr.astype(np.int32)), shape=M.shape)
+    out.has_sorted_indices = M.has_sorted_indices
+    return out
 
 
 def stack_rows(parts: Sequence[tuple[Any, int]], n_cols: int) -> sp.csr_array:

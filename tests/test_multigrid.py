@@ -52,6 +52,39 @@ def test_grid_prolongation_interpolates(shape, min_nodes):
     assert cijk.shape[0] == n_coarse
 
 
+@pytest.mark.parametrize("sparse_box", [False, True])
+def test_pd_coarsening_is_the_dof_level_grid_prolongation(sparse_box):
+    """A level's PD block is kron(grid_prolongation, I_3) on the level's dofs without its empty columns.
+
+    The level's nodes are an irregular subset of a box (a zone's shape), its dofs a random
+    subset of theirs (tied and fixed dofs left out); with ``sparse_box`` two clusters far apart
+    make the coarse grid's box much larger than the entries (the sorted-keys path).
+    """
+    from dolfinx_pdcuf.coupling.multigrid import GridLevel, _coarsen_pd
+
+    rng = np.random.default_rng(7)
+    box = np.stack(np.meshgrid(np.arange(9), np.arange(14), np.arange(6), indexing="ij"), axis=-1).reshape(-1, 3)
+    ijk = box[rng.random(box.shape[0]) < 0.7]
+    if sparse_box:
+        ijk = np.concatenate([ijk, ijk + np.array([400, 0, 300])])
+    dofs = np.sort(rng.choice(3 * ijk.shape[0], size=2 * ijk.shape[0], replace=False))
+    level = GridLevel((ijk,), (dofs,), 0, ((False, False, False),))
+    blocks, coarse = _coarsen_pd(level, 5)
+    P, cijk, flags = grid_prolongation(ijk, 5)
+    ref = sp.csr_array(sp.kron(P, sp.identity(3, format="csr"), format="csr")[dofs])
+    used = np.flatnonzero(np.diff(ref.tocsc().indptr) > 0)
+    ref = sp.csr_array(ref[:, used])
+    got = blocks[0]
+    assert got.shape == ref.shape
+    np.testing.assert_array_equal(got.indptr, ref.indptr)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_array_equal(got.data, ref.data)
+    kept_nodes = np.unique(used // 3)
+    np.testing.assert_array_equal(coarse.pd_nodes[0], cijk[kept_nodes])
+    np.testing.assert_array_equal(coarse.pd_dofs[0], 3 * np.searchsorted(kept_nodes, used // 3) + used % 3)
+    assert coarse.coarsened == (flags,)
+
+
 def test_grid_prolongation_rejects_bad_input():
     with pytest.raises(InputError, match="integer"):
         grid_prolongation(np.zeros((4, 3)))

@@ -60,7 +60,7 @@ from dolfinx_pdcuf.coupling.ties import (
 from dolfinx_pdcuf.cuf.beam import beam_rigid_modes
 from dolfinx_pdcuf.cuf.beam_model import BeamModel, BeamSolution, connected_parts
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr, matvec_extended, rigid_body_motions, same_on_all_ranks
+from dolfinx_pdcuf.linalg import block_diag_csr, index32, matvec_extended, rigid_body_motions, same_on_all_ranks
 from dolfinx_pdcuf.linalg import near_nullspace as linalg_near_nullspace
 from dolfinx_pdcuf.peridynamics import PDBlock
 from dolfinx_pdcuf.peridynamics.stiffness import StencilRows, remove_bonds_among
@@ -333,7 +333,7 @@ class HybridModel:
             J = sp.hstack([sp.csr_array((slaves.size, self.fe_offset)), S - G], format="csr")
             B = sp.csr_array(sp.vstack([B @ Zj, J], format="csr"))
             self._slaves = np.concatenate([self._slaves, self.fe_offset + slaves])
-        self.B = B
+        self.B = index32(B)
         self.times["coupling"] = time.perf_counter() - t0
         self._K: sp.csr_array | None = None
         self._F: npt.NDArray[np.float64] | None = None
@@ -680,7 +680,7 @@ class HybridModel:
                                       shape=(n, indep.size)))
         P = sp.csr_array(sp.coo_array((np.ones(tied.size), (tied, np.arange(tied.size))),
                                       shape=(n, tied.size)))
-        Z = sp.csr_array(S - P @ (self.B @ S))
+        Z = index32(S - P @ (self.B @ S))
         return Z, indep
 
     def solve_condensed(

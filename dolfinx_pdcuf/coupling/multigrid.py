@@ -148,37 +148,59 @@ def grid_prolongation(ijk: npt.ArrayLike, min_nodes: int = 5
                          "non-empty (N, 3) integer array of grid indices.")
     if min_nodes < 3:
         raise InputError(f"grid_prolongation: min_nodes = {min_nodes}; a coarsened direction needs at least 3 lines.")
-    ijk = ijk.astype(np.int64) - ijk.min(axis=0)
-    n = ijk.shape[0]
-    span = ijk.max(axis=0) + 1
-    coarsen = [bool(s >= min_nodes) for s in span]
-    idx = np.empty((3, n, 2), dtype=np.int64)
-    w = np.empty((3, n, 2))
-    for d in range(3):  # three directions, vectorised over the nodes
-        i = ijk[:, d]
-        if coarsen[d]:
-            odd = (i % 2).astype(bool)
-            idx[d, :, 0] = i // 2
-            idx[d, :, 1] = i // 2 + odd
-            w[d, :, 0] = np.where(odd, 0.5, 1.0)
-            w[d, :, 1] = np.where(odd, 0.5, 0.0)
-        else:
-            idx[d, :, 0] = idx[d, :, 1] = i
-            w[d, :, 0], w[d, :, 1] = 1.0, 0.0
-    # all 8 corner combinations (a, b, c) of the two candidates per direction
-    a, b, c = np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")
-    a, b, c = a.ravel(), b.ravel(), c.ravel()
-    weights = w[0][:, a] * w[1][:, b] * w[2][:, c]  # (n, 8)
-    cijk = np.stack([idx[0][:, a], idx[1][:, b], idx[2][:, c]], axis=-1)  # (n, 8, 3)
-    keep = weights > 0
-    rows = np.broadcast_to(np.arange(n)[:, None], (n, 8))[keep]
-    cijk = cijk[keep]
-    cspan = cijk.max(axis=0) + 1
-    key = (cijk[:, 0] * cspan[1] + cijk[:, 1]) * cspan[2] + cijk[:, 2]
-    ukey, cols = np.unique(key, return_inverse=True)
+    rows, keys, weights, cspan, coarsen = _grid_parents(ijk, min_nodes)
+    ukey, cols = np.unique(keys, return_inverse=True)
     coarse = np.stack([ukey // (cspan[1] * cspan[2]), (ukey // cspan[2]) % cspan[1], ukey % cspan[2]], axis=-1)
-    P = sp.csr_array(sp.coo_array((weights[keep], (rows, cols)), shape=(n, ukey.size)))
-    return P, coarse.astype(np.int64), (coarsen[0], coarsen[1], coarsen[2])
+    P = sp.csr_array(sp.coo_array((weights, (rows, cols.ravel())), shape=(ijk.shape[0], ukey.size)))
+    return P, coarse.astype(np.int64), coarsen
+
+
+def _grid_parents(ijk: npt.NDArray[np.integer], min_nodes: int, nodes: npt.NDArray[np.int64] | None = None
+                  ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64],
+                             npt.NDArray[np.int64], tuple[bool, bool, bool]]:
+    """The coarse parents of grid nodes (:func:`grid_prolongation`'s weights), as entries.
+
+    Args:
+        ijk: The grid indices (N, 3) of all the level's nodes (they fix the span, hence what is
+            coarsened).
+        min_nodes: As in :func:`grid_prolongation`.
+        nodes: The nodes whose parents are wanted (default: all), ascending.
+
+    Returns:
+        Per entry its position in ``nodes`` (ascending, and per node the parents in increasing
+        key: the rows of a sorted CSR), the parent's key ``(i * cspan_1 + j) * cspan_2 + k`` on
+        the coarse grid (indices from the level's lowest ones), the weight (positive), then
+        ``cspan`` (the coarse grid's extent: every key is below its product) and which
+        directions are coarsened.
+    """
+    ijk = ijk.astype(np.int64) - ijk.min(axis=0)
+    span = ijk.max(axis=0) + 1
+    coarsen = (bool(span[0] >= min_nodes), bool(span[1] >= min_nodes), bool(span[2] >= min_nodes))
+    # a coarsened direction's parents are i // 2 and, for odd i, i // 2 + 1: up to ceil((span - 1) / 2)
+    cspan = np.array([s // 2 + 1 if c else s for s, c in zip(span.tolist(), coarsen)], dtype=np.int64)
+    sel = ijk if nodes is None else ijk[nodes]
+    n = sel.shape[0]
+    # per direction: the lower parent, and 1 where the node is odd (two parents, 1/2 each)
+    lo = np.empty((n, 3), dtype=np.int64)
+    two = np.zeros((n, 3), dtype=np.int64)
+    for d in range(3):
+        if coarsen[d]:
+            lo[:, d] = sel[:, d] // 2
+            two[:, d] = sel[:, d] % 2
+        else:
+            lo[:, d] = sel[:, d]
+    count = (1 + two[:, 0]) * (1 + two[:, 1]) * (1 + two[:, 2])
+    total = int(count.sum())
+    rows = np.repeat(np.arange(n, dtype=np.int64), count)
+    # the k-th parent of a node: corner (a, b, c) in lexicographic order among its own corners
+    k = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    t0, t1, t2 = two[rows, 0], two[rows, 1], two[rows, 2]
+    c = k % (1 + t2)
+    b = (k // (1 + t2)) % (1 + t1)
+    a = k // ((1 + t2) * (1 + t1))
+    keys = ((lo[rows, 0] + a) * cspan[1] + lo[rows, 1] + b) * cspan[2] + lo[rows, 2] + c
+    weights = 0.5 ** (t0 + t1 + t2).astype(np.float64)
+    return rows, keys, weights, cspan, coarsen
 
 
 @dataclass(frozen=True)
@@ -360,15 +382,39 @@ def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], G
             dofs.append(d)
             flags.append((False, False, False))
             continue
-        Ps, cijk, fl = grid_prolongation(ijk, min_nodes)
-        # per component (3 i + c), restricted to the level's dofs; coarse dofs with no row dropped
-        P = sp.csr_array(sp.kron(Ps, sp.identity(3, format="csr"), format="csr")[d])
-        used = np.flatnonzero(np.diff(P.tocsc().indptr) > 0)
-        blocks.append(sp.csr_array(P[:, used]))
-        cn = np.unique(used // 3)
-        nodes.append(cijk[cn])
+        # the parents of the nodes of the level's dofs, at the dof level (3 node + component: the same
+        # component of each parent); coarse dofs without a row dropped. Entries and numbering are those
+        # of kron(grid_prolongation(ijk), I_3)[d] without its unused columns, formed without the
+        # Kronecker product, the row selection or a sort (the coarse grid's box is marked instead)
+        node, comp = d // 3, d % 3
+        unodes, first = np.unique(node, return_index=True)  # d ascending: node ascending
+        rows, keys, w, cspan, fl = _grid_parents(ijk, min_nodes, unodes)
+        # per node its entries: start and count; per dof the entries of its node
+        nstart = np.searchsorted(rows, np.arange(unodes.size + 1))
+        at = np.searchsorted(unodes, node)
+        cnt = (nstart[1:] - nstart[:-1])[at]
+        e = np.repeat(nstart[:-1][at] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+        ckey = 3 * keys[e] + np.repeat(comp, cnt)
+        box = 3 * int(np.prod(cspan))
+        if box <= 16 * ckey.size + 1024:  # mark the coarse grid's dofs
+            mark = np.zeros(box, dtype=bool)
+            mark[ckey] = True
+            used = np.flatnonzero(mark)
+            number = np.cumsum(mark, dtype=np.int64) - 1
+            cols = number[ckey]
+            del mark, number
+        else:  # a sparse box (a zone far from a grid block): sorted keys instead
+            used, cols = np.unique(ckey, return_inverse=True)
+            cols = cols.ravel()
+        indptr = np.concatenate([[0], np.cumsum(cnt)])
+        blocks.append(sp.csr_array((w[e], cols, indptr), shape=(d.size, used.size)))
+        cnode = used // 3
+        keep_node = np.concatenate([[True], cnode[1:] != cnode[:-1]])
+        cn_keys = cnode[keep_node]  # the coarse nodes that keep a dof, ascending
+        nodes.append(np.stack([cn_keys // (cspan[1] * cspan[2]), (cn_keys // cspan[2]) % cspan[1],
+                               cn_keys % cspan[2]], axis=-1).astype(np.int64))
         # the dofs of the coarse level, renumbered on the kept coarse nodes
-        dofs.append(3 * np.searchsorted(cn, used // 3) + used % 3)
+        dofs.append((3 * (np.cumsum(keep_node) - 1) + used % 3).astype(np.int64))
         flags.append(fl)
     return blocks, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags), level.fe_spaces)
 
