@@ -165,6 +165,8 @@ class _RowTemplates:
         self.zero = zero
         self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
         self.lookup: dict[int, int] = {}
+        self._keys = np.zeros(0, dtype=np.int32)  # the lookup's keys, sorted, and their templates
+        self._key_ids = np.zeros(0, dtype=np.int64)
         self.values: list[npt.NDArray[np.float64]] = []
         self.columns: list[npt.NDArray[np.int32]] = []
         self.rel_list: list[npt.NDArray[np.int32]] = []
@@ -176,27 +178,32 @@ class _RowTemplates:
     def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
             i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
         """Template of every row of a chunk, new patterns added; -1 for a row it cannot serve."""
-        keys = pattern_keys(tbl, keep, i32, self.mult).tolist()  # int32 arithmetic, wrapping: a hash, checked below
-        get = self.lookup.get
-        ids = [get(k, -1) for k in keys]
-        if min(ids) < 0:
-            miss = [r for r, t in enumerate(ids) if t < 0]
-            first: dict[int, int] = {}  # each new key's first row, in row order, while there is room
-            for r in miss:
-                if keys[r] not in first and len(self.values) + len(first) < _MAX_TEMPLATES:
-                    first[keys[r]] = r
-            if first:
-                rows = np.fromiter(first.values(), dtype=np.int64, count=len(first))
+        keys = pattern_keys(tbl, keep, i32, self.mult)  # int32 arithmetic, wrapping: a hash, checked below
+        out = self._find(keys)
+        miss = np.flatnonzero(out < 0)
+        if miss.size:
+            # each new key's first row, in row order, while there is room
+            new, at = np.unique(keys[miss], return_index=True)
+            order = np.argsort(at, kind="stable")[: max(0, _MAX_TEMPLATES - len(self.values))]
+            if order.size:
+                rows = miss[at[order]]
                 rel = np.where(keep[rows], tbl[rows] - i32[rows, None], _MISSING)  # their patterns
-                self._add_many(list(first), rel, keep[rows])
-            for r in miss:
-                ids[r] = get(keys[r], -1)
+                self._add_many(new[order].tolist(), rel, keep[rows])
+                out[miss] = self._find(keys[miss])
             if self.rel_list:
                 self.rel = np.stack(self.rel_list)
                 self.row_counts = np.stack(self._counts)
-        out = np.asarray(ids, dtype=np.int64)
         if self.values:
             pattern_check(tbl, keep, i32, self.rel, out)  # -1 at a hash collision
+        return out
+
+    def _find(self, keys: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
+        """The template of each key (-1 for none), vectorised: the sorted keys searched, not the dict per row."""
+        out = np.full(keys.size, -1, dtype=np.int64)
+        if self._keys.size:
+            pos = np.minimum(np.searchsorted(self._keys, keys), self._keys.size - 1)
+            hit = self._keys[pos] == keys
+            out[hit] = self._key_ids[pos[hit]]
         return out
 
     def flat(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]]:
@@ -234,6 +241,10 @@ class _RowTemplates:
         self.rel_list += list(rel.copy())
         for t, key in enumerate(keys):
             self.lookup[key] = base + t
+        known = np.fromiter(self.lookup.keys(), dtype=np.int32, count=len(self.lookup))
+        ids = np.fromiter(self.lookup.values(), dtype=np.int64, count=len(self.lookup))
+        order = np.argsort(known)
+        self._keys, self._key_ids = known[order], ids[order]
 
 
 def _stored_entries(blocks: npt.NDArray[np.float64], zero: int) -> npt.NDArray[np.bool_]:
