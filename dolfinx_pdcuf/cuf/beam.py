@@ -346,8 +346,7 @@ class Beam:
             return sp.csr_array(self.stiffness()[lo:hi])
         if lo == hi:
             return sp.csr_array((0, n))
-        node = np.flatnonzero(self.used)[[lo, hi - 1]] // (3 * self.M)
-        return sp.csr_array(self._assemble_sparse((int(node[0]), int(node[1]) + 1))[lo:hi])
+        return self._assemble_sparse(rows=(lo, hi))
 
     def material_law(self, name: str) -> npt.NDArray[np.float64]:
         """6 x 6 constitutive matrix C of section material ``name`` as the beam uses it (Poisson-corrected if set)."""
@@ -421,7 +420,7 @@ class Beam:
             return self._assemble_dense([self._section_kernels(cells) for cells in self._seg_cells])
         return self._assemble_sparse()
 
-    def _assemble_sparse(self, nodes: tuple[int, int] | None = None) -> sp.csr_array:
+    def _assemble_sparse(self, rows: tuple[int, int] | None = None) -> sp.csr_array:
         """Sparse section kernels (LE, HL): K = sum_seg sum_pq A^{pq}_seg (x) G^{pq}_seg written straight into CSR.
 
         Node pairs (j, i) that share an element get the axial coefficients A^{pq}_{ji} of each segment
@@ -430,11 +429,15 @@ class Beam:
         to the same segments. The block-CSR positions follow from the patterns (rows j s in order,
         columns i tau in order), so nothing is sorted or summed as COO; exact zeros are dropped. The
         entries are those of the Kronecker sum bit for bit (same products, summed in the same order).
-        With ``nodes = (j0, j1)`` only the rows of the axial nodes ``j0 <= j < j1`` are assembled
-        (the others are empty): each block is computed on its own, so those rows are the same.
+        With ``rows = (lo, hi)`` (``lo < hi``, reduced layout) only the blocks of the axial nodes
+        those rows belong to are computed (each block on its own, so the rows are the same) and
+        only the rows ``[lo, hi)`` are written: the result is (hi - lo) x num_dofs, without a
+        matrix of every row to slice (on the full S2 a rank's half of K^FE took as long as all of
+        it on one rank, most of it writing and copying arrays of the rows it then dropped).
         """
         ax = self.axial
         nn, M, npe = ax.num_nodes, self.M, ax.connectivity.shape[1]
+        wanted = rows
         # one kernel per distinct cell set (segments on either side of a hole share theirs)
         kernel_of: dict[bytes, int] = {}
         kernels: list[_BlockKernel] = []
@@ -460,8 +463,9 @@ class Beam:
         np.add.at(coef, inv, np.concatenate(pcoef))
         pair, seg = ukey // ns, ukey % ns  # sorted by (j, i), then segment
         upair, first, count = np.unique(pair, return_index=True, return_counts=True)
-        if nodes is not None:  # the pairs of the rows asked for (every node has its diagonal pair)
-            keep = (upair // nn >= nodes[0]) & (upair // nn < nodes[1])
+        if wanted is not None:  # the pairs of the rows' axial nodes (every node has its diagonal pair)
+            j0, j1 = np.flatnonzero(self.used)[[wanted[0], wanted[1] - 1]] // (3 * M)
+            keep = (upair // nn >= j0) & (upair // nn <= j1)
             upair, first, count = upair[keep], first[keep], count[keep]
         Jp, Ip = upair // nn, upair % nn
         # pairs grouped by the segments they belong to
@@ -514,8 +518,14 @@ class Beam:
                                "support (internal inconsistency)")
         nr = int(used.sum())
         idx = np.int32 if 9 * nb < np.iinfo(np.int32).max else np.int64
-        K = sp.bsr_array((bdata, red[bcol].astype(idx), np.concatenate([[0], bptr[1:][used]]).astype(idx)),
-                         shape=(3 * nr, 3 * nr)).tocsr()
+        bptr_used = np.concatenate([[0], bptr[1:][used]])
+        lo, hi = (0, 3 * nr) if wanted is None else wanted
+        b0, b1 = lo // 3, (hi + 2) // 3  # the block rows (3 scalar rows each) that hold [lo, hi)
+        p0, p1 = int(bptr_used[b0]), int(bptr_used[b1])
+        K = sp.bsr_array((bdata[p0:p1], red[bcol[p0:p1]].astype(idx), (bptr_used[b0:b1 + 1] - p0).astype(idx)),
+                         shape=(3 * (b1 - b0), 3 * nr)).tocsr()
+        if (lo - 3 * b0, hi - 3 * b0) != (0, K.shape[0]):  # a range that starts or ends inside a block row
+            K = sp.csr_array(K[lo - 3 * b0: hi - 3 * b0])
         K.eliminate_zeros()
         return K
 
