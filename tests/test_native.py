@@ -7,7 +7,15 @@ import pytest
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
-from dolfinx_pdcuf.native import RowWriter, galerkin_rows, gather_rows, library_path, product_rows, seq_sbaij
+from dolfinx_pdcuf.native import (
+    RowWriter,
+    galerkin_rows,
+    gather_rows,
+    library_path,
+    product_rows,
+    seq_sbaij,
+    triangle_split,
+)
 
 
 def _case(index_dtype, seed: int = 0):
@@ -226,6 +234,43 @@ def test_gather_rows_refuses_what_it_cannot_merge() -> None:
         gather_rows(K, 2, split=(np.arange(3), 0, 1))
     with pytest.raises(ValueError, match="int32 or int64"):
         library_path(np.int16)
+
+
+@pytest.mark.parametrize("with_pos", [False, True])
+@pytest.mark.parametrize("index_dtype", [np.int32, np.int64])
+def test_triangle_split_keeps_the_upper_half_and_transposes_the_lower(index_dtype, with_pos) -> None:
+    """C keeps its entries with key[c] >= key[r] (in place), T[pos[c], r] = C[r, c] for key[c] <= key[r];
+    sorted rows; upper(C) + T is the upper triangle of C + C^T in the order key.
+    """
+    rng = np.random.default_rng(3)
+    n = 60
+    C = sp.random_array((n, n), density=0.2, format="csr", rng=rng)
+    C.setdiag(rng.random(n) + 1.0)
+    C.sort_indices()
+    C.indices, C.indptr = C.indices.astype(index_dtype), C.indptr.astype(index_dtype)
+    ref = C.toarray()
+    key = rng.permutation(n)
+    n_t = n + 7 if with_pos else n
+    pos = rng.permutation(n_t)[:n] if with_pos else np.arange(n)
+    data_buffer = C.data
+    T = triangle_split(C, key, pos if with_pos else None, n_t if with_pos else None)
+    assert C.data.base is data_buffer or C.data is data_buffer  # compacted in place
+    upper = key[None, :] >= key[:, None]
+    np.testing.assert_array_equal(C.toarray(), np.where(upper, ref, 0.0))
+    want = np.zeros((n_t, n))
+    want[pos] = np.where(key[None, :] <= key[:, None], ref, 0.0).T
+    np.testing.assert_array_equal(T.toarray(), want)
+    for M in (C, T):
+        assert all(np.all(np.diff(M.indices[M.indptr[i]:M.indptr[i + 1]]) > 0) for i in range(M.shape[0]))
+    assert T.has_sorted_indices and T.indices.dtype == index_dtype
+    if not with_pos:
+        np.testing.assert_array_equal(C.toarray() + T.toarray(), np.where(upper, ref + ref.T, 0.0))
+    with pytest.raises(ValueError, match="square"):
+        triangle_split(sp.csr_array((3, 4)), np.arange(3))
+    with pytest.raises(ValueError, match="key"):
+        triangle_split(sp.csr_array((3, 3)), np.arange(4))
+    with pytest.raises(ValueError, match="pos"):
+        triangle_split(sp.csr_array((3, 3)), np.arange(3), np.array([0, 1, 5]), 4)
 
 
 @pytest.mark.parametrize("index_dtype", [np.int32, np.int64])

@@ -150,6 +150,19 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
     assert abs(A_tri.natural() - A_tri.natural().T).max() == 0.0  # symmetric by construction
     np.testing.assert_allclose(A_tri.abs_row_sums, abs(A_tri.natural()).sum(axis=1), rtol=1e-13)
+    # without the row sums (the multigrid's levels): only the halves of C1 the upper triangle reads
+    # are formed, and the upper triangle is the same to the bit
+    A_half, coarse = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
+    assert A_half.abs_row_sums is None
+    for part in ("upper", "ghost"):
+        a, b = getattr(A_tri, part), getattr(A_half, part)
+        assert a.shape == b.shape
+        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+        assert np.array_equal(a.data, b.data)
+    M = petsc_symmetric_from_rows(A_half, coarse)
+    assert M.getAttr(_NORM_INF) is None  # no sums: nothing recorded, PETSc's own norm if asked
+    assert norm_inf(M) == pytest.approx(abs(A_tri.natural()).sum(axis=1).max(), rel=1e-13)
+    M.destroy()
 
 
 def test_solutions_recover_the_multipliers_from_the_system(bar) -> None:

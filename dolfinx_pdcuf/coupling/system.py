@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,7 @@ from mpi4py import MPI
 from dolfinx_pdcuf.coupling.layout import DofLayout, model_owners
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.linalg import EXTENDED, matvec_extended, same_on_all_ranks, stack_rows
-from dolfinx_pdcuf.native import RowWriter, galerkin_rows, gather_rows, product_rows, seq_sbaij
+from dolfinx_pdcuf.native import RowWriter, galerkin_rows, gather_rows, product_rows, seq_sbaij, triangle_split
 from dolfinx_pdcuf.solvers import set_norm_inf
 
 __all__ = ["CoupledSystem", "SBAIJOperator", "SplitRows", "TriangleRows", "petsc_from_rows",
@@ -189,9 +189,11 @@ def _sbaij_from_upper(rows: TriangleRows, in_place: bool = False):
         S.setValuesCSR(whole.indptr.astype(it, copy=False), whole.indices.astype(it, copy=False), whole.data)
         S.assemble()
     S.setOption(S.Option.SYMMETRIC, True)
-    # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc)
-    local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
-    set_norm_inf(S, layout.comm.allreduce(local, op=MPI.MAX))
+    # the infinity norm, which PETSc's SBAIJ computes slowly (0.5 s, 13 products, for the full S2's Kc);
+    # rows without their sums (a multigrid level's) leave it to PETSc, should anything ask for it
+    if rows.abs_row_sums is not None:
+        local = float(rows.abs_row_sums.max()) if rows.abs_row_sums.size else 0.0
+        set_norm_inf(S, layout.comm.allreduce(local, op=MPI.MAX))
     return S
 
 
@@ -658,8 +660,8 @@ class CoupledSystem:
                 self.release_stiffness()
         return Z, indep, lay, Kc, Z.T @ self.F
 
-    def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False
-                 ) -> tuple[sp.csr_array | SplitRows, DofLayout]:
+    def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False,
+                 row_sums: bool = True) -> tuple[sp.csr_array | SplitRows, DofLayout]:
         """The coarse operator ``P^T A P`` of a multigrid level, rows distributed.
 
         A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
@@ -671,6 +673,11 @@ class CoupledSystem:
             fine: The fine level's layout.
             split: On more than one rank, give the coarse rows as PETSc holds them
                 (:class:`SplitRows`, :func:`owned_rows_summed`).
+            row_sums: For :class:`TriangleRows`, also the sums of the absolute values of the
+                whole coarse rows (their ``abs_row_sums``, the infinity norm PETSc is given).
+                Without them (``abs_row_sums`` None) only the halves of ``C1`` the upper
+                triangle reads are formed and sent (:func:`~dolfinx_pdcuf.native.triangle_split`):
+                what the multigrid's levels need, whose norms nothing reads.
 
         Returns:
             This rank's rows of the coarse operator and the coarse layout; for
@@ -689,7 +696,7 @@ class CoupledSystem:
             return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
 
         if isinstance(A_rows, TriangleRows):
-            return self._galerkin_from_upper(A_rows, Po, petsc_order(), fine, coarse), coarse
+            return self._galerkin_from_upper(A_rows, Po, petsc_order(), fine, coarse, row_sums), coarse
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
         if isinstance(A_rows, SplitRows):
@@ -704,7 +711,7 @@ class CoupledSystem:
         return owned_rows_summed(C, coarse, split=split), coarse
 
     def _galerkin_from_upper(self, A_rows: TriangleRows, Po: sp.csr_array, Pp: sp.csr_array, fine: DofLayout,
-                             coarse: DofLayout) -> TriangleRows:
+                             coarse: DofLayout, row_sums: bool = True) -> TriangleRows:
         """The coarse rows ``P^T A P`` (their upper triangle) from the upper triangle of A's rows (:meth:`galerkin`).
 
         With ``A = U + U^T - D`` (U this rank's upper rows: the parts upper and ghost; D their
@@ -717,6 +724,10 @@ class CoupledSystem:
         rank's part is formed (on the full S2 on two ranks, 10 M entries per rank for the first
         coarse level). The transpose is a counting sort whose rows come out in that order
         (this rank's rows, the others' it touches, the rest), so both passes read views of it.
+        Without ``row_sums`` only C1's entries in the lower triangle are transposed (the upper
+        ones stay in C1, compacted in place: :func:`~dolfinx_pdcuf.native.triangle_split`), and
+        the rows sent hold only upper entries: on the full S2's first coarse level half of the
+        transpose and of the rows sent; the upper triangle is the same to the bit.
         """
         nc, nl, lo = Po.shape[1], fine.n_local, fine.lo
         R = sp.csr_array(Po.T)
@@ -727,6 +738,10 @@ class CoupledSystem:
         C1 = galerkin_rows(R, pairs, nc)
         del R, half
         if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
+            if not row_sums:
+                low_t = triangle_split(C1, coarse.petsc)
+                return replace(split_rows(C1, coarse, add=(low_t,), drop_zeros=True, triangles=True),
+                                           abs_row_sums=None)
             C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
             C1t.has_sorted_indices = True
             return split_rows(C1, coarse, add=(C1t,), drop_zeros=True, triangles=True)
@@ -738,15 +753,18 @@ class CoupledSystem:
         pos = np.empty(nc, dtype=C1.indices.dtype)  # the row of each coarse dof in the transpose
         rest = np.flatnonzero(~touched & ~mine)
         pos[np.concatenate([owned, rr, rest])] = np.arange(nc, dtype=pos.dtype)
-        C1t = sp.csr_array(sp.csr_array((C1.data, pos[C1.indices], C1.indptr), shape=(nc, nc)).T)
-        C1t.has_sorted_indices = True  # columns: C1's rows, in order
+        if row_sums:
+            C1t = sp.csr_array(sp.csr_array((C1.data, pos[C1.indices], C1.indptr), shape=(nc, nc)).T)
+            C1t.has_sorted_indices = True  # columns: C1's rows, in order
+        else:  # C1 keeps its upper entries (in place), C1t is the transpose of its lower ones
+            C1t = triangle_split(C1, coarse.petsc, pos, nc)
         no, nr = owned.size, rr.size
         theirs = gather_rows(C1, nc, rows=rr, add=(_row_view(C1t, no, no + nr),), drop_zeros=True)
         got = _sent_to_owners(theirs, rr, coarse, nc)
         del theirs
         got.sort_indices()  # in place (the kernel merges sorted rows)
-        return split_rows(C1, coarse, rows=owned, add=(_row_view(C1t, 0, no), got), drop_zeros=True,
-                          triangles=True)
+        out = split_rows(C1, coarse, rows=owned, add=(_row_view(C1t, 0, no), got), drop_zeros=True, triangles=True)
+        return out if row_sums else replace(out, abs_row_sums=None)
 
     @staticmethod
     def check_multigrid_options(multigrid: dict[str, Any] | None) -> dict[str, Any]:
@@ -799,7 +817,7 @@ class CoupledSystem:
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
         for k, P in enumerate(Ps):
-            A_rows, coarse = self.galerkin(A_rows, P, fine, split=True)
+            A_rows, coarse = self.galerkin(A_rows, P, fine, split=True, row_sums=False)
             P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
             # the smoothed levels on their rows as they are; the coarsest assembled (its factorisation)
             A_mats.append(petsc_symmetric_from_rows(A_rows, coarse, sbaij=symmetric, in_place=k < len(Ps) - 1))
@@ -1225,13 +1243,15 @@ class TriangleRows:
         ghost: The upper entries in other ranks' columns (CSR, ``n`` PETSc columns, sorted
             rows): the off-diagonal part. Empty on one rank.
         layout: The layout of the rows and the columns.
-        abs_row_sums: Per row, the sum of the absolute values of the whole row (both triangles).
+        abs_row_sums: Per row, the sum of the absolute values of the whole row (both triangles);
+            None where they were not formed (the multigrid's coarse levels,
+            :meth:`CoupledSystem.galerkin` with ``row_sums=False``).
     """
 
     upper: sp.csr_array
     ghost: sp.csr_array
     layout: DofLayout
-    abs_row_sums: npt.NDArray[np.float64]
+    abs_row_sums: npt.NDArray[np.float64] | None
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -18,6 +18,10 @@ source, the compiler command and the index type; later processes load the cached
   rank's off-diagonal block is summed in the same pass, and the parts of a symmetric matrix
   with one P in one accumulator. :func:`product_rows` is the plain
   product ``A P`` by the same kernel (sorted rows, which scipy's product does not give).
+* :func:`triangle_split`: the two halves of a product ``C1`` that the upper triangle of
+  ``C1 + C1^T`` reads, its upper entries kept in place and its lower ones transposed, in two
+  passes: the multigrid's coarse operators from the upper triangle of the fine one without
+  transposing all of ``C1``.
 * :func:`stencil_fill`: the rows of K^PD that copy a row template, written in one pass (the
   stencil assembly's second step); :func:`pattern_keys` and :func:`pattern_check` hash and
   compare the neighbour patterns that pick the templates (its first step).
@@ -53,7 +57,7 @@ import scipy.sparse as sp
 from dolfinx_pdcuf.errors import CompilerError
 
 __all__ = ["RowWriter", "galerkin_rows", "gather_rows", "library_path", "pattern_check", "pattern_keys", "product_rows",
-           "seq_sbaij", "stencil_fill"]
+           "seq_sbaij", "stencil_fill", "triangle_split"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -125,6 +129,7 @@ _ARGTYPES = {
     "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
     "pattern_keys": [_I64, _I64] + [_P] * 5,
     "pattern_check": [_I64, _I64] + [_P] * 5,
+    "triangle_split": [_I64, _P, _P, _P, _P, _P, _I64, _P, _P, _P],
 }
 
 
@@ -454,6 +459,67 @@ def product_rows(A: sp.csr_array, P: sp.csr_array) -> sp.csr_array:
     """
     A = _csr(A)
     return galerkin_rows(sp.eye_array(A.shape[0], format="csr", dtype=np.float64), [(A, P)], P.shape[1])
+
+
+def triangle_split(C: sp.csr_array, key: npt.ArrayLike, pos: npt.ArrayLike | None = None,
+                   n_t: int | None = None) -> sp.csr_array:
+    """The halves of C that the upper triangle of ``C + C^T`` reads, in one compiled pass (module notes).
+
+    C keeps, in place, its entries (r, c) with ``key[c] >= key[r]`` (its upper half in the order
+    ``key``, the diagonal included); the entries with ``key[c] <= key[r]`` are returned
+    transposed (the diagonal once more): ``T[pos[c], r] = C[r, c]``. The upper triangle of
+    ``C + C^T`` (in the order ``key``) is then the upper triangle of C's rows merged with T's:
+    what the Galerkin product of a symmetric operator held as its upper triangle needs
+    (:meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.galerkin`), without the transpose of
+    all of C nor the entries of the strict lower triangle.
+
+    Args:
+        C: Square CSR matrix (n x n; rows sorted or not), changed in place: its arrays are
+            compacted and its row pointer rewritten (no new arrays for it).
+        key: The order of the rows and columns (n,), e.g. their PETSc indices.
+        pos: The row of T of each column (n,), distinct (default: the column).
+        n_t: The rows of T (default n; with ``pos``, at least ``pos.max() + 1``).
+
+    Returns:
+        T (``n_t`` x n, CSR, sorted rows: each lists C's rows in increasing order).
+
+    Raises:
+        ValueError: If C is not square or not canonical from 0, or key, pos do not fit it.
+    """
+    n = C.shape[0]
+    if C.shape[1] != n or (n and int(C.indptr[0]) != 0):
+        raise ValueError(f"triangle_split: C of shape {C.shape} (row pointer from {int(C.indptr[0])}); expected a "
+                         "square CSR matrix whose row pointer starts at 0")
+    it = np.dtype(np.int64 if C.indices.dtype == np.int64 or C.indptr.dtype == np.int64 else np.int32)
+    key = np.ascontiguousarray(key, dtype=it)
+    if key.shape != (n,):
+        raise ValueError(f"triangle_split: key of shape {key.shape}; expected ({n},)")
+    if pos is not None:
+        pos = np.ascontiguousarray(pos, dtype=it)
+        if pos.shape != (n,) or (n and pos.min() < 0):
+            raise ValueError(f"triangle_split: pos of shape {pos.shape}; expected ({n},) non-negative rows of T")
+    n_t = n if n_t is None else int(n_t)
+    if pos is not None and n and pos.max() >= n_t:
+        raise ValueError(f"triangle_split: pos up to {int(pos.max())} for {n_t} rows of T")
+    if C.indptr.dtype != it or C.indices.dtype != it or not (C.indptr.flags.c_contiguous and
+                                                             C.indices.flags.c_contiguous):
+        C.indptr, C.indices = np.ascontiguousarray(C.indptr, dtype=it), np.ascontiguousarray(C.indices, dtype=it)
+    if C.data.dtype != np.float64 or not C.data.flags.c_contiguous:
+        C.data = np.ascontiguousarray(C.data, dtype=np.float64)
+    cp, cj, cv = C.indptr, C.indices, C.data
+    # room for T: at most all of C's entries (those with key[c] <= key[r], counted by the kernel);
+    # only the pages written are touched
+    tp = np.zeros(n_t + 1, dtype=it)
+    m = int(cp[-1] - cp[0])
+    tj = np.empty(m, dtype=it)
+    tv = np.empty(m)
+    kept = int(_kernel("triangle_split", it)(n, *map(_ptr, (cp, cj, cv, key, pos)), n_t, _ptr(tp), _ptr(tj), _ptr(tv)))
+    C.data, C.indices = cv[:kept], cj[:kept]  # compaction keeps each row's order
+    nt = int(tp[-1])
+    T = sp.csr_array((n_t, n), dtype=np.float64)
+    T.data, T.indices, T.indptr = tv[:nt], tj[:nt], tp
+    T.has_sorted_indices = True
+    return T
 
 
 def stencil_fill(tid: npt.NDArray[np.int64], part: npt.NDArray[np.int32], start: npt.NDArray[np.int64],

@@ -329,3 +329,62 @@ int64_t pattern_check(int64_t n, int64_t n_off, const int32_t *tbl, const unsign
     }
     return changed;
 }
+
+/*
+ * triangle_split: the two halves of C1 that the upper triangle of C1 + C1^T reads (the Galerkin
+ * product of a symmetric operator from its upper triangle): its entries (r, c) with
+ * key[c] >= key[r] stay in C1, compacted in place (its upper half, the diagonal included), and
+ * those with key[c] <= key[r] are written transposed (the diagonal included once more): row
+ * pos[c] of T holds C1[r, c] in column r, rows of T in increasing r (sorted when C1's rows are
+ * read in order, which they are). Two passes over C1, no temporaries but T.
+ *
+ * n_rows          rows of C1
+ * cp, cj, cv      C1 (CSR), compacted in place: cp is rewritten (its new row pointer)
+ * key             the order of the rows and columns (PETSc index of each natural one)
+ * pos             the row of T of each column of C1 (NULL: the column itself)
+ * n_t             rows of T
+ * tp              out: T's row pointer (n_t + 1, zeroed by the caller)
+ * tj, tv          out: T's columns (C1's rows) and values
+ * returns         the entries kept in C1
+ */
+int64_t triangle_split(int64_t n_rows, IDX *cp, IDX *cj, double *cv, const IDX *key, const IDX *pos,
+                       int64_t n_t, IDX *tp, IDX *tj, double *tv)
+{
+    for (int64_t r = 0; r < n_rows; ++r) {
+        const IDX kr = key[r];
+        for (int64_t q = cp[r]; q < cp[r + 1]; ++q) {
+            const IDX c = cj[q];
+            if (key[c] <= kr)
+                ++tp[(pos ? pos[c] : c) + 1];
+        }
+    }
+    for (int64_t i = 0; i < n_t; ++i)
+        tp[i + 1] += tp[i];
+    int64_t w = 0;
+    int64_t start = cp[0];
+    for (int64_t r = 0; r < n_rows; ++r) {
+        const IDX kr = key[r];
+        const int64_t end = cp[r + 1];
+        for (int64_t q = start; q < end; ++q) {
+            const IDX c = cj[q];
+            const double v = cv[q];
+            if (key[c] <= kr) {
+                const int64_t t = (pos ? pos[c] : c);
+                const int64_t at = tp[t]++;
+                tj[at] = (IDX)r;
+                tv[at] = v;
+            }
+            if (key[c] >= kr) {
+                cj[w] = c;
+                cv[w++] = v;
+            }
+        }
+        start = end;
+        cp[r + 1] = (IDX)w;
+    }
+    /* tp[t] now holds the end of row t: shift back to the starts */
+    for (int64_t i = n_t; i > 0; --i)
+        tp[i] = tp[i - 1];
+    tp[0] = 0;
+    return w;
+}

@@ -201,6 +201,15 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
     assert isinstance(A_tri, TriangleRows)
     assert abs(A_tri.natural() - A_nat).max() <= 1e-13 * abs(A_nat).max()
     np.testing.assert_allclose(A_tri.abs_row_sums, abs(A_tri.natural()).sum(axis=1), rtol=1e-13)
+    # without the row sums (the multigrid's levels): half of C1 transposed, only upper entries sent,
+    # the same upper triangle to the bit on every rank
+    A_half, _ = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
+    assert A_half.abs_row_sums is None
+    for part in ("upper", "ghost"):
+        a, b = getattr(A_tri, part), getattr(A_half, part)
+        assert a.shape == b.shape
+        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+        assert np.array_equal(a.data, b.data)
     with pytest.raises(ValueError, match="TriangleRows"):
         petsc_symmetric_from_rows(Kt, lay, sbaij=False)
 
