@@ -160,9 +160,10 @@ def block_diag_csr(parts: Sequence[Any]) -> sp.csr_array:
 def index32(M: sp.csr_array) -> sp.csr_array:
     """M (CSR) with int32 ``indices`` and ``indptr`` where its shape and entries fit (else M as it is).
 
-    scipy's sums and products of matrices with more than about 2^31 / 2 potential entries take
-    int64 indices; a replicated operator then holds 4 bytes an entry more than it needs (on the
-    full S2: B and Z, 4.8 M entries, 19 MB on every rank). The arrays are cast, not shared.
+    scipy keeps the index type of the arrays a matrix is built from, and its sums and products
+    that of their operands: B, assembled from int64 row and column lists, and Z, formed from B,
+    held int64 indices, 4 bytes an entry more than they need (on the full S2 4.8 M entries, 19 MB
+    on every rank, each holding both whole). The arrays are cast, not shared.
     """
     M = sp.csr_array(M)
     if M.indices.dtype == np.int32 and M.indptr.dtype == np.int32:

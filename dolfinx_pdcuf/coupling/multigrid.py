@@ -387,7 +387,7 @@ def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], G
         # of kron(grid_prolongation(ijk), I_3)[d] without its unused columns, formed without the
         # Kronecker product, the row selection or a sort (the coarse grid's box is marked instead)
         node, comp = d // 3, d % 3
-        unodes, first = np.unique(node, return_index=True)  # d ascending: node ascending
+        unodes = np.unique(node)
         rows, keys, w, cspan, fl = _grid_parents(ijk, min_nodes, unodes)
         # per node its entries: start and count; per dof the entries of its node
         nstart = np.searchsorted(rows, np.arange(unodes.size + 1))

@@ -346,7 +346,7 @@ class Beam:
             return sp.csr_array(self.stiffness()[lo:hi])
         if lo == hi:
             return sp.csr_array((0, n))
-        return self._assemble_sparse(rows=(lo, hi))
+        return self._assemble_sparse(row_range=(lo, hi))
 
     def material_law(self, name: str) -> npt.NDArray[np.float64]:
         """6 x 6 constitutive matrix C of section material ``name`` as the beam uses it (Poisson-corrected if set)."""
@@ -420,7 +420,7 @@ class Beam:
             return self._assemble_dense([self._section_kernels(cells) for cells in self._seg_cells])
         return self._assemble_sparse()
 
-    def _assemble_sparse(self, rows: tuple[int, int] | None = None) -> sp.csr_array:
+    def _assemble_sparse(self, row_range: tuple[int, int] | None = None) -> sp.csr_array:
         """Sparse section kernels (LE, HL): K = sum_seg sum_pq A^{pq}_seg (x) G^{pq}_seg written straight into CSR.
 
         Node pairs (j, i) that share an element get the axial coefficients A^{pq}_{ji} of each segment
@@ -429,7 +429,7 @@ class Beam:
         to the same segments. The block-CSR positions follow from the patterns (rows j s in order,
         columns i tau in order), so nothing is sorted or summed as COO; exact zeros are dropped. The
         entries are those of the Kronecker sum bit for bit (same products, summed in the same order).
-        With ``rows = (lo, hi)`` (``lo < hi``, reduced layout) only the blocks of the axial nodes
+        With ``row_range = (lo, hi)`` (``lo < hi``, reduced layout) only the blocks of the axial nodes
         those rows belong to are computed (each block on its own, so the rows are the same) and
         only the rows ``[lo, hi)`` are written: the result is (hi - lo) x num_dofs, without a
         matrix of every row to slice (on the full S2 a rank's half of K^FE took as long as all of
@@ -437,7 +437,6 @@ class Beam:
         """
         ax = self.axial
         nn, M, npe = ax.num_nodes, self.M, ax.connectivity.shape[1]
-        wanted = rows
         # one kernel per distinct cell set (segments on either side of a hole share theirs)
         kernel_of: dict[bytes, int] = {}
         kernels: list[_BlockKernel] = []
@@ -463,8 +462,8 @@ class Beam:
         np.add.at(coef, inv, np.concatenate(pcoef))
         pair, seg = ukey // ns, ukey % ns  # sorted by (j, i), then segment
         upair, first, count = np.unique(pair, return_index=True, return_counts=True)
-        if wanted is not None:  # the pairs of the rows' axial nodes (every node has its diagonal pair)
-            j0, j1 = np.flatnonzero(self.used)[[wanted[0], wanted[1] - 1]] // (3 * M)
+        if row_range is not None:  # the pairs of the rows' axial nodes (every node has its diagonal pair)
+            j0, j1 = np.flatnonzero(self.used)[[row_range[0], row_range[1] - 1]] // (3 * M)
             keep = (upair // nn >= j0) & (upair // nn <= j1)
             upair, first, count = upair[keep], first[keep], count[keep]
         Jp, Ip = upair // nn, upair % nn
@@ -519,7 +518,7 @@ class Beam:
         nr = int(used.sum())
         idx = np.int32 if 9 * nb < np.iinfo(np.int32).max else np.int64
         bptr_used = np.concatenate([[0], bptr[1:][used]])
-        lo, hi = (0, 3 * nr) if wanted is None else wanted
+        lo, hi = (0, 3 * nr) if row_range is None else row_range
         b0, b1 = lo // 3, (hi + 2) // 3  # the block rows (3 scalar rows each) that hold [lo, hi)
         p0, p1 = int(bptr_used[b0]), int(bptr_used[b1])
         K = sp.bsr_array((bdata[p0:p1], red[bcol[p0:p1]].astype(idx), (bptr_used[b0:b1 + 1] - p0).astype(idx)),

@@ -164,8 +164,7 @@ class _RowTemplates:
         self.pos9 = blocks.reshape(n_off, 9)
         self.zero = zero
         self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
-        self.lookup: dict[int, int] = {}
-        self._keys = np.zeros(0, dtype=np.int32)  # the lookup's keys, sorted, and their templates
+        self._keys = np.zeros(0, dtype=np.int32)  # the patterns' keys, sorted, and their templates
         self._key_ids = np.zeros(0, dtype=np.int64)
         self.values: list[npt.NDArray[np.float64]] = []
         self.columns: list[npt.NDArray[np.int32]] = []
@@ -188,7 +187,7 @@ class _RowTemplates:
             if order.size:
                 rows = miss[at[order]]
                 rel = np.where(keep[rows], tbl[rows] - i32[rows, None], _MISSING)  # their patterns
-                self._add_many(new[order].tolist(), rel, keep[rows])
+                self._add_many(new[order], rel, keep[rows])
                 out[miss] = self._find(keys[miss])
             if self.rel_list:
                 self.rel = np.stack(self.rel_list)
@@ -216,7 +215,7 @@ class _RowTemplates:
                           np.concatenate(self.columns).astype(np.int32) if self.columns else empty_j)
         return self._flat
 
-    def _add_many(self, keys: list[int], rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> None:
+    def _add_many(self, keys: npt.NDArray[np.int32], rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> None:
         """Templates of new patterns (one per key; rel, keep: their rows (R, n_off)), formed together.
 
         Per pattern the 3 rows on the full stencil ``-B_k`` with the diagonal block ``sum_k B_k``
@@ -239,11 +238,9 @@ class _RowTemplates:
         self.columns += np.split(col[sel], ends)
         self._counts += list(counts.astype(np.int64))
         self.rel_list += list(rel.copy())
-        for t, key in enumerate(keys):
-            self.lookup[key] = base + t
-        known = np.fromiter(self.lookup.keys(), dtype=np.int32, count=len(self.lookup))
-        ids = np.fromiter(self.lookup.values(), dtype=np.int64, count=len(self.lookup))
-        order = np.argsort(known)
+        known = np.concatenate([self._keys, np.asarray(keys, dtype=np.int32)])
+        ids = np.concatenate([self._key_ids, base + np.arange(r_new, dtype=np.int64)])
+        order = np.argsort(known, kind="stable")
         self._keys, self._key_ids = known[order], ids[order]
 
 
