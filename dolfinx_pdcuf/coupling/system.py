@@ -661,7 +661,8 @@ class CoupledSystem:
         return Z, indep, lay, Kc, Z.T @ self.F
 
     def galerkin(self, A_rows: sp.csr_array, P: sp.csr_array, fine: DofLayout, split: bool = False,
-                 row_sums: bool = True) -> tuple[sp.csr_array | SplitRows, DofLayout]:
+                 row_sums: bool = True, P_rows: sp.csr_array | None = None
+                 ) -> tuple[sp.csr_array | SplitRows, DofLayout]:
         """The coarse operator ``P^T A P`` of a multigrid level, rows distributed.
 
         A coarse dof is owned by the rank that owns the first fine dof it interpolates to.
@@ -678,6 +679,8 @@ class CoupledSystem:
                 Without them (``abs_row_sums`` None) only the halves of ``C1`` the upper
                 triangle reads are formed and sent (:func:`~dolfinx_pdcuf.native.triangle_split`):
                 what the multigrid's levels need, whose norms nothing reads.
+            P_rows: This rank's rows of P (:meth:`rows_of`), where the caller holds them already
+                (the multigrid hands the same rows to PETSc); formed here if None.
 
         Returns:
             This rank's rows of the coarse operator and the coarse layout; for
@@ -689,7 +692,7 @@ class CoupledSystem:
         Pc = sp.csc_array(P)
         Pc.sort_indices()
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
-        Po = self.rows_of(P, fine)  # the prolongation rows of this rank's dofs
+        Po = self.rows_of(P, fine) if P_rows is None else P_rows  # the prolongation rows of this rank's dofs
 
         def petsc_order() -> sp.csr_array:
             """P's rows in the PETSc order of the fine dofs (on one rank the natural order: Po)."""
@@ -817,8 +820,10 @@ class CoupledSystem:
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
         for k, P in enumerate(Ps):
-            A_rows, coarse = self.galerkin(A_rows, P, fine, split=True, row_sums=False)
-            P_mats.append(petsc_from_rows(self.rows_of(P, fine), fine, coarse, block_size=3))
+            Po = self.rows_of(P, fine)  # this rank's rows: for the Galerkin product and for PETSc
+            A_rows, coarse = self.galerkin(A_rows, P, fine, split=True, row_sums=False, P_rows=Po)
+            P_mats.append(petsc_from_rows(Po, fine, coarse, block_size=3))
+            del Po
             # the smoothed levels on their rows as they are; the coarsest assembled (its factorisation)
             A_mats.append(petsc_symmetric_from_rows(A_rows, coarse, sbaij=symmetric, in_place=k < len(Ps) - 1))
             fine = coarse
@@ -1140,13 +1145,13 @@ def _upper_of_transpose(T: sp.csr_array, row_petsc: npt.NDArray[np.int64], petsc
 
 def _add_row_sums(abs_sums: npt.NDArray[np.float64], below: tuple | None, layout: DofLayout) -> None:
     """Add to the rows' absolute sums (``abs_sums``, this rank's rows in PETSc order) what each rank left
-    out of them: ``below = (rows, sums)`` (natural rows of ``layout``, any rank's, and their sums) or
+    out of them: ``below = (rows, sums)`` (distinct natural rows of ``layout``, any rank's, and their sums) or
     None. On N ranks a PETSc Vec sums them into the owners (collective).
     """
     comm = layout.comm
     if comm.size == 1:
         if below is not None:
-            np.add.at(abs_sums, layout.petsc[below[0]] - layout.lo, below[1])
+            abs_sums[layout.petsc[below[0]] - layout.lo] += below[1]  # the rows of ``below`` are distinct
         return
     from petsc4py import PETSc
 
