@@ -751,7 +751,8 @@ class CoupledSystem:
         owned = coarse.owned
         mine = np.zeros(nc, dtype=bool)
         mine[owned] = True
-        touched = (np.diff(C1.indptr) > 0) | (np.bincount(C1.indices, minlength=nc) > 0)
+        touched = np.diff(C1.indptr) > 0
+        touched[C1.indices] = True  # (a bincount would copy C1's indices to int64: 77 MiB on the full S2)
         rr = np.flatnonzero(touched & ~mine)
         pos = np.empty(nc, dtype=C1.indices.dtype)  # the row of each coarse dof in the transpose
         rest = np.flatnonzero(~touched & ~mine)
