@@ -36,11 +36,11 @@ memory kept by the process (``GLIBC_TUNABLES``, :data:`KEEP_MEMORY`), the two si
 it, :func:`first_touch` measures how fast the machine gives memory new to a process, to one
 process and to two at once. glibc gives every freed block above its mmap threshold (at most 32 MB) back to the system,
 so each large temporary of the assembly and the condensation is page-faulted in afresh; on this
-virtual machine first-touched memory costs about a second per GB.
+virtual machine first-touched memory costs 1.2 - 4 s per GB (the probe's readings on different days).
 
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
-[--repeats 3] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
-1.3 GB on 1 rank and 0.9 GB per rank on 2, about 7 minutes for the three parts; run nothing else
+[--repeats 5] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
+1.1 GB on 1 rank and 0.75 GB per rank on 2, about 5 minutes for the three parts; run nothing else
 heavy beside it). mpiexec is taken from the folder of ``sys.executable``.
 """
 
@@ -64,9 +64,9 @@ import numpy as np
 GROWTH_REPEATS = 3
 #: Rounds of part 1 (``--repeats``): each rank count runs once a round, the counts interleaved and the
 #: order reversed every other round; the table shows each phase's median, and the speed-ups of the
-#: runs of the same round are printed too (one pair of runs varied from 1.54 to 1.78 in solve-phase
-#: speed-up on this machine).
-PART1_REPEATS = 3
+#: runs of the same round are printed too (single rounds varied from 1.32 to 2.19 in solve-phase
+#: speed-up on this machine, so five rounds, not three).
+PART1_REPEATS = 5
 
 #: Phases printed in part 1, in order: (label, keys summed; keys of model.times or info.times).
 #: "assemble" (the system(): layout + K rows) is shown through its parts.
@@ -306,6 +306,13 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
               + ", ".join(f"{x:.2f}" for x in per) + "; total " + ", ".join(f"{x:.2f}" for x in walls)
               + f". {ranks[0]} rank(s), total: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[0]])
               + f" s; {ranks[-1]} ranks: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[-1]]) + " s.")
+    if len(ranks) > 1 and all(np.isfinite(r["spmv"]) for n in ranks for r in runs[n]):
+        # a product with K streams its 57 M entries: how much faster N ranks do it is what the machine's
+        # memory bandwidth allows a memory-bound phase (CG, the Galerkin products) on N of its cores
+        sp_per = [runs[ranks[0]][k]["spmv"] / runs[ranks[-1]][k]["spmv"] for k in range(repeats)]
+        print(f"SpMV of K, {ranks[0]} against {ranks[-1]} ranks (the machine's speed-up of a memory-bound "
+              f"product, measured in the same runs): {r1['spmv'] / res[ranks[-1]]['spmv']:.2f} in the medians"
+              + (", per round " + ", ".join(f"{x:.2f}" for x in sp_per) if repeats > 1 else "") + ".")
     print(f"Times: the slowest rank's per phase; 'total' is the wall time of the child from the build to A/B, "
           "'other' what the phases do not cover (load vector, gathers, checks). "
           f"SpMV-eq = phase time / the median time of one MatMult "
