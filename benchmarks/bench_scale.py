@@ -7,10 +7,12 @@ Three parts, each run in child processes so that every run's peak memory
    end, from the build to -u_z at A and B, by the route ``"condensed-gmg"`` on 1 and on 2 ranks
    (``mpiexec -n N``, ``build(scene, MPI.COMM_WORLD)``: the system distributed by rows, the
    solution gathered). Prints every phase (the slowest rank's time) on 1 and 2 ranks, the
-   speed-up, and each phase in SpMV-equivalents on 1 rank. The SpMV is measured in the same
-   child after the solve and after the peak memory is read: the median of 20 MatMult of K
-   (``system().K_local`` rows, assembled whole again for this, as the CG route never holds K
-   whole; as a PETSc AIJ, :func:`~dolfinx_pdcuf.coupling.system.petsc_from_rows`). Also: CG
+   speed-up, and each phase in SpMV-equivalents on 1 rank: in products with the assembled K^PD
+   (the PD blocks' rows and columns of K), the unit the targets are stated in. The SpMV is
+   measured in the same child after the solve and after the peak memory is read: the median of
+   20 MatMult of K^PD and of K (``system().K_local`` rows, assembled whole again for this, as
+   the CG route never holds K whole; as PETSc AIJ matrices,
+   :func:`~dolfinx_pdcuf.coupling.system.petsc_from_rows`). Also: CG
    iterations, time of a CG iteration in SpMV-equivalents, peak memory per rank, the ghost
    particles per rank (the columns of a rank's rows of K^PD it does not own), the relative
    difference at A/B between 1 and 2 ranks, and the load average of the machine before and
@@ -135,11 +137,19 @@ def _scene(dx: float, stretch: float = 1.0):
     return dataclasses.replace(case, scene=dataclasses.replace(case.scene, zones=tuple(zones)))
 
 
-def _spmv_median(system, n: int = 20) -> tuple[float, int]:
-    """Median time of ``n`` MatMult of K (distributed rows) and its nonzeros."""
+def _spmv_median(system, n: int = 20, n_pd: int | None = None) -> tuple[float, int]:
+    """Median time of ``n`` MatMult of K (distributed rows) and its nonzeros; with ``n_pd``, of K^PD
+    (the rows and columns of the natural dofs below it: the PD blocks).
+    """
     from dolfinx_pdcuf.coupling.system import petsc_from_rows
 
-    K = petsc_from_rows(system.K_local, system.layout, system.layout)
+    if n_pd is None:
+        K = petsc_from_rows(system.K_local, system.layout, system.layout)
+    else:
+        lay = system.layout.subset(np.arange(n_pd))  # the PD dofs keep their numbers and owners
+        rows = system.K_local[system.layout.owned < n_pd]
+        K = petsc_from_rows(rows[:, :n_pd], lay, lay)
+        del rows
     x, y = K.createVecs()
     x.setRandom()
     K.mult(x, y)  # warm-up
@@ -193,6 +203,7 @@ def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
     owned_pd = int((system.layout.owned < n_pd).sum()) // 3
     del seen
     t_spmv, nnz = _spmv_median(system) if spmv else (float("nan"), 0)
+    t_pd, nnz_pd = _spmv_median(system, n_pd=n_pd) if spmv else (float("nan"), 0)
     per_rank = comm.gather({"times": times, "peak_mb": peak, "ghost_particles": ghosts,
                             "owned_particles": owned_pd}, root=0)
     if comm.rank != 0:
@@ -202,7 +213,8 @@ def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
             "iterations": int(info.solve.iterations), "dofs": {k: int(v) for k, v in info.dofs.items()},
             "pd_dofs": int(model.pd_dofs), "fe_dofs": int(model.fe_dofs),
             "particles": int(sum(b.n_particles for b in model.blocks)),
-            "u_AB": np.asarray(uAB).tolist(), "spmv": t_spmv, "spmv_nnz": nnz,
+            "u_AB": np.asarray(uAB).tolist(), "spmv": t_spmv, "spmv_nnz": nnz, "spmv_pd": t_pd,
+            "spmv_pd_nnz": nnz_pd,
             "residual": float(info.residual_equilibrium)}
 
 
@@ -232,6 +244,7 @@ def _median_run(runs: list[dict]) -> dict:
     keys = sorted(set().union(*(r["times"] for r in runs)))
     out["times"] = {k: float(np.median([r["times"].get(k, 0.0) for r in runs])) for k in keys}
     out["spmv"] = float(np.median([r["spmv"] for r in runs]))
+    out["spmv_pd"] = float(np.median([r["spmv_pd"] for r in runs]))
     out["per_rank"] = [dict(q, peak_mb=float(np.median([r["per_rank"][i]["peak_mb"] for r in runs])))
                        for i, q in enumerate(runs[0]["per_rank"])]
     out["runs"] = runs
@@ -254,12 +267,12 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
           + (f"; the median of {repeats} rounds" if repeats > 1 else ""))
     lv = " > ".join(str(v) for k, v in r1["dofs"].items() if k.startswith("mg_level"))
     print(f"PD dofs {r1['pd_dofs']} ({r1['particles']} particles), FE dofs {r1['fe_dofs']}, condensed "
-          f"{r1['dofs']['system']} (GMG levels {lv}); nonzeros of K {r1['spmv_nnz']}")
+          f"{r1['dofs']['system']} (GMG levels {lv}); nonzeros of K {r1['spmv_nnz']}, of K^PD {r1['spmv_pd_nnz']}")
     cols = [f"{n} rank{'s' if n > 1 else ''} s" for n in ranks]
     head = f"| phase | {' | '.join(cols)} |" + (" speed-up |" if len(ranks) > 1 else "") + " SpMV-eq (1st) |"
     print("\n" + head)
     print("|" + "---|" * (head.count("|") - 1))
-    spmv = r1["spmv"]
+    spmv = r1["spmv_pd"]  # the unit of the SpMV-equivalents: one product with K^PD on the first rank count
     every = tuple(k for _, keys in PHASES for k in keys)
     summary = [("other (wall - the phases)", ()), ("total (wall, build to A/B)", ("wall",)),
                ("solve phases (condensation to CG)", SOLVE_PHASES)]
@@ -275,8 +288,9 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
     extra = [
         ("CG iterations", [str(res[n]["iterations"]) for n in ranks]),
         ("CG iteration, s", [f"{res[n]['times']['solve'] / res[n]['iterations']:.3f}" for n in ranks]),
-        ("CG iteration, SpMV-eq (own SpMV)",
-         [f"{res[n]['times']['solve'] / res[n]['iterations'] / res[n]['spmv']:.1f}" for n in ranks]),
+        ("CG iteration, SpMV-eq (own SpMV of K^PD)",
+         [f"{res[n]['times']['solve'] / res[n]['iterations'] / res[n]['spmv_pd']:.1f}" for n in ranks]),
+        ("SpMV of K^PD (median of 20), ms", [f"{1e3 * res[n]['spmv_pd']:.1f}" for n in ranks]),
         ("SpMV of K (median of 20), ms", [f"{1e3 * res[n]['spmv']:.1f}" for n in ranks]),
         ("peak memory per rank, GB",
          [" / ".join(f"{r['peak_mb'] / 1024:.2f}" for r in res[n]["per_rank"]) for n in ranks]),
@@ -316,7 +330,7 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
     print(f"Times: the slowest rank's per phase; 'total' is the wall time of the child from the build to A/B, "
           "'other' what the phases do not cover (load vector, gathers, checks). "
           f"SpMV-eq = phase time / the median time of one MatMult "
-          f"of K on {ranks[0]} rank(s) ({1e3 * spmv:.1f} ms). Load average (1, 5, 15 min) before "
+          f"of K^PD on {ranks[0]} rank(s) ({1e3 * spmv:.1f} ms). Load average (1, 5, 15 min) before "
           f"{load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}, after {load1[0]:.2f} / {load1[1]:.2f} / "
           f"{load1[2]:.2f} on {os.cpu_count()} cores: other jobs shared the machine when these exceed the ranks run.")
     return res
