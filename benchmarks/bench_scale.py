@@ -321,7 +321,7 @@ def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int =
               + f". {ranks[0]} rank(s), total: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[0]])
               + f" s; {ranks[-1]} ranks: " + ", ".join(f"{r['times']['wall']:.2f}" for r in runs[ranks[-1]]) + " s.")
     if len(ranks) > 1 and all(np.isfinite(r["spmv"]) for n in ranks for r in runs[n]):
-        # a product with K streams its 57 M entries: how much faster N ranks do it is what the machine's
+        # a product with K streams all of its entries: how much faster N ranks do it is what the machine's
         # memory bandwidth allows a memory-bound phase (CG, the Galerkin products) on N of its cores
         sp_per = [runs[ranks[0]][k]["spmv"] / runs[ranks[-1]][k]["spmv"] for k in range(repeats)]
         print(f"SpMV of K, {ranks[0]} against {ranks[-1]} ranks (the machine's speed-up of a memory-bound "
