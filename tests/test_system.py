@@ -154,11 +154,7 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     # are formed, and the upper triangle is the same to the bit
     A_half, coarse = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
     assert A_half.abs_row_sums is None
-    for part in ("upper", "ghost"):
-        a, b = getattr(A_tri, part), getattr(A_half, part)
-        assert a.shape == b.shape
-        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
-        assert np.array_equal(a.data, b.data)
+    assert all(_same(getattr(A_tri, part), getattr(A_half, part)) for part in ("upper", "ghost"))
     M = petsc_symmetric_from_rows(A_half, coarse)
     assert M.getAttr(_NORM_INF) is None  # no sums: nothing recorded, PETSc's own norm if asked
     assert norm_inf(M) == pytest.approx(abs(A_tri.natural()).sum(axis=1).max(), rel=1e-13)
