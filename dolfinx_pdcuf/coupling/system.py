@@ -741,13 +741,13 @@ class CoupledSystem:
         C1 = galerkin_rows(R, pairs, nc)
         del R, half
         if self.comm.size == 1:  # the rows are all this rank's: summed straight into the upper triangle
-            if not row_sums:
-                low_t = triangle_split(C1, coarse.petsc)
-                return replace(split_rows(C1, coarse, add=(low_t,), drop_zeros=True, triangles=True),
-                                           abs_row_sums=None)
-            C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
-            C1t.has_sorted_indices = True
-            return split_rows(C1, coarse, add=(C1t,), drop_zeros=True, triangles=True)
+            if row_sums:
+                C1t = sp.csr_array(C1.T)  # a counting-sort transpose: sorted rows
+                C1t.has_sorted_indices = True
+            else:  # C1 keeps its upper entries (in place), C1t is the transpose of its lower ones
+                C1t = triangle_split(C1, coarse.petsc)
+            out = split_rows(C1, coarse, add=(C1t,), drop_zeros=True, triangles=True)
+            return out if row_sums else replace(out, abs_row_sums=None)
         owned = coarse.owned
         mine = np.zeros(nc, dtype=bool)
         mine[owned] = True
