@@ -150,9 +150,14 @@ def grid_prolongation(ijk: npt.ArrayLike, min_nodes: int = 5
         raise InputError(f"grid_prolongation: min_nodes = {min_nodes}; a coarsened direction needs at least 3 lines.")
     rows, keys, weights, cspan, coarsen = _grid_parents(ijk, min_nodes)
     ukey, cols = np.unique(keys, return_inverse=True)
-    coarse = np.stack([ukey // (cspan[1] * cspan[2]), (ukey // cspan[2]) % cspan[1], ukey % cspan[2]], axis=-1)
     P = sp.csr_array(sp.coo_array((weights, (rows, cols.ravel())), shape=(ijk.shape[0], ukey.size)))
-    return P, coarse.astype(np.int64), coarsen
+    return P, _grid_indices(ukey, cspan), coarsen
+
+
+def _grid_indices(keys: npt.NDArray[np.int64], cspan: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """The grid indices (N, 3) of the coarse keys ``(i * cspan_1 + j) * cspan_2 + k`` of :func:`_grid_parents`."""
+    return np.stack([keys // (cspan[1] * cspan[2]), (keys // cspan[2]) % cspan[1], keys % cspan[2]],
+                    axis=-1).astype(np.int64)
 
 
 def _grid_parents(ijk: npt.NDArray[np.integer], min_nodes: int, nodes: npt.NDArray[np.int64] | None = None
@@ -411,8 +416,7 @@ def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], G
         cnode = used // 3
         keep_node = np.concatenate([[True], cnode[1:] != cnode[:-1]])
         cn_keys = cnode[keep_node]  # the coarse nodes that keep a dof, ascending
-        nodes.append(np.stack([cn_keys // (cspan[1] * cspan[2]), (cn_keys // cspan[2]) % cspan[1],
-                               cn_keys % cspan[2]], axis=-1).astype(np.int64))
+        nodes.append(_grid_indices(cn_keys, cspan))
         # the dofs of the coarse level, renumbered on the kept coarse nodes
         dofs.append((3 * (np.cumsum(keep_node) - 1) + used % 3).astype(np.int64))
         flags.append(fl)
