@@ -15,10 +15,13 @@ from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling.multigrid import (
     FE_COARSE_SPACES,
+    SMOOTHING,
     galerkin_operators,
     galerkin_product,
     grid_prolongation,
     hybrid_prolongations,
+    mg_setup,
+    multigrid_options,
 )
 from dolfinx_pdcuf.coupling.routes import DIRECT_MAX_PD_DOFS, solve_condensed_gmg
 from dolfinx_pdcuf.errors import InputError
@@ -146,6 +149,82 @@ def test_gmg_rejects_unknown_option(thin_model):
     _, model = thin_model
     with pytest.raises(InputError, match="unknown"):
         solve_condensed_gmg(model.hybrid, multigrid={"levels": 3})
+
+
+@pytest.mark.parametrize("smoothing", [(0, 2), (2,), (2, 2, 2), "22", 2, (1.5, 2), (True, 2), (2, None)])
+def test_gmg_rejects_bad_smoothing(thin_model, smoothing):
+    with pytest.raises(InputError, match=r"multigrid smoothing = .*two whole numbers >= 1"):
+        multigrid_options({"smoothing": smoothing})
+    if smoothing == (0, 2):  # refused where it enters the route, before any assembly
+        _, model = thin_model
+        with pytest.raises(InputError, match="smoothing"):
+            solve_condensed_gmg(model.hybrid, multigrid={"smoothing": smoothing})
+
+
+def test_mg_setup_sweeps_per_level_and_options_override():
+    """``smoothing`` sets the Chebyshev sweeps of the finest level and of the coarser smoothed ones;
+    PETSc's options for every level or for one level still win over it.
+    """
+    from petsc4py import PETSc
+
+    n = [33, 17, 9, 5]  # 1D grids, each coarse node on every other fine one
+    A = sp.diags([-np.ones(n[0] - 1), 2 * np.ones(n[0]), -np.ones(n[0] - 1)], [-1, 0, 1], format="csr")
+    Ps = []
+    for nf, nc in zip(n[:-1], n[1:]):
+        i = np.arange(nf)
+        odd = i[i % 2 == 1]  # between two coarse nodes: half of each
+        rows = np.concatenate([i[i % 2 == 0], odd, odd])
+        cols = np.concatenate([i[i % 2 == 0] // 2, odd // 2, odd // 2 + 1])
+        vals = np.concatenate([np.ones(nc), np.full(2 * odd.size, 0.5)])
+        Ps.append(sp.csr_array((vals, (rows, cols)), shape=(nf, nc)))
+    As = galerkin_operators(A, Ps)
+    assert multigrid_options(None) == ({}, SMOOTHING)
+
+    def sweeps(smoothing, options):
+        prefix = "test_sweeps_"
+        opts = PETSc.Options()
+        for k, v in options.items():
+            opts[prefix + k] = v
+        ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        M = PETSc.Mat().createAIJ(A.shape, csr=(A.indptr, A.indices, A.data), comm=PETSc.COMM_SELF)
+        ksp.setOperators(M)
+        ksp.setOptionsPrefix(prefix)
+        try:
+            mg_setup(Ps, As, smoothing)(ksp)
+            ksp.setFromOptions()
+            ksp.setUp()  # PCMG reads its smoothers' options here
+            pc = ksp.getPC()
+            return [pc.getMGSmoother(level).getTolerances()[3] for level in range(1, pc.getMGLevels())]
+        finally:
+            for k in options:
+                opts.delValue(prefix + k)
+            ksp.destroy()
+            M.destroy()
+
+    # levels coarse (0) to fine (3): the smoothed ones are 1, 2 and 3 (the finest)
+    assert sweeps((1, 3), {}) == [3, 3, 1]
+    assert sweeps(SMOOTHING, {}) == [SMOOTHING[1]] * 2 + [SMOOTHING[0]]
+    assert sweeps((1, 3), {"mg_levels_ksp_max_it": 4}) == [4, 4, 4]
+    assert sweeps((1, 3), {"mg_levels_2_ksp_max_it": 5}) == [3, 5, 1]
+
+
+def test_gmg_smoothing_matches_kkt(thin_model):
+    """Other sweeps per level give the same solution (the KKT direct one, to 1e-8), and reach the solve:
+    three sweeps on the finest level (the only smoothed one of this two-level hierarchy) take fewer CG
+    iterations than two (measured 6 against 8; one sweep: 8).
+    """
+    _, model = thin_model
+    h = model.hybrid
+    ref = h.solve_kkt()
+    assert multigrid_options({"smoothing": (1, 3), "coarse_pd_dofs": 2000}) == ({"coarse_pd_dofs": 2000}, (1, 3))
+    its = {}
+    for smoothing in (SMOOTHING, (1, 3), (3, 1)):
+        sol = solve_condensed_gmg(h, multigrid={"smoothing": smoothing})
+        its[smoothing] = sol.info.solve.iterations
+        assert 0 < its[smoothing] <= 40
+        for a, b in ((sol.U, ref.U), (sol.lam, ref.lam)):
+            assert np.linalg.norm(a - b) <= 1e-8 * np.linalg.norm(b)
+    assert SMOOTHING == (2, 2) and its[(3, 1)] < its[SMOOTHING]
 
 
 def test_scene_route_condensed_gmg(thin_model):

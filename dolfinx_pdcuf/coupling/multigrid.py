@@ -40,7 +40,28 @@ prolongations of a geometric multigrid:
 The coarse operators are the Galerkin products ``P^T A P``, computed by a compiled kernel
 (:func:`galerkin_operators`, :func:`~dolfinx_pdcuf.native.galerkin_rows`; PETSc's default
 PtAP is ten times slower on this stencil);
-smoother Chebyshev + Jacobi, two sweeps; CG outside (:data:`GMG_OPTIONS`).
+smoother Chebyshev + Jacobi; CG outside (:data:`GMG_OPTIONS`).
+
+Smoothing (``smoothing=(finest, coarser)`` among the multigrid options,
+:func:`multigrid_options`): the Chebyshev sweeps on the finest level and on every coarser
+smoothed level, by default :data:`SMOOTHING` = (2, 2). A V-cycle applies the finest operator
+``2 finest + 1`` times per CG iteration with CG's own product (one sweep fewer before the
+coarse correction, whose guess is zero; the residual; the sweeps after), so moving sweeps to a
+cheaper level saves work where the coarse correction, not the fine smoothing, limits the
+convergence. Which one does depends on the scene (measured one rank, the same model solved
+again in one process, two runs each):
+
+* full S2 (dx = 1, three levels, the first coarse one with 31 % of the fine dofs): (2, 2) 12
+  iterations, CG 2.16 - 2.36 s; (1, 3) 12, 1.77 - 1.96 s; (2, 3) 10, 2.04 - 2.06 s; (2, 4) 9,
+  2.00 - 2.02 s.
+* S3 at dx = 1 (the 4 mm skin, three levels): (2, 2) 14 iterations, 2.19 - 2.20 s; (1, 3)
+  23, 2.77 - 3.00 s; (2, 3) and (2, 4) 14, slower.
+* two levels (the quick S2 and S3, dx = 2; S1 at dx = 0.5): the finest level is the only
+  smoothed one; (1, 3) took 11 - 29 iterations against 6 - 17 and was slower on all but one.
+
+So (2, 2) is the default and the others a choice for bulky zones (S2-like).
+PETSc's options ``mg_levels_ksp_max_it`` (every level) and ``mg_levels_<l>_ksp_max_it``
+(level l, 0 the coarsest) still override it.
 
 The prolongations are grid arithmetic on replicated data (every rank builds them); on N
 ranks :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid` distributes them and the
@@ -89,12 +110,13 @@ class CondensedLayout(Protocol):
     def condensation(self) -> tuple[sp.csr_array, npt.NDArray[np.int64]]:
         """The map Z (``u = Z v``, num_dofs x n_indep) and the global indices of the independent dofs v."""
 
-__all__ = ["FE_COARSE_DEFAULT", "FE_COARSE_SPACES", "FE_COARSE_STEP_DEFAULT", "GMG_OPTIONS", "GridLevel",
+__all__ = ["FE_COARSE_DEFAULT", "FE_COARSE_SPACES", "FE_COARSE_STEP_DEFAULT", "GMG_OPTIONS", "SMOOTHING", "GridLevel",
            "condensed_mg_setup", "galerkin_operators", "galerkin_product", "grid_prolongation", "hybrid_prolongations",
-           "mg_setup", "CondensedLayout"]
+           "mg_setup", "multigrid_options", "CondensedLayout"]
 
 #: Options of the GMG-preconditioned condensed solve (names without the KSP prefix); the
-#: level count and the interpolations come from :func:`mg_setup`.
+#: level count, the interpolations and the sweeps of each level (:data:`SMOOTHING`) come from
+#: :func:`mg_setup`.
 GMG_OPTIONS: dict[str, Any] = {
     "ksp_type": "cg",
     "ksp_rtol": 1e-12,
@@ -103,7 +125,6 @@ GMG_OPTIONS: dict[str, Any] = {
     "pc_mg_type": "multiplicative",
     "pc_mg_cycle_type": "v",
     "mg_levels_ksp_type": "chebyshev",
-    "mg_levels_ksp_max_it": 2,
     "mg_levels_pc_type": "jacobi",
     "mg_levels_ksp_chebyshev_esteig": "0,0.1,0,1.1",
     # the largest eigenvalue of D^-1 A by 6 steps of CG (Lanczos) instead of PETSc's 10 of GMRES: on
@@ -119,6 +140,9 @@ GMG_OPTIONS: dict[str, Any] = {
     # numeric factorisation and the same solves (PETSc log, one run each)
     "mg_coarse_mat_mumps_icntl_7": 6,
 }
+#: Chebyshev sweeps of the smoother on the finest level and on every coarser smoothed level (the
+#: multigrid option ``smoothing``; module notes).
+SMOOTHING: tuple[int, int] = (2, 2)
 
 
 def grid_prolongation(ijk: npt.ArrayLike, min_nodes: int = 5
@@ -573,7 +597,8 @@ def galerkin_operators(A: sp.csr_array, prolongations: Sequence[sp.csr_array]) -
     return out
 
 
-def mg_setup(prolongations: Sequence[Any], operators: Sequence[Any] | None = None) -> Callable[[Any], None]:
+def mg_setup(prolongations: Sequence[Any], operators: Sequence[Any] | None = None,
+             smoothing: tuple[int, int] = SMOOTHING) -> Callable[[Any], None]:
     """A KSP callback that makes the KSP's PC a PCMG with the given prolongations.
 
     Args:
@@ -583,6 +608,9 @@ def mg_setup(prolongations: Sequence[Any], operators: Sequence[Any] | None = Non
         operators: The coarse operators ``A_1, A_2, ...`` (:func:`galerkin_operators`), scipy
             or PETSc as the prolongations; None leaves them to PETSc (then pass
             ``pc_mg_galerkin`` in the options).
+        smoothing: The smoother's sweeps on the finest level and on the coarser smoothed
+            ones (module notes; checked by :func:`multigrid_options`). Set before the
+            options are read, so ``mg_levels_ksp_max_it`` overrides them.
 
     Returns:
         ``setup(ksp)``, to be called before ``ksp.setFromOptions()`` (see
@@ -621,8 +649,37 @@ def mg_setup(prolongations: Sequence[Any], operators: Sequence[Any] | None = Non
             for lvl, A in enumerate(operators):
                 smoother = pc.getMGCoarseSolve() if lvl == n - 2 else pc.getMGSmoother(n - 2 - lvl)
                 handed(A, lambda M, smoother=smoother: smoother.setOperators(M, M))
+        for lvl in range(1, n):  # the smoothed levels, the finest n - 1
+            pc.getMGSmoother(lvl).setTolerances(max_it=smoothing[0] if lvl == n - 1 else smoothing[1])
 
     return setup
+
+
+def multigrid_options(multigrid: Mapping[str, Any] | None) -> tuple[dict[str, Any], tuple[int, int]]:
+    """The route's ``multigrid`` options, checked: the keyword arguments of :func:`hybrid_prolongations` and
+    the smoothing (:data:`SMOOTHING` unless given).
+
+    Raises:
+        InputError: For a key that is neither a parameter of :func:`hybrid_prolongations` nor
+            ``smoothing``, or a smoothing that is not two whole numbers of sweeps >= 1.
+    """
+    import inspect
+
+    kw = dict(multigrid or {})
+    known = sorted(set(inspect.signature(hybrid_prolongations).parameters) - {"model", "indep"}) + ["smoothing"]
+    unknown = set(kw) - set(known)
+    if unknown:
+        raise InputError(f"multigrid options {sorted(unknown)} unknown; expected {', '.join(known)}.")
+    smoothing = kw.pop("smoothing", SMOOTHING)
+    try:
+        pair = tuple(smoothing)
+    except TypeError:
+        pair = ()
+    if len(pair) != 2 or not all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 1
+                                 for k in pair):
+        raise InputError(f"multigrid smoothing = {smoothing!r}; expected two whole numbers >= 1, the Chebyshev "
+                         f"sweeps on the finest level and on the coarser ones, e.g. {SMOOTHING}.")
+    return kw, (int(pair[0]), int(pair[1]))
 
 
 def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDArray[np.int64],
@@ -635,20 +692,17 @@ def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDAr
         Kc: Its condensed matrix ``Z^T K Z``.
         indep: The independent dofs (:meth:`HybridModel.condensation`).
         multigrid: Keyword arguments of :func:`hybrid_prolongations` (``max_levels``,
-            ``coarse_pd_dofs``, ``min_nodes``, ``fe_coarse``, ``fe_coarse_step``).
+            ``coarse_pd_dofs``, ``min_nodes``, ``fe_coarse``, ``fe_coarse_step``) and
+            ``smoothing`` (:func:`mg_setup`).
 
     Returns:
         The KSP callback (:func:`mg_setup`), the times of its phases (``mg_hierarchy``:
         prolongations, ``mg_galerkin``: coarse operators) and the levels.
 
     Raises:
-        InputError: If ``multigrid`` holds an unknown key.
+        InputError: If ``multigrid`` holds an unknown key or a bad smoothing (:func:`multigrid_options`).
     """
-    kw = dict(multigrid or {})
-    unknown = set(kw) - {"max_levels", "coarse_pd_dofs", "min_nodes", "fe_coarse", "fe_coarse_step"}
-    if unknown:
-        raise InputError(f"multigrid options {sorted(unknown)} unknown; expected max_levels, coarse_pd_dofs, "
-                         "min_nodes, fe_coarse, fe_coarse_step.")
+    kw, smoothing = multigrid_options(multigrid)
     t0 = time.perf_counter()
     Ps, levels = hybrid_prolongations(model, indep=indep, **kw)
     t1 = time.perf_counter()
@@ -656,4 +710,4 @@ def condensed_mg_setup(model: CondensedLayout, Kc: sp.csr_array, indep: npt.NDAr
     t2 = time.perf_counter()
     _log.info("geometric multigrid: %d levels, dofs %s (PD + FE), set up in %.1f s", len(levels),
               " > ".join(f"{lv.n_pd} + {lv.n_fe}" for lv in levels), t2 - t0)
-    return mg_setup(Ps, As), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, levels
+    return mg_setup(Ps, As, smoothing), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, levels

@@ -232,7 +232,10 @@ def solve_condensed_gmg(
         petsc_options: Overrides of ``GMG_OPTIONS`` (names without the prefix).
         petsc_options_prefix: Options prefix of the KSP.
         multigrid: The hierarchy's parameters (``max_levels``, ``coarse_pd_dofs``,
-            ``min_nodes``; :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`).
+            ``min_nodes``, ``fe_coarse``, ``fe_coarse_step``;
+            :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`) and the smoother's
+            sweeps ``smoothing=(finest, coarser)`` (default (2, 2); on bulky zones (1, 3) can
+            be faster: :mod:`dolfinx_pdcuf.coupling.multigrid`).
         refine: Refine with the residual in extended precision (off by default for this
             iterative route: each step is another CG solve to 1e-6;
             :meth:`HybridModel.solve_condensed_system`).
@@ -253,7 +256,8 @@ def solve_condensed_gmg(
     Raises:
         SingularSystemError: If CG does not converge to the backward-error limit of
             :func:`~dolfinx_pdcuf.solvers.solve_linear`.
-        InputError: If ``storage`` is neither ``"sbaij"`` nor ``"aij"``.
+        InputError: If ``storage`` is neither ``"sbaij"`` nor ``"aij"``, or ``multigrid`` holds an
+            unknown key or a bad smoothing.
     """
     if storage not in ("sbaij", "aij"):
         raise InputError(f"condensed-gmg: storage={storage!r}; expected 'sbaij' (upper triangles, the default) "

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import time
 import weakref
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -771,23 +772,16 @@ class CoupledSystem:
         return out if row_sums else replace(out, abs_row_sums=None)
 
     @staticmethod
-    def check_multigrid_options(multigrid: dict[str, Any] | None) -> dict[str, Any]:
-        """The multigrid options as keyword arguments of ``hybrid_prolongations``.
+    def check_multigrid_options(multigrid: Mapping[str, Any] | None) -> tuple[dict[str, Any], tuple[int, int]]:
+        """The multigrid options, checked: keyword arguments of ``hybrid_prolongations`` and the smoothing
+        (:func:`~dolfinx_pdcuf.coupling.multigrid.multigrid_options`).
 
         Raises:
-            InputError: For a key that is not one of its parameters.
+            InputError: For a key that is not one of its parameters nor ``smoothing``, or a bad smoothing.
         """
-        import inspect
+        from dolfinx_pdcuf.coupling.multigrid import multigrid_options
 
-        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations
-        from dolfinx_pdcuf.errors import InputError
-
-        kw = dict(multigrid or {})
-        known = sorted(set(inspect.signature(hybrid_prolongations).parameters) - {"model", "indep"})
-        unknown = set(kw) - set(known)
-        if unknown:
-            raise InputError(f"multigrid options {sorted(unknown)} unknown; expected {', '.join(known)}.")
-        return kw
+        return multigrid_options(multigrid)
 
     def multigrid(self, Kc_rows: sp.csr_array, indep: npt.NDArray[np.int64], layout: DofLayout,
                   multigrid: dict[str, Any] | None = None, symmetric: bool = True
@@ -802,7 +796,8 @@ class CoupledSystem:
             Kc_rows: This rank's rows of the condensed matrix (CSR or :class:`SplitRows`).
             indep: The independent dofs.
             layout: Their layout.
-            multigrid: Keyword arguments of ``hybrid_prolongations``.
+            multigrid: Keyword arguments of ``hybrid_prolongations`` and ``smoothing``
+                (:func:`~dolfinx_pdcuf.coupling.multigrid.mg_setup`).
             symmetric: The coarse operators as SBAIJ, their upper triangles
                 (:func:`petsc_symmetric_from_rows`; on N ranks the smoothed levels as
                 :class:`SBAIJOperator` on their rows, the coarsest as MPISBAIJ); else AIJ.
@@ -814,7 +809,7 @@ class CoupledSystem:
         from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations, mg_setup
         from dolfinx_pdcuf.progress import logger
 
-        kw = self.check_multigrid_options(multigrid)
+        kw, smoothing = self.check_multigrid_options(multigrid)
         t0 = time.perf_counter()
         Ps, levels = hybrid_prolongations(self.model, indep=indep, **kw)
         t1 = time.perf_counter()
@@ -833,7 +828,7 @@ class CoupledSystem:
         logger.info("geometric multigrid: %d levels, dofs %s (PD + FE), set up in %.1f s", len(levels),
                     " > ".join(f"{lv.n_pd} + {lv.n_fe}" for lv in levels), t2 - t0)
 
-        return mg_setup(P_mats, A_mats), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, {
+        return mg_setup(P_mats, A_mats, smoothing), {"mg_hierarchy": t1 - t0, "mg_galerkin": t2 - t1}, {
             f"mg_level{i}": lv.size for i, lv in enumerate(levels)}
 
     def rows_of(self, M: sp.csr_array, layout: DofLayout) -> sp.csr_array:
