@@ -40,8 +40,11 @@ process and to two at once. glibc gives every freed block above its mmap thresho
 so each large temporary of the assembly and the condensation is page-faulted in afresh; on this
 virtual machine first-touched memory costs 1.2 - 4 s per GB (the probe's readings on different days).
 
+``--smoothing 1,3``: every run with the multigrid option ``smoothing=(1, 3)`` (one Chebyshev sweep on
+the finest level, three on the coarser ones) instead of the route's default (2, 2).
+
 Run: .venv/bin/python benchmarks/bench_scale.py [--quick] [--parts 1,2,3] [--ranks 1,2]
-[--repeats 5] [--memory default|kept|both] [--save results.json] (measured: the full S2 peaks at
+[--repeats 5] [--memory default|kept|both] [--smoothing F,C] [--save results.json] (measured: the full S2 peaks at
 1.1 GB on 1 rank and 0.75 GB per rank on 2, about 5 minutes for the three parts; run nothing else
 heavy beside it). mpiexec is taken from the folder of ``sys.executable``.
 """
@@ -173,8 +176,10 @@ def _max():
     return MPI.MAX
 
 
-def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
-    """Build and solve S2 on MPI.COMM_WORLD; the result (rank 0) or None (other ranks)."""
+def run_child(dx: float, stretch: float, spmv: bool, smoothing: tuple[int, int] | None = None) -> dict | None:
+    """Build and solve S2 on MPI.COMM_WORLD (``smoothing``: the multigrid option, None for the route's
+    default); the result (rank 0) or None (other ranks).
+    """
     from mpi4py import MPI
 
     from dolfinx_pdcuf.progress import peak_memory_mb
@@ -185,7 +190,7 @@ def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
     t0 = time.perf_counter()
     case = _scene(dx, stretch)
     model = build(case.scene, comm)
-    sol = model.solve(route="condensed-gmg")
+    sol = model.solve(route="condensed-gmg", **({} if smoothing is None else {"multigrid": {"smoothing": smoothing}}))
     t1 = time.perf_counter()
     uAB = sol.fe.displacement(np.array([case.points["A"], case.points["B"]]))
     t2 = time.perf_counter()
@@ -218,11 +223,16 @@ def run_child(dx: float, stretch: float, spmv: bool) -> dict | None:
             "residual": float(info.residual_equilibrium)}
 
 
-def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True, keep_memory: bool = False) -> dict:
-    """One child run (``mpiexec -n ranks``); its JSON result. ``keep_memory``: with :data:`KEEP_MEMORY`."""
+def launch(ranks: int, dx: float, stretch: float = 1.0, spmv: bool = True, keep_memory: bool = False,
+           smoothing: tuple[int, int] | None = None) -> dict:
+    """One child run (``mpiexec -n ranks``); its JSON result. ``keep_memory``: with :data:`KEEP_MEMORY`;
+    ``smoothing``: the multigrid option (None: the route's default).
+    """
     mpiexec = Path(sys.executable).parent / "mpiexec"
     cmd = [str(mpiexec), "-n", str(ranks), sys.executable, __file__, "--child", "--dx", str(dx),
            "--stretch", str(stretch)] + ([] if spmv else ["--no-spmv"])
+    if smoothing is not None:
+        cmd += ["--smoothing", ",".join(map(str, smoothing))]
     env = dict(os.environ)
     if keep_memory:
         env["GLIBC_TUNABLES"] = KEEP_MEMORY
@@ -251,13 +261,14 @@ def _median_run(runs: list[dict]) -> dict:
     return out
 
 
-def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int = 1) -> dict[int, dict]:
+def part1(dx: float, ranks: list[int], keep_memory: bool = False, repeats: int = 1,
+          smoothing: tuple[int, int] | None = None) -> dict[int, dict]:
     """S2 end to end on each rank count, ``repeats`` rounds; prints the phase table (medians)."""
     load0 = os.getloadavg()
     runs: dict[int, list[dict]] = {n: [] for n in ranks}
     for rep in range(repeats):  # interleaved, every other round reversed: a slow spell hits every count
         for n in (ranks if rep % 2 == 0 else ranks[::-1]):
-            runs[n].append(launch(n, dx, keep_memory=keep_memory))
+            runs[n].append(launch(n, dx, keep_memory=keep_memory, smoothing=smoothing))
             print(f"part 1, round {rep + 1}: {n} rank(s) done ({runs[n][-1]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
     res = {n: _median_run(runs[n]) for n in ranks}
@@ -399,14 +410,14 @@ def print_first_touch(ft: dict) -> None:
           "uses is inside the phase times above.")
 
 
-def part2() -> list[dict]:
+def part2(smoothing: tuple[int, int] | None = None) -> list[dict]:
     """The quick S2 with the PD zones 1x, 2x and 4x as long, 1 rank; per-PD-dof cost relative to the base."""
     load0 = os.getloadavg()
     runs: dict[float, list[dict]] = {s: [] for s in (1.0, 2.0, 4.0)}
     for rep in range(GROWTH_REPEATS):  # interleaved, so that a slow spell of the machine hits every case
         # every other round reversed: every case also runs right after one at least as large
         for s in (list(runs) if rep % 2 == 0 else list(runs)[::-1]):
-            runs[s].append(launch(1, 2.0, s, spmv=False))
+            runs[s].append(launch(1, 2.0, s, spmv=False, smoothing=smoothing))
             print(f"part 2: zones x{s:g} done ({runs[s][-1]['times']['wall']:.1f} s)", flush=True)
     load1 = os.getloadavg()
     res = []
@@ -542,13 +553,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=PART1_REPEATS,
                     help=f"rounds of part 1 (interleaved; medians printed; default {PART1_REPEATS})")
     ap.add_argument("--costs", help="part 3 alone: the JSON file a previous run wrote with --save")
+    ap.add_argument("--smoothing", help="the multigrid's Chebyshev sweeps on the finest and the coarser levels, "
+                    "e.g. 1,3 (default: the route's, 2,2)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--dx", type=float, default=1.0, help=argparse.SUPPRESS)
     ap.add_argument("--stretch", type=float, default=1.0, help=argparse.SUPPRESS)
     ap.add_argument("--no-spmv", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    smoothing = None
+    if args.smoothing:
+        try:
+            smoothing = tuple(int(k) for k in args.smoothing.split(","))
+        except ValueError:
+            raise SystemExit(f"--smoothing {args.smoothing!r}: two integers, e.g. 1,3") from None
     if args.child:
-        out = run_child(args.dx, args.stretch, not args.no_spmv)
+        out = run_child(args.dx, args.stretch, not args.no_spmv, smoothing)
         if out is not None:
             print("RESULT " + json.dumps(out), flush=True)
         return
@@ -559,15 +578,18 @@ def main() -> None:
     dx = 2.0 if args.quick else 1.0
     if args.repeats < 1:
         raise SystemExit(f"--repeats {args.repeats}: at least 1")
-    res1 = part1(dx, ranks, keep_memory=args.memory == "kept", repeats=args.repeats) if "1" in parts else None
+    if smoothing is not None:
+        print(f"multigrid smoothing {smoothing} (finest, coarser) in every run of this invocation", flush=True)
+    res1 = (part1(dx, ranks, keep_memory=args.memory == "kept", repeats=args.repeats, smoothing=smoothing)
+            if "1" in parts else None)
     if "1" in parts and args.memory == "both":
-        kept = part1(dx, ranks, keep_memory=True, repeats=args.repeats)
+        kept = part1(dx, ranks, keep_memory=True, repeats=args.repeats, smoothing=smoothing)
         compare_memory(res1, kept, ranks)
     touch = None
     if "1" in parts:
         touch = first_touch()
         print_first_touch(touch)
-    res2 = part2() if "2" in parts else None
+    res2 = part2(smoothing) if "2" in parts else None
     saved = {"part1": {str(k): v for k, v in res1.items()} if res1 else None, "part2": res2, "first_touch": touch}
     if "3" in parts:
         if res1 is not None:

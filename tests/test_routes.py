@@ -183,3 +183,28 @@ def test_refine_is_on_for_direct_routes_and_asked_for_iterative_ones(bar) -> Non
     assert _rel(refined.U, kkt.U) <= 1e-12 and _rel(refined.lam, kkt.lam) <= 1e-11
     with pytest.raises(pc.InputError, match="refine = 'yes'"):
         routes.solve(h, "condensed", refine="yes")
+
+
+def test_route_options_reach_the_route_and_are_checked(bar, toy_route) -> None:
+    """The scene's solve passes route options on (the same solve as the route's own); an option the
+    route does not take is refused before the solve, naming what it takes; without a PD zone they
+    are ignored with a warning.
+    """
+    model, _ = bar
+    h = model.hybrid
+    sweeps = {"smoothing": (3, 1)}
+    direct = routes.solve(h, "condensed-gmg", multigrid=sweeps)
+    via_scene = model.solve(route="condensed-gmg", multigrid=sweeps).hybrid
+    assert np.array_equal(via_scene.U, direct.U) and np.array_equal(via_scene.lam, direct.lam)
+    assert via_scene.info.solve.iterations != routes.solve(h, "condensed-gmg").info.solve.iterations
+    with pytest.raises(pc.InputError, match=r"route 'kkt' does not take the option\(s\) \['multigrid'\]; "
+                                            r"it takes \['refine', 'scale'\]"):
+        routes.solve(h, "kkt", multigrid=sweeps)
+    assert routes.choose_route(h) == "kkt"
+    with pytest.raises(pc.InputError, match=r"'auto' chose 'kkt'.*route='condensed-gmg'"):
+        model.solve(multigrid=sweeps)
+    with pytest.raises(pc.InputError, match=r"'condensed-jacobi' does not take .*\['refine'\]; it takes none"):
+        model.solve(route=toy_route, refine=True)
+    fe_only = pc.build(bar_scene("TE1", with_pd=False).scene)
+    with pytest.warns(UserWarning, match=r"route options \['multigrid'\] are ignored"):
+        fe_only.solve(multigrid=sweeps)

@@ -153,11 +153,39 @@ def solve(model: HybridModel, route: str = "auto", petsc_options: Mapping[str, A
 
     Returns:
         The solution.
+
+    Raises:
+        InputError: If the route is unknown or does not take one of ``options`` (checked before
+            the solve, against the signature of its ``solve``).
     """
     name = choose_route(model) if route == "auto" else route
-    sol = get_route(name).solve(model, petsc_options, **options)
+    chosen = get_route(name)
+    _check_route_options(chosen, options, route == "auto")
+    sol = chosen.solve(model, petsc_options, **options)
     sol.info.route = name
     return sol
+
+
+def _check_route_options(route: SolverRoute, options: Mapping[str, Any], auto: bool) -> None:
+    """InputError for an option the route's ``solve`` has no parameter for (none if it takes ``**options``)."""
+    import inspect
+
+    if not options:
+        return
+    try:
+        params = inspect.signature(route.solve).parameters.values()
+    except (TypeError, ValueError):  # no signature to read (a compiled callable): let the route decide
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return
+    taken = sorted(p.name for p in params if p.name not in ("model", "petsc_options")
+                   and p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY))
+    unknown = sorted(set(options) - set(taken))
+    if unknown:
+        why = (f" ('auto' chose {route.name!r} for this model; name the route whose options these are, e.g. "
+               "route='condensed-gmg' for multigrid)") if auto else ""
+        raise InputError(f"route {route.name!r} does not take the option(s) {unknown}; it takes "
+                         f"{taken if taken else 'none'}{why}.")
 
 
 # ----------------------------------------------------------------------------- built-ins

@@ -191,7 +191,7 @@ class SceneModel:
         return int(zone)
 
     def solve(self, route: str = "auto", petsc_options: Mapping[str, Any] | None = None,
-              refine: bool | None = None) -> SceneSolution:
+              refine: bool | None = None, **options: Any) -> SceneSolution:
         """Solve the scene.
 
         Args:
@@ -204,17 +204,22 @@ class SceneModel:
                 on for the direct routes, off for the iterative ones; a route registered without
                 a ``refine`` option is called without it when it is None). Without a PD zone it is
                 ignored, with a warning.
+            **options: Options of the route (:func:`~dolfinx_pdcuf.coupling.routes.solve`), e.g.
+                ``multigrid={"smoothing": (1, 3)}`` for ``"condensed-gmg"``
+                (:func:`~dolfinx_pdcuf.coupling.routes.solve_condensed_gmg`); an option the route does
+                not take is an InputError. Without a PD zone they are ignored, with a warning.
         """
         try:
-            return self._solve(route, petsc_options, refine)
+            return self._solve(route, petsc_options, refine, options)
         except SingularSystemError as exc:
             hint = "" if isinstance(exc, (ResourceError, ConvergenceError)) else dependent_terms_hint(self.beams)
             if hint:
                 raise SingularSystemError(f"{exc} {hint}") from exc
             raise
 
-    def _solve(self, route: str, petsc_options: Mapping[str, Any] | None, refine: bool | None = None
-               ) -> SceneSolution:
+    def _solve(self, route: str, petsc_options: Mapping[str, Any] | None, refine: bool | None = None,
+               options: Mapping[str, Any] | None = None) -> SceneSolution:
+        options = dict(options or {})
         t0 = time.perf_counter()
         if self.hybrid is None:
             if route != "auto":
@@ -227,9 +232,14 @@ class SceneModel:
                 warnings.warn(f"refine={refine!r} is ignored: scene {self.scene.name!r} has no PD zone, and the "
                               "pure-FE beam model's direct solve does not take it; leave refine unset.", UserWarning,
                               stacklevel=3)
+            if options:
+                warnings.warn(f"route options {sorted(options)} are ignored: scene {self.scene.name!r} has no PD zone, "
+                              "so it is solved as a pure-FE beam model (direct solve).", UserWarning, stacklevel=3)
             sol = self.beam_model.solve(petsc_options=petsc_options)
             return SceneSolution(self, sol, None, dict(self.times, solve=time.perf_counter() - t0))
-        hs = routes.solve(self.hybrid, route, petsc_options, **({} if refine is None else {"refine": refine}))
+        if refine is not None:
+            options["refine"] = refine
+        hs = routes.solve(self.hybrid, route, petsc_options, **options)
         return SceneSolution(self, hs.beam_solution(), hs, dict(self.times, solve=time.perf_counter() - t0))
 
 
