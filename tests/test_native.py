@@ -132,13 +132,8 @@ def test_gather_rows_triangles_as_sbaij_holds_a_rank(index_dtype) -> None:
         gather_rows(A, n, split=(np.arange(n), 0, n - 1), triangles=True)
 
 
-def _same(a, b) -> bool:
-    return (a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
-            and np.array_equal(a.data, b.data))
-
-
 @pytest.mark.parametrize("form", ["plain", "split", "triangles"])
-def test_row_writer_in_pieces_writes_what_one_gather_writes(form) -> None:
+def test_row_writer_in_pieces_writes_what_one_gather_writes(form, same_csr) -> None:
     """The output rows written piece by piece, each piece from its own matrix of rows (a column map, a row
     selection and additions per piece), are those of one gather over the stacked pieces, to the bit.
     """
@@ -171,9 +166,9 @@ def test_row_writer_in_pieces_writes_what_one_gather_writes(form) -> None:
         writer.write(piece, rows=rows[a:b] - lo, column_map=cmap2, add=(add2[a:b],), drop_zeros=True)
     got = writer.result()
     if form == "plain":
-        assert _same(got, whole)
+        assert same_csr(got, whole)
     else:
-        assert all(_same(x, y) for x, y in zip(got[:2], whole[:2]))
+        assert all(same_csr(x, y) for x, y in zip(got[:2], whole[:2]))
         if tri:
             assert np.array_equal(got[2], whole[2])
     with pytest.raises(ValueError, match="rows written"):

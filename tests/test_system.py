@@ -104,7 +104,7 @@ def test_system_rows_are_the_serial_matrices(bar) -> None:
     assert np.allclose(Fc, Z.T @ bar.load_vector(), rtol=0, atol=0)
 
 
-def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
+def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar, same_csr) -> None:
     """On one rank the TriangleRows of Kc are its upper triangle, and its natural() the whole Kc; the SBAIJ of the
     upper one works on its arrays; the Galerkin product formed from the upper triangle (C1 + C1^T with
     C1 = P^T (U - D / 2) P) equals that of the whole rows and comes as its upper triangle too.
@@ -154,7 +154,7 @@ def test_condensed_rows_in_triangles_go_to_petsc_without_a_copy(bar) -> None:
     # are formed, and the upper triangle is the same to the bit
     A_half, coarse = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
     assert A_half.abs_row_sums is None
-    assert all(_same(getattr(A_tri, part), getattr(A_half, part)) for part in ("upper", "ghost"))
+    assert all(same_csr(getattr(A_tri, part), getattr(A_half, part)) for part in ("upper", "ghost"))
     M = petsc_symmetric_from_rows(A_half, coarse)
     assert M.getAttr(_NORM_INF) is None  # no sums: nothing recorded, PETSc's own norm if asked
     assert norm_inf(M) == pytest.approx(abs(A_tri.natural()).sum(axis=1).max(), rel=1e-13)
@@ -256,15 +256,8 @@ def test_an_iterative_condensed_solve_releases_K_and_recovers_from_its_tied_rows
     assert np.linalg.norm(kept.U - sol.U) <= 1e-11 * np.linalg.norm(sol.U)
 
 
-def _same(a, b) -> bool:
-    """The same CSR arrays, to the bit."""
-    a, b = sp.csr_array(a), sp.csr_array(b)
-    return (a.shape == b.shape and np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
-            and np.array_equal(a.data, b.data))
-
-
 @pytest.mark.parametrize("scene", ["bar", "bar-lps", "ibeam-quick"])
-def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkeypatch) -> None:
+def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkeypatch, same_csr) -> None:
     """A system made without K forms its rows in pieces inside a releasing condensation (K is never held
     whole); Kc in every form and the kept rows are those of the whole K to the bit, with pieces of a few
     particles (many pieces per zone) and with a zone of its own assembly (LPS, held as one piece).
@@ -290,18 +283,18 @@ def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkey
         *_, B, _ = pieces.condensed(split=split, triangles=triangles, release=True)
         assert not pieces.holds_stiffness and pieces.times["assemble_pd"] > 0.0
         if triangles:
-            assert all(_same(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost"))
+            assert all(same_csr(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost"))
             assert np.array_equal(A.abs_row_sums, B.abs_row_sums)
         else:
-            assert _same(A, B)
-        assert _same(whole._kept_rows[1], pieces._kept_rows[1])
+            assert same_csr(A, B)
+        assert same_csr(whole._kept_rows[1], pieces._kept_rows[1])
         model.free_stiffness()
     n_zone = model.blocks[0].n_dofs
     plan = system_module._RowPieces(pieces, np.zeros(0, dtype=np.int64))._plan
     stencil = scene != "bar-lps"
     assert (len([p for p in plan if p[0] < n_zone]) > 3) == stencil  # a stencil zone in many pieces
     K = pieces.K_local  # assembled whole when asked
-    assert _same(K, model.stiffness())
+    assert same_csr(K, model.stiffness())
 
 
 def test_a_condensed_solve_that_does_not_refine_never_holds_K_whole(monkeypatch) -> None:

@@ -56,6 +56,16 @@ def test_s1_every_route_matches_serial(route: str) -> None:
     _compare(bar_scene("L9"), route, 1e-10)
 
 
+def test_multigrid_smoothing_reaches_the_distributed_solve() -> None:
+    """The multigrid option ``smoothing`` on N ranks: the serial solution, and the iterations it takes there."""
+    case = bar_scene("L9")
+    sweeps = {"multigrid": {"smoothing": (3, 1)}}
+    _compare(case, "condensed-gmg", 1e-10, **sweeps)
+    its = {k: build(case.scene, c).solve(route="condensed-gmg", **kw).hybrid.info.solve.iterations
+           for k, c, kw in (("serial", MPI.COMM_SELF, sweeps), ("world", WORLD, sweeps), ("default", WORLD, {}))}
+    assert its["world"] == its["serial"] != its["default"], its
+
+
 @pytest.mark.parametrize("route", ["kkt", "condensed-gmg"])
 def test_quick_s2_matches_serial(route: str) -> None:
     # refined in extended precision (the default for "kkt", asked for "condensed-gmg")
@@ -136,7 +146,7 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     assert abs(A_both.natural() - A_split).max() <= 1e-13 * abs(A_nat).max()
 
 
-def test_condensed_rows_in_triangles_for_sbaij() -> None:
+def test_condensed_rows_in_triangles_for_sbaij(same_csr) -> None:
     """condensed(triangles=True): each rank's rows of Kc as SBAIJ holds them (the upper triangle in the rank's own
     columns, local and sorted; its entries in other ranks' columns; no lower triangle), from which natural() forms
     exactly the natural rows; the MPISBAIJ made of them, the operator on their arrays and the coarse operator of
@@ -205,11 +215,7 @@ def test_condensed_rows_in_triangles_for_sbaij() -> None:
     # the same upper triangle to the bit on every rank
     A_half, _ = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
     assert A_half.abs_row_sums is None
-    for part in ("upper", "ghost"):
-        a, b = getattr(A_tri, part), getattr(A_half, part)
-        assert a.shape == b.shape
-        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
-        assert np.array_equal(a.data, b.data)
+    assert all(same_csr(getattr(A_tri, part), getattr(A_half, part)) for part in ("upper", "ghost"))
     with pytest.raises(ValueError, match="TriangleRows"):
         petsc_symmetric_from_rows(Kt, lay, sbaij=False)
 
