@@ -693,6 +693,7 @@ class CoupledSystem:
         Pc = sp.csc_array(P)
         Pc.sort_indices()
         coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
+        del Pc  # a copy of all of P: not held through the product
         Po = self.rows_of(P, fine) if P_rows is None else P_rows  # the prolongation rows of this rank's dofs
 
         def petsc_order() -> sp.csr_array:
