@@ -48,18 +48,22 @@ smoothed level, by default :data:`SMOOTHING` = (2, 2). A V-cycle applies the fin
 ``2 finest + 1`` times per CG iteration with CG's own product (one sweep fewer before the
 coarse correction, whose guess is zero; the residual; the sweeps after), so moving sweeps to a
 cheaper level saves work where the coarse correction, not the fine smoothing, limits the
-convergence. Which one does depends on the scene (measured one rank, the same model solved
-again in one process, two runs each):
+convergence. Which one does depends on the scene, and no rule we tried tells it beforehand
+(one rank; the same model solved in turn with each setting in one process, two or three times
+each; benchmarks/bench_gmg_coarse.py):
 
-* full S2 (dx = 1, three levels, the first coarse one with 31 % of the fine dofs): (2, 2) 12
-  iterations, CG 2.16 - 2.36 s; (1, 3) 12, 1.77 - 1.96 s; (2, 3) 10, 2.04 - 2.06 s; (2, 4) 9,
-  2.00 - 2.02 s.
-* S3 at dx = 1 (the 4 mm skin, three levels): (2, 2) 14 iterations, 2.19 - 2.20 s; (1, 3)
-  23, 2.77 - 3.00 s; (2, 3) and (2, 4) 14, slower.
-* two levels (the quick S2 and S3, dx = 2; S1 at dx = 0.5): the finest level is the only
-  smoothed one; (1, 3) took 11 - 29 iterations against 6 - 17 and was slower on all but one.
+* full S2 (L9, dx = 1; levels 265,425 > 81,603 > 20,529 dofs): (2, 2) 12 iterations,
+  CG 2.33 - 2.51 s; (1, 3) 12, 1.61 - 1.69 s (on two ranks 1.11 - 1.17 against 1.40 - 1.49
+  s); (2, 3) 10, 1.76 - 2.04 s; (2, 4) 9.
+* against it, on other three-level hierarchies: S3 at dx = 1 (the 4 mm skin, not coarsened
+  across) (2, 2) 14 iterations, 2.06 - 2.35 s; (1, 3) 23, 2.54 - 2.86 s. S2 with TE4 beams
+  (dx = 1) 8 against 14 iterations, 1.19 - 1.30 against 1.52 - 2.01 s. S2 with zones twice as
+  long 12 against 18 iterations, 3.46 - 4.45 against 3.94 - 5.00 s. The S1 bar at dx = 1/3
+  13 against 14 iterations, 1.19 - 1.29 against 1.05 - 1.07 s.
+* on two-level hierarchies (the quick S2 and S3, dx = 2; S1 at dx = 0.5) the finest level
+  is the only smoothed one: one sweep took 11 - 29 iterations against 6 - 17, and longer.
 
-So (2, 2) is the default and the others a choice for bulky zones (S2-like).
+So (2, 2) is the default, and the others are a choice to measure on one's own model.
 PETSc's options ``mg_levels_ksp_max_it`` (every level) and ``mg_levels_<l>_ksp_max_it``
 (level l, 0 the coarsest) still override it.
 

@@ -262,8 +262,8 @@ def solve_condensed_gmg(
         multigrid: The hierarchy's parameters (``max_levels``, ``coarse_pd_dofs``,
             ``min_nodes``, ``fe_coarse``, ``fe_coarse_step``;
             :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`) and the smoother's
-            sweeps ``smoothing=(finest, coarser)`` (default (2, 2); on bulky zones (1, 3) can
-            be faster: :mod:`dolfinx_pdcuf.coupling.multigrid`).
+            sweeps ``smoothing=(finest, coarser)`` (default (2, 2); (1, 3) is faster on some
+            models, slower on others: :mod:`dolfinx_pdcuf.coupling.multigrid`).
         refine: Refine with the residual in extended precision (off by default for this
             iterative route: each step is another CG solve to 1e-6;
             :meth:`HybridModel.solve_condensed_system`).
