@@ -11,6 +11,7 @@ Examples::
     python -m dolfinx_pdcuf bar --kinematics TE1 --horizon 2 --output out/bar
     python -m dolfinx_pdcuf ibeam --kinematics TE4 --dx 2 --no-pd
     python -m dolfinx_pdcuf panel --solver condensed-gamg --petsc-option ksp_rtol=1e-10 -v
+    python -m dolfinx_pdcuf ibeam --solver condensed-gmg --multigrid smoothing=1,3
     python -m dolfinx_pdcuf ibeam --no-pd --tolerance 0.01      # adaptive kinematics along the beam
 
 Quantities of interest (the names the table prints and ``results.json`` holds): at the
@@ -34,7 +35,7 @@ subclasses :class:`~dolfinx_pdcuf.errors.ResourceError`,
 :class:`~dolfinx_pdcuf.errors.ConvergenceError`) or writing the results fails (the results
 table is printed first).
 
-Serial (the coupled model is serial).
+Under ``mpiexec -n N`` the coupled system is distributed over the N ranks (``MPI.COMM_WORLD``).
 """
 
 from __future__ import annotations
@@ -89,6 +90,24 @@ def _petsc_option(text: str) -> tuple[str, str]:
     return key, value.strip()
 
 
+def _multigrid_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--multigrid``: ``none`` is None, comma-separated integers a tuple, an integer an int,
+    anything else text (the route checks names and values: :func:`~dolfinx_pdcuf.coupling.multigrid.multigrid_options`).
+    """
+    key, sep, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not key or not value:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KEY=VALUE with a multigrid option, e.g. smoothing=1,3 or coarse_pd_dofs=6000")
+    if value.lower() == "none":
+        return key, None
+    parts = value.split(",")
+    if all(p.strip().lstrip("+-").isdigit() for p in parts):
+        ints = tuple(int(p) for p in parts)
+        return key, ints if len(ints) > 1 else ints[0]
+    return key, value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m dolfinx_pdcuf``."""
     p = argparse.ArgumentParser(
@@ -125,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write XDMF files of the solved scene and results.json into FOLDER")
     p.add_argument("--petsc-option", metavar="KEY=VALUE", type=_petsc_option, action="append", default=[],
                    help="PETSc option overriding the solver's defaults (repeatable), e.g. ksp_rtol=1e-10")
+    p.add_argument("--multigrid", metavar="KEY=VALUE", type=_multigrid_option, action="append", default=[],
+                   help="option of the geometric multigrid (--solver condensed-gmg; repeatable): smoothing=F,C "
+                   "(Chebyshev sweeps on the finest and the coarser levels, default 2,2), coarse_pd_dofs=N, "
+                   "max_levels=N, min_nodes=N, fe_coarse=LP1|TE1|TE2|none, fe_coarse_step=N|none")
     p.add_argument("--tolerance", type=_fraction, metavar="TOL",
                    help="adaptive kinematics: pick the kinematics of every axial element from --ladder until the "
                    "estimated relative error of the quantities is within TOL (e.g. 0.01); prints the history "
@@ -318,7 +341,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     model = build(case.scene, comm)
     log.info("%s: %d FE dofs, %d PD dofs; solving (%s)", args.scene, model.fe_dofs, model.pd_dofs, args.solver)
     petsc_options = dict(args.petsc_option) or None
-    solution = model.solve(route=args.solver, petsc_options=petsc_options)
+    route_options = {"multigrid": dict(args.multigrid)} if args.multigrid else {}
+    solution = model.solve(route=args.solver, petsc_options=petsc_options, **route_options)
     times = {"scene": t_scene, **solution.times}
     q, points, interfaces = _quantities(case, solution)
 
@@ -363,7 +387,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     summary = SolveSummary(title, dofs, times, residuals, extra)
     record = {"scene": args.scene, "name": case.scene.name,
               "options": {**used, "pd": not args.no_pd, "solver": args.solver,
-                          "petsc_options": dict(args.petsc_option)},
+                          "petsc_options": dict(args.petsc_option), "multigrid": dict(args.multigrid)},
               "quantities": q, "points": points, "interfaces": interfaces,
               "summary": summary.as_dict(), "files": files}
     record["_table"] = summary.table()

@@ -105,7 +105,28 @@ def test_cli_solver_and_petsc_options(tmp_path, capsys):
     np.testing.assert_allclose([q["F_y(interface 0)"], q["F_y(interface 1)"]], [P, -P], rtol=1e-6)
 
 
+def test_cli_multigrid_options(tmp_path, capsys):
+    """``--multigrid KEY=VALUE`` reaches the condensed-gmg route (the sweeps change the iterations) and
+    results.json records it.
+    """
+    base = ["bar", "--kinematics", "TE1", "--dx", "2", "--solver", "condensed-gmg"]
+    assert cli.main(base + ["--output", str(tmp_path / "default")]) == 0
+    assert cli.main(base + ["--multigrid", "smoothing=3,1", "--multigrid", "fe_coarse=none",
+                            "--output", str(tmp_path / "swept")]) == 0
+    default, swept = (json.loads((tmp_path / k / "results.json").read_text()) for k in ("default", "swept"))
+    assert swept["options"]["multigrid"] == {"smoothing": [3, 1], "fe_coarse": None}
+    assert default["options"]["multigrid"] == {}
+    assert swept["summary"]["iterations"] < default["summary"]["iterations"]
+    capsys.readouterr()
+
+
 @pytest.mark.parametrize("argv, message", [
+    (["bar", "--multigrid", "smoothing"], "expected KEY=VALUE with a multigrid option"),
+    (["bar", "--dx", "2", "--solver", "condensed-gmg", "--multigrid", "smoothing=0,2"],
+     "multigrid smoothing = (0, 2); expected two whole numbers >= 1"),
+    (["bar", "--dx", "2", "--solver", "condensed-gmg", "--multigrid", "levels=3"], "multigrid options ['levels']"),
+    (["bar", "--dx", "2", "--solver", "kkt", "--multigrid", "smoothing=1,3"],
+     "route 'kkt' does not take the option(s) ['multigrid']"),
     (["bar", "--interface", "glue"], "invalid choice: 'glue'"),
     (["beam"], "invalid choice: 'beam'"),
     (["bar", "--dx", "0"], "must be a positive finite number"),
