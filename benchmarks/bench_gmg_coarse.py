@@ -157,7 +157,7 @@ def main() -> None:
                                        "its": sol.info.solve.iterations, "setup": setup, "cg": cg, "peak": 0.0,
                                        "u": u, "sizes": " > ".join(str(n) for n in levels)})
             r["setup"], r["cg"] = min(r["setup"], setup), min(r["cg"], cg)
-            r["peak"] = max(r["peak"], peak_gb() if resettable else float("nan"))
+            r["peak"] = max(r["peak"], peak_gb()) if resettable else float("nan")
             print(f"{v}: round {k + 1} done ({sol.info.solve.iterations} iterations, CG {cg:.2f} s)", flush=True)
     rows = [results[v] for v in variants]
     ref = next((r["u"] for r in rows if not r["failed"]), None)
