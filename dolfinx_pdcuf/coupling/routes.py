@@ -30,8 +30,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
-from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS
-from dolfinx_pdcuf.coupling.system import CoupledSystem
+from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS, multigrid_options
 from dolfinx_pdcuf.errors import ConvergenceError, InputError
 from dolfinx_pdcuf.linalg import same_on_all_ranks
 
@@ -294,7 +293,7 @@ def solve_condensed_gmg(
     options = {**GMG_OPTIONS, **(petsc_options or {})}
     same_on_all_ranks(model.comm, repr(sorted((str(k), repr(v)) for k, v in dict(multigrid or {}).items())),
                       "the multigrid options")
-    CoupledSystem.check_multigrid_options(multigrid)  # before any assembly
+    multigrid_options(multigrid)  # checked before any assembly
 
     def hierarchy(system, Kc_rows, indep, layout):
         return system.multigrid(Kc_rows, indep, layout, multigrid, symmetric=symmetric)

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import time
 import weakref
-from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -772,18 +771,6 @@ class CoupledSystem:
         out = split_rows(C1, coarse, rows=owned, add=(_row_view(C1t, 0, no), got), drop_zeros=True, triangles=True)
         return out if row_sums else replace(out, abs_row_sums=None)
 
-    @staticmethod
-    def check_multigrid_options(multigrid: Mapping[str, Any] | None) -> tuple[dict[str, Any], tuple[int, int]]:
-        """The multigrid options, checked: keyword arguments of ``hybrid_prolongations`` and the smoothing
-        (:func:`~dolfinx_pdcuf.coupling.multigrid.multigrid_options`).
-
-        Raises:
-            InputError: For a key that is not one of its parameters nor ``smoothing``, or a bad smoothing.
-        """
-        from dolfinx_pdcuf.coupling.multigrid import multigrid_options
-
-        return multigrid_options(multigrid)
-
     def multigrid(self, Kc_rows: sp.csr_array, indep: npt.NDArray[np.int64], layout: DofLayout,
                   multigrid: dict[str, Any] | None = None, symmetric: bool = True
                   ) -> tuple[Any, dict[str, float], dict[str, int]]:
@@ -807,10 +794,10 @@ class CoupledSystem:
             ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
             (``mg_hierarchy``, ``mg_galerkin``) and the size of every level (``mg_level<l>``).
         """
-        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations, mg_setup
+        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations, mg_setup, multigrid_options
         from dolfinx_pdcuf.progress import logger
 
-        kw, smoothing = self.check_multigrid_options(multigrid)
+        kw, smoothing = multigrid_options(multigrid)
         t0 = time.perf_counter()
         Ps, levels = hybrid_prolongations(self.model, indep=indep, **kw)
         t1 = time.perf_counter()
