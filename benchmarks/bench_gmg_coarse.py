@@ -72,21 +72,15 @@ def split_variants(text: str) -> list[str]:
 
 def spmv_pd(h) -> float:
     """Median time (s) of 20 MatMult of the assembled K^PD (the PD blocks' rows and columns of K)."""
+    from bench_scale import median_mult  # the same measurement as the scaling benchmark's
+
     from dolfinx_pdcuf.solvers import petsc_matrix
 
     n_pd = h.fe_offset
     K = petsc_matrix(h.stiffness()[:n_pd, :n_pd])
-    x, y = K.createVecs()
-    x.setRandom()
-    K.mult(x, y)
-    ts = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        K.mult(x, y)
-        ts.append(time.perf_counter() - t0)
-    for o in (K, x, y):
-        o.destroy()
-    return float(np.median(ts))
+    t = median_mult(K, h.comm)
+    K.destroy()
+    return t
 
 
 def reset_peak() -> bool:

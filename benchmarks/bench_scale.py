@@ -153,21 +153,27 @@ def _spmv_median(system, n: int = 20, n_pd: int | None = None) -> tuple[float, i
         rows = system.K_local[system.layout.owned < n_pd]
         K = petsc_from_rows(rows[:, :n_pd], lay, lay)
         del rows
+    nnz = int(K.getInfo()["nz_used"])
+    t = median_mult(K, system.comm, n)
+    K.destroy()
+    return t, nnz
+
+
+def median_mult(K, comm, n: int = 20) -> float:
+    """Median time of ``n`` MatMult of the PETSc matrix K (after one to warm up), the slowest rank's."""
     x, y = K.createVecs()
     x.setRandom()
     K.mult(x, y)  # warm-up
     ts = []
     for _ in range(n):
-        system.comm.Barrier()
+        comm.Barrier()
         t0 = time.perf_counter()
         K.mult(x, y)
         ts.append(time.perf_counter() - t0)
-    # the collective's time is that of its slowest rank
-    t = system.comm.allreduce(float(np.median(ts)), op=_max())
-    nnz = int(K.getInfo()["nz_used"])
-    for o in (K, x, y):
+    for o in (x, y):
         o.destroy()
-    return t, nnz
+    # the collective's time is that of its slowest rank
+    return comm.allreduce(float(np.median(ts)), op=_max())
 
 
 def _max():
