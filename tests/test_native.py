@@ -159,18 +159,25 @@ def test_row_writer_in_pieces_writes_what_one_gather_writes(form, same_csr) -> N
     whole = gather_rows(A, m_cols, rows=rows, column_map=cmap2, add=(add2,), drop_zeros=True, split=split,
                         triangles=tri)
     cut = [0, 7, 40, 41, 90, rows.size]
-    writer = RowWriter(rows.size, m_cols, A.nnz + add2.nnz, split=split, triangles=tri)
-    for a, b in zip(cut[:-1], cut[1:]):
-        lo, hi = int(rows[a]), int(rows[b - 1]) + 1  # each piece its own matrix: rows lo .. hi - 1 of A
-        piece = sp.csr_array(A[lo:hi])
-        writer.write(piece, rows=rows[a:b] - lo, column_map=cmap2, add=(add2[a:b],), drop_zeros=True)
-    got = writer.result()
-    if form == "plain":
-        assert same_csr(got, whole)
-    else:
-        assert all(same_csr(x, y) for x, y in zip(got[:2], whole[:2]))
-        if tri:
-            assert np.array_equal(got[2], whole[2])
+    # room for everything at once, or none at first and grown before each piece (what it needs: its rows'
+    # entries and its additions'), the entries written so far copied into the larger arrays
+    for grow in (False, True):
+        writer = RowWriter(rows.size, m_cols, 0 if grow else A.nnz + add2.nnz, split=split, triangles=tri)
+        for a, b in zip(cut[:-1], cut[1:]):
+            lo, hi = int(rows[a]), int(rows[b - 1]) + 1  # each piece its own matrix: rows lo .. hi - 1 of A
+            piece = sp.csr_array(A[lo:hi])
+            if grow:
+                need = writer.used + int(np.diff(piece.indptr)[rows[a:b] - lo].sum()) + add2[a:b].nnz
+                writer.reserve(need)
+                assert writer.capacity >= need
+            writer.write(piece, rows=rows[a:b] - lo, column_map=cmap2, add=(add2[a:b],), drop_zeros=True)
+        got = writer.result()
+        if form == "plain":
+            assert same_csr(got, whole)
+        else:
+            assert all(same_csr(x, y) for x, y in zip(got[:2], whole[:2]))
+            if tri:
+                assert np.array_equal(got[2], whole[2])
     with pytest.raises(ValueError, match="rows written"):
         RowWriter(3, m_cols, 10).result()
     w = RowWriter(2, n, 10)

@@ -272,16 +272,26 @@ def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkey
         case = bar_scene("L9", dx=2.0, nu=0.3, pd_material="lps")
     else:
         case = ibeam_scene("TE2", dx=2.0)
+    from dolfinx_pdcuf.peridynamics.stiffness import StencilRows
+
     model = build(case.scene).hybrid
     monkeypatch.setattr(system_module, "PIECE_ENTRIES", 5000)
+    fills = []
+    fill = StencilRows.fill
+    monkeypatch.setattr(StencilRows, "fill",
+                        lambda self, *a, **k: fills.append(k.get("particles")) or fill(self, *a, **k))
     for split, triangles in ((False, False), (True, False), (True, True)):
         whole = CoupledSystem(model)
         *_, A, _ = whole.condensed(split=split, triangles=triangles, release=True)
         assert not whole.holds_stiffness
         pieces = CoupledSystem(model, stiffness=False)
         assert not pieces.holds_stiffness
+        fills.clear()
         *_, B, _ = pieces.condensed(split=split, triangles=triangles, release=True)
         assert not pieces.holds_stiffness and pieces.times["assemble_pd"] > 0.0
+        # the product terms land in FE rows only (the ties' masters): each stencil piece is formed once
+        planned = [p for p in system_module._RowPieces(pieces, np.zeros(0, dtype=np.int64))._plan if p[4] is not None]
+        assert len(fills) == len(planned) and len(set(map(tuple, fills))) == len(fills) > 0 or not planned
         if triangles:
             assert all(same_csr(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost"))
             assert np.array_equal(A.abs_row_sums, B.abs_row_sums)
@@ -316,3 +326,62 @@ def test_a_condensed_solve_that_does_not_refine_never_holds_K_whole(monkeypatch)
     ref = routes.solve(ref_model, "condensed-gmg")
     assert assembled
     assert np.array_equal(sol.U, ref.U) and np.array_equal(sol.lam, ref.lam)
+
+
+@pytest.mark.parametrize("masters", ["middle", "first", "last"])
+def test_the_condensation_writes_the_rows_before_the_product_terms_as_it_reads_them(masters, same_csr) -> None:
+    """Kc = Z^T K Z from K's rows in pieces: the pieces before the first row the product terms land in (an
+    independent dof a dependent one depends on) are written in the first pass, the rest in the second
+    (formed again); in every form the rows are those of the whole K to the bit and equal Z^T K Z.
+    """
+    from dolfinx_pdcuf.coupling import system as system_module
+
+    n = 40
+    R = sp.random(n, n, density=0.15, random_state=2)
+    K = sp.csr_array(R @ R.T + 4.0 * sp.eye(n))  # symmetric, positive definite
+    K.sort_indices()
+    dep = np.array([3, 4, 21, 30])
+    at = {"middle": [12, 13, 27], "first": [0, 13, 27], "last": [38, 39, 37]}[masters]  # the masters
+    indep = np.setdiff1d(np.arange(n), dep)
+    Zd = np.zeros((n, indep.size))
+    Zd[indep, np.arange(indep.size)] = 1.0
+    for d, (m, w) in zip(dep, [(at[0], 0.5), (at[1], 1.0), (at[0], 0.25), (at[2], -0.75)]):
+        Zd[d, np.searchsorted(indep, m)] = w
+        Zd[d, np.searchsorted(indep, at[1])] += 0.125
+    Z = sp.csr_array(Zd)
+    owned = np.arange(n)
+    layout = DofLayout(MPI.COMM_SELF, np.zeros(n, dtype=np.int32)).subset(indep)
+    cuts = [0, 6, 11, 17, 25, 33, n]
+
+    class Pieces(system_module._RowPieces):  # the rows of K in held pieces, with a count of their passes
+        def __init__(self) -> None:
+            self._n_cols, self._kept, self._kept_parts, self._width = n, np.zeros(0, dtype=np.int64), None, 0
+            self.times = {"assemble_pd": 0.0, "assemble_fe": 0.0}
+            self._plan = [(a, b, sp.csr_array(K[a:b]), 0, None) for a, b in zip(cuts[:-1], cuts[1:])]
+            self.read: list[int] = []
+
+        def rows(self, after: int = -1):
+            for piece in super().rows(after):
+                self.read.append(piece[0])
+                yield piece
+
+    want = (Z.T @ K @ Z).toarray()
+    for split, triangles in ((False, False), (True, False), (True, True)):
+        whole = system_module._condensed_rows(K, owned, Z, indep, layout, split=split, triangles=triangles, n_pd=0)
+        pieces = Pieces()
+        got = system_module._condensed_rows(pieces, owned, Z, indep, layout, split=split, triangles=triangles,
+                                            n_pd=0)
+        first = int(np.searchsorted(cuts, min(at), side="right")) - 1  # the piece of the first master row
+        assert pieces.read == cuts[:-1] + cuts[first:-1]  # every piece once, those from the first master on twice
+        if triangles:
+            assert all(same_csr(getattr(whole, k), getattr(got, k)) for k in ("upper", "ghost"))
+            assert np.array_equal(whole.abs_row_sums, got.abs_row_sums)
+            upper = got.upper.toarray()
+            dense = upper + upper.T - np.diag(np.diag(upper))
+        elif split:  # one rank: every column is this rank's, the off-diagonal block is empty
+            assert same_csr(whole.diag, got.diag) and same_csr(whole.off, got.off) and got.off.nnz == 0
+            dense = got.diag.toarray()
+        else:
+            assert same_csr(whole, got)
+            dense = got.toarray()
+        assert np.abs(dense - want).max() <= 1e-13 * np.abs(want).max()

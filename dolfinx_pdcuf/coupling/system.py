@@ -632,10 +632,12 @@ class CoupledSystem:
                 not assembled (a system made with ``stiffness=False``, or released before), K
                 is then never held whole: its rows are formed in pieces of about
                 :data:`PIECE_ENTRIES` entries (:class:`_RowPieces`), each read for the columns
-                of the tied dofs, formed again and written into Kc, and dropped; only the rows
-                :meth:`release_stiffness` keeps are held. On the full S2 the peak went from 2.03
-                - 2.08 to 1.66 - 1.74 GB on one rank (K holds 0.69 GB, but Kc and the coupling
-                products are then the peak) and from 1.27 - 1.30 to 1.03 - 1.06 GB per rank on two.
+                of the tied dofs and written into Kc (a piece at or after the first row the
+                coupling products land in is formed again for that: on the scenes only K^FE's
+                rows, held), and dropped; only the rows :meth:`release_stiffness` keeps are held.
+                On the full S2 the peak went from 2.03 - 2.08 to 1.66 - 1.74 GB on one rank (K
+                holds 0.69 GB, but Kc and the coupling products are then the peak) and from 1.27
+                - 1.30 to 1.03 - 1.06 GB per rank on two.
 
         Returns:
             Z (replicated), the independent dofs, their layout, this rank's rows of Kc (CSR,
@@ -893,12 +895,22 @@ class _RowPieces:
         self._width = width
 
     def __iter__(self):
+        return self.rows()
+
+    def rows(self, after: int = -1):
+        """The pieces as :class:`_RowPieces` iterates them, from the first that ends past row ``after`` on
+        (the earlier ones are not formed). The first pass must be over all of them.
+        """
         data = np.empty(self._width)
         indices = np.empty(self._width, dtype=np.int32)
         first_pass = self._kept_parts is None
         if first_pass:
+            if after >= 0:
+                raise RuntimeError("_RowPieces.rows: the first pass goes over every piece (internal inconsistency)")
             self._kept_parts = []
         for k, (s, e, part, off, piece) in enumerate(self._plan):
+            if e <= after:
+                continue
             t0 = time.perf_counter()
             if part is None:
                 part = _canonical(self._system._fe_rows(), in_place=True)  # new rows, this object's own
@@ -919,6 +931,16 @@ class _RowPieces:
                 if at.size:
                     self._kept_parts.append((at, sp.csr_array(rows[self._kept[at] - s]), off))
             yield s, e, rows, off
+
+    def entries_before(self, stop: int) -> int:
+        """A bound on the stored entries of the rows before ``stop`` (the planned and held pieces that end
+        there or before; K^FE's rows, formed on the first pass, count once formed).
+        """
+        total = 0
+        for s, e, part, _, piece in self._plan:
+            if e <= stop and part is not None:
+                total += part.entries(*piece) if piece is not None else int(part.nnz)
+        return total
 
     def kept_rows(self) -> sp.csr_array:
         """The rows of ``kept`` (after a pass), in its order, natural columns."""
@@ -966,9 +988,15 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     K's entries through a column map, merged with the product terms, so no temporary has the
     size of K. Zero values are not stored (as in a sparse product); the rows are sorted.
 
-    K's rows are read twice, first for ``K_r[:, D]``, then for the result: whole, or piece by
-    piece (:class:`_RowPieces`, formed again for the second pass), which gives the same
-    result to the bit.
+    T2 lands only in the rows of the independent dofs that dependent ones depend on (Z_D's
+    columns: on the scenes the FE dofs the ties interpolate from), so the rows before the
+    first of them need only their own piece of K and their rows of T1, which the piece gives:
+    they are written into the result as their piece is read (T1 is formed row by row, so its
+    rows are the same whether formed per piece or at once). The pieces from that row on are
+    read twice, first for ``K_r[:, D]``, then, once T1 and T2 are formed, for the result. From
+    K's rows in pieces (:class:`_RowPieces`) the pieces of the second pass are formed again;
+    on the scenes that is K^FE's rows alone, which are held, so every stencil piece is formed
+    once. Whole or in pieces, the result is the same to the bit.
 
     Args:
         K_rows: This rank's rows of K (in the order of ``owned``), natural columns; or their
@@ -997,12 +1025,19 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     """
     if isinstance(K_rows, _RowPieces):
         pieces: Any = K_rows
+        again, known_entries = K_rows.rows, K_rows.entries_before
     else:
         K = sp.csr_array(K_rows)
         if not K.has_sorted_indices:
             K = K.copy()
             K.sort_indices()
         pieces = [(0, K.shape[0], K, 0)]
+
+        def again(after: int) -> list:
+            return [p for p in pieces if p[1] > after]
+
+        def known_entries(stop: int) -> int:
+            return int(K.nnz) if K.shape[0] <= stop else 0
     Z = sp.csr_array(Z)
     n, ni = Z.shape
     z_len = np.diff(Z.indptr)
@@ -1022,25 +1057,54 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     row_code = code[owned]
     ri, rd = np.flatnonzero(row_code >= 0), np.flatnonzero(row_code <= -2)
 
-    # first pass: K_r[:, D] in the independent rows and in the dependent ones, compiled, per piece
-    # (few entries: the neighbours of tied dofs), and the entries of the independent rows (the
-    # room of the result)
-    KDi_parts, KDd_parts, room = [], [], 0
+    # the rows the product terms T2 (below) land in: the independent dofs that dependent ones depend on
+    # (Z_D's columns; on the scenes FE dofs). The rows before the first of them need only K's rows
+    # and their own T1 = K[rows, D] Z_D: they are written as they are read, in the first pass
+    masters = np.zeros(ni, dtype=bool)
+    masters[ZD.indices] = True
+    waiting = ri[masters[row_code[ri]]]
+    first_waiting = int(waiting[0]) if waiting.size else owned.size  # a position among this rank's rows
+    del masters, waiting
+    total = known_entries(owned.size)
+    it = np.int64 if max(2 * total, ni) >= np.iinfo(np.int32).max else np.int32
+    splitting = split or triangles
+    writer = RowWriter(ri.size, ni, known_entries(first_waiting),
+                       split=(layout.petsc, layout.lo, layout.hi) if splitting else None, triangles=triangles,
+                       index_dtype=it)
+
+    # first pass, per piece, compiled: K_r[:, D] in the independent rows and in the dependent ones (few
+    # entries: the neighbours of tied dofs); the pieces before first_waiting written into the result
+    # with their T1, the others' room counted
+    T1_parts, KDi_parts, KDd_parts, room = [], [], [], 0
     for s, e, rows, off in pieces:
         cmap = dep_col[off: off + rows.shape[1]]
         a, b = np.searchsorted(ri, [s, e])
         c, d = np.searchsorted(rd, [s, e])
         # copies of the few entries, so that each output's room (the piece's size) is freed at once
-        KDi_parts.append((gather_rows(rows, dep.size, rows=ri[a:b] - s, column_map=cmap).copy(), 0))
+        KDi = gather_rows(rows, dep.size, rows=ri[a:b] - s, column_map=cmap).copy()
         KDd_parts.append((gather_rows(rows, dep.size, rows=rd[c:d] - s, column_map=cmap).copy(), 0))
-        room += int(np.diff(rows.indptr)[ri[a:b] - s].sum())
-    KDi, KDd = stack_rows(KDi_parts, dep.size), stack_rows(KDd_parts, dep.size)
-    del KDi_parts, KDd_parts
+        n_k = int(np.diff(rows.indptr)[ri[a:b] - s].sum())
+        if e <= first_waiting:
+            T1k = product_rows(KDi, ZD)  # row by row: the rows of T1 of all pieces at once
+            T1_parts.append((T1k, 0))
+            if a < b:
+                writer.reserve(writer.used + n_k + T1k.nnz)
+                writer.write(rows, rows=ri[a:b] - s, column_map=code[off: off + rows.shape[1]], add=(T1k,),
+                             drop_zeros=True)
+        else:
+            KDi_parts.append((KDi, 0))
+            room += n_k
+    KDd = stack_rows(KDd_parts, dep.size)
+    del KDd_parts
 
-    # the product terms of the independent rows, before their K entries are read:
+    # the product terms of the independent rows, before the K entries of the waiting ones are read:
     # T1 = K[indep rows, D] Z_D, and the dependent rows' Z_D^T (K Z)[D rows], which for a
     # symmetric K is T1's transpose plus Z_D^T K[D, D] Z_D (summed into the rows' owners)
-    T1 = product_rows(KDi, ZD)  # sorted rows, as the pass below merges them
+    if KDi_parts:  # sorted rows, as the pass below merges them
+        T1_parts.append((product_rows(stack_rows(KDi_parts, dep.size), ZD), 0))
+    del KDi_parts
+    T1 = T1_parts[0][0] if len(T1_parts) == 1 else stack_rows(T1_parts, ni)
+    del T1_parts
     # its transpose, the columns numbered as the indep dofs: T1's arrays as the rows row_code[ri]
     # (increasing) of an ni x ni matrix, then one counting-sort transpose (no remap of its columns)
     T1r, below = T1, None
@@ -1066,17 +1130,17 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     # for (Z_D^T K[D, D]) Z_D row by row of Z_D^T)
     Tdd = product_rows(sp.csr_array(sp.csr_array(ZD[own_d]).T), product_rows(KDd, ZD))
     T2 = owned_rows_summed(sp.csr_array(T1t + Tdd), layout)
-    del KDi, KDd, T1t, Tdd
+    del KDd, T1t, Tdd
     T2.sort_indices()  # in place (the kernel merges sorted rows)
+    a0 = int(np.searchsorted(ri, first_waiting))
+    if T2.indptr[a0] != 0:
+        raise RuntimeError("condensation: product terms in rows written before them (internal inconsistency)")
 
-    # second pass: the independent rows, piece by piece (compiled): K's entries in the independent
-    # columns (through ``code``: the others are negative), merged with the product terms T1 and T2
-    room += T1.nnz + T2.nnz
-    it = np.int64 if max(room, ni) >= np.iinfo(np.int32).max else np.int32
-    splitting = split or triangles
-    writer = RowWriter(ri.size, ni, room, split=(layout.petsc, layout.lo, layout.hi) if splitting else None,
-                       triangles=triangles, index_dtype=it)
-    for s, e, rows, off in pieces:
+    # second pass: the waiting rows, piece by piece (compiled; the pieces from first_waiting on, formed
+    # again): K's entries in the independent columns (through ``code``: the others are negative),
+    # merged with the product terms T1 and T2
+    writer.reserve(writer.used + room + T1.nnz + T2.nnz)
+    for s, e, rows, off in again(first_waiting):
         a, b = np.searchsorted(ri, [s, e])
         if a < b:
             writer.write(rows, rows=ri[a:b] - s, column_map=code[off: off + rows.shape[1]],

@@ -228,7 +228,8 @@ class RowWriter:
         n_out: The output rows (all pieces together).
         n_cols: Columns of the result.
         capacity: Room of each stream: at least the entries of every selected row plus every
-            addition's (a bound; :meth:`write` refuses a piece that would not fit).
+            addition's (a bound; :meth:`write` refuses a piece that would not fit, :meth:`reserve`
+            makes more).
         split, triangles: As in :func:`gather_rows` (the rows of ``[lo, hi)`` are all pieces').
         index_dtype: int32 or int64, the index type of the output (and of the kernel).
     """
@@ -264,6 +265,34 @@ class RowWriter:
             else:
                 self._ocnt = np.empty(n_out, dtype=np.int64)
                 self._ov, self._oj = np.empty(capacity), np.empty(capacity, dtype=it)
+
+    @property
+    def used(self) -> int:
+        """The entries written so far into the fullest stream."""
+        return max(self._nd, self._no, self._nx)
+
+    def reserve(self, capacity: int) -> None:
+        """Room for at least ``capacity`` entries per stream: the streams grow (what is written is copied
+        into arrays of ``max(capacity, 1.5 capacity before)`` entries) if they have less.
+
+        Raises:
+            ValueError: If the room would exceed the index type (int32) of the output.
+        """
+        capacity = int(capacity)
+        if capacity <= self.capacity:
+            return
+        limit = np.iinfo(np.int32).max if self.it == np.int32 else np.iinfo(np.int64).max
+        if capacity >= limit:
+            raise ValueError(f"RowWriter: {capacity} entries exceed int32; use int64")
+        capacity = max(capacity, min(self.capacity + self.capacity // 2, limit - 1))
+        for name, n in (("_dv", self._nd), ("_dj", self._nd), ("_ov", self._no), ("_oj", self._no),
+                        ("_xv", self._nx), ("_xj", self._nx)):
+            old = getattr(self, name)
+            if old is not None:
+                new = np.empty(capacity, dtype=old.dtype)
+                new[:n] = old[:n]
+                setattr(self, name, new)
+        self.capacity = capacity
 
     def write(self, K: sp.csr_array, rows: npt.ArrayLike | None = None, column_map: npt.ArrayLike | None = None,
               add: Sequence[sp.csr_array] = (), drop_zeros: bool = False) -> None:
