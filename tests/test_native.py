@@ -369,28 +369,54 @@ def test_stencil_fill_copies_templates_shifted(index_dtype) -> None:
         stencil_fill(tid, part, start, toff, tv, tj, data[:5], indices)
 
 
-def test_pattern_keys_and_check_are_the_numpy_patterns() -> None:
-    """pattern_keys is the int32 (wrapping) product of the patterns with the multipliers; pattern_check clears the
-    ids whose template pattern differs; shapes that do not fit are refused.
+def test_pattern_ids_are_the_numpy_patterns_hashed_looked_up_and_compared() -> None:
+    """pattern_ids gives each row the template whose pattern (the kept mask formed from the dropped sets as
+    StencilRows forms it) is the row's, found by the int32 (wrapping) hash; -1 for unknown hashes and for
+    collisions (a known hash, another pattern); the hashes on request; inputs that do not fit are refused.
     """
-    from dolfinx_pdcuf.native import pattern_check, pattern_keys
+    from dolfinx_pdcuf.native import pattern_ids
 
-    rng = np.random.default_rng(5)
-    tbl = rng.integers(-1, 500, (200, 27)).astype(np.int32)
-    keep = (tbl >= 0) & (rng.random(tbl.shape) < 0.9)
-    rows = rng.integers(0, 500, 200).astype(np.int32)
-    mult = rng.integers(1, 2**31 - 1, 27, dtype=np.int32) | 1
-    pat = np.where(keep, tbl - rows[:, None], np.iinfo(np.int32).min)
-    with np.errstate(over="ignore"):
-        want = pat @ mult
-    np.testing.assert_array_equal(pattern_keys(tbl, keep, rows, mult), want)
-    patterns = np.concatenate([pat[:5], pat[:5] + 1])  # ids 0 - 4 match rows 0 - 4, ids 5 - 9 do not
-    ids = np.array([0, 6, 2, -1, 9] + [-1] * 195, dtype=np.int64)
-    assert pattern_check(tbl, keep, rows, patterns, ids) == 2
-    np.testing.assert_array_equal(ids[:5], [0, -1, 2, -1, -1])
+    rng = np.random.default_rng(11)
+    n_p, n_off, zero = 300, 27, 13
+    tbl = rng.integers(-1, n_p, (200, n_off)).astype(np.int32)
+    rows = rng.integers(0, n_p, 200).astype(np.int32)
+    tbl[:, zero] = rows
+    tbl[150:] = tbl[:50]  # rows with the patterns of others
+    rows[150:] = rows[:50]
+    mark = np.full(n_p + 1, -1, dtype=np.int32)
+    mark[rng.choice(n_p, 120, replace=False)] = rng.integers(0, 3, 120)  # three dropped sets
+    li = mark[rows]
+    keep = (tbl >= 0) & ~((li[:, None] >= 0) & (mark[tbl] == li[:, None]))
+    keep[:, zero] = True
+    assert (~keep[li >= 0]).sum() > (tbl[li >= 0] < 0).sum()  # some bonds dropped
+    mult = rng.integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
+    pat = np.where(keep, tbl - rows[:, None], np.iinfo(np.int32).min).astype(np.int32)
+
+    def hashed(p):  # sum of pattern * mult modulo 2^32, as int32
+        return ((p.astype(np.int64) @ mult.astype(np.int64)) % 2**32).astype(np.uint32).view(np.int32)
+
+    want_keys = hashed(pat)
+    known = np.arange(40)  # the patterns of rows 0 - 39 are templates 0 - 39
+    patterns = pat[known].copy()
+    patterns[0, 1] += 1  # template 0 differs from row 0's pattern: row 0's hash then collides
+    order = np.argsort(want_keys[known])
+    keys, key_ids = want_keys[known][order], known[order].astype(np.int64)
+    got, hashes = pattern_ids(tbl, rows, mark, zero, mult, keys, key_ids, patterns, with_keys=True)
+    np.testing.assert_array_equal(hashes, want_keys)
+    want = np.full(200, -1, dtype=np.int64)
+    for r in range(200):
+        same = np.flatnonzero((patterns == pat[r]).all(axis=1) & (want_keys[known] == want_keys[r]))
+        want[r] = same[0] if same.size else -1
+    np.testing.assert_array_equal(got, want)
+    assert got[0] == -1 and (got[1:40] == np.arange(1, 40)).all() and (got[150:190] == got[:40]).all()
+    assert (got[40:150] == -1).all()  # unknown patterns
+    # without dropped sets every neighbour in the table is kept
+    pat0 = np.where(tbl >= 0, tbl - rows[:, None], np.iinfo(np.int32).min).astype(np.int32)
+    _, k0 = pattern_ids(tbl, rows, None, zero, mult, keys[:0], key_ids[:0], patterns[:0], with_keys=True)
+    np.testing.assert_array_equal(k0, hashed(pat0))
+    with pytest.raises(ValueError, match="do not cover"):
+        pattern_ids(tbl, rows, mark[:100], zero, mult, keys, key_ids, patterns)
     with pytest.raises(ValueError, match="do not fit"):
-        pattern_keys(tbl, keep[:, :3], rows, mult)
-    with pytest.raises(ValueError, match="multipliers"):
-        pattern_keys(tbl, keep, rows, mult[:3])
-    with pytest.raises(ValueError, match="every id"):
-        pattern_check(tbl, keep, rows, patterns, np.full(200, 10, dtype=np.int64))
+        pattern_ids(tbl, rows, mark, n_off, mult, keys, key_ids, patterns)
+    with pytest.raises(ValueError, match="do not fit"):
+        pattern_ids(tbl, rows, mark, zero, mult[:3], keys, key_ids, patterns)

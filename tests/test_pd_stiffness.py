@@ -392,37 +392,26 @@ def test_csr_rows_template_fallbacks(monkeypatch: pytest.MonkeyPatch) -> None:
     ref = stored_part(old_path(block, dropped))
     monkeypatch.setattr(stiffness, "_CSR_ENTRIES", 30 * 9 * 123)
     monkeypatch.setattr(stiffness, "_PATTERN_CHUNK", 50)
-    served: list[np.ndarray] = []
-    ids = stiffness._RowTemplates.ids
-
-    def spy(self, *args):  # noqa: ANN001, ANN202
-        out = ids(self, *args)
-        served.append(out >= 0)
-        return out
 
     def fraction_served() -> float:
-        f = float(np.concatenate(served).mean())
-        served.clear()
-        return f
+        """The same matrix as the reference; the fraction of its rows copied from a template."""
+        rows = stiffness.StencilRows(block.neighbours, block.blocks, dropped=dropped)
+        assert_same_csr(rows.matrix(), ref)
+        return float((rows._tid >= 0).mean())
 
-    monkeypatch.setattr(stiffness._RowTemplates, "ids", spy)
-    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
     assert fraction_served() == 1.0  # every row from a template
     monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 40)
-    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
     assert 0.0 < fraction_served() < 1.0  # mixed: templates, then the full-stencil selection
     init = stiffness._RowTemplates.__init__
 
     def colliding(self, *args):  # noqa: ANN001, ANN202
         init(self, *args)
-        self.mult[:] = 0  # every pattern gets the same key
+        self.mult = np.zeros_like(self.mult)  # every pattern gets the same key
 
     monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 1024)
     monkeypatch.setattr(stiffness._RowTemplates, "__init__", colliding)
-    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
     assert 0.0 < fraction_served() < 0.5  # only the rows of the first pattern met pass the full comparison
     monkeypatch.setattr(stiffness, "_MAX_TEMPLATES", 0)
-    assert_same_csr(assemble_csr_rows(block.neighbours, block.blocks, dropped=dropped), ref)
     assert fraction_served() == 0.0
 
 

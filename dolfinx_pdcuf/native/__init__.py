@@ -23,8 +23,8 @@ source, the compiler command and the index type; later processes load the cached
   passes: the multigrid's coarse operators from the upper triangle of the fine one without
   transposing all of ``C1``.
 * :func:`stencil_fill`: the rows of K^PD that copy a row template, written in one pass (the
-  stencil assembly's second step); :func:`pattern_keys` and :func:`pattern_check` hash and
-  compare the neighbour patterns that pick the templates (its first step).
+  stencil assembly's second step); :func:`pattern_ids` forms, hashes, looks up and compares
+  the neighbour patterns that pick the templates, in one pass (its first step).
 * :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
   matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;
   called through ``ctypes`` and handed to petsc4py by its C API).
@@ -56,8 +56,8 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["RowWriter", "galerkin_rows", "gather_rows", "library_path", "pattern_check", "pattern_keys", "product_rows",
-           "seq_sbaij", "stencil_fill", "triangle_split"]
+__all__ = ["RowWriter", "galerkin_rows", "gather_rows", "library_path", "pattern_ids", "product_rows", "seq_sbaij",
+           "stencil_fill", "triangle_split"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -127,8 +127,7 @@ _ARGTYPES = {
     "gather_rows": [_I64] + [_P] * 11 + [ctypes.c_int, _P, _I64, _I64, _I64, ctypes.c_int, _P, _P, _P, _P] + [_P] * 7,
     "galerkin_rows": [_I64, _I64] + [_P] * 6 + [_I64] + [_P] * 12 + [_I64] + [_P] * 11 + [_I64, _P],
     "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
-    "pattern_keys": [_I64, _I64] + [_P] * 5,
-    "pattern_check": [_I64, _I64] + [_P] * 5,
+    "pattern_ids": [_I64, _I64, _P, _P, _P, _I64, _I64, _P, _I64] + [_P] * 6,
     "triangle_split": [_I64, _P, _P, _P, _P, _P, _I64, _P, _P, _P],
 }
 
@@ -605,48 +604,56 @@ def stencil_fill(tid: npt.NDArray[np.int64], part: npt.NDArray[np.int32], start:
     return int(_kernel("stencil_fill", it)(n, *map(_ptr, arrays), int(col_offset), _ptr(data), _ptr(indices)))
 
 
-def _pattern_arrays(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray) -> tuple[npt.NDArray, ...]:
-    """The neighbour table rows, their kept mask (as bytes) and the particles, checked and contiguous."""
+def pattern_ids(tbl: npt.NDArray, rows: npt.NDArray, mark: npt.NDArray | None, zero: int, mult: npt.NDArray,
+                keys: npt.NDArray, key_ids: npt.NDArray, patterns: npt.NDArray, with_keys: bool = False
+                ) -> npt.NDArray[np.int64] | tuple[npt.NDArray[np.int64], npt.NDArray[np.int32]]:
+    """The known template of each row's neighbour pattern, -1 where there is none, in one compiled pass.
+
+    A row's pattern is, per offset, ``tbl - row`` where the bond is kept and ``INT32_MIN`` where
+    not; an entry is kept where the table holds a neighbour that is not in the row particle's
+    dropped set (``mark``, as :class:`~dolfinx_pdcuf.peridynamics.stiffness.StencilRows` labels
+    the sets; the offset ``zero``, the particle itself, always kept). Its hash is
+    ``pattern @ mult`` in int32 (wrapping); the hash is looked up among ``keys`` and the pattern
+    then compared in full with its template's, without forming the kept mask or the patterns.
+
+    Args:
+        tbl: The table rows (R, n_off), int32.
+        rows: Their particles (R,).
+        mark: The dropped set of every particle (-1: none; at least ``tbl.max() + 1`` long), or None.
+        zero: The offset of the particle itself.
+        mult: The hash multipliers (n_off,).
+        keys: The hashes of the known patterns, sorted and distinct.
+        key_ids: The template of each of them.
+        patterns: The templates' patterns (templates, n_off).
+        with_keys: Also return the hash of every row.
+
+    Returns:
+        The template of each row (int64), -1 where the hash is unknown or the pattern differs;
+        with ``with_keys`` also the rows' hashes (int32).
+    """
     tbl = np.ascontiguousarray(tbl, dtype=np.int32)
-    keep = np.ascontiguousarray(keep, dtype=np.bool_)
     rows = np.ascontiguousarray(rows, dtype=np.int32)
-    if tbl.ndim != 2 or keep.shape != tbl.shape or rows.shape != (tbl.shape[0],):
-        raise ValueError(f"neighbour patterns: table rows {tbl.shape}, kept mask {keep.shape} and particles "
-                         f"{rows.shape} do not fit together")
-    return tbl, keep.view(np.uint8), rows
-
-
-def pattern_keys(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray, mult: npt.NDArray) -> npt.NDArray[np.int32]:
-    """The hash of each row's neighbour pattern (``tbl - rows`` where kept, ``INT32_MIN`` where not) by ``mult``.
-
-    What ``np.where(keep, tbl - rows[:, None], INT32_MIN) @ mult`` gives in int32 (wrapping), without
-    forming the patterns: the row templates of the stencil assembly look them up by it.
-    """
-    tbl, keep, rows = _pattern_arrays(tbl, keep, rows)
     mult = np.ascontiguousarray(mult, dtype=np.int32)
-    if mult.shape != (tbl.shape[1],):
-        raise ValueError(f"pattern_keys: {tbl.shape[1]} offsets need as many multipliers, got {mult.shape}")
-    keys = np.empty(tbl.shape[0], dtype=np.int32)
-    _kernel("pattern_keys", np.dtype(np.int32))(tbl.shape[0], tbl.shape[1], *map(_ptr, (tbl, keep, rows, mult, keys)))
-    return keys
-
-
-def pattern_check(tbl: npt.NDArray, keep: npt.NDArray, rows: npt.NDArray, patterns: npt.NDArray,
-                  ids: npt.NDArray[np.int64]) -> int:
-    """Set ``ids[r] = -1`` where row r's neighbour pattern is not ``patterns[ids[r]]`` (a hash collision), in place.
-
-    Rows with a negative id are skipped. Returns the rows set to -1.
-    """
-    tbl, keep, rows = _pattern_arrays(tbl, keep, rows)
+    keys = np.ascontiguousarray(keys, dtype=np.int32)
+    key_ids = np.ascontiguousarray(key_ids, dtype=np.int64)
     patterns = np.ascontiguousarray(patterns, dtype=np.int32)
-    if ids.dtype != np.int64 or ids.shape != (tbl.shape[0],) or not ids.flags.c_contiguous:
-        raise ValueError(f"pattern_check: ids must be {tbl.shape[0]} contiguous int64")
-    if patterns.ndim != 2 or patterns.shape[1] != tbl.shape[1] or (ids.size and ids.max() >= patterns.shape[0]):
-        raise ValueError(f"pattern_check: patterns {patterns.shape} do not hold every id of rows of {tbl.shape[1]} "
-                         "offsets")
-    return int(_kernel("pattern_check", np.dtype(np.int32))(tbl.shape[0], tbl.shape[1],
-                                                            *map(_ptr, (tbl, keep, rows, patterns, ids))))
-
+    n, n_off = tbl.shape if tbl.ndim == 2 else (0, -1)
+    if (n_off < 0 or rows.shape != (n,) or mult.shape != (n_off,) or keys.shape != key_ids.shape
+            or not 0 <= zero < n_off or patterns.ndim != 2 or patterns.shape[1] != n_off
+            or (key_ids.size and (key_ids.min() < 0 or key_ids.max() >= patterns.shape[0]))):
+        raise ValueError(f"pattern_ids: table rows {tbl.shape}, particles {rows.shape}, multipliers {mult.shape}, "
+                         f"keys {keys.shape} / {key_ids.shape}, patterns {patterns.shape} and zero {zero} do not "
+                         "fit together")
+    mark = None if mark is None else np.ascontiguousarray(mark, dtype=np.int32)
+    ids = np.empty(n, dtype=np.int64)
+    hashes = np.empty(n, dtype=np.int32) if with_keys else None
+    missed = _kernel("pattern_ids", np.dtype(np.int32))(
+        n, n_off, *map(_ptr, (tbl, rows, mark)), 0 if mark is None else mark.size, int(zero), _ptr(mult), keys.size,
+        *map(_ptr, (keys, key_ids, patterns, np.empty(n_off, dtype=np.int32), ids, hashes)))
+    if missed < 0:
+        raise ValueError(f"pattern_ids: {mark.size} set labels do not cover the particles of the rows and their "
+                         "neighbours")
+    return (ids, hashes) if with_keys else ids
 
 @functools.cache
 def _petsc_functions():

@@ -286,48 +286,76 @@ int64_t stencil_fill(int64_t n, const int64_t *tid, const int32_t *part, const i
 }
 
 /*
- * pattern_keys, pattern_check: the neighbour patterns of the stencil assembly's row templates
- * (peridynamics.stiffness._RowTemplates.ids) without forming them. A row's pattern is, per
- * offset k, tbl[r, k] - i[r] where keep[r, k] and INT32_MIN where not.
+ * pattern_ids: the template of each row's neighbour pattern (the stencil assembly's row templates,
+ * peridynamics.stiffness._RowTemplates.ids) in one pass: the pattern formed, hashed, looked up
+ * among the known ones and compared in full. An entry k of row r (particle p = i32[r]) is kept
+ * where tbl[r, k] >= 0 and, with mark, not in the same dropped set as p (mark[p] >= 0, k != zero,
+ * mark[tbl[r, k]] == mark[p]); the pattern is tbl[r, k] - p where kept and INT32_MIN where not,
+ * its hash sum_k pattern[k] * mult[k] in wrapping 32-bit arithmetic.
  *
- * pattern_keys: keys[r] = sum_k pattern[r, k] * mult[k] in wrapping 32-bit arithmetic (a hash).
- * pattern_check: ids[r] = -1 where ids[r] >= 0 and the pattern differs from rel[ids[r]] (rows
- * of n_off); returns the rows so changed.
+ * mark       the dropped set of each particle (-1: none; n_mark of them), or NULL
+ * keys       the known patterns' hashes (n_keys, sorted, distinct) and key_ids their templates
+ * rel        the templates' patterns (rows of n_off)
+ * pat        workspace of n_off
+ * ids        out: the template of each row; -1 where its hash is unknown or its pattern differs
+ * keys_out   out: the hash of each row (NULL: not wanted)
+ * returns    the rows set to -1; -1 if a particle or a neighbour has no entry in mark (nothing
+ *            is read outside it)
  */
-static inline int32_t pattern_at(const int32_t *tbl, const unsigned char *keep, const int32_t *i32,
-                                 int64_t r, int64_t n_off, int64_t k)
+int64_t pattern_ids(int64_t n, int64_t n_off, const int32_t *tbl, const int32_t *i32, const int32_t *mark,
+                    int64_t n_mark, int64_t zero, const int32_t *mult, int64_t n_keys, const int32_t *keys,
+                    const int64_t *key_ids, const int32_t *rel, int32_t *pat, int64_t *ids, int32_t *keys_out)
 {
-    return keep[r * n_off + k] ? (int32_t)(tbl[r * n_off + k] - i32[r]) : INT32_MIN;
-}
-
-int64_t pattern_keys(int64_t n, int64_t n_off, const int32_t *tbl, const unsigned char *keep,
-                     const int32_t *i32, const int32_t *mult, int32_t *keys)
-{
+    int64_t missed = 0;
     for (int64_t r = 0; r < n; ++r) {
+        const int32_t *t = tbl + r * n_off;
+        const int32_t p = i32[r];
+        if (mark && (p < 0 || p >= n_mark))
+            return -1;
+        const int32_t lp = mark ? mark[p] : -1;
         uint32_t h = 0;
-        for (int64_t k = 0; k < n_off; ++k)
-            h += (uint32_t)pattern_at(tbl, keep, i32, r, n_off, k) * (uint32_t)mult[k];
-        keys[r] = (int32_t)h;
-    }
-    return n;
-}
-
-int64_t pattern_check(int64_t n, int64_t n_off, const int32_t *tbl, const unsigned char *keep,
-                      const int32_t *i32, const int32_t *rel, int64_t *ids)
-{
-    int64_t changed = 0;
-    for (int64_t r = 0; r < n; ++r) {
-        if (ids[r] < 0)
-            continue;
-        const int32_t *t = rel + ids[r] * n_off;
-        for (int64_t k = 0; k < n_off; ++k)
-            if (t[k] != pattern_at(tbl, keep, i32, r, n_off, k)) {
-                ids[r] = -1;
-                ++changed;
-                break;
+        if (lp < 0) { /* no dropped bond: kept where the table has a neighbour (a loop the compiler vectorises) */
+            for (int64_t k = 0; k < n_off; ++k) {
+                const int32_t j = t[k];
+                const int32_t v = j >= 0 ? (int32_t)(j - p) : INT32_MIN;
+                pat[k] = v;
+                h += (uint32_t)v * (uint32_t)mult[k];
             }
+        } else {
+            for (int64_t k = 0; k < n_off; ++k) {
+                const int32_t j = t[k];
+                if (j >= n_mark)
+                    return -1;
+                const int kept = j >= 0 && !(k != zero && mark[j] == lp);
+                const int32_t v = kept ? (int32_t)(j - p) : INT32_MIN;
+                pat[k] = v;
+                h += (uint32_t)v * (uint32_t)mult[k];
+            }
+        }
+        const int32_t key = (int32_t)h;
+        if (keys_out)
+            keys_out[r] = key;
+        int64_t lo = 0, hi = n_keys; /* the first known key >= key */
+        while (lo < hi) {
+            const int64_t mid = lo + (hi - lo) / 2;
+            if (keys[mid] < key)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        int64_t id = -1;
+        if (lo < n_keys && keys[lo] == key) {
+            const int32_t *q = rel + key_ids[lo] * n_off;
+            int32_t diff = 0; /* the whole comparison, without an early exit (vectorised) */
+            for (int64_t k = 0; k < n_off; ++k)
+                diff |= q[k] ^ pat[k];
+            if (!diff)
+                id = key_ids[lo];
+        }
+        ids[r] = id;
+        missed += id < 0;
     }
-    return changed;
+    return missed;
 }
 
 /*

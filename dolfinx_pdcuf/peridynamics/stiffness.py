@@ -27,6 +27,7 @@ any subset of rows, what one rank of the distributed coupled system assembles.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,7 +37,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.native import pattern_check, pattern_keys, stencil_fill
+from dolfinx_pdcuf.native import pattern_ids, stencil_fill
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
@@ -163,37 +164,41 @@ class _RowTemplates:
         self.stored = stored.transpose(1, 0, 2)  # (c, k, d) as neg; stored: _stored_entries (k, c, d)
         self.pos9 = blocks.reshape(n_off, 9)
         self.zero = zero
-        self.mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
+        self.mult = _hash_multipliers(n_off)
         self._keys = np.zeros(0, dtype=np.int32)  # the patterns' keys, sorted, and their templates
         self._key_ids = np.zeros(0, dtype=np.int64)
-        self.values: list[npt.NDArray[np.float64]] = []
-        self.columns: list[npt.NDArray[np.int32]] = []
-        self.rel_list: list[npt.NDArray[np.int32]] = []
-        self.rel = np.zeros((0, n_off), dtype=np.int32)
-        self._counts: list[npt.NDArray[np.int64]] = []
+        self.n = 0  # templates
+        # the templates' values and relative columns, one array per batch formed together (flat() joins them)
+        self._values: list[npt.NDArray[np.float64]] = []
+        self._columns: list[npt.NDArray[np.int32]] = []
+        self._lens: list[npt.NDArray[np.int64]] = []
+        self.rel = np.zeros((0, n_off), dtype=np.int32)  # the templates' patterns
         self.row_counts = np.zeros((0, 3), dtype=np.int64)  # stored entries of each of a template's 3 rows
         self._flat: tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]] | None = None
 
-    def ids(self, tbl: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_],
+    def ids(self, tbl: npt.NDArray[np.int32], mark: npt.NDArray[np.int32] | None,
             i32: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
-        """Template of every row of a chunk, new patterns added; -1 for a row it cannot serve."""
-        keys = pattern_keys(tbl, keep, i32, self.mult)  # int32 arithmetic, wrapping: a hash, checked below
-        out = self._find(keys)
+        """Template of every row of a chunk (particles ``i32``), new patterns added; -1 for a row it cannot serve.
+
+        One compiled pass (:func:`~dolfinx_pdcuf.native.pattern_ids`) hashes every row's pattern, with the
+        kept mask formed on the fly from the dropped sets ``mark`` (as :class:`StencilRows` labels them),
+        looks the hash up among the known templates and compares the pattern in full. Then each new hash's
+        first row (in row order, while there is room) gives a template, and the rows it did not serve are
+        passed again; a hash collision stays -1.
+        """
+        args = (self.zero, self.mult)
+        out, keys = pattern_ids(tbl, i32, mark, *args, self._keys, self._key_ids, self.rel, with_keys=True)
         miss = np.flatnonzero(out < 0)
-        if miss.size:
-            # each new key's first row, in row order, while there is room
-            new, at = np.unique(keys[miss], return_index=True)
-            order = np.argsort(at, kind="stable")[: max(0, _MAX_TEMPLATES - len(self.values))]
+        unknown = miss[self._find(keys[miss]) < 0]  # the others are collisions
+        if unknown.size:
+            new, at = np.unique(keys[unknown], return_index=True)
+            order = np.argsort(at, kind="stable")[: max(0, _MAX_TEMPLATES - self.n)]
             if order.size:
-                rows = miss[at[order]]
-                rel = np.where(keep[rows], tbl[rows] - i32[rows, None], _MISSING)  # their patterns
-                self._add_many(new[order], rel, keep[rows])
-                out[miss] = self._find(keys[miss])
-            if self.rel_list:
-                self.rel = np.stack(self.rel_list)
-                self.row_counts = np.stack(self._counts)
-        if self.values:
-            pattern_check(tbl, keep, i32, self.rel, out)  # -1 at a hash collision
+                rows = unknown[at[order]]
+                keep = _kept_mask(tbl[rows], i32[rows], mark, self.zero)
+                rel = np.where(keep, tbl[rows] - i32[rows, None], _MISSING)  # their patterns
+                self._add_many(new[order], rel, keep)
+                out[miss] = pattern_ids(tbl[miss], i32[miss], mark, *args, self._keys, self._key_ids, self.rel)
         return out
 
     def _find(self, keys: npt.NDArray[np.int32]) -> npt.NDArray[np.int64]:
@@ -207,12 +212,12 @@ class _RowTemplates:
 
     def flat(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int32]]:
         """The templates concatenated: each one's first entry, the values, the relative columns."""
-        if self._flat is None or self._flat[0].size != len(self.values) + 1:
-            lens = np.array([v.size for v in self.values], dtype=np.int64)
-            offsets = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
-            empty_v, empty_j = np.zeros(0), np.zeros(0, dtype=np.int32)
-            self._flat = (offsets, np.concatenate(self.values) if self.values else empty_v,
-                          np.concatenate(self.columns).astype(np.int32) if self.columns else empty_j)
+        if self._flat is None or self._flat[0].size != self.n + 1:
+            offsets = np.zeros(self.n + 1, dtype=np.int64)
+            if self.n:
+                np.cumsum(np.concatenate(self._lens), out=offsets[1:])
+            self._flat = (offsets, np.concatenate([np.zeros(0)] + self._values),
+                          np.concatenate([np.zeros(0, dtype=np.int32)] + self._columns).astype(np.int32))
         return self._flat
 
     def _add_many(self, keys: npt.NDArray[np.int32], rel: npt.NDArray[np.int32], keep: npt.NDArray[np.bool_]) -> None:
@@ -232,16 +237,41 @@ class _RowTemplates:
         sel = keep[:, None, :, None] & self.stored[None]  # (R, 3 rows, n_off, 3 columns)
         col = np.broadcast_to((3 * rel[:, :, None] + np.arange(3, dtype=np.int32))[:, None], sel.shape)
         counts = sel.reshape(r_new, 3, -1).sum(axis=2)
-        ends = np.cumsum(counts.sum(axis=1))[:-1]
-        base = len(self.values)
-        self.values += np.split(full[sel], ends)
-        self.columns += np.split(col[sel], ends)
-        self._counts += list(counts.astype(np.int64))
-        self.rel_list += list(rel.copy())
+        base = self.n
+        self._values.append(full[sel])  # per template (R), its 3 rows' stored entries in order
+        self._columns.append(col[sel])
+        self._lens.append(counts.sum(axis=1).astype(np.int64))
+        self.row_counts = np.concatenate([self.row_counts, counts.astype(np.int64)])
+        self.rel = np.concatenate([self.rel, np.asarray(rel, dtype=np.int32)])
+        self.n += r_new
         known = np.concatenate([self._keys, np.asarray(keys, dtype=np.int32)])
         ids = np.concatenate([self._key_ids, base + np.arange(r_new, dtype=np.int64)])
         order = np.argsort(known, kind="stable")
         self._keys, self._key_ids = known[order], ids[order]
+
+
+@functools.cache
+def _hash_multipliers(n_off: int) -> npt.NDArray[np.int32]:
+    """The odd multipliers of the pattern hash of a stencil of ``n_off`` offsets (fixed; read-only, shared)."""
+    mult = np.random.default_rng(12345).integers(1, 2**31 - 1, n_off, dtype=np.int32) | 1
+    mult.flags.writeable = False
+    return mult
+
+
+def _kept_mask(tbl: npt.NDArray[np.int32], particles: slice | npt.NDArray[np.integer],
+               mark: npt.NDArray[np.int32] | None, zero: int) -> npt.NDArray[np.bool_]:
+    """Which entries of the table rows ``tbl`` (of ``particles``) are bonds kept: a neighbour, not in the row
+    particle's dropped set (``mark``, :func:`_dropped_labels`; the particle itself, at ``zero``, always kept).
+    """
+    keep = tbl >= 0
+    if mark is not None:
+        li = mark[particles]
+        mi = np.flatnonzero(li >= 0)  # rows of dropped particles: lose their bonds within their set
+        if mi.size:
+            cut = mark[tbl[mi]] == li[mi, None]
+            cut[:, zero] = False
+            keep[mi] &= ~cut
+    return keep
 
 
 def _stored_entries(blocks: npt.NDArray[np.float64], zero: int) -> npt.NDArray[np.bool_]:
@@ -385,13 +415,12 @@ class StencilRows:
             e = min(s + step1, n_rows)
             idx = self._chunk_rows(s, e)
             tbl = table[idx]
-            keep = self._kept(idx, tbl)
             if templates is not None:
-                t = tid[s:e] = templates.ids(tbl, keep, self._particles(s, e))
+                t = tid[s:e] = templates.ids(tbl, self._mark, self._particles(s, e))
                 if t.min() >= 0:
                     cnt[s:e] = templates.row_counts[t]
                     continue
-            cnt[s:e] = keep @ per_offset  # small integers, exact in float64
+            cnt[s:e] = self._kept(idx, tbl) @ per_offset  # small integers, exact in float64
         start = np.zeros(3 * n_rows + 1, dtype=np.int64)  # the scalar rows' pointer
         np.cumsum(cnt.reshape(-1), out=start[1:])
         self.nnz = int(start[-1])
@@ -410,16 +439,7 @@ class StencilRows:
         return self._sel[s:e].astype(np.int32)
 
     def _kept(self, idx: slice | npt.NDArray[np.int64], tbl: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
-        keep = tbl >= 0
-        mark = self._mark
-        if mark is not None:
-            li = mark[idx]
-            mi = np.flatnonzero(li >= 0)  # rows of dropped particles: lose their bonds within their set
-            if mi.size:
-                cut = mark[tbl[mi]] == li[mi, None]
-                cut[:, self._nbrs.zero] = False
-                keep[mi] &= ~cut
-        return keep
+        return _kept_mask(tbl, idx, self._mark, self._nbrs.zero)
 
     def indptr(self, dtype: npt.DTypeLike = np.int32) -> npt.NDArray[np.integer]:
         """The row pointer of the scalar rows (from 0; ``dtype`` as the matrix it goes into)."""
