@@ -898,8 +898,8 @@ class _RowPieces:
         return self.rows()
 
     def rows(self, after: int = -1):
-        """The pieces as :class:`_RowPieces` iterates them, from the first that ends past row ``after`` on
-        (the earlier ones are not formed). The first pass must be over all of them.
+        """The pieces ``(s, e, rows, col_offset)`` (as iterating gives them) that end past row ``after``; the
+        earlier ones are skipped without being formed. The first pass must be over all of them.
         """
         data = np.empty(self._width)
         indices = np.empty(self._width, dtype=np.int32)
@@ -1065,6 +1065,8 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
     waiting = ri[masters[row_code[ri]]]
     first_waiting = int(waiting[0]) if waiting.size else owned.size  # a position among this rank's rows
     del masters, waiting
+    # the index type from the entries known before the pass (K^FE's rows are formed in it), with room to
+    # spare: the writer refuses to grow past int32 rather than wrap
     total = known_entries(owned.size)
     it = np.int64 if max(2 * total, ni) >= np.iinfo(np.int32).max else np.int32
     splitting = split or triangles
@@ -1085,7 +1087,7 @@ def _condensed_rows(K_rows: sp.csr_array | _RowPieces, owned: npt.NDArray[np.int
         KDd_parts.append((gather_rows(rows, dep.size, rows=rd[c:d] - s, column_map=cmap).copy(), 0))
         n_k = int(np.diff(rows.indptr)[ri[a:b] - s].sum())
         if e <= first_waiting:
-            T1k = product_rows(KDi, ZD)  # row by row: the rows of T1 of all pieces at once
+            T1k = product_rows(KDi, ZD)  # row by row: the same rows as one product over all pieces
             T1_parts.append((T1k, 0))
             if a < b:
                 writer.reserve(writer.used + n_k + T1k.nnz)
