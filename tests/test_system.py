@@ -291,7 +291,7 @@ def test_the_condensation_from_K_in_pieces_is_the_one_from_K_whole(scene, monkey
         assert not pieces.holds_stiffness and pieces.times["assemble_pd"] > 0.0
         # the product terms land in FE rows only (the ties' masters): each stencil piece is formed once
         planned = [p for p in system_module._RowPieces(pieces, np.zeros(0, dtype=np.int64))._plan if p[4] is not None]
-        assert len(fills) == len(planned) and len(set(map(tuple, fills))) == len(fills) > 0 or not planned
+        assert not planned or len(fills) == len(planned) == len(set(map(tuple, fills)))
         if triangles:
             assert all(same_csr(getattr(A, k), getattr(B, k)) for k in ("upper", "ghost"))
             assert np.array_equal(A.abs_row_sums, B.abs_row_sums)

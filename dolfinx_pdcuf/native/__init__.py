@@ -275,14 +275,15 @@ class RowWriter:
         into arrays of ``max(capacity, 1.5 capacity before)`` entries) if they have less.
 
         Raises:
-            ValueError: If the room would exceed the index type (int32) of the output.
+            ValueError: If the room would exceed the index type of the output.
         """
         capacity = int(capacity)
         if capacity <= self.capacity:
             return
-        limit = np.iinfo(np.int32).max if self.it == np.int32 else np.iinfo(np.int64).max
+        limit = int(np.iinfo(self.it).max)
         if capacity >= limit:
-            raise ValueError(f"RowWriter: {capacity} entries exceed int32; use int64")
+            raise ValueError(f"RowWriter: {capacity} entries exceed {self.it}"
+                             + ("; use int64" if self.it == np.int32 else ""))
         capacity = max(capacity, min(self.capacity + self.capacity // 2, limit - 1))
         for name, n in (("_dv", self._nd), ("_dj", self._nd), ("_ov", self._no), ("_oj", self._no),
                         ("_xv", self._nx), ("_xj", self._nx)):
@@ -654,6 +655,7 @@ def pattern_ids(tbl: npt.NDArray, rows: npt.NDArray, mark: npt.NDArray | None, z
         raise ValueError(f"pattern_ids: {mark.size} set labels do not cover the particles of the rows and their "
                          "neighbours")
     return (ids, hashes) if with_keys else ids
+
 
 @functools.cache
 def _petsc_functions():
