@@ -70,7 +70,8 @@
 # only as 3 mm grips at the load line and at the clamp) and compares the costs.
 #
 # Run: `python demos/demo_dcb.py [output folder] [--quick] [--dx DX] [--m M] [--all-pd]
-# [--material {bond-based,lps}] [--nu NU]`
+# [--material {bond-based,lps}] [--nu NU]`, on N ranks `mpiexec -n N python demos/demo_dcb.py ...`
+# (every solve distributed, the same bonds broken on every rank; rank 0 prints and writes)
 # (the default: about 7 minutes on two cores, with `--all-pd` 45; `--m 4 --dx 0.375`: 2 hours;
 # `--material lps`: 4.5 minutes, with `--all-pd` 38, with `--nu 0.3` 16).
 
@@ -82,6 +83,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling import routes
 from dolfinx_pdcuf.coupling.growth import grow, with_blocks
@@ -119,7 +121,12 @@ MATERIALS = ("bond-based", "lps")
 args = demo_options("demo_dcb", "DCB: crack growth in a PD zone between CUF arms, against corrected beam theory",
                     "coarser grid (dx = 0.75) and fewer, larger opening steps (tests, docs)", extra=_options)
 out = args.out
-enable_logging()
+# Under mpiexec every rank builds the scene and holds the PD zone whole; the solves are
+# distributed over the ranks, every rank breaks the same bonds, and rank 0 prints and writes.
+comm = MPI.COMM_WORLD
+say = print if comm.rank == 0 else (lambda *a, **k: None)
+if comm.rank == 0:
+    enable_logging()
 
 E, G_C = 1.0e4, 0.1  # MPa, N/mm
 NU = args.nu if args.nu is not None else 0.25
@@ -157,7 +164,7 @@ def compliance_cbt(a):
     return 8.0 * (np.asarray(a) + CHI * H) ** 3 / (E * B * H**3)
 
 
-print(f"chi = {CHI:.4f}, continuum s0 = {critical_stretch(G_C, E, M * DX, NU, state_based=STATE_BASED):.4e} "
+say(f"chi = {CHI:.4f}, continuum s0 = {critical_stretch(G_C, E, M * DX, NU, state_based=STATE_BASED):.4e} "
       f"(dx = {DX}, delta = {M * DX}, {args.material}, nu = {NU:g})")
 # -
 
@@ -273,7 +280,7 @@ def crack_length(block, intact) -> float:
 
 def run(spec: Specimen) -> dict:
     t0 = time.perf_counter()
-    sm = build(spec.scene())
+    sm = build(spec.scene(), comm)
     blk = sm.hybrid.blocks[0]
     intact = blk.neighbours
     cut = cut_bonds(blk.x, intact, blk.dx, (spec.precrack(),))
@@ -294,7 +301,8 @@ def run(spec: Specimen) -> dict:
         rows.append({"step": step.index, "opening": step.control, "P": P, "a": a, "P_cbt": float(p_cbt(a)),
                      "err_pct": 100.0 * (P / float(p_cbt(a)) - 1.0), "broken": step.broken,
                      "resolves": step.resolves, "compliance": step.control / P})
-        frames.append({"u": step.load_factor * sol.pd_displacement(0), "damage": damage(b.neighbours, intact)})
+        if comm.rank == 0:
+            frames.append({"u": step.load_factor * sol.pd_displacement(0), "damage": damage(b.neighbours, intact)})
         times.append(float(step.index))
 
     elastic = opening(routes.solve(model, route))  # the compliance before any failure (P = 1)
@@ -302,7 +310,8 @@ def run(spec: Specimen) -> dict:
                on_step=on_step, breakable=[crossing_plane(blk, intact)])
     t_total = time.perf_counter() - t0
     stem = spec.label.replace(", ", "_").replace(" ", "_")
-    write_particles_series(out / f"{stem}_particles.xdmf", blk.x, frames, times, name=f"pd_{stem}")
+    if comm.rank == 0:
+        write_particles_series(out / f"{stem}_particles.xdmf", blk.x, frames, times, name=f"pd_{stem}")
     grown = [r for r in rows if r["a"] > A0 + 2 * blk.delta]
     solves = res.solves[1:]
 
@@ -324,7 +333,8 @@ def run(spec: Specimen) -> dict:
                                                     for r in grown])) if grown else float("nan"),
         "solves": len(res.solves), "bonds_broken": res.steps[-1].broken_total if res.steps else 0,
         "time_build": t_build, "time_total": t_total, "time_solve": res.times["solve"],
-        "time_break": res.times["break"], "peak_memory_mb": peak_memory_mb(),
+        "time_break": res.times["break"], "peak_memory_mb": comm.allreduce(peak_memory_mb(), op=MPI.MAX),
+        "ranks": comm.size,
         "reuse_iterations_mean": mean("iterations"), "rebuild_iterations_mean": mean("rebuild_iterations"),
         "reuse_seconds_mean": mean("seconds"), "rebuild_seconds_mean": mean("rebuild_seconds"),
         "reuse_max_difference": float(max((s.get("difference", 0.0) for s in solves), default=0.0)),
@@ -346,17 +356,17 @@ results = [run(s) for s in specs]
 
 # +
 for r in results:
-    print(f"\n{r['label']}: {r['pd_dofs']} PD dofs, {r['fe_dofs']} FE dofs; {r['stopped']}: {r['message']}")
-    print(f"  elastic compliance {r['initial_compliance']:.5g} (CBT at a0 {r['compliance_cbt_a0']:.5g}); "
+    say(f"\n{r['label']}: {r['pd_dofs']} PD dofs, {r['fe_dofs']} FE dofs; {r['stopped']}: {r['message']}")
+    say(f"  elastic compliance {r['initial_compliance']:.5g} (CBT at a0 {r['compliance_cbt_a0']:.5g}); "
           f"first failure at P = {r['first_failure_P']:.4g} (CBT {float(p_cbt(A0)):.4g})")
-    print(f"  {'step':>4} {'opening':>9} {'P':>8} {'a':>6} {'P_cbt':>8} {'err%':>7} {'broken':>6} {'solves':>6}")
+    say(f"  {'step':>4} {'opening':>9} {'P':>8} {'a':>6} {'P_cbt':>8} {'err%':>7} {'broken':>6} {'solves':>6}")
     for row in r["rows"]:
-        print(f"  {row['step']:4d} {row['opening']:9.4g} {row['P']:8.4g} {row['a']:6.2f} {row['P_cbt']:8.4g} "
+        say(f"  {row['step']:4d} {row['opening']:9.4g} {row['P']:8.4g} {row['a']:6.2f} {row['P_cbt']:8.4g} "
               f"{row['err_pct']:7.2f} {row['broken']:6d} {row['resolves']:6d}")
-    print(f"  grown {r['grown_from']:.2f} -> {r['grown_to']:.2f}: max |err| {r['max_abs_err_pct']:.2f} %, "
+    say(f"  grown {r['grown_from']:.2f} -> {r['grown_to']:.2f}: max |err| {r['max_abs_err_pct']:.2f} %, "
           f"mean {r['mean_err_pct']:+.2f} %; the model's own G / G_c {r['G_model_over_Gc_mean']:.3f}, its "
           f"compliance / CBT's {r['compliance_over_cbt_grown']:.3f} (mean over the grown rows)")
-    print(f"  {r['solves']} solves, {r['time_total']:.1f} s in all ({r['time_solve']:.1f} s solving), peak "
+    say(f"  {r['solves']} solves, {r['time_total']:.1f} s in all ({r['time_solve']:.1f} s solving), peak "
           f"{r['peak_memory_mb']:.0f} MB; re-solves: preconditioner kept {r['reuse_iterations_mean']:.1f} its "
           f"{r['reuse_seconds_mean']:.3f} s, solved afresh {r['rebuild_iterations_mean']:.1f} its "
           f"{r['rebuild_seconds_mean']:.3f} s (times include the condensation)")
@@ -385,11 +395,13 @@ try:
         x_.legend()
         x_.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "dcb_curve.png", dpi=120)
+    if comm.rank == 0:
+        fig.savefig(out / "dcb_curve.png", dpi=120)
 except ImportError:
-    print("matplotlib not installed: no PNG written")
-(out / "results.json").write_text(json.dumps({"chi": CHI, "dx": DX, "m": M, "material": args.material, "nu": NU,
-                                             "G_c": G_C, "results": results}, indent=1))
-print(f"\nwrote {out / 'results.json'}, {out / 'dcb_curve.png'} and {out}/*_particles.xdmf (time series)")
+    say("matplotlib not installed: no PNG written")
+if comm.rank == 0:
+    (out / "results.json").write_text(json.dumps({"chi": CHI, "dx": DX, "m": M, "material": args.material, "nu": NU,
+                                                 "G_c": G_C, "results": results}, indent=1))
+say(f"\nwrote {out / 'results.json'}, {out / 'dcb_curve.png'} and {out}/*_particles.xdmf (time series)")
 show_figures(out / "dcb_curve.png")  # in a notebook only (the docs)
 # -

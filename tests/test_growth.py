@@ -202,3 +202,28 @@ def test_particle_time_series(tmp_path):
         assert f["frames/1/u"].shape == (5, 3)
     with pytest.raises(InputError, match="one finite time"):
         write_particles_series(tmp_path / "bad.xdmf", x, frames, [0.0, 1.0])
+
+
+def test_kept_multigrid_reads_the_routes_options(bar):
+    """The kept multigrid of ``reuse="pc"`` is the route's: Chebyshev-Jacobi levels and MUMPS's Cholesky on the
+    coarse level (PCMG reads its levels' options in its set-up, which must come before they are cleared),
+    and a caller's options reach its levels; its solve is the route's solution.
+    """
+    from dolfinx_pdcuf.coupling import routes
+    from dolfinx_pdcuf.coupling.growth import _ReusedPC
+
+    kept = _ReusedPC("condensed-gmg", {"mg_levels_ksp_max_it": 3}, None)
+    try:
+        sol = kept.solve(bar)
+        pc = kept.ksp.getPC()
+        assert pc.getType() == "mg" and pc.getMGLevels() >= 2
+        coarse = pc.getMGCoarseSolve().getPC()
+        assert coarse.getType() == "cholesky" and coarse.getFactorSolverType() == "mumps"
+        fine = pc.getMGSmoother(pc.getMGLevels() - 1)
+        assert fine.getType() == "chebyshev" and fine.getPC().getType() == "jacobi"
+        assert fine.getTolerances()[3] == 3
+    finally:
+        kept.close()
+    ref = routes.solve(bar, "condensed-gmg")
+    assert np.linalg.norm(sol.U - ref.U) <= 1e-9 * np.linalg.norm(ref.U)
+    assert sol.info.residual_equilibrium < 1e-8

@@ -33,8 +33,11 @@ cantilever beam measured cheaper (docs/results.md: 1.8 against 5.7 s per re-solv
 condensed dofs; the kept multigrid doubled the iterations). ``compare`` does both and records
 iterations and times of each (:attr:`GrowthResult.solves`).
 
-Serial; models with PD symmetry planes are refused (the bonds across the plane live in the
-mirrored block).
+On any number of ranks (the model's communicator): the solves are the routes' distributed
+ones (the kept preconditioner too), and every rank, which holds the PD blocks whole, breaks
+the bonds from the same gathered displacement, so the ranks' tables stay the same (checked
+after every pass: a difference is an error on every rank, not a hang). Models with PD symmetry
+planes are refused (the bonds across the plane live in the mirrored block).
 """
 
 from __future__ import annotations
@@ -47,18 +50,19 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from mpi4py import MPI
 
 from dolfinx_pdcuf.coupling import routes
 from dolfinx_pdcuf.coupling.hybrid import HybridModel, HybridSolution
-from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS, condensed_mg_setup
+from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS
+from dolfinx_pdcuf.coupling.system import petsc_symmetric_from_rows
 from dolfinx_pdcuf.errors import ConvergenceError, InputError
+from dolfinx_pdcuf.linalg import same_on_all_ranks
 from dolfinx_pdcuf.peridynamics.bonds import Neighbours
 from dolfinx_pdcuf.peridynamics.cracks import damage
 from dolfinx_pdcuf.peridynamics.fracture import bond_stretch, break_bonds
 from dolfinx_pdcuf.progress import Progress
 from dolfinx_pdcuf.progress import logger as _log
-from dolfinx_pdcuf.solvers import SolveInfo, petsc_matrix
+from dolfinx_pdcuf.solvers import SolveInfo
 
 __all__ = ["REUSED_CHOLESKY_OPTIONS", "GrowthResult", "GrowthStep", "grow", "with_blocks"]
 
@@ -160,11 +164,16 @@ class _ReusedPC:
     """CG on the condensed system with the preconditioner of the first operator kept.
 
     The first call sets the preconditioner up on the condensed matrix of that model (the
-    geometric multigrid of :func:`~dolfinx_pdcuf.coupling.multigrid.condensed_mg_setup`, or the
-    MUMPS Cholesky factor of the matrix); later calls hand CG the new matrix and keep the old
-    one as the preconditioning matrix (PETSc does not set the PC up again), with the previous
-    solution as the initial guess. A factor of the old matrix is then a preconditioner whose
-    error is the (low-rank, local) change of the broken bonds.
+    geometric multigrid of :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid`, or
+    the MUMPS Cholesky factor of the matrix); later calls hand CG the new matrix and keep the
+    old one as the preconditioning matrix (PETSc does not set the PC up again), with the
+    previous solution as the initial guess. A factor of the old matrix is then a preconditioner
+    whose error is the (low-rank, local) change of the broken bonds.
+
+    On the model's communicator: each rank's rows of the condensed matrix
+    (:meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.condensed`) as a distributed AIJ
+    matrix, the multigrid's levels distributed as the route ``"condensed-gmg"`` builds them
+    (here as AIJ), MUMPS's factor parallel.
     """
 
     def __init__(self, route: str, petsc_options: Mapping[str, Any] | None, multigrid: Mapping[str, Any] | None,
@@ -177,20 +186,28 @@ class _ReusedPC:
         self.prefix = prefix
         self.ksp = None
         self.P = None
+        #: The rows the kept matrix P was made from (on one rank PETSc works on their arrays).
+        self._P_rows: Any = None
         self.v: npt.NDArray[np.float64] | None = None
 
     def solve(self, model: HybridModel) -> HybridSolution:
         from petsc4py import PETSc
 
-        Z, indep, Kc, Fc, times = model.condensed_system()
+        comm = model.comm
         t0 = time.perf_counter()
-        A = petsc_matrix(Kc, MPI.COMM_SELF, block_size=3 if Kc.shape[0] % 3 == 0 else 1)
+        system = model.system()  # K's rows held: the recovery of lambda reads them
+        t1 = time.perf_counter()
+        Z, indep, lay, Kc_rows, Fc = system.condensed(split=True)
+        t2 = time.perf_counter()
+        times = {**model.times, **system.times, "assemble": t1 - t0, "system": t2 - t1}
+        # AIJ (block size 3 where every rank's local size allows it), on the rows' arrays on one rank
+        A = petsc_symmetric_from_rows(Kc_rows, lay, sbaij=False)
         if self.ksp is None:
             setup = None
             if self.route == "condensed-gmg":
-                setup, t_mg, _ = condensed_mg_setup(model, Kc, indep, self.multigrid)
+                setup, t_mg, _ = system.multigrid(Kc_rows, indep, lay, self.multigrid, symmetric=False)
                 times.update(t_mg)
-            ksp = PETSc.KSP().create(MPI.COMM_SELF)
+            ksp = PETSc.KSP().create(comm)
             ksp.setOperators(A, A)
             ksp.setOptionsPrefix(self.prefix)
             opts = PETSc.Options()
@@ -200,37 +217,43 @@ class _ReusedPC:
                 if setup is not None:
                     setup(ksp)
                 ksp.setFromOptions()
+                ksp.setInitialGuessNonzero(True)
+                ksp.getPC().setReusePreconditioner(True)
+                # with the options still set: PCMG reads its levels' and its coarse solve's in its set-up
+                ksp.setUp()
             finally:
                 for k in self.options:
                     opts.delValue(self.prefix + k)
-            ksp.setInitialGuessNonzero(True)
-            ksp.getPC().setReusePreconditioner(True)
-            ksp.setUp()
-            self.ksp, self.P = ksp, A
+            self.ksp, self.P, self._P_rows = ksp, A, Kc_rows
         else:
             self.ksp.setOperators(A, self.P)
-        t1 = time.perf_counter()
+        t3 = time.perf_counter()
         scale = float(np.abs(Fc).max(initial=0.0)) or 1.0
-        b, x = A.createVecRight(), A.createVecLeft()
-        b.array[:] = Fc / scale
-        x.array[:] = 0.0 if self.v is None or self.v.size != Fc.size else self.v / scale
+        b = lay.vec(Fc / scale)
+        x = lay.vec(None if self.v is None or self.v.size != Fc.size else self.v / scale)
         self.ksp.solve(b, x)
         reason, its = self.ksp.getConvergedReason(), self.ksp.getIterationNumber()
-        v = x.array.copy() * scale
-        t2 = time.perf_counter()
+        r = A.createVecLeft()
+        A.mult(x, r)
+        r.aypx(-1.0, b)  # b - A x, of the scaled system: its relative norm is the condensed residual's
+        nb = b.norm()
+        res = float(r.norm()) / (float(nb) or 1.0)
+        v = lay.gather(x) * scale
+        t4 = time.perf_counter()
+        for o in (b, x, r):
+            o.destroy()
         if A is not self.P:
+            self.ksp.setOperators(self.P, self.P)  # the KSP lets go of A (on one rank on Kc_rows' arrays)
             A.destroy()
+        del Kc_rows
         if reason < 0:
             raise ConvergenceError(f"crack growth: CG with the kept preconditioner ({self.route}) stopped with reason "
                                    f"{reason} after {its} iterations on {Fc.size} dofs; use reuse='none' (rebuild it "
                                    "for every re-solve).")
         self.v = v
         if self.rebuild_after is not None and its > self.rebuild_after:  # the next solve sets the PC up anew
-            self.ksp.destroy()
-            self.P.destroy()
-            self.ksp = self.P = None
-        res = float(np.linalg.norm(Fc - Kc @ v)) / (float(np.linalg.norm(Fc)) or 1.0)
-        info = SolveInfo(Fc.size, res, its, reason, {"petsc_setup": 0.0, "factor_setup": t1 - t0, "solve": t2 - t1},
+            self.close()
+        info = SolveInfo(Fc.size, res, its, reason, {"petsc_setup": 0.0, "factor_setup": t3 - t2, "solve": t4 - t3},
                          dict(self.options))
         return model.condensed_solution(Z, v, info, times)
 
@@ -239,7 +262,7 @@ class _ReusedPC:
         if self.ksp is not None:
             self.ksp.destroy()
             self.P.destroy()
-            self.ksp = self.P = None
+            self.ksp = self.P = self._P_rows = None
 
 
 def _tied_masks(model: HybridModel) -> list[npt.NDArray[np.bool_]]:
@@ -319,9 +342,15 @@ def grow(
         The :class:`GrowthResult`.
 
     Raises:
-        InputError: Bad s0, targets or options, or a model with PD symmetry planes.
+        InputError: Bad s0, targets or options, a model with PD symmetry planes, or (on N ranks)
+            arguments, or bonds broken in a pass, that differ between the ranks (on every rank).
     """
     t_start = time.perf_counter()
+    # before anything can raise on some ranks only: input that differs between them would hang the others
+    masks = None if breakable is None else [None if m is None else np.shape(m) for m in breakable]
+    same_on_all_ranks(model.comm, repr((np.asarray(s0).tolist(), np.asarray(targets).tolist(), control is None, route,
+                                        reuse, compare, rebuild_after, max_bonds, max_resolves,
+                                        np.asarray(interface_margin).tolist(), masks)), "the input of grow")
     nb = len(model.blocks)
     s0s = [float(s0)] * nb if np.isscalar(s0) else [float(v) for v in s0]  # type: ignore[arg-type]
     if len(s0s) != nb or not all(np.isfinite(v) and v > 0 for v in s0s):
@@ -332,9 +361,6 @@ def grow(
     if reuse not in ("auto", "pc", "none"):
         raise InputError(f"grow: reuse = {reuse!r}; expected 'auto', 'pc' (keep the preconditioner) or 'none' "
                          "(solve afresh).")
-    if model.comm.size > 1:
-        raise InputError(f"grow: crack growth runs on one rank, and the model is distributed over {model.comm.size}; "
-                         "build the scene on MPI.COMM_SELF (build(scene, MPI.COMM_SELF)) for it.")
     if any(s is not None for s in model.pd_symmetry):
         raise InputError("grow: the model has PD symmetry planes (mirrored ghosts); crack growth needs the whole "
                          "zone. Model the whole structure.")
@@ -363,6 +389,8 @@ def grow(
                     raise InputError(f"grow: breakable[{i}] has shape {mk.shape}, expected the neighbour table's "
                                      f"{b.neighbours.table.shape} (particles x offsets) of PD zone {b.zone.name!r}.")
                 allowed[i] = mk
+    same_on_all_ranks(model.comm, [None if a is None else int(np.flatnonzero(a).sum()) for a in allowed],
+                      "the breakable masks of grow (index sum per block)")
     tied_x = [b.x[t] for b, t in zip(model.blocks, tied)]
     result = GrowthResult([], model, None, "done", "", reference=[b.neighbours for b in model.blocks])  # type: ignore
     times = {"solve": 0.0, "break": 0.0}
@@ -434,12 +462,16 @@ def grow(
         while True:
             lam = target / q1
             t0 = time.perf_counter()
-            new_blocks, n_new = [], 0
+            new_blocks, n_new, cut_sum = [], 0, 0
             for i, b in enumerate(sol.model.blocks):
                 br = break_bonds(b, lam * sol.pd_displacement(i), s0s[i], max_bonds=max_bonds,
                                  keep=lambda c, i=i, b=b: c & may_break(i, b))
                 new_blocks.append(br.block)
                 n_new += br.n_broken
+                cut_sum += int(np.flatnonzero(br.cut).sum()) if br.n_broken else 0
+            # the same bonds on every rank (the same U, the same arithmetic): else the ranks' models would differ
+            same_on_all_ranks(model.comm, (n_new, cut_sum), "the bonds broken in a pass of crack growth (count, "
+                              "index sum)")
             times["break"] += time.perf_counter() - t0
             if n_new == 0:
                 break

@@ -368,10 +368,80 @@ def test_command_line_under_mpiexec(tmp_path: Path, capsys: pytest.CaptureFixtur
         assert out == ""
 
 
-def test_crack_growth_is_refused_on_several_ranks() -> None:
-    """Growth is serial: on N ranks it says so before any solve, on every rank."""
+def _dcb_model(comm: MPI.Comm):
+    """A small double cantilever beam (the specimen of demos/demo_dcb.py, shorter and at dx = 1: 1,188 PD
+    dofs): the coupled model with the pre-crack cut, the mask of the bonds across the mid-plane, the
+    critical stretch and the load-line opening (the control).
+    """
+    from dolfinx_pdcuf.coupling.growth import with_blocks
+    from dolfinx_pdcuf.cuf.loads import Clamp, PointForce
+    from dolfinx_pdcuf.cuf.section import CrossSection
+    from dolfinx_pdcuf.cuf.shapes import Rect
+    from dolfinx_pdcuf.materials import IsotropicMaterial
+    from dolfinx_pdcuf.peridynamics.cracks import PlanarCrack, cut_bonds
+    from dolfinx_pdcuf.peridynamics.fracture import critical_stretch, with_neighbours
+    from dolfinx_pdcuf.scene.types import BeamPart, PDPart, Scene
+
+    b, h, y1, y2 = 3.0, 3.0, 8.0, 24.0
+    mat = IsotropicMaterial(1.0e4, 0.25)
+    arm = [CrossSection.rectangle(b, h, mat, element="L9", n=(1, 2), center=(b / 2, z), name="arm")
+           for z in (h / 2, -h / 2)]
+    body = CrossSection.rectangle(b, 2 * h, mat, element="L9", n=(1, 4), center=(b / 2, 0.0),
+                                  footprints={"dcb": Rect(0, b, -h, h)}, name="body")
+    scene = Scene(beams=(BeamPart("arm_up", arm[0], "L9", (0.0, 4.0, y1)),
+                         BeamPart("arm_lo", arm[1], "L9", (0.0, 4.0, y1)),
+                         BeamPart("body", body, "L9", (y1, y2, 32.0, 40.0))),
+                  zones=(PDPart("dcb", (0.0, y1, -h), (b, y2, h), dx=1.0, E=1.0e4, m=3.0, layout="cell",
+                                surface_correction="volume"),),
+                  supports=(Clamp(40.0, beam="body"),),
+                  loads=(PointForce((b / 2, 0.0, h / 2), (0.0, 0.0, 1.0)),
+                         PointForce((b / 2, 0.0, -h / 2), (0.0, 0.0, -1.0))))
+    hybrid = build(scene, comm).hybrid
+    blk = hybrid.blocks[0]
+    intact = blk.neighbours
+    precrack = PlanarCrack(((-1.0, -1.0, 0.0), (b + 1.0, -1.0, 0.0), (b + 1.0, 12.0, 0.0), (-1.0, 12.0, 0.0)))
+    model = with_blocks(hybrid, [with_neighbours(blk, intact.without_bonds(cut_bonds(blk.x, intact, blk.dx,
+                                                                                      (precrack,))))])
+    z = blk.x[:, 2]
+    across = intact.bond_mask & ((z[:, None] > 0) != (z[np.maximum(intact.table, 0)] > 0))
+
+    def opening(sol) -> float:
+        fe = sol.beam_solution()
+        u = [(fe.model.beam(name).point_operator(np.array([[b / 2, 0.0, zc]])) @ fe.beam_dofs(fe.model.beam(name)))
+             .reshape(3)[2] for name, zc in (("arm_up", h / 2), ("arm_lo", -h / 2))]
+        return float(u[0] - u[1])
+
+    return model, across, critical_stretch(0.1, 1.0e4, blk.delta, 0.25), opening
+
+
+@pytest.mark.parametrize(("route", "reuse"), [("kkt", "none"), ("condensed", "pc"), ("condensed-gmg", "pc"),
+                                              ("condensed-gmg", "none")])
+def test_crack_growth_matches_serial(route: str, reuse: str) -> None:
+    """Crack growth on N ranks: the same bonds break in the same steps as on one rank, and the load
+    factors and the final displacements agree (measured: at most 6e-12 U and 9e-13 in the load factors
+    on 2 ranks; the kept preconditioners' CG stops at 1e-12).
+    """
     from dolfinx_pdcuf.coupling.growth import grow
 
-    model = build(bar_scene("L9").scene, WORLD).hybrid
-    with pytest.raises(InputError, match="one rank"):
-        grow(model, 1e-3, [1.0])
+    runs = {}
+    for name, comm in (("serial", MPI.COMM_SELF), ("world", WORLD)):
+        model, across, s0, opening = _dcb_model(comm)
+        runs[name] = grow(model, s0, [0.23, 0.27, 0.31], control=opening, route=route, reuse=reuse,
+                          breakable=[across])
+    a, b = runs["serial"], runs["world"]
+    assert a.stopped == b.stopped == "done"
+    assert [s.broken for s in b.steps] == [s.broken for s in a.steps] and a.steps[-1].broken_total > 0
+    assert len(b.solves) == len(a.solves)
+    assert np.array_equal(b.model.blocks[0].neighbours.table, a.model.blocks[0].neighbours.table)
+    lam = np.array([s.load_factor for s in a.steps])
+    assert np.abs(np.array([s.load_factor for s in b.steps]) - lam).max() <= 1e-10 * lam.max()
+    assert _rel(b.solution.U, a.solution.U) <= 1e-10
+    assert WORLD.allreduce(float(np.abs(b.solution.U - WORLD.bcast(b.solution.U)).max()), op=MPI.MAX) == 0.0
+
+
+def test_crack_growth_arguments_that_differ_between_ranks_are_refused_on_every_rank() -> None:
+    from dolfinx_pdcuf.coupling.growth import grow
+
+    model, across, s0, opening = _dcb_model(WORLD)
+    with pytest.raises(InputError, match="the input of grow differs between the MPI ranks"):
+        grow(model, s0, [0.23, 0.27 + 0.01 * WORLD.rank], control=opening, breakable=[across])
