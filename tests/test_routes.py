@@ -85,6 +85,38 @@ def test_gmg_storage_sbaij_and_aij(bar):
         routes.solve(model.hybrid, "condensed-gmg", storage="dense")
 
 
+def test_gmg_aij_levels_with_petscs_own_coarse_factorisation():
+    """AIJ levels flagged symmetric but not structurally symmetric: PETSc's own coarse LU / Cholesky solve.
+
+    A Galerkin product drops an entry that sums to exactly zero on one side and keeps its
+    round-off on the other; PETSc took the symmetric flag for structural symmetry too, and its
+    nested-dissection ordering then looped forever on the S1 bar's coarse operator (node layout,
+    dx = 2). In a child process, so that a relapse fails by its timeout instead of hanging the run.
+    """
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from mpi4py import MPI
+import dolfinx_pdcuf
+from dolfinx_pdcuf.coupling import routes
+from dolfinx_pdcuf.scene.builder import build
+from dolfinx_pdcuf.scene.builtin import bar_scene
+hy = build(bar_scene("L4", m=3.0, dx=2.0, layout="node").scene, MPI.COMM_SELF).hybrid
+ref = routes.solve(hy, "condensed-gmg")
+for kind in ("lu", "cholesky"):
+    opts = {"mg_coarse_pc_type": kind, "mg_coarse_pc_factor_mat_solver_type": "petsc"}
+    sol = routes.solve(hy, "condensed-gmg", opts, storage="aij")
+    print(kind, sol.info.solve.iterations, np.linalg.norm(sol.U - ref.U) / np.linalg.norm(ref.U))
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    rows = [line.split() for line in run.stdout.splitlines()]
+    assert [r[0] for r in rows] == ["lu", "cholesky"]
+    assert all(int(r[1]) < 30 and float(r[2]) < 1e-9 for r in rows), rows
+
+
 def test_auto_rule(bar):
     model, _ = bar
     assert model.pd_dofs <= routes.DIRECT_MAX_PD_DOFS

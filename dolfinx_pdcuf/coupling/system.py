@@ -149,6 +149,11 @@ def petsc_symmetric_from_rows(rows: sp.csr_array | SplitRows | TriangleRows, lay
     if not sbaij:
         A = petsc_from_rows(rows, layout, layout, block_size=3)
         A.setOption(A.Option.SYMMETRIC, True)
+        # PETSc takes a symmetric matrix to be structurally symmetric too, but the stored pattern need not
+        # be: an entry whose sum cancels to exactly zero is dropped on one side and kept as round-off on
+        # the other. Trusting it, PETSc's own nested-dissection ordering (its LU or Cholesky of an AIJ
+        # level) looped forever on a multigrid's coarse operator.
+        A.setOption(A.Option.STRUCTURALLY_SYMMETRIC, False)
         return A
     A = petsc_from_rows(rows, layout, layout)
     try:
