@@ -165,7 +165,7 @@ def compliance_cbt(a):
 
 
 say(f"chi = {CHI:.4f}, continuum s0 = {critical_stretch(G_C, E, M * DX, NU, state_based=STATE_BASED):.4e} "
-      f"(dx = {DX}, delta = {M * DX}, {args.material}, nu = {NU:g})")
+    f"(dx = {DX}, delta = {M * DX}, {args.material}, nu = {NU:g})")
 # -
 
 # ## The scene
@@ -358,18 +358,18 @@ results = [run(s) for s in specs]
 for r in results:
     say(f"\n{r['label']}: {r['pd_dofs']} PD dofs, {r['fe_dofs']} FE dofs; {r['stopped']}: {r['message']}")
     say(f"  elastic compliance {r['initial_compliance']:.5g} (CBT at a0 {r['compliance_cbt_a0']:.5g}); "
-          f"first failure at P = {r['first_failure_P']:.4g} (CBT {float(p_cbt(A0)):.4g})")
+        f"first failure at P = {r['first_failure_P']:.4g} (CBT {float(p_cbt(A0)):.4g})")
     say(f"  {'step':>4} {'opening':>9} {'P':>8} {'a':>6} {'P_cbt':>8} {'err%':>7} {'broken':>6} {'solves':>6}")
     for row in r["rows"]:
         say(f"  {row['step']:4d} {row['opening']:9.4g} {row['P']:8.4g} {row['a']:6.2f} {row['P_cbt']:8.4g} "
-              f"{row['err_pct']:7.2f} {row['broken']:6d} {row['resolves']:6d}")
+            f"{row['err_pct']:7.2f} {row['broken']:6d} {row['resolves']:6d}")
     say(f"  grown {r['grown_from']:.2f} -> {r['grown_to']:.2f}: max |err| {r['max_abs_err_pct']:.2f} %, "
-          f"mean {r['mean_err_pct']:+.2f} %; the model's own G / G_c {r['G_model_over_Gc_mean']:.3f}, its "
-          f"compliance / CBT's {r['compliance_over_cbt_grown']:.3f} (mean over the grown rows)")
+        f"mean {r['mean_err_pct']:+.2f} %; the model's own G / G_c {r['G_model_over_Gc_mean']:.3f}, its "
+        f"compliance / CBT's {r['compliance_over_cbt_grown']:.3f} (mean over the grown rows)")
     say(f"  {r['solves']} solves, {r['time_total']:.1f} s in all ({r['time_solve']:.1f} s solving), peak "
-          f"{r['peak_memory_mb']:.0f} MB; re-solves: preconditioner kept {r['reuse_iterations_mean']:.1f} its "
-          f"{r['reuse_seconds_mean']:.3f} s, solved afresh {r['rebuild_iterations_mean']:.1f} its "
-          f"{r['rebuild_seconds_mean']:.3f} s (times include the condensation)")
+        f"{r['peak_memory_mb']:.0f} MB; re-solves: preconditioner kept {r['reuse_iterations_mean']:.1f} its "
+        f"{r['reuse_seconds_mean']:.3f} s, solved afresh {r['rebuild_iterations_mean']:.1f} its "
+        f"{r['rebuild_seconds_mean']:.3f} s (times include the condensation)")
 
 try:
     import matplotlib

@@ -29,9 +29,10 @@ condensed matrix (route ``"condensed"``) or its geometric multigrid (``"condense
 set up anew after a solve of more than ``rebuild_after`` iterations) instead of a fresh solve
 (``reuse="none"``: every re-solve is a new :func:`~dolfinx_pdcuf.coupling.routes.solve`).
 ``reuse="auto"`` keeps the Cholesky factor and rebuilds the multigrid, what the double
-cantilever beam measured cheaper (docs/results.md: 1.8 against 5.7 s per re-solve at 14,589
-condensed dofs; the kept multigrid doubled the iterations). ``compare`` does both and records
-iterations and times of each (:attr:`GrowthResult.solves`).
+cantilever beam measured cheaper (docs/results.md: the kept factor 0.53 against 1.68 s per
+re-solve at 14,589 condensed dofs; the kept multigrid 0.178 against 0.112 - 0.135 s rebuilt on
+the quick specimen, 21.1 against 24.2 iterations: its fewer iterations cost more each).
+``compare`` does both and records iterations and times of each (:attr:`GrowthResult.solves`).
 
 On any number of ranks (the model's communicator): the solves are the routes' distributed
 ones (the kept preconditioner too), and every rank, which holds the PD blocks whole, breaks
