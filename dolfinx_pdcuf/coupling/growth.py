@@ -390,8 +390,11 @@ def grow(
                     raise InputError(f"grow: breakable[{i}] has shape {mk.shape}, expected the neighbour table's "
                                      f"{b.neighbours.table.shape} (particles x offsets) of PD zone {b.zone.name!r}.")
                 allowed[i] = mk
-    same_on_all_ranks(model.comm, [None if a is None else int(np.flatnonzero(a).sum()) for a in allowed],
-                      "the breakable masks of grow (index sum per block)")
+    # the ranks' checks below read whole masks: only where there are ranks to compare
+    distributed = model.comm.size > 1
+    if distributed:
+        same_on_all_ranks(model.comm, [None if a is None else int(np.flatnonzero(a).sum()) for a in allowed],
+                          "the breakable masks of grow (index sum per block)")
     tied_x = [b.x[t] for b, t in zip(model.blocks, tied)]
     result = GrowthResult([], model, None, "done", "", reference=[b.neighbours for b in model.blocks])  # type: ignore
     times = {"solve": 0.0, "break": 0.0}
@@ -469,7 +472,7 @@ def grow(
                                  keep=lambda c, i=i, b=b: c & may_break(i, b))
                 new_blocks.append(br.block)
                 n_new += br.n_broken
-                cut_sum += int(np.flatnonzero(br.cut).sum()) if br.n_broken else 0
+                cut_sum += int(np.flatnonzero(br.cut).sum()) if distributed and br.n_broken else 0
             # the same bonds on every rank (the same U, the same arithmetic): else the ranks' models would differ
             same_on_all_ranks(model.comm, (n_new, cut_sum), "the bonds broken in a pass of crack growth (count, "
                               "index sum)")
