@@ -505,9 +505,10 @@ def part3(costs: dict) -> None:
           "s = n / P^(1/3), g/o = ((s + 2m)^3 - s^3) / s^3, last column) reaches g/o = 0.5 only at "
           f"P = {p_blocks:.0f}. On 1 rank the same formula gives "
           f"{(c_asm + c_cond + c_mg + its * c_it) * N:.0f} s. What the projection leaves out: the present code "
-          "builds the scene (positions, neighbour tables), B, Z and the prolongations whole on every rank "
-          "(O(N) time and memory per rank, about the 1-rank build time and memory scaled to N), and the "
-          "coarse-level factorisation, whose size the hierarchy sets.")
+          "builds the scene (the particles' positions, grid indices, volumes and surface factors and each zone's "
+          "grid index map, 70 - 95 bytes per particle: 0.7 - 0.95 GB at 10 M; the neighbour tables are formed "
+          "by rows where they are read, not stored), B, Z and the prolongations whole on every rank (O(N) time "
+          "and memory per rank), and the coarse-level factorisation, whose size the hierarchy sets.")
 
 
 #: The per-particle costs of part 3: (name, keys of the solve's times summed, per CG iteration).

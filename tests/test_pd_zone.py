@@ -65,6 +65,47 @@ def test_gmsh_volume_region() -> None:
         gmsh.finalize()
 
 
+def _brute_force_table(ijk: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The neighbour table by a dictionary of the grid points: an independent reference."""
+    where = {tuple(p): i for i, p in enumerate(ijk.tolist())}
+    return np.array([[where.get(tuple(p + o), -1) for o in offsets.tolist()] for p in ijk], dtype=np.int32)
+
+
+def test_neighbour_rows_formed_from_the_grid() -> None:
+    """A table found on the grid is not stored: its rows (any selection), the bond mask and counts, the cut
+    table and the whole table formed on demand all equal a brute-force table; only ``table`` forms it.
+    """
+    from dolfinx_pdcuf.peridynamics.bonds import find_neighbours
+
+    u = BoxUnion((Box((0, 0, 0), (4, 1, 1)), Box((0, 0, 0), (1, 4, 1.5))))  # an L: holes in the grid box
+    b = PDBlock(PDZone(u, dx=0.25, E=1.0, m=3, surface_correction="volume"))
+    nb = b.neighbours
+    ref = _brute_force_table(b.ijk, nb.offsets)
+    assert not nb.stored and nb.complete and nb.shape == ref.shape
+    sel = np.array([0, 7, 3, b.n_particles - 1])
+    assert np.array_equal(nb.rows(sel), ref[sel])
+    assert np.array_equal(nb.rows(slice(5, 40)), ref[5:40])
+    mask = ref >= 0
+    mask[:, nb.zero] = False
+    assert np.array_equal(nb.bond_mask, mask)
+    assert np.array_equal(nb.n_bonds_per_particle(), mask.sum(axis=1))
+    assert b.n_bonds == mask.sum() // 2
+    cut = np.zeros(ref.shape, dtype=bool)
+    cut[sel, 10] = True
+    stored = type(nb)(offsets=nb.offsets, zero=nb.zero, table=ref.copy())
+    assert np.array_equal(nb.without_bonds(cut).table, stored.without_bonds(cut).table)
+    K = b.stiffness_scipy()  # the serial assembly, the surface factors: row blocks only
+    assert not nb.stored
+    assert np.array_equal(nb.table, ref) and nb.stored
+    assert abs(PDBlock(b.zone).with_neighbours(stored).stiffness_scipy() - K).max() == 0.0
+    # a grid box the particles fill sparsely (two zones far apart): the table is stored, the same
+    far = BoxUnion((Box((0, 0, 0), (1, 1, 1)), Box((20, 20, 20), (21, 21, 21))))
+    ijk = PDBlock(PDZone(far, dx=0.25, E=1.0, m=2)).ijk
+    nf = find_neighbours(ijk, stencil_offsets(2.0))
+    assert nf.stored and not nf.complete
+    assert np.array_equal(nf.table, _brute_force_table(ijk, nf.offsets))
+
+
 @pytest.mark.parametrize("m", [2.0, 3.0, 4.0])
 def test_bonds_at_exactly_delta_are_included(m: float) -> None:
     # integer m: the axis neighbour at |o| = m is a bond, independent of round-off

@@ -64,6 +64,20 @@ def test_every_route_gives_the_kkt_solution(bar, route):
     assert np.linalg.norm(lam - lam0) <= 1e-6 * np.linalg.norm(lam0)
 
 
+def test_routes_and_output_read_the_neighbour_tables_by_rows(tmp_path):
+    """No route, and not the XDMF output, forms a PD zone's whole neighbour table (kept as the grid's
+    index map, its rows formed where they are read).
+    """
+    from dolfinx_pdcuf.io.xdmf import write_scene
+
+    model = pc.build(bar_scene("L9", m=3, dx=1.0).scene)
+    for name in routes.route_names():
+        sol = model.solve(route=name)
+        assert not any(b.neighbours.stored for b in model.hybrid.blocks), name
+    write_scene(sol, tmp_path)
+    assert not any(b.neighbours.stored for b in model.hybrid.blocks)
+
+
 def test_gmg_storage_sbaij_and_aij(bar):
     """The multigrid's levels as SBAIJ (default) or AIJ: the same solution; options SBAIJ cannot serve name the cure."""
     from dolfinx_pdcuf.coupling.multigrid import GMG_OPTIONS

@@ -386,9 +386,9 @@ def grow(
         for i, (mask, b) in enumerate(zip(breakable, model.blocks)):
             if mask is not None:
                 mk = np.asarray(mask, dtype=bool)
-                if mk.shape != b.neighbours.table.shape:
+                if mk.shape != b.neighbours.shape:
                     raise InputError(f"grow: breakable[{i}] has shape {mk.shape}, expected the neighbour table's "
-                                     f"{b.neighbours.table.shape} (particles x offsets) of PD zone {b.zone.name!r}.")
+                                     f"{b.neighbours.shape} (particles x offsets) of PD zone {b.zone.name!r}.")
                 allowed[i] = mk
     # the ranks' checks below read whole masks: only where there are ranks to compare
     distributed = model.comm.size > 1
@@ -402,7 +402,7 @@ def grow(
     def may_break(i: int, blk: Any) -> npt.NDArray[np.bool_]:
         """The bonds of block i that may break: not among tied particles, and ``breakable``."""
         t = tied[i]
-        ok = ~(t[:, None] & t[np.maximum(blk.neighbours.table, 0)])
+        ok = ~(t[:, None] & t[np.maximum(blk.neighbours.rows(slice(None)), 0)])
         return ok if allowed[i] is None else ok & allowed[i]
 
     def solve(m: HybridModel, step: int, k: int) -> HybridSolution:

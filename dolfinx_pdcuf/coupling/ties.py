@@ -42,10 +42,13 @@ face layer -0.1 % (keep) / +0.3 % (drop); volume layer one horizon thick -1.2 % 
 to the interface over mid-zone strain): 2.37 with the face layer, 1.06 with the volume layer
 (1.40 / 1.06 at delta = 2); nu in the zone changes by < 0.001.
 
-Lateral interfaces (a PD zone embedded in a beam whose section has a hole, S2/S3) are not
-handled yet: :func:`tied_particles` raises a clear error for them.
+:func:`tied_particles` (what a :class:`Tie` without explicit particles uses) finds end-face
+interfaces only and raises a clear error for a lateral one (a PD zone embedded in a beam whose
+section has a hole, S2/S3); scenes tie every interface, end faces and lateral faces alike, by
+the general rule of :func:`material_particles` (explicit particles of each Tie).
 
-Serial: everything is scipy on one process.
+Every rank builds the ties and B whole (scipy); the coupled system distributes their rows
+(:mod:`~dolfinx_pdcuf.coupling.system`).
 """
 
 from __future__ import annotations

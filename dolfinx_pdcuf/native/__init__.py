@@ -25,6 +25,8 @@ source, the compiler command and the index type; later processes load the cached
 * :func:`stencil_fill`: the rows of K^PD that copy a row template, written in one pass (the
   stencil assembly's second step); :func:`pattern_ids` forms, hashes, looks up and compares
   the neighbour patterns that pick the templates, in one pass (its first step).
+* :func:`grid_rows`: rows of a grid zone's neighbour table looked up in its index map (the
+  table is not stored; numpy's sum of the indices and gather took 3 - 4 times as long).
 * :func:`seq_sbaij`: a sequential PETSc SBAIJ matrix on the arrays of an upper-triangle CSR
   matrix, no copy (PETSc's ``MatCreateSeqSBAIJWithArrays``, which petsc4py does not wrap;
   called through ``ctypes`` and handed to petsc4py by its C API).
@@ -56,8 +58,8 @@ import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import CompilerError
 
-__all__ = ["RowWriter", "galerkin_rows", "gather_rows", "library_path", "pattern_ids", "product_rows", "seq_sbaij",
-           "stencil_fill", "triangle_split"]
+__all__ = ["RowWriter", "galerkin_rows", "gather_rows", "grid_rows", "library_path", "pattern_ids", "product_rows",
+           "seq_sbaij", "stencil_fill", "triangle_split"]
 
 _SOURCE = Path(__file__).with_name("rows.c")
 _FLAGS = ["-O3", "-std=c99", "-fPIC", "-shared"]
@@ -129,6 +131,7 @@ _ARGTYPES = {
     "stencil_fill": [_I64] + [_P] * 6 + [_I64, _P, _P],
     "pattern_ids": [_I64, _I64, _P, _P, _P, _I64, _I64, _P, _I64] + [_P] * 6,
     "triangle_split": [_I64, _P, _P, _P, _P, _P, _I64, _P, _P, _P],
+    "grid_rows": [_I64, _I64, _P, _P, _P, _P],
 }
 
 
@@ -655,6 +658,30 @@ def pattern_ids(tbl: npt.NDArray, rows: npt.NDArray, mark: npt.NDArray | None, z
         raise ValueError(f"pattern_ids: {mark.size} set labels do not cover the particles of the rows and their "
                          "neighbours")
     return (ids, hashes) if with_keys else ids
+
+
+def grid_rows(index_map: npt.NDArray[np.int32], lin: npt.NDArray[np.int64], shifts: npt.NDArray[np.int64]
+              ) -> npt.NDArray[np.int32]:
+    """Rows ``index_map[lin[r] + shifts[k]]`` (len(lin), len(shifts)) of a neighbour table, in one compiled pass.
+
+    Args:
+        index_map: The padded grid's particle index at every linear grid index (-1: none), int32.
+        lin: The linear grid index of each row's particle.
+        shifts: The linear shift of each stencil offset.
+
+    Raises:
+        ValueError: If some ``lin + shift`` falls outside the map (nothing is read there).
+    """
+    index_map = np.ascontiguousarray(index_map, dtype=np.int32)
+    lin = np.ascontiguousarray(lin, dtype=np.int64)
+    shifts = np.ascontiguousarray(shifts, dtype=np.int64)
+    out = np.empty((lin.size, shifts.size), dtype=np.int32)
+    if lin.size and shifts.size:
+        lo, hi = int(lin.min()) + int(shifts.min()), int(lin.max()) + int(shifts.max())
+        if lo < 0 or hi >= index_map.size:
+            raise ValueError(f"grid_rows: grid indices {lo} .. {hi} outside the index map of {index_map.size}")
+        _kernel("grid_rows", np.dtype(np.int32))(lin.size, shifts.size, *map(_ptr, (lin, shifts, index_map, out)))
+    return out
 
 
 @functools.cache

@@ -416,3 +416,23 @@ int64_t triangle_split(int64_t n_rows, IDX *cp, IDX *cj, double *cv, const IDX *
     tp[0] = 0;
     return w;
 }
+
+/*
+ * grid_rows: rows of a grid zone's neighbour table from its padded index map (peridynamics.bonds:
+ * the table is not stored). Row r holds map[lin[r] + shifts[k]] for every offset k: the particle at
+ * that grid point, -1 where there is none. The padding keeps every index inside the map (checked
+ * by the caller on lin and shifts).
+ *
+ * returns    the rows written (n)
+ */
+int64_t grid_rows(int64_t n, int64_t n_off, const int64_t *lin, const int64_t *shifts, const int32_t *map,
+                  int32_t *out)
+{
+    for (int64_t r = 0; r < n; ++r) {
+        const int32_t *m = map + lin[r];
+        int32_t *o = out + r * n_off;
+        for (int64_t k = 0; k < n_off; ++k)
+            o[k] = m[shifts[k]];
+    }
+    return n;
+}

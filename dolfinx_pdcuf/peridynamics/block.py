@@ -123,7 +123,7 @@ class PDBlock:
     def _cut_cracks(self, zone: PDZone, z: str) -> None:
         """Remove the bonds crossing the zone's cracks from ``neighbours`` (:mod:`.cracks`)."""
         pt = lambda p: tuple(round(float(v), 6) for v in p)  # noqa: E731
-        cut = np.zeros(self.intact_neighbours.table.shape, dtype=bool)
+        cut = np.zeros(self.intact_neighbours.shape, dtype=bool)
         for c in zone.cracks:  # a few cracks; each must cut something
             ci = cut_bonds(self.grid.x, self.intact_neighbours, zone.dx, (c,))
             if not ci.any():
@@ -177,10 +177,10 @@ class PDBlock:
             InputError: If the table does not belong to the block's particles and stencil, or
                 (``keep_families``) holds a bond this block does not have.
         """
-        if neighbours.table.shape != self.neighbours.table.shape or not np.array_equal(neighbours.offsets,
-                                                                                        self.neighbours.offsets):
-            raise InputError(f"with_neighbours: a table of shape {neighbours.table.shape} for PD zone "
-                             f"{self.zone.name!r}, expected {self.neighbours.table.shape} on the block's stencil.")
+        if neighbours.shape != self.neighbours.shape or not np.array_equal(neighbours.offsets,
+                                                                            self.neighbours.offsets):
+            raise InputError(f"with_neighbours: a table of shape {neighbours.shape} for PD zone "
+                             f"{self.zone.name!r}, expected {self.neighbours.shape} on the block's stencil.")
         families = (self.families if self.families is not None else self.neighbours) if keep_families else None
         if families is not None and np.any(neighbours.bond_mask & ~families.bond_mask):
             raise InputError(f"with_neighbours(keep_families=True): the table of PD zone {self.zone.name!r} has "

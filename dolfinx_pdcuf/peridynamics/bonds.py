@@ -14,12 +14,13 @@ Serial.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
+from dolfinx_pdcuf.native import grid_rows
+
+_ROWS = 1 << 14  # rows per block of the table formed at once (int32: 8 MB at 122 offsets)
 
 
 def stencil_offsets(m: float, rtol: float = 1e-9) -> npt.NDArray[np.int64]:
@@ -73,21 +74,112 @@ def partial_volume_factor(
     raise InputError(f"partial_volume_factor: rule = {rule!r}; expected 'none' or 'linear'.")
 
 
-@dataclass(frozen=True)
+class _IndexMap:
+    """The grid's padded index map: particle index or -1 at every linear grid index.
+
+    The neighbour at offset k of particle i is ``map[lin[i] + shifts[k]]``; the padding (the
+    stencil radius on every side) keeps every such index inside the map. Rows are looked up by
+    a compiled pass (:func:`~dolfinx_pdcuf.native.grid_rows`).
+    """
+
+    __slots__ = ("lin", "map", "shifts")
+
+    def __init__(self, ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64]) -> None:
+        n = ijk.shape[0]
+        r = int(np.abs(offsets).max())
+        shape = ijk.max(axis=0) + 1 + 2 * r
+        strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+        lin = (ijk + r) @ strides
+        if n > 1 and np.any(np.diff(lin) <= 0):
+            raise InputError("find_neighbours: grid indices must be unique and sorted lexicographically.")
+        if n >= np.iinfo(np.int32).max:
+            raise InputError(f"find_neighbours: {n} particles exceed the int32 index range.")
+        self.map = np.full(int(np.prod(shape)), -1, dtype=np.int32)
+        self.map[lin] = np.arange(n, dtype=np.int32)
+        self.lin = lin
+        self.shifts = offsets @ strides
+
+    def rows(self, sel: slice | npt.NDArray[np.integer]) -> npt.NDArray[np.int32]:
+        return grid_rows(self.map, self.lin[sel], self.shifts)
+
+
 class Neighbours:
     """Neighbour table of a grid zone (the stencil with a mask).
 
-    Attributes:
+    A table found on the grid (:func:`find_neighbours`) is not stored: its rows are formed
+    from the grid's index map when they are read (:meth:`rows`), a few bytes per grid point
+    instead of 4 bytes per stencil entry (the full S2's two zones: 44.5 MB of tables; a
+    10-million-particle zone with m = 3: 4.9 GB on every rank). The whole :attr:`table` is
+    formed and kept at its first use; the package's stiffness rows, surface factors and bond
+    counts read row blocks and never form it. A table with bonds removed
+    (:meth:`without_bonds`: cracks, broken bonds) is stored.
+
+    Args:
         offsets: Integer offsets (n_off, 3), lexicographically sorted, zero included.
         zero: Index of the zero offset in ``offsets``.
-        table: (N, n_off) int32: particle index of the neighbour of particle i at offset k,
-            -1 if there is none (outside the zone); ``table[:, zero]`` is i itself. For each
-            row the valid entries are increasing (particles are sorted like the offsets).
+        table: (N, n_off) int32 (see :attr:`table`); or None with ``index_map``.
+        index_map: The grid's index map (internal; :func:`find_neighbours`).
     """
 
-    offsets: npt.NDArray[np.int64] = field(repr=False)
-    zero: int
-    table: npt.NDArray[np.int32] = field(repr=False)
+    def __init__(self, offsets: npt.NDArray[np.int64], zero: int, table: npt.NDArray[np.int32] | None = None,
+                 index_map: _IndexMap | None = None) -> None:
+        if (table is None) == (index_map is None):
+            raise InputError("Neighbours: give the table or the grid's index map (find_neighbours), not both "
+                             "or neither.")
+        self.offsets = offsets
+        self.zero = int(zero)
+        self._table = table
+        self._map = index_map
+        self._n = int(table.shape[0] if table is not None else index_map.lin.shape[0])  # type: ignore[union-attr]
+
+    def __repr__(self) -> str:
+        return f"Neighbours(n_particles={self._n}, n_offsets={self.n_offsets}, stored={self.stored})"
+
+    @property
+    def table(self) -> npt.NDArray[np.int32]:
+        """(N, n_off) int32: particle index of the neighbour of particle i at offset k, -1 if
+        there is none (outside the zone); ``table[:, zero]`` is i itself. For each row the
+        valid entries are increasing (particles are sorted like the offsets). Formed and kept
+        at the first use when the table is not stored (:meth:`rows` forms row blocks only).
+        """
+        if self._table is None:
+            table = np.empty(self.shape, dtype=np.int32)
+            for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
+                table[s: s + _ROWS] = self.rows(slice(s, s + _ROWS))
+            self._table = table
+        return self._table
+
+    @property
+    def stored(self) -> bool:
+        """Whether the whole table is held (stored, or formed by a use of :attr:`table`)."""
+        return self._table is not None
+
+    @property
+    def complete(self) -> bool:
+        """True when the table is the grid stencil's itself (found on the grid, no bond removed);
+        False means unknown (a stored table may still be complete).
+        """
+        return self._map is not None
+
+    def rows(self, sel: slice | npt.ArrayLike) -> npt.NDArray[np.int32]:
+        """The table's rows ``sel`` (a slice or particle indices), (len, n_off) int32, without
+        forming the whole table; a new array unless the table is held (then ``table[sel]``).
+        """
+        if self._table is not None or self._map is None:
+            return self.table[sel]
+        if not isinstance(sel, slice):
+            sel = np.asarray(sel)
+        return self._map.rows(sel)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """The table's shape ``(N, n_off)``."""
+        return (self._n, self.n_offsets)
+
+    @property
+    def n_particles(self) -> int:
+        """Number of particles (rows of the table)."""
+        return self._n
 
     @property
     def n_offsets(self) -> int:
@@ -97,13 +189,18 @@ class Neighbours:
     @property
     def bond_mask(self) -> npt.NDArray[np.bool_]:
         """(N, n_off) True where a bond exists (the zero offset excluded)."""
-        mask = self.table >= 0
+        mask = np.empty(self.shape, dtype=bool)
+        for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
+            np.greater_equal(self.rows(slice(s, s + _ROWS)), 0, out=mask[s: s + _ROWS])
         mask[:, self.zero] = False
         return mask
 
     def n_bonds_per_particle(self) -> npt.NDArray[np.int64]:
         """Number of bonds of each particle."""
-        return (self.table >= 0).sum(axis=1) - 1
+        out = np.empty(self._n, dtype=np.int64)
+        for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
+            out[s: s + _ROWS] = (self.rows(slice(s, s + _ROWS)) >= 0).sum(axis=1) - 1
+        return out
 
     @property
     def n_bonds(self) -> int:
@@ -136,20 +233,26 @@ class Neighbours:
                 zero offset are ignored).
 
         Returns:
-            A new table (this one is not modified).
+            A new, stored table (this one is not modified, nor formed whole).
 
         Raises:
             InputError: If ``cut`` does not have the shape of the table.
         """
         cut = np.asarray(cut, dtype=bool)
-        if cut.shape != self.table.shape:
+        if cut.shape != self.shape:
             raise InputError(f"Neighbours.without_bonds: cut has shape {cut.shape}, expected the table's "
-                             f"{self.table.shape} (particles x offsets).")
+                             f"{self.shape} (particles x offsets).")
         cut = cut & self.bond_mask
         i, k = np.nonzero(cut)
-        table = self.table.copy()
+        if self._table is not None:
+            table = self._table.copy()
+        else:
+            table = np.empty(self.shape, dtype=np.int32)
+            for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
+                table[s: s + _ROWS] = self.rows(slice(s, s + _ROWS))
+        j = table[i, k]
         table[i, k] = -1
-        table[self.table[i, k], self.reverse[k]] = -1
+        table[j, self.reverse[k]] = -1
         return Neighbours(offsets=self.offsets, zero=self.zero, table=table)
 
 
@@ -165,24 +268,15 @@ def find_neighbours(ijk: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64]) 
         offsets: Stencil offsets from :func:`stencil_offsets`.
 
     Returns:
-        The neighbour table.
+        The neighbour table: kept as the index map, its rows formed when read
+        (:class:`Neighbours`); stored where the map would be larger than the table (a grid
+        box the particles fill sparsely).
     """
     ijk = np.asarray(ijk, dtype=np.int64)
-    n = ijk.shape[0]
-    r = int(np.abs(offsets).max())
-    shape = ijk.max(axis=0) + 1 + 2 * r
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    lin = (ijk + r) @ strides
-    if n > 1 and np.any(np.diff(lin) <= 0):
-        raise InputError("find_neighbours: grid indices must be unique and sorted lexicographically.")
-    if n >= np.iinfo(np.int32).max:
-        raise InputError(f"find_neighbours: {n} particles exceed the int32 index range.")
-    index_map = np.full(int(np.prod(shape)), -1, dtype=np.int32)
-    index_map[lin] = np.arange(n, dtype=np.int32)
-    shifts = offsets @ strides
-    table = np.empty((n, offsets.shape[0]), dtype=np.int32)
-    chunk = 1 << 16  # bounds the int64 temporary of the index arithmetic
-    for s in range(0, n, chunk):  # chunks of 65536 particles, vectorised inside
-        table[s: s + chunk] = index_map[lin[s: s + chunk, None] + shifts[None, :]]
+    offsets = np.asarray(offsets, dtype=np.int64)
     zero = int(np.flatnonzero(~offsets.any(axis=1))[0])
-    return Neighbours(offsets=offsets, zero=zero, table=table)
+    index_map = _IndexMap(ijk, offsets)
+    nbrs = Neighbours(offsets=offsets, zero=zero, index_map=index_map)
+    if index_map.map.size > nbrs.shape[0] * nbrs.shape[1]:  # a sparse box (zones far apart): the table is smaller
+        nbrs = Neighbours(offsets=offsets, zero=zero, table=nbrs.rows(slice(None)))
+    return nbrs

@@ -242,11 +242,12 @@ def offset_weights(
     return w
 
 
-def _row_sums(mask: npt.NDArray[np.bool_], vec: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """The product ``mask @ vec`` for a (N, n_off) boolean mask, in chunks to bound the float temporary."""
-    out = np.empty(mask.shape[0] if vec.ndim == 1 else (mask.shape[0], vec.shape[1]))
-    for s in range(0, mask.shape[0], _CHUNK):  # chunks of rows, vectorised inside
-        out[s: s + _CHUNK] = mask[s: s + _CHUNK].astype(np.float64) @ vec
+def _row_sums(nbrs: Neighbours, vec: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The product ``bond_mask @ vec`` (``vec`` zero at the zero offset), in chunks of the table's rows."""
+    n = nbrs.n_particles
+    out = np.empty(n if vec.ndim == 1 else (n, vec.shape[1]))
+    for s in range(0, n, _CHUNK):  # chunks of rows, vectorised inside
+        out[s: s + _CHUNK] = (nbrs.rows(slice(s, s + _CHUNK)) >= 0).astype(np.float64) @ vec
     return out
 
 
@@ -272,14 +273,13 @@ def surface_factors(
     """
     if method == "none":
         return None
-    mask = nbrs.bond_mask
     if method == "volume":
         b = np.where(np.arange(nbrs.n_offsets) == nbrs.zero, 0.0, beta)
-        return float(b.sum()) / _row_sums(mask, b)
+        return float(b.sum()) / _row_sums(nbrs, b)
     if method == "energy":
         q = np.array(make_pd_material(material).uniaxial_energy_weights(nbrs.offsets, weights), dtype=np.float64)
         q[nbrs.zero] = 0.0  # (n_off, 3)
-        return q.sum(axis=0)[None, :] / _row_sums(mask, q)
+        return q.sum(axis=0)[None, :] / _row_sums(nbrs, q)
     raise InputError(f"surface_factors: method = {method!r}; expected 'none', 'volume' or 'energy'.")
 
 
@@ -303,7 +303,7 @@ def bond_factors(
     """
     if method == "none" or factors is None:
         return None
-    tbl = nbrs.table[rows]
+    tbl = nbrs.rows(rows)
     if method == "volume":
         lam = factors
         return 0.5 * (lam[rows][:, None] + lam[tbl])

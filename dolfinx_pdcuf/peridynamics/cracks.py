@@ -312,8 +312,7 @@ def cut_bonds(
     """
     tri = crack_triangles(cracks) / dx
     xg = np.asarray(x, dtype=np.float64) / dx
-    tbl = nbrs.table
-    cut = np.zeros(tbl.shape, dtype=bool)
+    cut = np.zeros(nbrs.shape, dtype=bool)
     if tri.shape[0] == 0:
         return cut
     n, m, h = _triangle_frames(tri)
@@ -325,7 +324,7 @@ def cut_bonds(
         a = tri[t, 0]
         for s in range(0, near.size, _CHUNK):  # chunks of particles
             i = near[s: s + _CHUNK]
-            j = tbl[i]
+            j = nbrs.rows(i)
             valid = j >= 0
             valid[:, nbrs.zero] = False
             jj = np.where(valid, j, 0)
@@ -347,7 +346,7 @@ def cut_bonds(
     # both table entries of every cut bond (a bond is found from each of its ends, but the
     # tie-break could differ by round-off: make it symmetric)
     r, k = np.nonzero(cut)
-    cut[tbl[r, k], nbrs.reverse[k]] = True
+    cut[nbrs.rows(r)[np.arange(r.size), k], nbrs.reverse[k]] = True
     return cut
 
 
@@ -361,8 +360,8 @@ def damage(cracked: Neighbours, intact: Neighbours) -> npt.NDArray[np.float64]:
     Returns:
         phi (N,).
     """
-    if cracked.table.shape != intact.table.shape:
-        raise InputError(f"damage: tables of shapes {cracked.table.shape} and {intact.table.shape}; give the cut "
+    if cracked.shape != intact.shape:
+        raise InputError(f"damage: tables of shapes {cracked.shape} and {intact.shape}; give the cut "
                          "and the uncut table of the same particles.")
     n0 = intact.n_bonds_per_particle().astype(np.float64)
     n1 = cracked.n_bonds_per_particle().astype(np.float64)

@@ -44,11 +44,11 @@ def pd_strain(block, u: npt.ArrayLike, chunk: int = 1 << 14) -> npt.NDArray[np.f
     x = block.x
     if U.shape[0] != x.shape[0]:
         raise InputError(f"pd_strain: u has {U.shape[0]} particles' values, the block has {x.shape[0]}.")
-    table = block.neighbours.table
+    nbrs = block.neighbours
     vol = block.volume
     out = np.empty((x.shape[0], 6))
     for s in range(0, x.shape[0], chunk):
-        t = table[s:s + chunk]
+        t = nbrs.rows(slice(s, s + chunk))
         valid = t >= 0
         j = np.where(valid, t, 0)
         w = np.where(valid, vol[j], 0.0)

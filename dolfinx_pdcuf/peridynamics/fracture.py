@@ -216,9 +216,9 @@ def bond_stretch(block: PDBlock, u: npt.ArrayLike, neighbours: Neighbours | None
     n2 = np.einsum("kd,kd->k", o, o)
     n2[nb.zero] = 1.0
     w = o / (n2[:, None] * block.dx)  # xi / |xi|^2 in grid units
-    out = np.zeros(nb.table.shape)
+    out = np.zeros(nb.shape)
     for s in range(0, n, _CHUNK):  # chunks of rows, vectorised inside
-        t = nb.table[s: s + _CHUNK]
+        t = nb.rows(slice(s, s + _CHUNK))
         du = u3[np.maximum(t, 0)] - u3[s: s + _CHUNK, None, :]
         out[s: s + _CHUNK] = np.where(t >= 0, np.einsum("ikd,kd->ik", du, w), 0.0)
     out[:, nb.zero] = 0.0

@@ -377,7 +377,7 @@ def _position_aware_weights(
         Dense (N, n_off) weights (0 where there is no bond) and the (N,) mask of the particles
         that kept w.
     """
-    table = nb.table
+    table = nb.rows(slice(None))
     n, n_off = table.shape
     basis = _fourth_moments(nb.offsets)
     m2 = np.einsum("ij,ij->i", nb.offsets, nb.offsets).astype(np.float64)
@@ -467,7 +467,7 @@ def _ghost_gradients(
     o = nb.offsets.astype(np.float64)
     A = np.stack([o[:, a] for a in _FIT_LINEAR] + [o[:, a] * o[:, b] for a, b in _FIT_QUADRATIC], axis=1)
     AA = (A[:, :, None] * A[:, None, :]).reshape(-1, 81)  # the normal matrices are W @ AA
-    tbl = nb.table[rows]
+    tbl = nb.rows(rows)
     present = tbl >= 0
     present[:, nb.zero] = False
     W = np.where(present, w[None, :] * v[np.maximum(tbl, 0)], 0.0)
@@ -550,7 +550,7 @@ class LPSAssembly:
         o, nrm = _norms(nb.offsets)
         unit = o / nrm[:, None]
         self._unit = unit
-        table = nb.table
+        table = nb.rows(slice(None))
         mask = nb.bond_mask
         i, k = np.nonzero(mask)  # directed bonds, row-major: sorted by i, then by neighbour
         j = table[i, k].astype(np.int64)
@@ -558,7 +558,7 @@ class LPSAssembly:
         # the families that set the weights and m_i: broken bonds (stencil.families) only drop out
         fam = nb if stencil.families is None else stencil.families
         fi, fk = (i, k) if fam is nb else np.nonzero(fam.bond_mask)
-        fj = j if fam is nb else fam.table[fi, fk].astype(np.int64)
+        fj = j if fam is nb else fam.rows(slice(None))[fi, fk].astype(np.int64)
         ws = wp = cf.w[k]  # dilatation and pair weights of the directed bonds
         fw = cf.w[fk]  # the same on the families' bonds (for m_i)
         #: Particles whose family kept the nominal weights (position-aware surface; with the ghost
@@ -572,7 +572,7 @@ class LPSAssembly:
                 raise InputError(f"LPS surface 'ghost' with the zone's surface_correction = "
                                  f"{stencil.surface_method!r}: the ghost bonds complete the families already, a "
                                  "correction on top would count the surface twice. Use surface_correction='none'.")
-            gm = fam.table < 0  # every missing bond of the families: outside the zone, or cut (a crack face)
+            gm = fam.rows(slice(None)) < 0  # missing bonds of the families: outside the zone, or cut (a crack face)
             gm[:, nb.zero] = False
             rows = np.flatnonzero(gm.any(axis=1))
             # which families the fit spans (no solve: the fits themselves are made chunk by chunk in _ghost_rows)
@@ -693,7 +693,7 @@ class LPSAssembly:
                 for d in (a, b, c):
                     e[d] += 1
                 Z[6 + cubes.index(tuple(e)), a, 3 + q] += 1.0
-        table = nb.table
+        table = nb.rows(slice(None))
         cnt = np.diff(dptr)
         data, ind, nblk, owner = [], [], [], []
         for s0 in range(0, comp.size, _GHOST_CHUNK):  # chunks of families, vectorised inside

@@ -32,7 +32,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import PDOperator
 
@@ -42,20 +42,17 @@ _SYM = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 def lattice_is_complete(ijk: npt.NDArray[np.int64], nbrs: Neighbours) -> bool:
     """Whether the table holds every bond of the grid stencil among the particles (no bond removed).
 
-    Counts, in chunks of particles, the occupied stencil positions of the grid (an index map, as
-    :func:`.bonds.find_neighbours`) against the valid table entries; no second table is stored.
+    True at once for a table found on the grid (:attr:`.bonds.Neighbours.complete`); else the
+    valid entries are counted, block by block of rows, against those of the grid's own table
+    (:func:`.bonds.find_neighbours`, its rows formed per block, not stored).
     """
-    ijk = np.asarray(ijk, dtype=np.int64)
-    r = int(np.abs(nbrs.offsets).max())
-    shape = ijk.max(axis=0) + 1 + 2 * r
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    lin = (ijk + r) @ strides
-    occupied = np.zeros(int(np.prod(shape)), dtype=bool)
-    occupied[lin] = True
-    shifts = nbrs.offsets @ strides
-    chunk = 1 << 16
-    for s in range(0, lin.size, chunk):  # chunks of particles, vectorised inside
-        if occupied[lin[s: s + chunk, None] + shifts[None, :]].sum() != (nbrs.table[s: s + chunk] >= 0).sum():
+    if nbrs.complete:
+        return True
+    grid = find_neighbours(np.asarray(ijk, dtype=np.int64), nbrs.offsets)
+    chunk = 1 << 14
+    for s in range(0, nbrs.n_particles, chunk):  # blocks of rows, vectorised inside
+        rows = slice(s, s + chunk)
+        if (grid.rows(rows) >= 0).sum() != (nbrs.rows(rows) >= 0).sum():
             return False
     return True
 
@@ -144,7 +141,7 @@ class StencilOperator:
         chunk = 1 << 15
         for s in range(0, self.n, chunk):  # chunks of rows; offsets vectorised per chunk
             rows = slice(s, min(s + chunk, self.n))
-            tbl = nbrs.table[rows]
+            tbl = nbrs.rows(rows)
             mask = tbl >= 0
             mask[:, nbrs.zero] = False
             G = bond_factors(self._method, self._surface, nbrs, rows)

@@ -95,7 +95,7 @@ def assemble_bsr(
     Returns:
         The symmetric positive semidefinite stiffness (3N x 3N, interleaved dofs 3 i + c).
     """
-    table = nbrs.table
+    table = nbrs.rows(slice(None))  # the whole table, for this call only
     n, n_off = table.shape
     present = table >= 0  # includes the diagonal entry (zero offset)
     counts = present.sum(axis=1)
@@ -384,8 +384,7 @@ class StencilRows:
         surface: npt.NDArray[np.float64] | None = None,
         dropped: npt.ArrayLike | Sequence[npt.ArrayLike] | None = None,
     ) -> None:
-        table = nbrs.table
-        n, n_off = table.shape
+        n, n_off = nbrs.shape
         blocks = np.asarray(blocks, dtype=np.float64)
         if blocks.shape != (n_off, 3, 3):
             raise InputError(f"assemble_csr_rows: blocks of shape {blocks.shape}, expected ({n_off}, 3, 3), one 3x3 "
@@ -414,7 +413,7 @@ class StencilRows:
         for s in range(0, n_rows, step1):  # chunks of rows, vectorised inside
             e = min(s + step1, n_rows)
             idx = self._chunk_rows(s, e)
-            tbl = table[idx]
+            tbl = nbrs.rows(idx)
             if templates is not None:
                 t = tid[s:e] = templates.ids(tbl, self._mark, self._particles(s, e))
                 if t.min() >= 0:
@@ -460,7 +459,7 @@ class StencilRows:
         bit as the whole: 1 where a template serves every row, else the particles of a chunk of the vectorised
         path (whose products round as the chunk's size has them; other pieces agree to round-off).
         """
-        n_off = self._nbrs.table.shape[1]
+        n_off = self._nbrs.n_offsets
         if self._templates is not None and (self._n_rows == 0 or self._tid.min() >= 0):
             return 1
         return max(1, _CSR_ENTRIES // (9 * n_off))
@@ -497,8 +496,8 @@ class StencilRows:
         if data.shape != (need,) or indices.shape != (need,):
             raise InputError(f"StencilRows.fill: data and indices of {need} entries needed, got {data.shape} and "
                              f"{indices.shape}.")
-        table, z, blocks = self._nbrs.table, self._nbrs.zero, self._blocks
-        n_off = table.shape[1]
+        nbrs, z, blocks = self._nbrs, self._nbrs.zero, self._blocks
+        n_off = nbrs.n_offsets
         templates, tid, start = self._templates, self._tid, self._start
         if particles is not None:  # the rows of these particles, their entries from 0
             tid, start = tid[first:last], start[3 * first: 3 * last + 1] - start[3 * first]
@@ -519,7 +518,7 @@ class StencilRows:
             if templates is not None and tid[s:e].min() >= 0:
                 continue  # written above
             idx = self._chunk_rows(first + s, first + e)
-            tbl = table[idx]
+            tbl = nbrs.rows(idx)
             keep = self._kept(idx, tbl)
             bond = keep.copy()
             bond[:, z] = False
@@ -600,14 +599,15 @@ def diagonal_blocks(
     Returns:
         The diagonal blocks, as in :func:`assemble_bsr`.
     """
-    n, n_off = nbrs.table.shape
-    bond = nbrs.bond_mask
+    n, n_off = nbrs.shape
     pos9 = blocks.reshape(n_off, 9)
     diag = np.empty((n, 9))
     for s in range(0, n, _CHUNK):  # chunks of rows, vectorised inside
         rows = slice(s, min(s + _CHUNK, n))
+        bond = nbrs.rows(rows) >= 0
+        bond[:, nbrs.zero] = False
         G = bond_factors(surface_method, surface, nbrs, rows)
-        w = bond[rows].astype(np.float64) if G is None else np.where(bond[rows], G, 0.0)
+        w = bond.astype(np.float64) if G is None else np.where(bond, G, 0.0)
         diag[rows] = w @ pos9
     return diag.reshape(n, 3, 3)
 

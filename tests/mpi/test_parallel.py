@@ -86,6 +86,16 @@ def test_s1_with_a_ghost_completed_lps_zone_matches_serial(route: str) -> None:
              route, 1e-10)
 
 
+def test_no_rank_forms_a_whole_neighbour_table() -> None:
+    """On N ranks as on one, a route's solve reads the PD zones' neighbour tables by rows (formed from the
+    grid's index map a block at a time where they are read): no rank holds a whole table.
+    """
+    model = build(bar_scene("L9").scene, WORLD)
+    for route in ("kkt", "condensed-gmg"):
+        model.solve(route=route)
+        assert not any(b.neighbours.stored for b in model.hybrid.blocks), route
+
+
 def test_the_system_is_distributed_by_rows() -> None:
     """Each rank holds only its own rows of K, and together they are all of them, once."""
     model = build(bar_scene("L9").scene, WORLD).hybrid
