@@ -20,7 +20,7 @@ import numpy.typing as npt
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.native import grid_rows
 
-_ROWS = 1 << 14  # rows per block of the table formed at once (int32: 8 MB at 122 offsets)
+_ROWS = 1 << 14  # rows per block of the bond mask and counts (int32 rows: 8 MB at 123 offsets)
 
 
 def stencil_offsets(m: float, rtol: float = 1e-9) -> npt.NDArray[np.int64]:
@@ -107,9 +107,10 @@ class Neighbours:
     """Neighbour table of a grid zone (the stencil with a mask).
 
     A table found on the grid (:func:`find_neighbours`) is not stored: its rows are formed
-    from the grid's index map when they are read (:meth:`rows`), a few bytes per grid point
-    instead of 4 bytes per stencil entry (the full S2's two zones: 44.5 MB of tables; a
-    10-million-particle zone with m = 3: 4.9 GB on every rank). The whole :attr:`table` is
+    from the grid's index map when they are read (:meth:`rows`), 4 bytes per point of the
+    padded grid box and 8 per particle (its linear grid index) instead of 4 bytes per stencil
+    entry (the full S2's two zones: 44.5 MB of tables; a 10-million-particle zone with m = 3:
+    4.9 GB on every rank). The whole :attr:`table` is
     formed and kept at its first use; the package's stiffness rows, surface factors and bond
     counts read row blocks and never form it. A table with bonds removed
     (:meth:`without_bonds`: cracks, broken bonds) is stored.
@@ -143,10 +144,7 @@ class Neighbours:
         at the first use when the table is not stored (:meth:`rows` forms row blocks only).
         """
         if self._table is None:
-            table = np.empty(self.shape, dtype=np.int32)
-            for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
-                table[s: s + _ROWS] = self.rows(slice(s, s + _ROWS))
-            self._table = table
+            self._table = self._map.rows(slice(None))  # type: ignore[union-attr]
         return self._table
 
     @property
@@ -244,12 +242,7 @@ class Neighbours:
                              f"{self.shape} (particles x offsets).")
         cut = cut & self.bond_mask
         i, k = np.nonzero(cut)
-        if self._table is not None:
-            table = self._table.copy()
-        else:
-            table = np.empty(self.shape, dtype=np.int32)
-            for s in range(0, self._n, _ROWS):  # blocks of rows, vectorised inside
-                table[s: s + _ROWS] = self.rows(slice(s, s + _ROWS))
+        table = self._table.copy() if self._table is not None else self.rows(slice(None))
         j = table[i, k]
         table[i, k] = -1
         table[j, self.reverse[k]] = -1
