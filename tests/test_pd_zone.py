@@ -104,6 +104,14 @@ def test_neighbour_rows_formed_from_the_grid() -> None:
     nf = find_neighbours(ijk, stencil_offsets(2.0))
     assert nf.stored and not nf.complete
     assert np.array_equal(nf.table, _brute_force_table(ijk, nf.offsets))
+    # a table that does not fit its offsets, or no table at all, is refused where it enters
+    Nb = type(nb)
+    for table, match in ((ref[:, :5], r"expected \(N, 123\) int32"), (ref.astype(np.int64), "dtype int64"),
+                         (None, "not both or neither")):
+        with pytest.raises(InputError, match=match):
+            Nb(offsets=nb.offsets, zero=nb.zero, table=table)
+    with pytest.raises(InputError, match="index of the zero offset"):
+        Nb(offsets=nb.offsets, zero=nb.n_offsets, table=ref)
 
 
 @pytest.mark.parametrize("m", [2.0, 3.0, 4.0])

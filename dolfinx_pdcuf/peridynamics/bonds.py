@@ -127,6 +127,14 @@ class Neighbours:
         if (table is None) == (index_map is None):
             raise InputError("Neighbours: give the table or the grid's index map (find_neighbours), not both "
                              "or neither.")
+        offsets = np.asarray(offsets)
+        if offsets.ndim != 2 or offsets.shape[1] != 3 or not 0 <= int(zero) < offsets.shape[0]:
+            raise InputError(f"Neighbours: offsets of shape {offsets.shape} with zero = {zero}; expected (n_off, 3) "
+                             "stencil offsets (stencil_offsets) and the index of the zero offset among them.")
+        if table is not None and (table.ndim != 2 or table.shape[1] != offsets.shape[0] or table.dtype != np.int32):
+            raise InputError(f"Neighbours: a table of shape {table.shape} and dtype {table.dtype} for "
+                             f"{offsets.shape[0]} offsets; expected (N, {offsets.shape[0]}) int32, one column per "
+                             "offset.")
         self.offsets = offsets
         self.zero = int(zero)
         self._table = table
