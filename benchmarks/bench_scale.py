@@ -507,8 +507,9 @@ def part3(costs: dict) -> None:
           f"{(c_asm + c_cond + c_mg + its * c_it) * N:.0f} s. What the projection leaves out: the present code "
           "builds the scene (the particles' positions, grid indices, volumes and surface factors and each zone's "
           "grid index map, 70 - 95 bytes per particle: 0.7 - 0.95 GB at 10 M; the neighbour tables are formed "
-          "by rows where they are read, not stored), B, Z and the prolongations whole on every rank (O(N) time "
-          "and memory per rank), and the coarse-level factorisation, whose size the hierarchy sets.")
+          "by rows where they are read, not stored), B, Z and the multigrid levels' nodes and dofs whole on "
+          "every rank (O(N) time and memory per rank; of the prolongations a rank forms only its own and its "
+          "ghost columns' rows), and the coarse-level factorisation, whose size the hierarchy sets.")
 
 
 #: The per-particle costs of part 3: (name, keys of the solve's times summed, per CG iteration).

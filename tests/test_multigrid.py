@@ -95,6 +95,31 @@ def test_grid_prolongation_rejects_bad_input():
         grid_prolongation(np.zeros((4, 3), dtype=int), min_nodes=2)
 
 
+def test_prolongation_rows_formed_on_demand_equal_the_whole(thin_model):
+    """A LevelProlongation's rows of any dofs, in any order, are those rows of the whole matrix to the bit
+    (the PD blocks formed from the grid rule, the FE block held); rows outside it are refused.
+    """
+    from dolfinx_pdcuf.coupling.multigrid import LevelProlongation, hybrid_prolongation_rows
+
+    _, model = thin_model
+    Ls, _ = hybrid_prolongation_rows(model.hybrid, coarse_pd_dofs=1000)
+    Ps, _ = hybrid_prolongations(model.hybrid, coarse_pd_dofs=1000)
+    rng = np.random.default_rng(3)
+    for L, P in zip(Ls, Ps):
+        assert isinstance(L, LevelProlongation) and L.shape == P.shape
+        whole = L.rows()
+        for name in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(whole, name), getattr(P, name))
+        sel = rng.choice(P.shape[0], size=P.shape[0] // 3, replace=False)  # PD and FE rows, unsorted
+        got, ref = L.rows(sel), sp.csr_array(P[sel])
+        assert got.shape == ref.shape
+        for name in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        assert L.rows(np.empty(0, dtype=np.int64)).shape == (0, P.shape[1])
+        with pytest.raises(ValueError, match="outside"):
+            L.rows([P.shape[0]])
+
+
 def test_hybrid_prolongations_rows_and_levels(thin_model):
     """On the condensed dofs: right shapes, rows sum to one (also next to the tied layer), FE identity."""
     _, model = thin_model

@@ -67,10 +67,15 @@ So (2, 2) is the default, and the others are a choice to measure on one's own mo
 PETSc's options ``mg_levels_ksp_max_it`` (every level) and ``mg_levels_<l>_ksp_max_it``
 (level l, 0 the coarsest) still override it.
 
-The prolongations are grid arithmetic on replicated data (every rank builds them); on N
-ranks :meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid` distributes them and the
-Galerkin products by rows. :func:`mg_setup` and :func:`condensed_mg_setup` are the serial
-path (scipy matrices handed to PETSc), used by crack growth.
+The prolongations are grid arithmetic on replicated data (the levels' nodes and dofs, which
+every rank finds): :func:`hybrid_prolongation_rows` gives each as a
+:class:`LevelProlongation`, which forms the rows asked for, so that on N ranks
+:meth:`~dolfinx_pdcuf.coupling.system.CoupledSystem.multigrid` forms only each rank's rows and
+those of the ghost columns its rows of the Galerkin products read (no rank holds a whole
+prolongation: on the full S2 the first one is 10.7 MB, and a copy of it in the PETSc order was
+held beside it on N ranks). :func:`hybrid_prolongations` gives the whole matrices.
+:func:`mg_setup` and :func:`condensed_mg_setup` are the serial path (scipy matrices handed to
+PETSc) for a condensed matrix at hand; the routes and crack growth use the distributed one.
 """
 
 from __future__ import annotations
@@ -89,7 +94,7 @@ import scipy.sparse.linalg
 
 from dolfinx_pdcuf.cuf.expansions import taylor_exponents
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.linalg import block_diag_csr
+from dolfinx_pdcuf.linalg import block_diag_csr, stack_rows
 from dolfinx_pdcuf.native import galerkin_rows
 from dolfinx_pdcuf.progress import logger as _log
 
@@ -115,8 +120,8 @@ class CondensedLayout(Protocol):
         """The map Z (``u = Z v``, num_dofs x n_indep) and the global indices of the independent dofs v."""
 
 __all__ = ["FE_COARSE_DEFAULT", "FE_COARSE_SPACES", "FE_COARSE_STEP_DEFAULT", "GMG_OPTIONS", "SMOOTHING", "GridLevel",
-           "condensed_mg_setup", "galerkin_operators", "galerkin_product", "grid_prolongation", "hybrid_prolongations",
-           "mg_setup", "multigrid_options", "CondensedLayout"]
+           "LevelProlongation", "condensed_mg_setup", "galerkin_operators", "galerkin_product", "grid_prolongation",
+           "hybrid_prolongation_rows", "hybrid_prolongations", "mg_setup", "multigrid_options", "CondensedLayout"]
 
 #: Options of the GMG-preconditioned condensed solve (names without the KSP prefix); the
 #: level count, the interpolations and the sweeps of each level (:data:`SMOOTHING`) come from
@@ -400,47 +405,86 @@ def _coarsen_fe(section: Any, space: _FESpace, kind: str | None) -> tuple[sp.csr
     return sp.csr_array(Pc[:, kept].tocsr()), _FESpace(name, Mc, degree, nodes, ukey[kept], V)
 
 
-def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], GridLevel]:
-    """The PD blocks of the prolongation from the next coarser level to ``level``, and that
-    coarser level (with the FE dofs of ``level``).
+def _pd_entries(ijk: npt.NDArray[np.int64], d: npt.NDArray[np.int64], min_nodes: int
+                ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64],
+                           tuple[bool, bool, bool]]:
+    """The entries of the PD prolongation rows of dofs ``d`` (``3 node + component`` of the level's nodes ``ijk``).
+
+    The parents of the dofs' nodes, at the dof level (the same component of each parent): per
+    row its weights and coarse keys ``3 * node key + component`` (in the order of the rows of a
+    sorted CSR, the parents in increasing key), the entries per row, the coarse grid's extent
+    and which directions are coarsened. The entries of kron(grid_prolongation(ijk), I_3)[d],
+    formed without the Kronecker product or the row selection.
     """
-    blocks: list[sp.csr_array] = []
+    node, comp = d // 3, d % 3
+    unodes = np.unique(node)
+    rows, keys, w, cspan, fl = _grid_parents(ijk, min_nodes, unodes)
+    # per node its entries: start and count; per dof the entries of its node
+    nstart = np.searchsorted(rows, np.arange(unodes.size + 1))
+    at = np.searchsorted(unodes, node)
+    cnt = (nstart[1:] - nstart[:-1])[at]
+    e = np.repeat(nstart[:-1][at] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+    return w[e], 3 * keys[e] + np.repeat(comp, cnt), cnt, cspan, fl
+
+
+class _PDRows:
+    """One PD block of a prolongation, its rows formed on demand for any of the level's dofs.
+
+    Holds the level's nodes and dofs and the coarse dofs' keys (sorted: a coarse dof's column
+    is its position among them), not the matrix: :meth:`rows` forms the rows asked for, the
+    same to the bit as those rows of the whole (:func:`_pd_entries`).
+    """
+
+    __slots__ = ("dofs", "ijk", "min_nodes", "used")
+
+    def __init__(self, ijk: npt.NDArray[np.int64], dofs: npt.NDArray[np.int64], min_nodes: int,
+                 used: npt.NDArray[np.int64]) -> None:
+        self.ijk, self.dofs, self.min_nodes, self.used = ijk, dofs, min_nodes, used
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.dofs.size), int(self.used.size))
+
+    def rows(self, sel: npt.NDArray[np.int64] | None = None) -> sp.csr_array:
+        """The rows of the block's dofs at positions ``sel`` (all if None), in that order."""
+        d = self.dofs if sel is None else self.dofs[sel]
+        if d.size == 0:
+            return sp.csr_array((0, self.used.size))
+        w, ckey, cnt, _, _ = _pd_entries(self.ijk, d, self.min_nodes)
+        indptr = np.concatenate([[0], np.cumsum(cnt)])
+        return sp.csr_array((w, np.searchsorted(self.used, ckey), indptr), shape=(d.size, self.used.size))
+
+
+def _coarsen_pd_rows(level: GridLevel, min_nodes: int) -> tuple[list[_PDRows], GridLevel]:
+    """The PD blocks of the prolongation from the next coarser level to ``level`` (their rows on
+    demand, :class:`_PDRows`), and that coarser level (with the FE dofs of ``level``).
+
+    The coarse dofs are the parents that some dof of the level has; they are numbered in the
+    order of their keys, found by marking the coarse grid's box (a sparse box, a zone far from
+    a grid block: sorted keys instead).
+    """
+    blocks: list[_PDRows] = []
     nodes: list[npt.NDArray[np.int64]] = []
     dofs: list[npt.NDArray[np.int64]] = []
     flags: list[tuple[bool, bool, bool]] = []
     for ijk, d in zip(level.pd_nodes, level.pd_dofs):
         if d.size == 0:  # a block without free dofs (every particle tied) stays empty
-            blocks.append(sp.csr_array((0, 0)))
+            blocks.append(_PDRows(ijk, d, min_nodes, np.empty(0, dtype=np.int64)))
             nodes.append(ijk[:0])
             dofs.append(d)
             flags.append((False, False, False))
             continue
-        # the parents of the nodes of the level's dofs, at the dof level (3 node + component: the same
-        # component of each parent); coarse dofs without a row dropped. Entries and numbering are those
-        # of kron(grid_prolongation(ijk), I_3)[d] without its unused columns, formed without the
-        # Kronecker product, the row selection or a sort (the coarse grid's box is marked instead)
-        node, comp = d // 3, d % 3
-        unodes = np.unique(node)
-        rows, keys, w, cspan, fl = _grid_parents(ijk, min_nodes, unodes)
-        # per node its entries: start and count; per dof the entries of its node
-        nstart = np.searchsorted(rows, np.arange(unodes.size + 1))
-        at = np.searchsorted(unodes, node)
-        cnt = (nstart[1:] - nstart[:-1])[at]
-        e = np.repeat(nstart[:-1][at] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
-        ckey = 3 * keys[e] + np.repeat(comp, cnt)
+        _, ckey, _, cspan, fl = _pd_entries(ijk, d, min_nodes)
         box = 3 * int(np.prod(cspan))
         if box <= 16 * ckey.size + 1024:  # mark the coarse grid's dofs
             mark = np.zeros(box, dtype=bool)
             mark[ckey] = True
             used = np.flatnonzero(mark)
-            number = np.cumsum(mark, dtype=np.int64) - 1
-            cols = number[ckey]
-            del mark, number
+            del mark
         else:  # a sparse box (a zone far from a grid block): sorted keys instead
-            used, cols = np.unique(ckey, return_inverse=True)
-            cols = cols.ravel()
-        indptr = np.concatenate([[0], np.cumsum(cnt)])
-        blocks.append(sp.csr_array((w[e], cols, indptr), shape=(d.size, used.size)))
+            used = np.unique(ckey)
+        del ckey
+        blocks.append(_PDRows(ijk, d, min_nodes, used))
         cnode = used // 3
         keep_node = np.concatenate([[True], cnode[1:] != cnode[:-1]])
         cn_keys = cnode[keep_node]  # the coarse nodes that keep a dof, ascending
@@ -451,12 +495,78 @@ def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], G
     return blocks, GridLevel(tuple(nodes), tuple(dofs), level.n_fe, tuple(flags), level.fe_spaces)
 
 
+def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], GridLevel]:
+    """The PD blocks of the prolongation from the next coarser level to ``level`` (whole), and
+    that coarser level (with the FE dofs of ``level``): :func:`_coarsen_pd_rows`, every row formed.
+    """
+    blocks, coarse = _coarsen_pd_rows(level, min_nodes)
+    return [b.rows() for b in blocks], coarse
+
+
+class LevelProlongation:
+    """A prolongation of the hierarchy (:func:`hybrid_prolongation_rows`) whose rows are formed on demand.
+
+    ``diag(PD blocks..., FE block)``: the PD blocks hold the grid rule, not the matrix
+    (:class:`_PDRows`), the FE block is small and held. A rank forms only the rows it reads
+    (its own dofs' and its ghosts'), not the whole prolongation, which every rank held before:
+    on the full S2 10.7 MB for the first level, and a copy in the PETSc order beside it on N ranks.
+
+    Attributes:
+        shape: ``(fine dofs, coarse dofs)``.
+    """
+
+    def __init__(self, parts: Sequence[_PDRows | sp.csr_array]) -> None:
+        self._parts = list(parts)
+        self._r0 = np.cumsum([0] + [p.shape[0] for p in self._parts])
+        self._c0 = np.cumsum([0] + [p.shape[1] for p in self._parts])
+        self.shape = (int(self._r0[-1]), int(self._c0[-1]))
+
+    def rows(self, sel: npt.ArrayLike | None = None) -> sp.csr_array:
+        """The rows ``sel`` (fine dofs, any order; all if None) as CSR, the same to the bit as those of the whole."""
+        whole = [(p.rows() if isinstance(p, _PDRows) else p) for p in self._parts] if sel is None else None
+        if whole is not None:
+            return block_diag_csr(whole)
+        sel = np.asarray(sel, dtype=np.int64).ravel()
+        if sel.size and (sel.min() < 0 or sel.max() >= self.shape[0]):
+            raise ValueError(f"LevelProlongation.rows: rows outside [0, {self.shape[0]})")
+        order = np.argsort(sel, kind="stable")
+        s = sel[order]
+        pieces = []
+        for b, part in enumerate(self._parts):
+            i0, i1 = np.searchsorted(s, [self._r0[b], self._r0[b + 1]])
+            loc = s[i0:i1] - self._r0[b]
+            M = part.rows(loc) if isinstance(part, _PDRows) else sp.csr_array(part[loc])
+            pieces.append((M, int(self._c0[b])))
+        out = stack_rows(pieces, self.shape[1])
+        if np.any(order != np.arange(order.size)):  # back to the order asked for
+            inv = np.empty_like(order)
+            inv[order] = np.arange(order.size)
+            out = sp.csr_array(out[inv])
+        return out
+
+
 def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
                          min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None,
                          fe_coarse: str | None = FE_COARSE_DEFAULT,
                          fe_coarse_step: int | None = FE_COARSE_STEP_DEFAULT,
                          ) -> tuple[list[sp.csr_array], list[GridLevel]]:
-    """The GMG prolongations of the condensed system of a coupled model.
+    """The GMG prolongations of the condensed system of a coupled model, as matrices.
+
+    :func:`hybrid_prolongation_rows` (the same arguments) with every row formed; the
+    distributed multigrid forms only each rank's rows instead.
+    """
+    Ps, levels = hybrid_prolongation_rows(model, max_levels=max_levels, coarse_pd_dofs=coarse_pd_dofs,
+                                          min_nodes=min_nodes, indep=indep, fe_coarse=fe_coarse,
+                                          fe_coarse_step=fe_coarse_step)
+    return [P.rows() for P in Ps], levels
+
+
+def hybrid_prolongation_rows(model: CondensedLayout, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
+                             min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None,
+                             fe_coarse: str | None = FE_COARSE_DEFAULT,
+                             fe_coarse_step: int | None = FE_COARSE_STEP_DEFAULT,
+                             ) -> tuple[list[LevelProlongation], list[GridLevel]]:
+    """The GMG prolongations of the condensed system of a coupled model, their rows formed on demand.
 
     Level 0 is the condensed system's own dof set, in the order of
     :meth:`HybridModel.condensation` (free PD dofs block by block, then the unsupported FE
@@ -481,8 +591,9 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
             last step takes it).
 
     Returns:
-        The prolongations ``P_l`` (fine to coarse order: ``P_0`` maps level 1 to level 0) and
-        the levels (fine first).
+        The prolongations ``P_l`` (fine to coarse order: ``P_0`` maps level 1 to level 0;
+        :class:`LevelProlongation`: ``P.rows(dofs)`` the rows of some fine dofs, ``P.rows()``
+        all) and the levels (fine first).
 
     Raises:
         InputError: If ``max_levels < 2``, ``fe_coarse`` names an unknown space,
@@ -521,16 +632,16 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
                       names)
     # the PD hierarchy, the FE dofs kept
     levels = [level]
-    pd_blocks: list[list[sp.csr_array]] = []
+    pd_blocks: list[list[_PDRows | sp.csr_array]] = []
     while len(levels) < max_levels and level.n_pd > coarse_pd_dofs:
-        blocks, coarse = _coarsen_pd(level, min_nodes)
+        blocks, coarse = _coarsen_pd_rows(level, min_nodes)
         if coarse.size >= level.size:  # nothing left to coarsen
             break
         pd_blocks.append(blocks)
         levels.append(coarse)
         level = coarse
     if not pd_blocks:
-        blocks, coarse = _coarsen_pd(level, min_nodes)
+        blocks, coarse = _coarsen_pd_rows(level, min_nodes)
         pd_blocks.append(blocks)
         levels.append(coarse)
     # the FE coarse space at one step
@@ -554,7 +665,7 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
     Ps = []
     for lvl, (blocks, fe) in enumerate(zip(pd_blocks, fe_blocks)):
         fe = sp.csr_array(sp.identity(levels[lvl].n_fe, format="csr")) if fe is None else fe
-        Ps.append(block_diag_csr([*blocks, fe]))
+        Ps.append(LevelProlongation([*blocks, fe]))
     return Ps, levels
 
 

@@ -678,7 +678,11 @@ class CoupledSystem:
         Args:
             A_rows: This rank's rows of the fine operator (natural columns, a :class:`SplitRows`
                 or a :class:`TriangleRows`).
-            P: The prolongation (replicated, fine x coarse, natural numbering).
+            P: The prolongation (fine x coarse, natural numbering): a matrix (every rank holds
+                it whole) or a :class:`~dolfinx_pdcuf.coupling.multigrid.LevelProlongation`,
+                of which each rank forms only the rows it reads (its own dofs' and, for a
+                :class:`SplitRows` or :class:`TriangleRows`, those of the columns of other
+                ranks' dofs its rows hold).
             fine: The fine level's layout.
             split: On more than one rank, give the coarse rows as PETSc holds them
                 (:class:`SplitRows`, :func:`owned_rows_summed`).
@@ -697,18 +701,29 @@ class CoupledSystem:
         """
         from dolfinx_pdcuf.coupling.multigrid import galerkin_product
 
-        Pc = sp.csc_array(P)
-        Pc.sort_indices()
-        coarse = DofLayout(self.comm, fine.owner[Pc.indices[Pc.indptr[:-1]]])
-        del Pc  # a copy of all of P: not held through the product
-        Po = self.rows_of(P, fine) if P_rows is None else P_rows  # the prolongation rows of this rank's dofs
+        by_rows = hasattr(P, "rows") and not sp.issparse(P)  # a LevelProlongation: rows formed on demand
+        if P_rows is not None:
+            Po = P_rows
+        else:  # the prolongation rows of this rank's dofs
+            Po = P.rows(fine.owned) if by_rows else self.rows_of(P, fine)
+        coarse = DofLayout(self.comm, fine.owner[self._first_fine_rows(P, Po, fine, by_rows)])
 
-        def petsc_order() -> sp.csr_array:
-            """P's rows in the PETSc order of the fine dofs (on one rank the natural order: Po)."""
-            return Po if self.comm.size == 1 else sp.csr_array(P[fine.natural])
+        def petsc_order(cols: npt.NDArray[np.integer]) -> sp.csr_array:
+            """P's rows in the PETSc order of the fine dofs (on one rank the natural order: Po); from a
+            LevelProlongation only this rank's and those of the PETSc columns ``cols``, the others empty.
+            """
+            if self.comm.size == 1:
+                return Po
+            if not by_rows:
+                return sp.csr_array(P[fine.natural])
+            return _rows_in_petsc_order(P, Po, fine, cols)
 
         if isinstance(A_rows, TriangleRows):
-            return self._galerkin_from_upper(A_rows, Po, petsc_order(), fine, coarse, row_sums), coarse
+            return self._galerkin_from_upper(A_rows, Po, petsc_order(A_rows.ghost.indices), fine, coarse,
+                                             row_sums), coarse
+        if by_rows and (self.comm.size == 1 or not isinstance(A_rows, SplitRows)):
+            # a CSR of natural columns reads P in any row: P whole (on one rank Po is all of it)
+            P = Po if self.comm.size == 1 else P.rows()
         if self.comm.size == 1:
             return galerkin_product(A_rows, P), coarse
         if isinstance(A_rows, SplitRows):
@@ -716,11 +731,34 @@ class CoupledSystem:
             # this rank's dofs (the rows of Po), the off-diagonal block's PETSc indices
             pairs = [(A_rows.diag, Po)]
             if A_rows.off.nnz:
-                pairs.append((A_rows.off, petsc_order()))
+                pairs.append((A_rows.off, petsc_order(A_rows.off.indices)))
             C = galerkin_rows(sp.csr_array(Po.T), pairs, P.shape[1])  # both parts summed in one pass
         else:
             C = galerkin_product(A_rows, P, Po)
         return owned_rows_summed(C, coarse, split=split), coarse
+
+    def _first_fine_rows(self, P: Any, Po: sp.csr_array, fine: DofLayout, by_rows: bool) -> npt.NDArray[np.int64]:
+        """Per coarse dof the first fine dof (natural) it interpolates to: the rank owning it owns the coarse dof.
+
+        From the whole P, or (``by_rows``) the smallest among each rank's rows ``Po``, reduced over the ranks.
+        """
+        if not by_rows:
+            Pc = sp.csc_array(P)
+            Pc.sort_indices()
+            return Pc.indices[Pc.indptr[:-1]]  # Pc a copy of all of P: not held through the product
+        Pc = sp.csc_array(Po)
+        nc = Po.shape[1]
+        first = np.full(nc, np.iinfo(np.int64).max, dtype=np.int64)
+        filled = np.flatnonzero(np.diff(Pc.indptr) > 0)
+        if filled.size:
+            natural = np.asarray(fine.owned, dtype=np.int64)[Pc.indices]
+            first[filled] = np.minimum.reduceat(natural, Pc.indptr[filled])
+        del Pc
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, first, op=MPI.MIN)
+        if first.max(initial=0) == np.iinfo(np.int64).max:
+            raise RuntimeError("galerkin: a coarse dof interpolates to no fine dof (internal inconsistency)")
+        return first
 
     def _galerkin_from_upper(self, A_rows: TriangleRows, Po: sp.csr_array, Pp: sp.csr_array, fine: DofLayout,
                              coarse: DofLayout, row_sums: bool = True) -> TriangleRows:
@@ -784,9 +822,10 @@ class CoupledSystem:
                   ) -> tuple[Any, dict[str, float], dict[str, int]]:
         """The geometric multigrid of the condensed system, distributed (the route ``"condensed-gmg"``).
 
-        The prolongations of :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongations`
-        (built on every rank: grid arithmetic), each rank's rows of them and of the Galerkin
-        operators (:meth:`galerkin`) as distributed PETSc matrices.
+        The prolongations of :func:`~dolfinx_pdcuf.coupling.multigrid.hybrid_prolongation_rows`
+        (grid arithmetic: each rank forms only the rows of its own dofs and of the ghost columns
+        its rows read), each rank's rows of them and of the Galerkin operators (:meth:`galerkin`)
+        as distributed PETSc matrices.
 
         Args:
             Kc_rows: This rank's rows of the condensed matrix (CSR or :class:`SplitRows`).
@@ -802,17 +841,17 @@ class CoupledSystem:
             ``(setup, times, dofs)``: the KSP callback making its PC a PCMG, the times
             (``mg_hierarchy``, ``mg_galerkin``) and the size of every level (``mg_level<l>``).
         """
-        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongations, mg_setup, multigrid_options
+        from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongation_rows, mg_setup, multigrid_options
         from dolfinx_pdcuf.progress import logger
 
         kw, smoothing = multigrid_options(multigrid)
         t0 = time.perf_counter()
-        Ps, levels = hybrid_prolongations(self.model, indep=indep, **kw)
+        Ps, levels = hybrid_prolongation_rows(self.model, indep=indep, **kw)
         t1 = time.perf_counter()
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
         for k, P in enumerate(Ps):
-            Po = self.rows_of(P, fine)  # this rank's rows: for the Galerkin product and for PETSc
+            Po = P.rows(fine.owned)  # this rank's rows only: for the Galerkin product and for PETSc
             A_rows, coarse = self.galerkin(A_rows, P, fine, split=True, row_sums=False, P_rows=Po)
             P_mats.append(petsc_from_rows(Po, fine, coarse, block_size=3))
             del Po
@@ -830,6 +869,28 @@ class CoupledSystem:
     def rows_of(self, M: sp.csr_array, layout: DofLayout) -> sp.csr_array:
         """This rank's rows (``layout.owned``) of a replicated matrix."""
         return sp.csr_array(M) if self.comm.size == 1 else sp.csr_array(M[layout.owned])
+
+
+def _rows_in_petsc_order(P: Any, Po: sp.csr_array, fine: DofLayout, cols: npt.NDArray[np.integer]) -> sp.csr_array:
+    """The rows of a LevelProlongation in the PETSc order of the fine dofs, formed only where read.
+
+    Rows ``[lo, hi)`` (this rank's: ``Po``) and those of the PETSc indices ``cols`` (other
+    ranks' dofs a rank's rows hold) are filled, every other row is empty: a (fine x coarse)
+    CSR the Galerkin kernel reads at those rows only.
+    """
+    lo, hi, n = fine.lo, fine.lo + fine.n_local, fine.n
+    ghost = np.unique(np.asarray(cols, dtype=np.int64))
+    ghost = ghost[(ghost < lo) | (ghost >= hi)]
+    below, above = ghost[ghost < lo], ghost[ghost >= hi]
+    parts = [(P.rows(fine.natural[below]), 0), (Po, 0), (P.rows(fine.natural[above]), 0)]
+    M = stack_rows(parts, P.shape[1])
+    at = np.concatenate([below, np.arange(lo, hi, dtype=np.int64), above])
+    counts = np.zeros(n + 1, dtype=np.int64)
+    counts[at + 1] = np.diff(M.indptr)
+    indptr = np.cumsum(counts).astype(M.indptr.dtype)
+    out = sp.csr_array((M.data, M.indices, indptr), shape=(n, P.shape[1]))
+    out.has_sorted_indices = M.has_sorted_indices
+    return out
 
 
 def _fingerprint(model: Any) -> tuple[Any, ...]:

@@ -154,6 +154,16 @@ def test_condensed_rows_split_as_petsc_holds_them() -> None:
     A_both, _ = system.galerkin(Ks, Ps[0], lay, split=True)
     assert isinstance(A_both, SplitRows) and A_both.diag.shape == (coarse.n_local, coarse.n_local)
     assert abs(A_both.natural() - A_split).max() <= 1e-13 * abs(A_nat).max()
+    # the prolongation by rows (each rank forms its own and its ghost columns' rows only): the same coarse
+    # layout and rows, to the bit
+    from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongation_rows
+
+    Ls, _ = hybrid_prolongation_rows(model, indep=indep)
+    for A in (Ks, Kc):
+        got, c_got = system.galerkin(A, Ls[0], lay)
+        ref, c_ref = system.galerkin(A, Ps[0], lay)
+        assert np.array_equal(c_got.owner, c_ref.owner)
+        assert (got != ref).nnz == 0
 
 
 def test_condensed_rows_in_triangles_for_sbaij(same_csr) -> None:
@@ -226,6 +236,12 @@ def test_condensed_rows_in_triangles_for_sbaij(same_csr) -> None:
     A_half, _ = system.galerkin(Kt, Ps[0], lay, split=True, row_sums=False)
     assert A_half.abs_row_sums is None
     assert all(same_csr(getattr(A_tri, part), getattr(A_half, part)) for part in ("upper", "ghost"))
+    # the prolongation by rows, as the multigrid forms it: the same upper triangle to the bit
+    from dolfinx_pdcuf.coupling.multigrid import hybrid_prolongation_rows
+
+    Ls, _ = hybrid_prolongation_rows(model, indep=indep)
+    A_rows, _ = system.galerkin(Kt, Ls[0], lay, split=True, row_sums=False)
+    assert all(same_csr(getattr(A_rows, part), getattr(A_half, part)) for part in ("upper", "ghost"))
     with pytest.raises(ValueError, match="TriangleRows"):
         petsc_symmetric_from_rows(Kt, lay, sbaij=False)
 
