@@ -435,11 +435,12 @@ class _PDRows:
     same to the bit as those rows of the whole (:func:`_pd_entries`).
     """
 
-    __slots__ = ("dofs", "ijk", "min_nodes", "used")
+    __slots__ = ("_whole", "dofs", "ijk", "min_nodes", "used")
 
     def __init__(self, ijk: npt.NDArray[np.int64], dofs: npt.NDArray[np.int64], min_nodes: int,
-                 used: npt.NDArray[np.int64]) -> None:
+                 used: npt.NDArray[np.int64], whole: sp.csr_array | None = None) -> None:
         self.ijk, self.dofs, self.min_nodes, self.used = ijk, dofs, min_nodes, used
+        self._whole = whole  # every row, formed with the numbering; handed out (and let go) by rows()
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -447,6 +448,9 @@ class _PDRows:
 
     def rows(self, sel: npt.NDArray[np.int64] | None = None) -> sp.csr_array:
         """The rows of the block's dofs at positions ``sel`` (all if None), in that order."""
+        if sel is None and self._whole is not None:
+            whole, self._whole = self._whole, None
+            return whole
         d = self.dofs if sel is None else self.dofs[sel]
         if d.size == 0:
             return sp.csr_array((0, self.used.size))
@@ -455,13 +459,14 @@ class _PDRows:
         return sp.csr_array((w, np.searchsorted(self.used, ckey), indptr), shape=(d.size, self.used.size))
 
 
-def _coarsen_pd_rows(level: GridLevel, min_nodes: int) -> tuple[list[_PDRows], GridLevel]:
+def _coarsen_pd_rows(level: GridLevel, min_nodes: int, keep: bool = False) -> tuple[list[_PDRows], GridLevel]:
     """The PD blocks of the prolongation from the next coarser level to ``level`` (their rows on
     demand, :class:`_PDRows`), and that coarser level (with the FE dofs of ``level``).
 
     The coarse dofs are the parents that some dof of the level has; they are numbered in the
     order of their keys, found by marking the coarse grid's box (a sparse box, a zone far from
-    a grid block: sorted keys instead).
+    a grid block: sorted keys instead). With ``keep`` each block also keeps the rows of all its
+    dofs, formed with the numbering, for its first ``rows()`` (one rank: no entries formed twice).
     """
     blocks: list[_PDRows] = []
     nodes: list[npt.NDArray[np.int64]] = []
@@ -474,7 +479,7 @@ def _coarsen_pd_rows(level: GridLevel, min_nodes: int) -> tuple[list[_PDRows], G
             dofs.append(d)
             flags.append((False, False, False))
             continue
-        _, ckey, _, cspan, fl = _pd_entries(ijk, d, min_nodes)
+        w, ckey, cnt, cspan, fl = _pd_entries(ijk, d, min_nodes)
         box = 3 * int(np.prod(cspan))
         if box <= 16 * ckey.size + 1024:  # mark the coarse grid's dofs
             mark = np.zeros(box, dtype=bool)
@@ -483,8 +488,12 @@ def _coarsen_pd_rows(level: GridLevel, min_nodes: int) -> tuple[list[_PDRows], G
             del mark
         else:  # a sparse box (a zone far from a grid block): sorted keys instead
             used = np.unique(ckey)
-        del ckey
-        blocks.append(_PDRows(ijk, d, min_nodes, used))
+        whole = None
+        if keep:
+            indptr = np.concatenate([[0], np.cumsum(cnt)])
+            whole = sp.csr_array((w, np.searchsorted(used, ckey), indptr), shape=(d.size, used.size))
+        del w, ckey
+        blocks.append(_PDRows(ijk, d, min_nodes, used, whole))
         cnode = used // 3
         keep_node = np.concatenate([[True], cnode[1:] != cnode[:-1]])
         cn_keys = cnode[keep_node]  # the coarse nodes that keep a dof, ascending
@@ -499,7 +508,7 @@ def _coarsen_pd(level: GridLevel, min_nodes: int) -> tuple[list[sp.csr_array], G
     """The PD blocks of the prolongation from the next coarser level to ``level`` (whole), and
     that coarser level (with the FE dofs of ``level``): :func:`_coarsen_pd_rows`, every row formed.
     """
-    blocks, coarse = _coarsen_pd_rows(level, min_nodes)
+    blocks, coarse = _coarsen_pd_rows(level, min_nodes, keep=True)
     return [b.rows() for b in blocks], coarse
 
 
@@ -557,14 +566,14 @@ def hybrid_prolongations(model: CondensedLayout, max_levels: int = 6, coarse_pd_
     """
     Ps, levels = hybrid_prolongation_rows(model, max_levels=max_levels, coarse_pd_dofs=coarse_pd_dofs,
                                           min_nodes=min_nodes, indep=indep, fe_coarse=fe_coarse,
-                                          fe_coarse_step=fe_coarse_step)
+                                          fe_coarse_step=fe_coarse_step, keep_rows=True)
     return [P.rows() for P in Ps], levels
 
 
 def hybrid_prolongation_rows(model: CondensedLayout, max_levels: int = 6, coarse_pd_dofs: int = 20_000,
                              min_nodes: int = 5, indep: npt.NDArray[np.int64] | None = None,
                              fe_coarse: str | None = FE_COARSE_DEFAULT,
-                             fe_coarse_step: int | None = FE_COARSE_STEP_DEFAULT,
+                             fe_coarse_step: int | None = FE_COARSE_STEP_DEFAULT, keep_rows: bool = False,
                              ) -> tuple[list[LevelProlongation], list[GridLevel]]:
     """The GMG prolongations of the condensed system of a coupled model, their rows formed on demand.
 
@@ -589,6 +598,9 @@ def hybrid_prolongation_rows(model: CondensedLayout, max_levels: int = 6, coarse
             the number of PD steps, adds one more level below the PD hierarchy with its
             coarsest PD dofs and the FE coarse space (if ``max_levels`` leaves room, else the
             last step takes it).
+        keep_rows: Keep every row formed with each level's numbering for the first ``P.rows()``
+            (where all rows are wanted, e.g. on one rank: the entries are not formed twice);
+            without, a prolongation holds only its grid rule until rows are asked for.
 
     Returns:
         The prolongations ``P_l`` (fine to coarse order: ``P_0`` maps level 1 to level 0;
@@ -634,14 +646,14 @@ def hybrid_prolongation_rows(model: CondensedLayout, max_levels: int = 6, coarse
     levels = [level]
     pd_blocks: list[list[_PDRows | sp.csr_array]] = []
     while len(levels) < max_levels and level.n_pd > coarse_pd_dofs:
-        blocks, coarse = _coarsen_pd_rows(level, min_nodes)
+        blocks, coarse = _coarsen_pd_rows(level, min_nodes, keep_rows)
         if coarse.size >= level.size:  # nothing left to coarsen
             break
         pd_blocks.append(blocks)
         levels.append(coarse)
         level = coarse
     if not pd_blocks:
-        blocks, coarse = _coarsen_pd_rows(level, min_nodes)
+        blocks, coarse = _coarsen_pd_rows(level, min_nodes, keep_rows)
         pd_blocks.append(blocks)
         levels.append(coarse)
     # the FE coarse space at one step

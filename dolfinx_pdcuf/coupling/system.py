@@ -846,12 +846,13 @@ class CoupledSystem:
 
         kw, smoothing = multigrid_options(multigrid)
         t0 = time.perf_counter()
-        Ps, levels = hybrid_prolongation_rows(self.model, indep=indep, **kw)
+        serial = self.comm.size == 1  # one rank reads every row: formed once, with the numbering
+        Ps, levels = hybrid_prolongation_rows(self.model, indep=indep, keep_rows=serial, **kw)
         t1 = time.perf_counter()
         P_mats, A_mats = [], []
         A_rows, fine = Kc_rows, layout
         for k, P in enumerate(Ps):
-            Po = P.rows(fine.owned)  # this rank's rows only: for the Galerkin product and for PETSc
+            Po = P.rows() if serial else P.rows(fine.owned)  # this rank's rows only: the Galerkin product, PETSc
             A_rows, coarse = self.galerkin(A_rows, P, fine, split=True, row_sums=False, P_rows=Po)
             P_mats.append(petsc_from_rows(Po, fine, coarse, block_size=3))
             del Po
