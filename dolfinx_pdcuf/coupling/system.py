@@ -18,8 +18,9 @@ PETSc matrix a route solves, distributed by rows (MPIAIJ):
 
 What is replicated on every rank (small next to the matrices): the scene's geometry (section
 meshes, particle positions, each zone's grid index map: its neighbour table is never held whole
-on the solve's path, the rows a rank assembles are formed from the map), the beam model (each rank assembles only its
-rows of K^FE), B and the condensation map Z, the load vector, and the
+on the solve's path, the rows a rank assembles are formed from the map), the beam model (each
+rank assembles only its rows of K^FE), B and the condensation map Z, the multigrid levels' nodes
+and dofs (each rank forms only the prolongation rows it reads), the load vector, and the
 solution (gathered by a PETSc scatter so that output and evaluation work as in serial). Zones
 with a symmetry plane and materials with their own assembly (LPS) are assembled whole on
 every rank, and each keeps its rows.
