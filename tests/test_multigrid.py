@@ -86,6 +86,16 @@ def test_pd_coarsening_is_the_dof_level_grid_prolongation(sparse_box):
     np.testing.assert_array_equal(coarse.pd_nodes[0], cijk[kept_nodes])
     np.testing.assert_array_equal(coarse.pd_dofs[0], 3 * np.searchsorted(kept_nodes, used // 3) + used % 3)
     assert coarse.coarsened == (flags,)
+    # the numbering alone (each node's parents once, marked per component) and the rows formed on demand:
+    # the same coarse level and the same block, to the bit
+    from dolfinx_pdcuf.coupling.multigrid import _coarsen_pd_rows
+
+    rules, coarse2 = _coarsen_pd_rows(level, 5)
+    for a, b in ((coarse2.pd_nodes[0], coarse.pd_nodes[0]), (coarse2.pd_dofs[0], coarse.pd_dofs[0])):
+        np.testing.assert_array_equal(a, b)
+    again = rules[0].rows()
+    for name in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(got, name))
 
 
 def test_grid_prolongation_rejects_bad_input():

@@ -459,6 +459,18 @@ class _PDRows:
         return sp.csr_array((w, np.searchsorted(self.used, ckey), indptr), shape=(d.size, self.used.size))
 
 
+def _used_keys(ckey: npt.NDArray[np.int64], cspan: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """The distinct coarse dof keys among ``ckey``, ascending: the coarse grid's box marked (a sparse box,
+    a zone far from a grid block: sorted keys instead).
+    """
+    box = 3 * int(np.prod(cspan))
+    if box <= 16 * ckey.size + 1024:
+        mark = np.zeros(box, dtype=bool)
+        mark[ckey] = True
+        return np.flatnonzero(mark)
+    return np.unique(ckey)
+
+
 def _coarsen_pd_rows(level: GridLevel, min_nodes: int, keep: bool = False) -> tuple[list[_PDRows], GridLevel]:
     """The PD blocks of the prolongation from the next coarser level to ``level`` (their rows on
     demand, :class:`_PDRows`), and that coarser level (with the FE dofs of ``level``).
@@ -479,20 +491,21 @@ def _coarsen_pd_rows(level: GridLevel, min_nodes: int, keep: bool = False) -> tu
             dofs.append(d)
             flags.append((False, False, False))
             continue
-        w, ckey, cnt, cspan, fl = _pd_entries(ijk, d, min_nodes)
-        box = 3 * int(np.prod(cspan))
-        if box <= 16 * ckey.size + 1024:  # mark the coarse grid's dofs
-            mark = np.zeros(box, dtype=bool)
-            mark[ckey] = True
-            used = np.flatnonzero(mark)
-            del mark
-        else:  # a sparse box (a zone far from a grid block): sorted keys instead
-            used = np.unique(ckey)
         whole = None
-        if keep:
+        if keep:  # the entries of every row, for the numbering and the rows at once
+            w, ckey, cnt, cspan, fl = _pd_entries(ijk, d, min_nodes)
+            used = _used_keys(ckey, cspan)
             indptr = np.concatenate([[0], np.cumsum(cnt)])
             whole = sp.csr_array((w, np.searchsorted(used, ckey), indptr), shape=(d.size, used.size))
-        del w, ckey
+            del w, ckey
+        else:  # the numbering only: each node's parents once, marked for the components its dofs have
+            node, comp = d // 3, d % 3
+            unodes = np.unique(node)
+            prow, pkey, _, cspan, fl = _grid_parents(ijk, min_nodes, unodes)
+            has = np.zeros((unodes.size, 3), dtype=bool)
+            has[np.searchsorted(unodes, node), comp] = True
+            used = _used_keys(np.concatenate([3 * pkey[has[prow, c]] + c for c in range(3)]), cspan)
+            del prow, pkey, has
         blocks.append(_PDRows(ijk, d, min_nodes, used, whole))
         cnode = used // 3
         keep_node = np.concatenate([[True], cnode[1:] != cnode[:-1]])
