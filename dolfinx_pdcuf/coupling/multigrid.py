@@ -427,6 +427,13 @@ def _pd_entries(ijk: npt.NDArray[np.int64], d: npt.NDArray[np.int64], min_nodes:
     return w[e], 3 * keys[e] + np.repeat(comp, cnt), cnt, cspan, fl
 
 
+def _entries_csr(w: npt.NDArray[np.float64], ckey: npt.NDArray[np.int64], cnt: npt.NDArray[np.int64],
+                 used: npt.NDArray[np.int64]) -> sp.csr_array:
+    """The rows of :func:`_pd_entries` as CSR, each coarse key's column its position among ``used`` (sorted)."""
+    indptr = np.concatenate([[0], np.cumsum(cnt)])
+    return sp.csr_array((w, np.searchsorted(used, ckey), indptr), shape=(cnt.size, used.size))
+
+
 class _PDRows:
     """One PD block of a prolongation, its rows formed on demand for any of the level's dofs.
 
@@ -455,8 +462,7 @@ class _PDRows:
         if d.size == 0:
             return sp.csr_array((0, self.used.size))
         w, ckey, cnt, _, _ = _pd_entries(self.ijk, d, self.min_nodes)
-        indptr = np.concatenate([[0], np.cumsum(cnt)])
-        return sp.csr_array((w, np.searchsorted(self.used, ckey), indptr), shape=(d.size, self.used.size))
+        return _entries_csr(w, ckey, cnt, self.used)
 
 
 def _used_keys(ckey: npt.NDArray[np.int64], cspan: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
@@ -495,8 +501,7 @@ def _coarsen_pd_rows(level: GridLevel, min_nodes: int, keep: bool = False) -> tu
         if keep:  # the entries of every row, for the numbering and the rows at once
             w, ckey, cnt, cspan, fl = _pd_entries(ijk, d, min_nodes)
             used = _used_keys(ckey, cspan)
-            indptr = np.concatenate([[0], np.cumsum(cnt)])
-            whole = sp.csr_array((w, np.searchsorted(used, ckey), indptr), shape=(d.size, used.size))
+            whole = _entries_csr(w, ckey, cnt, used)
             del w, ckey
         else:  # the numbering only: each node's parents once, marked for the components its dofs have
             node, comp = d // 3, d % 3
