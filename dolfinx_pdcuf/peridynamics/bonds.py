@@ -74,6 +74,16 @@ def partial_volume_factor(
     raise InputError(f"partial_volume_factor: rule = {rule!r}; expected 'none' or 'linear'.")
 
 
+def bond_entries(rows: npt.NDArray[np.int32], zero: int) -> npt.NDArray[np.bool_]:
+    """Where rows of a neighbour table hold a bond: a neighbour, not the zero offset (the particle itself).
+
+    :attr:`Neighbours.bond_mask` of rows already formed (:meth:`Neighbours.rows`), a new array.
+    """
+    mask = rows >= 0
+    mask[:, zero] = False
+    return mask
+
+
 class _IndexMap:
     """The grid's padded index map: particle index or -1 at every linear grid index.
 
@@ -171,8 +181,8 @@ class Neighbours:
         """The table's rows ``sel`` (a slice or particle indices), (len, n_off) int32, without
         forming the whole table; a new array unless the table is held (then ``table[sel]``).
         """
-        if self._table is not None or self._map is None:
-            return self.table[sel]
+        if self._table is not None:
+            return self._table[sel]
         if not isinstance(sel, slice):
             sel = np.asarray(sel)
         return self._map.rows(sel)
@@ -248,9 +258,8 @@ class Neighbours:
         if cut.shape != self.shape:
             raise InputError(f"Neighbours.without_bonds: cut has shape {cut.shape}, expected the table's "
                              f"{self.shape} (particles x offsets).")
-        cut = cut & self.bond_mask
-        i, k = np.nonzero(cut)
-        table = self._table.copy() if self._table is not None else self.rows(slice(None))
+        table = self._table.copy() if self._table is not None else self.rows(slice(None))  # formed once
+        i, k = np.nonzero(cut & bond_entries(table, self.zero))
         j = table[i, k]
         table[i, k] = -1
         table[j, self.reverse[k]] = -1

@@ -41,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, bond_entries
 
 #: Default tolerance of the crossing test, in grid units (module docstring).
 CRACK_RTOL: float = 1e-6
@@ -325,8 +325,7 @@ def cut_bonds(
         for s in range(0, near.size, _CHUNK):  # chunks of particles
             i = near[s: s + _CHUNK]
             j = nbrs.rows(i)
-            valid = j >= 0
-            valid[:, nbrs.zero] = False
+            valid = bond_entries(j, nbrs.zero)
             jj = np.where(valid, j, 0)
             p, q = xg[i], xg[jj]  # (c, 3), (c, n_off, 3)
             dp = (p - a) @ n[t]

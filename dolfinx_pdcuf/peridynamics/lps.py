@@ -77,7 +77,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, bond_entries
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import PDMaterial, PDStencil, _norms, register_pd_material
 
@@ -550,15 +550,15 @@ class LPSAssembly:
         o, nrm = _norms(nb.offsets)
         unit = o / nrm[:, None]
         self._unit = unit
-        table = nb.rows(slice(None))
-        mask = nb.bond_mask
-        i, k = np.nonzero(mask)  # directed bonds, row-major: sorted by i, then by neighbour
+        table = nb.rows(slice(None))  # formed once here (a table on the grid is not stored)
+        i, k = np.nonzero(bond_entries(table, nb.zero))  # directed bonds, row-major: sorted by i, then by neighbour
         j = table[i, k].astype(np.int64)
         r = nrm[k] * dx
         # the families that set the weights and m_i: broken bonds (stencil.families) only drop out
         fam = nb if stencil.families is None else stencil.families
-        fi, fk = (i, k) if fam is nb else np.nonzero(fam.bond_mask)
-        fj = j if fam is nb else fam.rows(slice(None))[fi, fk].astype(np.int64)
+        ftable = table if fam is nb else fam.rows(slice(None))
+        fi, fk = (i, k) if fam is nb else np.nonzero(bond_entries(ftable, nb.zero))
+        fj = j if fam is nb else ftable[fi, fk].astype(np.int64)
         ws = wp = cf.w[k]  # dilatation and pair weights of the directed bonds
         fw = cf.w[fk]  # the same on the families' bonds (for m_i)
         #: Particles whose family kept the nominal weights (position-aware surface; with the ghost
@@ -572,7 +572,7 @@ class LPSAssembly:
                 raise InputError(f"LPS surface 'ghost' with the zone's surface_correction = "
                                  f"{stencil.surface_method!r}: the ghost bonds complete the families already, a "
                                  "correction on top would count the surface twice. Use surface_correction='none'.")
-            gm = fam.rows(slice(None)) < 0  # missing bonds of the families: outside the zone, or cut (a crack face)
+            gm = ftable < 0  # every missing bond of the families: outside the zone, or cut (a crack face)
             gm[:, nb.zero] = False
             rows = np.flatnonzero(gm.any(axis=1))
             # which families the fit spans (no solve: the fits themselves are made chunk by chunk in _ghost_rows)
@@ -693,7 +693,6 @@ class LPSAssembly:
                 for d in (a, b, c):
                     e[d] += 1
                 Z[6 + cubes.index(tuple(e)), a, 3 + q] += 1.0
-        table = nb.rows(slice(None))
         cnt = np.diff(dptr)
         data, ind, nblk, owner = [], [], [], []
         for s0 in range(0, comp.size, _GHOST_CHUNK):  # chunks of families, vectorised inside
@@ -710,10 +709,11 @@ class LPSAssembly:
             keep = lam > 1e-12 * lam[:, -1:]
             R = np.sqrt(np.where(keep, lam, 0.0))[:, :, None] * np.swapaxes(U, 1, 2)
             blocks = (R @ Tz).reshape(pc.size, 16, nb.n_offsets, 3)  # (families, 16 rows, offsets, 3)
-            pres = table[pc] >= 0
+            tp = nb.rows(pc)
+            pres = tp >= 0
             sel = keep[:, :, None] & pres[:, None, :]
             data.append(blocks[sel])
-            ind.append(np.broadcast_to(table[pc][:, None, :], sel.shape)[sel].astype(np.int64))
+            ind.append(np.broadcast_to(tp[:, None, :], sel.shape)[sel].astype(np.int64))
             nr = keep.sum(axis=1)
             nblk.append(np.repeat(cnt[pc], nr))
             owner.append(np.repeat(pc, nr))

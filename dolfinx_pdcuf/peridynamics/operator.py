@@ -32,7 +32,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours, find_neighbours
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, bond_entries, find_neighbours
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import PDOperator
 
@@ -142,8 +142,7 @@ class StencilOperator:
         for s in range(0, self.n, chunk):  # chunks of rows; offsets vectorised per chunk
             rows = slice(s, min(s + chunk, self.n))
             tbl = nbrs.rows(rows)
-            mask = tbl >= 0
-            mask[:, nbrs.zero] = False
+            mask = bond_entries(tbl, nbrs.zero)
             G = bond_factors(self._method, self._surface, nbrs, rows)
             wgt = mask.astype(np.float64) if G is None else np.where(mask, G, 0.0)
             t = u[np.where(mask, tbl, 0)] * wgt[:, :, None]  # (rows, n_off, 3)

@@ -38,7 +38,7 @@ from petsc4py import PETSc
 
 from dolfinx_pdcuf.errors import InputError
 from dolfinx_pdcuf.native import pattern_ids, stencil_fill
-from dolfinx_pdcuf.peridynamics.bonds import Neighbours
+from dolfinx_pdcuf.peridynamics.bonds import Neighbours, bond_entries
 from dolfinx_pdcuf.peridynamics.corrections import bond_factors
 from dolfinx_pdcuf.peridynamics.material import DEFAULT_PD_MATERIAL, PDMaterial, make_pd_material
 
@@ -604,8 +604,7 @@ def diagonal_blocks(
     diag = np.empty((n, 9))
     for s in range(0, n, _CHUNK):  # chunks of rows, vectorised inside
         rows = slice(s, min(s + _CHUNK, n))
-        bond = nbrs.rows(rows) >= 0
-        bond[:, nbrs.zero] = False
+        bond = bond_entries(nbrs.rows(rows), nbrs.zero)
         G = bond_factors(surface_method, surface, nbrs, rows)
         w = bond.astype(np.float64) if G is None else np.where(bond, G, 0.0)
         diag[rows] = w @ pos9
